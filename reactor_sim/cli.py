@@ -1,0 +1,47 @@
+"""`reactor-sim`: one command-line entry point for people without the ros2 CLI.
+
+Each subcommand lives in its own module, which provides ``add_arguments(parser)`` and ``main(args) -> int``;
+SUBCOMMANDS maps the subcommand name to that module. Errors the user can fix (a bad file, a missing
+bag) print one line to stderr and exit 2.
+"""
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+SUBCOMMANDS = {
+    "simulate": ("reactor_sim.commands.simulate", "simulate an experiment file offline"),
+    "reproduce": ("reactor_sim.reproduce", "run the thesis experiments, print Tables 5.4/5.5, write Figures 5.7/5.8"),
+}
+
+
+class UserError(Exception):
+    """An error caused by the user's input: reported in one line, exit status 2."""
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="reactor-sim", description=__doc__.splitlines()[0])
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    for name, (module_name, help_text) in SUBCOMMANDS.items():
+        module = importlib.import_module(module_name)
+        command = sub.add_parser(name, help=help_text, description=help_text)
+        module.add_arguments(command)
+        command.set_defaults(handler=module.main)
+    return parser
+
+
+def main(argv=None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return int(args.handler(args) or 0)
+    except (UserError, ValueError, FileNotFoundError) as error:
+        print(f"reactor-sim {args.command}: error: {error}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"reactor-sim {args.command}: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,1 @@
+"""Subcommands of `reactor-sim` that are not a module of their own."""

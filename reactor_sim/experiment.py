@@ -1,0 +1,246 @@
+"""Experiment files: one YAML file drives the offline simulator and the ROS graph alike.
+
+```yaml
+name: pid_setpoint                 # required, a short identifier
+description: free text
+h: 0.05                            # sample time / RK4 step, s
+duration: 200.0                    # s; samples t = 0, h, ..., duration
+plant:
+  initial_state: [0.0, 0.0, 25.0]  # C_A, C_B, T (°C)
+  arrhenius_unit: celsius          # or kelvin
+  parameters: {}                   # overrides of ReactorParameters fields
+controller:
+  type: pid                        # pid | npid | tdof_npid
+  gains: {kp: 1.7684, ki: 3.2153, kd: 0.0702, alpha: 0, beta: 0, n: 10, sigma: .inf}
+  derivative_filter: coefficient   # or time_constant
+  anti_windup: none                # or clamping
+  initial_output: 0.0              # preset of the integral action, or "steady" for u0(ys(0))
+setpoint: {profile: step, initial: 25, final: 50, time: 0}
+disturbance: {profile: constant, value: 0}
+metrics: {kind: setpoint, band: 0.02, settling_base: final_value, w: 0.0}   # or disturbance | tracking
+graph: {mode: lockstep, real_time_factor: 1.0, namespace: pid_setpoint}
+reference: {Mp: 70.96, ts: 44.10, IAE: 293.73}  # figures to print beside ours (the thesis' rows)
+```
+
+Every error names the file, the key and what was expected (ExperimentError).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+
+import yaml
+
+from reactor_control.controllers import (ANTI_WINDUP_MODES, CONTROLLER_TYPES, DERIVATIVE_FILTERS, Gains,
+                                         gain_errors)
+from reactor_sim import metrics
+from reactor_sim.model import ARRHENIUS_UNITS, ReactorParameters, steady_input
+from reactor_sim.profiles import DISTURBANCE_PROFILES, SETPOINT_PROFILES, ProfileError, profile_from_spec
+
+METRIC_KINDS = ("setpoint", "disturbance", "tracking")
+MODES = ("lockstep", "realtime")
+TOP_KEYS = {"name", "description", "h", "duration", "plant", "controller", "setpoint", "disturbance", "metrics",
+            "graph", "reference"}
+PLANT_KEYS = {"initial_state", "arrhenius_unit", "parameters"}
+CONTROLLER_KEYS = {"type", "gains", "derivative_filter", "anti_windup", "initial_output"}
+METRICS_KEYS = {"kind", "band", "settling_base", "w"}
+GRAPH_KEYS = {"mode", "real_time_factor", "namespace", "controller_timeout", "safety_limit", "respawn"}
+
+
+class ExperimentError(ValueError):
+    """An experiment file that cannot be used; the message names the file and the key."""
+
+
+@dataclass(frozen=True)
+class Experiment:
+    """A validated experiment (see the module docstring for the file format)."""
+
+    name: str
+    h: float
+    duration: float
+    reactor: ReactorParameters
+    initial_state: tuple
+    controller_type: str
+    gains: Gains
+    setpoint: object
+    disturbance: object
+    setpoint_spec: dict
+    disturbance_spec: dict
+    derivative_filter: str = "coefficient"
+    anti_windup: str = "none"
+    initial_output: float = 0.0
+    metric_kind: str = "setpoint"
+    band: float = 0.02
+    settling_base: str = metrics.SETTLING_BASE_FINAL
+    w: float = 0.0
+    mode: str = "lockstep"
+    real_time_factor: float = 1.0
+    namespace: str = ""
+    graph: dict = field(default_factory=dict)
+    reference: dict = field(default_factory=dict)
+    description: str = ""
+    source: str = ""
+
+    @property
+    def steps(self) -> int:
+        return int(round(self.duration / self.h))
+
+    def with_changes(self, **changes) -> "Experiment":
+        return replace(self, **changes)
+
+
+def load_experiment(path) -> Experiment:
+    """Read and validate an experiment file; raises ExperimentError naming the file and key."""
+    path = Path(path)
+    if not path.is_file():
+        raise ExperimentError(f"{path}: experiment file not found")
+    try:
+        data = yaml.safe_load(path.read_text())
+    except yaml.YAMLError as error:
+        raise ExperimentError(f"{path}: not valid YAML: {error}") from None
+    return experiment_from_dict(data, source=str(path))
+
+
+def experiment_from_dict(data, source: str = "<experiment>") -> Experiment:
+    """Validate a parsed experiment mapping (see load_experiment)."""
+    where = _Where(source)
+    where.mapping(data, "", TOP_KEYS, required={"name", "h", "duration"})
+    name = where.string(data, "name")
+    h = where.number(data, "h", positive=True)
+    duration = where.number(data, "duration", positive=True)
+    if abs(duration / h - round(duration / h)) > 1e-9 * max(1.0, duration / h):
+        where.fail("duration", f"a whole number of samples h = {h}", duration)
+
+    plant = data.get("plant", {}) or {}
+    where.mapping(plant, "plant", PLANT_KEYS)
+    overrides = plant.get("parameters", {}) or {}
+    where.mapping(overrides, "plant.parameters", set(ReactorParameters.field_names()) - {"arrhenius_unit"})
+    for key in overrides:
+        where.number(overrides, key, prefix="plant.parameters.")
+    unit = plant.get("arrhenius_unit", "celsius")
+    if unit not in ARRHENIUS_UNITS:
+        where.fail("plant.arrhenius_unit", f"one of {list(ARRHENIUS_UNITS)}", unit)
+    reactor = ReactorParameters(**{k: float(v) for k, v in overrides.items()}, arrhenius_unit=unit)
+    state = plant.get("initial_state", [0.0, 0.0, 25.0])
+    if not (isinstance(state, list) and len(state) == 3 and all(_is_finite_number(v) for v in state)):
+        where.fail("plant.initial_state", "a list of three finite numbers [C_A, C_B, T]", state)
+
+    control = data.get("controller", {}) or {}
+    where.mapping(control, "controller", CONTROLLER_KEYS)
+    controller_type = control.get("type", "pid")
+    if controller_type not in CONTROLLER_TYPES:
+        where.fail("controller.type", f"one of {list(CONTROLLER_TYPES)}", controller_type)
+    gains_data = control.get("gains", {}) or {}
+    where.mapping(gains_data, "controller.gains", set(Gains.field_names()))
+    for key in gains_data:
+        where.number(gains_data, key, prefix="controller.gains.", allow_inf=key == "sigma")
+    gains = Gains(**{k: float(v) for k, v in gains_data.items()})
+    errors = gain_errors(gains)
+    if errors:
+        raise ExperimentError(f"{source}: controller.gains: {'; '.join(errors)}")
+    derivative_filter = control.get("derivative_filter", "coefficient")
+    if derivative_filter not in DERIVATIVE_FILTERS:
+        where.fail("controller.derivative_filter", f"one of {list(DERIVATIVE_FILTERS)}", derivative_filter)
+    anti_windup = control.get("anti_windup", "none")
+    if anti_windup not in ANTI_WINDUP_MODES:
+        where.fail("controller.anti_windup", f"one of {list(ANTI_WINDUP_MODES)}", anti_windup)
+
+    try:
+        setpoint_spec = dict(data.get("setpoint", {"profile": "constant", "value": float(state[2])}) or {})
+        setpoint = profile_from_spec(setpoint_spec, SETPOINT_PROFILES, "setpoint")
+        disturbance_spec = dict(data.get("disturbance", {"profile": "constant", "value": 0.0}) or {})
+        disturbance = profile_from_spec(disturbance_spec, DISTURBANCE_PROFILES, "disturbance")
+    except ProfileError as error:
+        raise ExperimentError(f"{source}: {error}") from None
+
+    initial_output = control.get("initial_output", 0.0)
+    if initial_output == "steady":
+        initial_output = float(steady_input(setpoint(0.0), reactor))
+    elif not _is_finite_number(initial_output):
+        where.fail("controller.initial_output", "a finite number or 'steady'", initial_output)
+
+    metric = data.get("metrics", {}) or {}
+    where.mapping(metric, "metrics", METRICS_KEYS)
+    kind = metric.get("kind", "setpoint")
+    if kind not in METRIC_KINDS:
+        where.fail("metrics.kind", f"one of {list(METRIC_KINDS)}", kind)
+    base = metric.get("settling_base", metrics.SETTLING_BASE_FINAL)
+    if base not in metrics.SETTLING_BASES:
+        where.fail("metrics.settling_base", f"one of {list(metrics.SETTLING_BASES)}", base)
+    band = where.number(metric, "band", positive=True, default=0.02, prefix="metrics.")
+    w = where.number(metric, "w", default=0.0, prefix="metrics.", nonnegative=True)
+
+    graph = data.get("graph", {}) or {}
+    where.mapping(graph, "graph", GRAPH_KEYS)
+    mode = graph.get("mode", "lockstep")
+    if mode not in MODES:
+        where.fail("graph.mode", f"one of {list(MODES)}", mode)
+    real_time_factor = where.number(graph, "real_time_factor", positive=True, default=1.0, prefix="graph.")
+    namespace = graph.get("namespace", name)
+    if not (isinstance(namespace, str) and all(c.isalnum() or c in "_/" for c in namespace)):
+        where.fail("graph.namespace", "a ROS namespace (letters, digits, _ and /)", namespace)
+    reference = data.get("reference", {}) or {}
+    where.mapping(reference, "reference", None)
+    description = data.get("description", "")
+
+    return Experiment(name=name, h=h, duration=duration, reactor=reactor, initial_state=tuple(float(v) for v in state),
+                      controller_type=controller_type, gains=gains, setpoint=setpoint, disturbance=disturbance,
+                      setpoint_spec=setpoint_spec, disturbance_spec=disturbance_spec,
+                      derivative_filter=derivative_filter, anti_windup=anti_windup,
+                      initial_output=float(initial_output), metric_kind=kind, band=band, settling_base=base, w=w,
+                      mode=mode, real_time_factor=real_time_factor, namespace=namespace.strip("/"),
+                      graph=dict(graph), reference=dict(reference), description=str(description), source=source)
+
+
+def evaluate(experiment: Experiment, t, ys, y, u) -> dict:
+    """The experiment's metrics (its metrics.kind) of one run's samples; the same for simulate, run, analyze."""
+    u0 = float(steady_input(ys[-1], experiment.reactor))
+    if experiment.metric_kind == "setpoint":
+        return metrics.setpoint_metrics(t, ys, y, u, u0, experiment.w, experiment.band, experiment.settling_base)
+    if experiment.metric_kind == "disturbance":
+        return metrics.disturbance_metrics(t, ys, y, u, u0, experiment.w, experiment.band)
+    return metrics.tracking_metrics(t, ys, y, u, u0, experiment.w)
+
+
+def _is_finite_number(value) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+
+
+class _Where:
+    """Validation helpers that raise ExperimentError naming file and key."""
+
+    def __init__(self, source: str):
+        self.source = source
+
+    def fail(self, key: str, expected: str, got):
+        raise ExperimentError(f"{self.source}: {key}: expected {expected}, got {got!r}")
+
+    def mapping(self, value, key: str, allowed, required=()):
+        if not isinstance(value, dict):
+            self.fail(key or "<top level>", "a mapping", value)
+        if allowed is not None:
+            unknown = sorted(set(value) - set(allowed))
+            if unknown:
+                prefix = f"{key}." if key else ""
+                raise ExperimentError(f"{self.source}: {prefix}{unknown[0]}: unknown key; expected one of "
+                                      f"{sorted(allowed)}")
+        for name in sorted(required):
+            if name not in value:
+                self.fail(name, "a value (required key missing)", None)
+
+    def string(self, data, key):
+        value = data.get(key)
+        if not isinstance(value, str) or not value:
+            self.fail(key, "a non-empty string", value)
+        return value
+
+    def number(self, data, key, positive=False, nonnegative=False, default=None, prefix="", allow_inf=False):
+        value = data.get(key, default)
+        ok = isinstance(value, (int, float)) and not isinstance(value, bool) and not math.isnan(value)
+        if ok and not allow_inf and math.isinf(value):
+            ok = False
+        if not ok or (positive and value <= 0) or (nonnegative and value < 0):
+            what = "a positive number" if positive else "a non-negative number" if nonnegative else "a finite number"
+            self.fail(prefix + key, what, value)
+        return float(value)

@@ -1,0 +1,116 @@
+"""Performance metrics as the thesis defines them (section 4.4.2, 5.6; appendix B).
+
+Setpoint tests: overshoot Mp (%), settling time ts (2 % band), IAE. Disturbance tests: peak deviation
+M_peak, recovery time t_rcy, IAE. IAE and IAEU (eq. 4.18) use the trapezoid rule of the appendix B code.
+A metric that is undefined (a response that never settles or recovers) is ``None``, and the reason is
+given in ``undefined``; it is never a number that looks valid.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+SETTLING_BASE_FINAL = "final_value"
+SETTLING_BASE_STEP = "step"
+SETTLING_BASES = (SETTLING_BASE_FINAL, SETTLING_BASE_STEP)
+
+
+def trapezoid(values, t) -> np.ndarray:
+    """∫ values dt by the trapezoid rule along the last axis: 0.5·h·(v0 + 2·Σ v_inner + v_end) for even h."""
+    values = np.asarray(values, dtype=float)
+    dt = np.diff(np.asarray(t, dtype=float))
+    return np.sum(0.5 * dt * (values[..., 1:] + values[..., :-1]), axis=-1)
+
+
+def iae(t, ys, y) -> np.ndarray:
+    """Integral of absolute error ∫|ys − y| dt, eq. 4.14 / 5.1."""
+    return trapezoid(np.abs(np.asarray(ys) - np.asarray(y)), t)
+
+
+def iaeu(t, ys, y, u, u0, w: float) -> np.ndarray:
+    """IAEU = ∫ |e| + w·|u − u0| dt, eq. 4.18 (w = 0 gives the IAE)."""
+    return trapezoid(np.abs(np.asarray(ys) - np.asarray(y)) + w * np.abs(np.asarray(u) - u0), t)
+
+
+def overshoot(y, y_initial, y_final) -> np.ndarray:
+    """Mp = 100·(peak beyond the final value)/(step size), in %, 0 when the response never passes it."""
+    y = np.asarray(y, dtype=float)
+    step = y_final - y_initial
+    beyond = (y - y_final) * np.sign(step)
+    return np.maximum(np.max(beyond, axis=-1), 0.0) / np.abs(step) * 100.0
+
+
+def last_exit_time(t, deviation, band):
+    """The time after which |deviation| stays within ``band`` (the start of the last in-band stretch).
+
+    NaN where the last sample is outside the band (never settles).
+    """
+    t = np.asarray(t, dtype=float)
+    outside = np.abs(np.asarray(deviation, dtype=float)) > band
+    any_outside = outside.any(axis=-1)
+    last_outside = outside.shape[-1] - 1 - np.argmax(outside[..., ::-1], axis=-1)
+    settled = ~outside[..., -1]
+    index = np.minimum(last_outside + 1, len(t) - 1)
+    return np.where(~any_outside, t[0], np.where(settled, t[index], np.nan))
+
+
+def settling_time(t, y, y_initial, y_final, band: float = 0.02, base: str = SETTLING_BASE_FINAL):
+    """ts: time after which y stays within band·base of the final value, measured from the step at t[0].
+
+    base "final_value": band·|y_final| (2 % of 50 °C = 1 °C, as the thesis'
+    figures imply); base "step": band·|y_final − y_initial|.
+    """
+    if base not in SETTLING_BASES:
+        raise ValueError(f"settling base must be one of {SETTLING_BASES}, got {base!r}")
+    width = band * (abs(y_final) if base == SETTLING_BASE_FINAL else abs(y_final - y_initial))
+    return last_exit_time(t, np.asarray(y) - y_final, width) - t[0]
+
+
+def peak_deviation(y, ys) -> np.ndarray:
+    """M_peak = max |y − ys| (disturbance test)."""
+    return np.max(np.abs(np.asarray(y, dtype=float) - np.asarray(ys, dtype=float)), axis=-1)
+
+
+def recovery_time(t, y, ys, band: float = 0.02):
+    """t_rcy: time after which |y − ys| stays within band·M_peak, the 2 % band of the peak deviation."""
+    deviation = np.asarray(y, dtype=float) - np.asarray(ys, dtype=float)
+    width = band * np.max(np.abs(deviation), axis=-1, keepdims=True)
+    return last_exit_time(t, deviation, width) - t[0]
+
+
+def _value(x):
+    x = float(x)
+    return None if np.isnan(x) else x
+
+
+def setpoint_metrics(t, ys, y, u=None, u0=0.0, w=0.0, band=0.02, base=SETTLING_BASE_FINAL) -> dict:
+    """Mp (%), ts (s), IAE and IAEU of one setpoint-step response (scalar run)."""
+    ys = np.broadcast_to(np.asarray(ys, dtype=float), np.shape(y))
+    y_initial, y_final = float(y[0]), float(ys[-1])
+    ts = _value(settling_time(t, y, y_initial, y_final, band, base))
+    result = {"Mp": float(overshoot(y, y_initial, y_final)), "ts": ts, "IAE": float(iae(t, ys, y))}
+    if u is not None:
+        result["IAEU"] = float(iaeu(t, ys, y, u, u0, w))
+    result["undefined"] = {} if ts is not None else {"ts": f"never settles within {band:.0%} band"}
+    return result
+
+
+def disturbance_metrics(t, ys, y, u=None, u0=0.0, w=0.0, band=0.02) -> dict:
+    """M_peak (°C), t_rcy (s), IAE and IAEU of one disturbance response (scalar run)."""
+    ys = np.broadcast_to(np.asarray(ys, dtype=float), np.shape(y))
+    t_rcy = _value(recovery_time(t, y, ys, band))
+    result = {"M_peak": float(peak_deviation(y, ys)), "t_rcy": t_rcy, "IAE": float(iae(t, ys, y))}
+    if u is not None:
+        result["IAEU"] = float(iaeu(t, ys, y, u, u0, w))
+    result["undefined"] = {} if t_rcy is not None else {"t_rcy": f"never recovers within {band:.0%} of M_peak"}
+    return result
+
+
+def tracking_metrics(t, ys, y, u=None, u0=0.0, w=0.0) -> dict:
+    """IAE, the largest and the final tracking error of a trajectory-following run."""
+    error = np.asarray(ys, dtype=float) - np.asarray(y, dtype=float)
+    result = {"IAE": float(iae(t, ys, y)), "max_abs_error": float(np.max(np.abs(error))),
+              "final_error": float(error[-1])}
+    if u is not None:
+        result["IAEU"] = float(iaeu(t, ys, y, u, u0, w))
+    result["undefined"] = {}
+    return result

@@ -1,0 +1,34 @@
+"""ament_python package reactor_sim: the plant side (reactor_sim) and the controller side (reactor_control)."""
+from glob import glob
+
+from setuptools import find_packages, setup
+
+PACKAGE = "reactor_sim"
+
+setup(
+    name=PACKAGE,
+    version="0.1.0",
+    packages=find_packages(include=["reactor_sim", "reactor_sim.*", "reactor_control", "reactor_control.*"]),
+    data_files=[
+        ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),
+        (f"share/{PACKAGE}", ["package.xml"]),
+        (f"share/{PACKAGE}/config", sorted(glob("config/*.yaml"))),
+    ],
+    install_requires=["setuptools", "numpy", "scipy", "pyyaml", "matplotlib", "psutil"],
+    zip_safe=True,
+    maintainer="reactor_sim developers",
+    maintainer_email="reactor-sim@example.org",
+    description="Jacketed batch reactor simulator with PID/NPID/TDOF-NPID control as a ROS 2 node graph.",
+    license="Apache-2.0",
+    entry_points={
+        "console_scripts": [
+            "plant = reactor_sim.nodes.plant:main",
+            "setpoint = reactor_sim.nodes.setpoint:main",
+            "disturbance = reactor_sim.nodes.disturbance:main",
+            "recorder = reactor_sim.nodes.recorder:main",
+            "controller = reactor_control.nodes.controller:main",
+            "relay_autotuner = reactor_control.nodes.relay_autotuner:main",
+            "reactor-sim = reactor_sim.cli:main",
+        ],
+    },
+)
