@@ -32,11 +32,15 @@ def iaeu(t, ys, y, u, u0, w: float) -> np.ndarray:
 
 
 def overshoot(y, y_initial, y_final) -> np.ndarray:
-    """Mp = 100·(peak beyond the final value)/(step size), in %, 0 when the response never passes it."""
+    """Mp = 100·(peak beyond the final value)/(step size), in %, 0 when the response never passes it.
+
+    NaN when there is no step (y_initial = y_final).
+    """
     y = np.asarray(y, dtype=float)
     step = y_final - y_initial
     beyond = (y - y_final) * np.sign(step)
-    return np.maximum(np.max(beyond, axis=-1), 0.0) / np.abs(step) * 100.0
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return np.maximum(np.max(beyond, axis=-1), 0.0) / np.abs(step) * 100.0
 
 
 def last_exit_time(t, deviation, band):
@@ -87,10 +91,15 @@ def setpoint_metrics(t, ys, y, u=None, u0=0.0, w=0.0, band=0.02, base=SETTLING_B
     ys = np.broadcast_to(np.asarray(ys, dtype=float), np.shape(y))
     y_initial, y_final = float(y[0]), float(ys[-1])
     ts = _value(settling_time(t, y, y_initial, y_final, band, base))
-    result = {"Mp": float(overshoot(y, y_initial, y_final)), "ts": ts, "IAE": float(iae(t, ys, y))}
+    mp = _value(overshoot(y, y_initial, y_final))
+    result = {"Mp": mp, "ts": ts, "IAE": float(iae(t, ys, y))}
     if u is not None:
         result["IAEU"] = float(iaeu(t, ys, y, u, u0, w))
-    result["undefined"] = {} if ts is not None else {"ts": f"never settles within {band:.0%} band"}
+    result["undefined"] = {}
+    if mp is None:
+        result["undefined"]["Mp"] = "no setpoint step (initial and final value equal)"
+    if ts is None:
+        result["undefined"]["ts"] = f"never settles within {band:.0%} band"
     return result
 
 

@@ -1,0 +1,61 @@
+"""`reactor-sim reproduce`: the thesis tables, with the figures the README states."""
+import json
+import subprocess
+import sys
+
+import pytest
+
+from conftest import ROOT
+
+# Our figures (offline, defaults: filter coefficient N, appendix-B start) and how close the README says they are.
+EXPECTED = {
+    "setpoint": {
+        "pid": {"Mp": (70.96, 0.01), "ts": (43.9, 0.01), "IAE": (292.58, 0.01)},
+        "npid": {"Mp": (40.55, 0.01), "ts": (20.55, 0.01), "IAE": (148.81, 0.01)},
+        "tdof_npid": {"Mp": (27.76, 0.01), "ts": (27.3, 0.01), "IAE": (159.37, 0.01)},
+    },
+    "disturbance": {
+        "pid": {"M_peak": (0.0957, 1e-4), "t_rcy": (1.9, 0.01), "IAE": (0.0765, 1e-4)},
+        "npid": {"M_peak": (0.1043, 1e-4), "t_rcy": (16.3, 0.01), "IAE": (0.5473, 1e-4)},
+        "tdof_npid": {"M_peak": (0.00497, 1e-5), "t_rcy": (35.5, 0.01), "IAE": (0.0542, 1e-4)},
+    },
+}
+
+
+@pytest.fixture(scope="module")
+def report(tmp_path_factory):
+    out = tmp_path_factory.mktemp("out")
+    result = subprocess.run([sys.executable, "-m", "reactor_sim.cli", "reproduce", "--out", str(out), "--json"],
+                            cwd=ROOT, capture_output=True, text=True, check=True)
+    return json.loads(result.stdout)
+
+
+def test_pid_setpoint_row_matches_thesis(report):
+    row = next(r for r in report["tables"]["setpoint"] if r["controller"] == "pid")
+    assert row["ours"]["Mp"] == pytest.approx(row["thesis"]["Mp"], abs=0.01)      # 70.96 %
+    assert row["ours"]["ts"] == pytest.approx(row["thesis"]["ts"], rel=0.01)      # 43.9 vs 44.10 s
+    assert row["ours"]["IAE"] == pytest.approx(row["thesis"]["IAE"], rel=0.005)   # 292.6 vs 293.73
+
+
+def test_tdof_npid_setpoint_iae_matches_thesis(report):
+    row = next(r for r in report["tables"]["setpoint"] if r["controller"] == "tdof_npid")
+    assert row["ours"]["IAE"] == pytest.approx(159.37, abs=0.01)
+
+
+def test_npid_setpoint_row_within_documented_tolerance(report):
+    row = next(r for r in report["tables"]["setpoint"] if r["controller"] == "npid")
+    for key, tolerance in (("Mp", 0.02), ("ts", 0.04), ("IAE", 0.001)):
+        assert row["ours"][key] == pytest.approx(row["thesis"][key], rel=tolerance)
+
+
+def test_all_figures_as_documented(report):
+    for test, rows in report["tables"].items():
+        for row in rows:
+            for key, (value, tolerance) in EXPECTED[test][row["controller"]].items():
+                assert row["ours"][key] == pytest.approx(value, abs=tolerance), (test, row["controller"], key)
+
+
+def test_figures_written(report):
+    from pathlib import Path
+    for figure in report["figures"]:
+        assert Path(figure).stat().st_size > 20000
