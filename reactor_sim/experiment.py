@@ -193,14 +193,27 @@ def experiment_from_dict(data, source: str = "<experiment>") -> Experiment:
                       graph=dict(graph), reference=dict(reference), description=str(description), source=source)
 
 
-def evaluate(experiment: Experiment, t, ys, y, u) -> dict:
-    """The experiment's metrics (its metrics.kind) of one run's samples; the same for simulate, run, analyze."""
+def evaluate(experiment: Experiment, t, ys, y, u, concentrations=None) -> dict:
+    """The experiment's metrics (its metrics.kind) of one run's samples; the same for simulate, run, analyze.
+
+    ``concentrations`` (samples × [C_A, C_B]), when given, adds the final C_A, C_B and the yield
+    C_B(end)/C_A(0) of the batch to a tracking run's metrics.
+    """
     u0 = float(steady_input(ys[-1], experiment.reactor))
     if experiment.metric_kind == "setpoint":
         return metrics.setpoint_metrics(t, ys, y, u, u0, experiment.w, experiment.band, experiment.settling_base)
     if experiment.metric_kind == "disturbance":
         return metrics.disturbance_metrics(t, ys, y, u, u0, experiment.w, experiment.band)
-    return metrics.tracking_metrics(t, ys, y, u, u0, experiment.w)
+    result = metrics.tracking_metrics(t, ys, y, u, u0, experiment.w)
+    if concentrations is not None:
+        undefined = result.pop("undefined")
+        c_a0 = experiment.initial_state[0]
+        result.update({"C_A_final": float(concentrations[-1][0]), "C_B_final": float(concentrations[-1][1]),
+                       "yield_B": float(concentrations[-1][1]) / c_a0 if c_a0 > 0 else None})
+        if c_a0 <= 0:
+            undefined["yield_B"] = "no reactant A at the start"
+        result["undefined"] = undefined
+    return result
 
 
 def _is_finite_number(value) -> bool:

@@ -59,3 +59,19 @@ def test_figures_written(report):
     from pathlib import Path
     for figure in report["figures"]:
         assert Path(figure).stat().st_size > 20000
+
+
+def test_exponential_trajectory_yield_needs_kelvin():
+    from reactor_sim.experiment import evaluate, load_experiment
+    from reactor_sim.simulate import run_experiment
+    from conftest import CONFIG
+    figures = {}
+    for unit in ("kelvin", "celsius"):
+        experiment = load_experiment(CONFIG / f"exponential_trajectory_{unit}.yaml")
+        result = run_experiment(experiment)
+        assert len(result.t) == 72001 and result.t[-1] == pytest.approx(3600.0)
+        figures[unit] = evaluate(experiment, result.t, result.ys, result.y, result.u, result.x[:, :2])
+        assert abs(figures[unit]["final_error"]) < 1e-3
+    assert figures["kelvin"]["yield_B"] == pytest.approx(0.594, abs=0.005)
+    assert figures["kelvin"]["C_A_final"] == pytest.approx(0.351, abs=0.005)
+    assert figures["celsius"]["yield_B"] < 1e-9 and figures["celsius"]["C_A_final"] > 0.999999

@@ -14,7 +14,8 @@ from reactor_sim.experiment import Experiment, evaluate, load_experiment
 from reactor_sim.simulate import run_experiment
 
 METRIC_LABELS = {"Mp": "Mp (%)", "ts": "ts (s)", "M_peak": "M_peak (°C)", "t_rcy": "t_rcy (s)", "IAE": "IAE",
-                 "IAEU": "IAEU", "max_abs_error": "max |e| (°C)", "final_error": "final e (°C)"}
+                 "IAEU": "IAEU", "max_abs_error": "max |e| (°C)", "final_error": "final e (°C)",
+                 "C_A_final": "C_A end", "C_B_final": "C_B end", "yield_B": "yield C_B/C_A0"}
 
 
 def metrics_json(experiment: Experiment, metrics: dict, source: str) -> dict:
@@ -87,7 +88,7 @@ def main(args) -> int:
     result = run_experiment(experiment)
     if bool(np.any(result.diverged)):
         print(f"warning: {experiment.name}: |T| exceeded 1e7, the run diverged")
-    metrics = evaluate(experiment, result.t, result.ys, result.y, result.u)
+    metrics = evaluate(experiment, result.t, result.ys, result.y, result.u, result.x[:, :2])
     if args.json:
         print(json.dumps(metrics_json(experiment, metrics, "simulate"), indent=2))
     else:
