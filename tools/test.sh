@@ -1,0 +1,8 @@
+#!/usr/bin/env bash
+# The test suite: installs what is missing into .venv, then runs pytest over tests/.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+bash tools/install.sh
+. tools/env.sh
+export ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST
+exec python -m pytest -q tests "$@"
