@@ -9,6 +9,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+from reactor_control.controllers import DERIVATIVE_FILTERS
 from reactor_sim.commands.simulate import format_value, plot_runs
 from reactor_sim.experiment import evaluate, load_experiment
 from reactor_sim.simulate import run_experiment
@@ -32,8 +33,11 @@ def config_dir() -> Path:
     return Path(get_package_share_directory("reactor_sim")) / "config"
 
 
-def thesis_experiments(test: str):
-    return [load_experiment(config_dir() / f"{controller}_{test}.yaml") for controller in CONTROLLERS]
+def thesis_experiments(test: str, derivative_filter: str | None = None):
+    experiments = [load_experiment(config_dir() / f"{controller}_{test}.yaml") for controller in CONTROLLERS]
+    if derivative_filter:
+        experiments = [e.with_changes(derivative_filter=derivative_filter) for e in experiments]
+    return experiments
 
 
 def run_offline(experiment):
@@ -46,10 +50,10 @@ def run_graph(experiment):
     return run_in_graph(experiment)
 
 
-def comparison_rows(test: str, runner) -> list[dict]:
+def comparison_rows(test: str, runner, derivative_filter: str | None = None) -> list[dict]:
     """One row per controller: our metrics, the thesis' figures and the trajectories."""
     rows = []
-    for experiment in thesis_experiments(test):
+    for experiment in thesis_experiments(test, derivative_filter):
         t, ys, y, u = runner(experiment)
         rows.append({"controller": experiment.controller_type, "experiment": experiment.name,
                      "ours": evaluate(experiment, t, ys, y, u), "thesis": experiment.reference,
@@ -58,17 +62,19 @@ def comparison_rows(test: str, runner) -> list[dict]:
 
 
 def format_table(title: str, keys, rows) -> str:
+    """The thesis' table with our figure and the difference beside each of its figures."""
     header = f"{'Controller':<11}" + "".join(f"{k + ' thesis':>14}{k + ' ours':>12}{'Δ%':>8}" for k in keys)
-    lines = [title, header, "-" * len(header)]
+    lines, notes = [title, header, "-" * len(header)], []
     for row in rows:
         cells = f"{CONTROLLER_LABELS[row['controller']]:<11}"
         for key in keys:
             thesis, ours = row["thesis"].get(key), row["ours"].get(key)
-            reason = row["ours"]["undefined"].get(key)
+            if ours is None:
+                notes.append(f"  * {CONTROLLER_LABELS[row['controller']]} {key}: {row['ours']['undefined'][key]}")
             delta = f"{100.0 * (ours - thesis) / thesis:+.1f}" if ours is not None and thesis else "n/a"
-            cells += f"{format_value(thesis):>14}{format_value(ours, reason):>12}{delta:>8}"
+            cells += f"{format_value(thesis):>14}{format_value(ours) if ours is not None else 'undefined*':>12}{delta:>8}"
         lines.append(cells)
-    return "\n".join(lines)
+    return "\n".join(lines + notes)
 
 
 def add_arguments(parser) -> None:
@@ -76,6 +82,9 @@ def add_arguments(parser) -> None:
     parser.add_argument("--json", action="store_true", help="print machine-readable metrics")
     parser.add_argument("--graph", action="store_true",
                         help="run each experiment through the ROS 2 node graph in lockstep instead of offline")
+    parser.add_argument("--derivative-filter", choices=DERIVATIVE_FILTERS,
+                        help="override the experiments' derivative filter form (default: as in the files, "
+                             "'coefficient'; 'time_constant' is eq. 4.1b as printed)")
 
 
 def main(args) -> int:
@@ -85,7 +94,7 @@ def main(args) -> int:
     source = "graph (lockstep)" if args.graph else "offline"
     report = {}
     for test, (title, keys, figure, figure_title) in TESTS.items():
-        rows = comparison_rows(test, runner)
+        rows = comparison_rows(test, runner, args.derivative_filter)
         plot_runs(out / figure, [(CONTROLLER_LABELS[r["controller"]],) + r["trajectory"] for r in rows], figure_title)
         report[test] = [{k: r[k] for k in ("controller", "experiment", "ours", "thesis")} for r in rows]
         if not args.json:
