@@ -75,3 +75,21 @@ def test_exponential_trajectory_yield_needs_kelvin():
     assert figures["kelvin"]["yield_B"] == pytest.approx(0.594, abs=0.005)
     assert figures["kelvin"]["C_A_final"] == pytest.approx(0.351, abs=0.005)
     assert figures["celsius"]["yield_B"] < 1e-9 and figures["celsius"]["C_A_final"] > 0.999999
+
+
+def test_eq_4_1b_filter_time_makes_npid_chatter():
+    """With Tf = Td/N (below h for the thesis gains) the NPID disturbance loop never settles; with 1/N it does."""
+    import numpy as np
+    from reactor_sim.experiment import evaluate, load_experiment
+    from reactor_sim.simulate import run_experiment
+    from conftest import CONFIG
+    experiment = load_experiment(CONFIG / "npid_disturbance.yaml")
+    assert experiment.gains.kd / experiment.gains.kp / experiment.gains.n < experiment.h
+    as_printed = experiment.with_changes(derivative_filter="time_constant")
+    result = run_experiment(as_printed)
+    figures = evaluate(as_printed, result.t, result.ys, result.y, result.u)
+    assert figures["t_rcy"] is None and figures["IAE"] > 2 * 0.59
+    tail = result.u[-400:]
+    assert np.sum(np.abs(np.diff(tail))) > 1.0          # u keeps switching in the last 20 s
+    default = run_experiment(experiment)
+    assert np.sum(np.abs(np.diff(default.u[-400:]))) < 1e-6
