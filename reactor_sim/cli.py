@@ -13,6 +13,7 @@ import sys
 SUBCOMMANDS = {
     "simulate": ("reactor_sim.commands.simulate", "simulate an experiment file offline"),
     "reproduce": ("reactor_sim.reproduce", "run the thesis experiments, print Tables 5.4/5.5, write Figures 5.7/5.8"),
+    "run": ("reactor_sim.runner", "run an experiment through the ROS 2 node graph (lockstep or real time)"),
 }
 
 

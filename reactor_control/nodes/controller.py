@@ -1,0 +1,170 @@
+"""controller node: ROS parameters around one reactor_control.controllers.Controller (thesis ch. 4).
+
+Subscribes `temperature` and `setpoint`; publishes the saturated u on `control_input` and
+[e, p, i, d, u_raw, u] on `controller_state`, both stamped with the temperature sample they answer.
+The node holds no control law: every sample goes through Controller.update, every gain or type change
+through Controller.configure (bumpless), every check through gain_errors / configure.
+
+Lockstep: a sample is computed once both temperature and setpoint stamped t_k are here; a repeated
+sample is answered with the stored u_k. Real time: each temperature sample is answered with the latest
+setpoint. A non-finite temperature or setpoint never reaches the controller: the last valid value (or
+output) is held, the rejection counted on `diagnostics` and warned about.
+"""
+from __future__ import annotations
+
+import math
+
+from rclpy.node import Node
+from sensor_msgs.msg import JointState, Temperature
+
+from reactor_control.controllers import (ANTI_WINDUP_MODES, CONTROLLER_TYPES, DERIVATIVE_FILTERS,
+                                         Controller, Gains, gain_errors)
+from reactor_sim.ros_common import (ACCEPTED, LATCHED_QOS, SAMPLE_QOS, WARN_THROTTLE_S, Diagnostics, NodeStartError,
+                                    descriptor, float_descriptor, rejected, run_node, set_stamp, stamp_ns)
+
+GAIN_DESCRIPTIONS = {
+    "kp": ("proportional gain Kp (eq. 4.10)", 0.0, None),
+    "ki": ("integral gain Ki (eq. 4.4)", 0.0, None),
+    "kd": ("derivative gain Kd (eq. 4.1b)", 0.0, None),
+    "alpha": ("TDOF setpoint weight α of the proportional path (eq. 4.10)", 0.0, 1.0),
+    "beta": ("TDOF setpoint weight β of the derivative path (eq. 4.10)", 0.0, 1.0),
+    "n": ("derivative filter N (> 0)", 0.0, None),
+    "sigma": ("NPID width σ of k(e) = exp(-e²/(2σ²)) (eq. 4.6; > 0, inf: linear)", 0.0, None),
+}
+STATE_NAMES = ["e", "p", "i", "d", "u_raw", "u"]
+
+
+class ControllerNode(Node):
+    NODE_NAME = "controller"
+
+    def __init__(self):
+        super().__init__(self.NODE_NAME)
+        self.exit_code = None
+        defaults = Gains()
+        self.declare_parameter("controller_type", "pid", descriptor(
+            "control law", additional_constraints=f"one of {list(CONTROLLER_TYPES)}"))
+        for name, (text, low, high) in GAIN_DESCRIPTIONS.items():
+            self.declare_parameter(name, float(getattr(defaults, name)), float_descriptor(text, low, high))
+        self.declare_parameter("h", 0.05, float_descriptor("sample time, s", 1e-6, None, read_only=True))
+        self.declare_parameter("derivative_filter", "coefficient", descriptor(
+            "filter time 1/N (coefficient) or Kd/(Kp·N) (time_constant)", read_only=True,
+            additional_constraints=f"one of {list(DERIVATIVE_FILTERS)}"))
+        self.declare_parameter("anti_windup", "none", descriptor(
+            "integrator anti-windup", read_only=True, additional_constraints=f"one of {list(ANTI_WINDUP_MODES)}"))
+        self.declare_parameter("initial_output", 0.0, float_descriptor(
+            "preset of the integral action at the first sample (bumpless start from this u)"))
+        self.declare_parameter("lockstep", True, descriptor(
+            "answer each sample once both temperature and setpoint of its stamp are here", read_only=True))
+
+        def value(name):
+            return self.get_parameter(name).value
+
+        try:
+            self.controller = Controller(value("controller_type"), self._gains({}), value("h"),
+                                         derivative_filter=value("derivative_filter"),
+                                         anti_windup=value("anti_windup"))
+        except ValueError as error:
+            raise NodeStartError(str(error)) from None
+        self.initial_output = value("initial_output")
+        if not math.isfinite(self.initial_output):
+            raise NodeStartError(f"initial_output={self.initial_output!r}: expected a finite number")
+        self.lockstep = value("lockstep")
+
+        self.y = None
+        self.y_stamp = -1
+        self.ys = None
+        self.ys_stamp = -1
+        self.answered_stamp = -1
+        self.u = None
+
+        self.control_msg = JointState(name=["u"], position=[0.0])
+        self.state_msg = JointState(name=STATE_NAMES, position=[0.0] * len(STATE_NAMES))
+        self.control_pub = self.create_publisher(JointState, "control_input", SAMPLE_QOS)
+        self.state_pub = self.create_publisher(JointState, "controller_state", SAMPLE_QOS)
+        self.diagnostics = Diagnostics(self)
+        self.create_subscription(Temperature, "temperature", self.on_temperature, SAMPLE_QOS)
+        self.create_subscription(Temperature, "setpoint", self.on_setpoint, LATCHED_QOS)
+        self.add_on_set_parameters_callback(self.on_set_parameters)
+
+    def _gains(self, changes: dict) -> Gains:
+        return Gains(**{name: float(changes.get(name, self.get_parameter(name).value))
+                        for name in Gains.field_names()})
+
+    def on_set_parameters(self, parameters):
+        """Validate a change as a whole; apply it through Controller.configure or keep the old config."""
+        changes = {p.name: p.value for p in parameters}
+        for name, new in changes.items():
+            if name == "controller_type" and new not in CONTROLLER_TYPES:
+                return rejected(name, new, f"expected one of {list(CONTROLLER_TYPES)}")
+            if name == "initial_output" and not (isinstance(new, float) and math.isfinite(new)):
+                return rejected(name, new, "expected a finite number")
+            if name not in GAIN_DESCRIPTIONS and name not in ("controller_type", "initial_output"):
+                return rejected(name, new, "cannot be changed while the node runs")
+        gains = self._gains(changes)
+        for error in gain_errors(gains):
+            name = error.split()[0]
+            return rejected(name, changes.get(name, getattr(gains, name)), error)
+        try:
+            self.controller.configure(changes.get("controller_type", self.controller.controller_type), gains)
+        except ValueError as error:
+            return rejected(", ".join(changes), list(changes.values()), str(error))
+        self.initial_output = changes.get("initial_output", self.initial_output)
+        return ACCEPTED
+
+    def on_setpoint(self, msg: Temperature) -> None:
+        ys = msg.temperature
+        if not math.isfinite(ys):
+            self.diagnostics.count("rejected_setpoint_nonfinite")
+            self.get_logger().warn(f"setpoint {ys} is not finite: holding ys = {self.ys}",
+                                   throttle_duration_sec=WARN_THROTTLE_S)
+            if self.ys is None:
+                return
+            ys = self.ys
+        self.ys = ys
+        self.ys_stamp = stamp_ns(msg.header.stamp)
+        if self.lockstep and self.ys_stamp == self.y_stamp:
+            self.answer()
+
+    def on_temperature(self, msg: Temperature) -> None:
+        stamp = stamp_ns(msg.header.stamp)
+        if self.lockstep and stamp == self.answered_stamp:
+            self.publish(stamp)
+            return
+        y = msg.temperature
+        self.y_stamp = stamp
+        if not math.isfinite(y):
+            self.diagnostics.count("rejected_temperature_nonfinite")
+            self.get_logger().warn(f"temperature {y} is not finite: holding u = {self.u}",
+                                   throttle_duration_sec=WARN_THROTTLE_S)
+            if self.u is not None:
+                self.answered_stamp = stamp
+                self.publish(stamp)
+            return
+        self.y = y
+        if not self.lockstep or self.ys_stamp == stamp:
+            self.answer()
+
+    def answer(self) -> None:
+        """Compute u for the held (ys, y) sample with the Controller and publish it."""
+        if self.ys is None or self.y is None or self.y_stamp == self.answered_stamp:
+            return
+        if self.controller.last is None:
+            self.controller.reset(self.ys, self.y, integral=self.initial_output)
+        out = self.controller.update(self.ys, self.y)
+        self.u = float(out.u)
+        position = self.state_msg.position
+        position[0], position[1], position[2] = float(out.error), float(out.proportional), float(out.integral)
+        position[3], position[4], position[5] = float(out.derivative), float(out.u_raw), self.u
+        self.answered_stamp = self.y_stamp
+        self.publish(self.y_stamp)
+
+    def publish(self, stamp: int) -> None:
+        set_stamp(self.control_msg.header.stamp, stamp)
+        self.state_msg.header.stamp = self.control_msg.header.stamp
+        self.control_msg.position[0] = self.u
+        self.control_pub.publish(self.control_msg)
+        self.state_pub.publish(self.state_msg)
+
+
+def main(args=None) -> int:
+    return run_node(ControllerNode, args)

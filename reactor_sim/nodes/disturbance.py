@@ -1,0 +1,27 @@
+"""disturbance node: d(t) added to dT/dt (°C/s) on `disturbance` (sensor_msgs/JointState, name [d]).
+
+Profiles: constant, step, schedule, pulse, ramp, sine, seeded noise from reactor_sim.profiles; every
+field is a ROS parameter changeable at run time (see reactor_sim.ros_common.ProfileNode).
+"""
+from __future__ import annotations
+
+from sensor_msgs.msg import JointState
+
+from reactor_sim.profiles import DISTURBANCE_PROFILES
+from reactor_sim.ros_common import ProfileNode, run_node
+
+
+class DisturbanceNode(ProfileNode):
+    NODE_NAME = "disturbance"
+    KINDS = DISTURBANCE_PROFILES
+    TOPIC = "disturbance"
+
+    def make_message(self):
+        return JointState(name=["d"], position=[0.0])
+
+    def set_value(self, value: float) -> None:
+        self.msg.position[0] = value
+
+
+def main(args=None) -> int:
+    return run_node(DisturbanceNode, args)

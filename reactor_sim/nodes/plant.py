@@ -1,0 +1,278 @@
+"""plant node: the reactor model (thesis eq. 3.25) integrated by reactor_sim.model.rk4_step.
+
+Publishes `temperature`, `concentrations` and `/clock` (sim time); subscribes `control_input` and
+`disturbance`. Lockstep (docs/architecture.md): sample k is published, and the plant takes the RK4 step
+k → k+1 only with the control_input and disturbance stamped t_k. Real time: one step every
+h / real_time_factor wall seconds with the latest inputs; a controller silent for longer than
+controller_timeout is replaced by failsafe_u until it answers again.
+
+Inputs are checked before they reach the model: NaN/inf holds the last valid value, u outside [0, 1]
+is clamped; each rejection is counted on `diagnostics` and warned about (throttled). |T| beyond
+safety_limit (or non-finite) raises an ERROR alarm and stops the integration.
+"""
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+from rcl_interfaces.msg import SetParametersResult
+from rclpy.node import Node
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import JointState, Temperature
+
+from reactor_control.controllers import U_MAX, U_MIN
+from reactor_sim.model import ARRHENIUS_UNITS, ReactorParameters, rk4_step
+from reactor_sim.ros_common import (ACCEPTED, CLOCK_QOS, LATCHED_QOS, SAMPLE_QOS, WARN_THROTTLE_S, Diagnostics,
+                                    NodeStartError, descriptor, float_descriptor, rejected, run_node,
+                                    sample_stamp_ns, set_stamp, stamp_ns)
+
+EXIT_CONTROLLER_SILENT = 3
+MODEL_CONSTANTS = tuple(name for name in ReactorParameters.field_names() if name != "arrhenius_unit")
+
+
+class PlantNode(Node):
+    NODE_NAME = "plant"
+
+    def __init__(self):
+        super().__init__(self.NODE_NAME)
+        self.exit_code = None
+        defaults = ReactorParameters()
+        self.declare_parameter("h", 0.05, float_descriptor("RK4 step and sample time, s", 1e-6, None, read_only=True))
+        self.declare_parameter("initial_state", [0.0, 0.0, 25.0],
+                               descriptor("initial [C_A, C_B, T] (mol/l, mol/l, °C)", read_only=True))
+        self.declare_parameter("arrhenius_unit", defaults.arrhenius_unit,
+                               descriptor("temperature unit inside the Arrhenius terms", read_only=True,
+                                          additional_constraints=f"one of {list(ARRHENIUS_UNITS)}"))
+        for name in MODEL_CONSTANTS:
+            self.declare_parameter(name, getattr(defaults, name),
+                                   float_descriptor(f"model constant {name} (thesis Table 5.1)", read_only=True))
+        self.declare_parameter("lockstep", True, descriptor("step only when the controller answered the sample "
+                                                            "(else: real time)", read_only=True))
+        self.declare_parameter("real_time_factor", 1.0, float_descriptor("sim seconds per wall second (real time)",
+                                                                         1e-3, 1e3))
+        self.declare_parameter("end_time", math.inf, float_descriptor("sim time of the last sample, s (inf: none)",
+                                                                      0.0, None))
+        self.declare_parameter("running", True, descriptor("integrating; the runner starts with false and sets "
+                                                           "true once the graph is connected"))
+        self.declare_parameter("safety_limit", 1e7, float_descriptor("|T| above this (°C) raises an alarm and "
+                                                                     "stops the integration", 0.0, None))
+        self.declare_parameter("controller_timeout", 2.0, float_descriptor(
+            "s without control_input before fail-safe (real time) or stop (lockstep)", 1e-3, None))
+        self.declare_parameter("failsafe_u", 0.0, float_descriptor("u applied while the controller is silent "
+                                                                   "(0: full cooling)", U_MIN, U_MAX))
+        self.declare_parameter("retry_interval", 0.2, float_descriptor(
+            "lockstep: re-publish the sample after this many s without an answer", 1e-3, None))
+
+        value = self._value
+        self.h = value("h")
+        unit = value("arrhenius_unit")
+        if unit not in ARRHENIUS_UNITS:
+            raise NodeStartError(f"arrhenius_unit={unit!r}: expected one of {list(ARRHENIUS_UNITS)}")
+        try:
+            self.params = ReactorParameters(**{name: float(value(name)) for name in MODEL_CONSTANTS},
+                                            arrhenius_unit=unit)
+        except ValueError as error:
+            raise NodeStartError(str(error)) from None
+        state = [float(v) for v in value("initial_state")]
+        if len(state) != 3 or not all(math.isfinite(v) for v in state):
+            raise NodeStartError(f"initial_state={state!r}: expected three finite numbers [C_A, C_B, T]")
+        self.x = np.array(state)
+        self.lockstep = value("lockstep")
+        self.settings = {name: value(name) for name in ("real_time_factor", "end_time", "running", "safety_limit",
+                                                        "controller_timeout", "failsafe_u", "retry_interval")}
+        for name, setting in self.settings.items():
+            why = self._setting_error(name, setting)
+            if why:
+                raise NodeStartError(f"{name}={setting!r}: {why}")
+
+        self.k = 0
+        self.stamp = 0
+        self.u = None
+        self.u_stamp = -1
+        self.d = 0.0
+        self.d_stamp = -1
+        self.stopped = False
+        self.failsafe = False
+        self.published_at = 0.0
+        self.sample_since = 0.0
+        self.last_u_wall = time.monotonic()
+
+        self.clock_msg = Clock()
+        self.temperature_msg = Temperature()
+        self.concentrations_msg = JointState(name=["C_A", "C_B"], position=[0.0, 0.0])
+        self.clock_pub = self.create_publisher(Clock, "/clock", CLOCK_QOS)
+        self.temperature_pub = self.create_publisher(Temperature, "temperature", SAMPLE_QOS)
+        self.concentrations_pub = self.create_publisher(JointState, "concentrations", SAMPLE_QOS)
+        self.diagnostics = Diagnostics(self)
+        self.create_subscription(JointState, "control_input", self.on_control_input, SAMPLE_QOS)
+        self.create_subscription(JointState, "disturbance", self.on_disturbance, LATCHED_QOS)
+        self.add_on_set_parameters_callback(self.on_set_parameters)
+        self.step_timer = None
+        self.watchdog = self.create_timer(min(0.05, self.settings["retry_interval"]), self.on_watchdog)
+        if self.settings["running"]:
+            self.start()
+
+    def _value(self, name):
+        return self.get_parameter(name).value
+
+    @staticmethod
+    def _setting_error(name, value) -> str:
+        if name == "running":
+            return "" if isinstance(value, bool) else "expected a bool"
+        if not isinstance(value, float) or math.isnan(value):
+            return "expected a number"
+        if name == "failsafe_u" and not U_MIN <= value <= U_MAX:
+            return f"expected u in [{U_MIN}, {U_MAX}]"
+        if name == "end_time" and value < 0.0:
+            return "expected >= 0 (inf: run forever)"
+        if name in ("real_time_factor", "controller_timeout", "retry_interval") and not (
+                value > 0.0 and math.isfinite(value)):
+            return "expected a finite number > 0"
+        if name == "safety_limit" and not value > 0.0:
+            return "expected > 0 (°C)"
+        return ""
+
+    def on_set_parameters(self, parameters) -> SetParametersResult:
+        changes = {}
+        for parameter in parameters:
+            if parameter.name not in self.settings:
+                return rejected(parameter.name, parameter.value, "cannot be changed while the node runs")
+            why = self._setting_error(parameter.name, parameter.value)
+            if why:
+                return rejected(parameter.name, parameter.value, why)
+            changes[parameter.name] = parameter.value
+        was_running = self.settings["running"]
+        self.settings.update(changes)
+        if "real_time_factor" in changes and self.step_timer is not None:
+            self.step_timer.cancel()
+            self.step_timer = self.create_timer(self.h / self.settings["real_time_factor"], self.on_tick)
+        if self.settings["running"] and not was_running:
+            self.start()
+        return ACCEPTED
+
+    @property
+    def last_k(self) -> int:
+        end = self.settings["end_time"]
+        return math.inf if math.isinf(end) else int(round(end / self.h))
+
+    def start(self) -> None:
+        """Begin (or resume) integrating: publish the current sample; in real time start the step timer."""
+        self.last_u_wall = time.monotonic()
+        self.sample_since = 0.0
+        if self.lockstep:
+            self.publish_sample()
+        elif self.step_timer is None:
+            self.publish_sample()
+            self.step_timer = self.create_timer(self.h / self.settings["real_time_factor"], self.on_tick)
+
+    def publish_sample(self) -> None:
+        """/clock = t_k, then temperature and concentrations stamped t_k (lockstep protocol step 1)."""
+        stamp = sample_stamp_ns(self.k, self.h)
+        if stamp != self.stamp or not self.sample_since:
+            self.sample_since = time.monotonic()
+        self.stamp = stamp
+        set_stamp(self.clock_msg.clock, self.stamp)
+        self.clock_pub.publish(self.clock_msg)
+        header = self.temperature_msg.header
+        set_stamp(header.stamp, self.stamp)
+        self.temperature_msg.temperature = float(self.x[2])
+        self.temperature_pub.publish(self.temperature_msg)
+        self.concentrations_msg.header.stamp = header.stamp
+        self.concentrations_msg.position[0] = float(self.x[0])
+        self.concentrations_msg.position[1] = float(self.x[1])
+        self.concentrations_pub.publish(self.concentrations_msg)
+        self.published_at = time.monotonic()
+
+    def on_control_input(self, msg: JointState) -> None:
+        u = msg.position[0] if len(msg.position) == 1 else math.nan
+        if not math.isfinite(u):
+            self.diagnostics.count("rejected_control_input_nonfinite")
+            self.get_logger().warn(f"control_input {list(msg.position)} is not one finite value: holding u = "
+                                   f"{self.u}", throttle_duration_sec=WARN_THROTTLE_S)
+            u = self.settings["failsafe_u"] if self.u is None else self.u
+        elif not U_MIN <= u <= U_MAX:
+            self.diagnostics.count("clamped_control_input")
+            self.get_logger().warn(f"control_input u = {u} outside [{U_MIN}, {U_MAX}]: clamped",
+                                   throttle_duration_sec=WARN_THROTTLE_S)
+            u = min(max(u, U_MIN), U_MAX)
+        self.u = u
+        self.u_stamp = stamp_ns(msg.header.stamp)
+        self.last_u_wall = time.monotonic()
+        if self.failsafe:
+            self.failsafe = False
+            self.get_logger().info("control_input is back: fail-safe ended")
+            self.diagnostics.report(Diagnostics.OK, "control_input is back")
+        if self.lockstep:
+            self.try_step()
+
+    def on_disturbance(self, msg: JointState) -> None:
+        d = msg.position[0] if len(msg.position) == 1 else math.nan
+        if not math.isfinite(d):
+            self.diagnostics.count("rejected_disturbance_nonfinite")
+            self.get_logger().warn(f"disturbance {list(msg.position)} is not one finite value: holding d = "
+                                   f"{self.d}", throttle_duration_sec=WARN_THROTTLE_S)
+            d = self.d
+        self.d = d
+        self.d_stamp = stamp_ns(msg.header.stamp)
+        if self.lockstep:
+            self.try_step()
+
+    def try_step(self) -> None:
+        """Lockstep protocol step 4: integrate once both inputs of the current sample are here."""
+        if (self.u_stamp == self.stamp and self.d_stamp == self.stamp and self.settings["running"]
+                and not self.stopped and self.k < self.last_k):
+            self.u_stamp = -1
+            self.advance(self.u)
+
+    def advance(self, u: float) -> None:
+        """One RK4 step with u and d held (thesis appendix B), the safety check, then the next sample."""
+        x = rk4_step(self.x, u, self.d, self.h, self.params)
+        temperature = float(x[2])
+        if not abs(temperature) <= self.settings["safety_limit"]:
+            self.stopped = True
+            reason = (f"temperature {temperature} °C at t = {(self.k + 1) * self.h:g} s beyond safety_limit "
+                      f"{self.settings['safety_limit']} °C: integration stopped")
+            self.get_logger().error(reason)
+            self.diagnostics.report(Diagnostics.ERROR, reason)
+            return
+        self.x = x
+        self.k += 1
+        self.publish_sample()
+
+    def on_tick(self) -> None:
+        """Real time: step with the latest inputs (fail-safe u if the controller is silent), publish."""
+        if not self.settings["running"] or self.stopped or self.k >= self.last_k:
+            return
+        silent = time.monotonic() - self.last_u_wall > self.settings["controller_timeout"]
+        if silent and not self.failsafe:
+            self.failsafe = True
+            reason = (f"no control_input for {self.settings['controller_timeout']} s: fail-safe u = "
+                      f"{self.settings['failsafe_u']}")
+            self.get_logger().warn(reason)
+            self.diagnostics.count("failsafe_engaged")
+            self.diagnostics.report(Diagnostics.WARN, reason)
+        u = self.settings["failsafe_u"] if self.failsafe or self.u is None else self.u
+        self.advance(u)
+
+    def on_watchdog(self) -> None:
+        """Lockstep: re-publish an unanswered sample; stop with an error when an input stays silent."""
+        if not self.lockstep or not self.settings["running"] or self.stopped or self.exit_code is not None:
+            return
+        missing = [name for name, stamp in (("control_input", self.u_stamp), ("disturbance", self.d_stamp))
+                   if stamp != self.stamp]
+        if not missing or (self.k >= self.last_k and "control_input" not in missing):
+            return
+        now = time.monotonic()
+        if now - self.sample_since > self.settings["controller_timeout"]:
+            reason = (f"lockstep: no {' and no '.join(missing)} for sample t = {self.k * self.h:g} s within "
+                      f"controller_timeout {self.settings['controller_timeout']} s: experiment stopped")
+            self.get_logger().error(reason)
+            self.diagnostics.report(Diagnostics.ERROR, reason)
+            self.exit_code = EXIT_CONTROLLER_SILENT
+        elif now - self.published_at > self.settings["retry_interval"]:
+            self.diagnostics.count("republished_samples")
+            self.publish_sample()
+
+def main(args=None) -> int:
+    return run_node(PlantNode, args)

@@ -1,0 +1,263 @@
+"""Shared rclpy helpers for the nodes: QoS profiles, sim-time stamps, parameter descriptors, diagnostics.
+
+Every sample of the graph is stamped with its sim time t_k = k·h (docs/architecture.md); stamps are
+compared as integer nanoseconds so that a lockstep run pairs samples exactly.
+"""
+from __future__ import annotations
+
+import math
+import sys
+from dataclasses import fields as dataclass_fields
+
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, SetParametersResult
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rosgraph_msgs.msg import Clock
+
+from reactor_sim.profiles import ProfileError, profile_from_spec
+
+NANOSECONDS = 1_000_000_000
+HISTORY_DEPTH = 1000
+
+#: every stamped sample (temperature, control_input, ...): reliable, deep enough that a slower reader
+#: (the runner's monitor, the recorder) loses nothing while lockstep runs ahead of it.
+SAMPLE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=HISTORY_DEPTH,
+                        reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
+#: setpoint and disturbance: as SAMPLE_QOS, and a late joiner receives the values already published.
+LATCHED_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=HISTORY_DEPTH,
+                         reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+#: /clock: reliable, only the newest tick matters.
+CLOCK_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
+                       reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
+DIAGNOSTICS_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
+                             reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
+
+WARN_THROTTLE_S = 5.0
+EXIT_USER_ERROR = 2
+
+
+def stamp_ns(stamp) -> int:
+    """builtin_interfaces/Time as integer nanoseconds."""
+    return stamp.sec * NANOSECONDS + stamp.nanosec
+
+
+def set_stamp(stamp, ns: int) -> None:
+    """Write integer nanoseconds into a builtin_interfaces/Time in place."""
+    stamp.sec, stamp.nanosec = divmod(ns, NANOSECONDS)
+
+
+def sample_stamp_ns(k: int, h: float) -> int:
+    """The stamp of sample k, t_k = k·h, in nanoseconds."""
+    return round(k * h * NANOSECONDS)
+
+
+def sample_time(ns: int, h: float) -> float:
+    """Sim time of a stamp: exactly k·h (the offline grid) when the stamp is sample k's, else ns·1e-9."""
+    k = round(ns / (h * NANOSECONDS))
+    return k * h if sample_stamp_ns(k, h) == ns else ns / NANOSECONDS
+
+
+def float_descriptor(description: str, low: float | None = None, high: float | None = None,
+                     read_only: bool = False) -> ParameterDescriptor:
+    """A double parameter's descriptor, with a FloatingPointRange [low, high] when given."""
+    descriptor = ParameterDescriptor(description=description, read_only=read_only)
+    if low is not None or high is not None:
+        descriptor.floating_point_range = [FloatingPointRange(
+            from_value=-math.inf if low is None else float(low),
+            to_value=math.inf if high is None else float(high), step=0.0)]
+    return descriptor
+
+
+def descriptor(description: str, read_only: bool = False, additional_constraints: str = "") -> ParameterDescriptor:
+    return ParameterDescriptor(description=description, read_only=read_only,
+                               additional_constraints=additional_constraints)
+
+
+def rejected(name: str, value, why: str) -> SetParametersResult:
+    """The answer to a bad parameter value: '<name>=<value>: <why>'."""
+    return SetParametersResult(successful=False, reason=f"{name}={value!r}: {why}")
+
+
+ACCEPTED = SetParametersResult(successful=True)
+
+
+class Diagnostics:
+    """The node's counters and state on `diagnostics` (diagnostic_msgs/DiagnosticArray)."""
+
+    OK = DiagnosticStatus.OK
+    WARN = DiagnosticStatus.WARN
+    ERROR = DiagnosticStatus.ERROR
+
+    def __init__(self, node, period: float = 1.0):
+        self.node = node
+        self.counts: dict[str, int] = {}
+        self.level = self.OK
+        self.message = "ok"
+        self._publisher = node.create_publisher(DiagnosticArray, "diagnostics", DIAGNOSTICS_QOS)
+        self._name = node.get_fully_qualified_name()
+        self._timer = node.create_timer(period, self.publish)
+
+    def count(self, key: str) -> int:
+        self.counts[key] = self.counts.get(key, 0) + 1
+        return self.counts[key]
+
+    def report(self, level, message: str) -> None:
+        """Change the node's state (OK/WARN/ERROR with a message) and publish it at once."""
+        self.level, self.message = level, message
+        self.publish()
+
+    def publish(self) -> None:
+        status = DiagnosticStatus(level=self.level, name=self._name, message=self.message,
+                                  hardware_id=self.node.get_name(),
+                                  values=[KeyValue(key=k, value=str(v)) for k, v in sorted(self.counts.items())])
+        array = DiagnosticArray(status=[status])
+        array.header.stamp = self.node.get_clock().now().to_msg()
+        self._publisher.publish(array)
+
+
+class NodeStartError(Exception):
+    """A parameter value given at start that the node cannot run with (reported in one line, exit 2)."""
+
+
+def run_node(node_class, args=None) -> int:
+    """main() of every node: init, spin a SingleThreadedExecutor until shutdown, return the exit code.
+
+    A node stops the spin by setting ``node.exit_code`` and calling ``node.stop()``; Ctrl-C and SIGTERM
+    end it with 0. A NodeStartError (bad start parameter) prints one line and returns 2.
+    """
+    rclpy.init(args=args)
+    executor = SingleThreadedExecutor()
+    node = None
+    try:
+        node = node_class()
+        executor.add_node(node)
+        while rclpy.ok() and node.exit_code is None:
+            executor.spin_once(timeout_sec=0.5)
+    except NodeStartError as error:
+        print(f"{node_class.NODE_NAME}: error: {error}", file=sys.stderr)
+        return EXIT_USER_ERROR
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return 0 if node is None or node.exit_code is None else node.exit_code
+
+
+class ProfileNode(Node):
+    """Base of the setpoint and disturbance nodes: a reactor_sim.profiles profile as ROS parameters.
+
+    Parameters: ``profile`` (its name) and every field of every profile in ``KINDS``, each unset unless
+    given (a schedule's ``steps`` flattened to [t0, v0, t1, v1, ...]); the profile is built with
+    profile_from_spec from ``profile`` and the fields it has, so a value it rejects is rejected here
+    with the same reason. Lockstep: on each /clock tick t_k the value for t_k, stamped t_k. Real time:
+    every h wall seconds the value at the newest /clock time (time since start without a /clock).
+    Published with LATCHED_QOS, so a late joiner receives the current value.
+    """
+
+    NODE_NAME = ""
+    KINDS: dict = {}
+    TOPIC = ""
+
+    def __init__(self):
+        super().__init__(self.NODE_NAME)
+        self.exit_code = None
+        self.field_types = {}
+        for cls in self.KINDS.values():
+            for f in dataclass_fields(cls):
+                self.field_types[f.name] = (Parameter.Type.DOUBLE_ARRAY if f.name == "steps" else
+                                            Parameter.Type.INTEGER if isinstance(f.default, int)
+                                            and not isinstance(f.default, bool) else Parameter.Type.DOUBLE)
+        self.declare_parameter("profile", "constant", descriptor(
+            f"{self.TOPIC} profile", additional_constraints=f"one of {sorted(self.KINDS)}"))
+        for name, kind in sorted(self.field_types.items()):
+            users = sorted(k for k, cls in self.KINDS.items() if name in {f.name for f in dataclass_fields(cls)})
+            text = f"field {name} of the profiles {users}" + (" as [t0, v0, t1, v1, ...]" if name == "steps" else "")
+            self.declare_parameter(name, kind, descriptor(text))
+        self.declare_parameter("h", 0.05, float_descriptor("sample time, s", 1e-6, None, read_only=True))
+        self.declare_parameter("lockstep", True, descriptor("publish on each /clock tick (else every h s)",
+                                                            read_only=True))
+        self.h = self.get_parameter("h").value
+        self.lockstep = self.get_parameter("lockstep").value
+        values = self.profile_values()
+        try:
+            self.profile = self.build(values)
+        except ProfileError as error:
+            raise NodeStartError(str(error)) from None
+        self.clock_ns = None
+        self.started = self.get_clock().now().nanoseconds
+        self.msg = self.make_message()
+        self.publisher = self.create_publisher(type(self.msg), self.TOPIC, LATCHED_QOS)
+        self.diagnostics = Diagnostics(self)
+        self.create_subscription(Clock, "/clock", self.on_clock, CLOCK_QOS)
+        if not self.lockstep:
+            self.create_timer(self.h, self.on_timer)
+        self.add_on_set_parameters_callback(self.on_set_parameters)
+
+    def make_message(self):
+        raise NotImplementedError
+
+    def set_value(self, value: float) -> None:
+        raise NotImplementedError
+
+    def profile_values(self) -> dict:
+        """profile and every field parameter (None where unset)."""
+        return {name: self.get_parameter_or(name).value for name in ("profile", *self.field_types)}
+
+    def build(self, values: dict):
+        """The profile of ``values`` (parameter name -> value, None where unset)."""
+        name = values["profile"]
+        spec = {"profile": name}
+        cls = self.KINDS.get(name)
+        for f in dataclass_fields(cls) if cls else ():
+            value = values.get(f.name)
+            if value is None:
+                continue
+            if f.name == "steps":
+                if len(value) % 2:
+                    raise ProfileError(f"{self.TOPIC}.steps: expected pairs [t0, v0, t1, v1, ...], got "
+                                       f"{list(value)}")
+                value = [[value[i], value[i + 1]] for i in range(0, len(value), 2)]
+            spec[f.name] = value
+        return profile_from_spec(spec, self.KINDS, self.TOPIC)
+
+    def on_set_parameters(self, parameters):
+        changes = {p.name: p.value for p in parameters}
+        for name in changes:
+            if name != "profile" and name not in self.field_types:
+                return rejected(name, changes[name], "cannot be changed while the node runs")
+        values = self.profile_values()
+        values.update(changes)
+        used = {f.name for f in dataclass_fields(self.KINDS[values["profile"]])} \
+            if values["profile"] in self.KINDS else set()
+        for name in changes:
+            if name != "profile" and name not in used:
+                return rejected(name, changes[name], f"not a field of profile {values['profile']!r} "
+                                                     f"(fields: {sorted(used)})")
+        try:
+            profile = self.build(values)
+        except ProfileError as error:
+            name = next(iter(changes))
+            return rejected(name, changes[name], str(error))
+        self.profile = profile
+        return ACCEPTED
+
+    def on_clock(self, msg) -> None:
+        self.clock_ns = stamp_ns(msg.clock)
+        if self.lockstep:
+            self.publish(self.clock_ns)
+
+    def on_timer(self) -> None:
+        self.publish(self.clock_ns if self.clock_ns is not None
+                     else self.get_clock().now().nanoseconds - self.started)
+
+    def publish(self, ns: int) -> None:
+        """The profile's value at the sim time of stamp ns, stamped ns."""
+        self.set_value(float(self.profile(sample_time(ns, self.h))))
+        set_stamp(self.msg.header.stamp, ns)
+        self.publisher.publish(self.msg)

@@ -1,0 +1,400 @@
+"""`reactor-sim run EXPERIMENT.yaml`: the experiment through the ROS 2 node graph, one process per node.
+
+The runner (no ROS launch needed) loads the experiment file that `reactor-sim simulate` reads, starts
+plant, controller, setpoint, disturbance (and, with --bag, recorder) as processes in their own sessions
+in the experiment's namespace with their parameters, waits until the graph is connected, starts the
+plant (running := true), collects temperature, setpoint and control_input by stamp with its own rclpy
+node until the experiment's duration, stops every child (SIGINT to its process group, SIGTERM and
+SIGKILL after a grace period; also on Ctrl-C and SIGTERM of the runner) and prints the same metrics
+as `simulate`. A child that dies, or a plant alarm (diagnostics ERROR), ends the run with exit 1 and
+the node's name and reason.
+"""
+from __future__ import annotations
+
+import contextlib
+import json
+import math
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from reactor_sim.experiment import MODES, Experiment, evaluate, load_experiment
+from reactor_sim.model import ReactorParameters
+from reactor_sim.profiles import spec_of
+
+NODES = ("plant", "controller", "setpoint", "disturbance")
+RECORDED_TOPICS = ("temperature", "concentrations", "setpoint", "disturbance", "control_input",
+                   "controller_state", "diagnostics", "clock")
+STOP_GRACE_S = 5.0
+KILL_GRACE_S = 2.0
+READY_TIMEOUT_S = 60.0
+EXIT_FAILED = 1
+EXIT_USER_ERROR = 2
+EXIT_INTERRUPTED = 130
+
+
+class RunError(Exception):
+    """The graph failed: a node died, raised an alarm or never connected (exit 1, the message says which)."""
+
+
+def add_arguments(parser) -> None:
+    parser.add_argument("experiment", help="experiment YAML file (the same as for `reactor-sim simulate`)")
+    parser.add_argument("--mode", choices=MODES, help="lockstep (deterministic, as fast as the graph allows) or "
+                                                      "realtime (1/h Hz of wall clock); default: the file's graph.mode")
+    parser.add_argument("--json", action="store_true", help="print machine-readable metrics")
+    parser.add_argument("--bag", metavar="DIR", help="record the experiment's topics into a rosbag2 in DIR")
+    parser.add_argument("--namespace", metavar="NS", help="ROS namespace of the graph (default: graph.namespace)")
+    parser.add_argument("--domain-id", type=int, metavar="N", help="ROS_DOMAIN_ID of the graph (default: the "
+                                                                   "environment's)")
+    parser.add_argument("--csv", metavar="FILE", help="write the collected samples (the columns of simulate --csv)")
+
+
+def format_parameter(value) -> str:
+    """A value as the YAML of `--ros-args -p name:=value` (floats keep every bit: repr round-trips)."""
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, int):
+        return str(value)
+    if isinstance(value, float):
+        if math.isnan(value):
+            return ".nan"
+        if math.isinf(value):
+            return ".inf" if value > 0 else "-.inf"
+        text = repr(value)
+        return text if any(c in text for c in ".en") else text + ".0"
+    if isinstance(value, (list, tuple)):
+        return "[" + ",".join(format_parameter(v) for v in value) + "]"
+    return json.dumps(str(value))
+
+
+def profile_parameters(profile) -> dict:
+    """A profile as the setpoint/disturbance node's parameters (steps flattened to [t0, v0, ...])."""
+    spec = spec_of(profile)
+    if "steps" in spec:
+        spec["steps"] = [float(v) for pair in spec["steps"] for v in pair]
+        if not spec["steps"]:
+            del spec["steps"]
+    return spec
+
+
+def node_parameters(experiment: Experiment, mode: str) -> dict[str, dict]:
+    """Each node's ROS parameters for the experiment (the plant starts with running = false)."""
+    lockstep = mode == "lockstep"
+    reactor = experiment.reactor
+    plant = {"h": experiment.h, "initial_state": list(experiment.initial_state),
+             "arrhenius_unit": reactor.arrhenius_unit, "lockstep": lockstep,
+             "real_time_factor": experiment.real_time_factor, "end_time": experiment.duration, "running": False}
+    plant.update({name: float(getattr(reactor, name)) for name in ReactorParameters.field_names()
+                  if name != "arrhenius_unit"})
+    for key in ("safety_limit", "controller_timeout"):
+        if key in experiment.graph:
+            plant[key] = float(experiment.graph[key])
+    controller = {"controller_type": experiment.controller_type, "h": experiment.h, "lockstep": lockstep,
+                  "derivative_filter": experiment.derivative_filter, "anti_windup": experiment.anti_windup,
+                  "initial_output": experiment.initial_output}
+    controller.update({name: float(value) for name, value in experiment.gains.as_dict().items()})
+    setpoint = {"h": experiment.h, "lockstep": lockstep, **profile_parameters(experiment.setpoint)}
+    disturbance = {"h": experiment.h, "lockstep": lockstep, **profile_parameters(experiment.disturbance)}
+    return {"plant": plant, "controller": controller, "setpoint": setpoint, "disturbance": disturbance}
+
+
+def find_executable(name: str) -> str:
+    """A node executable: the console script beside this Python, in lib/reactor_sim, or on PATH."""
+    prefix = Path(sys.prefix)
+    for candidate in (prefix / "bin" / name, prefix / "lib" / "reactor_sim" / name):
+        if candidate.is_file():
+            return str(candidate)
+    found = shutil.which(name)
+    if found is None:
+        raise FileNotFoundError(f"node executable {name!r} not found (is reactor_sim installed?)")
+    return found
+
+
+def graph_environment(domain_id: int | None) -> dict:
+    """The children's environment: localhost discovery unless the user chose a range, the ament prefix."""
+    env = dict(os.environ)
+    env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    if domain_id is not None:
+        env["ROS_DOMAIN_ID"] = str(domain_id)
+    prefixes = [p for p in env.get("AMENT_PREFIX_PATH", "").split(os.pathsep) if p]
+    if sys.prefix not in prefixes:
+        env["AMENT_PREFIX_PATH"] = os.pathsep.join([sys.prefix, *prefixes])
+    env["PYTHONUNBUFFERED"] = "1"
+    return env
+
+
+@dataclass
+class Child:
+    """One node process in its own process group; its output is kept in a temporary file."""
+
+    name: str
+    popen: subprocess.Popen
+    log: object
+
+    def tail(self, lines: int = 5) -> str:
+        self.log.flush()
+        self.log.seek(0)
+        text = self.log.read().decode(errors="replace").strip().splitlines()
+        return "\n".join(text[-lines:])
+
+
+@dataclass
+class Samples:
+    """What the monitor collected, on the sample grid t_k = k·h (NaN where nothing arrived)."""
+
+    t: np.ndarray
+    y: np.ndarray
+    ys: np.ndarray
+    u: np.ndarray
+    d: np.ndarray
+    u_raw: np.ndarray
+    x: np.ndarray = field(default=None)
+
+
+class Graph:
+    """The node processes and the runner's monitor node of one experiment run."""
+
+    def __init__(self, experiment: Experiment, mode: str, namespace: str, domain_id: int | None,
+                 bag: str | None = None, full_record: bool = False):
+        self.experiment = experiment
+        self.mode = mode
+        self.namespace = namespace.strip("/")
+        self.domain_id = domain_id
+        self.bag = bag
+        self.full_record = full_record
+        self.children: list[Child] = []
+        self.stop_requested = None
+        self.alarm = None
+        n = experiment.steps + 1
+        self.samples = Samples(t=np.arange(n) * experiment.h, y=np.full(n, np.nan), ys=np.full(n, np.nan),
+                               u=np.full(n, np.nan), d=np.full(n, np.nan), u_raw=np.full(n, np.nan),
+                               x=np.full((n, 3), np.nan))
+        self.received = {"temperature": 0, "setpoint": 0, "control_input": 0}
+
+    # children ---------------------------------------------------------------------------------------
+    def ros_arguments(self, parameters: dict) -> list[str]:
+        arguments = ["--ros-args"]
+        if self.namespace:
+            arguments += ["-r", f"__ns:=/{self.namespace}", "-r", f"/clock:=/{self.namespace}/clock"]
+        for name, value in parameters.items():
+            arguments += ["-p", f"{name}:={format_parameter(value)}"]
+        return arguments
+
+    def start_children(self) -> None:
+        env = graph_environment(self.domain_id)
+        commands = {name: [find_executable(name), *self.ros_arguments(parameters)]
+                    for name, parameters in node_parameters(self.experiment, self.mode).items()}
+        if self.bag:
+            commands["recorder"] = [find_executable("recorder"), *self.ros_arguments(
+                {"bag_dir": str(self.bag), "topics": list(RECORDED_TOPICS)})]
+        for name, command in commands.items():
+            log = tempfile.TemporaryFile()
+            popen = subprocess.Popen(command, env=env, stdin=subprocess.DEVNULL, stdout=log,
+                                     stderr=subprocess.STDOUT, start_new_session=True)
+            self.children.append(Child(name, popen, log))
+
+    def check_children(self) -> None:
+        for child in self.children:
+            code = child.popen.poll()
+            if code is not None:
+                raise RunError(f"node {child.name!r} exited with code {code} during the experiment"
+                               + (f":\n{child.tail()}" if child.tail() else ""))
+
+    def stop_children(self) -> list[str]:
+        """SIGINT to every child's group, then SIGTERM and SIGKILL after grace periods; the names of the forced."""
+        forced = []
+        for sig, grace in ((signal.SIGINT, STOP_GRACE_S), (signal.SIGTERM, KILL_GRACE_S),
+                           (signal.SIGKILL, KILL_GRACE_S)):
+            running = [c for c in self.children if c.popen.poll() is None]
+            if not running:
+                break
+            if sig != signal.SIGINT:
+                forced += [c.name for c in running]
+            for child in running:
+                with contextlib.suppress(ProcessLookupError):
+                    os.killpg(child.popen.pid, sig)
+            deadline = time.monotonic() + grace
+            while time.monotonic() < deadline and any(c.popen.poll() is None for c in running):
+                time.sleep(0.02)
+        for child in self.children:
+            with contextlib.suppress(ProcessLookupError):
+                os.killpg(child.popen.pid, signal.SIGKILL)
+            child.popen.wait()
+            child.log.close()
+        return sorted(set(forced))
+
+    # monitor ----------------------------------------------------------------------------------------
+    def create_monitor(self, context):
+        import rclpy
+        from diagnostic_msgs.msg import DiagnosticArray
+        from sensor_msgs.msg import JointState, Temperature
+
+        from reactor_sim.ros_common import DIAGNOSTICS_QOS, LATCHED_QOS, SAMPLE_QOS, stamp_ns
+
+        node = rclpy.create_node("run_monitor", namespace="/" + self.namespace, context=context,
+                                 start_parameter_services=False)
+        h_ns = self.experiment.h * 1e9
+        size = len(self.samples.t)
+        samples, received = self.samples, self.received
+
+        def index(stamp) -> int:
+            k = round(stamp_ns(stamp) / h_ns)
+            return k if 0 <= k < size else -1
+
+        def store(array, key):
+            def callback(msg):
+                k = index(msg.header.stamp)
+                if k >= 0:
+                    if key and math.isnan(array[k]):
+                        received[key] += 1
+                    array[k] = msg.temperature if isinstance(msg, Temperature) else msg.position[-1]
+            return callback
+
+        def on_concentrations(msg):
+            k = index(msg.header.stamp)
+            if k >= 0:
+                samples.x[k, 0], samples.x[k, 1] = msg.position[0], msg.position[1]
+
+        def on_diagnostics(msg):
+            for status in msg.status:
+                if status.level == status.ERROR and self.alarm is None:
+                    self.alarm = f"{status.name}: {status.message}"
+
+        node.create_subscription(Temperature, "temperature", store(samples.y, "temperature"), SAMPLE_QOS)
+        node.create_subscription(Temperature, "setpoint", store(samples.ys, "setpoint"), LATCHED_QOS)
+        node.create_subscription(JointState, "control_input", store(samples.u, "control_input"), SAMPLE_QOS)
+        node.create_subscription(DiagnosticArray, "diagnostics", on_diagnostics, DIAGNOSTICS_QOS)
+        if self.full_record:
+            node.create_subscription(JointState, "concentrations", on_concentrations, SAMPLE_QOS)
+            node.create_subscription(JointState, "disturbance", store(samples.d, None), LATCHED_QOS)
+            node.create_subscription(JointState, "controller_state", store(samples.u_raw, None), SAMPLE_QOS)
+        return node
+
+    def expected_matches(self) -> dict:
+        """topic -> (publishers, subscribers) the connected graph has (the monitor and recorder included)."""
+        recorder = 1 if self.bag else 0
+        clock = f"/{self.namespace}/clock" if self.namespace else "/clock"
+        full = 1 if self.full_record else 0
+        return {"temperature": (1, 2 + recorder), "setpoint": (1, 2 + recorder),
+                "control_input": (1, 2 + recorder), "disturbance": (1, 1 + recorder + full), clock: (1, 2),
+                "concentrations": (1, recorder + full), "controller_state": (1, recorder + full)}
+
+    def connected(self, node) -> bool:
+        for topic, (publishers, subscribers) in self.expected_matches().items():
+            if node.count_publishers(topic) < publishers or node.count_subscribers(topic) < subscribers:
+                return False
+        return True
+
+    def complete(self) -> bool:
+        n = len(self.samples.t)
+        if self.mode == "lockstep":
+            return all(count >= n for count in self.received.values())
+        return not math.isnan(self.samples.y[-1]) and not math.isnan(self.samples.u[-1])
+
+    def run(self) -> Samples:
+        """Start, connect, run to the end, stop; raises RunError, or returns the samples."""
+        import rclpy
+        from rcl_interfaces.msg import Parameter as ParameterMsg
+        from rcl_interfaces.msg import ParameterType, ParameterValue
+        from rcl_interfaces.srv import SetParameters
+        from rclpy.executors import SingleThreadedExecutor
+        from rclpy.signals import SignalHandlerOptions
+
+        os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+        context = rclpy.Context()
+        init = {"domain_id": self.domain_id} if self.domain_id is not None else {}
+        rclpy.init(context=context, signal_handler_options=SignalHandlerOptions.NO, **init)
+        previous = {sig: signal.signal(sig, self.on_signal) for sig in (signal.SIGINT, signal.SIGTERM)}
+        executor = SingleThreadedExecutor(context=context)
+        try:
+            node = self.create_monitor(context)
+            executor.add_node(node)
+            self.start_children()
+            deadline = time.monotonic() + READY_TIMEOUT_S
+            while not self.connected(node):
+                self.poll(executor)
+                if time.monotonic() > deadline:
+                    raise RunError(f"the graph did not connect within {READY_TIMEOUT_S:g} s")
+            client = node.create_client(SetParameters, "plant/set_parameters")
+            while not client.service_is_ready():
+                self.poll(executor)
+                if time.monotonic() > deadline:
+                    raise RunError("the plant's set_parameters service did not appear")
+            start = SetParameters.Request(parameters=[ParameterMsg(name="running", value=ParameterValue(
+                type=ParameterType.PARAMETER_BOOL, bool_value=True))])
+            future = client.call_async(start)
+            while not future.done():
+                self.poll(executor)
+            if not future.result().results[0].successful:
+                raise RunError(f"the plant refused to start: {future.result().results[0].reason}")
+            wall_limit = None if self.mode == "lockstep" else \
+                time.monotonic() + self.experiment.duration / self.experiment.real_time_factor + 30.0
+            while not self.complete():
+                self.poll(executor)
+                if self.alarm:
+                    raise RunError(f"alarm from {self.alarm}")
+                if wall_limit is not None and time.monotonic() > wall_limit:
+                    raise RunError("real-time run did not reach its end time")
+            return self.samples
+        finally:
+            forced = self.stop_children()
+            if forced:
+                print(f"reactor-sim run: warning: {', '.join(forced)} did not stop on SIGINT", file=sys.stderr)
+            executor.shutdown()
+            rclpy.try_shutdown(context=context)
+            for sig, handler in previous.items():
+                signal.signal(sig, handler)
+
+    def poll(self, executor) -> None:
+        executor.spin_once(timeout_sec=0.05)
+        if self.stop_requested is not None:
+            raise KeyboardInterrupt
+        self.check_children()
+
+    def on_signal(self, signum, frame) -> None:
+        self.stop_requested = signum
+
+
+def filled(values: np.ndarray) -> np.ndarray:
+    """Hold the last value over samples that did not arrive (real time only; lockstep has every sample)."""
+    values = values.copy()
+    for k in range(1, len(values)):
+        if math.isnan(values[k]):
+            values[k] = values[k - 1]
+    return values
+
+
+def main(args) -> int:
+    experiment = load_experiment(args.experiment)
+    mode = args.mode or experiment.mode
+    namespace = args.namespace if args.namespace is not None else (experiment.namespace or experiment.name)
+    from reactor_sim.commands.simulate import metrics_json, metrics_report, write_csv
+
+    graph = Graph(experiment, mode, namespace, args.domain_id, bag=args.bag, full_record=bool(args.csv))
+    try:
+        samples = graph.run()
+    except RunError as error:
+        print(f"reactor-sim run: error: {error}", file=sys.stderr)
+        return EXIT_FAILED
+    except KeyboardInterrupt:
+        print("reactor-sim run: interrupted: every node stopped", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    if mode == "realtime":
+        samples = Samples(t=samples.t, y=filled(samples.y), ys=filled(samples.ys), u=filled(samples.u),
+                          d=filled(samples.d), u_raw=filled(samples.u_raw), x=samples.x)
+    metrics = evaluate(experiment, samples.t, samples.ys, samples.y, samples.u)
+    source = f"ROS graph, {mode}"
+    if args.csv:
+        samples.x[:, 2] = samples.y
+        write_csv(args.csv, samples)
+    print(json.dumps(metrics_json(experiment, metrics, source)) if args.json
+          else metrics_report(experiment, metrics, source))
+    return 0
