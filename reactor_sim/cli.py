@@ -14,6 +14,9 @@ SUBCOMMANDS = {
     "simulate": ("reactor_sim.commands.simulate", "simulate an experiment file offline"),
     "reproduce": ("reactor_sim.reproduce", "run the thesis experiments, print Tables 5.4/5.5, write Figures 5.7/5.8"),
     "run": ("reactor_sim.runner", "run an experiment through the ROS 2 node graph (lockstep or real time)"),
+    "record": ("reactor_sim.commands.record", "record the experiment's topics to a rosbag2 bag (MCAP)"),
+    "replay": ("reactor_sim.commands.replay", "publish a bag's topics with their recorded timing"),
+    "analyze": ("reactor_sim.commands.analyze", "metrics and comparison plot of recorded bags"),
 }
 
 

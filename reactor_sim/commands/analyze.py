@@ -1,0 +1,54 @@
+"""`reactor-sim analyze DIR... [--json] [--plot FILE.png]`: the experiment's metrics from recorded bags.
+
+Each bag's temperature y, setpoint ys and control_input u are matched by header stamp on the sim-time axis
+(reactor_sim.bag.read_run) and evaluated with reactor_sim.experiment.evaluate, as `simulate` does, and
+printed through the same formatting. Several bags of one kind of test also give the thesis' comparison
+table (Table 5.4 / 5.5); the plot shows y, ys and u against sim time, one curve per bag (Figures 5.7/5.8).
+"""
+from __future__ import annotations
+
+import json
+import sys
+
+from reactor_sim.bag import read_run
+from reactor_sim.commands.simulate import metrics_json, metrics_report, plot_runs
+from reactor_sim.experiment import evaluate, load_experiment
+from reactor_sim.reproduce import CONTROLLER_LABELS, TESTS, format_table
+
+
+def add_arguments(parser) -> None:
+    parser.add_argument("bags", nargs="+", metavar="DIR", help="rosbag2 bag directories")
+    parser.add_argument("--json", action="store_true", help="print machine-readable metrics")
+    parser.add_argument("--plot", metavar="FILE.png", help="plot y, ys and u against sim time, one curve per bag")
+    parser.add_argument("--experiment", metavar="FILE",
+                        help="experiment file of the bags (default: the one the recorder stored in each bag)")
+    parser.add_argument("--namespace", metavar="NS", help="the experiment namespace, if a bag holds several")
+
+
+def main(args) -> int:
+    experiment = load_experiment(args.experiment) if args.experiment else None
+    runs = [read_run(path, experiment, args.namespace) for path in args.bags]
+    results = []
+    for run in runs:
+        for note in run.notes:
+            print(f"note: {note}", file=sys.stderr)
+        results.append((run, evaluate(run.experiment, run.t, run.ys, run.y, run.u)))
+    if args.json:
+        report = [metrics_json(run.experiment, metrics, f"bag {run.path}") for run, metrics in results]
+        print(json.dumps(report[0] if len(report) == 1 else report, indent=2))
+    else:
+        print("\n".join(metrics_report(run.experiment, metrics, f"bag {run.path}") for run, metrics in results))
+        kinds = {run.experiment.metric_kind for run in runs}
+        if len(runs) > 1 and len(kinds) == 1 and next(iter(kinds)) in TESTS:
+            title, keys, _, _ = TESTS[next(iter(kinds))]
+            rows = [{"controller": run.experiment.controller_type, "thesis": run.experiment.reference,
+                     "ours": metrics} for run, metrics in results]
+            print()
+            print(format_table(f"{title} (recorded bags)", keys, rows))
+    if args.plot:
+        curves = [(f"{CONTROLLER_LABELS.get(run.experiment.controller_type, run.experiment.controller_type)}"
+                   f" ({run.path.name})", run.t, run.ys, run.y, run.u) for run in runs]
+        plot_runs(args.plot, curves, ", ".join(dict.fromkeys(run.experiment.name for run in runs)))
+        if not args.json:
+            print(f"written: {args.plot}")
+    return 0

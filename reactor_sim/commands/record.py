@@ -1,0 +1,23 @@
+"""`reactor-sim record DIR [--topics ...] [--namespace NS] [--experiment FILE]`: the recorder, standalone.
+
+Records until Ctrl-C or SIGTERM, then closes the bag (reactor_sim.nodes.recorder).
+"""
+from __future__ import annotations
+
+from reactor_sim.bag import DEFAULT_TOPICS
+
+
+def add_arguments(parser) -> None:
+    parser.add_argument("bag", metavar="DIR", help="new bag directory (never overwritten)")
+    parser.add_argument("--topics", nargs="+", default=list(DEFAULT_TOPICS), metavar="TOPIC",
+                        help="topics relative to the namespace (default: %(default)s)")
+    parser.add_argument("--namespace", default="", metavar="NS",
+                        help="the experiment's namespace; /clock is read from NS/clock as the runner remaps it")
+    parser.add_argument("--experiment", metavar="FILE", help="experiment file to store in the bag for analyze")
+    parser.add_argument("--wall-clock", action="store_true",
+                        help="stamp unstamped messages with wall time instead of sim time (/clock)")
+
+
+def main(args) -> int:
+    from reactor_sim.nodes.recorder import run_standalone
+    return run_standalone(args.bag, args.topics, args.namespace, args.experiment, use_sim_time=not args.wall_clock)

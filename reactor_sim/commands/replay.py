@@ -1,0 +1,130 @@
+"""`reactor-sim replay DIR [--rate R] [--clock] [--namespace NS]`: publish a bag's topics with their timing.
+
+Messages go out as recorded (the CDR bytes), at their log times scaled by 1/R of wall time. With --clock
+the replay drives the clock itself: before each message it publishes rosgraph_msgs/Clock = that message's
+log time (sim time in our bags) on the bag's clock topic, in place of the recorded clock messages. With
+--namespace the recorded experiment namespace is replaced by NS (the topics of another graph).
+"""
+from __future__ import annotations
+
+import sys
+import time
+
+import yaml
+
+from reactor_sim.bag import (EXPERIMENT_KEY, LATCHED_TOPICS, READ_ERRORS, BagError, base_name, custom_data,
+                             open_reader)
+from reactor_sim.experiment import experiment_from_dict
+
+CLOCK_TYPE = "rosgraph_msgs/msg/Clock"
+REPLAY_DEPTH = 1000
+
+
+def add_arguments(parser) -> None:
+    parser.add_argument("bag", metavar="DIR", help="rosbag2 bag directory")
+    parser.add_argument("--rate", type=float, default=1.0, metavar="R", help="speed factor (default 1)")
+    parser.add_argument("--clock", action="store_true", help="publish the playback time as the clock")
+    parser.add_argument("--namespace", metavar="NS", help="replay into namespace NS instead of the recorded one")
+    parser.add_argument("--delay", type=float, default=5.0, metavar="S",
+                        help="wait up to S wall seconds until every replayed topic has a subscriber (default 5)")
+
+
+def recorded_namespace(reader) -> str:
+    """The experiment's namespace stored in the bag, else the namespace all recorded topics share."""
+    text = custom_data(reader).get(EXPERIMENT_KEY)
+    if text:
+        try:
+            namespace = experiment_from_dict(yaml.safe_load(text)).namespace
+            return "/" + namespace if namespace else ""
+        except (yaml.YAMLError, ValueError):
+            pass
+    prefixes = {c.topic.rsplit("/", 1)[0] for c in reader.connections}
+    return prefixes.pop() if len(prefixes) == 1 else ""
+
+
+def renamed(topic: str, old: str, new: str) -> str:
+    if old and (topic == old or topic.startswith(old + "/")):
+        return new + topic[len(old):]
+    return topic
+
+
+def replay_qos(connection):
+    """Reliable (best effort if recorded so), durable if recorded so or, unrecorded, for the latched topics."""
+    from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+    offered = connection.ext.offered_qos_profiles[:1]
+    if offered:
+        best_effort = offered[0].reliability.name == "BEST_EFFORT"
+        durable = offered[0].durability.name == "TRANSIENT_LOCAL"
+    else:
+        best_effort, durable = False, base_name(connection.topic) in LATCHED_TOPICS
+    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=REPLAY_DEPTH,
+                      reliability=ReliabilityPolicy.BEST_EFFORT if best_effort else ReliabilityPolicy.RELIABLE,
+                      durability=DurabilityPolicy.TRANSIENT_LOCAL if durable else DurabilityPolicy.VOLATILE)
+
+
+def wait_for_subscribers(publishers, timeout: float) -> None:
+    """Until every publisher is matched with a subscriber, or timeout s of wall time."""
+    deadline = time.monotonic() + max(0.0, timeout)
+    while time.monotonic() < deadline and not all(p.get_subscription_count() > 0 for p in publishers):
+        time.sleep(0.05)
+
+
+def main(args) -> int:
+    if not args.rate > 0:
+        raise BagError(f"--rate: expected a positive speed factor, got {args.rate}")
+    reader = open_reader(args.bag)
+    try:
+        return _replay(reader, args)
+    except READ_ERRORS as error:
+        raise BagError(f"{args.bag}: truncated or corrupt bag: {' '.join(str(error).split())}") from None
+    finally:
+        reader.close()
+
+
+def _replay(reader, args) -> int:
+    import rclpy
+    from rclpy.signals import SignalHandlerOptions
+    from rosgraph_msgs.msg import Clock
+
+    from reactor_sim.nodes.recorder import message_class
+
+    old = recorded_namespace(reader)
+    new = "/" + args.namespace.strip("/") if args.namespace is not None else old
+    new = "" if new == "/" else new
+    clock_topics = [c.topic for c in reader.connections if c.msgtype == CLOCK_TYPE]
+    clock_topic = renamed(clock_topics[0], old, new) if clock_topics else "/clock"
+    rclpy.init(args=[], signal_handler_options=SignalHandlerOptions.NO)
+    try:
+        node = rclpy.create_node("replay")
+        publishers = {}
+        for connection in reader.connections:
+            if args.clock and connection.msgtype == CLOCK_TYPE:
+                continue
+            topic = renamed(connection.topic, old, new)
+            publishers[connection.id] = node.create_publisher(message_class(connection.msgtype), topic,
+                                                              replay_qos(connection))
+        clock_publisher = node.create_publisher(Clock, clock_topic, 10) if args.clock else None
+        wait_for_subscribers(list(publishers.values()) + ([clock_publisher] if clock_publisher else []), args.delay)
+        start_wall, start_log, last_clock, count = time.monotonic(), None, None, 0
+        for connection, log_time, data in reader.messages():
+            publisher = publishers.get(connection.id)
+            if publisher is None:
+                continue
+            start_log = log_time if start_log is None else start_log
+            delay = start_wall + (log_time - start_log) / 1e9 / args.rate - time.monotonic()
+            if delay > 0:
+                time.sleep(delay)
+            if clock_publisher is not None and log_time != last_clock:
+                message = Clock()
+                message.clock.sec, message.clock.nanosec = divmod(log_time, 10**9)
+                clock_publisher.publish(message)
+                last_clock = log_time
+            publisher.publish(data)
+            count += 1
+        time.sleep(0.5)
+        print(f"replayed {count} messages from {args.bag}", file=sys.stderr)
+        node.destroy_node()
+    finally:
+        rclpy.try_shutdown()
+    return 0

@@ -1,0 +1,176 @@
+"""recorder node: writes the experiment's topics to a rosbag2 bag (reactor_sim.bag), as published.
+
+ROS parameters:
+- ``bag_dir`` (string, required): the new bag directory; an existing one is never overwritten;
+- ``topics`` (string array): names relative to the node's namespace (default reactor_sim.bag.DEFAULT_TOPICS;
+  ``/clock`` follows the runner's remapping to ``<ns>/clock``);
+- ``experiment_file`` (string, optional): the experiment file, stored in the bag for `reactor-sim analyze`;
+- ``flush_period`` (double, s of wall time, default 1.0): how often the pending chunk goes to disk.
+
+Subscriptions are raw (the CDR bytes as published), KEEP_ALL and reliable (best effort only if a publisher
+is), so no sample is dropped; durable
+(TRANSIENT_LOCAL) where the publishers already seen all are, or, before any publisher shows, for the graph's
+latched topics (setpoint, disturbance), so a value published before the recorder joined is kept. Types of
+our topics are known (reactor_sim.bag.TOPIC_TYPES); other topics are subscribed once a publisher shows their
+type in the graph. SIGINT or SIGTERM: the messages already delivered are written and the bag is closed.
+"""
+from __future__ import annotations
+
+import importlib
+import signal
+import sys
+import time
+from pathlib import Path
+
+import rclpy
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.serialization import deserialize_message
+from rclpy.signals import SignalHandlerOptions
+
+from reactor_sim.bag import (DEFAULT_TOPICS, EXPERIMENT_FILE_KEY, EXPERIMENT_KEY, LATCHED_TOPICS, BagError, BagWriter,
+                             base_name, topic_type)
+from reactor_sim.experiment import ExperimentError, load_experiment
+
+DRAIN_IDLE_S = 0.3
+DISCOVERY_PERIOD_S = 0.5
+
+
+def message_class(msgtype: str):
+    """'sensor_msgs/msg/Temperature' -> the rclpy message class."""
+    package, _, name = msgtype.split("/")
+    return getattr(importlib.import_module(f"{package}.msg"), name)
+
+
+class Recorder(Node):
+    """Subscribes to the topics and streams their messages into a BagWriter."""
+
+    def __init__(self, **node_options):
+        super().__init__("recorder", **node_options)
+        bag_dir = self.declare_parameter("bag_dir", "").value
+        topics = self.declare_parameter("topics", list(DEFAULT_TOPICS)).value
+        experiment_file = self.declare_parameter("experiment_file", "").value
+        self.flush_period = float(self.declare_parameter("flush_period", 1.0).value)
+        if not bag_dir:
+            raise BagError("parameter bag_dir: expected the new bag directory, got nothing")
+        experiment_text = None
+        if experiment_file:
+            load_experiment(experiment_file)
+            experiment_text = Path(experiment_file).read_text()
+        self.bag = BagWriter(bag_dir)
+        if experiment_text is not None:
+            self.bag.set_custom_data(EXPERIMENT_KEY, experiment_text)
+            self.bag.set_custom_data(EXPERIMENT_FILE_KEY, str(experiment_file))
+        self.received = 0
+        self._subscriptions_by_topic = {}
+        self._pending = [self.resolve_topic_name(name) for name in topics]
+        self._subscribe_known()
+        self._last_discovery = time.monotonic()
+        self.get_logger().info(f"recording {len(self._subscriptions_by_topic)} topics to {bag_dir}"
+                               + (f" (waiting for {self._pending})" if self._pending else ""))
+
+    def _subscribe_known(self) -> None:
+        graph_types = dict(self.get_topic_names_and_types()) if any(topic_type(t) is None for t in self._pending) else {}
+        still_pending = []
+        for topic in self._pending:
+            msgtype = topic_type(topic) or next(iter(graph_types.get(topic, [])), None)
+            if msgtype is None:
+                still_pending.append(topic)
+                continue
+            self._subscribe(topic, msgtype)
+        self._pending = still_pending
+
+    def _subscribe(self, topic: str, msgtype: str) -> None:
+        cls = message_class(msgtype)
+        offered = [info.qos_profile for info in self.get_publishers_info_by_topic(topic)]
+        durable = (all(q.durability == DurabilityPolicy.TRANSIENT_LOCAL for q in offered) if offered
+                   else base_name(topic) in LATCHED_TOPICS)
+        best_effort = any(q.reliability == ReliabilityPolicy.BEST_EFFORT for q in offered)
+        qos = QoSProfile(history=HistoryPolicy.KEEP_ALL,
+                         reliability=ReliabilityPolicy.BEST_EFFORT if best_effort else ReliabilityPolicy.RELIABLE,
+                         durability=DurabilityPolicy.TRANSIENT_LOCAL if durable else DurabilityPolicy.VOLATILE)
+        self.bag.add_topic(topic, msgtype, offered[:1])
+        has_stamp = hasattr(cls, "header") or hasattr(cls, "clock")
+
+        def on_message(data: bytes) -> None:
+            log_time = self._stamp(deserialize_message(data, cls)) if has_stamp else self.get_clock().now().nanoseconds
+            self.bag.write(topic, log_time, data)
+            self.received += 1
+
+        self._subscriptions_by_topic[topic] = self.create_subscription(cls, topic, on_message, qos, raw=True)
+
+    @staticmethod
+    def _stamp(message) -> int:
+        stamp = message.header.stamp if hasattr(message, "header") else message.clock
+        return stamp.sec * 10**9 + stamp.nanosec
+
+    def discover(self) -> None:
+        """Subscribe to topics of unknown type once the graph shows them (called from the spin loop)."""
+        if self._pending and time.monotonic() - self._last_discovery >= DISCOVERY_PERIOD_S:
+            self._last_discovery = time.monotonic()
+            self._subscribe_known()
+
+
+def record(node_options: dict) -> int:
+    """Run a Recorder until SIGINT/SIGTERM, then drain delivered messages and close the bag."""
+    stop = []
+    previous = {sig: signal.signal(sig, lambda number, frame: stop.append(number))
+                for sig in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        recorder = Recorder(**node_options)
+    except (BagError, ExperimentError, OSError) as error:
+        print(f"recorder: error: {error}", file=sys.stderr)
+        return 2
+    executor = SingleThreadedExecutor()
+    executor.add_node(recorder)
+    try:
+        last_flush = time.monotonic()
+        while not stop:
+            executor.spin_once(timeout_sec=0.1)
+            recorder.discover()
+            if time.monotonic() - last_flush >= recorder.flush_period:
+                recorder.bag.flush()
+                last_flush = time.monotonic()
+        idle_since = time.monotonic()
+        while time.monotonic() - idle_since < DRAIN_IDLE_S:
+            before = recorder.received
+            executor.spin_once(timeout_sec=0.05)
+            if recorder.received != before:
+                idle_since = time.monotonic()
+    finally:
+        recorder.bag.close()
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+    print(f"recorder: closed {recorder.bag.path} with {recorder.bag.message_count} messages", file=sys.stderr)
+    executor.remove_node(recorder)
+    recorder.destroy_node()
+    return 0
+
+
+def main(argv=None) -> int:
+    rclpy.init(args=sys.argv if argv is None else argv, signal_handler_options=SignalHandlerOptions.NO)
+    try:
+        return record({})
+    finally:
+        rclpy.try_shutdown()
+
+
+def run_standalone(bag_dir: str, topics, namespace: str, experiment_file: str | None, use_sim_time: bool) -> int:
+    """`reactor-sim record`: a Recorder in this process, its parameters from the command line."""
+    namespace = "/" + namespace.strip("/") if namespace.strip("/") else ""
+    overrides = [Parameter("bag_dir", value=str(bag_dir)), Parameter("topics", value=list(topics)),
+                 Parameter("use_sim_time", value=use_sim_time)]
+    if experiment_file:
+        overrides.append(Parameter("experiment_file", value=str(experiment_file)))
+    cli_args = ["--ros-args", "-r", f"/clock:={namespace}/clock"] if namespace else []
+    rclpy.init(args=[], signal_handler_options=SignalHandlerOptions.NO)
+    try:
+        return record({"namespace": namespace or "/", "parameter_overrides": overrides, "cli_args": cli_args})
+    finally:
+        rclpy.try_shutdown()
+
+
+if __name__ == "__main__":
+    sys.exit(main())
