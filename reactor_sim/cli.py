@@ -17,6 +17,8 @@ SUBCOMMANDS = {
     "record": ("reactor_sim.commands.record", "record the experiment's topics to a rosbag2 bag (MCAP)"),
     "replay": ("reactor_sim.commands.replay", "publish a bag's topics with their recorded timing"),
     "analyze": ("reactor_sim.commands.analyze", "metrics and comparison plot of recorded bags"),
+    "tune": ("reactor_control.tuning.tune_command", "tune NPID / TDOF-NPID gains by PSO on the model"),
+    "autotune": ("reactor_control.tuning.autotune_command", "relay test on the model, PID gains by Tyreus-Luyben"),
 }
 
 

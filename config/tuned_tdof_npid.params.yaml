@@ -1,0 +1,12 @@
+# controller node parameters from PSO tuning (J = 0.739288, seed 1)
+# regenerate: reactor-sim tune --controller tdof_npid --tune-sigma --upper 5 20 2 1 1 --seed 1 --params-out config/tuned_tdof_npid.params.yaml
+/**:
+  ros__parameters:
+    controller_type: tdof_npid
+    kp: 5.0
+    ki: 20.0
+    kd: 0.0
+    alpha: 0.0
+    beta: 0.1048729662377137
+    n: 10.0
+    sigma: 0.47153914151653975

@@ -1,0 +1,186 @@
+"""`reactor-sim tune`: PSO tuning of NPID / TDOF-NPID on the model (thesis 4.4, Table 5.2).
+
+The swarm is simulated as one batch per iteration and experiment with the core's Controller. Progress:
+one line per iteration on stderr. Result: the gains, their metrics on both thesis experiments beside the
+thesis' rows and the bang-bang bound, a ROS params file for the controller node (``--params-out``), and
+optionally the gains set on a running controller node (``--apply NODE``, rcl_interfaces SetParameters).
+"""
+from __future__ import annotations
+
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+from reactor_control.controllers import Gains
+from reactor_control.tuning.objective import (CHATTER_LIMIT, DEFAULT_SIGMA_BOUNDS, TUNED_PARAMETERS, Objective,
+                                              Penalties, assess, bang_bang_bound)
+from reactor_control.tuning.pso import PSOSettings, minimize
+from reactor_sim.cli import UserError
+from reactor_sim.experiment import load_experiment
+from reactor_sim.reproduce import config_dir
+
+TESTS = {"setpoint": ("Mp", "ts", "IAE"), "disturbance": ("M_peak", "t_rcy", "IAE")}
+PARAMETER_ORDER = ("controller_type", "kp", "ki", "kd", "alpha", "beta", "n", "sigma")
+
+
+def thesis_experiment_paths(controller_type: str) -> list[Path]:
+    return [config_dir() / f"{controller_type}_{test}.yaml" for test in TESTS]
+
+
+def add_arguments(parser) -> None:
+    parser.add_argument("--controller", choices=sorted(TUNED_PARAMETERS), default="tdof_npid",
+                        help="controller to tune (default: tdof_npid)")
+    parser.add_argument("--experiments", nargs="+", metavar="FILE.yaml",
+                        help="experiment files to tune on, all at once (default: the thesis' setpoint and "
+                             "disturbance tests of the controller)")
+    parser.add_argument("--seed", type=int, default=0, help="random seed of the swarm (default 0)")
+    parser.add_argument("--swarm", type=int, default=40, help="swarm size (default 40, Table 5.2)")
+    parser.add_argument("--iterations", type=int, default=30, help="swarm evaluations (default 30, Table 5.2)")
+    parser.add_argument("--w", type=float, default=0.0, help="IAEU weight w of eq. 4.18 (default 0: IAE)")
+    parser.add_argument("--overshoot-limit", type=float, metavar="PERCENT",
+                        help="penalise setpoint overshoot above this many %%")
+    parser.add_argument("--overshoot-weight", type=float, default=1.0,
+                        help="cost per %% of overshoot above the limit (default 1)")
+    parser.add_argument("--effort-weight", type=float, default=0.0,
+                        help="cost per unit of actuator travel Σ|Δu| (default 0)")
+    parser.add_argument("--chatter-weight", type=float, default=0.0,
+                        help="cost per reversal of significant Δu, the chatter measure (default 0)")
+    parser.add_argument("--tune-sigma", action="store_true", help="tune σ of the nonlinear integral too")
+    parser.add_argument("--sigma", type=float, default=float("inf"),
+                        help="σ when not tuned (default inf: linear integral)")
+    parser.add_argument("--sigma-bounds", type=float, nargs=2, metavar=("LOW", "HIGH"),
+                        default=DEFAULT_SIGMA_BOUNDS, help=f"search range of σ (default {DEFAULT_SIGMA_BOUNDS})")
+    parser.add_argument("--lower", type=float, nargs="+", help="lower bounds of kp ki kd [alpha beta] "
+                        "(default Table 5.2: zeros)")
+    parser.add_argument("--upper", type=float, nargs="+", help="upper bounds of kp ki kd [alpha beta] "
+                        "(default Table 5.2: 3 3 3 for NPID, 5 2 2 1 1 for TDOF-NPID)")
+    parser.add_argument("--params-out", metavar="FILE.yaml", help="write a ROS params file for the controller node")
+    parser.add_argument("--apply", metavar="NODE", help="set the gains on this running controller node "
+                        "(fully qualified name, e.g. /tdof_npid_setpoint/controller)")
+    parser.add_argument("--json", action="store_true", help="print the result as JSON on stdout")
+    parser.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
+
+
+def _bounds(objective: Objective, args):
+    lower, upper = objective.default_bounds(tuple(args.sigma_bounds))
+    count = len(TUNED_PARAMETERS[objective.controller_type])
+    names = " ".join(TUNED_PARAMETERS[objective.controller_type])
+    for given, target, which in ((args.lower, lower, "lower"), (args.upper, upper, "upper")):
+        if given is not None:
+            if len(given) != count:
+                raise UserError(f"--{which} needs {count} values ({names}), got {len(given)}")
+            target[:count] = given
+    if not (np.all(np.isfinite(lower)) and np.all(np.isfinite(upper)) and np.all(lower < upper)):
+        raise UserError(f"bounds must be finite with lower < upper, got {lower.tolist()} and {upper.tolist()}")
+    if np.any(lower < 0):
+        raise UserError(f"gains cannot be negative: lower bounds {lower.tolist()}")
+    if objective.tune_sigma and lower[-1] <= 0:
+        raise UserError(f"σ must stay > 0: --sigma-bounds {args.sigma_bounds}")
+    if objective.controller_type == "tdof_npid" and np.any(upper[3:5] > 1.0):
+        raise UserError(f"α and β are setpoint weights in [0, 1]: upper bounds {upper[3:5].tolist()}")
+    return lower, upper
+
+
+def tune(args, log=None) -> dict:
+    """Run the PSO of ``args`` (the subcommand's options); the report as a dict."""
+    paths = [Path(p) for p in (args.experiments or thesis_experiment_paths(args.controller))]
+    experiments = [load_experiment(p) for p in paths]
+    penalties = Penalties(overshoot_limit=args.overshoot_limit, overshoot_weight=args.overshoot_weight,
+                          effort_weight=args.effort_weight, chatter_weight=args.chatter_weight)
+    objective = Objective(experiments, args.controller, w=args.w, tune_sigma=args.tune_sigma, sigma=args.sigma,
+                          penalties=penalties)
+    lower, upper = _bounds(objective, args)
+    settings = PSOSettings(swarm_size=args.swarm, iterations=args.iterations)
+    started = time.perf_counter()
+
+    def progress(iteration, best_cost, best_position):
+        if log:
+            gains = " ".join(f"{n}={v:.4g}" for n, v in zip(objective.names, best_position))
+            log(f"iteration {iteration:3d}/{settings.iterations}  best J = {best_cost:.6g}  {gains}  "
+                f"({time.perf_counter() - started:.1f} s)")
+
+    result = minimize(objective, lower, upper, settings, seed=args.seed, progress=progress)
+    gains = objective.gains_dict(result.best_position)
+    return {"controller_type": args.controller, "gains": gains, "cost": result.best_cost,
+            "cost_history": result.best_cost_history, "seed": args.seed, "swarm": args.swarm,
+            "iterations": args.iterations, "w": args.w, "tuned": list(objective.names),
+            "bounds": {"lower": lower.tolist(), "upper": upper.tolist()},
+            "experiments": [str(p) for p in paths], "wall_time_s": time.perf_counter() - started,
+            "evaluation": thesis_comparison(args.controller, gains)}
+
+
+def thesis_comparison(controller_type: str, gains: dict) -> dict:
+    """The gains' metrics on the thesis' two tests, the thesis' row and the bang-bang bound."""
+    report = {}
+    for path in thesis_experiment_paths(controller_type):
+        experiment = load_experiment(path)
+        entry = {"experiment": str(path), "ours": assess(experiment, Gains(**gains), controller_type),
+                 "thesis": experiment.reference}
+        if experiment.metric_kind == "setpoint":
+            entry["bang_bang_bound"] = bang_bang_bound(experiment)
+        report[experiment.metric_kind] = entry
+    return report
+
+
+def params_document(controller_type: str, gains: dict) -> dict:
+    """The controller node's ROS params file content: /**: {ros__parameters: {...}}."""
+    values = {"controller_type": controller_type} | {k: float(gains[k]) for k in PARAMETER_ORDER[1:]}
+    return {"/**": {"ros__parameters": values}}
+
+
+def write_params(path, controller_type: str, gains: dict, header: str) -> None:
+    path = Path(path)
+    if path.parent and not path.parent.is_dir():
+        raise UserError(f"{path}: directory {path.parent} does not exist")
+    text = yaml.safe_dump(params_document(controller_type, gains), sort_keys=False)
+    path.write_text("".join(f"# {line}\n" for line in header.splitlines()) + text)
+
+
+def format_report(report: dict) -> str:
+    from reactor_sim.commands.simulate import format_value
+
+    gains = report["gains"]
+    lines = [f"tuned {report['controller_type']} (seed {report['seed']}, swarm {report['swarm']} × "
+             f"{report['iterations']} iterations, J = {report['cost']:.6g}, {report['wall_time_s']:.1f} s):",
+             "  " + "  ".join(f"{k} = {gains[k]:.6g}" for k in PARAMETER_ORDER[1:])]
+    for test, keys in TESTS.items():
+        entry = report["evaluation"][test]
+        ours, thesis = entry["ours"], entry["thesis"]
+        lines.append(f"{test} test ({entry['experiment']}):")
+        lines.append(f"  {'':<16}" + "".join(f"{k:>12}" for k in keys) + f"{'chatter':>10}")
+        lines.append(f"  {'thesis':<16}" + "".join(f"{format_value(thesis.get(k)):>12}" for k in keys))
+        lines.append(f"  {'tuned':<16}" + "".join(f"{format_value(ours[k]) if ours[k] is not None else 'undefined':>12}"
+                                                for k in keys) + f"{ours['chatter']:>10}")
+        if "bang_bang_bound" in entry:
+            bound = entry["bang_bang_bound"]
+            lines.append(f"  {'bang-bang bound':<16}" + "".join(f"{format_value(bound[k]):>12}" for k in keys)
+                         + f"    (tuned IAE {100.0 * (ours['IAE'] / bound['IAE'] - 1.0):+.2f} % of the bound)")
+    lines.append(f"chatter: reversals of significant Δu (|Δu| > 0.001); no chattering means ≤ {CHATTER_LIMIT}")
+    return "\n".join(lines)
+
+
+def main(args) -> int:
+    log = None if args.quiet else (lambda line: print(line, file=sys.stderr, flush=True))
+    report = tune(args, log)
+    if args.params_out:
+        command = "reactor-sim tune " + " ".join(sys.argv[2:]) if len(sys.argv) > 2 else "reactor-sim tune"
+        write_params(args.params_out, report["controller_type"], report["gains"],
+                     f"controller node parameters from PSO tuning (J = {report['cost']:.6g}, seed {args.seed})\n"
+                     f"regenerate: {command}")
+        report["params_file"] = args.params_out
+    if args.apply:
+        from reactor_control.tuning.apply import apply_gains
+        report["applied"] = apply_gains(args.apply, report["controller_type"], report["gains"])
+    if args.json:
+        print(json.dumps(report, indent=2))
+    else:
+        print(format_report(report))
+        if args.params_out:
+            print(f"written: {args.params_out}")
+        if args.apply:
+            print(f"applied to {args.apply}: {report['applied']}")
+    return 0
