@@ -142,7 +142,15 @@ class Objective:
         return metrics.iaeu(result.t, result.ys, result.y, result.u, u0, self.w)
 
     def __call__(self, positions) -> np.ndarray:
-        gains = self.gains(positions)
+        """J of each row of ``positions``, the rows simulated as one batch per experiment."""
+        return self.cost_of(self.gains(positions))
+
+    def scalar_cost(self, position) -> float:
+        """J of one position, simulated alone with scalar gains (the unbatched reference path)."""
+        return float(self.cost_of(Gains(**self.gains_dict(position))))
+
+    def cost_of(self, gains: Gains) -> np.ndarray:
+        """J of a Gains (scalar or batched)."""
         cost = np.zeros(np.shape(gains.kp))
         for experiment, scale in zip(self.experiments, self.reference_iaeu):
             result = run_experiment(experiment, gains=gains, controller_type=self.controller_type)
