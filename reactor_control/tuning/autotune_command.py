@@ -12,7 +12,7 @@ from reactor_control.controllers import Gains
 from reactor_control.tuning.objective import assess
 from reactor_control.tuning.relay import TYREUS_LUYBEN_RULES, RelayError, RelaySettings, relay_test, rule_description, \
     tyreus_luyben
-from reactor_control.tuning.tune_command import TESTS, thesis_experiment_paths, write_params
+from reactor_control.tuning.tune_command import TESTS, check_params_path, thesis_experiment_paths, write_params
 from reactor_sim.cli import UserError
 from reactor_sim.experiment import load_experiment
 
@@ -35,6 +35,8 @@ def add_arguments(parser) -> None:
 
 
 def main(args) -> int:
+    if args.params_out:
+        check_params_path(args.params_out)
     settings = RelaySettings(setpoint=args.setpoint, amplitude=args.amplitude, hysteresis=args.hysteresis,
                              duration=args.duration)
     try:
@@ -69,7 +71,7 @@ def main(args) -> int:
     print(f"  output amplitude a = {result.output_amplitude:.5g} degC, Ku = 4d/(πa) = {result.ku:.5g}, "
           f"Pu = {result.pu:.5g} s")
     if result.pu <= 2.0 * settings.h + 1e-12:
-        print(f"  note: Pu = 2h, the sampling limit: the loop oscillates at the sample rate, not at a plant mode")
+        print("  note: Pu = 2h, the sampling limit: the loop oscillates at the sample rate, not at a plant mode")
     print(f"Tyreus-Luyben rule '{args.rule}': {rule_description(args.rule)}")
     print("  " + "  ".join(f"{k} = {v:.5g}" for k, v in pid.items()))
     for test, keys in TESTS.items():

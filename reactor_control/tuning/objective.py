@@ -3,7 +3,7 @@
 For a batch of candidate gain sets θ (one row per particle) and experiments e = 1..m (e.g. the thesis'
 setpoint and disturbance tests at once, all simulated with the same gains, one batch per experiment):
 
-    J(θ) = Σ_e IAEU_e(θ) / IAEU_e(θ_e)                                  IAEU_e = ∫ |e| + w·|u − u0| dt, eq. 4.18
+    J(θ) = Σ_e IAEU_e(θ) / IAEU_e(θ_e)                          IAEU_e = ∫ |e| + w·|u − u0| dt, eq. 4.18
          + overshoot_weight · Σ_setpoint-tests max(0, Mp(θ) − overshoot_limit)          (Mp in %)
          + effort_weight    · Σ_e TV_e(θ)                  TV = Σ_k |u_k+1 − u_k|, the actuator travel
          + chatter_weight   · Σ_e chatter_e(θ)
@@ -39,6 +39,15 @@ DEFAULT_BOUNDS = {  # thesis Table 5.2
 DEFAULT_SIGMA_BOUNDS = (0.1, 10.0)
 CHATTER_THRESHOLD = 1e-3
 CHATTER_LIMIT = 10
+
+
+def default_bounds(controller_type: str, tune_sigma: bool = False, sigma_bounds=DEFAULT_SIGMA_BOUNDS):
+    """Table 5.2's search box for the controller, with σ's range appended when σ is tuned."""
+    lower, upper = (list(b) for b in DEFAULT_BOUNDS[controller_type])
+    if tune_sigma:
+        lower.append(sigma_bounds[0])
+        upper.append(sigma_bounds[1])
+    return np.array(lower), np.array(upper)
 
 
 def chatter_count(u, threshold: float = CHATTER_THRESHOLD) -> np.ndarray:
@@ -118,11 +127,7 @@ class Objective:
         return len(self.names)
 
     def default_bounds(self, sigma_bounds=DEFAULT_SIGMA_BOUNDS):
-        lower, upper = (list(b) for b in DEFAULT_BOUNDS[self.controller_type])
-        if self.tune_sigma:
-            lower.append(sigma_bounds[0])
-            upper.append(sigma_bounds[1])
-        return np.array(lower), np.array(upper)
+        return default_bounds(self.controller_type, self.tune_sigma, sigma_bounds)
 
     def gains(self, positions) -> Gains:
         """The gain sets of the rows of ``positions`` (shape (n, dimensions)) as one batched Gains."""

@@ -3,7 +3,8 @@
 The swarm is simulated as one batch per iteration and experiment with the core's Controller. Progress:
 one line per iteration on stderr. Result: the gains, their metrics on both thesis experiments beside the
 thesis' rows and the bang-bang bound, a ROS params file for the controller node (``--params-out``), and
-optionally the gains set on a running controller node (``--apply NODE``, rcl_interfaces SetParameters).
+optionally the gains set on a running controller node (``--apply NODE``, through rcl_interfaces
+SetParametersAtomically: all of them or none).
 """
 from __future__ import annotations
 
@@ -17,7 +18,7 @@ import yaml
 
 from reactor_control.controllers import Gains
 from reactor_control.tuning.objective import (CHATTER_LIMIT, DEFAULT_SIGMA_BOUNDS, TUNED_PARAMETERS, Objective,
-                                              Penalties, assess, bang_bang_bound)
+                                              Penalties, assess, bang_bang_bound, default_bounds)
 from reactor_control.tuning.pso import PSOSettings, minimize
 from reactor_sim.cli import UserError
 from reactor_sim.experiment import load_experiment
@@ -61,14 +62,16 @@ def add_arguments(parser) -> None:
     parser.add_argument("--params-out", metavar="FILE.yaml", help="write a ROS params file for the controller node")
     parser.add_argument("--apply", metavar="NODE", help="set the gains on this running controller node "
                         "(fully qualified name, e.g. /tdof_npid_setpoint/controller)")
+    parser.add_argument("--apply-timeout", type=float, default=10.0, metavar="S",
+                        help="seconds to wait for the node's parameter service (default 10)")
     parser.add_argument("--json", action="store_true", help="print the result as JSON on stdout")
     parser.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
 
 
-def _bounds(objective: Objective, args):
-    lower, upper = objective.default_bounds(tuple(args.sigma_bounds))
-    count = len(TUNED_PARAMETERS[objective.controller_type])
-    names = " ".join(TUNED_PARAMETERS[objective.controller_type])
+def _bounds(args):
+    lower, upper = default_bounds(args.controller, args.tune_sigma, tuple(args.sigma_bounds))
+    count = len(TUNED_PARAMETERS[args.controller])
+    names = " ".join(TUNED_PARAMETERS[args.controller])
     for given, target, which in ((args.lower, lower, "lower"), (args.upper, upper, "upper")):
         if given is not None:
             if len(given) != count:
@@ -78,23 +81,23 @@ def _bounds(objective: Objective, args):
         raise UserError(f"bounds must be finite with lower < upper, got {lower.tolist()} and {upper.tolist()}")
     if np.any(lower < 0):
         raise UserError(f"gains cannot be negative: lower bounds {lower.tolist()}")
-    if objective.tune_sigma and lower[-1] <= 0:
+    if args.tune_sigma and lower[-1] <= 0:
         raise UserError(f"σ must stay > 0: --sigma-bounds {args.sigma_bounds}")
-    if objective.controller_type == "tdof_npid" and np.any(upper[3:5] > 1.0):
+    if args.controller == "tdof_npid" and np.any(upper[3:5] > 1.0):
         raise UserError(f"α and β are setpoint weights in [0, 1]: upper bounds {upper[3:5].tolist()}")
     return lower, upper
 
 
 def tune(args, log=None) -> dict:
     """Run the PSO of ``args`` (the subcommand's options); the report as a dict."""
+    lower, upper = _bounds(args)
+    settings = PSOSettings(swarm_size=args.swarm, iterations=args.iterations)
     paths = [Path(p) for p in (args.experiments or thesis_experiment_paths(args.controller))]
     experiments = [load_experiment(p) for p in paths]
     penalties = Penalties(overshoot_limit=args.overshoot_limit, overshoot_weight=args.overshoot_weight,
                           effort_weight=args.effort_weight, chatter_weight=args.chatter_weight)
     objective = Objective(experiments, args.controller, w=args.w, tune_sigma=args.tune_sigma, sigma=args.sigma,
                           penalties=penalties)
-    lower, upper = _bounds(objective, args)
-    settings = PSOSettings(swarm_size=args.swarm, iterations=args.iterations)
     started = time.perf_counter()
 
     def progress(iteration, best_cost, best_position):
@@ -132,10 +135,18 @@ def params_document(controller_type: str, gains: dict) -> dict:
     return {"/**": {"ros__parameters": values}}
 
 
+def check_params_path(path) -> None:
+    """Fail before any work when the params file cannot be written there."""
+    path = Path(path)
+    if not path.parent.is_dir():
+        raise UserError(f"{path}: directory {path.parent} does not exist")
+    if path.is_dir():
+        raise UserError(f"{path}: is a directory, expected a file name")
+
+
 def write_params(path, controller_type: str, gains: dict, header: str) -> None:
     path = Path(path)
-    if path.parent and not path.parent.is_dir():
-        raise UserError(f"{path}: directory {path.parent} does not exist")
+    check_params_path(path)
     text = yaml.safe_dump(params_document(controller_type, gains), sort_keys=False)
     path.write_text("".join(f"# {line}\n" for line in header.splitlines()) + text)
 
@@ -165,6 +176,11 @@ def format_report(report: dict) -> str:
 
 def main(args) -> int:
     log = None if args.quiet else (lambda line: print(line, file=sys.stderr, flush=True))
+    if args.params_out:
+        check_params_path(args.params_out)
+    if args.apply:
+        from reactor_control.tuning.apply import check_node_name
+        check_node_name(args.apply)
     report = tune(args, log)
     if args.params_out:
         command = "reactor-sim tune " + " ".join(sys.argv[2:]) if len(sys.argv) > 2 else "reactor-sim tune"
@@ -174,7 +190,7 @@ def main(args) -> int:
         report["params_file"] = args.params_out
     if args.apply:
         from reactor_control.tuning.apply import apply_gains
-        report["applied"] = apply_gains(args.apply, report["controller_type"], report["gains"])
+        report["applied"] = apply_gains(args.apply, report["controller_type"], report["gains"], args.apply_timeout)
     if args.json:
         print(json.dumps(report, indent=2))
     else:

@@ -1,0 +1,85 @@
+"""`reactor-sim tune` and `reactor-sim autotune`: output, params file, progress lines, one-line errors."""
+import json
+
+import pytest
+import yaml
+
+from conftest import CONFIG
+from reactor_control.controllers import Gains
+from reactor_control.tuning.objective import assess
+from reactor_sim.cli import main
+from reactor_sim.experiment import load_experiment
+
+SHORT = ["--swarm", "5", "--iterations", "2", "--seed", "3"]
+
+
+def test_tune_writes_a_params_file_and_reports_both_thesis_tests(tmp_path, capsys):
+    params = tmp_path / "tuned.yaml"
+    assert main(["tune", *SHORT, "--tune-sigma", "--params-out", str(params), "--json"]) == 0
+    out, err = capsys.readouterr()
+    report = json.loads(out)
+    assert err.count("iteration") == 2 and "iteration   2/2  best J" in err
+    assert report["tuned"] == ["kp", "ki", "kd", "alpha", "beta", "sigma"]
+    assert report["bounds"] == {"lower": [0, 0, 0, 0, 0, 0.1], "upper": [5, 2, 2, 1, 1, 10]}
+    document = yaml.safe_load(params.read_text())
+    values = document["/**"]["ros__parameters"]
+    assert list(values) == ["controller_type", "kp", "ki", "kd", "alpha", "beta", "n", "sigma"]
+    assert values["controller_type"] == "tdof_npid"
+    assert {k: values[k] for k in report["gains"]} == report["gains"]
+    assert params.read_text().startswith("# controller node parameters from PSO tuning")
+    setpoint = report["evaluation"]["setpoint"]
+    assert setpoint["thesis"] == {"Mp": 28.46, "ts": 25.51, "IAE": 159.37}
+    assert setpoint["bang_bang_bound"]["IAE"] == pytest.approx(81.56, abs=0.01)
+    assert report["evaluation"]["disturbance"]["thesis"] == {"M_peak": 0.05, "t_rcy": 2.89, "IAE": 0.05}
+    gains = Gains(**report["gains"])
+    expected = assess(load_experiment(CONFIG / "tdof_npid_setpoint.yaml"), gains, "tdof_npid")
+    assert setpoint["ours"]["IAE"] == pytest.approx(expected["IAE"], rel=1e-12)
+
+
+def test_tune_text_report_shows_thesis_rows_and_bound(capsys):
+    assert main(["tune", "--controller", "npid", *SHORT, "--quiet", "--overshoot-limit", "10",
+                 "--experiments", str(CONFIG / "npid_setpoint.yaml")]) == 0
+    out, err = capsys.readouterr()
+    assert err == ""
+    assert "tuned npid (seed 3, swarm 5 × 2 iterations" in out
+    assert "thesis                 41.27       19.85       148.8" in out
+    assert "bang-bang bound            0         6.7       81.56" in out
+    assert "no chattering means ≤ 10" in out
+
+
+@pytest.mark.parametrize("argv,message", [
+    (["tune", "--upper", "5", "2"], "--upper needs 5 values (kp ki kd alpha beta), got 2"),
+    (["tune", "--upper", "5", "2", "2", "2", "1"], "α and β are setpoint weights in [0, 1]"),
+    (["tune", "--lower", "-1", "0", "0", "0", "0"], "gains cannot be negative"),
+    (["tune", "--swarm", "0"], "swarm size must be an integer >= 1"),
+    (["tune", "--w", "-1"], "IAEU weight w must be finite and >= 0"),
+    (["tune", "--experiments", "missing.yaml"], "missing.yaml: experiment file not found"),
+    (["tune", "--experiments", str(CONFIG / "exponential_trajectory_kelvin.yaml")],
+     "needs a setpoint or disturbance test"),
+    (["tune", "--tune-sigma", "--sigma-bounds", "0", "5"], "σ must stay > 0"),
+    (["tune", "--params-out", "/nonexistent/dir/p.yaml", *SHORT], "directory /nonexistent/dir does not exist"),
+    (["tune", "--apply", "controller", *SHORT], "--apply needs a fully qualified node name"),
+    (["autotune", "--amplitude", "0.5"], "must lie within [0, 1]"),
+    (["autotune", "--hysteresis", "0.2", "--duration", "1"], "no sustained limit cycle"),
+])
+def test_bad_input_is_one_line_exit_2(argv, message, capsys):
+    assert main(argv + (["--quiet"] if argv[0] == "tune" else [])) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and message in err[0] and err[0].startswith(f"reactor-sim {argv[0]}: error:")
+
+
+def test_autotune_reports_ku_pu_and_tyreus_luyben_gains(tmp_path, capsys):
+    params = tmp_path / "pid.yaml"
+    assert main(["autotune", "--hysteresis", "0.05", "--amplitude", "0.2", "--rule", "pid", "--json",
+                 "--params-out", str(params)]) == 0
+    report = json.loads(capsys.readouterr().out)
+    assert report["pu"] == pytest.approx(0.4) and report["ku"] == pytest.approx(0.8 / (3.14159265 * report[
+        "output_amplitude"]), rel=1e-6)
+    assert report["rule_formula"] == "Kp = Ku/2.2, Ti = 2.2·Pu, Td = Pu/6.3"
+    assert report["gains"]["kp"] == pytest.approx(report["ku"] / 2.2)
+    assert report["evaluation"]["setpoint"]["thesis"]["IAE"] == 293.73
+    values = yaml.safe_load(params.read_text())["/**"]["ros__parameters"]
+    assert values["controller_type"] == "pid" and values["kp"] == pytest.approx(report["gains"]["kp"])
+    assert main(["autotune", "--hysteresis", "0"]) == 0
+    out = capsys.readouterr().out
+    assert "Pu = 0.1 s" in out and "Pu = 2h, the sampling limit" in out and "Kp = Ku/3.2" in out
