@@ -23,6 +23,7 @@ from reactor_control.tuning.pso import PSOSettings, minimize
 from reactor_sim.cli import UserError
 from reactor_sim.experiment import load_experiment
 from reactor_sim.reproduce import config_dir
+from reactor_sim.simulate import run_experiment
 
 TESTS = {"setpoint": ("Mp", "ts", "IAE"), "disturbance": ("M_peak", "t_rcy", "IAE")}
 PARAMETER_ORDER = ("controller_type", "kp", "ki", "kd", "alpha", "beta", "n", "sigma")
@@ -64,6 +65,8 @@ def add_arguments(parser) -> None:
                         "(fully qualified name, e.g. /tdof_npid_setpoint/controller)")
     parser.add_argument("--apply-timeout", type=float, default=10.0, metavar="S",
                         help="seconds to wait for the node's parameter service (default 10)")
+    parser.add_argument("--plot-dir", metavar="DIR", help="write tuned_setpoint.png and tuned_disturbance.png: "
+                        "y and u of the thesis' three controllers and the tuned one")
     parser.add_argument("--json", action="store_true", help="print the result as JSON on stdout")
     parser.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
 
@@ -129,6 +132,27 @@ def thesis_comparison(controller_type: str, gains: dict) -> dict:
     return report
 
 
+def plot_comparison(directory, controller_type: str, gains: dict) -> list[str]:
+    """Per thesis test, y and u of PID, NPID, TDOF-NPID (Table 5.3 gains) and the tuned controller."""
+    from reactor_sim.commands.simulate import plot_runs
+    from reactor_sim.reproduce import CONTROLLER_LABELS, CONTROLLERS
+
+    written = []
+    for test in TESTS:
+        runs = []
+        for controller in CONTROLLERS[::-1]:
+            experiment = load_experiment(config_dir() / f"{controller}_{test}.yaml")
+            result = run_experiment(experiment)
+            runs.append((f"{CONTROLLER_LABELS[controller]} (thesis gains)", result.t, result.ys, result.y, result.u))
+        experiment = load_experiment(config_dir() / f"{controller_type}_{test}.yaml")
+        result = run_experiment(experiment, gains=Gains(**gains), controller_type=controller_type)
+        runs.append((f"{CONTROLLER_LABELS[controller_type]} tuned", result.t, result.ys, result.y, result.u))
+        path = Path(directory) / f"tuned_{test}.png"
+        plot_runs(path, runs, f"{test} test: thesis gains and PSO-tuned {CONTROLLER_LABELS[controller_type]}")
+        written.append(str(path))
+    return written
+
+
 def params_document(controller_type: str, gains: dict) -> dict:
     """The controller node's ROS params file content: /**: {ros__parameters: {...}}."""
     values = {"controller_type": controller_type} | {k: float(gains[k]) for k in PARAMETER_ORDER[1:]}
@@ -181,7 +205,11 @@ def main(args) -> int:
     if args.apply:
         from reactor_control.tuning.apply import check_node_name
         check_node_name(args.apply)
+    if args.plot_dir and not Path(args.plot_dir).is_dir():
+        raise UserError(f"--plot-dir {args.plot_dir}: no such directory")
     report = tune(args, log)
+    if args.plot_dir:
+        report["plots"] = plot_comparison(args.plot_dir, report["controller_type"], report["gains"])
     if args.params_out:
         command = "reactor-sim tune " + " ".join(sys.argv[2:]) if len(sys.argv) > 2 else "reactor-sim tune"
         write_params(args.params_out, report["controller_type"], report["gains"],
@@ -195,8 +223,8 @@ def main(args) -> int:
         print(json.dumps(report, indent=2))
     else:
         print(format_report(report))
-        if args.params_out:
-            print(f"written: {args.params_out}")
+        for path in ([args.params_out] if args.params_out else []) + report.get("plots", []):
+            print(f"written: {path}")
         if args.apply:
             print(f"applied to {args.apply}: {report['applied']}")
     return 0
