@@ -5,9 +5,10 @@ PlotJuggler open our bags, and we read bags `ros2 bag record` made (MCAP or sqli
 
 Conventions of the bags the recorder writes:
 - topics under their fully resolved names (``/<namespace>/temperature``, the namespace's ``clock``, ...);
-- each message's log time is its own stamp (``header.stamp``, or ``clock`` of rosgraph_msgs/Clock), so in
-  lockstep every sample sits on the sim-time axis at t_k = k·h; a message without a stamp gets the
-  recorder's clock (sim time under use_sim_time);
+- a sample's log time is its own stamp (``header.stamp``, or ``clock`` of rosgraph_msgs/Clock: SAMPLE_TOPICS),
+  so every sample sits on the sim-time axis at t_k = k·h; any other message (diagnostics, whose stamps are
+  the nodes' clocks) gets the latest sample time the recorder has seen, so the whole bag keeps one time axis
+  (a recording of none of our sample topics uses the recorder's clock);
 - the experiment file's text in the metadata's ``custom_data`` under EXPERIMENT_KEY, which lets `analyze`
   compute the experiment's own metrics.
 """
@@ -36,8 +37,9 @@ TOPIC_TYPES = {
     "clock": "rosgraph_msgs/msg/Clock",
     "diagnostics": "diagnostic_msgs/msg/DiagnosticArray",
 }
-#: published TRANSIENT_LOCAL by the graph (reactor_sim.ros_common.LATCHED_QOS); the other topics are VOLATILE.
-LATCHED_TOPICS = ("setpoint", "disturbance")
+#: topics whose stamp is the sim time of the sample they belong to (header.stamp; Clock.clock).
+SAMPLE_TOPICS = ("temperature", "setpoint", "concentrations", "disturbance", "control_input", "controller_state",
+                 "clock")
 DEFAULT_TOPICS = ("temperature", "setpoint", "control_input", "disturbance", "controller_state", "concentrations",
                   "/clock", "diagnostics")
 EXPERIMENT_KEY = "reactor_sim.experiment"

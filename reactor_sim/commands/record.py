@@ -14,10 +14,8 @@ def add_arguments(parser) -> None:
     parser.add_argument("--namespace", default="", metavar="NS",
                         help="the experiment's namespace; /clock is read from NS/clock as the runner remaps it")
     parser.add_argument("--experiment", metavar="FILE", help="experiment file to store in the bag for analyze")
-    parser.add_argument("--wall-clock", action="store_true",
-                        help="stamp unstamped messages with wall time instead of sim time (/clock)")
 
 
 def main(args) -> int:
     from reactor_sim.nodes.recorder import run_standalone
-    return run_standalone(args.bag, args.topics, args.namespace, args.experiment, use_sim_time=not args.wall_clock)
+    return run_standalone(args.bag, args.topics, args.namespace, args.experiment)

@@ -12,12 +12,12 @@ import time
 
 import yaml
 
-from reactor_sim.bag import (EXPERIMENT_KEY, LATCHED_TOPICS, READ_ERRORS, BagError, base_name, custom_data,
-                             open_reader)
+from reactor_sim.bag import EXPERIMENT_KEY, READ_ERRORS, BagError, base_name, custom_data, open_reader
 from reactor_sim.experiment import experiment_from_dict
 
 CLOCK_TYPE = "rosgraph_msgs/msg/Clock"
 REPLAY_DEPTH = 1000
+SETTLE_S = 0.5
 
 
 def add_arguments(parser) -> None:
@@ -25,8 +25,11 @@ def add_arguments(parser) -> None:
     parser.add_argument("--rate", type=float, default=1.0, metavar="R", help="speed factor (default 1)")
     parser.add_argument("--clock", action="store_true", help="publish the playback time as the clock")
     parser.add_argument("--namespace", metavar="NS", help="replay into namespace NS instead of the recorded one")
+    parser.add_argument("--subscribers", type=int, default=1, metavar="N",
+                        help="start once every replayed topic has N matched subscribers (default 1) and no new one "
+                             "appeared for 0.5 s")
     parser.add_argument("--delay", type=float, default=5.0, metavar="S",
-                        help="wait up to S wall seconds until every replayed topic has a subscriber (default 5)")
+                        help="start after S wall seconds at the latest, subscribers or not (default 5)")
 
 
 def recorded_namespace(reader) -> str:
@@ -49,30 +52,43 @@ def renamed(topic: str, old: str, new: str) -> str:
 
 
 def replay_qos(connection):
-    """Reliable (best effort if recorded so), durable if recorded so or, unrecorded, for the latched topics."""
+    """The recorded publisher's reliability and durability, else the graph's QoS of the topic, else reliable."""
     from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
+    from reactor_sim.nodes.recorder import GRAPH_QOS
+
     offered = connection.ext.offered_qos_profiles[:1]
+    graph = GRAPH_QOS.get(base_name(connection.topic))
     if offered:
         best_effort = offered[0].reliability.name == "BEST_EFFORT"
         durable = offered[0].durability.name == "TRANSIENT_LOCAL"
     else:
-        best_effort, durable = False, base_name(connection.topic) in LATCHED_TOPICS
+        best_effort = graph is not None and graph.reliability == ReliabilityPolicy.BEST_EFFORT
+        durable = graph is not None and graph.durability == DurabilityPolicy.TRANSIENT_LOCAL
     return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=REPLAY_DEPTH,
                       reliability=ReliabilityPolicy.BEST_EFFORT if best_effort else ReliabilityPolicy.RELIABLE,
                       durability=DurabilityPolicy.TRANSIENT_LOCAL if durable else DurabilityPolicy.VOLATILE)
 
 
-def wait_for_subscribers(publishers, timeout: float) -> None:
-    """Until every publisher is matched with a subscriber, or timeout s of wall time."""
+def wait_for_subscribers(publishers, minimum: int, timeout: float) -> None:
+    """Until every publisher is matched with at least minimum subscribers and the matches have not changed for
+    SETTLE_S (the graph's subscribers are discovered), or timeout s of wall time."""
     deadline = time.monotonic() + max(0.0, timeout)
-    while time.monotonic() < deadline and not all(p.get_subscription_count() > 0 for p in publishers):
+    counts, since = None, time.monotonic()
+    while time.monotonic() < deadline:
+        now_counts = [p.get_subscription_count() for p in publishers]
+        if now_counts != counts:
+            counts, since = now_counts, time.monotonic()
+        elif min(counts, default=minimum) >= minimum and time.monotonic() - since >= SETTLE_S:
+            return
         time.sleep(0.05)
 
 
 def main(args) -> int:
     if not args.rate > 0:
         raise BagError(f"--rate: expected a positive speed factor, got {args.rate}")
+    if args.subscribers < 0 or not args.delay >= 0:
+        raise BagError("--subscribers and --delay: expected non-negative numbers")
     reader = open_reader(args.bag)
     try:
         return _replay(reader, args)
@@ -105,7 +121,8 @@ def _replay(reader, args) -> int:
             publishers[connection.id] = node.create_publisher(message_class(connection.msgtype), topic,
                                                               replay_qos(connection))
         clock_publisher = node.create_publisher(Clock, clock_topic, 10) if args.clock else None
-        wait_for_subscribers(list(publishers.values()) + ([clock_publisher] if clock_publisher else []), args.delay)
+        wait_for_subscribers(list(publishers.values()) + ([clock_publisher] if clock_publisher else []),
+                             args.subscribers, args.delay)
         start_wall, start_log, last_clock, count = time.monotonic(), None, None, 0
         for connection, log_time, data in reader.messages():
             publisher = publishers.get(connection.id)

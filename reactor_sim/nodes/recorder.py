@@ -7,12 +7,14 @@ ROS parameters:
 - ``experiment_file`` (string, optional): the experiment file, stored in the bag for `reactor-sim analyze`;
 - ``flush_period`` (double, s of wall time, default 1.0): how often the pending chunk goes to disk.
 
-Subscriptions are raw (the CDR bytes as published), KEEP_ALL and reliable (best effort only if a publisher
-is), so no sample is dropped; durable
-(TRANSIENT_LOCAL) where the publishers already seen all are, or, before any publisher shows, for the graph's
-latched topics (setpoint, disturbance), so a value published before the recorder joined is kept. Types of
-our topics are known (reactor_sim.bag.TOPIC_TYPES); other topics are subscribed once a publisher shows their
-type in the graph. SIGINT or SIGTERM: the messages already delivered are written and the bag is closed.
+Subscriptions are raw (the CDR bytes as published) and KEEP_ALL, with the reliability and durability the
+publishers offer (those already in the graph, else the graph's own QoS of our topics, GRAPH_QOS), so no sample
+is dropped and a latched value published before the recorder joined is kept. Types of our topics are known
+(reactor_sim.bag.TOPIC_TYPES); other topics are subscribed once a publisher shows their type in the graph.
+Log times follow reactor_sim.bag: a sample's stamp, else the latest sample time seen (one sim-time axis).
+On ``diagnostics`` the recorder reports WARN "waiting for publishers on ..." until every topic has a matched
+publisher, then OK (again on every flush): a runner starts the experiment once it reads OK. SIGINT or
+SIGTERM: the messages already delivered are written and the bag is closed.
 """
 from __future__ import annotations
 
@@ -24,18 +26,26 @@ from pathlib import Path
 
 import rclpy
 from rclpy.executors import SingleThreadedExecutor
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.serialization import deserialize_message
 from rclpy.signals import SignalHandlerOptions
 
-from reactor_sim.bag import (DEFAULT_TOPICS, EXPERIMENT_FILE_KEY, EXPERIMENT_KEY, LATCHED_TOPICS, BagError, BagWriter,
+from reactor_sim.bag import (DEFAULT_TOPICS, EXPERIMENT_FILE_KEY, EXPERIMENT_KEY, SAMPLE_TOPICS, BagError, BagWriter,
                              base_name, topic_type)
+from reactor_sim.ros_common import CLOCK_QOS, DIAGNOSTICS_QOS, LATCHED_QOS, SAMPLE_QOS
 from reactor_sim.experiment import ExperimentError, load_experiment
 
+#: the QoS the graph's nodes publish each of our topics with (reactor_sim.ros_common).
+GRAPH_QOS = {"temperature": SAMPLE_QOS, "concentrations": SAMPLE_QOS, "control_input": SAMPLE_QOS,
+             "controller_state": SAMPLE_QOS, "setpoint": LATCHED_QOS, "disturbance": LATCHED_QOS, "clock": CLOCK_QOS,
+             "diagnostics": DIAGNOSTICS_QOS}
 DRAIN_IDLE_S = 0.3
+DRAIN_MAX_S = 2.0
 DISCOVERY_PERIOD_S = 0.5
+STATUS_PERIOD_S = 0.1
 
 
 def message_class(msgtype: str):
@@ -64,6 +74,10 @@ class Recorder(Node):
             self.bag.set_custom_data(EXPERIMENT_KEY, experiment_text)
             self.bag.set_custom_data(EXPERIMENT_FILE_KEY, str(experiment_file))
         self.received = 0
+        self.on_sample_axis = any(base_name(name) in SAMPLE_TOPICS for name in topics)
+        self.sim_now = 0
+        self._status_publisher = self.create_publisher(DiagnosticArray, "diagnostics", DIAGNOSTICS_QOS)
+        self._status = None
         self._subscriptions_by_topic = {}
         self._pending = [self.resolve_topic_name(name) for name in topics]
         self._subscribe_known()
@@ -85,19 +99,23 @@ class Recorder(Node):
     def _subscribe(self, topic: str, msgtype: str) -> None:
         cls = message_class(msgtype)
         offered = [info.qos_profile for info in self.get_publishers_info_by_topic(topic)]
-        durable = (all(q.durability == DurabilityPolicy.TRANSIENT_LOCAL for q in offered) if offered
-                   else base_name(topic) in LATCHED_TOPICS)
-        best_effort = any(q.reliability == ReliabilityPolicy.BEST_EFFORT for q in offered)
+        profiles = offered or ([GRAPH_QOS[base_name(topic)]] if base_name(topic) in GRAPH_QOS else [])
+        durable = bool(profiles) and all(q.durability == DurabilityPolicy.TRANSIENT_LOCAL for q in profiles)
+        best_effort = any(q.reliability == ReliabilityPolicy.BEST_EFFORT for q in profiles)
         qos = QoSProfile(history=HistoryPolicy.KEEP_ALL,
                          reliability=ReliabilityPolicy.BEST_EFFORT if best_effort else ReliabilityPolicy.RELIABLE,
                          durability=DurabilityPolicy.TRANSIENT_LOCAL if durable else DurabilityPolicy.VOLATILE)
-        self.bag.add_topic(topic, msgtype, offered[:1])
-        has_stamp = hasattr(cls, "header") or hasattr(cls, "clock")
-
-        def on_message(data: bytes) -> None:
-            log_time = self._stamp(deserialize_message(data, cls)) if has_stamp else self.get_clock().now().nanoseconds
-            self.bag.write(topic, log_time, data)
-            self.received += 1
+        self.bag.add_topic(topic, msgtype, profiles[:1])
+        if base_name(topic) in SAMPLE_TOPICS:
+            def on_message(data: bytes) -> None:
+                self.sim_now = self._stamp(deserialize_message(data, cls))
+                self.bag.write(topic, self.sim_now, data)
+                self.received += 1
+        else:
+            def on_message(data: bytes) -> None:
+                self.bag.write(topic, self.sim_now if self.on_sample_axis else self.get_clock().now().nanoseconds,
+                               data)
+                self.received += 1
 
         self._subscriptions_by_topic[topic] = self.create_subscription(cls, topic, on_message, qos, raw=True)
 
@@ -105,6 +123,25 @@ class Recorder(Node):
     def _stamp(message) -> int:
         stamp = message.header.stamp if hasattr(message, "header") else message.clock
         return stamp.sec * 10**9 + stamp.nanosec
+
+    def unmatched(self) -> list[str]:
+        """Topics not yet subscribed (type unknown) or whose subscription has no matched publisher."""
+        return self._pending + [t for t, s in self._subscriptions_by_topic.items() if s.get_publisher_count() == 0]
+
+    def publish_status(self, force: bool = False) -> None:
+        """On `diagnostics`: OK once every topic has a matched publisher (the runner may start then), else WARN."""
+        unmatched = self.unmatched()
+        status = (DiagnosticStatus.WARN, f"waiting for publishers on {', '.join(unmatched)}") if unmatched else (
+            DiagnosticStatus.OK, f"recording: all {len(self._subscriptions_by_topic)} topics matched")
+        if status == self._status and not force:
+            return
+        self._status = status
+        array = DiagnosticArray(status=[DiagnosticStatus(
+            level=status[0], name=self.get_fully_qualified_name(), message=status[1], hardware_id=self.get_name(),
+            values=[KeyValue(key="bag", value=str(self.bag.path)), KeyValue(key="messages", value=str(self.received)),
+                    KeyValue(key="unmatched_topics", value=str(len(unmatched)))])])
+        array.header.stamp = self.get_clock().now().to_msg()
+        self._status_publisher.publish(array)
 
     def discover(self) -> None:
         """Subscribe to topics of unknown type once the graph shows them (called from the spin loop)."""
@@ -114,7 +151,8 @@ class Recorder(Node):
 
 
 def record(node_options: dict) -> int:
-    """Run a Recorder until SIGINT/SIGTERM, then drain delivered messages and close the bag."""
+    """Run a Recorder until SIGINT/SIGTERM, then write the messages still arriving (until 0.3 s pass without
+    one, at most 2 s) and close the bag."""
     stop = []
     previous = {sig: signal.signal(sig, lambda number, frame: stop.append(number))
                 for sig in (signal.SIGINT, signal.SIGTERM)}
@@ -126,15 +164,20 @@ def record(node_options: dict) -> int:
     executor = SingleThreadedExecutor()
     executor.add_node(recorder)
     try:
-        last_flush = time.monotonic()
+        last_flush = last_status = time.monotonic()
         while not stop:
             executor.spin_once(timeout_sec=0.1)
-            recorder.discover()
-            if time.monotonic() - last_flush >= recorder.flush_period:
+            now = time.monotonic()
+            if now - last_status >= STATUS_PERIOD_S:
+                recorder.discover()
+                recorder.publish_status()
+                last_status = now
+            if now - last_flush >= recorder.flush_period:
                 recorder.bag.flush()
-                last_flush = time.monotonic()
-        idle_since = time.monotonic()
-        while time.monotonic() - idle_since < DRAIN_IDLE_S:
+                recorder.publish_status(force=True)
+                last_flush = now
+        idle_since = stopped_at = time.monotonic()
+        while time.monotonic() - idle_since < DRAIN_IDLE_S and time.monotonic() - stopped_at < DRAIN_MAX_S:
             before = recorder.received
             executor.spin_once(timeout_sec=0.05)
             if recorder.received != before:
@@ -157,11 +200,10 @@ def main(argv=None) -> int:
         rclpy.try_shutdown()
 
 
-def run_standalone(bag_dir: str, topics, namespace: str, experiment_file: str | None, use_sim_time: bool) -> int:
+def run_standalone(bag_dir: str, topics, namespace: str, experiment_file: str | None) -> int:
     """`reactor-sim record`: a Recorder in this process, its parameters from the command line."""
     namespace = "/" + namespace.strip("/") if namespace.strip("/") else ""
-    overrides = [Parameter("bag_dir", value=str(bag_dir)), Parameter("topics", value=list(topics)),
-                 Parameter("use_sim_time", value=use_sim_time)]
+    overrides = [Parameter("bag_dir", value=str(bag_dir)), Parameter("topics", value=list(topics))]
     if experiment_file:
         overrides.append(Parameter("experiment_file", value=str(experiment_file)))
     cli_args = ["--ros-args", "-r", f"/clock:={namespace}/clock"] if namespace else []
