@@ -117,15 +117,21 @@ def test_analyze_prints_exactly_what_simulate_prints(simulated_bag, capsys, tmp_
 
 
 def test_analyze_of_three_bags_prints_the_comparison_table(tmp_path, capsys):
-    bags = []
+    bags, files = [], []
     for controller in ("tdof_npid", "npid", "pid"):
         bags.append(tmp_path / controller)
-        write_simulated_bag(bags[-1], CONFIG / f"{controller}_setpoint.yaml")
+        files.append(CONFIG / f"{controller}_setpoint.yaml")
+        write_simulated_bag(bags[-1], files[-1], store_experiment=controller != "npid")
     code, out, _ = run_cli(["analyze", *map(str, bags), "--plot", str(tmp_path / "fig57.png")], capsys)
+    assert code == 2
+    per_bag = [arg for f in files for arg in ("--experiment", str(f))]
+    code, out, _ = run_cli(["analyze", *map(str, bags), *per_bag, "--plot", str(tmp_path / "fig57.png")], capsys)
     assert code == 0
     table = out[out.index("Table 5.4"):].splitlines()
     assert [row.split()[0] for row in table[3:6]] == ["TDOF-NPID", "NPID", "PID"]
     assert (tmp_path / "fig57.png").is_file()
+    code, _, err = run_cli(["analyze", *map(str, bags), *per_bag[:4]], capsys)
+    assert code == 2 and "once per bag" in err
 
 
 def test_bag_without_experiment_needs_the_experiment_file(tmp_path, capsys):

@@ -11,6 +11,7 @@ import json
 import sys
 
 from reactor_sim.bag import read_run
+from reactor_sim.cli import UserError
 from reactor_sim.commands.simulate import metrics_json, metrics_report, plot_runs
 from reactor_sim.experiment import evaluate, load_experiment
 from reactor_sim.reproduce import CONTROLLER_LABELS, TESTS, format_table
@@ -20,14 +21,21 @@ def add_arguments(parser) -> None:
     parser.add_argument("bags", nargs="+", metavar="DIR", help="rosbag2 bag directories")
     parser.add_argument("--json", action="store_true", help="print machine-readable metrics")
     parser.add_argument("--plot", metavar="FILE.png", help="plot y, ys and u against sim time, one curve per bag")
-    parser.add_argument("--experiment", metavar="FILE",
-                        help="experiment file of the bags (default: the one the recorder stored in each bag)")
+    parser.add_argument("--experiment", metavar="FILE", action="append",
+                        help="experiment file of the bags (default: the one the recorder stored in each bag); "
+                             "once for all bags, or once per bag in their order")
     parser.add_argument("--namespace", metavar="NS", help="the experiment namespace, if a bag holds several")
 
 
 def main(args) -> int:
-    experiment = load_experiment(args.experiment) if args.experiment else None
-    runs = [read_run(path, experiment, args.namespace) for path in args.bags]
+    files = args.experiment or []
+    if len(files) not in (0, 1, len(args.bags)):
+        raise UserError(f"--experiment: given {len(files)} times for {len(args.bags)} bags; "
+                        "give it once for all bags or once per bag")
+    experiments = [load_experiment(f) for f in files] or [None]
+    if len(experiments) == 1:
+        experiments *= len(args.bags)
+    runs = [read_run(path, experiment, args.namespace) for path, experiment in zip(args.bags, experiments)]
     results = []
     for run in runs:
         for note in run.notes:
