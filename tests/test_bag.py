@@ -167,6 +167,14 @@ def test_flushed_chunks_survive_without_summary(tmp_path):
     assert stamps == [round(k * 0.05 * 1e9) for k in range(len(stamps))]
 
 
+def test_replay_namespace_renaming():
+    from reactor_sim.commands.replay import renamed
+    assert renamed("/pid_setpoint/temperature", "/pid_setpoint", "/other") == "/other/temperature"
+    assert renamed("/pid_setpoint/clock", "/pid_setpoint", "") == "/clock"
+    assert renamed("/pid_setpoint_2/temperature", "/pid_setpoint", "/other") == "/pid_setpoint_2/temperature"
+    assert renamed("/rosout", "/pid_setpoint", "/other") == "/rosout"
+
+
 def _bad_bag_error(argv, capsys):
     code, out, err = run_cli(argv, capsys)
     assert code == 2 and out == ""

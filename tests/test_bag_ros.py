@@ -62,6 +62,8 @@ def simulated_bag(tmp_path_factory):
 
 
 def test_replay_reproduces_the_temperature_topic_and_the_recorder_records_it_all(simulated_bag, tmp_path, capsys):
+    """Replay with --clock (the replay's own clock, one tick per sample time) into a probe and a recorder: the
+    probe gets every temperature sample, the recorder a byte-identical copy of every topic, clock included."""
     import rclpy
     from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
     from rosgraph_msgs.msg import Clock
@@ -79,8 +81,8 @@ def test_replay_reproduces_the_temperature_topic_and_the_recorder_records_it_all
         node.create_subscription(Temperature, f"{NAMESPACE}/temperature", received.append, keep_all)
         for name, msgtype in (("setpoint", Temperature), ("control_input", JointState), ("clock", Clock)):
             node.create_subscription(msgtype, f"{NAMESPACE}/{name}", lambda message: None, keep_all)
-        with NodeProcess.start(["reactor-sim", "replay", str(simulated_bag), "--rate", "20", "--subscribers", "2",
-                                "--delay", "15"], env) as replay:
+        with NodeProcess.start(["reactor-sim", "replay", str(simulated_bag), "--rate", "20", "--clock",
+                                "--subscribers", "2", "--delay", "15"], env) as replay:
             while replay.alive():
                 executor.spin_once(timeout_sec=0.05)
             assert replay.wait(1) == 0, replay.output()
@@ -152,6 +154,14 @@ def test_recorder_refuses_an_existing_bag_directory(tmp_path):
     assert output == [f"recorder: error: {existing}: exists already; not overwriting it (choose a new bag directory)"]
     assert [p.name for p in existing.iterdir()] == ["keep.txt"]
     assert (existing / "keep.txt").read_text() == "precious"
+
+
+def test_record_command_refuses_an_existing_bag_directory(tmp_path):
+    run = subprocess.run(["reactor-sim", "record", str(tmp_path), "--namespace", "pid_setpoint"], env=ros_env(36),
+                         capture_output=True, text=True, timeout=60)
+    assert run.returncode == 2 and run.stdout == ""
+    assert run.stderr.strip().splitlines() == [
+        f"recorder: error: {tmp_path}: exists already; not overwriting it (choose a new bag directory)"]
 
 
 def test_lockstep_run_bag_holds_every_sample_and_analyze_matches_simulate(tmp_path, capsys):
