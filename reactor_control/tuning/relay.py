@@ -72,44 +72,70 @@ class RelayError(ValueError):
     """A relay test that cannot run or finds no limit cycle."""
 
 
+class Relay:
+    """The relay with hysteresis of the module docstring, one sample at a time (offline and in the node)."""
+
+    def __init__(self, amplitude: float, hysteresis: float, bias: float):
+        if not (np.isfinite(hysteresis) and hysteresis >= 0):
+            raise RelayError(f"hysteresis must be >= 0 degC, got {hysteresis!r}")
+        if not (np.isfinite(amplitude) and amplitude > 0 and np.isfinite(bias)
+                and 0.0 <= bias - amplitude and bias + amplitude <= 1.0):
+            raise RelayError(f"relay output bias ± amplitude = {bias:.4g} ± {amplitude!r} must lie within [0, 1] "
+                             "(amplitude > 0)")
+        self.amplitude, self.hysteresis, self.bias = float(amplitude), float(hysteresis), float(bias)
+        self.high = True
+
+    def update(self, ys: float, y: float) -> float:
+        error = ys - y
+        if error > self.hysteresis:
+            self.high = True
+        elif error < -self.hysteresis:
+            self.high = False
+        return self.bias + self.amplitude if self.high else self.bias - self.amplitude
+
+
+def upward_switches(u) -> np.ndarray:
+    """Indices k where the relay output rose (u_k > u_(k−1))."""
+    return np.flatnonzero(np.diff(np.asarray(u, dtype=float)) > 0) + 1
+
+
+def measure_limit_cycle(t, y, u, amplitude: float):
+    """(Ku, Pu, a, cycles) from a recorded relay test, skipping START_UP_SWITCHES upward switches."""
+    upward = upward_switches(u)
+    if len(upward) < START_UP_SWITCHES + 2:
+        raise RelayError(f"no sustained limit cycle (only {len(upward)} upward switches); lengthen the test or "
+                         "reduce the hysteresis")
+    cycle_starts = upward[START_UP_SWITCHES:]
+    pu = float(np.mean(np.diff(np.asarray(t)[cycle_starts])))
+    cycle = np.asarray(y)[cycle_starts[0]:cycle_starts[-1]]
+    a = 0.5 * float(np.max(cycle) - np.min(cycle))
+    if not a > 0:
+        raise RelayError("the limit cycle has no output amplitude")
+    return 4.0 * amplitude / (np.pi * a), pu, a, len(cycle_starts) - 1
+
+
 def relay_test(params: ReactorParameters = ReactorParameters(), settings: RelaySettings = RelaySettings(),
                initial_state=None, disturbance: float = 0.0) -> RelayResult:
     """Run the relay test on the model and measure Ku and Pu from the limit cycle (module docstring)."""
-    h, d, eps = settings.h, settings.amplitude, settings.hysteresis
+    h = settings.h
     if not (np.isfinite(h) and h > 0):
         raise RelayError(f"sample time h must be > 0, got {h!r}")
-    if not (np.isfinite(eps) and eps >= 0):
-        raise RelayError(f"hysteresis must be >= 0 degC, got {eps!r}")
     bias = float(steady_input(settings.setpoint, params)) if settings.bias is None else float(settings.bias)
-    if not (np.isfinite(d) and d > 0 and 0.0 <= bias - d and bias + d <= 1.0):
-        raise RelayError(f"relay output bias ± amplitude = {bias:.4g} ± {d!r} must lie within [0, 1] "
-                         f"(amplitude > 0; at {settings.setpoint} degC the bias is {bias:.4g})")
+    relay = Relay(settings.amplitude, settings.hysteresis, bias)
     t = sample_times(h, settings.duration)
     x = np.array(initial_state if initial_state is not None else (0.0, 0.0, settings.setpoint), dtype=float)
     y = np.empty(len(t))
     u = np.empty(len(t))
-    high = True
     for k in range(len(t)):
         y[k] = x[2]
-        error = settings.setpoint - y[k]
-        if error > eps:
-            high = True
-        elif error < -eps:
-            high = False
-        u[k] = bias + d if high else bias - d
+        u[k] = relay.update(settings.setpoint, y[k])
         x = rk4_step(x, u[k], disturbance, h, params)
-    upward = np.flatnonzero(np.diff(u) > 0) + 1
-    if len(upward) < START_UP_SWITCHES + 2:
-        raise RelayError(f"no sustained limit cycle in {settings.duration} s (only {len(upward)} upward "
-                         "switches); lengthen the test or reduce the hysteresis")
-    cycle_starts = upward[START_UP_SWITCHES:]
-    pu = float(np.mean(np.diff(t[cycle_starts])))
-    cycle = y[cycle_starts[0]:cycle_starts[-1]]
-    a = 0.5 * float(np.max(cycle) - np.min(cycle))
-    if not a > 0:
-        raise RelayError("the limit cycle has no output amplitude")
-    return RelayResult(ku=4.0 * d / (np.pi * a), pu=pu, output_amplitude=a, relay_amplitude=d,
-                       hysteresis=eps, bias=bias, cycles=len(cycle_starts) - 1, t=t, y=y, u=u)
+    try:
+        ku, pu, a, cycles = measure_limit_cycle(t, y, u, settings.amplitude)
+    except RelayError as error:
+        raise RelayError(f"{error} (test of {settings.duration} s)") from None
+    return RelayResult(ku=ku, pu=pu, output_amplitude=a, relay_amplitude=settings.amplitude,
+                       hysteresis=settings.hysteresis, bias=bias, cycles=cycles, t=t, y=y, u=u)
 
 
 def tyreus_luyben(ku: float, pu: float, rule: str = "thesis") -> dict:
