@@ -22,7 +22,7 @@ import numpy as np
 import yaml
 from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime
 from rosbags.rosbag2 import Reader, ReaderError, StoragePlugin, Writer
-from rosbags.typesys import Stores, get_typestore
+from rosbags.typesys import Stores, TypesysError, get_typestore
 
 from reactor_sim.cli import UserError
 from reactor_sim.experiment import Experiment, experiment_from_dict
@@ -97,9 +97,12 @@ class BagWriter:
         self.message_count = 0
 
     def add_topic(self, topic: str, msgtype: str, offered_qos=()) -> None:
-        """Register a topic (its message definition and hash go into the bag)."""
-        self._connections[topic] = self._writer.add_connection(
-            topic, msgtype, typestore=TYPESTORE, offered_qos_profiles=[rosbags_qos(q) for q in offered_qos])
+        """Register a topic (its message definition and hash, from the ROS 2 Jazzy type store, go into the bag)."""
+        try:
+            self._connections[topic] = self._writer.add_connection(
+                topic, msgtype, typestore=TYPESTORE, offered_qos_profiles=[rosbags_qos(q) for q in offered_qos])
+        except TypesysError as error:
+            raise BagError(f"{topic}: cannot record type {msgtype}: {_one_line(error)}") from None
 
     def has_topic(self, topic: str) -> bool:
         return topic in self._connections

@@ -25,6 +25,7 @@ import time
 from pathlib import Path
 
 import rclpy
+from rclpy.exceptions import InvalidTopicNameException, ParameterException
 from rclpy.executors import SingleThreadedExecutor
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.node import Node
@@ -50,8 +51,11 @@ STATUS_PERIOD_S = 0.1
 
 def message_class(msgtype: str):
     """'sensor_msgs/msg/Temperature' -> the rclpy message class."""
-    package, _, name = msgtype.split("/")
-    return getattr(importlib.import_module(f"{package}.msg"), name)
+    package, _, name = msgtype.partition("/msg/")
+    try:
+        return getattr(importlib.import_module(f"{package}.msg"), name)
+    except (ImportError, AttributeError, ValueError):
+        raise BagError(f"message type {msgtype} is not installed here") from None
 
 
 class Recorder(Node):
@@ -65,6 +69,14 @@ class Recorder(Node):
         self.flush_period = float(self.declare_parameter("flush_period", 1.0).value)
         if not bag_dir:
             raise BagError("parameter bag_dir: expected the new bag directory, got nothing")
+        if not self.flush_period > 0:
+            raise BagError(f"parameter flush_period: expected a positive number of seconds, got {self.flush_period}")
+        resolved = []
+        for name in topics:
+            try:
+                resolved.append(self.resolve_topic_name(name))
+            except (InvalidTopicNameException, RuntimeError):
+                raise BagError(f"parameter topics: {name!r} is not a valid topic name") from None
         experiment_text = None
         if experiment_file:
             load_experiment(experiment_file)
@@ -79,7 +91,7 @@ class Recorder(Node):
         self._status_publisher = self.create_publisher(DiagnosticArray, "diagnostics", DIAGNOSTICS_QOS)
         self._status = None
         self._subscriptions_by_topic = {}
-        self._pending = [self.resolve_topic_name(name) for name in topics]
+        self._pending = resolved
         self._subscribe_known()
         self._last_discovery = time.monotonic()
         self.get_logger().info(f"recording {len(self._subscriptions_by_topic)} topics to {bag_dir}"
@@ -93,7 +105,10 @@ class Recorder(Node):
             if msgtype is None:
                 still_pending.append(topic)
                 continue
-            self._subscribe(topic, msgtype)
+            try:
+                self._subscribe(topic, msgtype)
+            except BagError as error:
+                self.get_logger().error(f"not recording {topic}: {error}")
         self._pending = still_pending
 
     def _subscribe(self, topic: str, msgtype: str) -> None:
@@ -106,10 +121,11 @@ class Recorder(Node):
                          reliability=ReliabilityPolicy.BEST_EFFORT if best_effort else ReliabilityPolicy.RELIABLE,
                          durability=DurabilityPolicy.TRANSIENT_LOCAL if durable else DurabilityPolicy.VOLATILE)
         self.bag.add_topic(topic, msgtype, profiles[:1])
-        if base_name(topic) in SAMPLE_TOPICS:
+        if base_name(topic) in SAMPLE_TOPICS and (hasattr(cls, "header") or hasattr(cls, "clock")):
             def on_message(data: bytes) -> None:
-                self.sim_now = self._stamp(deserialize_message(data, cls))
-                self.bag.write(topic, self.sim_now, data)
+                stamp = self._stamp(deserialize_message(data, cls))
+                self.sim_now = max(self.sim_now, stamp)
+                self.bag.write(topic, stamp, data)
                 self.received += 1
         else:
             def on_message(data: bytes) -> None:
@@ -158,7 +174,7 @@ def record(node_options: dict) -> int:
                 for sig in (signal.SIGINT, signal.SIGTERM)}
     try:
         recorder = Recorder(**node_options)
-    except (BagError, ExperimentError, OSError) as error:
+    except (BagError, ExperimentError, OSError, ParameterException) as error:
         print(f"recorder: error: {error}", file=sys.stderr)
         return 2
     executor = SingleThreadedExecutor()
