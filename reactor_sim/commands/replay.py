@@ -1,6 +1,7 @@
 """`reactor-sim replay DIR [--rate R] [--clock] [--namespace NS]`: publish a bag's topics with their timing.
 
-Messages go out as recorded (the CDR bytes), at their log times scaled by 1/R of wall time. With --clock
+Messages go out as recorded (the CDR bytes), at their log times scaled by 1/R of wall time; at the end the
+replay waits (at most 10 s) until reliable subscribers have acknowledged every message. With --clock
 the replay drives the clock itself: before each message it publishes rosgraph_msgs/Clock = that message's
 log time (sim time in our bags) on the bag's clock topic, in place of the recorded clock messages. With
 --namespace the recorded experiment namespace is replaced by NS (the topics of another graph).
@@ -16,7 +17,7 @@ from reactor_sim.bag import EXPERIMENT_KEY, READ_ERRORS, BagError, base_name, cu
 from reactor_sim.experiment import experiment_from_dict
 
 CLOCK_TYPE = "rosgraph_msgs/msg/Clock"
-REPLAY_DEPTH = 1000
+ACK_TIMEOUT_S = 10.0
 SETTLE_S = 0.5
 
 
@@ -65,9 +66,20 @@ def replay_qos(connection):
     else:
         best_effort = graph is not None and graph.reliability == ReliabilityPolicy.BEST_EFFORT
         durable = graph is not None and graph.durability == DurabilityPolicy.TRANSIENT_LOCAL
-    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=REPLAY_DEPTH,
+    from reactor_sim.ros_common import HISTORY_DEPTH
+
+    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=HISTORY_DEPTH,
                       reliability=ReliabilityPolicy.BEST_EFFORT if best_effort else ReliabilityPolicy.RELIABLE,
                       durability=DurabilityPolicy.TRANSIENT_LOCAL if durable else DurabilityPolicy.VOLATILE)
+
+
+def clock_qos():
+    """The replay's own clock: reliable and deep, so a subscriber lagging behind misses no tick."""
+    from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+    from reactor_sim.ros_common import HISTORY_DEPTH
+
+    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=HISTORY_DEPTH, reliability=ReliabilityPolicy.RELIABLE)
 
 
 def wait_for_subscribers(publishers, minimum: int, timeout: float) -> None:
@@ -100,6 +112,7 @@ def main(args) -> int:
 
 def _replay(reader, args) -> int:
     import rclpy
+    from rclpy.duration import Duration
     from rclpy.signals import SignalHandlerOptions
     from rosgraph_msgs.msg import Clock
 
@@ -120,7 +133,7 @@ def _replay(reader, args) -> int:
             topic = renamed(connection.topic, old, new)
             publishers[connection.id] = node.create_publisher(message_class(connection.msgtype), topic,
                                                               replay_qos(connection))
-        clock_publisher = node.create_publisher(Clock, clock_topic, 10) if args.clock else None
+        clock_publisher = node.create_publisher(Clock, clock_topic, clock_qos()) if args.clock else None
         wait_for_subscribers(list(publishers.values()) + ([clock_publisher] if clock_publisher else []),
                              args.subscribers, args.delay)
         start_wall, start_log, last_clock, count = time.monotonic(), None, None, 0
@@ -139,7 +152,9 @@ def _replay(reader, args) -> int:
                 last_clock = log_time
             publisher.publish(data)
             count += 1
-        time.sleep(0.5)
+        deadline = time.monotonic() + ACK_TIMEOUT_S
+        for publisher in list(publishers.values()) + ([clock_publisher] if clock_publisher else []):
+            publisher.wait_for_all_acked(Duration(seconds=max(0.0, deadline - time.monotonic())))
         print(f"replayed {count} messages from {args.bag}", file=sys.stderr)
         node.destroy_node()
     finally:

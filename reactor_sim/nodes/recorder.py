@@ -44,7 +44,7 @@ GRAPH_QOS = {"temperature": SAMPLE_QOS, "concentrations": SAMPLE_QOS, "control_i
              "controller_state": SAMPLE_QOS, "setpoint": LATCHED_QOS, "disturbance": LATCHED_QOS, "clock": CLOCK_QOS,
              "diagnostics": DIAGNOSTICS_QOS}
 DRAIN_IDLE_S = 0.3
-DRAIN_MAX_S = 2.0
+DRAIN_MAX_S = 4.0
 DISCOVERY_PERIOD_S = 0.5
 STATUS_PERIOD_S = 0.1
 
@@ -168,7 +168,7 @@ class Recorder(Node):
 
 def record(node_options: dict) -> int:
     """Run a Recorder until SIGINT/SIGTERM, then write the messages still arriving (until 0.3 s pass without
-    one, at most 2 s) and close the bag."""
+    one, at most 4 s) and close the bag."""
     stop = []
     previous = {sig: signal.signal(sig, lambda number, frame: stop.append(number))
                 for sig in (signal.SIGINT, signal.SIGTERM)}
