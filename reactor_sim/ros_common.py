@@ -11,7 +11,8 @@ from dataclasses import fields as dataclass_fields
 
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, SetParametersResult
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult
+from rclpy.event_handler import PublisherEventCallbacks
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -21,10 +22,12 @@ from rosgraph_msgs.msg import Clock
 from reactor_sim.profiles import ProfileError, profile_from_spec
 
 NANOSECONDS = 1_000_000_000
-HISTORY_DEPTH = 1000
+#: Samples a reader may fall behind a writer without losing one. Lockstep does not wait for the runner's
+#: monitor or the recorder, which on a loaded machine can lag by thousands of samples; Fast DDS allocates
+#: the history as it fills, so the depth costs memory only for samples actually held.
+HISTORY_DEPTH = 100_000
 
-#: every stamped sample (temperature, control_input, ...): reliable, deep enough that a slower reader
-#: (the runner's monitor, the recorder) loses nothing while lockstep runs ahead of it.
+#: every stamped sample (temperature, control_input, ...): reliable, KEEP_LAST HISTORY_DEPTH.
 SAMPLE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=HISTORY_DEPTH,
                         reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
 #: setpoint and disturbance: as SAMPLE_QOS, and a late joiner receives the values already published.
@@ -86,7 +89,12 @@ ACCEPTED = SetParametersResult(successful=True)
 
 
 class Diagnostics:
-    """The node's counters and state on `diagnostics` (diagnostic_msgs/DiagnosticArray)."""
+    """The node's counters and state on `diagnostics` (diagnostic_msgs/DiagnosticArray).
+
+    Besides the counters, each status carries ``subscribers <topic>``: how many readers each watched
+    publisher has matched (writer side), published again whenever that changes; the runner starts
+    the plant only once every writer reaches every reader it must not miss a sample for.
+    """
 
     OK = DiagnosticStatus.OK
     WARN = DiagnosticStatus.WARN
@@ -100,6 +108,14 @@ class Diagnostics:
         self._publisher = node.create_publisher(DiagnosticArray, "diagnostics", DIAGNOSTICS_QOS)
         self._name = node.get_fully_qualified_name()
         self._timer = node.create_timer(period, self.publish)
+        self._watched = []
+
+    def create_publisher(self, msg_type, topic: str, qos):
+        """node.create_publisher, its matched reader count reported here (and published when it changes)."""
+        publisher = self.node.create_publisher(msg_type, topic, qos, event_callbacks=PublisherEventCallbacks(
+            matched=lambda info: self.publish()))
+        self._watched.append(publisher)
+        return publisher
 
     def count(self, key: str) -> int:
         self.counts[key] = self.counts.get(key, 0) + 1
@@ -114,6 +130,8 @@ class Diagnostics:
         status = DiagnosticStatus(level=self.level, name=self._name, message=self.message,
                                   hardware_id=self.node.get_name(),
                                   values=[KeyValue(key=k, value=str(v)) for k, v in sorted(self.counts.items())])
+        status.values.extend(KeyValue(key=f"subscribers {p.topic_name}", value=str(p.get_subscription_count()))
+                             for p in self._watched)
         array = DiagnosticArray(status=[status])
         array.header.stamp = self.node.get_clock().now().to_msg()
         self._publisher.publish(array)
@@ -155,7 +173,8 @@ class ProfileNode(Node):
     Parameters: ``profile`` (its name) and every field of every profile in ``KINDS``, each unset unless
     given (a schedule's ``steps`` flattened to [t0, v0, t1, v1, ...]); the profile is built with
     profile_from_spec from ``profile`` and the fields it has, so a value it rejects is rejected here
-    with the same reason. Lockstep: on each /clock tick t_k the value for t_k, stamped t_k. Real time:
+    with the same reason. Lockstep: on each /clock tick t_k the values up to t_(k+lookahead), each stamped
+    with its sample time (docs/architecture.md, lockstep protocol step 2). Real time:
     every h wall seconds the value at the newest /clock time (time since start without a /clock).
     Published with LATCHED_QOS, so a late joiner receives the current value.
     """
@@ -182,7 +201,13 @@ class ProfileNode(Node):
         self.declare_parameter("h", 0.05, float_descriptor("sample time, s", 1e-6, None, read_only=True))
         self.declare_parameter("lockstep", True, descriptor("publish on each /clock tick (else every h s)",
                                                             read_only=True))
+        self.declare_parameter("lookahead", 1, ParameterDescriptor(
+            description="lockstep: on /clock t_k publish up to t_(k+lookahead), so that the value is there "
+                        "before the plant's sample (a run-time change applies from the first sample not yet sent)",
+            read_only=True, integer_range=[IntegerRange(from_value=0, to_value=100, step=1)]))
         self.h = self.get_parameter("h").value
+        self.lookahead = self.get_parameter("lookahead").value
+        self.clock_k = self.published_k = -1
         self.lockstep = self.get_parameter("lockstep").value
         values = self.profile_values()
         try:
@@ -192,8 +217,8 @@ class ProfileNode(Node):
         self.clock_ns = None
         self.started = self.get_clock().now().nanoseconds
         self.msg = self.make_message()
-        self.publisher = self.create_publisher(type(self.msg), self.TOPIC, LATCHED_QOS)
         self.diagnostics = Diagnostics(self)
+        self.publisher = self.diagnostics.create_publisher(type(self.msg), self.TOPIC, LATCHED_QOS)
         self.create_subscription(Clock, "/clock", self.on_clock, CLOCK_QOS)
         if not self.lockstep:
             self.create_timer(self.h, self.on_timer)
@@ -248,9 +273,20 @@ class ProfileNode(Node):
         return ACCEPTED
 
     def on_clock(self, msg) -> None:
+        """Lockstep: on /clock t_k publish the samples up to t_{k+lookahead} not yet sent (all of them again
+        when t_k repeats: the plant re-publishes a sample whose inputs were lost)."""
         self.clock_ns = stamp_ns(msg.clock)
-        if self.lockstep:
+        if not self.lockstep:
+            return
+        k = round(self.clock_ns / (self.h * NANOSECONDS))
+        if sample_stamp_ns(k, self.h) != self.clock_ns:
             self.publish(self.clock_ns)
+            return
+        first = k if k <= self.clock_k else max(k, self.published_k + 1)
+        self.clock_k = k
+        for j in range(first, k + self.lookahead + 1):
+            self.publish(sample_stamp_ns(j, self.h))
+        self.published_k = max(self.published_k, k + self.lookahead)
 
     def on_timer(self) -> None:
         self.publish(self.clock_ns if self.clock_ns is not None

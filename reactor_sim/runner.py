@@ -36,6 +36,7 @@ RECORDED_TOPICS = ("temperature", "concentrations", "setpoint", "disturbance", "
 STOP_GRACE_S = 5.0
 KILL_GRACE_S = 2.0
 READY_TIMEOUT_S = 60.0
+DRAIN_TIMEOUT_S = 30.0
 EXIT_FAILED = 1
 EXIT_USER_ERROR = 2
 EXIT_INTERRUPTED = 130
@@ -157,6 +158,7 @@ class Samples:
     d: np.ndarray
     u_raw: np.ndarray
     x: np.ndarray = field(default=None)
+    arrival: np.ndarray = field(default=None)
 
 
 class Graph:
@@ -176,8 +178,11 @@ class Graph:
         n = experiment.steps + 1
         self.samples = Samples(t=np.arange(n) * experiment.h, y=np.full(n, np.nan), ys=np.full(n, np.nan),
                                u=np.full(n, np.nan), d=np.full(n, np.nan), u_raw=np.full(n, np.nan),
-                               x=np.full((n, 3), np.nan))
-        self.received = {"temperature": 0, "setpoint": 0, "control_input": 0}
+                               x=np.full((n, 3), np.nan), arrival=np.full(n, np.nan))
+        self.started_at = self.finished_at = None
+        self.readers: dict[tuple, int] = {}
+        self.received = dict.fromkeys(("temperature", "setpoint", "control_input") + (
+            ("concentrations", "disturbance", "controller_state") if full_record else ()), 0)
 
     # children ---------------------------------------------------------------------------------------
     def ros_arguments(self, parameters: dict) -> list[str]:
@@ -240,7 +245,7 @@ class Graph:
         from reactor_sim.ros_common import DIAGNOSTICS_QOS, LATCHED_QOS, SAMPLE_QOS, stamp_ns
 
         node = rclpy.create_node("run_monitor", namespace="/" + self.namespace, context=context,
-                                 start_parameter_services=False)
+                                 start_parameter_services=False, enable_rosout=False)
         h_ns = self.experiment.h * 1e9
         size = len(self.samples.t)
         samples, received = self.samples, self.received
@@ -253,45 +258,60 @@ class Graph:
             def callback(msg):
                 k = index(msg.header.stamp)
                 if k >= 0:
-                    if key and math.isnan(array[k]):
+                    if math.isnan(array[k]):
                         received[key] += 1
                     array[k] = msg.temperature if isinstance(msg, Temperature) else msg.position[-1]
             return callback
 
+        on_temperature_sample = store(samples.y, "temperature")
+
+        def on_temperature(msg):
+            k = index(msg.header.stamp)
+            if k >= 0 and math.isnan(samples.arrival[k]):
+                samples.arrival[k] = time.monotonic()
+            on_temperature_sample(msg)
+
         def on_concentrations(msg):
             k = index(msg.header.stamp)
             if k >= 0:
+                if math.isnan(samples.x[k, 0]):
+                    received["concentrations"] += 1
                 samples.x[k, 0], samples.x[k, 1] = msg.position[0], msg.position[1]
 
         def on_diagnostics(msg):
             for status in msg.status:
+                for value in status.values:
+                    if value.key.startswith("subscribers "):
+                        self.readers[(status.hardware_id, value.key.split(" ", 1)[1])] = int(value.value)
                 if status.level == status.ERROR and self.alarm is None:
                     self.alarm = f"{status.name}: {status.message}"
 
-        node.create_subscription(Temperature, "temperature", store(samples.y, "temperature"), SAMPLE_QOS)
+        node.create_subscription(Temperature, "temperature", on_temperature, SAMPLE_QOS)
         node.create_subscription(Temperature, "setpoint", store(samples.ys, "setpoint"), LATCHED_QOS)
         node.create_subscription(JointState, "control_input", store(samples.u, "control_input"), SAMPLE_QOS)
         node.create_subscription(DiagnosticArray, "diagnostics", on_diagnostics, DIAGNOSTICS_QOS)
         if self.full_record:
             node.create_subscription(JointState, "concentrations", on_concentrations, SAMPLE_QOS)
-            node.create_subscription(JointState, "disturbance", store(samples.d, None), LATCHED_QOS)
-            node.create_subscription(JointState, "controller_state", store(samples.u_raw, None), SAMPLE_QOS)
+            node.create_subscription(JointState, "disturbance", store(samples.d, "disturbance"), LATCHED_QOS)
+            node.create_subscription(JointState, "controller_state", store(samples.u_raw, "controller_state"), SAMPLE_QOS)
         return node
 
-    def expected_matches(self) -> dict:
-        """topic -> (publishers, subscribers) the connected graph has (the monitor and recorder included)."""
+    def expected_readers(self) -> dict:
+        """(node, topic) -> readers its publisher must have matched before the plant starts: the monitor,
+        the recorder and the nodes of the loop, so that no reader misses a sample."""
         recorder = 1 if self.bag else 0
-        clock = f"/{self.namespace}/clock" if self.namespace else "/clock"
         full = 1 if self.full_record else 0
-        return {"temperature": (1, 2 + recorder), "setpoint": (1, 2 + recorder),
-                "control_input": (1, 2 + recorder), "disturbance": (1, 1 + recorder + full), clock: (1, 2),
-                "concentrations": (1, recorder + full), "controller_state": (1, recorder + full)}
+        clock = f"/{self.namespace}/clock" if self.namespace else "/clock"
+        prefix = f"/{self.namespace}/" if self.namespace else "/"
+        readers = {("plant", "temperature"): 2 + recorder, ("plant", clock): 2 + recorder,
+                   ("plant", "concentrations"): recorder + full, ("controller", "control_input"): 2 + recorder,
+                   ("controller", "controller_state"): recorder + full, ("setpoint", "setpoint"): 2 + recorder,
+                   ("disturbance", "disturbance"): 1 + recorder + full}
+        return {(node, topic if topic.startswith("/") else prefix + topic): count
+                for (node, topic), count in readers.items()}
 
-    def connected(self, node) -> bool:
-        for topic, (publishers, subscribers) in self.expected_matches().items():
-            if node.count_publishers(topic) < publishers or node.count_subscribers(topic) < subscribers:
-                return False
-        return True
+    def connected(self) -> bool:
+        return all(self.readers.get(key, 0) >= count for key, count in self.expected_readers().items())
 
     def complete(self) -> bool:
         n = len(self.samples.t)
@@ -314,12 +334,13 @@ class Graph:
         rclpy.init(context=context, signal_handler_options=SignalHandlerOptions.NO, **init)
         previous = {sig: signal.signal(sig, self.on_signal) for sig in (signal.SIGINT, signal.SIGTERM)}
         executor = SingleThreadedExecutor(context=context)
+        node = None
         try:
             node = self.create_monitor(context)
             executor.add_node(node)
             self.start_children()
             deadline = time.monotonic() + READY_TIMEOUT_S
-            while not self.connected(node):
+            while not self.connected():
                 self.poll(executor)
                 if time.monotonic() > deadline:
                     raise RunError(f"the graph did not connect within {READY_TIMEOUT_S:g} s")
@@ -330,25 +351,38 @@ class Graph:
                     raise RunError("the plant's set_parameters service did not appear")
             start = SetParameters.Request(parameters=[ParameterMsg(name="running", value=ParameterValue(
                 type=ParameterType.PARAMETER_BOOL, bool_value=True))])
+            self.started_at = time.monotonic()
             future = client.call_async(start)
             while not future.done():
                 self.poll(executor)
             if not future.result().results[0].successful:
                 raise RunError(f"the plant refused to start: {future.result().results[0].reason}")
+            print(f"reactor-sim run: {self.experiment.name}: graph connected in /{self.namespace}, {self.mode} run "
+                  f"started", file=sys.stderr, flush=True)
             wall_limit = None if self.mode == "lockstep" else \
                 time.monotonic() + self.experiment.duration / self.experiment.real_time_factor + 30.0
+            last_seen = None
             while not self.complete():
                 self.poll(executor)
                 if self.alarm:
                     raise RunError(f"alarm from {self.alarm}")
                 if wall_limit is not None and time.monotonic() > wall_limit:
                     raise RunError("real-time run did not reach its end time")
+                if last_seen is None and not math.isnan(self.samples.y[-1]):
+                    last_seen = time.monotonic()
+                if last_seen is not None and time.monotonic() - last_seen > DRAIN_TIMEOUT_S:
+                    missing = {topic: len(self.samples.t) - count for topic, count in self.received.items()
+                               if count < len(self.samples.t)}
+                    raise RunError(f"the plant reached the end time but samples never arrived: {missing}")
+            self.finished_at = time.monotonic()
             return self.samples
         finally:
             forced = self.stop_children()
             if forced:
                 print(f"reactor-sim run: warning: {', '.join(forced)} did not stop on SIGINT", file=sys.stderr)
             executor.shutdown()
+            if node is not None:
+                node.destroy_node()
             rclpy.try_shutdown(context=context)
             for sig, handler in previous.items():
                 signal.signal(sig, handler)

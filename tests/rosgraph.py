@@ -141,3 +141,19 @@ def ros_context(domain_id: int):
         yield context
     finally:
         rclpy.try_shutdown(context=context)
+
+
+def processes_with(text: str) -> list[int]:
+    """PIDs of live (non-zombie) processes whose command line contains text (e.g. '__ns:=/my_ns')."""
+    found = []
+    for entry in Path("/proc").iterdir():
+        if not entry.name.isdigit() or int(entry.name) == os.getpid():
+            continue
+        try:
+            cmdline = (entry / "cmdline").read_bytes().replace(b"\0", b" ").decode(errors="replace")
+            state = (entry / "stat").read_text().rsplit(")", 1)[1].split()[0]
+        except OSError:
+            continue
+        if text in cmdline and state != "Z":
+            found.append(int(entry.name))
+    return found

@@ -73,15 +73,15 @@ class ControllerNode(Node):
         self.y = None
         self.y_stamp = -1
         self.ys = None
-        self.ys_stamp = -1
+        self.setpoints: dict[int, float] = {}
         self.answered_stamp = -1
         self.u = None
 
         self.control_msg = JointState(name=["u"], position=[0.0])
         self.state_msg = JointState(name=STATE_NAMES, position=[0.0] * len(STATE_NAMES))
-        self.control_pub = self.create_publisher(JointState, "control_input", SAMPLE_QOS)
-        self.state_pub = self.create_publisher(JointState, "controller_state", SAMPLE_QOS)
         self.diagnostics = Diagnostics(self)
+        self.control_pub = self.diagnostics.create_publisher(JointState, "control_input", SAMPLE_QOS)
+        self.state_pub = self.diagnostics.create_publisher(JointState, "controller_state", SAMPLE_QOS)
         self.create_subscription(Temperature, "temperature", self.on_temperature, SAMPLE_QOS)
         self.create_subscription(Temperature, "setpoint", self.on_setpoint, LATCHED_QOS)
         self.add_on_set_parameters_callback(self.on_set_parameters)
@@ -121,9 +121,12 @@ class ControllerNode(Node):
                 return
             ys = self.ys
         self.ys = ys
-        self.ys_stamp = stamp_ns(msg.header.stamp)
-        if self.lockstep and self.ys_stamp == self.y_stamp:
-            self.answer()
+        if self.lockstep:
+            stamp = stamp_ns(msg.header.stamp)
+            if stamp > self.answered_stamp:
+                self.setpoints[stamp] = ys
+            if stamp == self.y_stamp:
+                self.answer()
 
     def on_temperature(self, msg: Temperature) -> None:
         stamp = stamp_ns(msg.header.stamp)
@@ -141,16 +144,27 @@ class ControllerNode(Node):
                 self.publish(stamp)
             return
         self.y = y
-        if not self.lockstep or self.ys_stamp == stamp:
-            self.answer()
+        self.answer()
 
     def answer(self) -> None:
-        """Compute u for the held (ys, y) sample with the Controller and publish it."""
-        if self.ys is None or self.y is None or self.y_stamp == self.answered_stamp:
+        """Compute u for the held sample (lockstep: with the setpoint of its stamp) and publish it."""
+        if self.y is None or self.y_stamp == self.answered_stamp:
             return
+        if self.lockstep:
+            ys = self.setpoints.get(self.y_stamp)
+            if ys is None:
+                return
+            for stamp in [s for s in self.setpoints if s <= self.y_stamp]:
+                del self.setpoints[stamp]
+        elif self.ys is None:
+            self.get_logger().warn("no setpoint received yet: temperature not answered",
+                                   throttle_duration_sec=WARN_THROTTLE_S)
+            return
+        else:
+            ys = self.ys
         if self.controller.last is None:
-            self.controller.reset(self.ys, self.y, integral=self.initial_output)
-        out = self.controller.update(self.ys, self.y)
+            self.controller.reset(ys, self.y, integral=self.initial_output)
+        out = self.controller.update(ys, self.y)
         self.u = float(out.u)
         position = self.state_msg.position
         position[0], position[1], position[2] = float(out.error), float(out.proportional), float(out.integral)

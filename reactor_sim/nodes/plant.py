@@ -91,7 +91,7 @@ class PlantNode(Node):
         self.u = None
         self.u_stamp = -1
         self.d = 0.0
-        self.d_stamp = -1
+        self.disturbances: dict[int, float] = {}
         self.stopped = False
         self.failsafe = False
         self.published_at = 0.0
@@ -101,10 +101,10 @@ class PlantNode(Node):
         self.clock_msg = Clock()
         self.temperature_msg = Temperature()
         self.concentrations_msg = JointState(name=["C_A", "C_B"], position=[0.0, 0.0])
-        self.clock_pub = self.create_publisher(Clock, "/clock", CLOCK_QOS)
-        self.temperature_pub = self.create_publisher(Temperature, "temperature", SAMPLE_QOS)
-        self.concentrations_pub = self.create_publisher(JointState, "concentrations", SAMPLE_QOS)
         self.diagnostics = Diagnostics(self)
+        self.clock_pub = self.diagnostics.create_publisher(Clock, "/clock", CLOCK_QOS)
+        self.temperature_pub = self.diagnostics.create_publisher(Temperature, "temperature", SAMPLE_QOS)
+        self.concentrations_pub = self.diagnostics.create_publisher(JointState, "concentrations", SAMPLE_QOS)
         self.create_subscription(JointState, "control_input", self.on_control_input, SAMPLE_QOS)
         self.create_subscription(JointState, "disturbance", self.on_disturbance, LATCHED_QOS)
         self.add_on_set_parameters_callback(self.on_set_parameters)
@@ -167,17 +167,17 @@ class PlantNode(Node):
             self.step_timer = self.create_timer(self.h / self.settings["real_time_factor"], self.on_tick)
 
     def publish_sample(self) -> None:
-        """/clock = t_k, then temperature and concentrations stamped t_k (lockstep protocol step 1)."""
+        """temperature stamped t_k (what the controller waits for), /clock = t_k, concentrations (protocol step 1)."""
         stamp = sample_stamp_ns(self.k, self.h)
         if stamp != self.stamp or not self.sample_since:
             self.sample_since = time.monotonic()
         self.stamp = stamp
-        set_stamp(self.clock_msg.clock, self.stamp)
-        self.clock_pub.publish(self.clock_msg)
         header = self.temperature_msg.header
-        set_stamp(header.stamp, self.stamp)
+        set_stamp(header.stamp, stamp)
         self.temperature_msg.temperature = float(self.x[2])
         self.temperature_pub.publish(self.temperature_msg)
+        set_stamp(self.clock_msg.clock, stamp)
+        self.clock_pub.publish(self.clock_msg)
         self.concentrations_msg.header.stamp = header.stamp
         self.concentrations_msg.position[0] = float(self.x[0])
         self.concentrations_msg.position[1] = float(self.x[1])
@@ -214,20 +214,27 @@ class PlantNode(Node):
                                    f"{self.d}", throttle_duration_sec=WARN_THROTTLE_S)
             d = self.d
         self.d = d
-        self.d_stamp = stamp_ns(msg.header.stamp)
         if self.lockstep:
-            self.try_step()
+            stamp = stamp_ns(msg.header.stamp)
+            if stamp >= self.stamp:
+                self.disturbances[stamp] = d
+            if stamp == self.stamp:
+                self.try_step()
 
     def try_step(self) -> None:
         """Lockstep protocol step 4: integrate once both inputs of the current sample are here."""
-        if (self.u_stamp == self.stamp and self.d_stamp == self.stamp and self.settings["running"]
+        if (self.u_stamp == self.stamp and self.stamp in self.disturbances and self.settings["running"]
                 and not self.stopped and self.k < self.last_k):
             self.u_stamp = -1
-            self.advance(self.u)
+            d = self.disturbances.pop(self.stamp)
+            if len(self.disturbances) > 8:
+                for stamp in [s for s in self.disturbances if s < self.stamp]:
+                    del self.disturbances[stamp]
+            self.advance(self.u, d)
 
-    def advance(self, u: float) -> None:
+    def advance(self, u: float, d: float) -> None:
         """One RK4 step with u and d held (thesis appendix B), the safety check, then the next sample."""
-        x = rk4_step(self.x, u, self.d, self.h, self.params)
+        x = rk4_step(self.x, u, d, self.h, self.params)
         temperature = float(x[2])
         if not abs(temperature) <= self.settings["safety_limit"]:
             self.stopped = True
@@ -253,14 +260,14 @@ class PlantNode(Node):
             self.diagnostics.count("failsafe_engaged")
             self.diagnostics.report(Diagnostics.WARN, reason)
         u = self.settings["failsafe_u"] if self.failsafe or self.u is None else self.u
-        self.advance(u)
+        self.advance(u, self.d)
 
     def on_watchdog(self) -> None:
         """Lockstep: re-publish an unanswered sample; stop with an error when an input stays silent."""
         if not self.lockstep or not self.settings["running"] or self.stopped or self.exit_code is not None:
             return
-        missing = [name for name, stamp in (("control_input", self.u_stamp), ("disturbance", self.d_stamp))
-                   if stamp != self.stamp]
+        missing = [name for name, here in (("control_input", self.u_stamp == self.stamp),
+                                           ("disturbance", self.stamp in self.disturbances)) if not here]
         if not missing or (self.k >= self.last_k and "control_input" not in missing):
             return
         now = time.monotonic()

@@ -1,0 +1,149 @@
+"""Benchmark of the node graph, measured in one run on this machine:
+
+1. the ceiling: round trips per second of a bare rclpy ping-pong between two processes (JointState,
+   the graph's sample QoS, SingleThreadedExecutor on both sides);
+2. lockstep closed-loop steps per second of the 4000-step thesis experiment through the graph
+   (plant, controller, setpoint, disturbance processes and the runner's monitor), and its ratio to 1.;
+3. real time: the loop period's jitter |period − h| (p50, p99) of the temperature samples over a 30 s run.
+
+    python bench/bench_graph.py [--quick] [--domain-id N] [--experiment config/pid_setpoint.yaml]
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+DEFAULT_DOMAIN_ID = 29
+
+
+def pong(round_trips: int) -> None:
+    """The echoing side of the ping-pong: answers every `ping` on `pong` with the same message."""
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+    from sensor_msgs.msg import JointState
+
+    from reactor_sim.ros_common import SAMPLE_QOS
+
+    rclpy.init()
+    node = rclpy.create_node("pong")
+    publisher = node.create_publisher(JointState, "pong", SAMPLE_QOS)
+    answered = [0]
+
+    def on_ping(msg):
+        publisher.publish(msg)
+        answered[0] += 1
+
+    node.create_subscription(JointState, "ping", on_ping, SAMPLE_QOS)
+    executor = SingleThreadedExecutor()
+    executor.add_node(node)
+    while answered[0] < round_trips and rclpy.ok():
+        executor.spin_once(timeout_sec=1.0)
+    node.destroy_node()
+    rclpy.try_shutdown()
+
+
+def ping_pong(round_trips: int, env: dict) -> float:
+    """Round trips per second between this process and a pong process."""
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+    from sensor_msgs.msg import JointState
+
+    from reactor_sim.ros_common import SAMPLE_QOS
+
+    child = subprocess.Popen([sys.executable, __file__, "--pong", str(round_trips + 1)], env=env,
+                             start_new_session=True)
+    context = rclpy.Context()
+    rclpy.init(context=context, domain_id=int(env["ROS_DOMAIN_ID"]))
+    try:
+        node = rclpy.create_node("ping", context=context)
+        publisher = node.create_publisher(JointState, "ping", SAMPLE_QOS)
+        msg = JointState(name=["u"], position=[0.0])
+        received = [0]
+        node.create_subscription(JointState, "pong", lambda m: received.__setitem__(0, received[0] + 1), SAMPLE_QOS)
+        executor = SingleThreadedExecutor(context=context)
+        executor.add_node(node)
+        while node.count_subscribers("ping") < 1 or node.count_publishers("pong") < 1:
+            executor.spin_once(timeout_sec=0.05)
+        publisher.publish(msg)          # warm-up round trip (discovery may still be completing)
+        while received[0] < 1:
+            executor.spin_once(timeout_sec=0.05)
+            if received[0] < 1:
+                publisher.publish(msg)
+        received[0] = 0
+        start = time.perf_counter()
+        for k in range(round_trips):
+            msg.position[0] = float(k)
+            publisher.publish(msg)
+            while received[0] <= k:
+                executor.spin_once(timeout_sec=1.0)
+        elapsed = time.perf_counter() - start
+        executor.shutdown()
+        node.destroy_node()
+        return round_trips / elapsed
+    finally:
+        rclpy.try_shutdown(context=context)
+        child.wait(timeout=10)
+
+
+def graph_run(experiment, mode: str, namespace: str, domain_id: int):
+    from reactor_sim.runner import Graph
+
+    graph = Graph(experiment, mode, namespace, domain_id)
+    samples = graph.run()
+    return graph, samples
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--quick", action="store_true", help="shorter runs (ping-pong 2000, real time 5 s)")
+    parser.add_argument("--domain-id", type=int, default=DEFAULT_DOMAIN_ID)
+    parser.add_argument("--experiment", default=str(ROOT / "config" / "pid_setpoint.yaml"))
+    parser.add_argument("--pong", type=int, help=argparse.SUPPRESS)
+    args = parser.parse_args()
+    if args.pong:
+        pong(args.pong)
+        return 0
+
+    from reactor_sim.experiment import load_experiment
+    from reactor_sim.runner import graph_environment
+    from reactor_sim.simulate import run_experiment
+
+    env = graph_environment(args.domain_id)
+    os.environ.update(ROS_DOMAIN_ID=env["ROS_DOMAIN_ID"], AMENT_PREFIX_PATH=env["AMENT_PREFIX_PATH"],
+                      ROS_AUTOMATIC_DISCOVERY_RANGE=env["ROS_AUTOMATIC_DISCOVERY_RANGE"])
+    experiment = load_experiment(args.experiment)
+
+    round_trips = 2000 if args.quick else 10000
+    ceiling = ping_pong(round_trips, env)
+    print(f"ping-pong (2 processes, rclpy, SingleThreadedExecutor): {ceiling:8.0f} round trips/s "
+          f"({round_trips} round trips)")
+
+    graph, samples = graph_run(experiment, "lockstep", "bench_lockstep", args.domain_id)
+    steps = experiment.steps
+    rate = steps / (graph.finished_at - graph.started_at)
+    offline = run_experiment(experiment)
+    deviation = float(np.max(np.abs(samples.y - offline.y)))
+    print(f"lockstep graph ({experiment.name}, {steps} steps): {rate:8.0f} steps/s   "
+          f"ratio to ping-pong {rate / ceiling:.2f}   max |dT| vs offline {deviation:.1e} °C")
+
+    duration = 5.0 if args.quick else 30.0
+    realtime = experiment.with_changes(duration=duration, real_time_factor=1.0)
+    graph, samples = graph_run(realtime, "realtime", "bench_realtime", args.domain_id)
+    arrival = samples.arrival[~np.isnan(samples.arrival)]
+    periods = np.diff(arrival)
+    jitter = np.abs(periods - experiment.h) * 1e3
+    print(f"real time ({duration:g} s at h = {experiment.h} s, {len(arrival)} of {realtime.steps + 1} samples "
+          f"seen): period mean {periods.mean() * 1e3:.2f} ms, jitter p50 {np.percentile(jitter, 50):.2f} ms, "
+          f"p99 {np.percentile(jitter, 99):.2f} ms, max {jitter.max():.2f} ms")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
