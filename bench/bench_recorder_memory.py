@@ -1,6 +1,6 @@
 """Recorder memory over a long run: `reactor-sim run` of the one-hour exponential trajectory (lockstep,
 72001 samples) with --bag; the recorder's RSS is sampled every 0.2 s with the bag's size on disk, and the
-peak RSS is printed at 10 % and at 100 % of the run (progress = bag size / final bag size: the recorder
+peak RSS is printed at 10 %, 50 % and 100 % of the run (progress = bag size / final bag size: the recorder
 flushes every second, so the file grows with the samples), with the message counts of the bag.
 
     python bench/bench_recorder_memory.py [--experiment FILE] [--domain-id 40] [--keep DIR]
@@ -81,19 +81,27 @@ def main() -> int:
         print(f"run failed (exit {runner.returncode}):\n{output}")
         return 1
     final_size = sum(p.stat().st_size for p in bag.glob("*.mcap"))
-    at_10 = next(i for i, (_, _, size) in enumerate(samples) if size >= 0.1 * final_size)
-    peak_10 = max(rss for _, rss, _ in samples[:at_10 + 1])
-    peak_100 = max(rss for _, rss, _ in samples)
+
+    def peak_until(fraction: float):
+        last = next(i for i, (_, _, size) in enumerate(samples) if size >= fraction * final_size)
+        return samples[last][0], max(rss for _, rss, _ in samples[:last + 1])
+
     reader = open_reader(bag)
-    counts = {c.topic: c.msgcount for c in reader.connections}
+    counts = {}
+    for connection in reader.connections:
+        log_times = [log_time for _, log_time, _ in reader.messages(connections=[connection])]
+        counts[connection.topic] = (len(log_times), len(set(log_times)))
     reader.close()
     print(output.strip())
     print(f"experiment: {args.experiment}; run took {samples[-1][0]:.1f} s wall; bag {final_size / 1e6:.1f} MB")
-    print(f"recorder peak RSS at  10 % of the run ({samples[at_10][0]:6.1f} s): {peak_10 / 2**20:7.1f} MiB")
-    print(f"recorder peak RSS at 100 % of the run ({samples[-1][0]:6.1f} s): {peak_100 / 2**20:7.1f} MiB")
-    print(f"ratio 100 % / 10 %: {peak_100 / peak_10:.3f}")
-    for topic, count in counts.items():
-        print(f"  {topic:<50} {count:>7} messages")
+    peaks = {}
+    for fraction in (0.1, 0.5, 1.0):
+        at, peaks[fraction] = peak_until(fraction)
+        print(f"recorder peak RSS at {fraction:4.0%} of the run ({at:6.1f} s): {peaks[fraction] / 2**20:7.1f} MiB")
+    print(f"ratio 100 % / 10 %: {peaks[1.0] / peaks[0.1]:.3f}")
+    print("messages per topic (distinct log times = distinct samples, on the sim-time axis):")
+    for topic, (count, distinct) in counts.items():
+        print(f"  {topic:<50} {count:>7} messages, {distinct:>6} distinct")
     return 0
 
 
