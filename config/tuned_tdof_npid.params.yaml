@@ -1,5 +1,5 @@
 # controller node parameters from PSO tuning (J = 0.739288, seed 1)
-# regenerate: reactor-sim tune --controller tdof_npid --tune-sigma --upper 5 20 2 1 1 --seed 1 --params-out config/tuned_tdof_npid.params.yaml
+# regenerate: reactor-sim tune --controller tdof_npid --seed 1 --swarm 40 --iterations 30 --w 0 --lower 0 0 0 0 0 --upper 5 20 2 1 1 --tune-sigma --sigma-bounds 0.1 10 --params-out config/tuned_tdof_npid.params.yaml
 /**:
   ros__parameters:
     controller_type: tdof_npid

@@ -27,6 +27,9 @@ def test_tune_writes_a_params_file_and_reports_both_thesis_tests(tmp_path, capsy
     assert values["controller_type"] == "tdof_npid"
     assert {k: values[k] for k in report["gains"]} == report["gains"]
     assert params.read_text().startswith("# controller node parameters from PSO tuning")
+    assert (f"# regenerate: reactor-sim tune --controller tdof_npid --seed 3 --swarm 5 --iterations 2 --w 0 "
+            f"--lower 0 0 0 0 0 --upper 5 2 2 1 1 --tune-sigma --sigma-bounds 0.1 10 --params-out {params}\n"
+            ) in params.read_text()
     setpoint = report["evaluation"]["setpoint"]
     assert setpoint["thesis"] == {"Mp": 28.46, "ts": 25.51, "IAE": 159.37}
     assert setpoint["bang_bang_bound"]["IAE"] == pytest.approx(81.56, abs=0.01)

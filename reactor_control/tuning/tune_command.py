@@ -198,6 +198,27 @@ def format_report(report: dict) -> str:
     return "\n".join(lines)
 
 
+def command_line(args, report: dict) -> str:
+    """The `reactor-sim tune` command that reproduces this run (every option that shapes the result)."""
+    words = ["reactor-sim", "tune", "--controller", args.controller, "--seed", str(args.seed), "--swarm",
+             str(args.swarm), "--iterations", str(args.iterations), "--w", f"{args.w:g}"]
+    if args.experiments:
+        words += ["--experiments", *args.experiments]
+    count = len(TUNED_PARAMETERS[args.controller])
+    words += ["--lower", *(f"{v:g}" for v in report["bounds"]["lower"][:count])]
+    words += ["--upper", *(f"{v:g}" for v in report["bounds"]["upper"][:count])]
+    if args.tune_sigma:
+        words += ["--tune-sigma", "--sigma-bounds", *(f"{v:g}" for v in args.sigma_bounds)]
+    else:
+        words += ["--sigma", f"{args.sigma:g}"]
+    if args.overshoot_limit is not None:
+        words += ["--overshoot-limit", f"{args.overshoot_limit:g}", "--overshoot-weight", f"{args.overshoot_weight:g}"]
+    for option, value in (("--effort-weight", args.effort_weight), ("--chatter-weight", args.chatter_weight)):
+        if value:
+            words += [option, f"{value:g}"]
+    return " ".join(words + ["--params-out", str(args.params_out)])
+
+
 def main(args) -> int:
     log = None if args.quiet else (lambda line: print(line, file=sys.stderr, flush=True))
     if args.params_out:
@@ -211,7 +232,7 @@ def main(args) -> int:
     if args.plot_dir:
         report["plots"] = plot_comparison(args.plot_dir, report["controller_type"], report["gains"])
     if args.params_out:
-        command = "reactor-sim tune " + " ".join(sys.argv[2:]) if len(sys.argv) > 2 else "reactor-sim tune"
+        command = command_line(args, report)
         write_params(args.params_out, report["controller_type"], report["gains"],
                      f"controller node parameters from PSO tuning (J = {report['cost']:.6g}, seed {args.seed})\n"
                      f"regenerate: {command}")
