@@ -40,6 +40,12 @@ DRAIN_TIMEOUT_S = 30.0
 EXIT_FAILED = 1
 EXIT_USER_ERROR = 2
 EXIT_INTERRUPTED = 130
+#: nodes the runner may restart (--respawn); a restarted plant would lose the reactor's state, so it never is.
+RESPAWNABLE = ("controller", "setpoint", "disturbance")
+MAX_RESPAWNS = 5
+#: the plant's lockstep controller_timeout while respawn is on (unless the experiment sets one): long enough
+#: for a restarted controller process to start and answer.
+RESPAWN_CONTROLLER_TIMEOUT_S = 20.0
 
 
 class RunError(Exception):
@@ -56,6 +62,10 @@ def add_arguments(parser) -> None:
     parser.add_argument("--domain-id", type=int, metavar="N", help="ROS_DOMAIN_ID of the graph (default: the "
                                                                    "environment's)")
     parser.add_argument("--csv", metavar="FILE", help="write the collected samples (the columns of simulate --csv)")
+    parser.add_argument("--respawn", action="store_true",
+                        help="restart a controller, setpoint or disturbance node that dies (as launch's respawn); "
+                             "the restarted controller starts bumplessly from the last u and the plant's current "
+                             "sample (default: graph.respawn)")
 
 
 def format_parameter(value) -> str:
@@ -165,7 +175,10 @@ class Graph:
     """The node processes and the runner's monitor node of one experiment run."""
 
     def __init__(self, experiment: Experiment, mode: str, namespace: str, domain_id: int | None,
-                 bag: str | None = None, full_record: bool = False):
+                 bag: str | None = None, full_record: bool = False, respawn: bool = False):
+        self.respawn = respawn
+        self.respawns: dict[str, int] = {}
+        self.commands: dict[str, list] = {}
         self.experiment = experiment
         self.mode = mode
         self.namespace = namespace.strip("/")
@@ -195,21 +208,50 @@ class Graph:
 
     def start_children(self) -> None:
         env = graph_environment(self.domain_id)
-        commands = {name: [find_executable(name), *self.ros_arguments(parameters)]
-                    for name, parameters in node_parameters(self.experiment, self.mode).items()}
+        parameters = node_parameters(self.experiment, self.mode)
+        if self.respawn and "controller_timeout" not in self.experiment.graph:
+            parameters["plant"]["controller_timeout"] = RESPAWN_CONTROLLER_TIMEOUT_S
+        self.parameters = parameters
+        commands = {name: [find_executable(name), *self.ros_arguments(values)] for name, values in parameters.items()}
         if self.bag:
             commands["recorder"] = [find_executable("recorder"), *self.ros_arguments(
                 {"bag_dir": str(self.bag), "topics": list(RECORDED_TOPICS)})]
+        self.commands = commands
         for name, command in commands.items():
-            log = tempfile.TemporaryFile()
-            popen = subprocess.Popen(command, env=env, stdin=subprocess.DEVNULL, stdout=log,
-                                     stderr=subprocess.STDOUT, start_new_session=True)
-            self.children.append(Child(name, popen, log))
+            self.children.append(self.spawn(name, command, env))
+
+    @staticmethod
+    def spawn(name: str, command: list, env: dict) -> Child:
+        log = tempfile.TemporaryFile()
+        popen = subprocess.Popen(command, env=env, stdin=subprocess.DEVNULL, stdout=log,
+                                 stderr=subprocess.STDOUT, start_new_session=True)
+        return Child(name, popen, log)
+
+    def restart(self, index: int, code: int) -> None:
+        """Respawn a dead child; a controller starts from the last u on control_input (Controller.track at the
+        plant's current sample, so its first output continues from that u: bumpless)."""
+        child = self.children[index]
+        self.respawns[child.name] = self.respawns.get(child.name, 0) + 1
+        command = self.commands[child.name]
+        note = ""
+        if child.name == "controller":
+            answered = np.flatnonzero(~np.isnan(self.samples.u))
+            u = float(self.samples.u[answered[-1]]) if answered.size else self.experiment.initial_output
+            values = dict(self.parameters["controller"], initial_output=u, track_output=True)
+            command = [find_executable("controller"), *self.ros_arguments(values)]
+            note = f", bumpless from u = {u:.6g}"
+        print(f"reactor-sim run: warning: node {child.name!r} exited with code {code}; respawned "
+              f"({self.respawns[child.name]}/{MAX_RESPAWNS}{note})", file=sys.stderr)
+        child.log.close()
+        self.children[index] = self.spawn(child.name, command, graph_environment(self.domain_id))
 
     def check_children(self) -> None:
-        for child in self.children:
+        for index, child in enumerate(self.children):
             code = child.popen.poll()
-            if code is not None:
+            if code is not None and self.respawn and child.name in RESPAWNABLE \
+                    and self.respawns.get(child.name, 0) < MAX_RESPAWNS:
+                self.restart(index, code)
+            elif code is not None:
                 raise RunError(f"node {child.name!r} exited with code {code} during the experiment"
                                + (f":\n{child.tail()}" if child.tail() else ""))
 
@@ -412,7 +454,13 @@ def main(args) -> int:
     namespace = args.namespace if args.namespace is not None else (experiment.namespace or experiment.name)
     from reactor_sim.commands.simulate import metrics_json, metrics_report, write_csv
 
-    graph = Graph(experiment, mode, namespace, args.domain_id, bag=args.bag, full_record=bool(args.csv))
+    respawn = experiment.graph.get("respawn", False)
+    if not isinstance(respawn, bool):
+        print(f"reactor-sim run: error: {experiment.source}: graph.respawn: expected true or false, got {respawn!r}",
+              file=sys.stderr)
+        return EXIT_USER_ERROR
+    graph = Graph(experiment, mode, namespace, args.domain_id, bag=args.bag, full_record=bool(args.csv),
+                  respawn=args.respawn or respawn)
     try:
         samples = graph.run()
     except RunError as error:

@@ -53,6 +53,9 @@ class ControllerNode(Node):
             "integrator anti-windup", read_only=True, additional_constraints=f"one of {list(ANTI_WINDUP_MODES)}"))
         self.declare_parameter("initial_output", 0.0, float_descriptor(
             "preset of the integral action at the first sample (bumpless start from this u)"))
+        self.declare_parameter("track_output", False, descriptor(
+            "start from u = initial_output at the first sample's (ys, y) (Controller.track: a restarted node "
+            "picks up without a bump) instead of presetting the integral to it", read_only=True))
         self.declare_parameter("lockstep", True, descriptor(
             "answer each sample once both temperature and setpoint of its stamp are here", read_only=True))
 
@@ -162,7 +165,9 @@ class ControllerNode(Node):
             return
         else:
             ys = self.ys
-        if self.controller.last is None:
+        if self.controller.last is None and self.get_parameter("track_output").value:
+            self.controller.track(self.initial_output, ys, self.y)
+        elif self.controller.last is None:
             self.controller.reset(ys, self.y, integral=self.initial_output)
         out = self.controller.update(ys, self.y)
         self.u = float(out.u)

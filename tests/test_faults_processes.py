@@ -1,0 +1,311 @@
+"""Issue 5, faults of the running graph: real node processes over Fast DDS, killed, stopped and doubled.
+
+- real time, controller silent: the plant applies the fail-safe u, reports it on `diagnostics`, resumes;
+- lockstep, controller stuck (SIGSTOP): the plant stops the experiment, the runner exits 1 with the reason;
+- kill -9 of the controller or of the plant: the runner exits 1 naming the node;
+- temperature beyond safety_limit: diagnostics ERROR alarm, the runner exits 1 with the reason;
+- SIGKILL of the recorder: the bag's messages up to its last flush stay readable (mcap reader).
+"""
+from __future__ import annotations
+
+import os
+import signal
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+from tests.rosgraph import NodeProcess, ros_context, ros_env, wait_until
+
+ROOT = Path(__file__).resolve().parents[1]
+DOMAIN_ID = 65
+
+
+def experiment_file(tmp_path, base: str, name: str, duration: float, **graph) -> Path:
+    """config/<base>.yaml shortened to ``duration`` s, in namespace ``name``, with extra graph settings."""
+    data = yaml.safe_load((ROOT / "config" / f"{base}.yaml").read_text())
+    data.update(name=name, duration=duration)
+    data["graph"] = {**data.get("graph", {}), "namespace": name, **graph}
+    path = tmp_path / f"{name}.yaml"
+    path.write_text(yaml.safe_dump(data))
+    return path
+
+
+def start_runner(path: Path, *extra) -> NodeProcess:
+    return NodeProcess.start([sys.executable, "-m", "reactor_sim.cli", "run", str(path), *extra], ros_env(DOMAIN_ID))
+
+
+def child_pid(parent: int, executable: str) -> int | None:
+    """PID of the child of ``parent`` running the node executable ``executable``."""
+    for entry in Path("/proc").iterdir():
+        if not entry.name.isdigit():
+            continue
+        try:
+            ppid = int((entry / "stat").read_text().rsplit(")", 1)[1].split()[1])
+            command = (entry / "cmdline").read_bytes().split(b"\0")
+        except OSError:
+            continue
+        if ppid == parent and len(command) > 1 and command[1].endswith(f"/{executable}".encode()):
+            return int(entry.name)
+    return None
+
+
+class Probe:
+    """A node in the test process that counts a namespace's temperature samples and keeps its diagnostics."""
+
+    def __init__(self, context, namespace: str):
+        import rclpy
+        from diagnostic_msgs.msg import DiagnosticArray
+        from rclpy.executors import SingleThreadedExecutor
+        from sensor_msgs.msg import Temperature
+
+        from reactor_sim.ros_common import DIAGNOSTICS_QOS, SAMPLE_QOS
+
+        self.node = rclpy.create_node("probe", namespace=namespace, context=context)
+        self.executor = SingleThreadedExecutor(context=context)
+        self.executor.add_node(self.node)
+        self.temperatures: list[tuple[float, float]] = []  # (wall time, T)
+        self.statuses = []
+        self.node.create_subscription(Temperature, "temperature",
+                                      lambda m: self.temperatures.append((time.monotonic(), m.temperature)),
+                                      SAMPLE_QOS)
+        self.node.create_subscription(DiagnosticArray, "diagnostics", lambda m: self.statuses.extend(m.status),
+                                      DIAGNOSTICS_QOS)
+
+    def spin(self, seconds: float) -> None:
+        self.executor.spin_once(timeout_sec=seconds)
+
+    def wait(self, predicate, timeout: float) -> bool:
+        return wait_until(predicate, timeout, spin=self.spin)
+
+    def close(self) -> None:
+        self.node.destroy_node()
+        self.executor.shutdown()
+
+
+def run_and_fault(tmp_path, name: str, fault, duration: float = 200.0, **graph):
+    """Start `reactor-sim run` on a PID setpoint experiment, apply fault(runner pid) once 20 samples went
+    through, and return (exit code, runner output, seconds from the fault to the runner's exit)."""
+    path = experiment_file(tmp_path, "pid_setpoint", name, duration, **graph)
+    with ros_context(DOMAIN_ID) as context:
+        probe = Probe(context, f"/{name}")
+        runner = start_runner(path)
+        try:
+            assert probe.wait(lambda: len(probe.temperatures) >= 20 or not runner.alive(), 60.0), runner.output()
+            assert runner.alive(), runner.output()
+            fault(runner.pid)
+            faulted = time.monotonic()
+            code = runner.wait(timeout=30.0)
+            return code, runner.output(), time.monotonic() - faulted
+        finally:
+            runner.kill_group()
+            probe.close()
+
+
+def kill_child(executable: str, sig=signal.SIGKILL):
+    def fault(runner_pid):
+        pid = child_pid(runner_pid, executable)
+        assert pid is not None, f"no {executable} child"
+        os.kill(pid, sig)
+    return fault
+
+
+def test_kill_9_of_the_controller_ends_the_run_naming_it(tmp_path):
+    code, output, seconds = run_and_fault(tmp_path, "kill_controller", kill_child("controller"))
+    assert code == 1, output
+    assert "reactor-sim run: error: node 'controller' exited with code -9 during the experiment" in output
+    assert seconds < 15.0
+
+
+def test_kill_9_of_the_plant_ends_the_run_naming_it(tmp_path):
+    code, output, seconds = run_and_fault(tmp_path, "kill_plant", kill_child("plant"))
+    assert code == 1, output
+    assert "reactor-sim run: error: node 'plant' exited with code -9 during the experiment" in output
+    assert seconds < 15.0
+
+
+def test_lockstep_stuck_controller_stops_the_run_with_the_reason_instead_of_hanging(tmp_path):
+    """SIGSTOP freezes the controller (alive, silent): after controller_timeout the plant stops the experiment
+    and the runner says why."""
+    code, output, seconds = run_and_fault(tmp_path, "stuck_controller", kill_child("controller", signal.SIGSTOP),
+                                          controller_timeout=3.0)
+    assert code == 1, output
+    assert "reactor-sim run: error: alarm from /stuck_controller/plant: lockstep: no control_input for sample " \
+           "t = " in output
+    assert "within controller_timeout 3.0 s: experiment stopped" in output
+    assert seconds < 20.0
+
+
+def test_temperature_beyond_safety_limit_raises_an_error_alarm_and_fails_the_run(tmp_path):
+    """PID 25 -> 50 °C overshoots to about 67.7 °C (Mp 70.96 %): a 60 °C safety_limit trips."""
+    from diagnostic_msgs.msg import DiagnosticStatus
+
+    path = experiment_file(tmp_path, "pid_setpoint", "safety", 20.0, safety_limit=60.0)
+    with ros_context(DOMAIN_ID) as context:
+        probe = Probe(context, "/safety")
+        runner = start_runner(path)
+        try:
+            code = None
+            assert probe.wait(lambda: not runner.alive(), 90.0)
+            code = runner.wait(timeout=1.0)
+            probe.wait(lambda: any(s.level == DiagnosticStatus.ERROR for s in probe.statuses), 2.0)
+        finally:
+            runner.kill_group()
+            probe.close()
+    output = runner.output()
+    assert code == 1, output
+    assert "reactor-sim run: error: alarm from /safety/plant: temperature 60." in output
+    assert "beyond safety_limit 60.0 °C: integration stopped" in output
+    alarms = [s for s in probe.statuses if s.level == DiagnosticStatus.ERROR]
+    assert alarms and alarms[0].name == "/safety/plant" and "safety_limit" in alarms[0].message
+    temperatures = [t for _, t in probe.temperatures]
+    assert max(temperatures) <= 60.0 and max(temperatures) > 59.0
+
+
+def test_realtime_silent_controller_gets_the_failsafe_u_and_the_plant_resumes():
+    """Plant alone in real time at 50 °C; the test is the controller: u = 1 (heating), then silence for
+    2 s (> controller_timeout 0.5 s), then u = 1 again. The plant reports the fail-safe (WARN, counted),
+    cools with failsafe_u = 0 while the controller is silent, reports OK and heats again when it is back."""
+    from diagnostic_msgs.msg import DiagnosticStatus
+    from sensor_msgs.msg import JointState
+
+    from reactor_sim.ros_common import SAMPLE_QOS
+
+    env = ros_env(DOMAIN_ID)
+    plant = NodeProcess.start(["plant", "--ros-args", "-r", "__ns:=/failsafe", "-r", "/clock:=/failsafe/clock",
+                               "-p", "lockstep:=false", "-p", "initial_state:=[0.0,0.0,50.0]",
+                               "-p", "controller_timeout:=0.5"], env)
+    try:
+        with ros_context(DOMAIN_ID) as context:
+            probe = Probe(context, "/failsafe")
+            publisher = probe.node.create_publisher(JointState, "control_input", SAMPLE_QOS)
+            msg = JointState(name=["u"], position=[1.0])
+            assert probe.wait(lambda: publisher.get_subscription_count() > 0 and probe.temperatures, 30.0), \
+                plant.output()
+
+            def control(seconds):
+                end = time.monotonic() + seconds
+                while time.monotonic() < end:
+                    publisher.publish(msg)
+                    probe.spin(0.05)
+
+            def silence(seconds):
+                end = time.monotonic() + seconds
+                while time.monotonic() < end:
+                    probe.spin(0.05)
+
+            marks = [time.monotonic()]
+            for phase, seconds in ((control, 1.5), (silence, 2.0), (control, 1.5)):
+                phase(seconds)
+                marks.append(time.monotonic())
+            probe.spin(0.5)
+            probe.close()
+    finally:
+        plant.kill_group()
+    samples = np.array(probe.temperatures)
+
+    def slope(start, end):
+        inside = (samples[:, 0] > start) & (samples[:, 0] < end)
+        return np.polyfit(samples[inside, 0], samples[inside, 1], 1)[0]
+
+    heating, failsafe, back = slope(marks[0] + 0.3, marks[1]), slope(marks[1] + 0.8, marks[2]), \
+        slope(marks[2] + 0.3, marks[3])
+    assert heating > 0.5 and back > 0.5, (heating, back)
+    assert failsafe < -0.5, failsafe
+    warnings = [s for s in probe.statuses if s.level == DiagnosticStatus.WARN]
+    assert warnings and warnings[0].message == "no control_input for 0.5 s: fail-safe u = 0.0"
+    counts = {kv.key: kv.value for kv in warnings[0].values}
+    assert counts["failsafe_engaged"] == "1"
+    after = probe.statuses[probe.statuses.index(warnings[0]):]
+    assert any(s.level == DiagnosticStatus.OK and s.message == "control_input is back" for s in after)
+    assert "fail-safe ended" in plant.output()
+
+
+def test_sigkill_of_the_recorder_keeps_the_messages_up_to_the_last_flush(tmp_path):
+    """The recorder alone records `temperature`; the test publishes 100 samples, waits past two flush periods,
+    publishes 50 more and kills the recorder with SIGKILL at once. The MCAP file (read by the independent
+    `mcap` stream reader) holds at least the first 100 samples, in order, with their values; reactor_sim.bag
+    refuses the unfinished bag with a clear error saying where the messages are."""
+    from mcap.stream_reader import StreamReader
+    from mcap.records import Message
+    from sensor_msgs.msg import Temperature
+
+    from reactor_sim.bag import BagError, open_reader
+    from reactor_sim.ros_common import SAMPLE_QOS, set_stamp
+
+    bag = tmp_path / "killed_bag"
+    recorder = NodeProcess.start(["recorder", "--ros-args", "-r", "__ns:=/killed", "-p", f"bag_dir:={bag}",
+                                  "-p", "topics:=[temperature]", "-p", "flush_period:=0.5"], ros_env(DOMAIN_ID))
+    try:
+        with ros_context(DOMAIN_ID) as context:
+            probe = Probe(context, "/killed")
+            publisher = probe.node.create_publisher(Temperature, "temperature", SAMPLE_QOS)
+            # two readers: the probe's own and the recorder's
+            assert probe.wait(lambda: publisher.get_subscription_count() >= 2, 30.0), recorder.output()
+            msg = Temperature()
+            for k in range(150):
+                set_stamp(msg.header.stamp, k * 50_000_000)
+                msg.temperature = 25.0 + k
+                publisher.publish(msg)
+                if k == 99:
+                    probe.spin(0.0)
+                    time.sleep(1.5)
+            os.kill(recorder.pid, signal.SIGKILL)
+            probe.close()
+        recorder.wait(timeout=5.0)
+    finally:
+        recorder.kill_group()
+    files = sorted(bag.glob("*.mcap"))
+    assert len(files) == 1 and not (bag / "metadata.yaml").exists(), (list(bag.iterdir()), recorder.output())
+    values = []
+    with open(files[0], "rb") as stream:
+        try:
+            for record in StreamReader(stream, skip_magic=False).records:
+                if isinstance(record, Message):
+                    from rclpy.serialization import deserialize_message
+                    values.append(deserialize_message(record.data, Temperature).temperature)
+        except Exception:  # the chunk being written when the recorder died is cut off: what precedes it counts
+            pass
+    assert len(values) >= 100, len(values)
+    assert values == [25.0 + k for k in range(len(values))]
+    with pytest.raises(BagError, match="unfinished bag .*the messages up to its last flush are in"):
+        open_reader(bag)
+
+
+def test_respawned_controller_picks_up_without_a_bump(tmp_path):
+    """kill -9 of the controller with --respawn: the runner restarts it, the run completes (exit 0) with every
+    sample; up to the kill the trajectory is the offline one, and at the first sample of the new controller
+    u moves from the last applied u by no more than one integral step Ki·h·|e| (no proportional or
+    derivative kick from the plant's current state)."""
+    from reactor_sim.experiment import load_experiment
+    from reactor_sim.simulate import run_experiment
+    from tests.test_graph_lockstep import read_csv
+
+    csv = tmp_path / "respawn.csv"
+    path = experiment_file(tmp_path, "pid_setpoint", "respawn", 20.0)
+    with ros_context(DOMAIN_ID) as context:
+        probe = Probe(context, "/respawn")
+        runner = start_runner(path, "--respawn", "--csv", str(csv))
+        try:
+            assert probe.wait(lambda: len(probe.temperatures) >= 40 or not runner.alive(), 60.0), runner.output()
+            os.kill(child_pid(runner.pid, "controller"), signal.SIGKILL)
+            code = runner.wait(timeout=60.0)
+        finally:
+            runner.kill_group()
+            probe.close()
+    output = runner.output()
+    assert code == 0, output
+    assert "node 'controller' exited with code -9; respawned (1/5, bumpless from u = " in output
+    graph = read_csv(csv)
+    experiment = load_experiment(path)
+    offline = run_experiment(experiment)
+    assert np.all(np.isfinite(graph["T"])) and np.all(np.isfinite(graph["u"])) and len(graph["u"]) == 401
+    restart = int(np.flatnonzero(np.abs(graph["u"] - offline.u) > 1e-9)[0])
+    assert restart >= 40
+    assert np.max(np.abs(graph["T"][:restart + 1] - offline.y[:restart + 1])) <= 1e-9
+    error = graph["ys"][restart] - graph["T"][restart]
+    jump = abs(graph["u"][restart] - graph["u"][restart - 1])
+    assert jump <= experiment.gains.ki * experiment.h * abs(error) + 1e-12, (jump, error)
