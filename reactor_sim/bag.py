@@ -22,6 +22,7 @@ import numpy as np
 import yaml
 from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime
 from rosbags.rosbag2 import Reader, ReaderError, StoragePlugin, Writer
+from rosbags.serde import SerdeError
 from rosbags.typesys import Stores, TypesysError, get_typestore
 
 from reactor_sim.cli import UserError
@@ -45,7 +46,8 @@ DEFAULT_TOPICS = ("temperature", "setpoint", "control_input", "disturbance", "co
 EXPERIMENT_KEY = "reactor_sim.experiment"
 EXPERIMENT_FILE_KEY = "reactor_sim.experiment_file"
 GRID_TOLERANCE_NS = 1000
-READ_ERRORS = (ReaderError, OSError, EOFError, ValueError, KeyError, IndexError, AssertionError, struct.error)
+READ_ERRORS = (ReaderError, SerdeError, OSError, EOFError, ValueError, KeyError, IndexError, AssertionError,
+               struct.error)
 
 TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
 
@@ -127,11 +129,10 @@ class BagWriter:
 
 @dataclass
 class TopicSamples:
-    """One topic's messages: stamps (ns) and the decoded messages, in bag order."""
+    """One topic's decoded messages, in bag order."""
 
     topic: str
     msgtype: str
-    stamps: list = field(default_factory=list)
     messages: list = field(default_factory=list)
 
 
@@ -180,10 +181,8 @@ def read_topics(path, wanted) -> tuple[dict, dict]:
     try:
         connections = [c for c in reader.connections if wanted(c.topic, c.msgtype)]
         samples = {c.topic: TopicSamples(c.topic, c.msgtype) for c in connections}
-        for connection, timestamp, data in reader.messages(connections=connections):
-            entry = samples[connection.topic]
-            entry.stamps.append(timestamp)
-            entry.messages.append(TYPESTORE.deserialize_cdr(data, connection.msgtype))
+        for connection, _, data in reader.messages(connections=connections):
+            samples[connection.topic].messages.append(TYPESTORE.deserialize_cdr(data, connection.msgtype))
         return samples, custom_data(reader)
     except READ_ERRORS as error:
         raise BagError(f"{path}: truncated or corrupt bag: {_one_line(error)}") from None
@@ -249,7 +248,8 @@ def read_run(path, experiment: Experiment | None = None, namespace: str | None =
     """
     path = Path(path)
     names = ("temperature", "setpoint", "control_input")
-    samples, custom = read_topics(path, lambda topic, msgtype: topic.rsplit("/", 1)[-1] in names)
+    samples, custom = read_topics(path, lambda topic, msgtype: base_name(topic) in names
+                                  and TOPIC_TYPES[base_name(topic)] == msgtype)
     experiment = bag_experiment(path, custom, experiment)
     if namespace is None and experiment.namespace and any(
             t.strip("/").rsplit("/", 1)[0] == experiment.namespace for t in samples):
