@@ -207,7 +207,8 @@ class ProfileNode(Node):
             read_only=True, integer_range=[IntegerRange(from_value=0, to_value=100, step=1)]))
         self.h = self.get_parameter("h").value
         self.lookahead = self.get_parameter("lookahead").value
-        self.clock_k = self.published_k = -1
+        self.sent: dict[int, float] = {}
+        self.clock_k = -1
         self.lockstep = self.get_parameter("lockstep").value
         values = self.profile_values()
         try:
@@ -273,8 +274,8 @@ class ProfileNode(Node):
         return ACCEPTED
 
     def on_clock(self, msg) -> None:
-        """Lockstep: on /clock t_k publish the samples up to t_{k+lookahead} not yet sent (all of them again
-        when t_k repeats: the plant re-publishes a sample whose inputs were lost)."""
+        """Lockstep: on /clock t_k publish the samples up to t_{k+lookahead} not yet sent; when t_k repeats
+        (the plant re-publishes a sample whose inputs were lost) send the same values again."""
         self.clock_ns = stamp_ns(msg.clock)
         if not self.lockstep:
             return
@@ -282,18 +283,24 @@ class ProfileNode(Node):
         if sample_stamp_ns(k, self.h) != self.clock_ns:
             self.publish(self.clock_ns)
             return
-        first = k if k <= self.clock_k else max(k, self.published_k + 1)
+        repeated = k <= self.clock_k
         self.clock_k = k
-        for j in range(first, k + self.lookahead + 1):
-            self.publish(sample_stamp_ns(j, self.h))
-        self.published_k = max(self.published_k, k + self.lookahead)
+        for j in range(k, k + self.lookahead + 1):
+            if j not in self.sent:
+                self.sent[j] = self.publish(sample_stamp_ns(j, self.h))
+            elif repeated:
+                self.publish(sample_stamp_ns(j, self.h), self.sent[j])
+        self.sent.pop(k - 1, None)
 
     def on_timer(self) -> None:
         self.publish(self.clock_ns if self.clock_ns is not None
                      else self.get_clock().now().nanoseconds - self.started)
 
-    def publish(self, ns: int) -> None:
-        """The profile's value at the sim time of stamp ns, stamped ns."""
-        self.set_value(float(self.profile(sample_time(ns, self.h))))
+    def publish(self, ns: int, value: float | None = None) -> float:
+        """The profile's value at the sim time of stamp ns (or the given value), stamped ns; returns it."""
+        if value is None:
+            value = float(self.profile(sample_time(ns, self.h)))
+        self.set_value(value)
         set_stamp(self.msg.header.stamp, ns)
         self.publisher.publish(self.msg)
+        return value

@@ -157,11 +157,15 @@ class PlantNode(Node):
         return math.inf if math.isinf(end) else int(round(end / self.h))
 
     def start(self) -> None:
-        """Begin (or resume) integrating: publish the current sample; in real time start the step timer."""
+        """Begin (or resume) integrating. Lockstep: publish sample 0, or step if the current sample was
+        answered while paused (the watchdog re-publishes it otherwise); real time: start the step timer."""
         self.last_u_wall = time.monotonic()
         self.sample_since = 0.0
         if self.lockstep:
-            self.publish_sample()
+            if self.published_at:
+                self.try_step()
+            else:
+                self.publish_sample()
         elif self.step_timer is None:
             self.publish_sample()
             self.step_timer = self.create_timer(self.h / self.settings["real_time_factor"], self.on_tick)
