@@ -1,9 +1,10 @@
 """Benchmark of the node graph, measured in one run on this machine:
 
 1. the ceiling: round trips per second of a bare rclpy ping-pong between two processes (JointState,
-   the graph's sample QoS, SingleThreadedExecutor on both sides);
+   the graph's sample QoS), once with SingleThreadedExecutor and once with EventsExecutor on both sides;
 2. lockstep closed-loop steps per second of the 4000-step thesis experiment through the graph
-   (plant, controller, setpoint, disturbance processes and the runner's monitor), and its ratio to 1.;
+   (plant, controller, setpoint, disturbance processes and the runner's monitor), and its ratio to the
+   higher of the two ceilings;
 3. real time: the loop period's jitter |period − h| (p50, p99) of the temperature samples over a 30 s run.
 
     python bench/bench_graph.py [--quick] [--domain-id N] [--experiment config/pid_setpoint.yaml]
@@ -23,10 +24,16 @@ ROOT = Path(__file__).resolve().parents[1]
 DEFAULT_DOMAIN_ID = 29
 
 
-def pong(round_trips: int) -> None:
+def executor_class(name: str):
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.experimental import EventsExecutor
+
+    return {"single_threaded": SingleThreadedExecutor, "events": EventsExecutor}[name]
+
+
+def pong(round_trips: int, executor_name: str) -> None:
     """The echoing side of the ping-pong: answers every `ping` on `pong` with the same message."""
     import rclpy
-    from rclpy.executors import SingleThreadedExecutor
     from sensor_msgs.msg import JointState
 
     from reactor_sim.ros_common import SAMPLE_QOS
@@ -41,7 +48,7 @@ def pong(round_trips: int) -> None:
         answered[0] += 1
 
     node.create_subscription(JointState, "ping", on_ping, SAMPLE_QOS)
-    executor = SingleThreadedExecutor()
+    executor = executor_class(executor_name)()
     executor.add_node(node)
     while answered[0] < round_trips and rclpy.ok():
         executor.spin_once(timeout_sec=1.0)
@@ -49,16 +56,15 @@ def pong(round_trips: int) -> None:
     rclpy.try_shutdown()
 
 
-def ping_pong(round_trips: int, env: dict) -> float:
-    """Round trips per second between this process and a pong process."""
+def ping_pong(round_trips: int, env: dict, executor_name: str) -> float:
+    """Round trips per second between this process and a pong process, both spinning executor_name."""
     import rclpy
-    from rclpy.executors import SingleThreadedExecutor
     from sensor_msgs.msg import JointState
 
     from reactor_sim.ros_common import SAMPLE_QOS
 
-    child = subprocess.Popen([sys.executable, __file__, "--pong", str(round_trips + 1)], env=env,
-                             start_new_session=True)
+    child = subprocess.Popen([sys.executable, __file__, "--pong", str(round_trips + 1), "--executor", executor_name],
+                             env=env, start_new_session=True)
     context = rclpy.Context()
     rclpy.init(context=context, domain_id=int(env["ROS_DOMAIN_ID"]))
     try:
@@ -67,7 +73,7 @@ def ping_pong(round_trips: int, env: dict) -> float:
         msg = JointState(name=["u"], position=[0.0])
         received = [0]
         node.create_subscription(JointState, "pong", lambda m: received.__setitem__(0, received[0] + 1), SAMPLE_QOS)
-        executor = SingleThreadedExecutor(context=context)
+        executor = executor_class(executor_name)(context=context)
         executor.add_node(node)
         while node.count_subscribers("ping") < 1 or node.count_publishers("pong") < 1:
             executor.spin_once(timeout_sec=0.05)
@@ -106,9 +112,10 @@ def main() -> int:
     parser.add_argument("--domain-id", type=int, default=DEFAULT_DOMAIN_ID)
     parser.add_argument("--experiment", default=str(ROOT / "config" / "pid_setpoint.yaml"))
     parser.add_argument("--pong", type=int, help=argparse.SUPPRESS)
+    parser.add_argument("--executor", default="single_threaded", help=argparse.SUPPRESS)
     args = parser.parse_args()
     if args.pong:
-        pong(args.pong)
+        pong(args.pong, args.executor)
         return 0
 
     from reactor_sim.experiment import load_experiment
@@ -121,17 +128,22 @@ def main() -> int:
     experiment = load_experiment(args.experiment)
 
     round_trips = 2000 if args.quick else 10000
-    ceiling = ping_pong(round_trips, env)
-    print(f"ping-pong (2 processes, rclpy, SingleThreadedExecutor): {ceiling:8.0f} round trips/s "
-          f"({round_trips} round trips)")
+    ceilings = {}
+    for name in ("single_threaded", "events"):
+        ceilings[name] = ping_pong(round_trips, env, name)
+        print(f"ping-pong (2 processes, rclpy {name} executor): {ceilings[name]:8.0f} round trips/s "
+              f"({round_trips} round trips)")
+    ceiling = max(ceilings.values())
 
     graph, samples = graph_run(experiment, "lockstep", "bench_lockstep", args.domain_id)
     steps = experiment.steps
     rate = steps / (graph.finished_at - graph.started_at)
     offline = run_experiment(experiment)
     deviation = float(np.max(np.abs(samples.y - offline.y)))
-    print(f"lockstep graph ({experiment.name}, {steps} steps): {rate:8.0f} steps/s   "
-          f"ratio to ping-pong {rate / ceiling:.2f}   max |dT| vs offline {deviation:.1e} °C")
+    print(f"lockstep graph ({experiment.name}, {steps} steps, 4 node processes + monitor): {rate:8.0f} steps/s"
+          f"   max |dT| vs offline {deviation:.1e} °C")
+    print(f"ratio lockstep / ping-pong ceiling: {rate / ceiling:.2f} (vs single_threaded "
+          f"{rate / ceilings['single_threaded']:.2f}, vs events {rate / ceilings['events']:.2f})")
 
     duration = 5.0 if args.quick else 30.0
     realtime = experiment.with_changes(duration=duration, real_time_factor=1.0)

@@ -13,7 +13,8 @@ import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult
 from rclpy.event_handler import PublisherEventCallbacks
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.executors import ExternalShutdownException
+from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -142,13 +143,17 @@ class NodeStartError(Exception):
 
 
 def run_node(node_class, args=None) -> int:
-    """main() of every node: init, spin a SingleThreadedExecutor until shutdown, return the exit code.
+    """main() of every node: init, spin until shutdown, return the exit code.
+
+    The executor is rclpy's EventsExecutor (C++ event queue, one thread like SingleThreadedExecutor):
+    on this graph it needs about a third of the CPU time per sample of SingleThreadedExecutor, whose
+    Python wait-set rebuild on every wake-up dominates a node's cost (bench/bench_graph.py).
 
     A node stops the spin by setting ``node.exit_code`` and calling ``node.stop()``; Ctrl-C and SIGTERM
     end it with 0. A NodeStartError (bad start parameter) prints one line and returns 2.
     """
     rclpy.init(args=args)
-    executor = SingleThreadedExecutor()
+    executor = EventsExecutor()
     node = None
     try:
         node = node_class()

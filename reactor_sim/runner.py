@@ -194,6 +194,7 @@ class Graph:
                                x=np.full((n, 3), np.nan), arrival=np.full(n, np.nan))
         self.started_at = self.finished_at = None
         self.readers: dict[tuple, int] = {}
+        self.recorder_ready = False
         self.received = dict.fromkeys(("temperature", "setpoint", "control_input") + (
             ("concentrations", "disturbance", "controller_state") if full_record else ()), 0)
 
@@ -215,7 +216,8 @@ class Graph:
         commands = {name: [find_executable(name), *self.ros_arguments(values)] for name, values in parameters.items()}
         if self.bag:
             commands["recorder"] = [find_executable("recorder"), *self.ros_arguments(
-                {"bag_dir": str(self.bag), "topics": list(RECORDED_TOPICS)})]
+                {"bag_dir": str(self.bag), "topics": list(RECORDED_TOPICS),
+                 "experiment_file": str(Path(self.experiment.source).resolve())})]
         self.commands = commands
         for name, command in commands.items():
             self.children.append(self.spawn(name, command, env))
@@ -322,6 +324,8 @@ class Graph:
 
         def on_diagnostics(msg):
             for status in msg.status:
+                if status.hardware_id == "recorder" and status.level == status.OK:
+                    self.recorder_ready = True
                 for value in status.values:
                     if value.key.startswith("subscribers "):
                         self.readers[(status.hardware_id, value.key.split(" ", 1)[1])] = int(value.value)
@@ -353,6 +357,9 @@ class Graph:
                 for (node, topic), count in readers.items()}
 
     def connected(self) -> bool:
+        """Every writer has matched its readers, and the recorder (with --bag) reports all topics matched."""
+        if self.bag and not self.recorder_ready:
+            return False
         return all(self.readers.get(key, 0) >= count for key, count in self.expected_readers().items())
 
     def complete(self) -> bool:
@@ -367,7 +374,7 @@ class Graph:
         from rcl_interfaces.msg import Parameter as ParameterMsg
         from rcl_interfaces.msg import ParameterType, ParameterValue
         from rcl_interfaces.srv import SetParameters
-        from rclpy.executors import SingleThreadedExecutor
+        from rclpy.experimental import EventsExecutor
         from rclpy.signals import SignalHandlerOptions
 
         os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
@@ -375,7 +382,7 @@ class Graph:
         init = {"domain_id": self.domain_id} if self.domain_id is not None else {}
         rclpy.init(context=context, signal_handler_options=SignalHandlerOptions.NO, **init)
         previous = {sig: signal.signal(sig, self.on_signal) for sig in (signal.SIGINT, signal.SIGTERM)}
-        executor = SingleThreadedExecutor(context=context)
+        executor = EventsExecutor(context=context)
         node = None
         try:
             node = self.create_monitor(context)
