@@ -309,3 +309,32 @@ def test_respawned_controller_picks_up_without_a_bump(tmp_path):
     error = graph["ys"][restart] - graph["T"][restart]
     jump = abs(graph["u"][restart] - graph["u"][restart - 1])
     assert jump <= experiment.gains.ki * experiment.h * abs(error) + 1e-12, (jump, error)
+
+
+def test_second_plant_in_the_namespace_is_detected_and_stops_the_run(tmp_path):
+    """A second plant started by mistake in the namespace of a running experiment: the running plant sees two
+    publishers on its temperature topic, stops integrating and raises an ERROR (so does the second one if it
+    looks before the runner ends the graph); the runner exits 1 with the reason."""
+    path = experiment_file(tmp_path, "pid_setpoint", "two_plants", 200.0)
+    with ros_context(DOMAIN_ID) as context:
+        probe = Probe(context, "/two_plants")
+        runner = start_runner(path)
+        second = None
+        try:
+            assert probe.wait(lambda: len(probe.temperatures) >= 20 or not runner.alive(), 60.0), runner.output()
+            second = NodeProcess.start(["plant", "--ros-args", "-r", "__ns:=/two_plants", "-r",
+                                        "/clock:=/two_plants/clock", "-p", "running:=false"], ros_env(DOMAIN_ID))
+            assert probe.wait(lambda: not runner.alive(), 60.0)
+            code = runner.wait(timeout=1.0)
+            from diagnostic_msgs.msg import DiagnosticStatus
+            alarms = [s for s in probe.statuses if s.level == DiagnosticStatus.ERROR]
+        finally:
+            runner.kill_group()
+            if second is not None:
+                second.kill_group()
+            probe.close()
+    output = runner.output()
+    assert code == 1, output
+    assert ("reactor-sim run: error: alarm from /two_plants/plant: 2 publishers on /two_plants/temperature: "
+            "another plant runs in this namespace; integration stopped") in output
+    assert alarms and alarms[0].name == "/two_plants/plant" and "another plant" in alarms[0].message

@@ -8,7 +8,8 @@ controller_timeout is replaced by failsafe_u until it answers again.
 
 Inputs are checked before they reach the model: NaN/inf holds the last valid value, u outside [0, 1]
 is clamped; each rejection is counted on `diagnostics` and warned about (throttled). |T| beyond
-safety_limit (or non-finite) raises an ERROR alarm and stops the integration.
+safety_limit (or non-finite) raises an ERROR alarm and stops the integration; so does a second publisher on
+`temperature` (another plant in the same namespace).
 """
 from __future__ import annotations
 
@@ -28,6 +29,7 @@ from reactor_sim.ros_common import (ACCEPTED, CLOCK_QOS, LATCHED_QOS, SAMPLE_QOS
                                     sample_stamp_ns, set_stamp, stamp_ns)
 
 EXIT_CONTROLLER_SILENT = 3
+SINGLE_PLANT_CHECK_S = 0.5
 MODEL_CONSTANTS = tuple(name for name in ReactorParameters.field_names() if name != "arrhenius_unit")
 
 
@@ -110,6 +112,7 @@ class PlantNode(Node):
         self.add_on_set_parameters_callback(self.on_set_parameters)
         self.step_timer = None
         self.watchdog = self.create_timer(min(0.05, self.settings["retry_interval"]), self.on_watchdog)
+        self.create_timer(SINGLE_PLANT_CHECK_S, self.check_single_plant)
         if self.settings["running"]:
             self.start()
 
@@ -265,6 +268,18 @@ class PlantNode(Node):
             self.diagnostics.report(Diagnostics.WARN, reason)
         u = self.settings["failsafe_u"] if self.failsafe or self.u is None else self.u
         self.advance(u, self.d)
+
+    def check_single_plant(self) -> None:
+        """Two plants in one namespace (a second one started by mistake) would both answer the controller:
+        the first that sees another publisher on its temperature topic stops integrating and raises an ERROR."""
+        topic = self.temperature_pub.topic_name
+        publishers = self.count_publishers(topic)
+        if publishers > 1 and not self.stopped:
+            self.stopped = True
+            reason = (f"{publishers} publishers on {topic}: another plant runs in this namespace; "
+                      f"integration stopped")
+            self.get_logger().error(reason)
+            self.diagnostics.report(Diagnostics.ERROR, reason)
 
     def on_watchdog(self) -> None:
         """Lockstep: re-publish an unanswered sample; stop with an error when an input stays silent."""
