@@ -35,6 +35,7 @@ RECORDED_TOPICS = ("temperature", "concentrations", "setpoint", "disturbance", "
                    "controller_state", "diagnostics", "clock")
 STOP_GRACE_S = 5.0
 KILL_GRACE_S = 2.0
+RECORDER_DRAIN_S = 4.0
 READY_TIMEOUT_S = 60.0
 DRAIN_TIMEOUT_S = 30.0
 EXIT_FAILED = 1
@@ -258,11 +259,18 @@ class Graph:
                                + (f":\n{child.tail()}" if child.tail() else ""))
 
     def stop_children(self) -> list[str]:
-        """SIGINT to every child's group, then SIGTERM and SIGKILL after grace periods; the names of the forced."""
+        """SIGINT to every child's group, then SIGTERM and SIGKILL after grace periods; the names of the forced.
+
+        The recorder goes first, while the publishers are still alive to deliver what it has not yet
+        received (it writes until its input is quiet, then closes the bag)."""
+        recorder = [c for c in self.children if c.name == "recorder"]
+        others = [c for c in self.children if c.name != "recorder"]
+        return self._stop(recorder, STOP_GRACE_S + RECORDER_DRAIN_S) + self._stop(others, STOP_GRACE_S)
+
+    def _stop(self, children: list[Child], grace_s: float) -> list[str]:
         forced = []
-        for sig, grace in ((signal.SIGINT, STOP_GRACE_S), (signal.SIGTERM, KILL_GRACE_S),
-                           (signal.SIGKILL, KILL_GRACE_S)):
-            running = [c for c in self.children if c.popen.poll() is None]
+        for sig, grace in ((signal.SIGINT, grace_s), (signal.SIGTERM, KILL_GRACE_S), (signal.SIGKILL, KILL_GRACE_S)):
+            running = [c for c in children if c.popen.poll() is None]
             if not running:
                 break
             if sig != signal.SIGINT:
@@ -273,7 +281,7 @@ class Graph:
             deadline = time.monotonic() + grace
             while time.monotonic() < deadline and any(c.popen.poll() is None for c in running):
                 time.sleep(0.02)
-        for child in self.children:
+        for child in children:
             with contextlib.suppress(ProcessLookupError):
                 os.killpg(child.popen.pid, signal.SIGKILL)
             child.popen.wait()
