@@ -39,6 +39,11 @@ def build_parser(command: str | None = None) -> argparse.ArgumentParser:
     return parser
 
 
+def one_line(error) -> str:
+    """An error message on one line (a YAML parser's message spans several, with caret marks)."""
+    return " ".join(line.strip() for line in str(error).splitlines() if line.strip(" ^"))
+
+
 def main(argv=None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
     command = next((a for a in argv if not a.startswith("-")), None)
@@ -46,7 +51,7 @@ def main(argv=None) -> int:
     try:
         return int(args.handler(args) or 0)
     except (UserError, ValueError, FileNotFoundError) as error:
-        print(f"reactor-sim {args.command}: error: {error}", file=sys.stderr)
+        print(f"reactor-sim {args.command}: error: {one_line(error)}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print(f"reactor-sim {args.command}: interrupted", file=sys.stderr)

@@ -13,15 +13,19 @@ import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult
 from rclpy.event_handler import PublisherEventCallbacks
+from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException
 from rclpy.experimental import EventsExecutor
+from rclpy.impl.implementation_singleton import rclpy_implementation
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
 
+from reactor_sim import start_checks
 from reactor_sim.profiles import ProfileError, profile_from_spec
 
+RCLError = rclpy_implementation.RCLError
 NANOSECONDS = 1_000_000_000
 #: Samples a reader may fall behind a writer without losing one. Lockstep does not wait for the runner's
 #: monitor or the recorder, which on a loaded machine can lag by thousands of samples; Fast DDS allocates
@@ -150,18 +154,36 @@ def run_node(node_class, args=None) -> int:
     Python wait-set rebuild on every wake-up dominates a node's cost (bench/bench_graph.py).
 
     A node stops the spin by setting ``node.exit_code`` and calling ``node.stop()``; Ctrl-C and SIGTERM
-    end it with 0. A NodeStartError (bad start parameter) prints one line and returns 2.
+    end it with 0. A NodeStartError (bad start parameter) prints one line and returns 2; so do a broken
+    params file, a start value of the wrong type or out of range and a params-file key the node does not
+    have (reactor_sim.start_checks: the line names the file, the key and the expectation).
     """
-    rclpy.init(args=args)
+    arguments = sys.argv if args is None else args
+    broken = start_checks.params_file_error(arguments)
+    if broken:
+        print(f"{node_class.NODE_NAME}: error: {broken}", file=sys.stderr)
+        return EXIT_USER_ERROR
+    try:
+        rclpy.init(args=args)
+    except RCLError as error:
+        print(f"{node_class.NODE_NAME}: error: {start_checks.init_error(error, arguments)}", file=sys.stderr)
+        return EXIT_USER_ERROR
     executor = EventsExecutor()
     node = None
     try:
-        node = node_class()
+        try:
+            node = node_class()
+        except ParameterException as error:
+            raise NodeStartError(start_checks.declare_error(error, arguments, node_class.NODE_NAME)) from None
+        unknown = start_checks.unknown_parameter_error(node, arguments)
+        if unknown:
+            raise NodeStartError(unknown)
         executor.add_node(node)
         while rclpy.ok() and node.exit_code is None:
             executor.spin_once(timeout_sec=0.5)
     except NodeStartError as error:
-        print(f"{node_class.NODE_NAME}: error: {error}", file=sys.stderr)
+        print(f"{node_class.NODE_NAME}: error: {start_checks.start_error(str(error), arguments, node_class.NODE_NAME)}",
+              file=sys.stderr)
         return EXIT_USER_ERROR
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
@@ -249,6 +271,8 @@ class ProfileNode(Node):
             value = values.get(f.name)
             if value is None:
                 continue
+            if not all(math.isfinite(v) for v in (value if f.name == "steps" else [value])):
+                raise ProfileError(f"{self.TOPIC}.{f.name}: expected finite numbers, got {value!r}")
             if f.name == "steps":
                 if len(value) % 2:
                     raise ProfileError(f"{self.TOPIC}.steps: expected pairs [t0, v0, t1, v1, ...], got "

@@ -1,0 +1,127 @@
+"""A node's start-up errors as one line naming the file, the key and what was expected (issue 5).
+
+rclpy reports a broken params file (missing, not YAML) as an RCLError from rclpy.init, a value of the wrong
+type or out of its descriptor's range as an exception from declare_parameter, and silently ignores a key no
+parameter is declared for. ros_common.run_node turns each into one line (exit 2) with these helpers, so
+that `controller --ros-args --params-file tuned.yaml` with a typo says where and what.
+"""
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+import yaml
+
+RANGE_REASON = re.compile(r"out of range Min: (\S+), Max: (\S+), value: (.+)$")
+TYPE_NAMES = {"DOUBLE": "a double", "INTEGER": "an integer", "BOOL": "a bool", "STRING": "a string",
+              "DOUBLE_ARRAY": "a list of doubles", "INTEGER_ARRAY": "a list of integers",
+              "BOOL_ARRAY": "a list of bools", "STRING_ARRAY": "a list of strings", "BYTE_ARRAY": "a list of bytes"}
+
+
+def params_files(args) -> list[str]:
+    """The files given with --params-file in a node's command line."""
+    args = list(args or [])
+    return [args[i + 1] for i, arg in enumerate(args[:-1]) if arg == "--params-file"]
+
+
+def _yaml_error(path: str) -> str | None:
+    try:
+        yaml.safe_load(Path(path).read_text())
+    except yaml.YAMLError as error:
+        mark = getattr(error, "problem_mark", None)
+        where = f" (line {mark.line + 1}, column {mark.column + 1})" if mark is not None else ""
+        return f"{path}: not valid YAML: {getattr(error, 'problem', None) or error}{where}"
+    return None
+
+
+def params_file_error(args) -> str | None:
+    """A params file that is missing or not valid YAML, checked before rclpy.init (which would also log
+    rcl's own multi-line error)."""
+    for path in params_files(args):
+        if not Path(path).is_file():
+            return f"{path}: params file not found"
+        error = _yaml_error(path)
+        if error:
+            return error
+    return None
+
+
+def init_error(error: Exception, args) -> str:
+    """One line for an rclpy.init failure: which params file is missing or broken, and how."""
+    text = str(error)
+    for path in params_files(args):
+        if path not in text:
+            continue
+        if not Path(path).is_file():
+            return f"{path}: params file not found"
+        return _yaml_error(path) or (f"{path}: not a ROS params file (expected {{<node>: {{ros__parameters: "
+                                     f"{{name: value}}}}}}): {text.splitlines()[0]}")
+    return text.splitlines()[0] if text else type(error).__name__
+
+
+def _flatten(values: dict, prefix: str = "") -> dict:
+    out = {}
+    for key, value in values.items():
+        if isinstance(value, dict):
+            out.update(_flatten(value, f"{prefix}{key}."))
+        else:
+            out[f"{prefix}{key}"] = value
+    return out
+
+
+def file_parameters(args, node_name: str, fully_qualified: str | None = None) -> dict[str, tuple[str, object]]:
+    """name -> (params file, value) of every parameter the params files give this node (sections /**, the
+    node's name or its fully qualified name)."""
+    names = {"/**", "**", node_name, f"/{node_name}", f"/**/{node_name}"}
+    if fully_qualified:
+        names |= {fully_qualified, fully_qualified.lstrip("/")}
+    found = {}
+    for path in params_files(args):
+        try:
+            data = yaml.safe_load(Path(path).read_text()) or {}
+        except (OSError, yaml.YAMLError):
+            continue
+        if not isinstance(data, dict):
+            continue
+        for section, body in data.items():
+            if section in names and isinstance(body, dict) and isinstance(body.get("ros__parameters"), dict):
+                for name, value in _flatten(body["ros__parameters"]).items():
+                    found[name] = (path, value)
+    return found
+
+
+def unknown_parameter_error(node, args) -> str | None:
+    """The first params-file key the node has no parameter for, as one line (None: all known)."""
+    for name, (path, _) in file_parameters(args, node.get_name(), node.get_fully_qualified_name()).items():
+        if not node.has_parameter(name):
+            declared = sorted(node._parameters)
+            return f"{path}: {name}: unknown parameter of node {node.get_name()}; expected one of {declared}"
+    return None
+
+
+def _source(name: str, args, node_name: str) -> str:
+    path = file_parameters(args, node_name).get(name, (None,))[0]
+    return f"{path}: " if path else ""
+
+
+def declare_error(error: Exception, args, node_name: str) -> str:
+    """One line for a rejected start value (wrong type, out of range): the file, the key, the expectation."""
+    text = str(error)
+    named = re.search(r": ([^\s:]+)$", text)
+    name = named.group(1) if named else ""
+    text = text[:named.start()] if named else text
+    where = _source(name, args, node_name)
+    typed = re.search(r"to '(.*)' of type '\w+', expecting type '(?:Type\.)?(\w+)'", text)
+    if typed:
+        return f"{where}{name}: expected {TYPE_NAMES.get(typed.group(2), typed.group(2))}, got {typed.group(1)!r}"
+    ranged = RANGE_REASON.search(text)
+    if ranged:
+        low, high, value = ranged.groups()
+        return f"{where}{name}: {value} out of range [{low}, {high}]"
+    return f"{where}{name}: {text}"
+
+
+def start_error(message: str, args, node_name: str) -> str:
+    """A node's own start error ('<name>=<value>: why' or '<name> ...') prefixed by the params file that set it."""
+    name = re.split(r"[=: ]", message, maxsplit=1)[0]
+    return _source(name, args, node_name) + message
