@@ -45,7 +45,8 @@ EXIT_INTERRUPTED = 130
 RESPAWNABLE = ("controller", "setpoint", "disturbance")
 MAX_RESPAWNS = 5
 #: the plant's lockstep controller_timeout while respawn is on (unless the experiment sets one): long enough
-#: for a restarted controller process to start and answer.
+#: for a restarted controller process to start and answer. In real time the plant keeps its timeout and
+#: applies the fail-safe u until the restarted controller answers.
 RESPAWN_CONTROLLER_TIMEOUT_S = 20.0
 
 
@@ -211,7 +212,7 @@ class Graph:
     def start_children(self) -> None:
         env = graph_environment(self.domain_id)
         parameters = node_parameters(self.experiment, self.mode)
-        if self.respawn and "controller_timeout" not in self.experiment.graph:
+        if self.respawn and self.mode == "lockstep" and "controller_timeout" not in self.experiment.graph:
             parameters["plant"]["controller_timeout"] = RESPAWN_CONTROLLER_TIMEOUT_S
         self.parameters = parameters
         commands = {name: [find_executable(name), *self.ros_arguments(values)] for name, values in parameters.items()}

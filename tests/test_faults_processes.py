@@ -338,3 +338,32 @@ def test_second_plant_in_the_namespace_is_detected_and_stops_the_run(tmp_path):
     assert ("reactor-sim run: error: alarm from /two_plants/plant: 2 publishers on /two_plants/temperature: "
             "another plant runs in this namespace; integration stopped") in output
     assert alarms and alarms[0].name == "/two_plants/plant" and "another plant" in alarms[0].message
+
+
+def test_realtime_killed_controller_failsafe_then_respawned_controller_takes_over(tmp_path):
+    """Real time (factor 2) at 50 °C with d = 1, --respawn: kill -9 of the controller; the plant reports the
+    fail-safe after controller_timeout, the runner restarts the controller, the plant reports that
+    control_input is back, and the run ends normally (exit 0, metrics printed)."""
+    from diagnostic_msgs.msg import DiagnosticStatus
+
+    path = experiment_file(tmp_path, "pid_disturbance", "realtime_respawn", 20.0, mode="realtime",
+                           real_time_factor=2.0, controller_timeout=1.0)
+    with ros_context(DOMAIN_ID) as context:
+        probe = Probe(context, "/realtime_respawn")
+        runner = start_runner(path, "--respawn", "--json")
+        try:
+            assert probe.wait(lambda: len(probe.temperatures) >= 40 or not runner.alive(), 60.0), runner.output()
+            os.kill(child_pid(runner.pid, "controller"), signal.SIGKILL)
+            assert probe.wait(lambda: not runner.alive(), 60.0)
+            code = runner.wait(timeout=1.0)
+        finally:
+            runner.kill_group()
+            probe.close()
+    output = runner.output()
+    assert code == 0, output
+    assert "node 'controller' exited with code -9; respawned (1/5, bumpless from u = " in output
+    plant = [s for s in probe.statuses if s.name == "/realtime_respawn/plant"]
+    failsafe = next(i for i, s in enumerate(plant) if s.level == DiagnosticStatus.WARN)
+    assert plant[failsafe].message == "no control_input for 1.0 s: fail-safe u = 0.0"
+    assert any(s.level == DiagnosticStatus.OK and s.message == "control_input is back" for s in plant[failsafe:])
+    assert '"source": "ROS graph, realtime"' in output
