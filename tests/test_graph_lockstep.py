@@ -7,14 +7,15 @@ shows that the graphs do not talk across namespaces.
 from __future__ import annotations
 
 import csv
-import subprocess
+import json
 import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-from reactor_sim.experiment import load_experiment
+from reactor_sim.commands.simulate import metrics_json
+from reactor_sim.experiment import evaluate, load_experiment
 from reactor_sim.simulate import run_experiment
 from tests.rosgraph import NodeProcess, ros_env
 
@@ -76,15 +77,15 @@ def test_lockstep_graph_equals_offline_simulator(graph_runs, path):
 @pytest.mark.parametrize("path", EXPERIMENTS, ids=lambda p: p.stem)
 def test_run_prints_the_metrics_of_simulate(graph_runs, path):
     """`run --json` prints the metrics `simulate --json` prints (same experiment, same trajectory)."""
-    import json
-
     _, results = graph_runs
     code, output = results[path.stem]
     assert code == 0, output
     graph = json.loads(output.strip().splitlines()[-1])
-    offline = json.loads(subprocess.run([sys.executable, "-m", "reactor_sim.cli", "simulate", str(path), "--json"],
-                                        capture_output=True, text=True, check=True).stdout)
-    assert graph["metrics"].keys() == offline["metrics"].keys()
-    for key, value in offline["metrics"].items():
+    experiment = load_experiment(path)
+    offline = run_experiment(experiment)
+    expected = metrics_json(experiment, evaluate(experiment, offline.t, offline.ys, offline.y, offline.u), "simulate")
+    assert graph["metrics"].keys() == expected["metrics"].keys()
+    for key, value in expected["metrics"].items():
         assert graph["metrics"][key] == pytest.approx(value, rel=1e-9, abs=1e-12), key
+    assert graph["undefined"] == expected["undefined"]
     assert graph["source"] == "ROS graph, lockstep"
