@@ -48,6 +48,10 @@ MAX_RESPAWNS = 5
 #: for a restarted controller process to start and answer. In real time the plant keeps its timeout and
 #: applies the fail-safe u until the restarted controller answers.
 RESPAWN_CONTROLLER_TIMEOUT_S = 20.0
+#: before a controller restart the monitor reads control_input until it is quiet this long (at most
+#: RESPAWN_DRAIN_MAX_S), so that the u it starts from is the last one the dead controller published.
+RESPAWN_DRAIN_QUIET_S = 0.5
+RESPAWN_DRAIN_MAX_S = 10.0
 
 
 class RunError(Exception):
@@ -231,10 +235,21 @@ class Graph:
                                  stderr=subprocess.STDOUT, start_new_session=True)
         return Child(name, popen, log)
 
-    def restart(self, index: int, code: int) -> None:
+    def drain_control_input(self, executor) -> None:
+        """Spin the monitor until no new control_input sample arrives for RESPAWN_DRAIN_QUIET_S."""
+        deadline = time.monotonic() + RESPAWN_DRAIN_MAX_S
+        seen, since = self.received["control_input"], time.monotonic()
+        while time.monotonic() - since < RESPAWN_DRAIN_QUIET_S and time.monotonic() < deadline:
+            executor.spin_once(timeout_sec=0.02)
+            if self.received["control_input"] != seen:
+                seen, since = self.received["control_input"], time.monotonic()
+
+    def restart(self, index: int, code: int, executor=None) -> None:
         """Respawn a dead child; a controller starts from the last u on control_input (Controller.track at the
         plant's current sample, so its first output continues from that u: bumpless)."""
         child = self.children[index]
+        if child.name == "controller" and executor is not None:
+            self.drain_control_input(executor)
         self.respawns[child.name] = self.respawns.get(child.name, 0) + 1
         command = self.commands[child.name]
         note = ""
@@ -249,12 +264,12 @@ class Graph:
         child.log.close()
         self.children[index] = self.spawn(child.name, command, graph_environment(self.domain_id))
 
-    def check_children(self) -> None:
+    def check_children(self, executor=None) -> None:
         for index, child in enumerate(self.children):
             code = child.popen.poll()
             if code is not None and self.respawn and child.name in RESPAWNABLE \
                     and self.respawns.get(child.name, 0) < MAX_RESPAWNS:
-                self.restart(index, code)
+                self.restart(index, code, executor)
             elif code is not None:
                 raise RunError(f"node {child.name!r} exited with code {code} during the experiment"
                                + (f":\n{child.tail()}" if child.tail() else ""))
@@ -449,7 +464,7 @@ class Graph:
         executor.spin_once(timeout_sec=0.05)
         if self.stop_requested is not None:
             raise KeyboardInterrupt
-        self.check_children()
+        self.check_children(executor)
 
     def on_signal(self, signum, frame) -> None:
         self.stop_requested = signum

@@ -276,21 +276,22 @@ def test_sigkill_of_the_recorder_keeps_the_messages_up_to_the_last_flush(tmp_pat
 
 
 def test_respawned_controller_picks_up_without_a_bump(tmp_path):
-    """kill -9 of the controller with --respawn: the runner restarts it, the run completes (exit 0) with every
-    sample; up to the kill the trajectory is the offline one, and at the first sample of the new controller
-    u moves from the last applied u by no more than one integral step Ki·h·|e| (no proportional or
-    derivative kick from the plant's current state)."""
+    """PID holding 50 °C against d = 1 (lockstep), kill -9 of the controller with --respawn once the loop has
+    settled: the runner restarts it, the run completes (exit 0) with every sample. Up to the kill the
+    trajectory is the offline one; at the first sample of the new controller u moves from the last applied u
+    by at most one integral step Ki·h·|e| (no proportional or derivative kick from the plant's current state),
+    and the temperature stays within 0.01 °C of the uninterrupted offline run."""
     from reactor_sim.experiment import load_experiment
     from reactor_sim.simulate import run_experiment
     from tests.test_graph_lockstep import read_csv
 
     csv = tmp_path / "respawn.csv"
-    path = experiment_file(tmp_path, "pid_setpoint", "respawn", 20.0)
+    path = experiment_file(tmp_path, "pid_disturbance", "respawn", 20.0)
     with ros_context(DOMAIN_ID) as context:
         probe = Probe(context, "/respawn")
         runner = start_runner(path, "--respawn", "--csv", str(csv))
         try:
-            assert probe.wait(lambda: len(probe.temperatures) >= 40 or not runner.alive(), 60.0), runner.output()
+            assert probe.wait(lambda: len(probe.temperatures) >= 100 or not runner.alive(), 60.0), runner.output()
             os.kill(child_pid(runner.pid, "controller"), signal.SIGKILL)
             code = runner.wait(timeout=60.0)
         finally:
@@ -303,12 +304,17 @@ def test_respawned_controller_picks_up_without_a_bump(tmp_path):
     experiment = load_experiment(path)
     offline = run_experiment(experiment)
     assert np.all(np.isfinite(graph["T"])) and np.all(np.isfinite(graph["u"])) and len(graph["u"]) == 401
-    restart = int(np.flatnonzero(np.abs(graph["u"] - offline.u) > 1e-9)[0])
-    assert restart >= 40
+    restart = int(np.flatnonzero(np.abs(graph["u"] - offline.u) > 1e-12)[0])
+    assert restart >= 100
     assert np.max(np.abs(graph["T"][:restart + 1] - offline.y[:restart + 1])) <= 1e-9
     error = graph["ys"][restart] - graph["T"][restart]
     jump = abs(graph["u"][restart] - graph["u"][restart - 1])
-    assert jump <= experiment.gains.ki * experiment.h * abs(error) + 1e-12, (jump, error)
+    bound = experiment.gains.ki * experiment.h * abs(error)
+    drift = np.max(np.abs(graph["T"] - offline.y))
+    print(f"respawn at sample {restart}: |du| = {jump:.3g} <= Ki*h*|e| = {bound:.3g}; "
+          f"max |T - T_offline| = {drift:.3g} degC")
+    assert jump <= bound + 1e-12, (jump, error)
+    assert drift <= 0.01
 
 
 def test_second_plant_in_the_namespace_is_detected_and_stops_the_run(tmp_path):
