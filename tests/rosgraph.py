@@ -101,21 +101,6 @@ class NodeProcess:
         self.log.close()
 
 
-def group_members(pgid: int) -> list[int]:
-    """PIDs of live (non-zombie) processes in process group pgid."""
-    members = []
-    for entry in Path("/proc").iterdir():
-        if not entry.name.isdigit():
-            continue
-        try:
-            fields = (entry / "stat").read_text().rsplit(")", 1)[1].split()
-        except OSError:
-            continue
-        if int(fields[2]) == pgid and fields[0] != "Z":
-            members.append(int(entry.name))
-    return members
-
-
 def wait_until(predicate, timeout: float, interval: float = 0.05, spin=None) -> bool:
     """Poll predicate until true or timeout; spin(interval) (e.g. an executor's spin_once) between polls."""
     deadline = time.monotonic() + timeout
