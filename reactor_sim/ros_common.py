@@ -153,8 +153,8 @@ def run_node(node_class, args=None) -> int:
     on this graph it needs about a third of the CPU time per sample of SingleThreadedExecutor, whose
     Python wait-set rebuild on every wake-up dominates a node's cost (bench/bench_graph.py).
 
-    A node stops the spin by setting ``node.exit_code`` and calling ``node.stop()``; Ctrl-C and SIGTERM
-    end it with 0. A NodeStartError (bad start parameter) prints one line and returns 2; so do a broken
+    A node ends the spin by setting ``node.exit_code`` (the spin checks it at least every 0.5 s); Ctrl-C
+    and SIGTERM end it with 0. A NodeStartError (bad start parameter) prints one line and returns 2; so do a broken
     params file, a start value of the wrong type or out of range and a params-file key the node does not
     have (reactor_sim.start_checks: the line names the file, the key and the expectation).
     """
