@@ -162,8 +162,7 @@ class PlantNode(Node):
     def start(self) -> None:
         """Begin (or resume) integrating. Lockstep: publish sample 0, or step if the current sample was
         answered while paused (the watchdog re-publishes it otherwise); real time: start the step timer."""
-        self.last_u_wall = time.monotonic()
-        self.sample_since = 0.0
+        self.last_u_wall = self.sample_since = time.monotonic()
         if self.lockstep:
             if self.published_at:
                 self.try_step()
@@ -176,7 +175,7 @@ class PlantNode(Node):
     def publish_sample(self) -> None:
         """temperature stamped t_k (what the controller waits for), /clock = t_k, concentrations (protocol step 1)."""
         stamp = sample_stamp_ns(self.k, self.h)
-        if stamp != self.stamp or not self.sample_since:
+        if stamp != self.stamp:
             self.sample_since = time.monotonic()
         self.stamp = stamp
         header = self.temperature_msg.header
