@@ -49,6 +49,11 @@ def streamed_messages(storage):
     return topics
 
 
+def own_lines(output: str) -> list[str]:
+    """Output lines other than Fast DDS's own log (its shared-memory transport reports stale port locks)."""
+    return [line for line in output.strip().splitlines() if "RTPS_" not in line]
+
+
 def wait_recording(recorder: NodeProcess) -> None:
     assert wait_until(lambda: "recording" in recorder.output() or not recorder.alive(), 20), recorder.output()
     assert recorder.alive(), recorder.output()
@@ -150,8 +155,9 @@ def test_recorder_refuses_an_existing_bag_directory(tmp_path):
     recorder = NodeProcess.start(recorder_command(existing), ros_env(36))
     with recorder:
         assert recorder.wait(20) == 2
-        output = recorder.output().strip().splitlines()
-    assert output == [f"recorder: error: {existing}: exists already; not overwriting it (choose a new bag directory)"]
+        output = recorder.output()
+    assert own_lines(output) == [
+        f"recorder: error: {existing}: exists already; not overwriting it (choose a new bag directory)"]
     assert [p.name for p in existing.iterdir()] == ["keep.txt"]
     assert (existing / "keep.txt").read_text() == "precious"
 
@@ -160,7 +166,7 @@ def test_record_command_refuses_an_existing_bag_directory(tmp_path):
     run = subprocess.run(["reactor-sim", "record", str(tmp_path), "--namespace", "pid_setpoint"], env=ros_env(36),
                          capture_output=True, text=True, timeout=60)
     assert run.returncode == 2 and run.stdout == ""
-    assert run.stderr.strip().splitlines() == [
+    assert own_lines(run.stderr) == [
         f"recorder: error: {tmp_path}: exists already; not overwriting it (choose a new bag directory)"]
 
 
@@ -186,3 +192,20 @@ def test_lockstep_run_bag_holds_every_sample_and_analyze_matches_simulate(tmp_pa
     assert cli.main(["analyze", str(bag), "--experiment", str(CONFIG / "pid_setpoint.yaml")]) == 0
     analyzed = capsys.readouterr().out
     assert analyzed.splitlines()[1:] == simulated.splitlines()[1:]
+
+
+def test_stamp_read_from_the_cdr_bytes_is_the_message_stamp():
+    from diagnostic_msgs.msg import DiagnosticArray
+    from rclpy.serialization import serialize_message
+    from rosgraph_msgs.msg import Clock
+    from sensor_msgs.msg import JointState, Temperature
+
+    from reactor_sim.nodes.recorder import cdr_stamp_ns
+
+    for cls in (Temperature, JointState, DiagnosticArray):
+        message = cls()
+        message.header.stamp.sec, message.header.stamp.nanosec = 3600, 999_999_999
+        assert cdr_stamp_ns(serialize_message(message)) == 3_600_999_999_999
+    clock = Clock()
+    clock.clock.sec, clock.clock.nanosec = 199, 950_000_000
+    assert cdr_stamp_ns(serialize_message(clock)) == 199_950_000_000

@@ -11,6 +11,7 @@ Subscriptions are raw (the CDR bytes as published) and KEEP_ALL, with the reliab
 publishers offer (those already in the graph, else the graph's own QoS of our topics, GRAPH_QOS), so no sample
 is dropped and a latched value published before the recorder joined is kept. Types of our topics are known
 (reactor_sim.bag.TOPIC_TYPES); other topics are subscribed once a publisher shows their type in the graph.
+No parameter services and no QoS event handlers: each adds to the wait set every message costs.
 Log times follow reactor_sim.bag: a sample's stamp, else the latest sample time seen (one sim-time axis).
 On ``diagnostics`` the recorder reports WARN "waiting for publishers on ..." until every topic has a matched
 publisher, then OK (again on every flush): a runner starts the experiment once it reads OK. SIGINT or
@@ -20,18 +21,19 @@ from __future__ import annotations
 
 import importlib
 import signal
+import struct
 import sys
 import time
 from pathlib import Path
 
 import rclpy
+from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.exceptions import InvalidTopicNameException, ParameterException
 from rclpy.executors import SingleThreadedExecutor
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-from rclpy.serialization import deserialize_message
 from rclpy.signals import SignalHandlerOptions
 
 from reactor_sim.bag import (DEFAULT_TOPICS, EXPERIMENT_FILE_KEY, EXPERIMENT_KEY, SAMPLE_TOPICS, BagError, BagWriter,
@@ -43,6 +45,7 @@ from reactor_sim.experiment import ExperimentError, load_experiment
 GRAPH_QOS = {"temperature": SAMPLE_QOS, "concentrations": SAMPLE_QOS, "control_input": SAMPLE_QOS,
              "controller_state": SAMPLE_QOS, "setpoint": LATCHED_QOS, "disturbance": LATCHED_QOS, "clock": CLOCK_QOS,
              "diagnostics": DIAGNOSTICS_QOS}
+STAMP_LE, STAMP_BE = struct.Struct("<iI"), struct.Struct(">iI")
 DRAIN_IDLE_S = 0.3
 DRAIN_MAX_S = 4.0
 DISCOVERY_PERIOD_S = 0.5
@@ -58,11 +61,19 @@ def message_class(msgtype: str):
         raise BagError(f"message type {msgtype} is not installed here") from None
 
 
+def cdr_stamp_ns(data: bytes) -> int:
+    """The stamp of a serialized stamped message (header.stamp, or Clock.clock), in ns, without decoding it:
+    after the 4-byte CDR encapsulation header (byte 1: 1 little-endian, 0 big-endian) the first field of every
+    such type is builtin_interfaces/Time, int32 sec then uint32 nanosec."""
+    sec, nanosec = STAMP_LE.unpack_from(data, 4) if data[1] & 1 else STAMP_BE.unpack_from(data, 4)
+    return sec * 1_000_000_000 + nanosec
+
+
 class Recorder(Node):
     """Subscribes to the topics and streams their messages into a BagWriter."""
 
     def __init__(self, **node_options):
-        super().__init__("recorder", **node_options)
+        super().__init__("recorder", start_parameter_services=False, **node_options)
         bag_dir = self.declare_parameter("bag_dir", "").value
         topics = self.declare_parameter("topics", list(DEFAULT_TOPICS)).value
         experiment_file = self.declare_parameter("experiment_file", "").value
@@ -123,7 +134,7 @@ class Recorder(Node):
         self.bag.add_topic(topic, msgtype, profiles[:1])
         if base_name(topic) in SAMPLE_TOPICS and (hasattr(cls, "header") or hasattr(cls, "clock")):
             def on_message(data: bytes) -> None:
-                stamp = self._stamp(deserialize_message(data, cls))
+                stamp = cdr_stamp_ns(data)
                 self.sim_now = max(self.sim_now, stamp)
                 self.bag.write(topic, stamp, data)
                 self.received += 1
@@ -133,12 +144,8 @@ class Recorder(Node):
                                data)
                 self.received += 1
 
-        self._subscriptions_by_topic[topic] = self.create_subscription(cls, topic, on_message, qos, raw=True)
-
-    @staticmethod
-    def _stamp(message) -> int:
-        stamp = message.header.stamp if hasattr(message, "header") else message.clock
-        return stamp.sec * 10**9 + stamp.nanosec
+        self._subscriptions_by_topic[topic] = self.create_subscription(
+            cls, topic, on_message, qos, raw=True, event_callbacks=SubscriptionEventCallbacks(use_default_callbacks=False))
 
     def unmatched(self) -> list[str]:
         """Topics not yet subscribed (type unknown) or whose subscription has no matched publisher."""
