@@ -294,6 +294,7 @@ class Graph:
             for child in running:
                 with contextlib.suppress(ProcessLookupError):
                     os.killpg(child.popen.pid, sig)
+                    os.killpg(child.popen.pid, signal.SIGCONT)  # a stopped (SIGSTOP) node handles it now
             deadline = time.monotonic() + grace
             while time.monotonic() < deadline and any(c.popen.poll() is None for c in running):
                 time.sleep(0.02)

@@ -136,7 +136,8 @@ def test_lockstep_stuck_controller_stops_the_run_with_the_reason_instead_of_hang
     assert "reactor-sim run: error: alarm from /stuck_controller/plant: lockstep: no control_input for sample " \
            "t = " in output
     assert "within controller_timeout 3.0 s: experiment stopped" in output
-    assert seconds < 20.0
+    assert "controller did not stop on SIGINT" not in output
+    assert seconds < 10.0
 
 
 def test_temperature_beyond_safety_limit_raises_an_error_alarm_and_fails_the_run(tmp_path):
@@ -347,13 +348,13 @@ def test_second_plant_in_the_namespace_is_detected_and_stops_the_run(tmp_path):
 
 
 def test_realtime_killed_controller_failsafe_then_respawned_controller_takes_over(tmp_path):
-    """Real time (factor 2) at 50 °C with d = 1, --respawn: kill -9 of the controller; the plant reports the
+    """Real time (factor 4) at 50 °C with d = 1, --respawn: kill -9 of the controller; the plant reports the
     fail-safe after controller_timeout, the runner restarts the controller, the plant reports that
     control_input is back, and the run ends normally (exit 0, metrics printed)."""
     from diagnostic_msgs.msg import DiagnosticStatus
 
-    path = experiment_file(tmp_path, "pid_disturbance", "realtime_respawn", 20.0, mode="realtime",
-                           real_time_factor=2.0, controller_timeout=1.0)
+    path = experiment_file(tmp_path, "pid_disturbance", "realtime_respawn", 30.0, mode="realtime",
+                           real_time_factor=4.0, controller_timeout=1.0)
     with ros_context(DOMAIN_ID) as context:
         probe = Probe(context, "/realtime_respawn")
         runner = start_runner(path, "--respawn", "--json")
