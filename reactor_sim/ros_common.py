@@ -99,6 +99,9 @@ class Diagnostics:
     Besides the counters, each status carries ``subscribers <topic>``: how many readers each watched
     publisher has matched (writer side), published again whenever that changes; the runner starts
     the plant only once every writer reaches every reader it must not miss a sample for.
+
+    ``rejected_parameter_changes`` counts every parameter change refused (rclpy's type, read-only and range
+    checks and the node's own): changes requested (pre-set callback) minus changes applied (post-set).
     """
 
     OK = DiagnosticStatus.OK
@@ -113,6 +116,9 @@ class Diagnostics:
         self._publisher = node.create_publisher(DiagnosticArray, "diagnostics", DIAGNOSTICS_QOS)
         self._name = node.get_fully_qualified_name()
         self._timer = node.create_timer(period, self.publish)
+        self._parameter_changes = {"requested": 0, "applied": 0}
+        node.add_pre_set_parameters_callback(self._on_parameter_request)
+        node.add_post_set_parameters_callback(self._on_parameter_applied)
         self._watched = []
 
     def create_publisher(self, msg_type, topic: str, qos):
@@ -121,6 +127,13 @@ class Diagnostics:
             matched=lambda info: self.publish()))
         self._watched.append(publisher)
         return publisher
+
+    def _on_parameter_request(self, parameters):
+        self._parameter_changes["requested"] += 1
+        return parameters
+
+    def _on_parameter_applied(self, parameters) -> None:
+        self._parameter_changes["applied"] += 1
 
     def count(self, key: str) -> int:
         self.counts[key] = self.counts.get(key, 0) + 1
@@ -132,6 +145,9 @@ class Diagnostics:
         self.publish()
 
     def publish(self) -> None:
+        rejected = self._parameter_changes["requested"] - self._parameter_changes["applied"]
+        if rejected:
+            self.counts["rejected_parameter_changes"] = rejected
         status = DiagnosticStatus(level=self.level, name=self._name, message=self.message,
                                   hardware_id=self.node.get_name(),
                                   values=[KeyValue(key=k, value=str(v)) for k, v in sorted(self.counts.items())])

@@ -238,15 +238,19 @@ def parameter_value_equal(a, b) -> bool:
 def test_fuzzed_parameters_are_rejected_with_a_reason_and_change_nothing(graph_nodes, process):
     """2 500 random values (every type, NaN, ±inf, negative, huge, unknown names of profiles and laws) to
     random parameters of each node (10 000 over the four), through the SetParameters service ("ros2 param set"):
-    every rejection comes back successful=false with a reason that names the parameter; afterwards each
+    every rejection comes back successful=false with a reason that names the parameter and is counted in the
+    node's diagnostics (rejected_parameter_changes equals the refusals the caller saw); afterwards each
     parameter holds the last value accepted (the node kept its previous valid configuration), and the node is up.
     The plant runs in real time here: in lockstep, alone, it would (rightly) stop once a fuzzed
     controller_timeout passes without a controller."""
     name = process.split("_")[0]
     import rclpy
+    from diagnostic_msgs.msg import DiagnosticArray
     from rcl_interfaces.srv import GetParameters, ListParameters, SetParameters
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.parameter import Parameter, parameter_value_to_python
+
+    from reactor_sim.ros_common import DIAGNOSTICS_QOS
 
     rng = np.random.default_rng(sum(map(ord, name)))
     with ros_context(DOMAIN_ID) as context:
@@ -262,6 +266,9 @@ def test_fuzzed_parameters_are_rejected_with_a_reason_and_change_nothing(graph_n
             assert future.done(), f"{service} did not answer"
             return future.result()
 
+        counted = {}
+        node.create_subscription(DiagnosticArray, f"/fz_{process}/diagnostics",
+                                 lambda m: counted.update(diagnostics_counts(m)), DIAGNOSTICS_QOS)
         prefix = f"/fz_{process}/{name}"
         clients = {service: node.create_client(kind, f"{prefix}/{service}") for service, kind in
                    (("list_parameters", ListParameters), ("set_parameters", SetParameters),
@@ -297,11 +304,14 @@ def test_fuzzed_parameters_are_rejected_with_a_reason_and_change_nothing(graph_n
                     assert parameter.name in result.reason or result.reason.startswith("Wrong parameter type"), \
                         (parameter.name, parameter.value, result.reason)
         final = current()
+        wait_until(lambda: counted.get("rejected_parameter_changes") == rejected, 5.0,
+                   spin=lambda t: executor.spin_once(timeout_sec=t))
         node.destroy_node()
         executor.shutdown()
     for n in names:
         assert parameter_value_equal(final[n], last_accepted[n]), (n, final[n], last_accepted[n])
     assert rejected + accepted == PARAMETER_VALUES_PER_NODE and rejected > accepted
+    assert counted.get("rejected_parameter_changes") == rejected, counted
     print(f"{name}: {len(names)} parameters, {rejected} rejected, {accepted} accepted")
     assert accepted_nonfinite <= MEANINGFUL_INFINITIES, accepted_nonfinite
     assert graph_nodes[process].alive(), graph_nodes[process].output()[-3000:]
