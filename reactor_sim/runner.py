@@ -38,6 +38,8 @@ KILL_GRACE_S = 2.0
 RECORDER_DRAIN_S = 4.0
 READY_TIMEOUT_S = 60.0
 DRAIN_TIMEOUT_S = 30.0
+AUXILIARY_WAIT_S = 3.0
+SIGNAL_TOPICS = ("temperature", "setpoint", "control_input")
 EXIT_FAILED = 1
 EXIT_USER_ERROR = 2
 EXIT_INTERRUPTED = 130
@@ -201,7 +203,8 @@ class Graph:
         self.started_at = self.finished_at = None
         self.readers: dict[tuple, int] = {}
         self.recorder_ready = False
-        self.received = dict.fromkeys(("temperature", "setpoint", "control_input") + (
+        self.signals_complete_at = None
+        self.received = dict.fromkeys(SIGNAL_TOPICS + (
             ("concentrations", "disturbance", "controller_state") if full_record else ()), 0)
 
     # children ---------------------------------------------------------------------------------------
@@ -388,10 +391,19 @@ class Graph:
         return all(self.readers.get(key, 0) >= count for key, count in self.expected_readers().items())
 
     def complete(self) -> bool:
+        """Lockstep: every sample of temperature, setpoint and control_input is here (and, for --csv, of the
+        other topics, or AUXILIARY_WAIT_S have passed: a controller killed between its control_input and its
+        controller_state leaves that one sample NaN). Real time: the last sample and its answer are here."""
         n = len(self.samples.t)
-        if self.mode == "lockstep":
-            return all(count >= n for count in self.received.values())
-        return not math.isnan(self.samples.y[-1]) and not math.isnan(self.samples.u[-1])
+        if self.mode != "lockstep":
+            return not math.isnan(self.samples.y[-1]) and not math.isnan(self.samples.u[-1])
+        if any(self.received[topic] < n for topic in SIGNAL_TOPICS):
+            return False
+        if all(count >= n for count in self.received.values()):
+            return True
+        if self.signals_complete_at is None:
+            self.signals_complete_at = time.monotonic()
+        return time.monotonic() - self.signals_complete_at > AUXILIARY_WAIT_S
 
     def run(self) -> Samples:
         """Start, connect, run to the end, stop; raises RunError, or returns the samples."""
