@@ -46,8 +46,12 @@ def run_offline(experiment):
 
 
 def run_graph(experiment):
-    from reactor_sim.runner import run_in_graph
-    return run_in_graph(experiment)
+    from reactor_sim.cli import UserError
+    from reactor_sim.runner import RunError, run_in_graph
+    try:
+        return run_in_graph(experiment)
+    except RunError as error:
+        raise UserError(f"{experiment.name}: {error}") from None
 
 
 def comparison_rows(test: str, runner, derivative_filter: str | None = None) -> list[dict]:

@@ -492,6 +492,12 @@ def filled(values: np.ndarray) -> np.ndarray:
     return values
 
 
+def run_in_graph(experiment: Experiment, mode: str = "lockstep", domain_id: int | None = None):
+    """Run one experiment through the node graph: (t, ys, y, u) on the sample grid, as simulate gives them."""
+    samples = Graph(experiment, mode, experiment.namespace or experiment.name, domain_id).run()
+    return samples.t, samples.ys, samples.y, samples.u
+
+
 def main(args) -> int:
     experiment = load_experiment(args.experiment)
     mode = args.mode or experiment.mode
