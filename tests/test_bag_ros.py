@@ -68,9 +68,11 @@ def simulated_bag(tmp_path_factory):
 
 def test_replay_reproduces_the_temperature_topic_and_the_recorder_records_it_all(simulated_bag, tmp_path, capsys):
     """Replay with --clock (the replay's own clock, one tick per sample time) into a probe and a recorder: the
-    probe gets every temperature sample, the recorder a byte-identical copy of every topic, clock included."""
+    probe gets every temperature sample, the recorder a byte-identical copy of every topic, clock included, and
+    reports on diagnostics that it has recorded up to the last sample (t = 200 s)."""
     import rclpy
     from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+    from diagnostic_msgs.msg import DiagnosticArray
     from rosgraph_msgs.msg import Clock
     from sensor_msgs.msg import JointState, Temperature
 
@@ -86,14 +88,23 @@ def test_replay_reproduces_the_temperature_topic_and_the_recorder_records_it_all
         node.create_subscription(Temperature, f"{NAMESPACE}/temperature", received.append, keep_all)
         for name, msgtype in (("setpoint", Temperature), ("control_input", JointState), ("clock", Clock)):
             node.create_subscription(msgtype, f"{NAMESPACE}/{name}", lambda message: None, keep_all)
+        recorded_until = []
+
+        def on_diagnostics(message):
+            for status in message.status:
+                if status.name == f"{NAMESPACE}/recorder":
+                    values = {v.key: v.value for v in status.values}
+                    recorded_until.append(int(values["recorded_until_ns"]))
+        node.create_subscription(DiagnosticArray, f"{NAMESPACE}/diagnostics", on_diagnostics, 100)
         with NodeProcess.start(["reactor-sim", "replay", str(simulated_bag), "--rate", "20", "--clock",
                                 "--subscribers", "2", "--delay", "15"], env) as replay:
             while replay.alive():
                 executor.spin_once(timeout_sec=0.05)
             assert replay.wait(1) == 0, replay.output()
-        deadline = time.monotonic() + 5
-        while len(received) < SAMPLES and time.monotonic() < deadline:
+        deadline = time.monotonic() + 10
+        while (len(received) < SAMPLES or recorded_until[-1:] != [200 * 10**9]) and time.monotonic() < deadline:
             executor.spin_once(timeout_sec=0.05)
+        assert recorded_until[-1:] == [200 * 10**9], "the recorder never reported the last sample recorded"
         recorder.signal(signal.SIGINT)
         assert recorder.wait(20) == 0, recorder.output()
         node.destroy_node()

@@ -14,7 +14,9 @@ is dropped and a latched value published before the recorder joined is kept. Typ
 No parameter services and no QoS event handlers: each adds to the wait set every message costs.
 Log times follow reactor_sim.bag: a sample's stamp, else the latest sample time seen (one sim-time axis).
 On ``diagnostics`` the recorder reports WARN "waiting for publishers on ..." until every topic has a matched
-publisher, then OK (again on every flush): a runner starts the experiment once it reads OK. SIGINT or
+publisher, then OK (again on every flush and whenever value ``recorded_until_ns`` advances, at most at 10 Hz):
+a runner starts the experiment once it reads OK, and stops the graph once recorded_until_ns reaches the
+last sample's stamp (the sample time every sample topic heard from has reached in the bag). SIGINT or
 SIGTERM: the messages already delivered are written and the bag is closed.
 """
 from __future__ import annotations
@@ -99,6 +101,7 @@ class Recorder(Node):
         self.received = 0
         self.on_sample_axis = any(base_name(name) in SAMPLE_TOPICS for name in topics)
         self.sim_now = 0
+        self.latest_stamp = {}
         self._status_publisher = self.create_publisher(DiagnosticArray, "diagnostics", DIAGNOSTICS_QOS)
         self._status = None
         self._subscriptions_by_topic = {}
@@ -136,6 +139,7 @@ class Recorder(Node):
             def on_message(data: bytes) -> None:
                 stamp = cdr_stamp_ns(data)
                 self.sim_now = max(self.sim_now, stamp)
+                self.latest_stamp[topic] = max(self.latest_stamp.get(topic, stamp), stamp)
                 self.bag.write(topic, stamp, data)
                 self.received += 1
         else:
@@ -151,18 +155,27 @@ class Recorder(Node):
         """Topics not yet subscribed (type unknown) or whose subscription has no matched publisher."""
         return self._pending + [t for t, s in self._subscriptions_by_topic.items() if s.get_publisher_count() == 0]
 
+    def recorded_until_ns(self) -> int:
+        """The latest sample time every sample topic that has sent anything has reached (-1 before any)."""
+        return min(self.latest_stamp.values(), default=-1)
+
     def publish_status(self, force: bool = False) -> None:
-        """On `diagnostics`: OK once every topic has a matched publisher (the runner may start then), else WARN."""
+        """On `diagnostics`: OK once every topic has a matched publisher (the runner may start then), else WARN;
+        value recorded_until_ns says how far the bag has every sample topic (the runner may stop the graph once
+        it reaches the last sample)."""
         unmatched = self.unmatched()
-        status = (DiagnosticStatus.WARN, f"waiting for publishers on {', '.join(unmatched)}") if unmatched else (
-            DiagnosticStatus.OK, f"recording: all {len(self._subscriptions_by_topic)} topics matched")
+        status = ((DiagnosticStatus.WARN, f"waiting for publishers on {', '.join(unmatched)}") if unmatched else
+                  (DiagnosticStatus.OK, f"recording: all {len(self._subscriptions_by_topic)} topics matched"),
+                  self.recorded_until_ns())
         if status == self._status and not force:
             return
         self._status = status
+        (level, message), recorded_until = status
         array = DiagnosticArray(status=[DiagnosticStatus(
-            level=status[0], name=self.get_fully_qualified_name(), message=status[1], hardware_id=self.get_name(),
+            level=level, name=self.get_fully_qualified_name(), message=message, hardware_id=self.get_name(),
             values=[KeyValue(key="bag", value=str(self.bag.path)), KeyValue(key="messages", value=str(self.received)),
-                    KeyValue(key="unmatched_topics", value=str(len(unmatched)))])])
+                    KeyValue(key="unmatched_topics", value=str(len(unmatched))),
+                    KeyValue(key="recorded_until_ns", value=str(recorded_until))])])
         array.header.stamp = self.get_clock().now().to_msg()
         self._status_publisher.publish(array)
 
