@@ -259,7 +259,11 @@ class Graph:
         if child.name == "controller":
             answered = np.flatnonzero(~np.isnan(self.samples.u))
             u = float(self.samples.u[answered[-1]]) if answered.size else self.experiment.initial_output
-            values = dict(self.parameters["controller"], initial_output=u, track_output=True)
+            readers = self.expected_readers()
+            prefix = f"/{self.namespace}/" if self.namespace else "/"
+            values = dict(self.parameters["controller"], initial_output=u, track_output=True,
+                          min_readers=[readers[("controller", prefix + "control_input")],
+                                       readers[("controller", prefix + "controller_state")]])
             command = [find_executable("controller"), *self.ros_arguments(values)]
             note = f", bumpless from u = {u:.6g}"
         print(f"reactor-sim run: warning: node {child.name!r} exited with code {code}; respawned "
@@ -397,7 +401,9 @@ class Graph:
         n = len(self.samples.t)
         if self.mode != "lockstep":
             return not math.isnan(self.samples.y[-1]) and not math.isnan(self.samples.u[-1])
-        if any(self.received[topic] < n for topic in SIGNAL_TOPICS):
+        # the control_input a controller published as it was killed may have reached the plant only
+        lost = {"control_input": self.respawns.get("controller", 0)}
+        if any(self.received[topic] < n - lost.get(topic, 0) for topic in SIGNAL_TOPICS):
             return False
         if all(count >= n for count in self.received.values()):
             return True
@@ -519,6 +525,11 @@ def main(args) -> int:
     except KeyboardInterrupt:
         print("reactor-sim run: interrupted: every node stopped", file=sys.stderr)
         return EXIT_INTERRUPTED
+    lost = np.flatnonzero(np.isnan(samples.u))
+    if mode == "lockstep" and lost.size:
+        print(f"reactor-sim run: warning: control_input of t = {', '.join(f'{t:g}' for t in samples.t[lost])} s "
+              f"lost with the killed controller: the previous u is held there", file=sys.stderr)
+        samples.u = filled(samples.u)
     if mode == "realtime":
         samples = Samples(t=samples.t, y=filled(samples.y), ys=filled(samples.ys), u=filled(samples.u),
                           d=filled(samples.d), u_raw=filled(samples.u_raw), x=samples.x)

@@ -5,6 +5,7 @@ run-time value is rejected.
 """
 from __future__ import annotations
 
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -109,7 +110,7 @@ def test_broken_params_file_gives_one_line_and_the_node_does_not_start(tmp_path,
 
 def test_tuned_params_file_starts_the_controller(tmp_path):
     """The params file `reactor-sim tune` writes is accepted as it is (the check refuses only bad files)."""
-    with NodeProcess.start(["controller", "--ros-args", "-r", "__ns:=/tuned_params", "--params-file",
+    with NodeProcess.start(["controller", "--ros-args", "-r", f"__ns:=/tuned_params_{os.getpid()}", "--params-file",
                             str(ROOT / "config" / "tuned_tdof_npid.params.yaml")], ros_env(DOMAIN_ID)) as node:
         with pytest.raises(subprocess.TimeoutExpired):
             node.wait(timeout=4.0)
@@ -139,7 +140,8 @@ def test_run_time_rejection_names_parameter_value_and_range_and_keeps_the_config
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.parameter import Parameter, parameter_value_to_python
 
-    with NodeProcess.start(["controller", "--ros-args", "-r", "__ns:=/runtime_params", "-p", "kp:=1.7684",
+    with NodeProcess.start(["controller", "--ros-args", "-r", f"__ns:=/runtime_params_{os.getpid()}",
+                            "-p", "kp:=1.7684",
                             "-p", "controller_type:=npid", "-p", "sigma:=2.0"], ros_env(DOMAIN_ID)) as node, \
             ros_context(DOMAIN_ID) as context:
         client_node = rclpy.create_node("param_client", context=context)
@@ -147,7 +149,7 @@ def test_run_time_rejection_names_parameter_value_and_range_and_keeps_the_config
         executor.add_node(client_node)
 
         def call(kind, service, request):
-            client = client_node.create_client(kind, f"/runtime_params/controller/{service}")
+            client = client_node.create_client(kind, f"/runtime_params_{os.getpid()}/controller/{service}")
             assert client.wait_for_service(timeout_sec=30.0), node.output()
             future = client.call_async(request)
             executor.spin_until_future_complete(future, timeout_sec=30.0)

@@ -13,6 +13,7 @@ and the controller's u equals the core Controller fed with the held values. Ever
 from __future__ import annotations
 
 import math
+import os
 import re
 import time
 
@@ -25,6 +26,8 @@ from tests import fuzz_inputs as fuzz
 from tests.rosgraph import NodeProcess, ros_context, ros_env, wait_until
 
 DOMAIN_ID = 63
+#: in every namespace, so that two test sessions at once on the domain do not see each other's nodes
+SESSION = os.getpid()
 H = 0.05
 SAMPLES = 2_500  # per topic: 10 000 values over the four input topics
 CLOCK_TICKS = 10_000
@@ -37,20 +40,23 @@ def diagnostics_counts(msg) -> dict[str, int]:
 
 @pytest.fixture(scope="module")
 def graph_nodes():
-    """A plant (namespace /fz_plant) and a PID controller (/fz_controller), lockstep, each alone."""
+    """A plant (namespace /fz<pid>_plant) and a PID controller (/fz<pid>_controller), lockstep, each alone;
+    setpoint and disturbance nodes and a real-time plant for the /clock and parameter fuzz."""
     env = ros_env(DOMAIN_ID)
-    plant = NodeProcess.start(["plant", "--ros-args", "-r", "__ns:=/fz_plant", "-r", "/clock:=/fz_plant/clock",
+    plant = NodeProcess.start(["plant", "--ros-args", "-r", f"__ns:=/fz{SESSION}_plant",
+                               "-r", f"/clock:=/fz{SESSION}_plant/clock",
                                "-p", "controller_timeout:=120.0", "-p", "retry_interval:=1.0"], env)
-    controller = NodeProcess.start(["controller", "--ros-args", "-r", "__ns:=/fz_controller",
+    controller = NodeProcess.start(["controller", "--ros-args", "-r", f"__ns:=/fz{SESSION}_controller",
                                     "-p", "controller_type:=pid", *[a for name, value in GAINS.as_dict().items()
                                                                     if name != "sigma"
                                                                     for a in ("-p", f"{name}:={value!r}")]], env)
-    profiles = {name: NodeProcess.start([name, "--ros-args", "-r", f"__ns:=/fz_{name}", "-r", f"/clock:=/fz_{name}/clock",
+    profiles = {name: NodeProcess.start([name, "--ros-args", "-r", f"__ns:=/fz{SESSION}_{name}",
+                                         "-r", f"/clock:=/fz{SESSION}_{name}/clock",
                                          "-p", "profile:=step", "-p", "initial:=25.0", "-p", "final:=50.0",
                                          "-p", "time:=1.0"], env)
                 for name in ("setpoint", "disturbance")}
-    realtime_plant = NodeProcess.start(["plant", "--ros-args", "-r", "__ns:=/fz_plant_realtime", "-r",
-                                        "/clock:=/fz_plant_realtime/clock", "-p", "lockstep:=false"], env)
+    realtime_plant = NodeProcess.start(["plant", "--ros-args", "-r", f"__ns:=/fz{SESSION}_plant_realtime", "-r",
+                                        f"/clock:=/fz{SESSION}_plant_realtime/clock", "-p", "lockstep:=false"], env)
     nodes = {"plant": plant, "controller": controller, **profiles, "plant_realtime": realtime_plant}
     try:
         yield nodes
@@ -81,18 +87,18 @@ def test_fuzzed_inputs_are_never_integrated_and_every_rejection_is_counted(graph
         temperature_of: dict[int, float] = {}
         u_of: dict[int, float] = {}
         counts = {"plant": {}, "controller": {}}
-        node.create_subscription(Temperature, "/fz_plant/temperature",
+        node.create_subscription(Temperature, f"/fz{SESSION}_plant/temperature",
                                  lambda m: temperature_of.setdefault(stamp_ns(m.header.stamp), m.temperature),
                                  SAMPLE_QOS)
-        node.create_subscription(JointState, "/fz_controller/control_input",
+        node.create_subscription(JointState, f"/fz{SESSION}_controller/control_input",
                                  lambda m: u_of.setdefault(stamp_ns(m.header.stamp), m.position[0]), SAMPLE_QOS)
         for name in counts:
-            node.create_subscription(DiagnosticArray, f"/fz_{name}/diagnostics",
+            node.create_subscription(DiagnosticArray, f"/fz{SESSION}_{name}/diagnostics",
                                      lambda m, name=name: counts[name].update(diagnostics_counts(m)), DIAGNOSTICS_QOS)
-        u_pub = node.create_publisher(JointState, "/fz_plant/control_input", SAMPLE_QOS)
-        d_pub = node.create_publisher(JointState, "/fz_plant/disturbance", LATCHED_QOS)
-        y_pub = node.create_publisher(Temperature, "/fz_controller/temperature", SAMPLE_QOS)
-        ys_pub = node.create_publisher(Temperature, "/fz_controller/setpoint", LATCHED_QOS)
+        u_pub = node.create_publisher(JointState, f"/fz{SESSION}_plant/control_input", SAMPLE_QOS)
+        d_pub = node.create_publisher(JointState, f"/fz{SESSION}_plant/disturbance", LATCHED_QOS)
+        y_pub = node.create_publisher(Temperature, f"/fz{SESSION}_controller/temperature", SAMPLE_QOS)
+        ys_pub = node.create_publisher(Temperature, f"/fz{SESSION}_controller/setpoint", LATCHED_QOS)
 
         def spin(timeout):
             executor.spin_once(timeout_sec=timeout)
@@ -188,13 +194,13 @@ def test_fuzzed_clock_never_stops_the_profile_nodes(graph_nodes):
         executor = SingleThreadedExecutor(context=context)
         executor.add_node(node)
         values = {"setpoint": {}, "disturbance": {}}
-        node.create_subscription(Temperature, "/fz_setpoint/setpoint",
+        node.create_subscription(Temperature, f"/fz{SESSION}_setpoint/setpoint",
                                  lambda m: values["setpoint"].update({stamp_ns(m.header.stamp): m.temperature}),
                                  LATCHED_QOS)
-        node.create_subscription(JointState, "/fz_disturbance/disturbance",
+        node.create_subscription(JointState, f"/fz{SESSION}_disturbance/disturbance",
                                  lambda m: values["disturbance"].update({stamp_ns(m.header.stamp): m.position[0]}),
                                  LATCHED_QOS)
-        publishers = [node.create_publisher(Clock, f"/fz_{name}/clock", CLOCK_QOS) for name in values]
+        publishers = [node.create_publisher(Clock, f"/fz{SESSION}_{name}/clock", CLOCK_QOS) for name in values]
         assert wait_until(lambda: all(p.get_subscription_count() for p in publishers), 30.0,
                           spin=lambda t: executor.spin_once(timeout_sec=t))
         clock = Clock()
@@ -267,9 +273,9 @@ def test_fuzzed_parameters_are_rejected_with_a_reason_and_change_nothing(graph_n
             return future.result()
 
         counted = {}
-        node.create_subscription(DiagnosticArray, f"/fz_{process}/diagnostics",
+        node.create_subscription(DiagnosticArray, f"/fz{SESSION}_{process}/diagnostics",
                                  lambda m: counted.update(diagnostics_counts(m)), DIAGNOSTICS_QOS)
-        prefix = f"/fz_{process}/{name}"
+        prefix = f"/fz{SESSION}_{process}/{name}"
         clients = {service: node.create_client(kind, f"{prefix}/{service}") for service, kind in
                    (("list_parameters", ListParameters), ("set_parameters", SetParameters),
                     ("get_parameters", GetParameters))}

@@ -24,6 +24,11 @@ ROOT = Path(__file__).resolve().parents[1]
 DOMAIN_ID = 65
 
 
+def unique(name: str) -> str:
+    """A namespace of this test session: two sessions at once on the domain do not see each other's graph."""
+    return f"{name}_{os.getpid()}"
+
+
 def experiment_file(tmp_path, base: str, name: str, duration: float, **graph) -> Path:
     """config/<base>.yaml shortened to ``duration`` s, in namespace ``name``, with extra graph settings."""
     data = yaml.safe_load((ROOT / "config" / f"{base}.yaml").read_text())
@@ -89,6 +94,7 @@ class Probe:
 def run_and_fault(tmp_path, name: str, fault, duration: float = 200.0, **graph):
     """Start `reactor-sim run` on a PID setpoint experiment, apply fault(runner pid) once 20 samples went
     through, and return (exit code, runner output, seconds from the fault to the runner's exit)."""
+    name = unique(name)
     path = experiment_file(tmp_path, "pid_setpoint", name, duration, **graph)
     with ros_context(DOMAIN_ID) as context:
         probe = Probe(context, f"/{name}")
@@ -133,20 +139,25 @@ def test_lockstep_stuck_controller_stops_the_run_with_the_reason_instead_of_hang
     code, output, seconds = run_and_fault(tmp_path, "stuck_controller", kill_child("controller", signal.SIGSTOP),
                                           controller_timeout=3.0)
     assert code == 1, output
-    assert "reactor-sim run: error: alarm from /stuck_controller/plant: lockstep: no control_input for sample " \
-           "t = " in output
+    assert f"reactor-sim run: error: alarm from /{unique('stuck_controller')}/plant: lockstep: no control_input " \
+           "for sample t = " in output
     assert "within controller_timeout 3.0 s: experiment stopped" in output
     assert "controller did not stop on SIGINT" not in output
     assert seconds < 10.0
 
 
 def test_temperature_beyond_safety_limit_raises_an_error_alarm_and_fails_the_run(tmp_path):
-    """PID 25 -> 50 °C overshoots to about 67.7 °C (Mp 70.96 %): a 60 °C safety_limit trips."""
+    """PID 25 -> 50 °C overshoots to about 67.7 °C (Mp 70.96 %): a 60 °C safety_limit trips at the first sample
+    beyond it (the one the offline run puts there), with that temperature in the alarm."""
+    from reactor_sim.experiment import load_experiment
+    from reactor_sim.simulate import run_experiment
+
     from diagnostic_msgs.msg import DiagnosticStatus
 
-    path = experiment_file(tmp_path, "pid_setpoint", "safety", 20.0, safety_limit=60.0)
+    name = unique("safety")
+    path = experiment_file(tmp_path, "pid_setpoint", name, 20.0, safety_limit=60.0)
     with ros_context(DOMAIN_ID) as context:
-        probe = Probe(context, "/safety")
+        probe = Probe(context, f"/{name}")
         runner = start_runner(path)
         try:
             code = None
@@ -157,13 +168,15 @@ def test_temperature_beyond_safety_limit_raises_an_error_alarm_and_fails_the_run
             runner.kill_group()
             probe.close()
     output = runner.output()
+    offline = run_experiment(load_experiment(path))
+    k = int(np.flatnonzero(offline.y > 60.0)[0])
+    reason = (f"temperature {offline.y[k]} °C at t = {k * 0.05:g} s beyond safety_limit 60.0 °C: "
+              f"integration stopped")
     assert code == 1, output
-    assert "reactor-sim run: error: alarm from /safety/plant: temperature 60." in output
-    assert "beyond safety_limit 60.0 °C: integration stopped" in output
+    assert f"reactor-sim run: error: alarm from /{name}/plant: {reason}" in output
     alarms = [s for s in probe.statuses if s.level == DiagnosticStatus.ERROR]
-    assert alarms and alarms[0].name == "/safety/plant" and "safety_limit" in alarms[0].message
-    temperatures = [t for _, t in probe.temperatures]
-    assert max(temperatures) <= 60.0 and max(temperatures) > 59.0
+    assert alarms and alarms[0].name == f"/{name}/plant" and alarms[0].message == reason
+    assert all(t <= 60.0 for _, t in probe.temperatures)
 
 
 def test_realtime_silent_controller_gets_the_failsafe_u_and_the_plant_resumes():
@@ -176,12 +189,13 @@ def test_realtime_silent_controller_gets_the_failsafe_u_and_the_plant_resumes():
     from reactor_sim.ros_common import SAMPLE_QOS
 
     env = ros_env(DOMAIN_ID)
-    plant = NodeProcess.start(["plant", "--ros-args", "-r", "__ns:=/failsafe", "-r", "/clock:=/failsafe/clock",
+    name = unique("failsafe")
+    plant = NodeProcess.start(["plant", "--ros-args", "-r", f"__ns:=/{name}", "-r", f"/clock:=/{name}/clock",
                                "-p", "lockstep:=false", "-p", "initial_state:=[0.0,0.0,50.0]",
                                "-p", "controller_timeout:=0.5"], env)
     try:
         with ros_context(DOMAIN_ID) as context:
-            probe = Probe(context, "/failsafe")
+            probe = Probe(context, f"/{name}")
             publisher = probe.node.create_publisher(JointState, "control_input", SAMPLE_QOS)
             msg = JointState(name=["u"], position=[1.0])
             assert probe.wait(lambda: publisher.get_subscription_count() > 0 and probe.temperatures, 30.0), \
@@ -238,11 +252,12 @@ def test_sigkill_of_the_recorder_keeps_the_messages_up_to_the_last_flush(tmp_pat
     from reactor_sim.ros_common import SAMPLE_QOS, set_stamp
 
     bag = tmp_path / "killed_bag"
-    recorder = NodeProcess.start(["recorder", "--ros-args", "-r", "__ns:=/killed", "-p", f"bag_dir:={bag}",
+    name = unique("killed")
+    recorder = NodeProcess.start(["recorder", "--ros-args", "-r", f"__ns:=/{name}", "-p", f"bag_dir:={bag}",
                                   "-p", "topics:=[temperature]", "-p", "flush_period:=0.5"], ros_env(DOMAIN_ID))
     try:
         with ros_context(DOMAIN_ID) as context:
-            probe = Probe(context, "/killed")
+            probe = Probe(context, f"/{name}")
             publisher = probe.node.create_publisher(Temperature, "temperature", SAMPLE_QOS)
             # two readers: the probe's own and the recorder's
             assert probe.wait(lambda: publisher.get_subscription_count() >= 2, 30.0), recorder.output()
@@ -287,9 +302,10 @@ def test_respawned_controller_picks_up_without_a_bump(tmp_path):
     from tests.test_graph_lockstep import read_csv
 
     csv = tmp_path / "respawn.csv"
-    path = experiment_file(tmp_path, "pid_disturbance", "respawn", 20.0)
+    name = unique("respawn")
+    path = experiment_file(tmp_path, "pid_disturbance", name, 20.0)
     with ros_context(DOMAIN_ID) as context:
-        probe = Probe(context, "/respawn")
+        probe = Probe(context, f"/{name}")
         runner = start_runner(path, "--respawn", "--csv", str(csv))
         try:
             assert probe.wait(lambda: len(probe.temperatures) >= 100 or not runner.alive(), 60.0), runner.output()
@@ -306,7 +322,7 @@ def test_respawned_controller_picks_up_without_a_bump(tmp_path):
     offline = run_experiment(experiment)
     assert np.all(np.isfinite(graph["T"])) and np.all(np.isfinite(graph["u"])) and len(graph["u"]) == 401
     restart = int(np.flatnonzero(np.abs(graph["u"] - offline.u) > 1e-12)[0])
-    assert restart >= 100
+    assert restart >= 50  # the probe counted 100 temperature messages (re-published samples included)
     assert np.max(np.abs(graph["T"][:restart + 1] - offline.y[:restart + 1])) <= 1e-9
     error = graph["ys"][restart] - graph["T"][restart]
     jump = abs(graph["u"][restart] - graph["u"][restart - 1])
@@ -322,15 +338,16 @@ def test_second_plant_in_the_namespace_is_detected_and_stops_the_run(tmp_path):
     """A second plant started by mistake in the namespace of a running experiment: the running plant sees two
     publishers on its temperature topic, stops integrating and raises an ERROR (so does the second one if it
     looks before the runner ends the graph); the runner exits 1 with the reason."""
-    path = experiment_file(tmp_path, "pid_setpoint", "two_plants", 200.0)
+    name = unique("two_plants")
+    path = experiment_file(tmp_path, "pid_setpoint", name, 200.0)
     with ros_context(DOMAIN_ID) as context:
-        probe = Probe(context, "/two_plants")
+        probe = Probe(context, f"/{name}")
         runner = start_runner(path)
         second = None
         try:
             assert probe.wait(lambda: len(probe.temperatures) >= 20 or not runner.alive(), 60.0), runner.output()
-            second = NodeProcess.start(["plant", "--ros-args", "-r", "__ns:=/two_plants", "-r",
-                                        "/clock:=/two_plants/clock", "-p", "running:=false"], ros_env(DOMAIN_ID))
+            second = NodeProcess.start(["plant", "--ros-args", "-r", f"__ns:=/{name}", "-r",
+                                        f"/clock:=/{name}/clock", "-p", "running:=false"], ros_env(DOMAIN_ID))
             assert probe.wait(lambda: not runner.alive(), 60.0)
             code = runner.wait(timeout=1.0)
             from diagnostic_msgs.msg import DiagnosticStatus
@@ -342,9 +359,9 @@ def test_second_plant_in_the_namespace_is_detected_and_stops_the_run(tmp_path):
             probe.close()
     output = runner.output()
     assert code == 1, output
-    assert ("reactor-sim run: error: alarm from /two_plants/plant: 2 publishers on /two_plants/temperature: "
+    assert (f"reactor-sim run: error: alarm from /{name}/plant: 2 publishers on /{name}/temperature: "
             "another plant runs in this namespace; integration stopped") in output
-    assert alarms and alarms[0].name == "/two_plants/plant" and "another plant" in alarms[0].message
+    assert alarms and alarms[0].name == f"/{name}/plant" and "another plant" in alarms[0].message
 
 
 def test_realtime_killed_controller_failsafe_then_respawned_controller_takes_over(tmp_path):
@@ -353,10 +370,11 @@ def test_realtime_killed_controller_failsafe_then_respawned_controller_takes_ove
     control_input is back, and the run ends normally (exit 0, metrics printed)."""
     from diagnostic_msgs.msg import DiagnosticStatus
 
-    path = experiment_file(tmp_path, "pid_disturbance", "realtime_respawn", 30.0, mode="realtime",
+    name = unique("realtime_respawn")
+    path = experiment_file(tmp_path, "pid_disturbance", name, 30.0, mode="realtime",
                            real_time_factor=4.0, controller_timeout=1.0)
     with ros_context(DOMAIN_ID) as context:
-        probe = Probe(context, "/realtime_respawn")
+        probe = Probe(context, f"/{name}")
         runner = start_runner(path, "--respawn", "--json")
         try:
             assert probe.wait(lambda: len(probe.temperatures) >= 40 or not runner.alive(), 60.0), runner.output()
@@ -369,7 +387,7 @@ def test_realtime_killed_controller_failsafe_then_respawned_controller_takes_ove
     output = runner.output()
     assert code == 0, output
     assert "node 'controller' exited with code -9; respawned (1/5, bumpless from u = " in output
-    plant = [s for s in probe.statuses if s.name == "/realtime_respawn/plant"]
+    plant = [s for s in probe.statuses if s.name == f"/{name}/plant"]
     failsafe = next(i for i, s in enumerate(plant) if s.level == DiagnosticStatus.WARN)
     assert plant[failsafe].message == "no control_input for 1.0 s: fail-safe u = 0.0"
     assert any(s.level == DiagnosticStatus.OK and s.message == "control_input is back" for s in plant[failsafe:])

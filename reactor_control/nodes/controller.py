@@ -56,6 +56,9 @@ class ControllerNode(Node):
         self.declare_parameter("track_output", False, descriptor(
             "start from u = initial_output at the first sample's (ys, y) (Controller.track: a restarted node "
             "picks up without a bump) instead of presetting the integral to it", read_only=True))
+        self.declare_parameter("min_readers", [0, 0], descriptor(
+            "[control_input, controller_state]: answer no sample before the publishers have matched this many "
+            "readers (a restarted node: so that the runner's monitor and the recorder miss none)", read_only=True))
         self.declare_parameter("lockstep", True, descriptor(
             "answer each sample once both temperature and setpoint of its stamp are here", read_only=True))
 
@@ -72,6 +75,9 @@ class ControllerNode(Node):
         if not math.isfinite(self.initial_output):
             raise NodeStartError(f"initial_output={self.initial_output!r}: expected a finite number")
         self.lockstep = value("lockstep")
+        self.min_readers = list(value("min_readers"))
+        if len(self.min_readers) != 2:
+            raise NodeStartError(f"min_readers={self.min_readers!r}: expected [control_input, controller_state]")
 
         self.y = None
         self.y_stamp = -1
@@ -149,9 +155,17 @@ class ControllerNode(Node):
         self.y = y
         self.answer()
 
+    def readers_matched(self) -> bool:
+        """Whether control_input and controller_state have matched min_readers (checked until they have)."""
+        if self.min_readers and (self.control_pub.get_subscription_count() < self.min_readers[0]
+                                 or self.state_pub.get_subscription_count() < self.min_readers[1]):
+            return False
+        self.min_readers = []
+        return True
+
     def answer(self) -> None:
         """Compute u for the held sample (lockstep: with the setpoint of its stamp) and publish it."""
-        if self.y is None or self.y_stamp == self.answered_stamp:
+        if self.y is None or self.y_stamp == self.answered_stamp or not self.readers_matched():
             return
         if self.lockstep:
             ys = self.setpoints.get(self.y_stamp)
