@@ -91,10 +91,11 @@ class BagWriter:
         self.path = Path(path)
         if self.path.exists():
             raise BagError(f"{self.path}: exists already; not overwriting it (choose a new bag directory)")
-        if not self.path.parent.is_dir():
-            raise BagError(f"{self.path}: parent directory {self.path.parent} does not exist")
         self._writer = Writer(self.path, version=9, storage_plugin=StoragePlugin.MCAP)
-        self._writer.open()
+        try:
+            self._writer.open()
+        except OSError as error:
+            raise BagError(f"{self.path}: cannot create the bag directory: {error.strerror}") from None
         self._connections = {}
         self.message_count = 0
 

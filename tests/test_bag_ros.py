@@ -200,7 +200,7 @@ def test_lockstep_run_bag_holds_every_sample_and_analyze_matches_simulate(tmp_pa
         assert len(expected & stamps) >= SAMPLES - 10, f"{name}: {len(expected - stamps)} samples missing"
     cli.main(["simulate", str(CONFIG / "pid_setpoint.yaml")])
     simulated = capsys.readouterr().out
-    assert cli.main(["analyze", str(bag), "--experiment", str(CONFIG / "pid_setpoint.yaml")]) == 0
+    assert cli.main(["analyze", str(bag)]) == 0
     analyzed = capsys.readouterr().out
     assert analyzed.splitlines()[1:] == simulated.splitlines()[1:]
 
