@@ -12,6 +12,7 @@
 from __future__ import annotations
 
 import argparse
+import faulthandler
 import os
 import subprocess
 import sys
@@ -39,7 +40,7 @@ def pong(round_trips: int, executor_name: str) -> None:
     from reactor_sim.ros_common import SAMPLE_QOS
 
     rclpy.init()
-    node = rclpy.create_node("pong")
+    node = rclpy.create_node("pong", enable_rosout=False)
     publisher = node.create_publisher(JointState, "pong", SAMPLE_QOS)
     answered = [0]
 
@@ -68,7 +69,7 @@ def ping_pong(round_trips: int, env: dict, executor_name: str) -> float:
     context = rclpy.Context()
     rclpy.init(context=context, domain_id=int(env["ROS_DOMAIN_ID"]))
     try:
-        node = rclpy.create_node("ping", context=context)
+        node = rclpy.create_node("ping", context=context, enable_rosout=False)
         publisher = node.create_publisher(JointState, "ping", SAMPLE_QOS)
         msg = JointState(name=["u"], position=[0.0])
         received = [0]
@@ -158,4 +159,5 @@ def main() -> int:
 
 
 if __name__ == "__main__":
+    faulthandler.dump_traceback_later(600, exit=True)   # a stuck DDS shutdown shows where, instead of hanging
     sys.exit(main())
