@@ -187,7 +187,7 @@ def _coerce(value, spec_field, where):
     if not _is_number(value):
         raise ProfileError(f"{where}: expected a number, got {value!r}")
     value = float(value)
-    if math.isnan(value) or (math.isinf(value) and spec_field.name != "final"):
+    if math.isnan(value) or (math.isinf(value) and not (isinstance(default, float) and math.isinf(default))):
         raise ProfileError(f"{where}: expected a finite number, got {value!r}")
     return value
 

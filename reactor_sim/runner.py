@@ -29,6 +29,7 @@ import numpy as np
 from reactor_sim.experiment import MODES, Experiment, evaluate, load_experiment
 from reactor_sim.model import ReactorParameters
 from reactor_sim.profiles import spec_of
+from reactor_sim.ros_common import sample_stamp_ns
 
 NODES = ("plant", "controller", "setpoint", "disturbance")
 RECORDED_TOPICS = ("temperature", "concentrations", "setpoint", "disturbance", "control_input",
@@ -38,6 +39,8 @@ KILL_GRACE_S = 2.0
 RECORDER_DRAIN_S = 4.0
 READY_TIMEOUT_S = 60.0
 DRAIN_TIMEOUT_S = 30.0
+#: how long the runner waits, after the last sample, for the recorder to have written every sample topic
+RECORDER_CATCH_UP_S = 60.0
 AUXILIARY_WAIT_S = 3.0
 SIGNAL_TOPICS = ("temperature", "setpoint", "control_input")
 EXIT_FAILED = 1
@@ -203,6 +206,7 @@ class Graph:
         self.started_at = self.finished_at = None
         self.readers: dict[tuple, int] = {}
         self.recorder_ready = False
+        self.recorded_until_ns = -1
         self.signals_complete_at = None
         self.received = dict.fromkeys(SIGNAL_TOPICS + (
             ("concentrations", "disturbance", "controller_state") if full_record else ()), 0)
@@ -358,6 +362,9 @@ class Graph:
             for status in msg.status:
                 if status.hardware_id == "recorder" and status.level == status.OK:
                     self.recorder_ready = True
+                    for value in status.values:
+                        if value.key == "recorded_until_ns":
+                            self.recorded_until_ns = max(self.recorded_until_ns, int(value.value))
                 for value in status.values:
                     if value.key.startswith("subscribers "):
                         self.readers[(status.hardware_id, value.key.split(" ", 1)[1])] = int(value.value)
@@ -467,6 +474,8 @@ class Graph:
                                if count < len(self.samples.t)}
                     raise RunError(f"the plant reached the end time but samples never arrived: {missing}")
             self.finished_at = time.monotonic()
+            if self.bag:
+                self.wait_for_recorder(executor)
             return self.samples
         finally:
             forced = self.stop_children()
@@ -478,6 +487,18 @@ class Graph:
             rclpy.try_shutdown(context=context)
             for sig, handler in previous.items():
                 signal.signal(sig, handler)
+
+    def wait_for_recorder(self, executor) -> None:
+        """Let a recorder that lags behind the graph write every sample topic up to the last sample."""
+        last_stamp = sample_stamp_ns(self.experiment.steps, self.experiment.h)
+        deadline = time.monotonic() + RECORDER_CATCH_UP_S
+        while self.recorded_until_ns < last_stamp:
+            self.poll(executor)
+            if time.monotonic() > deadline:
+                print(f"reactor-sim run: warning: the recorder had the samples up to "
+                      f"{max(self.recorded_until_ns, 0) * 1e-9:g} s only after {RECORDER_CATCH_UP_S:g} s; "
+                      f"the bag ends there", file=sys.stderr)
+                return
 
     def poll(self, executor) -> None:
         executor.spin_once(timeout_sec=0.05)

@@ -182,8 +182,8 @@ def test_record_command_refuses_an_existing_bag_directory(tmp_path):
 
 
 def test_lockstep_run_bag_holds_every_sample_and_analyze_matches_simulate(tmp_path, capsys):
-    """Every sample of the three signals analyze uses; the other topics at most 10 short (the plant's clock
-    publisher keeps 10 ticks for a lagging reader; the graph's last messages race the runner's shutdown)."""
+    """Every sample of every sample topic and of /clock: the runner stops the graph only once the recorder has
+    written every topic up to the last sample."""
     bag = tmp_path / "run"
     run = subprocess.run(["reactor-sim", "run", str(CONFIG / "pid_setpoint.yaml"), "--bag", str(bag),
                           "--domain-id", "37"], env=ros_env(37), capture_output=True, text=True, timeout=180)
@@ -191,13 +191,11 @@ def test_lockstep_run_bag_holds_every_sample_and_analyze_matches_simulate(tmp_pa
     assert (bag / "metadata.yaml").is_file()
     messages = mcap_messages(bag)
     expected = {k * H_NS for k in range(SAMPLES)}
-    for name in ("temperature", "setpoint", "control_input"):
+    for name in ("temperature", "setpoint", "control_input", "concentrations", "disturbance", "controller_state",
+                 "clock"):
         stamps = {t for topic, t, _ in messages if topic == f"{NAMESPACE}/{name}"}
         missing = sorted(expected - stamps)
         assert not missing, f"{name}: {len(missing)} of the {SAMPLES} samples missing, from t = {missing[0] / 1e9} s"
-    for name in ("concentrations", "disturbance", "controller_state", "clock"):
-        stamps = {t for topic, t, _ in messages if topic == f"{NAMESPACE}/{name}"}
-        assert len(expected & stamps) >= SAMPLES - 10, f"{name}: {len(expected - stamps)} samples missing"
     cli.main(["simulate", str(CONFIG / "pid_setpoint.yaml")])
     simulated = capsys.readouterr().out
     assert cli.main(["analyze", str(bag)]) == 0
