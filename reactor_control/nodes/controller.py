@@ -5,10 +5,9 @@ Subscribes `temperature` and `setpoint`; publishes the saturated u on `control_i
 The node holds no control law: every sample goes through Controller.update, every gain or type change
 through Controller.configure (bumpless), every check through gain_errors / configure.
 
-Lockstep: a sample is computed once both temperature and setpoint stamped t_k are here; a repeated
-sample is answered with the stored u_k. Real time: each temperature sample is answered with the latest
-setpoint. A non-finite temperature or setpoint never reaches the controller: the last valid value (or
-output) is held, the rejection counted on `diagnostics` and warned about.
+Samples are paired as sample_pairing.SamplePairing does (lockstep: temperature and setpoint of one
+stamp; a non-finite input never reaches the controller); no sample is answered before the publishers have
+matched min_readers.
 """
 from __future__ import annotations
 
@@ -19,8 +18,9 @@ from sensor_msgs.msg import JointState, Temperature
 
 from reactor_control.controllers import (ANTI_WINDUP_MODES, CONTROLLER_TYPES, DERIVATIVE_FILTERS,
                                          Controller, Gains, gain_errors)
-from reactor_sim.ros_common import (ACCEPTED, LATCHED_QOS, SAMPLE_QOS, WARN_THROTTLE_S, Diagnostics, NodeStartError,
-                                    descriptor, float_descriptor, rejected, run_node, set_stamp, stamp_ns)
+from reactor_control.nodes.sample_pairing import SamplePairing
+from reactor_sim.ros_common import (ACCEPTED, LATCHED_QOS, SAMPLE_QOS, Diagnostics, NodeStartError, descriptor,
+                                    float_descriptor, rejected, run_node, set_stamp)
 
 GAIN_DESCRIPTIONS = {
     "kp": ("proportional gain Kp (eq. 4.10)", 0.0, None),
@@ -34,7 +34,7 @@ GAIN_DESCRIPTIONS = {
 STATE_NAMES = ["e", "p", "i", "d", "u_raw", "u"]
 
 
-class ControllerNode(Node):
+class ControllerNode(SamplePairing, Node):
     NODE_NAME = "controller"
 
     def __init__(self):
@@ -74,17 +74,10 @@ class ControllerNode(Node):
         self.initial_output = value("initial_output")
         if not math.isfinite(self.initial_output):
             raise NodeStartError(f"initial_output={self.initial_output!r}: expected a finite number")
-        self.lockstep = value("lockstep")
+        self.init_pairing(value("lockstep"))
         self.min_readers = list(value("min_readers"))
         if len(self.min_readers) != 2:
             raise NodeStartError(f"min_readers={self.min_readers!r}: expected [control_input, controller_state]")
-
-        self.y = None
-        self.y_stamp = -1
-        self.ys = None
-        self.setpoints: dict[int, float] = {}
-        self.answered_stamp = -1
-        self.u = None
 
         self.control_msg = JointState(name=["u"], position=[0.0])
         self.state_msg = JointState(name=STATE_NAMES, position=[0.0] * len(STATE_NAMES))
@@ -120,42 +113,7 @@ class ControllerNode(Node):
         self.initial_output = changes.get("initial_output", self.initial_output)
         return ACCEPTED
 
-    def on_setpoint(self, msg: Temperature) -> None:
-        ys = msg.temperature
-        if not math.isfinite(ys):
-            self.diagnostics.count("rejected_setpoint_nonfinite")
-            self.get_logger().warn(f"setpoint {ys} is not finite: holding ys = {self.ys}",
-                                   throttle_duration_sec=WARN_THROTTLE_S)
-            if self.ys is None:
-                return
-            ys = self.ys
-        self.ys = ys
-        if self.lockstep:
-            stamp = stamp_ns(msg.header.stamp)
-            if stamp > self.answered_stamp:
-                self.setpoints[stamp] = ys
-            if stamp == self.y_stamp:
-                self.answer()
-
-    def on_temperature(self, msg: Temperature) -> None:
-        stamp = stamp_ns(msg.header.stamp)
-        if self.lockstep and stamp == self.answered_stamp:
-            self.publish(stamp)
-            return
-        y = msg.temperature
-        self.y_stamp = stamp
-        if not math.isfinite(y):
-            self.diagnostics.count("rejected_temperature_nonfinite")
-            self.get_logger().warn(f"temperature {y} is not finite: holding u = {self.u}",
-                                   throttle_duration_sec=WARN_THROTTLE_S)
-            if self.u is not None:
-                self.answered_stamp = stamp
-                self.publish(stamp)
-            return
-        self.y = y
-        self.answer()
-
-    def readers_matched(self) -> bool:
+    def ready_to_answer(self) -> bool:
         """Whether control_input and controller_state have matched min_readers (checked until they have)."""
         if self.min_readers and (self.control_pub.get_subscription_count() < self.min_readers[0]
                                  or self.state_pub.get_subscription_count() < self.min_readers[1]):
@@ -163,33 +121,17 @@ class ControllerNode(Node):
         self.min_readers = []
         return True
 
-    def answer(self) -> None:
-        """Compute u for the held sample (lockstep: with the setpoint of its stamp) and publish it."""
-        if self.y is None or self.y_stamp == self.answered_stamp or not self.readers_matched():
-            return
-        if self.lockstep:
-            ys = self.setpoints.get(self.y_stamp)
-            if ys is None:
-                return
-            for stamp in [s for s in self.setpoints if s <= self.y_stamp]:
-                del self.setpoints[stamp]
-        elif self.ys is None:
-            self.get_logger().warn("no setpoint received yet: temperature not answered",
-                                   throttle_duration_sec=WARN_THROTTLE_S)
-            return
-        else:
-            ys = self.ys
+    def compute_u(self, ys: float, y: float) -> float:
+        """Controller.update for (ys, y), its terms kept for controller_state; the first sample starts it."""
         if self.controller.last is None and self.get_parameter("track_output").value:
-            self.controller.track(self.initial_output, ys, self.y)
+            self.controller.track(self.initial_output, ys, y)
         elif self.controller.last is None:
-            self.controller.reset(ys, self.y, integral=self.initial_output)
-        out = self.controller.update(ys, self.y)
-        self.u = float(out.u)
+            self.controller.reset(ys, y, integral=self.initial_output)
+        out = self.controller.update(ys, y)
         position = self.state_msg.position
         position[0], position[1], position[2] = float(out.error), float(out.proportional), float(out.integral)
-        position[3], position[4], position[5] = float(out.derivative), float(out.u_raw), self.u
-        self.answered_stamp = self.y_stamp
-        self.publish(self.y_stamp)
+        position[3], position[4], position[5] = float(out.derivative), float(out.u_raw), float(out.u)
+        return float(out.u)
 
     def publish(self, stamp: int) -> None:
         set_stamp(self.control_msg.header.stamp, stamp)

@@ -1,9 +1,9 @@
 """relay_autotuner node: relay autotuning of the running loop, then PID control without a bump.
 
 Started in the controller's place (same topics: subscribes `temperature` and `setpoint`, publishes the
-saturated u on `control_input`, same lockstep answering as the controller node), it drives the loop with
-the relay of reactor_control.tuning.relay (u = bias ± amplitude with hysteresis), records the limit cycle,
-and once `cycles` cycles after the start-up switches are in, measures Ku = 4d/(πa) and Pu
+saturated u on `control_input`, samples paired by sample_pairing.SamplePairing as in the controller node),
+it drives the loop with the relay of reactor_control.tuning.relay (u = bias ± amplitude with hysteresis),
+records the limit cycle, and once `cycles` cycles after the start-up switches are in, measures Ku = 4d/(πa) and Pu
 (measure_limit_cycle), computes PID gains by the Tyreus-Luyben `rule` (tyreus_luyben) and hands the loop
 to a reactor_control.controllers.Controller with those gains, started by Controller.track from the last
 relay output, so u continues without a jump. The result is on `diagnostics` (message "tuned: Ku=… Pu=…
@@ -17,14 +17,15 @@ from rclpy.node import Node
 from sensor_msgs.msg import JointState, Temperature
 
 from reactor_control.controllers import Controller, Gains
+from reactor_control.nodes.sample_pairing import SamplePairing
 from reactor_control.tuning.relay import (START_UP_SWITCHES, TYREUS_LUYBEN_RULES, Relay, RelayError,
                                           measure_limit_cycle, tyreus_luyben, upward_switches)
 from reactor_sim.model import ReactorParameters, steady_input
 from reactor_sim.ros_common import (LATCHED_QOS, SAMPLE_QOS, Diagnostics, NodeStartError, descriptor,
-                                    float_descriptor, run_node, sample_time, set_stamp, stamp_ns)
+                                    float_descriptor, run_node, sample_time, set_stamp)
 
 
-class RelayAutotunerNode(Node):
+class RelayAutotunerNode(SamplePairing, Node):
     NODE_NAME = "relay_autotuner"
 
     def __init__(self):
@@ -47,7 +48,7 @@ class RelayAutotunerNode(Node):
             return self.get_parameter(name).value
 
         self.h = value("h")
-        self.lockstep = value("lockstep")
+        self.init_pairing(value("lockstep"))
         self.amplitude = value("amplitude")
         self.hysteresis = value("hysteresis")
         self.bias = value("bias")
@@ -61,13 +62,6 @@ class RelayAutotunerNode(Node):
         self.controller = None
         self.result = None
         self.t, self.y_log, self.u_log = [], [], []
-
-        self.y = None
-        self.y_stamp = -1
-        self.ys = None
-        self.setpoints: dict[int, float] = {}
-        self.answered_stamp = -1
-        self.u = None
         self.control_msg = JointState(name=["u"], position=[0.0])
         self.control_pub = self.create_publisher(JointState, "control_input", SAMPLE_QOS)
         self.diagnostics = Diagnostics(self)
@@ -75,72 +69,34 @@ class RelayAutotunerNode(Node):
         self.create_subscription(Temperature, "temperature", self.on_temperature, SAMPLE_QOS)
         self.create_subscription(Temperature, "setpoint", self.on_setpoint, LATCHED_QOS)
 
-    def on_setpoint(self, msg: Temperature) -> None:
-        if not math.isfinite(msg.temperature):
-            self.diagnostics.count("rejected_setpoint_nonfinite")
-            return
-        self.ys = msg.temperature
-        if self.lockstep:
-            stamp = stamp_ns(msg.header.stamp)
-            if stamp > self.answered_stamp:
-                self.setpoints[stamp] = msg.temperature
-            if stamp == self.y_stamp:
-                self.answer()
-
-    def on_temperature(self, msg: Temperature) -> None:
-        stamp = stamp_ns(msg.header.stamp)
-        if self.lockstep and stamp == self.answered_stamp:
-            self.publish(stamp)
-            return
-        if not math.isfinite(msg.temperature):
-            self.diagnostics.count("rejected_temperature_nonfinite")
-            if self.u is not None:
-                self.answered_stamp = stamp
-                self.publish(stamp)
-            return
-        self.y, self.y_stamp = msg.temperature, stamp
-        self.answer()
-
-    def answer(self) -> None:
-        if self.y is None or self.y_stamp == self.answered_stamp:
-            return
-        if self.lockstep:
-            ys = self.setpoints.get(self.y_stamp)
-            if ys is None:
-                return
-            for stamp in [s for s in self.setpoints if s <= self.y_stamp]:
-                del self.setpoints[stamp]
-        elif self.ys is None:
-            return
-        else:
-            ys = self.ys
+    def compute_u(self, ys: float, y: float) -> float:
+        """The relay's u until the handover (tried after every relay sample), the tuned PID's after it."""
         if self.controller is not None:
-            self.u = float(self.controller.update(ys, self.y).u)
-        else:
-            self.u = self.relay_sample(ys)
-        self.answered_stamp = self.y_stamp
-        self.publish(self.y_stamp)
-        if self.controller is None and self.result is None:
-            self.try_handover(ys)
+            return float(self.controller.update(ys, y).u)
+        u = self.relay_sample(ys, y)
+        if self.result is None:
+            self.try_handover(u, ys, y)
+        return u
 
-    def relay_sample(self, ys: float) -> float:
+    def relay_sample(self, ys: float, y: float) -> float:
         if self.relay is None:
             bias = float(steady_input(ys, ReactorParameters())) if math.isnan(self.bias) else self.bias
             try:
                 self.relay = Relay(self.amplitude, self.hysteresis, bias)
             except RelayError as error:
-                self.fail(str(error))
-                return min(max(bias, 0.0), 1.0)
+                held = min(max(bias, 0.0), 1.0)
+                self.fail(str(error), held)
+                return held
             self.diagnostics.report(Diagnostics.OK, f"relay: u = {bias:.4g} ± {self.amplitude:g}, "
                                                     f"ε = {self.hysteresis:g} degC")
-        u = self.relay.update(ys, self.y)
+        u = self.relay.update(ys, y)
         self.t.append(sample_time(self.y_stamp, self.h))
-        self.y_log.append(self.y)
+        self.y_log.append(y)
         self.u_log.append(u)
         return u
 
-    def try_handover(self, ys: float) -> None:
-        """After enough cycles: Ku, Pu → gains → PID from the last relay output (bumpless)."""
+    def try_handover(self, u: float, ys: float, y: float) -> None:
+        """After enough cycles: Ku, Pu → gains → PID from the last relay output u (bumpless)."""
         if self.relay is None or len(upward_switches(self.u_log)) < START_UP_SWITCHES + self.cycles + 1:
             return
         try:
@@ -148,17 +104,17 @@ class RelayAutotunerNode(Node):
             gains = tyreus_luyben(ku, pu, self.rule)
             self.controller = Controller("pid", Gains(**gains), self.h)
         except (RelayError, ValueError) as error:
-            self.fail(str(error))
+            self.fail(str(error), u)
             return
-        self.controller.track(self.u, ys, self.y)
+        self.controller.track(u, ys, y)
         self.result = {"ku": ku, "pu": pu, "a": a, "cycles": cycles, **gains}
         message = (f"tuned: Ku={ku!r} Pu={pu!r} a={a!r} rule={self.rule} kp={gains['kp']!r} ki={gains['ki']!r} "
                    f"kd={gains['kd']!r}; PID in control from t={self.t[-1]!r}")
         self.get_logger().info(message)
         self.diagnostics.report(Diagnostics.OK, message)
 
-    def fail(self, reason: str) -> None:
-        self.get_logger().error(f"relay autotuning failed: {reason}; holding u = {self.u}")
+    def fail(self, reason: str, u: float) -> None:
+        self.get_logger().error(f"relay autotuning failed: {reason}; holding u = {u}")
         self.diagnostics.report(Diagnostics.ERROR, f"relay autotuning failed: {reason}")
         self.result = {"error": reason}
 

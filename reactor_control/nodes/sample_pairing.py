@@ -1,0 +1,101 @@
+"""Pairing of temperature and setpoint samples for the nodes that answer `temperature` with `control_input`.
+
+Lockstep (docs/architecture.md, step 3): sample t_k is computed once both temperature and setpoint stamped
+t_k are here, exactly once; a repeated temperature sample is answered with the stored u_k. Real time: each
+temperature sample is answered with the latest setpoint. A non-finite temperature or setpoint is counted on
+`diagnostics` (rejected_temperature_nonfinite, rejected_setpoint_nonfinite) and warned about, and never
+reaches the control law: the last valid setpoint is held, and a non-finite temperature is answered with the
+last u (or not at all before the first u).
+"""
+from __future__ import annotations
+
+import math
+from abc import ABC, abstractmethod
+
+from sensor_msgs.msg import Temperature
+
+from reactor_sim.ros_common import WARN_THROTTLE_S, stamp_ns
+
+
+class SamplePairing(ABC):
+    """Mixin for an rclpy Node with a `diagnostics` (ros_common.Diagnostics).
+
+    The node calls init_pairing, subscribes on_temperature and on_setpoint, and supplies compute_u (the
+    control law for one paired sample) and publish (send the stored u stamped with a sample's stamp);
+    ready_to_answer may hold answers back (the sample stays pending until the next callback).
+    """
+
+    def init_pairing(self, lockstep: bool) -> None:
+        self.lockstep = lockstep
+        self.y = None
+        self.y_stamp = -1
+        self.ys = None
+        self.setpoints: dict[int, float] = {}
+        self.answered_stamp = -1
+        self.u = None
+
+    @abstractmethod
+    def compute_u(self, ys: float, y: float) -> float:
+        """u for the held sample (stamp self.y_stamp) from setpoint ys and temperature y."""
+
+    @abstractmethod
+    def publish(self, stamp: int) -> None:
+        """Publish self.u stamped `stamp`."""
+
+    def ready_to_answer(self) -> bool:
+        return True
+
+    def on_setpoint(self, msg: Temperature) -> None:
+        ys = msg.temperature
+        if not math.isfinite(ys):
+            self.diagnostics.count("rejected_setpoint_nonfinite")
+            self.get_logger().warn(f"setpoint {ys} is not finite: holding ys = {self.ys}",
+                                   throttle_duration_sec=WARN_THROTTLE_S)
+            if self.ys is None:
+                return
+            ys = self.ys
+        self.ys = ys
+        if self.lockstep:
+            stamp = stamp_ns(msg.header.stamp)
+            if stamp > self.answered_stamp:
+                self.setpoints[stamp] = ys
+            if stamp == self.y_stamp:
+                self.answer()
+
+    def on_temperature(self, msg: Temperature) -> None:
+        stamp = stamp_ns(msg.header.stamp)
+        if self.lockstep and stamp == self.answered_stamp:
+            self.publish(stamp)
+            return
+        y = msg.temperature
+        self.y_stamp = stamp
+        if not math.isfinite(y):
+            self.diagnostics.count("rejected_temperature_nonfinite")
+            self.get_logger().warn(f"temperature {y} is not finite: holding u = {self.u}",
+                                   throttle_duration_sec=WARN_THROTTLE_S)
+            if self.u is not None:
+                self.answered_stamp = stamp
+                self.publish(stamp)
+            return
+        self.y = y
+        self.answer()
+
+    def answer(self) -> None:
+        """Compute u for the held sample (lockstep: with the setpoint of its stamp) and publish it."""
+        if self.y is None or self.y_stamp == self.answered_stamp or not self.ready_to_answer():
+            return
+        if self.lockstep:
+            ys = self.setpoints.get(self.y_stamp)
+            if ys is None:
+                return
+            for stamp in [s for s in self.setpoints if s <= self.y_stamp]:
+                del self.setpoints[stamp]
+        elif self.ys is None:
+            self.get_logger().warn("no setpoint received yet: temperature not answered",
+                                   throttle_duration_sec=WARN_THROTTLE_S)
+            return
+        else:
+            ys = self.ys
+        self.u = float(self.compute_u(ys, self.y))
+        self.answered_stamp = self.y_stamp
+        self.publish(self.y_stamp)
