@@ -91,9 +91,10 @@ class Probe:
         self.executor.shutdown()
 
 
-def run_and_fault(tmp_path, name: str, fault, duration: float = 200.0, **graph):
+def run_and_fault(tmp_path, name: str, fault, duration: float = 2000.0, **graph):
     """Start `reactor-sim run` on a PID setpoint experiment, apply fault(runner pid) once 20 samples went
-    through, and return (exit code, runner output, seconds from the fault to the runner's exit)."""
+    through (of 40001: the run is still going however fast the graph is), and return (exit code, runner
+    output, seconds from the fault to the runner's exit)."""
     name = unique(name)
     path = experiment_file(tmp_path, "pid_setpoint", name, duration, **graph)
     with ros_context(DOMAIN_ID) as context:
@@ -341,7 +342,9 @@ def test_second_plant_in_the_namespace_is_detected_and_stops_the_run(tmp_path):
     publishers on its temperature topic, stops integrating and raises an ERROR (so does the second one if it
     looks before the runner ends the graph); the runner exits 1 with the reason."""
     name = unique("two_plants")
-    path = experiment_file(tmp_path, "pid_setpoint", name, 200.0)
+    # 40001 samples: the run is still going when the second plant (a new process, ~1-2 s to start) appears;
+    # the detection ends it long before its end
+    path = experiment_file(tmp_path, "pid_setpoint", name, 2000.0)
     with ros_context(DOMAIN_ID) as context:
         probe = Probe(context, f"/{name}")
         runner = start_runner(path)
