@@ -20,7 +20,7 @@ as printed. With the thesis gains the second puts Tf below h and the NPID loop c
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, fields, replace
+from dataclasses import dataclass, fields
 from typing import NamedTuple
 
 import numpy as np
@@ -151,7 +151,9 @@ class Controller:
         from u0(50 °C) for the disturbance test); the derivative starts from the current error, so the
         first sample has no derivative kick.
         """
-        self._integral = np.asarray(integral, dtype=float) + 0.0 * np.asarray(self.gains.kp, dtype=float)
+        integral = np.asarray(integral, dtype=float)
+        self._integral = np.array(np.broadcast_to(integral, np.broadcast_shapes(integral.shape,
+                                                                                np.shape(self.gains.kp))))
         self._derivative = np.zeros_like(self._integral)
         self._previous = (np.asarray(ys, dtype=float), np.asarray(y, dtype=float))
         self.last = None
@@ -213,7 +215,3 @@ class Controller:
             self._derivative = derivative
         self.controller_type = controller_type
         self.gains = gains
-
-    def with_gains(self, **changes) -> Gains:
-        """The current gains with some fields replaced (a convenience for callers of configure)."""
-        return replace(self.gains, **changes)

@@ -107,9 +107,6 @@ class BagWriter:
         except TypesysError as error:
             raise BagError(f"{topic}: cannot record type {msgtype}: {_one_line(error)}") from None
 
-    def has_topic(self, topic: str) -> bool:
-        return topic in self._connections
-
     def write(self, topic: str, log_time_ns: int, data: bytes) -> None:
         self._writer.write(self._connections[topic], int(log_time_ns), data)
         self.message_count += 1

@@ -1,5 +1,6 @@
 """The PID / NPID / TDOF-NPID law against hand-computed steps; batching; bumpless changes; validation."""
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -86,7 +87,7 @@ def test_gain_and_type_change_is_bumpless():
     c.reset(50.0, 40.0)
     for y in (40.0, 41.0, 42.5):
         before = c.update(50.0, y)
-    c.configure(gains=c.with_gains(kp=5.0, kd=0.1, alpha=0.3, beta=0.2, sigma=4.0), controller_type="tdof_npid")
+    c.configure(gains=replace(c.gains, kp=5.0, kd=0.1, alpha=0.3, beta=0.2, sigma=4.0), controller_type="tdof_npid")
     after = c.update(50.0, 42.5)
     # same measurement: the output moves only by the new integral increment, not by the new Kp
     assert abs(after.u_raw - before.u_raw) < 1.0 * H * 7.5 + 1e-9
@@ -132,5 +133,5 @@ def test_bad_type_and_options_rejected():
         Controller("pid", Gains(), 0.0)
     c = make("pid")
     with pytest.raises(ValueError, match="kp"):
-        c.configure(gains=c.with_gains(kp=-2.0))
+        c.configure(gains=replace(c.gains, kp=-2.0))
     assert c.gains.kp == 2.0   # a rejected change keeps the previous configuration
