@@ -37,7 +37,7 @@ def pong(round_trips: int, executor_name: str) -> None:
     import rclpy
     from sensor_msgs.msg import JointState
 
-    from reactor_sim.ros_common import SAMPLE_QOS
+    from reactor_sim.ros.common import SAMPLE_QOS
 
     rclpy.init()
     node = rclpy.create_node("pong", enable_rosout=False)
@@ -62,7 +62,7 @@ def ping_pong(round_trips: int, env: dict, executor_name: str) -> float:
     import rclpy
     from sensor_msgs.msg import JointState
 
-    from reactor_sim.ros_common import SAMPLE_QOS
+    from reactor_sim.ros.common import SAMPLE_QOS
 
     child = subprocess.Popen([sys.executable, __file__, "--pong", str(round_trips + 1), "--executor", executor_name],
                              env=env, start_new_session=True)
@@ -100,7 +100,7 @@ def ping_pong(round_trips: int, env: dict, executor_name: str) -> float:
 
 
 def graph_run(experiment, mode: str, namespace: str, domain_id: int):
-    from reactor_sim.runner import Graph
+    from reactor_sim.tools.runner import Graph
 
     graph = Graph(experiment, mode, namespace, domain_id)
     samples = graph.run()
@@ -119,9 +119,9 @@ def main() -> int:
         pong(args.pong, args.executor)
         return 0
 
-    from reactor_sim.experiment import load_experiment
-    from reactor_sim.runner import graph_environment
-    from reactor_sim.simulate import run_experiment
+    from reactor_sim.core.experiment import load_experiment
+    from reactor_sim.tools.runner import graph_environment
+    from reactor_sim.core.simulate import run_experiment
 
     env = graph_environment(args.domain_id)
     os.environ.update(ROS_DOMAIN_ID=env["ROS_DOMAIN_ID"], AMENT_PREFIX_PATH=env["AMENT_PREFIX_PATH"],

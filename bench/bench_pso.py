@@ -28,9 +28,9 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from reactor_control.tuning.objective import Objective  # noqa: E402
-from reactor_control.tuning.pso import PSOSettings, minimize  # noqa: E402
-from reactor_sim.experiment import load_experiment  # noqa: E402
+from reactor_control.core.tuning.objective import Objective  # noqa: E402
+from reactor_control.core.tuning.pso import PSOSettings, minimize  # noqa: E402
+from reactor_sim.core.experiment import load_experiment  # noqa: E402
 
 REGENERATE = ["reactor-sim", "tune", "--controller", "tdof_npid", "--tune-sigma", "--upper", "5", "20", "2", "1",
               "1", "--seed", "1", "--params-out", "config/tuned_tdof_npid.params.yaml"]

@@ -21,7 +21,7 @@ import psutil
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from reactor_sim.bag import open_reader  # noqa: E402
+from reactor_sim.tools.bag import open_reader  # noqa: E402
 
 
 def environment(domain_id: int) -> dict:

@@ -10,9 +10,9 @@ from pathlib import Path
 
 import numpy as np
 
-from reactor_control.controllers import Gains
-from reactor_sim.experiment import load_experiment
-from reactor_sim.simulate import run_experiment
+from reactor_control.core.controllers import Gains
+from reactor_sim.core.experiment import load_experiment
+from reactor_sim.core.simulate import run_experiment
 
 CONFIG = Path(__file__).resolve().parent.parent / "config"
 

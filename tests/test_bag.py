@@ -1,5 +1,5 @@
 """rosbag2 bags without a ROS graph: the writer read back by the independent `mcap` reader, analyze against
-simulate, and the errors for missing, empty, unfinished and truncated bags (reactor_sim.bag)."""
+simulate, and the errors for missing, empty, unfinished and truncated bags (reactor_sim.tools.bag)."""
 import json
 import shutil
 from pathlib import Path
@@ -14,10 +14,10 @@ from mcap.stream_reader import StreamReader
 from mcap_ros2.decoder import DecoderFactory
 
 from conftest import CONFIG
-from reactor_sim import cli
-from reactor_sim.bag import EXPERIMENT_KEY, TYPESTORE, BagError, BagWriter
-from reactor_sim.experiment import load_experiment
-from reactor_sim.simulate import run_experiment
+from reactor_sim.tools import cli
+from reactor_sim.tools.bag import EXPERIMENT_KEY, TYPESTORE, BagError, BagWriter
+from reactor_sim.core.experiment import load_experiment
+from reactor_sim.core.simulate import run_experiment
 
 EXPERIMENT = CONFIG / "pid_setpoint.yaml"
 NAMESPACE = "/pid_setpoint"
@@ -168,7 +168,7 @@ def test_flushed_chunks_survive_without_summary(tmp_path):
 
 
 def test_replay_namespace_renaming():
-    from reactor_sim.commands.replay import renamed
+    from reactor_sim.tools.commands.replay import renamed
     assert renamed("/pid_setpoint/temperature", "/pid_setpoint", "/other") == "/other/temperature"
     assert renamed("/pid_setpoint/clock", "/pid_setpoint", "") == "/clock"
     assert renamed("/pid_setpoint_2/temperature", "/pid_setpoint", "/other") == "/pid_setpoint_2/temperature"

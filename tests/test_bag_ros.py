@@ -1,5 +1,5 @@
 """Recording and replaying over real DDS: the recorder node, `reactor-sim replay`, and a lockstep run of
-`reactor-sim run --bag`, read back with the independent `mcap` reader (reactor_sim.bag, nodes/recorder.py)."""
+`reactor-sim run --bag`, read back with the independent `mcap` reader (reactor_sim.tools.bag, nodes/recorder.py)."""
 import signal
 import subprocess
 import time
@@ -12,7 +12,7 @@ from mcap.records import Channel, Message
 from mcap.stream_reader import StreamReader
 
 from conftest import CONFIG
-from reactor_sim import cli
+from reactor_sim.tools import cli
 from rosgraph import NodeProcess, ros_context, ros_env, wait_until
 from test_bag import EXPERIMENT, NAMESPACE, mcap_messages, write_simulated_bag
 
@@ -209,7 +209,7 @@ def test_stamp_read_from_the_cdr_bytes_is_the_message_stamp():
     from rosgraph_msgs.msg import Clock
     from sensor_msgs.msg import JointState, Temperature
 
-    from reactor_sim.nodes.recorder import cdr_stamp_ns
+    from reactor_sim.tools.recorder import cdr_stamp_ns
 
     for cls in (Temperature, JointState, DiagnosticArray):
         message = cls()

@@ -6,7 +6,7 @@ import sys
 import pytest
 
 from conftest import CONFIG, ROOT
-from reactor_sim.experiment import ExperimentError, load_experiment
+from reactor_sim.core.experiment import ExperimentError, load_experiment
 
 GOOD = (CONFIG / "pid_setpoint.yaml").read_text()
 
@@ -49,7 +49,7 @@ def test_missing_file():
 def test_cli_reports_one_line_error(tmp_path):
     path = tmp_path / "bad.yaml"
     path.write_text(GOOD.replace("kp: 1.7684", "kp: .nan"))
-    result = subprocess.run([sys.executable, "-m", "reactor_sim.cli", "simulate", str(path)], cwd=ROOT,
+    result = subprocess.run([sys.executable, "-m", "reactor_sim.tools.cli", "simulate", str(path)], cwd=ROOT,
                             capture_output=True, text=True)
     assert result.returncode == 2
     assert "Traceback" not in result.stderr and "controller.gains.kp" in result.stderr
@@ -58,7 +58,7 @@ def test_cli_reports_one_line_error(tmp_path):
 
 def test_simulate_json_csv_and_plot(tmp_path):
     csv_path, png = tmp_path / "run.csv", tmp_path / "run.png"
-    result = subprocess.run([sys.executable, "-m", "reactor_sim.cli", "simulate", str(CONFIG / "pid_setpoint.yaml"),
+    result = subprocess.run([sys.executable, "-m", "reactor_sim.tools.cli", "simulate", str(CONFIG / "pid_setpoint.yaml"),
                              "--json", "--csv", str(csv_path), "--plot", str(png)], cwd=ROOT,
                             capture_output=True, text=True, check=True)
     report = json.loads(result.stdout)

@@ -45,7 +45,7 @@ EXPERIMENT_CASES = {
 
 @pytest.mark.parametrize("case", sorted(EXPERIMENT_CASES))
 def test_broken_experiment_file_gives_one_line_and_starts_no_node(tmp_path, monkeypatch, capsys, case):
-    from reactor_sim import cli
+    from reactor_sim.tools import cli
 
     changes, expected = EXPERIMENT_CASES[case]
     path = broken(tmp_path, case, **changes)
@@ -60,7 +60,7 @@ def test_broken_experiment_file_gives_one_line_and_starts_no_node(tmp_path, monk
 
 
 def test_missing_experiment_file_gives_one_line_and_starts_no_node(tmp_path, monkeypatch, capsys):
-    from reactor_sim import cli
+    from reactor_sim.tools import cli
 
     monkeypatch.setattr(subprocess, "Popen", lambda *a, **k: pytest.fail("a node was started"))
     path = tmp_path / "nowhere.yaml"
@@ -71,7 +71,7 @@ def test_missing_experiment_file_gives_one_line_and_starts_no_node(tmp_path, mon
 def test_broken_experiment_file_through_the_command_line(tmp_path):
     """The same through the installed command: exit 2, one line on stderr, nothing on stdout."""
     path = broken(tmp_path, "cli_unknown_key", plant={"initial_state": [0, 0, 25], "temprature": 3})
-    result = subprocess.run([sys.executable, "-m", "reactor_sim.cli", "run", str(path)], capture_output=True,
+    result = subprocess.run([sys.executable, "-m", "reactor_sim.tools.cli", "run", str(path)], capture_output=True,
                             text=True, timeout=60, env=ros_env(DOMAIN_ID))
     assert result.returncode == 2 and result.stdout == ""
     assert result.stderr == (f"reactor-sim run: error: {path}: plant.temprature: unknown key; expected one of "

@@ -6,7 +6,7 @@ DDS to real node processes.
 The test process plays the other nodes: it answers the plant's samples (lockstep protocol,
 docs/architecture.md) with fuzzed control_input and disturbance, and feeds the controller fuzzed temperature
 and setpoint samples. Proof that no bad value is ever integrated or computed with: the plant's temperature
-trajectory equals, to the last bit, an offline RK4 run (reactor_sim.model) with the clamped / held inputs,
+trajectory equals, to the last bit, an offline RK4 run (reactor_sim.core.model) with the clamped / held inputs,
 and the controller's u equals the core Controller fed with the held values. Every rejection is counted on
 `diagnostics`, and the counts equal what was sent.
 """
@@ -20,8 +20,8 @@ import time
 import numpy as np
 import pytest
 
-from reactor_control.controllers import Controller, Gains
-from reactor_sim.model import ReactorParameters, rk4_step
+from reactor_control.core.controllers import Controller, Gains
+from reactor_sim.core.model import ReactorParameters, rk4_step
 from tests import fuzz_inputs as fuzz
 from tests.rosgraph import NodeProcess, ros_context, ros_env, wait_until
 
@@ -71,7 +71,7 @@ def test_fuzzed_inputs_are_never_integrated_and_every_rejection_is_counted(graph
     from rclpy.executors import SingleThreadedExecutor
     from sensor_msgs.msg import JointState, Temperature
 
-    from reactor_sim.ros_common import DIAGNOSTICS_QOS, LATCHED_QOS, SAMPLE_QOS, sample_stamp_ns, set_stamp, stamp_ns
+    from reactor_sim.ros.common import DIAGNOSTICS_QOS, LATCHED_QOS, SAMPLE_QOS, sample_stamp_ns, set_stamp, stamp_ns
 
     plant, controller = graph_nodes["plant"], graph_nodes["controller"]
     rng = np.random.default_rng(5)
@@ -186,7 +186,7 @@ def test_fuzzed_clock_never_stops_the_profile_nodes(graph_nodes):
     from rosgraph_msgs.msg import Clock
     from sensor_msgs.msg import JointState, Temperature
 
-    from reactor_sim.ros_common import CLOCK_QOS, LATCHED_QOS, sample_stamp_ns, set_stamp, stamp_ns
+    from reactor_sim.ros.common import CLOCK_QOS, LATCHED_QOS, sample_stamp_ns, set_stamp, stamp_ns
 
     rng = np.random.default_rng(7)
     with ros_context(DOMAIN_ID) as context:
@@ -256,7 +256,7 @@ def test_fuzzed_parameters_are_rejected_with_a_reason_and_change_nothing(graph_n
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.parameter import Parameter, parameter_value_to_python
 
-    from reactor_sim.ros_common import DIAGNOSTICS_QOS
+    from reactor_sim.ros.common import DIAGNOSTICS_QOS
 
     rng = np.random.default_rng(sum(map(ord, name)))
     with ros_context(DOMAIN_ID) as context:

@@ -40,7 +40,7 @@ def experiment_file(tmp_path, base: str, name: str, duration: float, **graph) ->
 
 
 def start_runner(path: Path, *extra) -> NodeProcess:
-    return NodeProcess.start([sys.executable, "-m", "reactor_sim.cli", "run", str(path), *extra], ros_env(DOMAIN_ID))
+    return NodeProcess.start([sys.executable, "-m", "reactor_sim.tools.cli", "run", str(path), *extra], ros_env(DOMAIN_ID))
 
 
 def child_pid(parent: int, executable: str) -> int | None:
@@ -67,7 +67,7 @@ class Probe:
         from rclpy.executors import SingleThreadedExecutor
         from sensor_msgs.msg import Temperature
 
-        from reactor_sim.ros_common import DIAGNOSTICS_QOS, SAMPLE_QOS
+        from reactor_sim.ros.common import DIAGNOSTICS_QOS, SAMPLE_QOS
 
         self.node = rclpy.create_node("probe", namespace=namespace, context=context)
         self.executor = SingleThreadedExecutor(context=context)
@@ -153,8 +153,8 @@ def test_temperature_beyond_safety_limit_raises_an_error_alarm_and_fails_the_run
     is the diagnostics reader that sees it: it reports an alarm only for a DiagnosticStatus of level ERROR, as
     "alarm from <status.name>: <status.message>" (a probe of the test's own may not have discovered the
     plant's diagnostics publisher yet when an unloaded lockstep run trips, some 30 ms after the start)."""
-    from reactor_sim.experiment import load_experiment
-    from reactor_sim.simulate import run_experiment
+    from reactor_sim.core.experiment import load_experiment
+    from reactor_sim.core.simulate import run_experiment
 
     name = unique("safety")
     path = experiment_file(tmp_path, "pid_setpoint", name, 20.0, safety_limit=60.0)
@@ -185,7 +185,7 @@ def test_realtime_silent_controller_gets_the_failsafe_u_and_the_plant_resumes():
     from diagnostic_msgs.msg import DiagnosticStatus
     from sensor_msgs.msg import JointState
 
-    from reactor_sim.ros_common import SAMPLE_QOS
+    from reactor_sim.ros.common import SAMPLE_QOS
 
     env = ros_env(DOMAIN_ID)
     name = unique("failsafe")
@@ -241,14 +241,14 @@ def test_realtime_silent_controller_gets_the_failsafe_u_and_the_plant_resumes():
 def test_sigkill_of_the_recorder_keeps_the_messages_up_to_the_last_flush(tmp_path):
     """The recorder alone records `temperature`; the test publishes 100 samples, waits past two flush periods,
     publishes 50 more and kills the recorder with SIGKILL at once. The MCAP file (read by the independent
-    `mcap` stream reader) holds at least the first 100 samples, in order, with their values; reactor_sim.bag
+    `mcap` stream reader) holds at least the first 100 samples, in order, with their values; reactor_sim.tools.bag
     refuses the unfinished bag with a clear error saying where the messages are."""
     from mcap.stream_reader import StreamReader
     from mcap.records import Message
     from sensor_msgs.msg import Temperature
 
-    from reactor_sim.bag import BagError, open_reader
-    from reactor_sim.ros_common import SAMPLE_QOS, set_stamp
+    from reactor_sim.tools.bag import BagError, open_reader
+    from reactor_sim.ros.common import SAMPLE_QOS, set_stamp
 
     bag = tmp_path / "killed_bag"
     name = unique("killed")
@@ -296,8 +296,8 @@ def test_respawned_controller_picks_up_without_a_bump(tmp_path):
     trajectory is the offline one; at the first sample of the new controller u moves from the last applied u
     by at most one integral step Ki·h·|e| (no proportional or derivative kick from the plant's current state),
     and the temperature stays within 0.01 °C of the uninterrupted offline run."""
-    from reactor_sim.experiment import load_experiment
-    from reactor_sim.simulate import run_experiment
+    from reactor_sim.core.experiment import load_experiment
+    from reactor_sim.core.simulate import run_experiment
     from tests.test_graph_lockstep import read_csv
 
     csv = tmp_path / "respawn.csv"

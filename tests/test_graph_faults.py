@@ -14,9 +14,9 @@ from rclpy.executors import SingleThreadedExecutor
 from sensor_msgs.msg import JointState, Temperature
 
 from conftest import CONFIG
-from reactor_sim.experiment import load_experiment
-from reactor_sim.ros_common import DIAGNOSTICS_QOS, LATCHED_QOS, SAMPLE_QOS
-from reactor_sim.runner import format_parameter, node_parameters
+from reactor_sim.core.experiment import load_experiment
+from reactor_sim.ros.common import DIAGNOSTICS_QOS, LATCHED_QOS, SAMPLE_QOS
+from reactor_sim.tools.runner import format_parameter, node_parameters
 from tests.rosgraph import NodeProcess, ros_context, ros_env, wait_until
 
 DOMAIN_ID = 18

@@ -14,9 +14,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from reactor_sim.commands.simulate import metrics_json
-from reactor_sim.experiment import evaluate, load_experiment
-from reactor_sim.simulate import run_experiment
+from reactor_sim.tools.commands.simulate import metrics_json
+from reactor_sim.core.experiment import evaluate, load_experiment
+from reactor_sim.core.simulate import run_experiment
 from tests.rosgraph import NodeProcess, ros_env
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -40,7 +40,7 @@ def graph_runs(tmp_path_factory):
     runs = {}
     for path in EXPERIMENTS:
         name = path.stem
-        command = [sys.executable, "-m", "reactor_sim.cli", "run", str(path), "--mode", "lockstep", "--json",
+        command = [sys.executable, "-m", "reactor_sim.tools.cli", "run", str(path), "--mode", "lockstep", "--json",
                    "--namespace", f"ns_{name}", "--csv", str(out / f"{name}.csv")]
         runs[name] = NodeProcess.start(command, env)
     results = {}

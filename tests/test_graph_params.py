@@ -19,9 +19,9 @@ from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState, Temperature
 
-from reactor_sim.experiment import load_experiment
-from reactor_sim.ros_common import LATCHED_QOS, SAMPLE_QOS, stamp_ns
-from reactor_sim.runner import format_parameter, node_parameters
+from reactor_sim.core.experiment import load_experiment
+from reactor_sim.ros.common import LATCHED_QOS, SAMPLE_QOS, stamp_ns
+from reactor_sim.tools.runner import format_parameter, node_parameters
 from tests.rosgraph import NodeProcess, ros_context, ros_env, wait_until
 from conftest import CONFIG
 

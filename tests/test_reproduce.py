@@ -25,7 +25,7 @@ EXPECTED = {
 @pytest.fixture(scope="module")
 def report(tmp_path_factory):
     out = tmp_path_factory.mktemp("out")
-    result = subprocess.run([sys.executable, "-m", "reactor_sim.cli", "reproduce", "--out", str(out), "--json"],
+    result = subprocess.run([sys.executable, "-m", "reactor_sim.tools.cli", "reproduce", "--out", str(out), "--json"],
                             cwd=ROOT, capture_output=True, text=True, check=True)
     return json.loads(result.stdout)
 
@@ -62,8 +62,8 @@ def test_figures_written(report):
 
 
 def test_exponential_trajectory_yield_needs_kelvin():
-    from reactor_sim.experiment import evaluate, load_experiment
-    from reactor_sim.simulate import run_experiment
+    from reactor_sim.core.experiment import evaluate, load_experiment
+    from reactor_sim.core.simulate import run_experiment
     from conftest import CONFIG
     figures = {}
     for unit in ("kelvin", "celsius"):
@@ -80,8 +80,8 @@ def test_exponential_trajectory_yield_needs_kelvin():
 def test_eq_4_1b_filter_time_makes_npid_chatter():
     """With Tf = Td/N (below h for the thesis gains) the NPID disturbance loop never settles; with 1/N it does."""
     import numpy as np
-    from reactor_sim.experiment import evaluate, load_experiment
-    from reactor_sim.simulate import run_experiment
+    from reactor_sim.core.experiment import evaluate, load_experiment
+    from reactor_sim.core.simulate import run_experiment
     from conftest import CONFIG
     experiment = load_experiment(CONFIG / "npid_disturbance.yaml")
     assert experiment.gains.kd / experiment.gains.kp / experiment.gains.n < experiment.h

@@ -17,7 +17,7 @@ from tests.rosgraph import NodeProcess, processes_with, ros_env, wait_until
 
 ROOT = Path(__file__).resolve().parents[1]
 PID_SETPOINT = ROOT / "config" / "pid_setpoint.yaml"
-RUN = [sys.executable, "-m", "reactor_sim.cli", "run"]
+RUN = [sys.executable, "-m", "reactor_sim.tools.cli", "run"]
 NODES = ("plant", "controller", "setpoint", "disturbance")
 
 

@@ -5,12 +5,12 @@ import pytest
 import yaml
 
 from conftest import CONFIG
-from reactor_control.controllers import Gains
-from reactor_control.tuning.objective import (CHATTER_LIMIT, Objective, Penalties, assess, bang_bang_bound,
+from reactor_control.core.controllers import Gains
+from reactor_control.core.tuning.objective import (CHATTER_LIMIT, Objective, Penalties, assess, bang_bang_bound,
                                               chatter_count, total_variation)
-from reactor_control.tuning.pso import PSOSettings, minimize
-from reactor_sim.experiment import load_experiment
-from reactor_sim.simulate import run_experiment
+from reactor_control.core.tuning.pso import PSOSettings, minimize
+from reactor_sim.core.experiment import load_experiment
+from reactor_sim.core.simulate import run_experiment
 
 THESIS_SETPOINT = load_experiment(CONFIG / "tdof_npid_setpoint.yaml")
 THESIS_DISTURBANCE = load_experiment(CONFIG / "tdof_npid_disturbance.yaml")

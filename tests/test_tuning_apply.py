@@ -53,7 +53,7 @@ def test_params_file_loads_into_the_controller_node(controller):
 
 
 def test_tune_apply_sets_the_gains_on_the_running_node(controller):
-    command = [sys.executable, "-m", "reactor_sim.cli", "tune", "--swarm", "4", "--iterations", "2", "--seed", "5",
+    command = [sys.executable, "-m", "reactor_sim.tools.cli", "tune", "--swarm", "4", "--iterations", "2", "--seed", "5",
                "--tune-sigma", "--quiet", "--json", "--apply", NODE]
     done = subprocess.run(command, env=ros_env(DOMAIN_ID), cwd=ROOT, capture_output=True, text=True, timeout=120)
     assert done.returncode == 0, done.stderr
@@ -66,8 +66,8 @@ def test_tune_apply_sets_the_gains_on_the_running_node(controller):
 
 
 def test_rejected_gain_and_missing_node_are_reported(controller, monkeypatch):
-    from reactor_control.tuning.apply import apply_gains
-    from reactor_sim.cli import UserError
+    from reactor_control.tools.apply import apply_gains
+    from reactor_sim.tools.cli import UserError
 
     monkeypatch.setenv("ROS_DOMAIN_ID", str(DOMAIN_ID))
     good = {"kp": 1.0, "ki": 0.5, "kd": 0.1, "alpha": 0.0, "beta": 0.0, "n": 10.0}

@@ -5,10 +5,10 @@ import pytest
 import yaml
 
 from conftest import CONFIG
-from reactor_control.controllers import Gains
-from reactor_control.tuning.objective import assess
-from reactor_sim.cli import main
-from reactor_sim.experiment import load_experiment
+from reactor_control.core.controllers import Gains
+from reactor_control.core.tuning.objective import assess
+from reactor_sim.tools.cli import main
+from reactor_sim.core.experiment import load_experiment
 
 SHORT = ["--swarm", "5", "--iterations", "2", "--seed", "3"]
 

@@ -3,8 +3,8 @@ relay, the hysteresis dependence, and the Tyreus-Luyben rules with their factors
 import numpy as np
 import pytest
 
-from reactor_control.tuning.relay import RelayError, RelaySettings, relay_test, rule_description, tyreus_luyben
-from reactor_sim.model import ReactorParameters, steady_input
+from reactor_control.core.tuning.relay import RelayError, RelaySettings, relay_test, rule_description, tyreus_luyben
+from reactor_sim.core.model import ReactorParameters, steady_input
 
 
 def test_ideal_relay_oscillates_at_the_sampling_limit():

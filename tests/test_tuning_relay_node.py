@@ -7,10 +7,10 @@ import time
 import numpy as np
 import pytest
 
-from reactor_control.controllers import Controller, Gains
-from reactor_control.tuning.relay import RelaySettings, measure_limit_cycle, relay_test, tyreus_luyben
-from reactor_sim.experiment import experiment_from_dict
-from reactor_sim.runner import format_parameter, node_parameters
+from reactor_control.core.controllers import Controller, Gains
+from reactor_control.core.tuning.relay import RelaySettings, measure_limit_cycle, relay_test, tyreus_luyben
+from reactor_sim.core.experiment import experiment_from_dict
+from reactor_sim.tools.runner import format_parameter, node_parameters
 from rosgraph import NodeProcess, ros_context, ros_env, wait_until
 
 DOMAIN_ID = 52
@@ -48,7 +48,7 @@ def graph_run():
     from diagnostic_msgs.msg import DiagnosticArray
     from sensor_msgs.msg import JointState, Temperature
 
-    from reactor_sim.ros_common import DIAGNOSTICS_QOS, SAMPLE_QOS, sample_time, stamp_ns
+    from reactor_sim.ros.common import DIAGNOSTICS_QOS, SAMPLE_QOS, sample_time, stamp_ns
 
     experiment = experiment_from_dict({
         "name": "relay_tune", "h": H, "duration": DURATION,

@@ -1,4 +1,4 @@
-"""controller node: ROS parameters around one reactor_control.controllers.Controller (thesis ch. 4).
+"""controller node: ROS parameters around one reactor_control.core.controllers.Controller (thesis ch. 4).
 
 Subscribes `temperature` and `setpoint`; publishes the saturated u on `control_input` and
 [e, p, i, d, u_raw, u] on `controller_state`, both stamped with the temperature sample they answer.
@@ -16,10 +16,10 @@ import math
 from rclpy.node import Node
 from sensor_msgs.msg import JointState, Temperature
 
-from reactor_control.controllers import (ANTI_WINDUP_MODES, CONTROLLER_TYPES, DERIVATIVE_FILTERS,
+from reactor_control.core.controllers import (ANTI_WINDUP_MODES, CONTROLLER_TYPES, DERIVATIVE_FILTERS,
                                          Controller, Gains, gain_errors)
 from reactor_control.nodes.sample_pairing import SamplePairing
-from reactor_sim.ros_common import (ACCEPTED, LATCHED_QOS, SAMPLE_QOS, Diagnostics, NodeStartError, descriptor,
+from reactor_sim.ros.common import (ACCEPTED, LATCHED_QOS, SAMPLE_QOS, Diagnostics, NodeStartError, descriptor,
                                     float_descriptor, rejected, run_node, set_stamp)
 
 GAIN_DESCRIPTIONS = {

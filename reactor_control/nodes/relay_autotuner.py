@@ -2,10 +2,10 @@
 
 Started in the controller's place (same topics: subscribes `temperature` and `setpoint`, publishes the
 saturated u on `control_input`, samples paired by sample_pairing.SamplePairing as in the controller node),
-it drives the loop with the relay of reactor_control.tuning.relay (u = bias ± amplitude with hysteresis),
+it drives the loop with the relay of reactor_control.core.tuning.relay (u = bias ± amplitude with hysteresis),
 records the limit cycle, and once `cycles` cycles after the start-up switches are in, measures Ku = 4d/(πa) and Pu
 (measure_limit_cycle), computes PID gains by the Tyreus-Luyben `rule` (tyreus_luyben) and hands the loop
-to a reactor_control.controllers.Controller with those gains, started by Controller.track from the last
+to a reactor_control.core.controllers.Controller with those gains, started by Controller.track from the last
 relay output, so u continues without a jump. The result is on `diagnostics` (message "tuned: Ku=… Pu=…
 rule=… kp=… ki=… kd=…") and in the log. relay.py documents what Ku and Pu mean on this delay-free plant.
 """
@@ -16,12 +16,12 @@ import math
 from rclpy.node import Node
 from sensor_msgs.msg import JointState, Temperature
 
-from reactor_control.controllers import Controller, Gains
+from reactor_control.core.controllers import Controller, Gains
 from reactor_control.nodes.sample_pairing import SamplePairing
-from reactor_control.tuning.relay import (START_UP_SWITCHES, TYREUS_LUYBEN_RULES, Relay, RelayError,
+from reactor_control.core.tuning.relay import (START_UP_SWITCHES, TYREUS_LUYBEN_RULES, Relay, RelayError,
                                           measure_limit_cycle, tyreus_luyben, upward_switches)
-from reactor_sim.model import ReactorParameters, steady_input
-from reactor_sim.ros_common import (LATCHED_QOS, SAMPLE_QOS, Diagnostics, NodeStartError, descriptor,
+from reactor_sim.core.model import ReactorParameters, steady_input
+from reactor_sim.ros.common import (LATCHED_QOS, SAMPLE_QOS, Diagnostics, NodeStartError, descriptor,
                                     float_descriptor, run_node, sample_time, set_stamp)
 
 

@@ -14,7 +14,7 @@ from abc import ABC, abstractmethod
 
 from sensor_msgs.msg import Temperature
 
-from reactor_sim.ros_common import WARN_THROTTLE_S, stamp_ns
+from reactor_sim.ros.common import WARN_THROTTLE_S, stamp_ns
 
 
 class SamplePairing(ABC):

@@ -1,14 +1,14 @@
 """disturbance node: d(t) added to dT/dt (°C/s) on `disturbance` (sensor_msgs/JointState, name [d]).
 
-Profiles: constant, step, schedule, pulse, ramp, sine, seeded noise from reactor_sim.profiles; every
-field is a ROS parameter changeable at run time (see reactor_sim.ros_common.ProfileNode).
+Profiles: constant, step, schedule, pulse, ramp, sine, seeded noise from reactor_sim.core.profiles; every
+field is a ROS parameter changeable at run time (see reactor_sim.ros.common.ProfileNode).
 """
 from __future__ import annotations
 
 from sensor_msgs.msg import JointState
 
-from reactor_sim.profiles import DISTURBANCE_PROFILES
-from reactor_sim.ros_common import ProfileNode, run_node
+from reactor_sim.core.profiles import DISTURBANCE_PROFILES
+from reactor_sim.ros.common import ProfileNode, run_node
 
 
 class DisturbanceNode(ProfileNode):

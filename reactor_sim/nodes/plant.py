@@ -1,4 +1,4 @@
-"""plant node: the reactor model (thesis eq. 3.25) integrated by reactor_sim.model.rk4_step.
+"""plant node: the reactor model (thesis eq. 3.25) integrated by reactor_sim.core.model.rk4_step.
 
 Publishes `temperature`, `concentrations` and `/clock` (sim time); subscribes `control_input` and
 `disturbance`. Lockstep (docs/architecture.md): sample k is published, and the plant takes the RK4 step
@@ -22,9 +22,9 @@ from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState, Temperature
 
-from reactor_control.controllers import U_MAX, U_MIN
-from reactor_sim.model import ARRHENIUS_UNITS, ReactorParameters, rk4_step
-from reactor_sim.ros_common import (ACCEPTED, CLOCK_QOS, LATCHED_QOS, SAMPLE_QOS, WARN_THROTTLE_S, Diagnostics,
+from reactor_control.core.controllers import U_MAX, U_MIN
+from reactor_sim.core.model import ARRHENIUS_UNITS, ReactorParameters, rk4_step
+from reactor_sim.ros.common import (ACCEPTED, CLOCK_QOS, LATCHED_QOS, SAMPLE_QOS, WARN_THROTTLE_S, Diagnostics,
                                     NodeStartError, descriptor, float_descriptor, rejected, run_node,
                                     sample_stamp_ns, set_stamp, stamp_ns)
 

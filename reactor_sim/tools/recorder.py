@@ -1,8 +1,8 @@
-"""recorder node: writes the experiment's topics to a rosbag2 bag (reactor_sim.bag), as published.
+"""recorder node: writes the experiment's topics to a rosbag2 bag (reactor_sim.tools.bag), as published.
 
 ROS parameters:
 - ``bag_dir`` (string, required): the new bag directory; an existing one is never overwritten;
-- ``topics`` (string array): names relative to the node's namespace (default reactor_sim.bag.DEFAULT_TOPICS;
+- ``topics`` (string array): names relative to the node's namespace (default reactor_sim.tools.bag.DEFAULT_TOPICS;
   ``/clock`` follows the runner's remapping to ``<ns>/clock``);
 - ``experiment_file`` (string, optional): the experiment file, stored in the bag for `reactor-sim analyze`;
 - ``flush_period`` (double, s of wall time, default 1.0): how often the pending chunk goes to disk.
@@ -10,9 +10,9 @@ ROS parameters:
 Subscriptions are raw (the CDR bytes as published) and KEEP_ALL, with the reliability and durability the
 publishers offer (those already in the graph, else the graph's own QoS of our topics, GRAPH_QOS), so no sample
 is dropped and a latched value published before the recorder joined is kept. Types of our topics are known
-(reactor_sim.bag.TOPIC_TYPES); other topics are subscribed once a publisher shows their type in the graph.
+(reactor_sim.tools.bag.TOPIC_TYPES); other topics are subscribed once a publisher shows their type in the graph.
 No parameter services and no QoS event handlers: each adds to the wait set every message costs.
-Log times follow reactor_sim.bag: a sample's stamp, else the latest sample time seen (one sim-time axis).
+Log times follow reactor_sim.tools.bag: a sample's stamp, else the latest sample time seen (one sim-time axis).
 On ``diagnostics`` the recorder reports WARN "waiting for publishers on ..." until every topic has a matched
 publisher, then OK (again on every flush and whenever value ``recorded_until_ns`` advances, at most at 10 Hz):
 a runner starts the experiment once it reads OK, and stops the graph once recorded_until_ns reaches the
@@ -38,12 +38,12 @@ from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
 
-from reactor_sim.bag import (DEFAULT_TOPICS, EXPERIMENT_FILE_KEY, EXPERIMENT_KEY, SAMPLE_TOPICS, BagError, BagWriter,
+from reactor_sim.tools.bag import (DEFAULT_TOPICS, EXPERIMENT_FILE_KEY, EXPERIMENT_KEY, SAMPLE_TOPICS, BagError, BagWriter,
                              base_name, topic_type)
-from reactor_sim.ros_common import CLOCK_QOS, DIAGNOSTICS_QOS, LATCHED_QOS, SAMPLE_QOS
-from reactor_sim.experiment import ExperimentError, load_experiment
+from reactor_sim.ros.common import CLOCK_QOS, DIAGNOSTICS_QOS, LATCHED_QOS, SAMPLE_QOS
+from reactor_sim.core.experiment import ExperimentError, load_experiment
 
-#: the QoS the graph's nodes publish each of our topics with (reactor_sim.ros_common).
+#: the QoS the graph's nodes publish each of our topics with (reactor_sim.ros.common).
 GRAPH_QOS = {"temperature": SAMPLE_QOS, "concentrations": SAMPLE_QOS, "control_input": SAMPLE_QOS,
              "controller_state": SAMPLE_QOS, "setpoint": LATCHED_QOS, "disturbance": LATCHED_QOS, "clock": CLOCK_QOS,
              "diagnostics": DIAGNOSTICS_QOS}

@@ -10,8 +10,8 @@ import json
 
 import numpy as np
 
-from reactor_sim.experiment import Experiment, evaluate, load_experiment
-from reactor_sim.simulate import run_experiment
+from reactor_sim.core.experiment import Experiment, evaluate, load_experiment
+from reactor_sim.core.simulate import run_experiment
 
 METRIC_LABELS = {"Mp": "Mp (%)", "ts": "ts (s)", "M_peak": "M_peak (°C)", "t_rcy": "t_rcy (s)", "IAE": "IAE",
                  "IAEU": "IAEU", "max_abs_error": "max |e| (°C)", "final_error": "final e (°C)",

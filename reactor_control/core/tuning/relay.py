@@ -28,8 +28,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from reactor_sim.model import ReactorParameters, rk4_step, steady_input
-from reactor_sim.simulate import sample_times
+from reactor_sim.core.model import ReactorParameters, rk4_step, steady_input
+from reactor_sim.core.simulate import sample_times
 
 TYREUS_LUYBEN_RULES = {
     # rule: (Kp = Ku / factor, Ti = ti_factor·Pu, Td = Pu / td_divisor or no derivative)

@@ -11,14 +11,14 @@ import importlib
 import sys
 
 SUBCOMMANDS = {
-    "simulate": ("reactor_sim.commands.simulate", "simulate an experiment file offline"),
-    "reproduce": ("reactor_sim.reproduce", "run the thesis experiments, print Tables 5.4/5.5, write Figures 5.7/5.8"),
-    "run": ("reactor_sim.runner", "run an experiment through the ROS 2 node graph (lockstep or real time)"),
-    "record": ("reactor_sim.commands.record", "record the experiment's topics to a rosbag2 bag (MCAP)"),
-    "replay": ("reactor_sim.commands.replay", "publish a bag's topics with their recorded timing"),
-    "analyze": ("reactor_sim.commands.analyze", "metrics and comparison plot of recorded bags"),
-    "tune": ("reactor_control.tuning.tune_command", "tune NPID / TDOF-NPID gains by PSO on the model"),
-    "autotune": ("reactor_control.tuning.autotune_command", "relay test on the model, PID gains by Tyreus-Luyben"),
+    "simulate": ("reactor_sim.tools.commands.simulate", "simulate an experiment file offline"),
+    "reproduce": ("reactor_sim.tools.commands.reproduce", "run the thesis experiments, print Tables 5.4/5.5, write Figures 5.7/5.8"),
+    "run": ("reactor_sim.tools.runner", "run an experiment through the ROS 2 node graph (lockstep or real time)"),
+    "record": ("reactor_sim.tools.commands.record", "record the experiment's topics to a rosbag2 bag (MCAP)"),
+    "replay": ("reactor_sim.tools.commands.replay", "publish a bag's topics with their recorded timing"),
+    "analyze": ("reactor_sim.tools.commands.analyze", "metrics and comparison plot of recorded bags"),
+    "tune": ("reactor_sim.tools.commands.tune", "tune NPID / TDOF-NPID gains by PSO on the model"),
+    "autotune": ("reactor_sim.tools.commands.autotune", "relay test on the model, PID gains by Tyreus-Luyben"),
 }
 
 

@@ -9,10 +9,10 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from reactor_control.controllers import DERIVATIVE_FILTERS
-from reactor_sim.commands.simulate import format_value, plot_runs
-from reactor_sim.experiment import evaluate, load_experiment
-from reactor_sim.simulate import run_experiment
+from reactor_control.core.controllers import DERIVATIVE_FILTERS
+from reactor_sim.tools.commands.simulate import format_value, plot_runs
+from reactor_sim.core.experiment import evaluate, load_experiment
+from reactor_sim.core.simulate import run_experiment
 
 CONTROLLERS = ("tdof_npid", "npid", "pid")
 CONTROLLER_LABELS = {"tdof_npid": "TDOF-NPID", "npid": "NPID", "pid": "PID"}
@@ -26,7 +26,7 @@ TESTS = {
 
 def config_dir() -> Path:
     """The installed share/reactor_sim/config, or the source tree's config/ (editable installs)."""
-    source = Path(__file__).resolve().parent.parent / "config"
+    source = Path(__file__).resolve().parents[3] / "config"
     if source.is_dir():
         return source
     from ament_index_python.packages import get_package_share_directory
@@ -46,8 +46,8 @@ def run_offline(experiment):
 
 
 def run_graph(experiment):
-    from reactor_sim.cli import UserError
-    from reactor_sim.runner import RunError, run_in_graph
+    from reactor_sim.tools.cli import UserError
+    from reactor_sim.tools.runner import RunError, run_in_graph
     try:
         return run_in_graph(experiment)
     except RunError as error:

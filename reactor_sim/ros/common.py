@@ -22,8 +22,8 @@ from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
 
-from reactor_sim import start_checks
-from reactor_sim.profiles import ProfileError, profile_from_spec
+from reactor_sim.ros import start_checks
+from reactor_sim.core.profiles import ProfileError, profile_from_spec
 
 RCLError = rclpy_implementation.RCLError
 NANOSECONDS = 1_000_000_000
@@ -172,7 +172,7 @@ def run_node(node_class, args=None) -> int:
     A node ends the spin by setting ``node.exit_code`` (the spin checks it at least every 0.5 s); Ctrl-C
     and SIGTERM end it with 0. A NodeStartError (bad start parameter) prints one line and returns 2; so do a broken
     params file, a start value of the wrong type or out of range and a params-file key the node does not
-    have (reactor_sim.start_checks: the line names the file, the key and the expectation).
+    have (reactor_sim.ros.start_checks: the line names the file, the key and the expectation).
     """
     arguments = sys.argv if args is None else args
     broken = start_checks.params_file_error(arguments)
@@ -211,7 +211,7 @@ def run_node(node_class, args=None) -> int:
 
 
 class ProfileNode(Node):
-    """Base of the setpoint and disturbance nodes: a reactor_sim.profiles profile as ROS parameters.
+    """Base of the setpoint and disturbance nodes: a reactor_sim.core.profiles profile as ROS parameters.
 
     Parameters: ``profile`` (its name) and every field of every profile in ``KINDS``, each unset unless
     given (a schedule's ``steps`` flattened to [t0, v0, t1, v1, ...]); the profile is built with

@@ -1,10 +1,10 @@
 """`reactor-sim record DIR [--topics ...] [--namespace NS] [--experiment FILE]`: the recorder, standalone.
 
-Records until Ctrl-C or SIGTERM, then closes the bag (reactor_sim.nodes.recorder).
+Records until Ctrl-C or SIGTERM, then closes the bag (reactor_sim.tools.recorder).
 """
 from __future__ import annotations
 
-from reactor_sim.bag import DEFAULT_TOPICS
+from reactor_sim.tools.bag import DEFAULT_TOPICS
 
 
 def add_arguments(parser) -> None:
@@ -17,5 +17,5 @@ def add_arguments(parser) -> None:
 
 
 def main(args) -> int:
-    from reactor_sim.nodes.recorder import run_standalone
+    from reactor_sim.tools.recorder import run_standalone
     return run_standalone(args.bag, args.topics, args.namespace, args.experiment)

@@ -1,7 +1,7 @@
 """`reactor-sim analyze DIR... [--json] [--plot FILE.png]`: the experiment's metrics from recorded bags.
 
 Each bag's temperature y, setpoint ys and control_input u are matched by header stamp on the sim-time axis
-(reactor_sim.bag.read_run) and evaluated with reactor_sim.experiment.evaluate, as `simulate` does, and
+(reactor_sim.tools.bag.read_run) and evaluated with reactor_sim.core.experiment.evaluate, as `simulate` does, and
 printed through the same formatting. Several bags of one kind of test also give the thesis' comparison
 table (Table 5.4 / 5.5); the plot shows y, ys and u against sim time, one curve per bag (Figures 5.7/5.8).
 """
@@ -10,11 +10,11 @@ from __future__ import annotations
 import json
 import sys
 
-from reactor_sim.bag import read_run
-from reactor_sim.cli import UserError
-from reactor_sim.commands.simulate import metrics_json, metrics_report, plot_runs
-from reactor_sim.experiment import evaluate, load_experiment
-from reactor_sim.reproduce import CONTROLLER_LABELS, TESTS, format_table
+from reactor_sim.tools.bag import read_run
+from reactor_sim.tools.cli import UserError
+from reactor_sim.tools.commands.simulate import metrics_json, metrics_report, plot_runs
+from reactor_sim.core.experiment import evaluate, load_experiment
+from reactor_sim.tools.commands.reproduce import CONTROLLER_LABELS, TESTS, format_table
 
 
 def add_arguments(parser) -> None:

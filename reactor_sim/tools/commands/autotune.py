@@ -8,13 +8,13 @@ from __future__ import annotations
 
 import json
 
-from reactor_control.controllers import Gains
-from reactor_control.tuning.objective import assess
-from reactor_control.tuning.relay import TYREUS_LUYBEN_RULES, RelayError, RelaySettings, relay_test, rule_description, \
+from reactor_control.core.controllers import Gains
+from reactor_control.core.tuning.objective import assess
+from reactor_control.core.tuning.relay import TYREUS_LUYBEN_RULES, RelayError, RelaySettings, relay_test, rule_description, \
     tyreus_luyben
-from reactor_control.tuning.tune_command import TESTS, check_params_path, thesis_experiment_paths, write_params
-from reactor_sim.cli import UserError
-from reactor_sim.experiment import load_experiment
+from reactor_sim.tools.commands.tune import TESTS, check_params_path, thesis_experiment_paths, write_params
+from reactor_sim.tools.cli import UserError
+from reactor_sim.core.experiment import load_experiment
 
 
 def add_arguments(parser) -> None:
@@ -64,7 +64,7 @@ def main(args) -> int:
     if args.json:
         print(json.dumps(report, indent=2))
         return 0
-    from reactor_sim.commands.simulate import format_value
+    from reactor_sim.tools.commands.simulate import format_value
 
     print(f"relay test at {args.setpoint} degC: d = {result.relay_amplitude}, ε = {result.hysteresis} degC, "
           f"bias u0 = {result.bias:.4f}, {result.cycles} cycles")

@@ -13,8 +13,8 @@ import time
 
 import yaml
 
-from reactor_sim.bag import EXPERIMENT_KEY, READ_ERRORS, BagError, base_name, custom_data, open_reader
-from reactor_sim.experiment import experiment_from_dict
+from reactor_sim.tools.bag import EXPERIMENT_KEY, READ_ERRORS, BagError, base_name, custom_data, open_reader
+from reactor_sim.core.experiment import experiment_from_dict
 
 CLOCK_TYPE = "rosgraph_msgs/msg/Clock"
 ACK_TIMEOUT_S = 10.0
@@ -56,7 +56,7 @@ def replay_qos(connection):
     """The recorded publisher's reliability and durability, else the graph's QoS of the topic, else reliable."""
     from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-    from reactor_sim.nodes.recorder import GRAPH_QOS
+    from reactor_sim.tools.recorder import GRAPH_QOS
 
     offered = connection.ext.offered_qos_profiles[:1]
     graph = GRAPH_QOS.get(base_name(connection.topic))
@@ -66,7 +66,7 @@ def replay_qos(connection):
     else:
         best_effort = graph is not None and graph.reliability == ReliabilityPolicy.BEST_EFFORT
         durable = graph is not None and graph.durability == DurabilityPolicy.TRANSIENT_LOCAL
-    from reactor_sim.ros_common import HISTORY_DEPTH
+    from reactor_sim.ros.common import HISTORY_DEPTH
 
     return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=HISTORY_DEPTH,
                       reliability=ReliabilityPolicy.BEST_EFFORT if best_effort else ReliabilityPolicy.RELIABLE,
@@ -77,7 +77,7 @@ def clock_qos():
     """The replay's own clock: reliable and deep, so a subscriber lagging behind misses no tick."""
     from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-    from reactor_sim.ros_common import HISTORY_DEPTH
+    from reactor_sim.ros.common import HISTORY_DEPTH
 
     return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=HISTORY_DEPTH, reliability=ReliabilityPolicy.RELIABLE)
 
@@ -116,7 +116,7 @@ def _replay(reader, args) -> int:
     from rclpy.signals import SignalHandlerOptions
     from rosgraph_msgs.msg import Clock
 
-    from reactor_sim.nodes.recorder import message_class
+    from reactor_sim.tools.recorder import message_class
 
     old = recorded_namespace(reader)
     new = "/" + args.namespace.strip("/") if args.namespace is not None else old

@@ -26,10 +26,10 @@ from pathlib import Path
 
 import numpy as np
 
-from reactor_sim.experiment import MODES, Experiment, evaluate, load_experiment
-from reactor_sim.model import ReactorParameters
-from reactor_sim.profiles import spec_of
-from reactor_sim.ros_common import sample_stamp_ns
+from reactor_sim.core.experiment import MODES, Experiment, evaluate, load_experiment
+from reactor_sim.core.model import ReactorParameters
+from reactor_sim.core.profiles import spec_of
+from reactor_sim.ros.common import sample_stamp_ns
 
 NODES = ("plant", "controller", "setpoint", "disturbance")
 RECORDED_TOPICS = ("temperature", "concentrations", "setpoint", "disturbance", "control_input",
@@ -322,7 +322,7 @@ class Graph:
         from diagnostic_msgs.msg import DiagnosticArray
         from sensor_msgs.msg import JointState, Temperature
 
-        from reactor_sim.ros_common import DIAGNOSTICS_QOS, LATCHED_QOS, SAMPLE_QOS, stamp_ns
+        from reactor_sim.ros.common import DIAGNOSTICS_QOS, LATCHED_QOS, SAMPLE_QOS, stamp_ns
 
         node = rclpy.create_node("run_monitor", namespace="/" + self.namespace, context=context,
                                  start_parameter_services=False, enable_rosout=False)
@@ -529,7 +529,7 @@ def main(args) -> int:
     experiment = load_experiment(args.experiment)
     mode = args.mode or experiment.mode
     namespace = args.namespace if args.namespace is not None else (experiment.namespace or experiment.name)
-    from reactor_sim.commands.simulate import metrics_json, metrics_report, write_csv
+    from reactor_sim.tools.commands.simulate import metrics_json, metrics_report, write_csv
 
     respawn = experiment.graph.get("respawn", False)
     if not isinstance(respawn, bool):

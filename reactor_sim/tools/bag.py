@@ -25,8 +25,8 @@ from rosbags.rosbag2 import Reader, ReaderError, StoragePlugin, Writer
 from rosbags.serde import SerdeError
 from rosbags.typesys import Stores, TypesysError, get_typestore
 
-from reactor_sim.cli import UserError
-from reactor_sim.experiment import Experiment, experiment_from_dict
+from reactor_sim.tools.cli import UserError
+from reactor_sim.core.experiment import Experiment, experiment_from_dict
 
 TOPIC_TYPES = {
     "temperature": "sensor_msgs/msg/Temperature",

@@ -32,11 +32,11 @@ from pathlib import Path
 
 import yaml
 
-from reactor_control.controllers import (ANTI_WINDUP_MODES, CONTROLLER_TYPES, DERIVATIVE_FILTERS, Gains,
+from reactor_control.core.controllers import (ANTI_WINDUP_MODES, CONTROLLER_TYPES, DERIVATIVE_FILTERS, Gains,
                                          gain_errors)
-from reactor_sim import metrics
-from reactor_sim.model import ARRHENIUS_UNITS, ReactorParameters, steady_input
-from reactor_sim.profiles import DISTURBANCE_PROFILES, SETPOINT_PROFILES, ProfileError, profile_from_spec
+from reactor_sim.core import metrics
+from reactor_sim.core.model import ARRHENIUS_UNITS, ReactorParameters, steady_input
+from reactor_sim.core.profiles import DISTURBANCE_PROFILES, SETPOINT_PROFILES, ProfileError, profile_from_spec
 
 METRIC_KINDS = ("setpoint", "disturbance", "tracking")
 MODES = ("lockstep", "realtime")

@@ -16,14 +16,14 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from reactor_control.controllers import Gains
-from reactor_control.tuning.objective import (CHATTER_LIMIT, DEFAULT_SIGMA_BOUNDS, TUNED_PARAMETERS, Objective,
+from reactor_control.core.controllers import Gains
+from reactor_control.core.tuning.objective import (CHATTER_LIMIT, DEFAULT_SIGMA_BOUNDS, TUNED_PARAMETERS, Objective,
                                               Penalties, assess, bang_bang_bound, default_bounds)
-from reactor_control.tuning.pso import PSOSettings, minimize
-from reactor_sim.cli import UserError
-from reactor_sim.experiment import load_experiment
-from reactor_sim.reproduce import config_dir
-from reactor_sim.simulate import run_experiment
+from reactor_control.core.tuning.pso import PSOSettings, minimize
+from reactor_sim.tools.cli import UserError
+from reactor_sim.core.experiment import load_experiment
+from reactor_sim.tools.commands.reproduce import config_dir
+from reactor_sim.core.simulate import run_experiment
 
 TESTS = {"setpoint": ("Mp", "ts", "IAE"), "disturbance": ("M_peak", "t_rcy", "IAE")}
 PARAMETER_ORDER = ("controller_type", "kp", "ki", "kd", "alpha", "beta", "n", "sigma")
@@ -134,8 +134,8 @@ def thesis_comparison(controller_type: str, gains: dict) -> dict:
 
 def plot_comparison(directory, controller_type: str, gains: dict) -> list[str]:
     """Per thesis test, y and u of PID, NPID, TDOF-NPID (Table 5.3 gains) and the tuned controller."""
-    from reactor_sim.commands.simulate import plot_runs
-    from reactor_sim.reproduce import CONTROLLER_LABELS, CONTROLLERS
+    from reactor_sim.tools.commands.simulate import plot_runs
+    from reactor_sim.tools.commands.reproduce import CONTROLLER_LABELS, CONTROLLERS
 
     written = []
     for test in TESTS:
@@ -176,7 +176,7 @@ def write_params(path, controller_type: str, gains: dict, header: str) -> None:
 
 
 def format_report(report: dict) -> str:
-    from reactor_sim.commands.simulate import format_value
+    from reactor_sim.tools.commands.simulate import format_value
 
     gains = report["gains"]
     lines = [f"tuned {report['controller_type']} (seed {report['seed']}, swarm {report['swarm']} × "
@@ -224,7 +224,7 @@ def main(args) -> int:
     if args.params_out:
         check_params_path(args.params_out)
     if args.apply:
-        from reactor_control.tuning.apply import check_node_name
+        from reactor_control.tools.apply import check_node_name
         check_node_name(args.apply)
     if args.plot_dir and not Path(args.plot_dir).is_dir():
         raise UserError(f"--plot-dir {args.plot_dir}: no such directory")
@@ -238,7 +238,7 @@ def main(args) -> int:
                      f"regenerate: {command}")
         report["params_file"] = args.params_out
     if args.apply:
-        from reactor_control.tuning.apply import apply_gains
+        from reactor_control.tools.apply import apply_gains
         report["applied"] = apply_gains(args.apply, report["controller_type"], report["gains"], args.apply_timeout)
     if args.json:
         print(json.dumps(report, indent=2))

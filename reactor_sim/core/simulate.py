@@ -11,8 +11,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from reactor_control.controllers import Controller, Gains
-from reactor_sim.model import ReactorParameters, rk4_step, steady_input
+from reactor_control.core.controllers import Controller, Gains
+from reactor_sim.core.model import ReactorParameters, rk4_step, steady_input
 
 DIVERGENCE_LIMIT = 1e7
 
@@ -71,7 +71,7 @@ def closed_loop(params: ReactorParameters, x0, controller: Controller, setpoint,
 
 
 def run_experiment(experiment, gains: Gains | None = None, controller_type: str | None = None) -> SimulationResult:
-    """Simulate an Experiment (reactor_sim.experiment), optionally with other (batched) gains or type."""
+    """Simulate an Experiment (reactor_sim.core.experiment), optionally with other (batched) gains or type."""
     controller = Controller(controller_type or experiment.controller_type, gains or experiment.gains,
                             experiment.h, derivative_filter=experiment.derivative_filter,
                             anti_windup=experiment.anti_windup)
