@@ -68,6 +68,27 @@ class Exponential:
 
 
 @dataclass(frozen=True)
+class Table:
+    """Piecewise linear through [time, value] ``points`` (times strictly increasing), held constant before the
+    first and after the last point: e.g. the optimal temperature of ``reactor-sim optimize``."""
+
+    points: tuple = ((0.0, 0.0),)
+
+    def __post_init__(self):
+        points = tuple((float(time), float(value)) for time, value in self.points)
+        if not points:
+            raise ProfileError("table needs at least one [time, value] point")
+        if any(b[0] <= a[0] for a, b in zip(points, points[1:])):
+            raise ProfileError(f"table times must increase strictly, got {[p[0] for p in points]}")
+        object.__setattr__(self, "points", points)
+
+    def __call__(self, t):
+        times = np.array([p[0] for p in self.points])
+        values = np.array([p[1] for p in self.points])
+        return _scalar_or_array(np.interp(np.asarray(t, dtype=float), times, values), t)
+
+
+@dataclass(frozen=True)
 class Pulse:
     """base, plus amplitude during [start, start + width)."""
 
@@ -140,9 +161,12 @@ class Noise:
         return _scalar_or_array(self.mean + self.std * draws, t)
 
 
-SETPOINT_PROFILES = {"constant": Constant, "step": Step, "schedule": Schedule, "exponential": Exponential}
-DISTURBANCE_PROFILES = {"constant": Constant, "step": Step, "schedule": Schedule, "pulse": Pulse,
+SETPOINT_PROFILES = {"constant": Constant, "step": Step, "schedule": Schedule, "exponential": Exponential,
+                     "table": Table}
+DISTURBANCE_PROFILES = {"constant": Constant, "step": Step, "schedule": Schedule, "table": Table, "pulse": Pulse,
                         "ramp": Ramp, "sine": Sine, "noise": Noise}
+#: the fields that hold [time, value] pairs (flattened to [t0, v0, t1, v1, ...] as ROS parameters)
+PAIR_FIELDS = ("steps", "points")
 
 
 def _scalar_or_array(values, t):
@@ -173,7 +197,7 @@ def profile_from_spec(spec: dict, kinds: dict, what: str = "profile"):
 
 def _coerce(value, spec_field, where):
     default = spec_field.default
-    if spec_field.name == "steps":
+    if spec_field.name in PAIR_FIELDS:
         if not isinstance(value, (list, tuple)) or not all(
                 isinstance(s, (list, tuple)) and len(s) == 2 and all(_is_number(v) for v in s) for s in value):
             raise ProfileError(f"{where}: expected a list of [time, value] pairs, got {value!r}")
@@ -202,9 +226,9 @@ def spec_of(profile) -> dict:
     spec = {"profile": kinds[type(profile)]}
     for f in fields(profile):
         value = getattr(profile, f.name)
-        spec[f.name] = [list(s) for s in value] if f.name == "steps" else value
+        spec[f.name] = [list(s) for s in value] if f.name in PAIR_FIELDS else value
     return spec
 
 
-__all__ = ["Constant", "Step", "Schedule", "Exponential", "Pulse", "Ramp", "Sine", "Noise", "ProfileError",
-           "SETPOINT_PROFILES", "DISTURBANCE_PROFILES", "profile_from_spec", "spec_of"]
+__all__ = ["Constant", "Step", "Schedule", "Exponential", "Table", "Pulse", "Ramp", "Sine", "Noise", "ProfileError",
+           "SETPOINT_PROFILES", "DISTURBANCE_PROFILES", "PAIR_FIELDS", "profile_from_spec", "spec_of"]

@@ -25,7 +25,7 @@ from rclpy.signals import SignalHandlerOptions
 from rosgraph_msgs.msg import Clock
 
 from reactor_sim.ros import start_checks
-from reactor_sim.core.profiles import ProfileError, profile_from_spec
+from reactor_sim.core.profiles import PAIR_FIELDS, ProfileError, profile_from_spec
 
 RCLError = rclpy_implementation.RCLError
 NANOSECONDS = 1_000_000_000
@@ -237,7 +237,7 @@ class ProfileNode(Node):
     """Base of the setpoint and disturbance nodes: a reactor_sim.core.profiles profile as ROS parameters.
 
     Parameters: ``profile`` (its name) and every field of every profile in ``KINDS``, each unset unless
-    given (a schedule's ``steps`` flattened to [t0, v0, t1, v1, ...]); the profile is built with
+    given (a schedule's ``steps``, a table's ``points`` flattened to [t0, v0, t1, v1, ...]); the profile is built with
     profile_from_spec from ``profile`` and the fields it has, so a value it rejects is rejected here
     with the same reason. Lockstep: on each /clock tick t_k the values up to t_(k+lookahead), each stamped
     with its sample time (docs/architecture.md, lockstep protocol step 2). Real time:
@@ -255,14 +255,14 @@ class ProfileNode(Node):
         self.field_types = {}
         for cls in self.KINDS.values():
             for f in dataclass_fields(cls):
-                self.field_types[f.name] = (Parameter.Type.DOUBLE_ARRAY if f.name == "steps" else
+                self.field_types[f.name] = (Parameter.Type.DOUBLE_ARRAY if f.name in PAIR_FIELDS else
                                             Parameter.Type.INTEGER if isinstance(f.default, int)
                                             and not isinstance(f.default, bool) else Parameter.Type.DOUBLE)
         self.declare_parameter("profile", "constant", descriptor(
             f"{self.TOPIC} profile", additional_constraints=f"one of {sorted(self.KINDS)}"))
         for name, kind in sorted(self.field_types.items()):
             users = sorted(k for k, cls in self.KINDS.items() if name in {f.name for f in dataclass_fields(cls)})
-            text = f"field {name} of the profiles {users}" + (" as [t0, v0, t1, v1, ...]" if name == "steps" else "")
+            text = f"field {name} of the profiles {users}" + (" as [t0, v0, t1, v1, ...]" if name in PAIR_FIELDS else "")
             self.declare_parameter(name, kind, descriptor(text))
         self.declare_parameter("h", 0.05, float_descriptor("sample time, s", 1e-6, None, read_only=True))
         self.declare_parameter("lockstep", True, descriptor("publish on each /clock tick (else every h s)",
@@ -310,11 +310,11 @@ class ProfileNode(Node):
             value = values.get(f.name)
             if value is None:
                 continue
-            if not all(math.isfinite(v) for v in (value if f.name == "steps" else [value])):
+            if not all(math.isfinite(v) for v in (value if f.name in PAIR_FIELDS else [value])):
                 raise ProfileError(f"{self.TOPIC}.{f.name}: expected finite numbers, got {value!r}")
-            if f.name == "steps":
+            if f.name in PAIR_FIELDS:
                 if len(value) % 2:
-                    raise ProfileError(f"{self.TOPIC}.steps: expected pairs [t0, v0, t1, v1, ...], got "
+                    raise ProfileError(f"{self.TOPIC}.{f.name}: expected pairs [t0, v0, t1, v1, ...], got "
                                        f"{list(value)}")
                 value = [[value[i], value[i + 1]] for i in range(0, len(value), 2)]
             spec[f.name] = value

@@ -19,6 +19,7 @@ SUBCOMMANDS = {
     "analyze": ("reactor_sim.tools.commands.analyze", "metrics and comparison plot of recorded bags"),
     "tune": ("reactor_sim.tools.commands.tune", "tune NPID / TDOF-NPID gains by PSO on the model"),
     "autotune": ("reactor_sim.tools.commands.autotune", "relay test on the model, PID gains by Tyreus-Luyben"),
+    "optimize": ("reactor_sim.tools.commands.optimize", "yield-optimal temperature and u of the batch (CasADi, IPOPT)"),
 }
 
 

@@ -28,7 +28,7 @@ import numpy as np
 
 from reactor_sim.core.experiment import MODES, Experiment, evaluate, load_experiment
 from reactor_sim.core.model import ReactorParameters
-from reactor_sim.core.profiles import spec_of
+from reactor_sim.core.profiles import PAIR_FIELDS, spec_of
 from reactor_sim.ros.common import sample_stamp_ns
 
 NODES = ("plant", "controller", "setpoint", "disturbance")
@@ -98,12 +98,13 @@ def format_parameter(value) -> str:
 
 
 def profile_parameters(profile) -> dict:
-    """A profile as the setpoint/disturbance node's parameters (steps flattened to [t0, v0, ...])."""
+    """A profile as the setpoint/disturbance node's parameters (steps, points flattened to [t0, v0, ...])."""
     spec = spec_of(profile)
-    if "steps" in spec:
-        spec["steps"] = [float(v) for pair in spec["steps"] for v in pair]
-        if not spec["steps"]:
-            del spec["steps"]
+    for name in PAIR_FIELDS:
+        if name in spec:
+            spec[name] = [float(v) for pair in spec[name] for v in pair]
+            if not spec[name]:
+                del spec[name]
     return spec
 
 

@@ -1,0 +1,129 @@
+"""`reactor-sim optimize EXPERIMENT.yaml`: the yield-optimal batch (CasADi + IPOPT, reactor_sim.core.optimal_control).
+
+Takes the reactor, the initial state and the duration from the experiment file and prints two optima of
+C_B(t_f): the free-temperature problem (T the control, --t-min..--t-max) and the jacket as it is (u ∈ [0, 1],
+the plant's initial temperature, optional --jacket-t-max and --rate-limit), the latter checked with the
+plant's own RK4 at the experiment's h. Writes the jacket optimum's temperature as a setpoint profile
+(--setpoint-out), an experiment file tracking it (--experiment-out), and the optimal u (--csv).
+"""
+from __future__ import annotations
+
+import csv
+import json
+import sys
+from pathlib import Path
+
+import yaml
+
+from reactor_sim.core.experiment import load_experiment
+from reactor_sim.core.optimal_control import OptimisationError, optimal_jacket, optimal_temperature, simulate_input
+
+EXIT_FAILED = 1
+
+
+def add_arguments(parser) -> None:
+    parser.add_argument("experiment", help="experiment YAML file: reactor constants, initial state, duration, h")
+    parser.add_argument("--intervals", type=int, default=360,
+                        help="collocation intervals over the batch (control piecewise constant on each; default 360)")
+    parser.add_argument("--t-min", type=float, default=24.85, help="free-temperature problem: lower bound of T, °C "
+                                                                   "(default 24.85 = 298 K)")
+    parser.add_argument("--t-max", type=float, default=124.85, help="free-temperature problem: upper bound of T, "
+                                                                    "°C (default 124.85 = 398 K)")
+    parser.add_argument("--jacket-t-max", type=float, help="jacket problem: path limit T <= this, °C")
+    parser.add_argument("--rate-limit", type=float, help="jacket problem: path limit |du/dt| <= this, 1/s")
+    parser.add_argument("--setpoint-out", metavar="FILE.yaml", help="write the jacket optimum's temperature as a "
+                                                                    "setpoint profile (profile: table)")
+    parser.add_argument("--experiment-out", metavar="FILE.yaml",
+                        help="write the experiment file with its setpoint replaced by the jacket optimum's T")
+    parser.add_argument("--csv", metavar="FILE", help="write t, C_A, C_B, T, u of the jacket optimum")
+    parser.add_argument("--plot", metavar="FILE.png", help="plot T and u of both optima against t")
+    parser.add_argument("--json", action="store_true", help="print machine-readable results")
+
+
+def summary(operation, check=None) -> dict:
+    result = {"problem": operation.problem, "C_B_final": operation.c_b_final, "C_A_final": float(operation.c_a[-1]),
+              "max_T": float(operation.temperature.max()), "intervals": len(operation.control),
+              "iterations": operation.iterations, "solve_time_s": operation.solve_time_s,
+              "constraints": operation.constraints}
+    if check is not None:
+        result["C_B_final_plant_rk4"] = float(check[-1, 1])
+    return result
+
+
+def write_experiment(path, source, operation, intervals) -> None:
+    """The source experiment file with its setpoint replaced by the optimal temperature."""
+    data = yaml.safe_load(Path(source).read_text())
+    name = f"{data['name']}_optimal"
+    data["name"] = name
+    data["description"] = (f"The yield-optimal temperature of `reactor-sim optimize {source} --intervals "
+                           f"{intervals}` (jacket: u in [0, 1], T(0) = {operation.temperature[0]:g} degC; "
+                           f"C_B(t_f) = {operation.c_b_final:.6f}) as the setpoint of the controller of {source}.")
+    data["setpoint"] = operation.setpoint_spec()
+    data.setdefault("graph", {})["namespace"] = name
+    Path(path).write_text(yaml.safe_dump(data, sort_keys=False, default_flow_style=None, width=120))
+
+
+def plot(path, free, jacket) -> None:
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, (ax_t, ax_u) = plt.subplots(2, 1, sharex=True, figsize=(8, 6))
+    ax_t.step(free.t[:-1], free.control, where="post", label=f"free T: C_B = {free.c_b_final:.4f}")
+    ax_t.plot(jacket.t, jacket.temperature, label=f"jacket: C_B = {jacket.c_b_final:.4f}")
+    ax_u.step(jacket.t[:-1], jacket.control, where="post", label="jacket u")
+    ax_t.set_ylabel("T (°C)")
+    ax_u.set_ylabel("u")
+    ax_u.set_xlabel("t (s)")
+    ax_t.set_title("yield-optimal batch")
+    for ax in (ax_t, ax_u):
+        ax.grid(True)
+        ax.legend()
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def main(args) -> int:
+    experiment = load_experiment(args.experiment)
+    if args.intervals < 1:
+        raise ValueError(f"--intervals must be >= 1, got {args.intervals}")
+    c_a0, c_b0, _ = experiment.initial_state
+    try:
+        jacket = optimal_jacket(experiment.reactor, experiment.duration, experiment.initial_state, args.intervals,
+                                args.jacket_t_max, args.rate_limit)
+        free = optimal_temperature(experiment.reactor, experiment.duration, c_a0, c_b0, args.t_min, args.t_max,
+                                   args.intervals)
+    except OptimisationError as error:
+        print(f"reactor-sim optimize: error: {error}", file=sys.stderr)
+        return EXIT_FAILED
+    check = simulate_input(experiment.reactor, experiment.initial_state, jacket.t, jacket.control, experiment.h)
+    results = [summary(free), summary(jacket, check)]
+    if args.json:
+        print(json.dumps({"experiment": experiment.name, "results": results}, indent=2))
+    else:
+        print(f"{experiment.name}: max C_B(t_f), {experiment.duration:g} s, {experiment.reactor.arrhenius_unit} "
+              f"Arrhenius, C_A(0) = {c_a0:g}, {args.intervals} intervals")
+        print(f"  free temperature ({args.t_min:g} <= T <= {args.t_max:g} °C): C_B(t_f) = {free.c_b_final:.6f}, "
+              f"C_A = {free.c_a[-1]:.4f}, T from {free.control[0]:.2f} to {free.control[-1]:.2f} °C "
+              f"({free.iterations} IPOPT iterations, {free.solve_time_s:.2f} s)")
+        limits = ", ".join(f"{k} = {v:g}" for k, v in jacket.constraints.items() if v is not None) or "no path limits"
+        print(f"  jacket (u in [0, 1], T(0) = {experiment.initial_state[2]:g} °C, {limits}): "
+              f"C_B(t_f) = {jacket.c_b_final:.6f}, C_A = {jacket.c_a[-1]:.4f}, max T = {jacket.temperature.max():.2f} °C "
+              f"({jacket.iterations} IPOPT iterations, {jacket.solve_time_s:.2f} s)")
+        print(f"    its u through the plant's RK4 (h = {experiment.h:g} s): C_B(t_f) = {check[-1, 1]:.6f}")
+    if args.setpoint_out:
+        Path(args.setpoint_out).write_text(yaml.safe_dump(jacket.setpoint_spec(), sort_keys=False,
+                                                          default_flow_style=None, width=120))
+    if args.experiment_out:
+        write_experiment(args.experiment_out, experiment.source, jacket, args.intervals)
+    if args.csv:
+        with open(args.csv, "w", newline="") as handle:
+            writer = csv.writer(handle)
+            writer.writerow(["t", "C_A", "C_B", "T", "u"])
+            for k, t in enumerate(jacket.t):
+                u = jacket.control[min(k, len(jacket.control) - 1)]
+                writer.writerow([repr(float(v)) for v in (t, jacket.c_a[k], jacket.c_b[k], jacket.temperature[k], u)])
+    if args.plot:
+        plot(args.plot, free, jacket)
+    return 0
