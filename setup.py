@@ -28,6 +28,7 @@ setup(
             "recorder = reactor_sim.tools.recorder:main",
             "controller = reactor_control.nodes.controller:main",
             "relay_autotuner = reactor_control.nodes.relay_autotuner:main",
+            "cascade = reactor_control.nodes.cascade:main",
             "reactor-sim = reactor_sim.tools.cli:main",
         ],
     },

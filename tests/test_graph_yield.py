@@ -2,7 +2,11 @@
 offline run, and the product they make.
 
 - config/optimal_trajectory_kelvin.yaml: the TDOF-NPID tracking the jacket optimum of `reactor-sim optimize`
-  (C_B(t_f) >= 0.605; the thesis trajectory gives 0.594).
+  (C_B(t_f) >= 0.605; the thesis trajectory gives 0.594);
+- config/cascade_kelvin.yaml: the cascade node's outer loop on C_B around the same TDOF-NPID (within 0.5 % of
+  the jacket-limited optimum 0.608454);
+- the same cascade for 120 s with a delayed (10 s), noisy (std 0.01) analyser every 5 s: the analyser's path
+  through the graph equals offline too.
 
 All run at once, each in its own namespace.
 """
@@ -11,17 +15,22 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
+import yaml
+
 import numpy as np
 import pytest
 
 from reactor_sim.core.experiment import load_experiment
+from reactor_sim.core.cascade_simulation import run_cascade
 from reactor_sim.core.simulate import run_experiment
 from tests.rosgraph import NodeProcess, ros_env
 from tests.test_graph_lockstep import read_csv
 
 ROOT = Path(__file__).resolve().parents[1]
 OPTIMAL = ROOT / "config" / "optimal_trajectory_kelvin.yaml"
-EXPERIMENTS = [OPTIMAL]
+CASCADE = ROOT / "config" / "cascade_kelvin.yaml"
+#: C_B(t_f) of the jacket-limited optimum (reactor-sim optimize, 360 intervals; plant RK4 the same)
+JACKET_OPTIMUM = 0.608454
 DOMAIN_ID = 150
 RUN_TIMEOUT_S = 900
 
@@ -31,7 +40,7 @@ def graph_runs(tmp_path_factory):
     out = tmp_path_factory.mktemp("yield_runs")
     env = ros_env(DOMAIN_ID)
     runs = {}
-    for path in EXPERIMENTS:
+    for path in (OPTIMAL, CASCADE, analyser_variant(out)):
         command = [sys.executable, "-m", "reactor_sim.tools.cli", "run", str(path), "--mode", "lockstep", "--json",
                    "--namespace", f"ns_{path.stem}", "--csv", str(out / f"{path.stem}.csv")]
         runs[path.stem] = NodeProcess.start(command, env)
@@ -44,6 +53,17 @@ def graph_runs(tmp_path_factory):
         for process in runs.values():
             process.kill_group()
     return out, results
+
+
+def analyser_variant(out: Path) -> Path:
+    """config/cascade_kelvin.yaml for 120 s with a delayed, noisy analyser every 5 s."""
+    data = yaml.safe_load(CASCADE.read_text())
+    data.update(name="cascade_analyser", duration=120.0)
+    data["cascade"].update(analyser_period=5.0, analyser_delay=10.0, analyser_noise=0.01, seed=3)
+    data["graph"]["namespace"] = "cascade_analyser"
+    path = out / "cascade_analyser.yaml"
+    path.write_text(yaml.safe_dump(data))
+    return path
 
 
 def graph_run(graph_runs, path) -> dict:
@@ -62,3 +82,33 @@ def test_optimal_trajectory_tracked_by_the_tdof_npid_through_the_graph_equals_of
     assert np.max(np.abs(graph["C_B"] - offline.x[:, 1])) <= 1e-12
     assert graph["C_B"][-1] >= 0.605
     assert offline.x[-1, 1] >= 0.605
+
+
+def assert_equal_runs(graph, offline):
+    assert len(graph["T"]) == len(offline.t)
+    assert np.max(np.abs(graph["T"] - offline.y)) <= 1e-9
+    assert np.max(np.abs(graph["u"] - offline.u)) <= 1e-9
+    assert np.max(np.abs(graph["ys"] - offline.ys)) <= 1e-9
+    assert np.max(np.abs(graph["C_B"] - offline.x[:, 1])) <= 1e-12
+
+
+def test_cascade_through_the_graph_equals_offline_within_half_a_percent_of_the_optimum(graph_runs):
+    graph = graph_run(graph_runs, CASCADE)
+    offline = run_cascade(load_experiment(CASCADE))
+    assert_equal_runs(graph, offline)
+    assert graph["C_B"][-1] >= (1 - 0.005) * JACKET_OPTIMUM
+    feedforward = load_experiment(CASCADE).setpoint(offline.t)
+    assert np.max(np.abs(offline.ys - feedforward)) > 0.01       # the outer loop acts
+
+
+def test_delayed_noisy_analyser_through_the_graph_equals_offline(graph_runs):
+    out, _ = graph_runs
+    path = out / "cascade_analyser.yaml"
+    graph = graph_run(graph_runs, path)
+    experiment = load_experiment(path)
+    offline = run_cascade(experiment)
+    assert_equal_runs(graph, offline)
+    trim = offline.ys - experiment.setpoint(offline.t)
+    k_first_reading = round(10.0 / experiment.h)
+    assert np.all(trim[:k_first_reading] == 0.0) and trim[k_first_reading] != 0.0   # the delay
+    assert len(np.unique(trim)) > 10                                                # a new reading every 5 s

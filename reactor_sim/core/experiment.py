@@ -20,6 +20,14 @@ disturbance: {profile: constant, value: 0}
 metrics: {kind: setpoint, band: 0.02, settling_base: final_value, w: 0.0}   # or disturbance | tracking
 graph: {mode: lockstep, real_time_factor: 1.0, namespace: pid_setpoint}
 reference: {Mp: 70.96, ts: 44.10, IAE: 293.73}  # figures to print beside ours (the thesis' rows)
+cascade:                           # optional: outer loop on C_B trimming the setpoint (reactor_control.core.cascade)
+  product_reference: [[0, 0.0], [30, 0.02]]   # planned C_B*(t), [t, C_B] points (reactor-sim optimize --cascade-out)
+  gain: 50.0                       # °C per unit of C_B deficit
+  max_trim: 10.0                   # |ΔT| limit, °C
+  analyser_period: 60.0            # s, a whole number of samples
+  analyser_delay: 0.0              # s, a whole number of samples
+  analyser_noise: 0.0              # std of the C_B reading
+  seed: 0
 ```
 
 Every error names the file, the key and what was expected (ExperimentError).
@@ -32,6 +40,7 @@ from pathlib import Path
 
 import yaml
 
+from reactor_control.core.cascade import CascadeSettings, cascade_errors, whole_samples
 from reactor_control.core.controllers import (ANTI_WINDUP_MODES, CONTROLLER_TYPES, DERIVATIVE_FILTERS, Gains,
                                          gain_errors)
 from reactor_sim.core import metrics
@@ -41,7 +50,7 @@ from reactor_sim.core.profiles import DISTURBANCE_PROFILES, SETPOINT_PROFILES, P
 METRIC_KINDS = ("setpoint", "disturbance", "tracking")
 MODES = ("lockstep", "realtime")
 TOP_KEYS = {"name", "description", "h", "duration", "plant", "controller", "setpoint", "disturbance", "metrics",
-            "graph", "reference"}
+            "graph", "reference", "cascade"}
 PLANT_KEYS = {"initial_state", "arrhenius_unit", "parameters"}
 CONTROLLER_KEYS = {"type", "gains", "derivative_filter", "anti_windup", "initial_output"}
 METRICS_KEYS = {"kind", "band", "settling_base", "w"}
@@ -81,6 +90,7 @@ class Experiment:
     reference: dict = field(default_factory=dict)
     description: str = ""
     source: str = ""
+    cascade: CascadeSettings | None = None
 
     @property
     def steps(self) -> int:
@@ -183,6 +193,7 @@ def experiment_from_dict(data, source: str = "<experiment>") -> Experiment:
     reference = data.get("reference", {}) or {}
     where.mapping(reference, "reference", None)
     description = data.get("description", "")
+    cascade = _cascade(data.get("cascade"), h, where)
 
     return Experiment(name=name, h=h, duration=duration, reactor=reactor, initial_state=tuple(float(v) for v in state),
                       controller_type=controller_type, gains=gains, setpoint=setpoint, disturbance=disturbance,
@@ -190,7 +201,8 @@ def experiment_from_dict(data, source: str = "<experiment>") -> Experiment:
                       derivative_filter=derivative_filter, anti_windup=anti_windup,
                       initial_output=float(initial_output), metric_kind=kind, band=band, settling_base=base, w=w,
                       mode=mode, real_time_factor=real_time_factor, namespace=namespace.strip("/"),
-                      graph=dict(graph), reference=dict(reference), description=str(description), source=source)
+                      graph=dict(graph), reference=dict(reference), description=str(description), source=source,
+                      cascade=cascade)
 
 
 def evaluate(experiment: Experiment, t, ys, y, u, concentrations=None) -> dict:
@@ -214,6 +226,22 @@ def evaluate(experiment: Experiment, t, ys, y, u, concentrations=None) -> dict:
             undefined["yield_B"] = "no reactant A at the start"
         result["undefined"] = undefined
     return result
+
+
+def _cascade(spec, h: float, where) -> CascadeSettings | None:
+    """The optional cascade section as CascadeSettings; errors name cascade.<key>."""
+    if spec is None:
+        return None
+    where.mapping(spec, "cascade", set(CascadeSettings.field_names()))
+    if "product_reference" not in spec:
+        where.fail("cascade.product_reference", "a list of [time, C_B] pairs (required key missing)", None)
+    try:
+        settings = CascadeSettings(**spec)
+        for name in ("analyser_period", "analyser_delay"):
+            whole_samples(getattr(settings, name), h, name)
+    except ValueError as error:
+        raise ExperimentError(f"{where.source}: cascade.{error}") from None
+    return settings
 
 
 def _is_finite_number(value) -> bool:

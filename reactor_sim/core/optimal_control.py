@@ -80,7 +80,7 @@ def casadi_derivatives(x, u, d, params: ReactorParameters):
     return ca.vertcat(-r1, r1 - r2, d_temperature)
 
 
-def _collocation_matrices(degree: int):
+def collocation_matrices(degree: int):
     """Radau points tau_0 = 0 < tau_1..tau_d = 1, derivative matrix C[j, r] and end weights D[j]."""
     import casadi as ca
 
@@ -138,7 +138,7 @@ class _Transcription:
 
 def _collocate(nlp: _Transcription, dynamics, x_start, control, dt, size, guess, lower, upper, tag, path=None):
     """Radau collocation of one interval: returns the state at its end; ``path`` constrains each point."""
-    tau, c, end = _collocation_matrices(COLLOCATION_DEGREE)
+    tau, c, end = collocation_matrices(COLLOCATION_DEGREE)
     points = [nlp.variable(f"{tag}_{j}", size, lower, upper, guess) for j in range(1, COLLOCATION_DEGREE + 1)]
     states = [x_start, *points]
     for j in range(1, COLLOCATION_DEGREE + 1):

@@ -271,6 +271,7 @@ class ProfileNode(Node):
             description="lockstep: on /clock t_k publish up to t_(k+lookahead), so that the value is there "
                         "before the plant's sample (a run-time change applies from the first sample not yet sent)",
             read_only=True, integer_range=[IntegerRange(from_value=0, to_value=100, step=1)]))
+        self.declare_own_parameters()
         self.h = self.get_parameter("h").value
         self.lookahead = self.get_parameter("lookahead").value
         self.sent: dict[int, float] = {}
@@ -290,6 +291,9 @@ class ProfileNode(Node):
         if not self.lockstep:
             self.create_timer(self.h, self.on_timer)
         self.add_on_set_parameters_callback(self.on_set_parameters)
+
+    def declare_own_parameters(self) -> None:
+        """A subclass's further parameters, declared before the parameter callbacks are attached."""
 
     def make_message(self):
         raise NotImplementedError

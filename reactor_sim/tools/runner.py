@@ -126,7 +126,19 @@ def node_parameters(experiment: Experiment, mode: str) -> dict[str, dict]:
     controller.update({name: float(value) for name, value in experiment.gains.as_dict().items()})
     setpoint = {"h": experiment.h, "lockstep": lockstep, **profile_parameters(experiment.setpoint)}
     disturbance = {"h": experiment.h, "lockstep": lockstep, **profile_parameters(experiment.disturbance)}
+    if experiment.cascade is not None:
+        return {"plant": plant, "controller": controller, "cascade": {**setpoint, **cascade_parameters(experiment)},
+                "disturbance": disturbance}
     return {"plant": plant, "controller": controller, "setpoint": setpoint, "disturbance": disturbance}
+
+
+def cascade_parameters(experiment: Experiment) -> dict:
+    """The cascade node's outer-loop parameters (it publishes `setpoint` in the setpoint node's place)."""
+    settings = experiment.cascade
+    return {"product_reference": [float(v) for pair in settings.product_reference for v in pair],
+            "gain": settings.gain, "max_trim": settings.max_trim, "analyser_period": settings.analyser_period,
+            "analyser_delay": settings.analyser_delay, "analyser_noise": settings.analyser_noise,
+            "seed": settings.seed}
 
 
 def find_executable(name: str) -> str:
@@ -389,9 +401,11 @@ class Graph:
         full = 1 if self.full_record else 0
         clock = f"/{self.namespace}/clock" if self.namespace else "/clock"
         prefix = f"/{self.namespace}/" if self.namespace else "/"
+        cascade = self.experiment.cascade is not None
         readers = {("plant", "temperature"): 2 + recorder, ("plant", clock): 2 + recorder,
-                   ("plant", "concentrations"): recorder + full, ("controller", "control_input"): 2 + recorder,
-                   ("controller", "controller_state"): recorder + full, ("setpoint", "setpoint"): 2 + recorder,
+                   ("plant", "concentrations"): recorder + full + cascade,
+                   ("controller", "control_input"): 2 + recorder, ("controller", "controller_state"): recorder + full,
+                   ("cascade" if cascade else "setpoint", "setpoint"): 2 + recorder,
                    ("disturbance", "disturbance"): 1 + recorder + full}
         return {(node, topic if topic.startswith("/") else prefix + topic): count
                 for (node, topic), count in readers.items()}

@@ -4,7 +4,8 @@ Takes the reactor, the initial state and the duration from the experiment file a
 C_B(t_f): the free-temperature problem (T the control, --t-min..--t-max) and the jacket as it is (u ∈ [0, 1],
 the plant's initial temperature, optional --jacket-t-max and --rate-limit), the latter checked with the
 plant's own RK4 at the experiment's h. Writes the jacket optimum's temperature as a setpoint profile
-(--setpoint-out), an experiment file tracking it (--experiment-out), and the optimal u (--csv).
+(--setpoint-out), an experiment file tracking it (--experiment-out), one with an outer loop on C_B around
+it (--cascade-out), and the optimal u (--csv).
 """
 from __future__ import annotations
 
@@ -19,6 +20,9 @@ from reactor_sim.core.experiment import load_experiment
 from reactor_sim.core.optimal_control import OptimisationError, optimal_jacket, optimal_temperature, simulate_input
 
 EXIT_FAILED = 1
+#: the outer loop written by --cascade-out: an analyser reading every minute, on time and exact
+CASCADE_DEFAULTS = {"gain": 50.0, "max_trim": 10.0, "analyser_period": 60.0, "analyser_delay": 0.0,
+                    "analyser_noise": 0.0, "seed": 0}
 
 
 def add_arguments(parser) -> None:
@@ -35,6 +39,9 @@ def add_arguments(parser) -> None:
                                                                     "setpoint profile (profile: table)")
     parser.add_argument("--experiment-out", metavar="FILE.yaml",
                         help="write the experiment file with its setpoint replaced by the jacket optimum's T")
+    parser.add_argument("--cascade-out", metavar="FILE.yaml",
+                        help="as --experiment-out, with a cascade section: an outer loop on C_B against the "
+                             "jacket optimum's C_B(t) trims the setpoint")
     parser.add_argument("--csv", metavar="FILE", help="write t, C_A, C_B, T, u of the jacket optimum")
     parser.add_argument("--plot", metavar="FILE.png", help="plot T and u of both optima against t")
     parser.add_argument("--json", action="store_true", help="print machine-readable results")
@@ -50,15 +57,20 @@ def summary(operation, check=None) -> dict:
     return result
 
 
-def write_experiment(path, source, operation, intervals) -> None:
-    """The source experiment file with its setpoint replaced by the optimal temperature."""
+def write_experiment(path, source, operation, intervals, cascade: bool = False) -> None:
+    """The source experiment file with its setpoint replaced by the optimal temperature; with ``cascade`` also a
+    cascade section whose planned product is the optimal C_B(t) (reactor_control.core.cascade)."""
     data = yaml.safe_load(Path(source).read_text())
-    name = f"{data['name']}_optimal"
+    name = f"{data['name']}_{'cascade' if cascade else 'optimal'}"
     data["name"] = name
     data["description"] = (f"The yield-optimal temperature of `reactor-sim optimize {source} --intervals "
                            f"{intervals}` (jacket: u in [0, 1], T(0) = {operation.temperature[0]:g} degC; "
-                           f"C_B(t_f) = {operation.c_b_final:.6f}) as the setpoint of the controller of {source}.")
+                           f"C_B(t_f) = {operation.c_b_final:.6f}) as the setpoint of the controller of {source}"
+                           + ("; an outer loop on C_B trims it." if cascade else "."))
     data["setpoint"] = operation.setpoint_spec()
+    if cascade:
+        data["cascade"] = {"product_reference": [[float(t), float(c)] for t, c in zip(operation.t, operation.c_b)],
+                           **CASCADE_DEFAULTS}
     data.setdefault("graph", {})["namespace"] = name
     Path(path).write_text(yaml.safe_dump(data, sort_keys=False, default_flow_style=None, width=120))
 
@@ -117,6 +129,8 @@ def main(args) -> int:
                                                           default_flow_style=None, width=120))
     if args.experiment_out:
         write_experiment(args.experiment_out, experiment.source, jacket, args.intervals)
+    if args.cascade_out:
+        write_experiment(args.cascade_out, experiment.source, jacket, args.intervals, cascade=True)
     if args.csv:
         with open(args.csv, "w", newline="") as handle:
             writer = csv.writer(handle)

@@ -1,0 +1,125 @@
+"""Cascade control of the product (thesis 6.2): an outer loop on C_B trims the temperature setpoint of the
+inner TDOF-NPID loop.
+
+The analyser samples C_B every ``analyser_period`` s (t_j = j·P), its reading, with Gaussian noise
+(seeded: the reading of sample j depends on (seed, j) only), arrives ``analyser_delay`` s later. With the
+latest reading available at t_k, taken at t_j:
+
+    e_j  = C_B*(t_j) − C̃_B(t_j)                                product deficit against the planned batch
+    ΔT_k = clip(K_c·e_j, −max_trim, max_trim)                  the outer law (held between readings)
+    T_sp(t_k) = T*(t_k) + ΔT_k                                 T* the inner loop's feedforward setpoint
+
+C_B*(t) and T*(t) are the optimal batch (`reactor-sim optimize --cascade-out`): less product than planned
+heats (more A → B while A is plentiful), more cools. Before the first reading ΔT = 0.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, fields
+
+import numpy as np
+
+SAMPLE_TOLERANCE = 1e-9
+
+
+@dataclass(frozen=True)
+class CascadeSettings:
+    """The outer loop: the planned product C_B*(t) as [t, C_B] points, gain, limits and the analyser."""
+
+    product_reference: tuple
+    gain: float = 50.0
+    max_trim: float = 10.0
+    analyser_period: float = 60.0
+    analyser_delay: float = 0.0
+    analyser_noise: float = 0.0
+    seed: int = 0
+
+    def __post_init__(self):
+        errors = cascade_errors(self)
+        if errors:
+            raise ValueError("; ".join(errors))
+        object.__setattr__(self, "product_reference", tuple((float(t), float(c)) for t, c in self.product_reference))
+
+    @classmethod
+    def field_names(cls) -> tuple[str, ...]:
+        return tuple(f.name for f in fields(cls))
+
+    def planned_product(self, t) -> float:
+        times, values = zip(*self.product_reference)
+        return float(np.interp(t, times, values))
+
+
+def cascade_errors(settings: CascadeSettings) -> list[str]:
+    """Reasons the settings are unusable ('<field>: ...'), empty when valid."""
+    errors = []
+    points = settings.product_reference
+    if not (isinstance(points, (list, tuple)) and points and all(
+            isinstance(p, (list, tuple)) and len(p) == 2 and all(_finite(v) for v in p) for p in points)):
+        errors.append(f"product_reference: expected a non-empty list of finite [time, C_B] pairs, got {points!r}")
+    elif any(b[0] <= a[0] for a, b in zip(points, points[1:])):
+        errors.append("product_reference: times must increase strictly")
+    for name in ("gain", "max_trim", "analyser_delay", "analyser_noise"):
+        value = getattr(settings, name)
+        if not (_finite(value) and value >= 0):
+            errors.append(f"{name}: expected a finite number >= 0, got {value!r}")
+    if not (_finite(settings.analyser_period) and settings.analyser_period > 0):
+        errors.append(f"analyser_period: expected a finite number > 0, got {settings.analyser_period!r}")
+    if isinstance(settings.seed, bool) or not isinstance(settings.seed, int):
+        errors.append(f"seed: expected an integer, got {settings.seed!r}")
+    return errors
+
+
+def _finite(value) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+
+
+def whole_samples(value: float, h: float, name: str) -> int:
+    """value / h as a whole number of samples (ValueError naming the field if it is not)."""
+    n = round(value / h)
+    if abs(value / h - n) > SAMPLE_TOLERANCE * max(1.0, value / h):
+        raise ValueError(f"{name}: expected a whole number of samples h = {h}, got {value}")
+    return n
+
+
+class ProductTrim:
+    """The outer law above on the sample grid t_k = k·h; ``update(k, c_b)`` is called once per sample k with the
+    plant's C_B(t_k) and returns ΔT_k (°C). A repeated k returns the stored trim (nothing is sampled twice)."""
+
+    def __init__(self, settings: CascadeSettings, h: float):
+        self.settings = settings
+        self.h = h
+        self.period = whole_samples(settings.analyser_period, h, "analyser_period")
+        if self.period < 1:
+            raise ValueError(f"analyser_period: expected at least one sample h = {h}, got {settings.analyser_period}")
+        self.delay = whole_samples(settings.analyser_delay, h, "analyser_delay")
+        self.pending: list[tuple[int, int, float]] = []   # (arrival sample, analyser sample index j, reading)
+        self.trims: dict[int, float] = {}
+        self.trim = 0.0
+        self.last_reading: tuple[float, float] | None = None   # (t_j, reading)
+
+    def reading(self, j: int, c_b: float) -> float:
+        """The analyser's reading of sample j: C_B plus seeded Gaussian noise."""
+        if self.settings.analyser_noise == 0.0:
+            return c_b
+        draw = np.random.default_rng([int(self.settings.seed) & 0xFFFFFFFF, j]).standard_normal()
+        return c_b + self.settings.analyser_noise * float(draw)
+
+    def configure(self, settings: CascadeSettings) -> None:
+        """New gain, limits or noise from the next reading on (the analyser's timing stays)."""
+        self.settings = settings
+
+    def update(self, k: int, c_b: float) -> float:
+        if k in self.trims:
+            return self.trims[k]
+        if k % self.period == 0:
+            j = k // self.period
+            self.pending.append((k + self.delay, j, self.reading(j, c_b)))
+        while self.pending and self.pending[0][0] <= k:
+            _, j, reading = self.pending.pop(0)
+            t_j = j * self.period * self.h
+            self.last_reading = (t_j, reading)
+            deficit = self.settings.planned_product(t_j) - reading
+            self.trim = float(np.clip(self.settings.gain * deficit, -self.settings.max_trim, self.settings.max_trim))
+        self.trims[k] = self.trim
+        self.trims.pop(k - 2 * (self.delay + self.period), None)
+        return self.trim

@@ -1,0 +1,118 @@
+"""cascade node: the outer loop on the product (reactor_control.core.cascade) in the setpoint node's place.
+
+Subscribes `concentrations` (from the plant, [C_A, C_B]); the analyser takes C_B every `analyser_period` s,
+its reading (with `analyser_noise`, seeded) arrives `analyser_delay` s later; publishes on `setpoint` the
+feedforward profile T*(t) (the setpoint node's profile parameters, e.g. the `table` of `reactor-sim optimize
+--cascade-out`) plus the trim ΔT of the outer law, stamped with the concentrations sample it answers. The
+TDOF-NPID controller node is the inner loop, unchanged. Lockstep and real time alike: one setpoint per
+concentrations sample (a repeated sample gets the value already sent).
+
+Parameters: the profile's (live, as on the setpoint node), `gain`, `max_trim`, `analyser_noise` (live,
+validated by the core's cascade_errors; a refusal names the reason), `product_reference` (flattened [t0, C_B0,
+...]), `analyser_period`, `analyser_delay`, `seed` (read-only).
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+
+from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.parameter import Parameter
+from sensor_msgs.msg import JointState, Temperature
+
+from reactor_control.core.cascade import CascadeSettings, ProductTrim
+from reactor_sim.core.profiles import SETPOINT_PROFILES
+from reactor_sim.ros.common import (ACCEPTED, NANOSECONDS, SAMPLE_QOS, WARN_THROTTLE_S, NodeStartError, ProfileNode,
+                                    float_descriptor, rejected, run_node, sample_stamp_ns, sample_time, stamp_ns)
+
+LIVE = {"gain": "°C of setpoint per unit of C_B deficit (K_c)",
+        "max_trim": "limit of the trim |ΔT|, °C",
+        "analyser_noise": "std of the analyser's C_B reading"}
+FIXED = {"analyser_period": "s between analyser samples (a whole number of samples h)",
+         "analyser_delay": "s from an analyser sample to its reading (a whole number of samples h)"}
+C_B_INDEX = 1
+
+
+class CascadeNode(ProfileNode):
+    NODE_NAME = "cascade"
+    KINDS = SETPOINT_PROFILES
+    TOPIC = "setpoint"
+
+    def declare_own_parameters(self) -> None:
+        defaults = {f.name: f.default for f in dataclasses.fields(CascadeSettings)}
+        for name, text in LIVE.items():
+            self.declare_parameter(name, float(defaults[name]), float_descriptor(text, 0.0, None))
+        for name, text in FIXED.items():
+            self.declare_parameter(name, float(defaults[name]), float_descriptor(text, 0.0, None, read_only=True))
+        self.declare_parameter("seed", 0, ParameterDescriptor(description="seed of the analyser noise",
+                                                              read_only=True))
+        self.declare_parameter("product_reference", Parameter.Type.DOUBLE_ARRAY, ParameterDescriptor(
+            description="planned C_B*(t) as [t0, C_B0, t1, C_B1, ...]", read_only=True))
+
+    def __init__(self):
+        super().__init__()
+        flat = self.get_parameter_or("product_reference").value
+        if flat is None or len(flat) % 2 or not flat:
+            raise NodeStartError(f"product_reference={flat!r}: expected pairs [t0, C_B0, t1, C_B1, ...]")
+        values = {name: self.get_parameter(name).value for name in (*LIVE, *FIXED, "seed")}
+        try:
+            settings = CascadeSettings(product_reference=[[flat[i], flat[i + 1]] for i in range(0, len(flat), 2)],
+                                       **values)
+            self.outer = ProductTrim(settings, self.h)
+        except ValueError as error:
+            raise NodeStartError(str(error)) from None
+        self.create_subscription(JointState, "concentrations", self.on_concentrations, SAMPLE_QOS)
+
+    def make_message(self):
+        return Temperature()
+
+    def set_value(self, value: float) -> None:
+        self.msg.temperature = value
+
+    def on_clock(self, msg) -> None:
+        """The setpoint answers concentrations, not /clock: only the time is kept."""
+        self.clock_ns = stamp_ns(msg.clock)
+
+    def on_timer(self) -> None:
+        """Real time too publishes one setpoint per concentrations sample."""
+
+    def on_concentrations(self, msg) -> None:
+        ns = stamp_ns(msg.header.stamp)
+        k = round(ns / (self.h * NANOSECONDS))
+        if sample_stamp_ns(k, self.h) != ns or k < 0:
+            self.diagnostics.count("rejected_off_grid_concentrations")
+            return
+        if k in self.sent:
+            self.publish(ns, self.sent[k])
+            return
+        c_b = msg.position[C_B_INDEX] if len(msg.position) > C_B_INDEX else math.nan
+        if not math.isfinite(c_b):
+            self.diagnostics.count("rejected_nonfinite_concentrations")
+            self.get_logger().warn(f"non-finite C_B {c_b!r} at t = {ns / NANOSECONDS:g} s: the trim is held",
+                                   throttle_duration_sec=WARN_THROTTLE_S)
+            trim = self.outer.trim
+        else:
+            trim = self.outer.update(k, c_b)
+        self.sent[k] = self.publish(ns, float(self.profile(sample_time(ns, self.h))) + trim)
+        self.sent.pop(k - 2, None)
+
+    def on_set_parameters(self, parameters):
+        own = {p.name: p.value for p in parameters if p.name in LIVE}
+        if own:
+            try:
+                settings = dataclasses.replace(self.outer.settings, **own)
+            except ValueError as error:
+                name = next(iter(own))
+                return rejected(name, own[name], str(error))
+        rest = [p for p in parameters if p.name not in LIVE]
+        if rest:
+            result = super().on_set_parameters(rest)
+            if not result.successful:
+                return result
+        if own:
+            self.outer.configure(settings)
+        return ACCEPTED
+
+
+def main(args=None) -> int:
+    return run_node(CascadeNode, args)

@@ -1,0 +1,39 @@
+"""Offline cascade loop: the outer product law (reactor_control.core.cascade) around the inner loop of
+reactor_sim.core.simulate, with the same Controller and the plant's rk4_step, sample by sample as the graph
+runs it: at t_k the analyser sees C_B(t_k), the outer law gives T_sp(t_k) = T*(t_k) + ΔT_k, the controller
+reads (T_sp(t_k), y_k) and answers u_k, the plant steps with u_k and d_k.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from reactor_control.core.cascade import ProductTrim
+from reactor_control.core.controllers import Controller
+from reactor_sim.core.model import rk4_step, steady_input
+from reactor_sim.core.simulate import SimulationResult, sample_times
+
+
+def run_cascade(experiment) -> SimulationResult:
+    """Simulate an Experiment with a ``cascade`` section; ``ys`` holds the trimmed setpoint T_sp."""
+    if experiment.cascade is None:
+        raise ValueError(f"{experiment.source}: no cascade section: nothing to run the outer loop with")
+    h = experiment.h
+    controller = Controller(experiment.controller_type, experiment.gains, h,
+                            derivative_filter=experiment.derivative_filter, anti_windup=experiment.anti_windup)
+    outer = ProductTrim(experiment.cascade, h)
+    t = sample_times(h, experiment.duration)
+    feedforward = np.asarray(experiment.setpoint(t), dtype=float)
+    d = np.asarray(experiment.disturbance(t), dtype=float)
+    x = np.asarray(experiment.initial_state, dtype=float)
+    xs, ys, us, u_raws = np.empty((len(t), 3)), np.empty(len(t)), np.empty(len(t)), np.empty(len(t))
+    for k in range(len(t)):
+        xs[k] = x
+        ys[k] = feedforward[k] + outer.update(k, float(x[1]))
+        if k == 0:
+            controller.reset(ys[0], x[2], integral=experiment.initial_output)
+        out = controller.update(ys[k], x[2])
+        us[k], u_raws[k] = out.u, out.u_raw
+        if k + 1 < len(t):
+            x = rk4_step(x, float(out.u), float(d[k]), h, experiment.reactor)
+    return SimulationResult(t=t, x=xs, ys=ys, d=d, u=us, u_raw=u_raws, u0=float(steady_input(ys[-1], experiment.reactor)),
+                            diverged=np.array(False))
