@@ -37,7 +37,7 @@ def pong(round_trips: int, executor_name: str) -> None:
     import rclpy
     from sensor_msgs.msg import JointState
 
-    from reactor_sim.ros.common import SAMPLE_QOS
+    from reactor_sim.ros.qos import SAMPLE_QOS
 
     rclpy.init()
     node = rclpy.create_node("pong", enable_rosout=False)
@@ -62,7 +62,7 @@ def ping_pong(round_trips: int, env: dict, executor_name: str) -> float:
     import rclpy
     from sensor_msgs.msg import JointState
 
-    from reactor_sim.ros.common import SAMPLE_QOS
+    from reactor_sim.ros.qos import SAMPLE_QOS
 
     child = subprocess.Popen([sys.executable, __file__, "--pong", str(round_trips + 1), "--executor", executor_name],
                              env=env, start_new_session=True)

@@ -17,7 +17,8 @@ from sensor_msgs.msg import JointState, Temperature
 
 from reactor_control.core.cascade import CascadeSettings, ProductTrim
 from reactor_sim.core.experiment import ExperimentError, experiment_from_dict
-from reactor_sim.ros.common import LATCHED_QOS, SAMPLE_QOS, sample_stamp_ns, set_stamp, stamp_ns
+from reactor_sim.ros.qos import LATCHED_QOS, SAMPLE_QOS
+from reactor_sim.ros.stamps import sample_stamp_ns, set_stamp, stamp_ns
 from tests.rosgraph import NodeProcess, ros_context, ros_env, wait_until
 
 REFERENCE = ((0.0, 0.1), (100.0, 0.3))

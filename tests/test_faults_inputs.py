@@ -71,7 +71,8 @@ def test_fuzzed_inputs_are_never_integrated_and_every_rejection_is_counted(graph
     from rclpy.executors import SingleThreadedExecutor
     from sensor_msgs.msg import JointState, Temperature
 
-    from reactor_sim.ros.common import DIAGNOSTICS_QOS, LATCHED_QOS, SAMPLE_QOS, sample_stamp_ns, set_stamp, stamp_ns
+    from reactor_sim.ros.qos import DIAGNOSTICS_QOS, LATCHED_QOS, SAMPLE_QOS
+    from reactor_sim.ros.stamps import sample_stamp_ns, set_stamp, stamp_ns
 
     plant, controller = graph_nodes["plant"], graph_nodes["controller"]
     rng = np.random.default_rng(5)
@@ -173,7 +174,7 @@ def test_fuzzed_inputs_are_never_integrated_and_every_rejection_is_counted(graph
     assert all(0.0 <= v <= 1.0 for v in got_u)
     assert got_u == expected_u
 
-    # the warnings are throttled (ros_common.WARN_THROTTLE_S = 5 s per message site)
+    # the warnings are throttled (reactor_sim.ros.diagnostics.WARN_THROTTLE_S = 5 s per message site)
     warnings = len(re.findall(r"WARN.*control_input", plant.output()))
     assert 1 <= warnings <= 2 * (elapsed / 5.0 + 1), warnings
 
@@ -186,7 +187,8 @@ def test_fuzzed_clock_never_stops_the_profile_nodes(graph_nodes):
     from rosgraph_msgs.msg import Clock
     from sensor_msgs.msg import JointState, Temperature
 
-    from reactor_sim.ros.common import CLOCK_QOS, LATCHED_QOS, sample_stamp_ns, set_stamp, stamp_ns
+    from reactor_sim.ros.qos import CLOCK_QOS, LATCHED_QOS
+    from reactor_sim.ros.stamps import sample_stamp_ns, set_stamp, stamp_ns
 
     rng = np.random.default_rng(7)
     with ros_context(DOMAIN_ID) as context:
@@ -256,7 +258,7 @@ def test_fuzzed_parameters_are_rejected_with_a_reason_and_change_nothing(graph_n
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.parameter import Parameter, parameter_value_to_python
 
-    from reactor_sim.ros.common import DIAGNOSTICS_QOS
+    from reactor_sim.ros.qos import DIAGNOSTICS_QOS
 
     rng = np.random.default_rng(sum(map(ord, name)))
     with ros_context(DOMAIN_ID) as context:

@@ -67,7 +67,7 @@ class Probe:
         from rclpy.executors import SingleThreadedExecutor
         from sensor_msgs.msg import Temperature
 
-        from reactor_sim.ros.common import DIAGNOSTICS_QOS, SAMPLE_QOS
+        from reactor_sim.ros.qos import DIAGNOSTICS_QOS, SAMPLE_QOS
 
         self.node = rclpy.create_node("probe", namespace=namespace, context=context)
         self.executor = SingleThreadedExecutor(context=context)
@@ -185,7 +185,7 @@ def test_realtime_silent_controller_gets_the_failsafe_u_and_the_plant_resumes():
     from diagnostic_msgs.msg import DiagnosticStatus
     from sensor_msgs.msg import JointState
 
-    from reactor_sim.ros.common import SAMPLE_QOS
+    from reactor_sim.ros.qos import SAMPLE_QOS
 
     env = ros_env(DOMAIN_ID)
     name = unique("failsafe")
@@ -248,7 +248,8 @@ def test_sigkill_of_the_recorder_keeps_the_messages_up_to_the_last_flush(tmp_pat
     from sensor_msgs.msg import Temperature
 
     from reactor_sim.tools.bag import BagError, open_reader
-    from reactor_sim.ros.common import SAMPLE_QOS, set_stamp
+    from reactor_sim.ros.qos import SAMPLE_QOS
+    from reactor_sim.ros.stamps import set_stamp
 
     bag = tmp_path / "killed_bag"
     name = unique("killed")

@@ -20,7 +20,8 @@ from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState, Temperature
 
 from reactor_sim.core.experiment import load_experiment
-from reactor_sim.ros.common import LATCHED_QOS, SAMPLE_QOS, stamp_ns
+from reactor_sim.ros.qos import LATCHED_QOS, SAMPLE_QOS
+from reactor_sim.ros.stamps import stamp_ns
 from reactor_sim.tools.runner import format_parameter, node_parameters
 from tests.rosgraph import NodeProcess, ros_context, ros_env, wait_until
 from conftest import CONFIG

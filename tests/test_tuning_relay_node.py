@@ -48,7 +48,8 @@ def graph_run():
     from diagnostic_msgs.msg import DiagnosticArray
     from sensor_msgs.msg import JointState, Temperature
 
-    from reactor_sim.ros.common import DIAGNOSTICS_QOS, SAMPLE_QOS, sample_time, stamp_ns
+    from reactor_sim.ros.qos import DIAGNOSTICS_QOS, SAMPLE_QOS
+    from reactor_sim.ros.stamps import sample_time, stamp_ns
 
     experiment = experiment_from_dict({
         "name": "relay_tune", "h": H, "duration": DURATION,

@@ -22,8 +22,12 @@ from sensor_msgs.msg import JointState, Temperature
 
 from reactor_control.core.cascade import CascadeSettings, ProductTrim
 from reactor_sim.core.profiles import SETPOINT_PROFILES
-from reactor_sim.ros.common import (ACCEPTED, NANOSECONDS, SAMPLE_QOS, WARN_THROTTLE_S, NodeStartError, ProfileNode,
-                                    float_descriptor, rejected, run_node, sample_stamp_ns, sample_time, stamp_ns)
+from reactor_sim.ros.diagnostics import WARN_THROTTLE_S
+from reactor_sim.ros.node_runtime import NodeStartError, run_node
+from reactor_sim.ros.parameters import ACCEPTED, float_descriptor, rejected
+from reactor_sim.ros.profile_node import ProfileNode
+from reactor_sim.ros.qos import SAMPLE_QOS
+from reactor_sim.ros.stamps import NANOSECONDS, sample_stamp_ns, sample_time, stamp_ns
 
 LIVE = {"gain": "°C of setpoint per unit of C_B deficit (K_c)",
         "max_trim": "limit of the trim |ΔT|, °C",

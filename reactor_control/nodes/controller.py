@@ -19,8 +19,11 @@ from sensor_msgs.msg import JointState, Temperature
 from reactor_control.core.controllers import (ANTI_WINDUP_MODES, CONTROLLER_TYPES, DERIVATIVE_FILTERS,
                                          Controller, Gains, gain_errors)
 from reactor_control.nodes.sample_pairing import SamplePairing
-from reactor_sim.ros.common import (ACCEPTED, LATCHED_QOS, SAMPLE_QOS, Diagnostics, NodeStartError, descriptor,
-                                    float_descriptor, rejected, run_node, set_stamp)
+from reactor_sim.ros.diagnostics import Diagnostics
+from reactor_sim.ros.node_runtime import NodeStartError, run_node
+from reactor_sim.ros.parameters import ACCEPTED, descriptor, float_descriptor, rejected
+from reactor_sim.ros.qos import LATCHED_QOS, SAMPLE_QOS
+from reactor_sim.ros.stamps import set_stamp
 
 GAIN_DESCRIPTIONS = {
     "kp": ("proportional gain Kp (eq. 4.10)", 0.0, None),

@@ -21,8 +21,11 @@ from reactor_control.nodes.sample_pairing import SamplePairing
 from reactor_control.core.tuning.relay import (START_UP_SWITCHES, TYREUS_LUYBEN_RULES, Relay, RelayError,
                                           measure_limit_cycle, tyreus_luyben, upward_switches)
 from reactor_sim.core.model import ReactorParameters, steady_input
-from reactor_sim.ros.common import (LATCHED_QOS, SAMPLE_QOS, Diagnostics, NodeStartError, descriptor,
-                                    float_descriptor, run_node, sample_time, set_stamp)
+from reactor_sim.ros.diagnostics import Diagnostics
+from reactor_sim.ros.node_runtime import NodeStartError, run_node
+from reactor_sim.ros.parameters import descriptor, float_descriptor
+from reactor_sim.ros.qos import LATCHED_QOS, SAMPLE_QOS
+from reactor_sim.ros.stamps import sample_time, set_stamp
 
 
 class RelayAutotunerNode(SamplePairing, Node):

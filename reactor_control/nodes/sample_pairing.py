@@ -14,11 +14,12 @@ from abc import ABC, abstractmethod
 
 from sensor_msgs.msg import Temperature
 
-from reactor_sim.ros.common import WARN_THROTTLE_S, stamp_ns
+from reactor_sim.ros.diagnostics import WARN_THROTTLE_S
+from reactor_sim.ros.stamps import stamp_ns
 
 
 class SamplePairing(ABC):
-    """Mixin for an rclpy Node with a `diagnostics` (ros_common.Diagnostics).
+    """Mixin for an rclpy Node with a `diagnostics` (reactor_sim.ros.diagnostics.Diagnostics).
 
     The node calls init_pairing, subscribes on_temperature and on_setpoint, and supplies compute_u (the
     control law for one paired sample) and publish (send the stored u stamped with a sample's stamp);

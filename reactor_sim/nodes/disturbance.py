@@ -1,14 +1,15 @@
 """disturbance node: d(t) added to dT/dt (°C/s) on `disturbance` (sensor_msgs/JointState, name [d]).
 
 Profiles: constant, step, schedule, pulse, ramp, sine, seeded noise from reactor_sim.core.profiles; every
-field is a ROS parameter changeable at run time (see reactor_sim.ros.common.ProfileNode).
+field is a ROS parameter changeable at run time (see reactor_sim.ros.profile_node.ProfileNode).
 """
 from __future__ import annotations
 
 from sensor_msgs.msg import JointState
 
 from reactor_sim.core.profiles import DISTURBANCE_PROFILES
-from reactor_sim.ros.common import ProfileNode, run_node
+from reactor_sim.ros.node_runtime import run_node
+from reactor_sim.ros.profile_node import ProfileNode
 
 
 class DisturbanceNode(ProfileNode):

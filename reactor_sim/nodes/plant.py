@@ -24,9 +24,11 @@ from sensor_msgs.msg import JointState, Temperature
 
 from reactor_control.core.controllers import U_MAX, U_MIN
 from reactor_sim.core.model import ARRHENIUS_UNITS, ReactorParameters, rk4_step
-from reactor_sim.ros.common import (ACCEPTED, CLOCK_QOS, LATCHED_QOS, SAMPLE_QOS, WARN_THROTTLE_S, Diagnostics,
-                                    NodeStartError, descriptor, float_descriptor, rejected, run_node,
-                                    sample_stamp_ns, set_stamp, stamp_ns)
+from reactor_sim.ros.diagnostics import WARN_THROTTLE_S, Diagnostics
+from reactor_sim.ros.node_runtime import NodeStartError, run_node
+from reactor_sim.ros.parameters import ACCEPTED, descriptor, float_descriptor, rejected
+from reactor_sim.ros.qos import CLOCK_QOS, LATCHED_QOS, SAMPLE_QOS
+from reactor_sim.ros.stamps import sample_stamp_ns, set_stamp, stamp_ns
 
 EXIT_CONTROLLER_SILENT = 3
 SINGLE_PLANT_CHECK_S = 0.5

@@ -2,7 +2,7 @@
 
 rclpy reports a broken params file (missing, not YAML) as an RCLError from rclpy.init, a value of the wrong
 type or out of its descriptor's range as an exception from declare_parameter, and silently ignores a key no
-parameter is declared for. ros_common.run_node turns each into one line (exit 2) with these helpers, so
+parameter is declared for. node_runtime.run_node turns each into one line (exit 2) with these helpers, so
 that `controller --ros-args --params-file tuned.yaml` with a typo says where and what.
 """
 from __future__ import annotations

@@ -29,7 +29,7 @@ import numpy as np
 from reactor_sim.core.experiment import MODES, Experiment, evaluate, load_experiment
 from reactor_sim.core.model import ReactorParameters
 from reactor_sim.core.profiles import PAIR_FIELDS, spec_of
-from reactor_sim.ros.common import sample_stamp_ns
+from reactor_sim.ros.stamps import sample_stamp_ns
 
 NODES = ("plant", "controller", "setpoint", "disturbance")
 RECORDED_TOPICS = ("temperature", "concentrations", "setpoint", "disturbance", "control_input",
@@ -335,7 +335,8 @@ class Graph:
         from diagnostic_msgs.msg import DiagnosticArray
         from sensor_msgs.msg import JointState, Temperature
 
-        from reactor_sim.ros.common import DIAGNOSTICS_QOS, LATCHED_QOS, SAMPLE_QOS, stamp_ns
+        from reactor_sim.ros.qos import DIAGNOSTICS_QOS, LATCHED_QOS, SAMPLE_QOS
+        from reactor_sim.ros.stamps import stamp_ns
 
         node = rclpy.create_node("run_monitor", namespace="/" + self.namespace, context=context,
                                  start_parameter_services=False, enable_rosout=False)

@@ -66,7 +66,7 @@ def replay_qos(connection):
     else:
         best_effort = graph is not None and graph.reliability == ReliabilityPolicy.BEST_EFFORT
         durable = graph is not None and graph.durability == DurabilityPolicy.TRANSIENT_LOCAL
-    from reactor_sim.ros.common import HISTORY_DEPTH
+    from reactor_sim.ros.qos import HISTORY_DEPTH
 
     return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=HISTORY_DEPTH,
                       reliability=ReliabilityPolicy.BEST_EFFORT if best_effort else ReliabilityPolicy.RELIABLE,
@@ -77,7 +77,7 @@ def clock_qos():
     """The replay's own clock: reliable and deep, so a subscriber lagging behind misses no tick."""
     from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-    from reactor_sim.ros.common import HISTORY_DEPTH
+    from reactor_sim.ros.qos import HISTORY_DEPTH
 
     return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=HISTORY_DEPTH, reliability=ReliabilityPolicy.RELIABLE)
 

@@ -1,0 +1,75 @@
+"""A node's counters and state on `diagnostics` (diagnostic_msgs/DiagnosticArray)."""
+from __future__ import annotations
+
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rclpy.event_handler import PublisherEventCallbacks
+
+from reactor_sim.ros.qos import DIAGNOSTICS_QOS
+
+#: a repeated warning (a stream of rejected inputs) is logged at most once per this many seconds.
+WARN_THROTTLE_S = 5.0
+
+
+class Diagnostics:
+    """The node's counters and state on `diagnostics` (diagnostic_msgs/DiagnosticArray).
+
+    Besides the counters, each status carries ``subscribers <topic>``: how many readers each watched
+    publisher has matched (writer side), published again whenever that changes; the runner starts
+    the plant only once every writer reaches every reader it must not miss a sample for.
+
+    ``rejected_parameter_changes`` counts every parameter change refused (rclpy's type, read-only and range
+    checks and the node's own): changes requested (pre-set callback) minus changes applied (post-set).
+    """
+
+    OK = DiagnosticStatus.OK
+    WARN = DiagnosticStatus.WARN
+    ERROR = DiagnosticStatus.ERROR
+
+    def __init__(self, node, period: float = 1.0):
+        self.node = node
+        self.counts: dict[str, int] = {}
+        self.level = self.OK
+        self.message = "ok"
+        self._publisher = node.create_publisher(DiagnosticArray, "diagnostics", DIAGNOSTICS_QOS)
+        self._name = node.get_fully_qualified_name()
+        self._timer = node.create_timer(period, self.publish)
+        self._parameter_changes = {"requested": 0, "applied": 0}
+        node.add_pre_set_parameters_callback(self._on_parameter_request)
+        node.add_post_set_parameters_callback(self._on_parameter_applied)
+        self._watched = []
+
+    def create_publisher(self, msg_type, topic: str, qos):
+        """node.create_publisher, its matched reader count reported here (and published when it changes)."""
+        publisher = self.node.create_publisher(msg_type, topic, qos, event_callbacks=PublisherEventCallbacks(
+            matched=lambda info: self.publish()))
+        self._watched.append(publisher)
+        return publisher
+
+    def _on_parameter_request(self, parameters):
+        self._parameter_changes["requested"] += 1
+        return parameters
+
+    def _on_parameter_applied(self, parameters) -> None:
+        self._parameter_changes["applied"] += 1
+
+    def count(self, key: str) -> int:
+        self.counts[key] = self.counts.get(key, 0) + 1
+        return self.counts[key]
+
+    def report(self, level, message: str) -> None:
+        """Change the node's state (OK/WARN/ERROR with a message) and publish it at once."""
+        self.level, self.message = level, message
+        self.publish()
+
+    def publish(self) -> None:
+        rejected = self._parameter_changes["requested"] - self._parameter_changes["applied"]
+        if rejected:
+            self.counts["rejected_parameter_changes"] = rejected
+        status = DiagnosticStatus(level=self.level, name=self._name, message=self.message,
+                                  hardware_id=self.node.get_name(),
+                                  values=[KeyValue(key=k, value=str(v)) for k, v in sorted(self.counts.items())])
+        status.values.extend(KeyValue(key=f"subscribers {p.topic_name}", value=str(p.get_subscription_count()))
+                             for p in self._watched)
+        array = DiagnosticArray(status=[status])
+        array.header.stamp = self.node.get_clock().now().to_msg()
+        self._publisher.publish(array)

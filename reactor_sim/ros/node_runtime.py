@@ -1,0 +1,90 @@
+"""main() of every node: init, start checks, spin on the EventsExecutor, stop on SIGINT/SIGTERM, exit code."""
+from __future__ import annotations
+
+import signal
+import sys
+
+import rclpy
+from rclpy.exceptions import ParameterException
+from rclpy.executors import ExternalShutdownException
+from rclpy.experimental import EventsExecutor
+from rclpy.impl.implementation_singleton import rclpy_implementation
+from rclpy.signals import SignalHandlerOptions
+
+from reactor_sim.ros import start_checks
+
+RCLError = rclpy_implementation.RCLError
+EXIT_USER_ERROR = 2
+
+
+class NodeStartError(Exception):
+    """A parameter value given at start that the node cannot run with (reported in one line, exit 2)."""
+
+
+STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
+#: how often the spin loop of a node looks at the stop flag set by SIGINT/SIGTERM (s)
+STOP_POLL_S = 0.1
+
+
+def ignore_stop_signals() -> None:
+    """SIGINT and SIGTERM ignored for the rest of the process (a node already stopping)."""
+    for sig in STOP_SIGNALS:
+        signal.signal(sig, signal.SIG_IGN)
+
+
+def run_node(node_class, args=None) -> int:
+    """main() of every node: init, spin until shutdown, return the exit code.
+
+    The executor is rclpy's EventsExecutor (C++ event queue, one thread like SingleThreadedExecutor):
+    on this graph it needs about a third of the CPU time per sample of SingleThreadedExecutor, whose
+    Python wait-set rebuild on every wake-up dominates a node's cost (bench/bench_graph.py).
+
+    A node ends the spin by setting ``node.exit_code``. SIGINT and SIGTERM, once or several times in a row
+    (Ctrl-C pressed twice, `ros2 launch` forwarding a SIGINT the node already got), only set a stop flag
+    that the spin loop reads every STOP_POLL_S; once the loop ends both are ignored (SIG_IGN, which the
+    interpreter keeps through its finalization, where it would restore the default, fatal action): no
+    KeyboardInterrupt is ever raised, so none can hit rclpy's teardown (a second one there aborts the
+    process), and the node exits 0. A NodeStartError (bad
+    start parameter) prints one line and returns 2; so do a broken params file, a start value of the
+    wrong type or out of range and a params-file key the node does not have
+    (reactor_sim.ros.start_checks: the line names the file, the key and the expectation).
+    """
+    arguments = sys.argv if args is None else args
+    stop = []
+    for sig in STOP_SIGNALS:
+        signal.signal(sig, lambda number, frame: stop.append(number))
+    broken = start_checks.params_file_error(arguments)
+    if broken:
+        print(f"{node_class.NODE_NAME}: error: {broken}", file=sys.stderr)
+        return EXIT_USER_ERROR
+    try:
+        rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    except RCLError as error:
+        print(f"{node_class.NODE_NAME}: error: {start_checks.init_error(error, arguments)}", file=sys.stderr)
+        return EXIT_USER_ERROR
+    executor = EventsExecutor()
+    node = None
+    try:
+        try:
+            node = node_class()
+        except ParameterException as error:
+            raise NodeStartError(start_checks.declare_error(error, arguments, node_class.NODE_NAME)) from None
+        unknown = start_checks.unknown_parameter_error(node, arguments)
+        if unknown:
+            raise NodeStartError(unknown)
+        executor.add_node(node)
+        while not stop and rclpy.ok() and node.exit_code is None:
+            executor.spin_once(timeout_sec=STOP_POLL_S)
+    except NodeStartError as error:
+        print(f"{node_class.NODE_NAME}: error: {start_checks.start_error(str(error), arguments, node_class.NODE_NAME)}",
+              file=sys.stderr)
+        return EXIT_USER_ERROR
+    except ExternalShutdownException:
+        pass
+    finally:
+        ignore_stop_signals()
+        executor.shutdown()
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return 0 if node is None or node.exit_code is None else node.exit_code

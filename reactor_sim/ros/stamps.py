@@ -1,0 +1,29 @@
+"""Sim-time stamps: builtin_interfaces/Time <-> integer nanoseconds, and the stamp t_k = k·h of sample k.
+
+Every sample of the graph is stamped with its sim time t_k = k·h (docs/architecture.md); stamps are
+compared as integer nanoseconds so that a lockstep run pairs samples exactly.
+"""
+from __future__ import annotations
+
+NANOSECONDS = 1_000_000_000
+
+
+def stamp_ns(stamp) -> int:
+    """builtin_interfaces/Time as integer nanoseconds."""
+    return stamp.sec * NANOSECONDS + stamp.nanosec
+
+
+def set_stamp(stamp, ns: int) -> None:
+    """Write integer nanoseconds into a builtin_interfaces/Time in place."""
+    stamp.sec, stamp.nanosec = divmod(ns, NANOSECONDS)
+
+
+def sample_stamp_ns(k: int, h: float) -> int:
+    """The stamp of sample k, t_k = k·h, in nanoseconds."""
+    return round(k * h * NANOSECONDS)
+
+
+def sample_time(ns: int, h: float) -> float:
+    """Sim time of a stamp: exactly k·h (the offline grid) when the stamp is sample k's, else ns·1e-9."""
+    k = round(ns / (h * NANOSECONDS))
+    return k * h if sample_stamp_ns(k, h) == ns else ns / NANOSECONDS
