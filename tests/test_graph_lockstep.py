@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from reactor_sim.tools.commands.simulate import metrics_json
+from reactor_sim.tools.report import metrics_json
 from reactor_sim.core.experiment import evaluate, load_experiment
 from reactor_sim.core.simulate import run_experiment
 from tests.rosgraph import NodeProcess, ros_env

@@ -25,7 +25,7 @@ from rosbags.rosbag2 import Reader, ReaderError, StoragePlugin, Writer
 from rosbags.serde import SerdeError
 from rosbags.typesys import Stores, TypesysError, get_typestore
 
-from reactor_sim.tools.cli import UserError
+from reactor_sim.tools.errors import UserError
 from reactor_sim.core.experiment import Experiment, experiment_from_dict
 
 TOPIC_TYPES = {

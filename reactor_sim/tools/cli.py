@@ -10,6 +10,8 @@ import argparse
 import importlib
 import sys
 
+from reactor_sim.tools.errors import UserError, one_line
+
 SUBCOMMANDS = {
     "simulate": ("reactor_sim.tools.commands.simulate", "simulate an experiment file offline"),
     "reproduce": ("reactor_sim.tools.commands.reproduce", "run the thesis experiments, print Tables 5.4/5.5, write Figures 5.7/5.8"),
@@ -23,10 +25,6 @@ SUBCOMMANDS = {
 }
 
 
-class UserError(Exception):
-    """An error caused by the user's input: reported in one line, exit status 2."""
-
-
 def build_parser(command: str | None = None) -> argparse.ArgumentParser:
     """The parser; only the chosen subcommand's module is imported (the others may need ROS)."""
     parser = argparse.ArgumentParser(prog="reactor-sim", description=__doc__.splitlines()[0])
@@ -38,11 +36,6 @@ def build_parser(command: str | None = None) -> argparse.ArgumentParser:
             module.add_arguments(command_parser)
             command_parser.set_defaults(handler=module.main)
     return parser
-
-
-def one_line(error) -> str:
-    """An error message on one line (a YAML parser's message spans several, with caret marks)."""
-    return " ".join(line.strip() for line in str(error).splitlines() if line.strip(" ^"))
 
 
 def main(argv=None) -> int:

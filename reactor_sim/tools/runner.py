@@ -545,7 +545,7 @@ def main(args) -> int:
     experiment = load_experiment(args.experiment)
     mode = args.mode or experiment.mode
     namespace = args.namespace if args.namespace is not None else (experiment.namespace or experiment.name)
-    from reactor_sim.tools.commands.simulate import metrics_json, metrics_report, write_csv
+    from reactor_sim.tools.report import metrics_json, metrics_report, write_csv
 
     respawn = experiment.graph.get("respawn", False)
     if not isinstance(respawn, bool):

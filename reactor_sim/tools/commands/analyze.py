@@ -11,10 +11,10 @@ import json
 import sys
 
 from reactor_sim.tools.bag import read_run
-from reactor_sim.tools.cli import UserError
-from reactor_sim.tools.commands.simulate import metrics_json, metrics_report, plot_runs
+from reactor_sim.tools.errors import UserError
 from reactor_sim.core.experiment import evaluate, load_experiment
-from reactor_sim.tools.commands.reproduce import CONTROLLER_LABELS, TESTS, format_table
+from reactor_sim.tools.report import format_table, metrics_json, metrics_report, plot_runs
+from reactor_sim.tools.thesis import CONTROLLER_LABELS, TESTS
 
 
 def add_arguments(parser) -> None:

@@ -12,9 +12,11 @@ from reactor_control.core.controllers import Gains
 from reactor_control.core.tuning.objective import assess
 from reactor_control.core.tuning.relay import TYREUS_LUYBEN_RULES, RelayError, RelaySettings, relay_test, rule_description, \
     tyreus_luyben
-from reactor_sim.tools.commands.tune import TESTS, check_params_path, thesis_experiment_paths, write_params
-from reactor_sim.tools.cli import UserError
+from reactor_control.tools.params_file import check_params_path, write_params
 from reactor_sim.core.experiment import load_experiment
+from reactor_sim.tools.errors import UserError
+from reactor_sim.tools.report import format_value
+from reactor_sim.tools.thesis import TESTS, thesis_experiment_paths
 
 
 def add_arguments(parser) -> None:
@@ -64,8 +66,6 @@ def main(args) -> int:
     if args.json:
         print(json.dumps(report, indent=2))
         return 0
-    from reactor_sim.tools.commands.simulate import format_value
-
     print(f"relay test at {args.setpoint} degC: d = {result.relay_amplitude}, ε = {result.hysteresis} degC, "
           f"bias u0 = {result.bias:.4f}, {result.cycles} cycles")
     print(f"  output amplitude a = {result.output_amplitude:.5g} degC, Ku = 4d/(πa) = {result.ku:.5g}, "
@@ -74,7 +74,8 @@ def main(args) -> int:
         print("  note: Pu = 2h, the sampling limit: the loop oscillates at the sample rate, not at a plant mode")
     print(f"Tyreus-Luyben rule '{args.rule}': {rule_description(args.rule)}")
     print("  " + "  ".join(f"{k} = {v:.5g}" for k, v in pid.items()))
-    for test, keys in TESTS.items():
+    for test, spec in TESTS.items():
+        keys = spec.metrics
         entry = evaluation[test]
         print(f"{test} test ({entry['experiment']}): "
               + "  ".join(f"{k} {format_value(entry['ours'][k]) if entry['ours'][k] is not None else 'undefined'}"

@@ -10,31 +10,14 @@ import json
 from pathlib import Path
 
 from reactor_control.core.controllers import DERIVATIVE_FILTERS
-from reactor_sim.tools.commands.simulate import format_value, plot_runs
 from reactor_sim.core.experiment import evaluate, load_experiment
 from reactor_sim.core.simulate import run_experiment
-
-CONTROLLERS = ("tdof_npid", "npid", "pid")
-CONTROLLER_LABELS = {"tdof_npid": "TDOF-NPID", "npid": "NPID", "pid": "PID"}
-TESTS = {
-    "setpoint": ("Table 5.4 Setpoint tracking performance", ("Mp", "ts", "IAE"), "figure_5_7_setpoint.png",
-                 "Figure 5.7: step responses, 25 → 50 °C"),
-    "disturbance": ("Table 5.5 Disturbance rejection performance", ("M_peak", "t_rcy", "IAE"),
-                    "figure_5_8_disturbance.png", "Figure 5.8: disturbance rejection, d = 1 at 50 °C"),
-}
-
-
-def config_dir() -> Path:
-    """The installed share/reactor_sim/config, or the source tree's config/ (editable installs)."""
-    source = Path(__file__).resolve().parents[3] / "config"
-    if source.is_dir():
-        return source
-    from ament_index_python.packages import get_package_share_directory
-    return Path(get_package_share_directory("reactor_sim")) / "config"
+from reactor_sim.tools.report import format_table, plot_runs
+from reactor_sim.tools.thesis import CONTROLLER_LABELS, CONTROLLERS, TESTS, thesis_experiment_path
 
 
 def thesis_experiments(test: str, derivative_filter: str | None = None):
-    experiments = [load_experiment(config_dir() / f"{controller}_{test}.yaml") for controller in CONTROLLERS]
+    experiments = [load_experiment(thesis_experiment_path(controller, test)) for controller in CONTROLLERS]
     if derivative_filter:
         experiments = [e.with_changes(derivative_filter=derivative_filter) for e in experiments]
     return experiments
@@ -46,7 +29,7 @@ def run_offline(experiment):
 
 
 def run_graph(experiment):
-    from reactor_sim.tools.cli import UserError
+    from reactor_sim.tools.errors import UserError
     from reactor_sim.tools.runner import RunError, run_in_graph
     try:
         return run_in_graph(experiment)
@@ -63,22 +46,6 @@ def comparison_rows(test: str, runner, derivative_filter: str | None = None) -> 
                      "ours": evaluate(experiment, t, ys, y, u), "thesis": experiment.reference,
                      "trajectory": (t, ys, y, u)})
     return rows
-
-
-def format_table(title: str, keys, rows) -> str:
-    """The thesis' table with our figure and the difference beside each of its figures."""
-    header = f"{'Controller':<11}" + "".join(f"{k + ' thesis':>14}{k + ' ours':>12}{'Δ%':>8}" for k in keys)
-    lines, notes = [title, header, "-" * len(header)], []
-    for row in rows:
-        cells = f"{CONTROLLER_LABELS[row['controller']]:<11}"
-        for key in keys:
-            thesis, ours = row["thesis"].get(key), row["ours"].get(key)
-            if ours is None:
-                notes.append(f"  * {CONTROLLER_LABELS[row['controller']]} {key}: {row['ours']['undefined'][key]}")
-            delta = f"{100.0 * (ours - thesis) / thesis:+.1f}" if ours is not None and thesis else "n/a"
-            cells += f"{format_value(thesis):>14}{format_value(ours) if ours is not None else 'undefined*':>12}{delta:>8}"
-        lines.append(cells)
-    return "\n".join(lines + notes)
 
 
 def add_arguments(parser) -> None:

@@ -14,24 +14,18 @@ import time
 from pathlib import Path
 
 import numpy as np
-import yaml
 
 from reactor_control.core.controllers import Gains
 from reactor_control.core.tuning.objective import (CHATTER_LIMIT, DEFAULT_SIGMA_BOUNDS, TUNED_PARAMETERS, Objective,
                                               Penalties, assess, bang_bang_bound, default_bounds)
 from reactor_control.core.tuning.pso import PSOSettings, minimize
-from reactor_sim.tools.cli import UserError
+from reactor_control.tools.params_file import PARAMETER_ORDER, check_params_path, write_params
 from reactor_sim.core.experiment import load_experiment
-from reactor_sim.tools.commands.reproduce import config_dir
 from reactor_sim.core.simulate import run_experiment
-
-TESTS = {"setpoint": ("Mp", "ts", "IAE"), "disturbance": ("M_peak", "t_rcy", "IAE")}
-PARAMETER_ORDER = ("controller_type", "kp", "ki", "kd", "alpha", "beta", "n", "sigma")
-
-
-def thesis_experiment_paths(controller_type: str) -> list[Path]:
-    return [config_dir() / f"{controller_type}_{test}.yaml" for test in TESTS]
-
+from reactor_sim.tools.errors import UserError
+from reactor_sim.tools.report import format_value, plot_runs
+from reactor_sim.tools.thesis import (CONTROLLER_LABELS, CONTROLLERS, TESTS, thesis_experiment_path,
+                                     thesis_experiment_paths)
 
 def add_arguments(parser) -> None:
     parser.add_argument("--controller", choices=sorted(TUNED_PARAMETERS), default="tdof_npid",
@@ -134,17 +128,14 @@ def thesis_comparison(controller_type: str, gains: dict) -> dict:
 
 def plot_comparison(directory, controller_type: str, gains: dict) -> list[str]:
     """Per thesis test, y and u of PID, NPID, TDOF-NPID (Table 5.3 gains) and the tuned controller."""
-    from reactor_sim.tools.commands.simulate import plot_runs
-    from reactor_sim.tools.commands.reproduce import CONTROLLER_LABELS, CONTROLLERS
-
     written = []
     for test in TESTS:
         runs = []
         for controller in CONTROLLERS[::-1]:
-            experiment = load_experiment(config_dir() / f"{controller}_{test}.yaml")
+            experiment = load_experiment(thesis_experiment_path(controller, test))
             result = run_experiment(experiment)
             runs.append((f"{CONTROLLER_LABELS[controller]} (thesis gains)", result.t, result.ys, result.y, result.u))
-        experiment = load_experiment(config_dir() / f"{controller_type}_{test}.yaml")
+        experiment = load_experiment(thesis_experiment_path(controller_type, test))
         result = run_experiment(experiment, gains=Gains(**gains), controller_type=controller_type)
         runs.append((f"{CONTROLLER_LABELS[controller_type]} tuned", result.t, result.ys, result.y, result.u))
         path = Path(directory) / f"tuned_{test}.png"
@@ -153,36 +144,13 @@ def plot_comparison(directory, controller_type: str, gains: dict) -> list[str]:
     return written
 
 
-def params_document(controller_type: str, gains: dict) -> dict:
-    """The controller node's ROS params file content: /**: {ros__parameters: {...}}."""
-    values = {"controller_type": controller_type} | {k: float(gains[k]) for k in PARAMETER_ORDER[1:]}
-    return {"/**": {"ros__parameters": values}}
-
-
-def check_params_path(path) -> None:
-    """Fail before any work when the params file cannot be written there."""
-    path = Path(path)
-    if not path.parent.is_dir():
-        raise UserError(f"{path}: directory {path.parent} does not exist")
-    if path.is_dir():
-        raise UserError(f"{path}: is a directory, expected a file name")
-
-
-def write_params(path, controller_type: str, gains: dict, header: str) -> None:
-    path = Path(path)
-    check_params_path(path)
-    text = yaml.safe_dump(params_document(controller_type, gains), sort_keys=False)
-    path.write_text("".join(f"# {line}\n" for line in header.splitlines()) + text)
-
-
 def format_report(report: dict) -> str:
-    from reactor_sim.tools.commands.simulate import format_value
-
     gains = report["gains"]
     lines = [f"tuned {report['controller_type']} (seed {report['seed']}, swarm {report['swarm']} × "
              f"{report['iterations']} iterations, J = {report['cost']:.6g}, {report['wall_time_s']:.1f} s):",
              "  " + "  ".join(f"{k} = {gains[k]:.6g}" for k in PARAMETER_ORDER[1:])]
-    for test, keys in TESTS.items():
+    for test, spec in TESTS.items():
+        keys = spec.metrics
         entry = report["evaluation"][test]
         ours, thesis = entry["ours"], entry["thesis"]
         lines.append(f"{test} test ({entry['experiment']}):")
