@@ -25,6 +25,8 @@ from typing import NamedTuple
 
 import numpy as np
 
+from reactor_sim.core.model import U_MAX, U_MIN
+
 CONTROLLER_TYPES = ("pid", "npid", "tdof_npid")
 FILTER_COEFFICIENT = "coefficient"
 FILTER_TIME_CONSTANT = "time_constant"
@@ -32,7 +34,6 @@ DERIVATIVE_FILTERS = (FILTER_COEFFICIENT, FILTER_TIME_CONSTANT)
 ANTI_WINDUP_NONE = "none"
 ANTI_WINDUP_CLAMPING = "clamping"
 ANTI_WINDUP_MODES = (ANTI_WINDUP_NONE, ANTI_WINDUP_CLAMPING)
-U_MIN, U_MAX = 0.0, 1.0
 
 
 @dataclass(frozen=True)

@@ -14,6 +14,8 @@ CELSIUS = "celsius"
 KELVIN = "kelvin"
 ARRHENIUS_UNITS = (CELSIUS, KELVIN)
 ZERO_CELSIUS_IN_KELVIN = 273.15
+#: the valve's range: u = 0 is full cooling, u = 1 full steam heating (the actuator saturates onto it).
+U_MIN, U_MAX = 0.0, 1.0
 
 
 @dataclass(frozen=True)

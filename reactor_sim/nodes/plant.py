@@ -22,8 +22,7 @@ from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState, Temperature
 
-from reactor_control.core.controllers import U_MAX, U_MIN
-from reactor_sim.core.model import ARRHENIUS_UNITS, ReactorParameters, rk4_step
+from reactor_sim.core.model import ARRHENIUS_UNITS, U_MAX, U_MIN, ReactorParameters, rk4_step
 from reactor_sim.ros.diagnostics import WARN_THROTTLE_S, Diagnostics
 from reactor_sim.ros.node_runtime import NodeStartError, run_node
 from reactor_sim.ros.parameters import ACCEPTED, descriptor, float_descriptor, rejected
