@@ -19,6 +19,8 @@ from reactor_sim.tools.bag import EXPERIMENT_KEY, TYPESTORE, BagError, BagWriter
 from reactor_sim.core.experiment import load_experiment
 from reactor_sim.core.simulate import run_experiment
 
+pytestmark = pytest.mark.core
+
 EXPERIMENT = CONFIG / "pid_setpoint.yaml"
 NAMESPACE = "/pid_setpoint"
 SIGNAL_TOPICS = {"temperature": "sensor_msgs/msg/Temperature", "setpoint": "sensor_msgs/msg/Temperature",

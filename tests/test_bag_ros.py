@@ -16,6 +16,8 @@ from reactor_sim.tools import cli
 from rosgraph import NodeProcess, ros_context, ros_env, wait_until
 from test_bag import EXPERIMENT, NAMESPACE, mcap_messages, write_simulated_bag
 
+pytestmark = pytest.mark.ros
+
 H_NS = 50_000_000
 SAMPLES = 4001
 

@@ -7,6 +7,8 @@ import pytest
 
 from reactor_control.core.controllers import Controller, Gains, gain_errors, nonlinear_gain
 
+pytestmark = pytest.mark.core
+
 H = 0.1
 
 

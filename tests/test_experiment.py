@@ -8,6 +8,8 @@ import pytest
 from conftest import CONFIG, ROOT
 from reactor_sim.core.experiment import ExperimentError, load_experiment
 
+pytestmark = pytest.mark.core
+
 GOOD = (CONFIG / "pid_setpoint.yaml").read_text()
 
 

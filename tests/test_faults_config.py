@@ -15,6 +15,8 @@ import yaml
 
 from tests.rosgraph import NodeProcess, ros_context, ros_env, wait_until
 
+pytestmark = pytest.mark.ros
+
 ROOT = Path(__file__).resolve().parents[1]
 DOMAIN_ID = 66
 PID = yaml.safe_load((ROOT / "config" / "pid_setpoint.yaml").read_text())

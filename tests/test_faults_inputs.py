@@ -25,6 +25,8 @@ from reactor_sim.core.model import ReactorParameters, rk4_step
 from tests import fuzz_inputs as fuzz
 from tests.rosgraph import NodeProcess, ros_context, ros_env, wait_until
 
+pytestmark = pytest.mark.ros
+
 DOMAIN_ID = 63
 #: in every namespace, so that two test sessions at once on the domain do not see each other's nodes
 SESSION = os.getpid()

@@ -20,6 +20,8 @@ import yaml
 
 from tests.rosgraph import NodeProcess, ros_context, ros_env, wait_until
 
+pytestmark = pytest.mark.ros
+
 ROOT = Path(__file__).resolve().parents[1]
 DOMAIN_ID = 65
 

@@ -8,7 +8,7 @@ import os
 import signal
 
 import pytest
-import rclpy
+rclpy = pytest.importorskip("rclpy")  # the ros layer; `-m core` collects this module without rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from rclpy.executors import SingleThreadedExecutor
 from sensor_msgs.msg import JointState, Temperature
@@ -18,6 +18,8 @@ from reactor_sim.core.experiment import load_experiment
 from reactor_sim.ros.qos import DIAGNOSTICS_QOS, LATCHED_QOS, SAMPLE_QOS
 from reactor_sim.tools.runner import format_parameter, node_parameters
 from tests.rosgraph import NodeProcess, ros_context, ros_env, wait_until
+
+pytestmark = pytest.mark.ros
 
 DOMAIN_ID = 18
 NAMESPACE = "faults_test"

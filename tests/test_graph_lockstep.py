@@ -19,6 +19,8 @@ from reactor_sim.core.experiment import evaluate, load_experiment
 from reactor_sim.core.simulate import run_experiment
 from tests.rosgraph import NodeProcess, ros_env
 
+pytestmark = pytest.mark.ros
+
 ROOT = Path(__file__).resolve().parents[1]
 EXPERIMENTS = [ROOT / "config" / f"{controller}_{test}.yaml" for controller in ("pid", "npid", "tdof_npid")
                for test in ("setpoint", "disturbance")]

@@ -12,7 +12,7 @@ import math
 import time
 
 import pytest
-import rclpy
+rclpy = pytest.importorskip("rclpy")  # the ros layer; `-m core` collects this module without rclpy
 from rcl_interfaces.msg import Parameter as ParameterMsg
 from rcl_interfaces.srv import GetParameters, SetParameters, SetParametersAtomically
 from rclpy.executors import SingleThreadedExecutor
@@ -25,6 +25,8 @@ from reactor_sim.ros.stamps import stamp_ns
 from reactor_sim.tools.runner import format_parameter, node_parameters
 from tests.rosgraph import NodeProcess, ros_context, ros_env, wait_until
 from conftest import CONFIG
+
+pytestmark = pytest.mark.ros
 
 DOMAIN_ID = 16
 NAMESPACE = "params_test"

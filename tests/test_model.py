@@ -5,6 +5,8 @@ from scipy.integrate import solve_ivp
 
 from reactor_sim.core.model import ReactorParameters, derivatives, rate_constants, rk4_step, steady_input
 
+pytestmark = pytest.mark.core
+
 
 def rk4_trajectory(params, x0, u, d, h, steps):
     x = np.asarray(x0, dtype=float)

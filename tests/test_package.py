@@ -9,6 +9,8 @@ import pytest
 
 from conftest import ROOT
 
+pytestmark = pytest.mark.ros
+
 PACKAGE_FILES = ["package.xml", "setup.py", "setup.cfg", "resource", "config", "reactor_sim", "reactor_control"]
 
 

@@ -8,6 +8,8 @@ from reactor_sim.core import metrics
 from reactor_sim.core.profiles import (DISTURBANCE_PROFILES, SETPOINT_PROFILES, Exponential, Noise, ProfileError,
                                   profile_from_spec, spec_of)
 
+pytestmark = pytest.mark.core
+
 
 def test_setpoint_profiles():
     step = profile_from_spec({"profile": "step", "initial": 25, "final": 50, "time": 10}, SETPOINT_PROFILES)

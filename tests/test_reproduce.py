@@ -7,6 +7,8 @@ import pytest
 
 from conftest import ROOT
 
+pytestmark = pytest.mark.core
+
 # Our figures (offline, defaults: filter coefficient N, appendix-B start) and how close the README says they are.
 EXPECTED = {
     "setpoint": {

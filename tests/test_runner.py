@@ -15,6 +15,8 @@ import yaml
 
 from tests.rosgraph import NodeProcess, processes_with, ros_env, wait_until
 
+pytestmark = pytest.mark.ros
+
 ROOT = Path(__file__).resolve().parents[1]
 PID_SETPOINT = ROOT / "config" / "pid_setpoint.yaml"
 RUN = [sys.executable, "-m", "reactor_sim.tools.cli", "run"]

@@ -12,6 +12,8 @@ from reactor_control.core.tuning.pso import PSOSettings, minimize
 from reactor_sim.core.experiment import load_experiment
 from reactor_sim.core.simulate import run_experiment
 
+pytestmark = pytest.mark.core
+
 THESIS_SETPOINT = load_experiment(CONFIG / "tdof_npid_setpoint.yaml")
 THESIS_DISTURBANCE = load_experiment(CONFIG / "tdof_npid_disturbance.yaml")
 

@@ -10,6 +10,8 @@ import yaml
 from conftest import CONFIG, ROOT
 from rosgraph import NodeProcess, ros_context, ros_env, wait_until
 
+pytestmark = pytest.mark.ros
+
 DOMAIN_ID = 51
 NAMESPACE = "/tune_apply"
 NODE = f"{NAMESPACE}/controller"

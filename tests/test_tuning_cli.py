@@ -10,6 +10,8 @@ from reactor_control.core.tuning.objective import assess
 from reactor_sim.tools.cli import main
 from reactor_sim.core.experiment import load_experiment
 
+pytestmark = pytest.mark.core
+
 SHORT = ["--swarm", "5", "--iterations", "2", "--seed", "3"]
 
 

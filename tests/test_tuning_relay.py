@@ -6,6 +6,8 @@ import pytest
 from reactor_control.core.tuning.relay import RelayError, RelaySettings, relay_test, rule_description, tyreus_luyben
 from reactor_sim.core.model import ReactorParameters, steady_input
 
+pytestmark = pytest.mark.core
+
 
 def test_ideal_relay_oscillates_at_the_sampling_limit():
     for amplitude in (0.1, 0.2):

@@ -13,6 +13,8 @@ from reactor_sim.core.experiment import experiment_from_dict
 from reactor_sim.tools.runner import format_parameter, node_parameters
 from rosgraph import NodeProcess, ros_context, ros_env, wait_until
 
+pytestmark = pytest.mark.ros
+
 DOMAIN_ID = 52
 NAMESPACE = "relay_tune"
 DURATION = 20.0
