@@ -26,6 +26,8 @@ from reactor_sim.core.simulate import run_experiment
 from tests.rosgraph import NodeProcess, ros_env
 from tests.test_graph_lockstep import read_csv
 
+pytestmark = pytest.mark.ros
+
 ROOT = Path(__file__).resolve().parents[1]
 OPTIMAL = ROOT / "config" / "optimal_trajectory_kelvin.yaml"
 CASCADE = ROOT / "config" / "cascade_kelvin.yaml"

@@ -11,6 +11,8 @@ import pytest
 
 from tests.rosgraph import NodeProcess, ros_context, ros_env, wait_until
 
+pytestmark = pytest.mark.ros
+
 DOMAIN_ID = 160
 NODES = ("plant", "controller", "setpoint", "disturbance")
 PATTERNS = {

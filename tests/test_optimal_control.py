@@ -15,6 +15,8 @@ from reactor_sim.core.optimal_control import (casadi_derivatives, optimal_jacket
 from reactor_sim.core.profiles import SETPOINT_PROFILES, ProfileError, Table, profile_from_spec, spec_of
 from reactor_sim.tools.cli import main as cli_main
 
+pytestmark = pytest.mark.core
+
 R = 8.3143
 #: k1 = 4000·e^(−2500/T), k2 = 620 000·e^(−5000/T) per hour (DYNOPT / TOMLAB example), in the model's per-second form
 BENCHMARK = ReactorParameters(a10=4000 / 3600, a20=620000 / 3600, e1=2500 * R, e2=5000 * R, arrhenius_unit="kelvin")
