@@ -8,7 +8,7 @@ import math
 
 import numpy as np
 import pytest
-import rclpy
+rclpy = pytest.importorskip("rclpy")  # the ros layer; `-m core` collects this module without rclpy
 from rcl_interfaces.msg import Parameter as ParameterMsg
 from rcl_interfaces.srv import SetParameters
 from rclpy.executors import SingleThreadedExecutor
@@ -20,6 +20,8 @@ from reactor_sim.core.experiment import ExperimentError, experiment_from_dict
 from reactor_sim.ros.qos import LATCHED_QOS, SAMPLE_QOS
 from reactor_sim.ros.stamps import sample_stamp_ns, set_stamp, stamp_ns
 from tests.rosgraph import NodeProcess, ros_context, ros_env, wait_until
+
+pytestmark = pytest.mark.ros
 
 REFERENCE = ((0.0, 0.1), (100.0, 0.3))
 DOMAIN_ID = 152
