@@ -1,23 +1,27 @@
-"""Wall time of the thesis' PSO setup, batched against a plain per-particle scalar simulation loop.
+"""The thesis' PSO run end to end: compiled closed loop on one and two cores against two baselines, one run.
 
-The thesis' setup (Table 5.2): TDOF-NPID, swarm 40, 30 iterations, Table 5.2 bounds, each cost one
-4000-step simulation of the setpoint test (its stated objective, IAE). The batched PSO simulates the
-whole swarm as one batch per iteration; the scalar PSO is the same algorithm, seed and objective with
-each particle simulated alone with scalar gains. Both are run in this process, one after the other.
+The thesis' setup (Table 5.2): TDOF-NPID, swarm 40, 30 swarm evaluations, Table 5.2 bounds, each cost one
+4000-step simulation of the setpoint test (its stated objective, IAE); the Objective also simulates the
+file's own gains once (its scale). Every variant runs the whole PSO (same seed) and is timed from the
+Objective's construction to the result, overheads included (profile sampling, law rows, metrics, the PSO
+itself); the figure is wall time per particle-step (one controller update and one RK4 step of one lane):
 
-The scalar run is long (about 0.25 s per particle, 1200 particles). By default it is not run to the end:
-the batched PSO records the swarm of every iteration, and the scalar loop evaluates the swarms of
---scalar-samples iterations spread over the run (first, last and between), each timed right beside a
-batched evaluation of the same swarm (the machine's load is shared); the scalar PSO's full wall time is
-ESTIMATED as its mean time per sampled iteration × 30, and the output says so. The scalar costs must
-equal the batched ones (same swarm trajectory). --full runs the scalar PSO itself to the end.
+1. compiled (reactor_sim.core.simulate.closed_loop_lanes) with numba on 1 thread, then on 2 threads;
+2. numpy batch: the numpy-broadcast batch loop the package had before (a faithful copy in bench/baselines.py);
+3. plain Python floats: the same loop for one particle at a time in Python floats (bench/baselines.py).
 
-    python bench/bench_pso.py [--scalar-samples 4] [--full] [--seed 0]
+All four must find the same best position, and the same best cost at every iteration to 1e-12 relative
+(exit code 1 otherwise; the trajectories are identical, the IAE sums differ in the last bits with the
+memory layout of the trajectories). Compiling (or loading
+the compiled code from the cache) happens before the timing and is printed apart.
+
+    python bench/bench_pso.py [--seed 0] [--skip-python]
     python bench/bench_pso.py --regenerate   # the full tuning run that produced config/tuned_tdof_npid.params.yaml
 """
 from __future__ import annotations
 
 import argparse
+import os
 import subprocess
 import sys
 import time
@@ -28,33 +32,52 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
+from bench.baselines import numpy_batch_run, python_float_run  # noqa: E402
 from reactor_control.core.tuning.objective import Objective  # noqa: E402
 from reactor_control.core.tuning.pso import PSOSettings, minimize  # noqa: E402
+from reactor_sim.core import jit, metrics  # noqa: E402
 from reactor_sim.core.experiment import load_experiment  # noqa: E402
+from reactor_sim.core.model import steady_input  # noqa: E402
+from reactor_sim.core.simulate import load_compiled  # noqa: E402
 
 REGENERATE = ["reactor-sim", "tune", "--controller", "tdof_npid", "--tune-sigma", "--upper", "5", "20", "2", "1",
               "1", "--seed", "1", "--params-out", "config/tuned_tdof_npid.params.yaml"]
+CONTROLLER = "tdof_npid"
 
 
-def timed_pso(cost, lower, upper, settings, seed):
-    """Run the PSO; its result, wall time and the swarm positions of every iteration."""
-    swarms = []
+def baseline_cost(objective: Objective, experiment, run):
+    """The Objective's J for the thesis setup (IAE of one experiment over the file's IAE), from a baseline loop."""
+    t = objective.samples[0].t
+    ys = objective.samples[0].ys
+    u0 = float(steady_input(ys[-1], experiment.reactor))
+    scale = objective.reference_iaeu[0]
 
-    def recording_cost(positions):
-        swarms.append(positions.copy())
-        return cost(positions)
+    def cost(y, u, diverged):
+        value = metrics.iaeu(t, ys, y, u, u0, objective.w) / scale
+        return np.where(diverged | ~np.isfinite(value), np.inf, value)
 
+    if run == "numpy":
+        return lambda positions: cost(*numpy_batch_run(experiment, objective.gains(positions), CONTROLLER))
+    return lambda positions: np.array([float(cost(*python_float_run(experiment, objective.gains_dict(row),
+                                                                     CONTROLLER))) for row in positions])
+
+
+def timed_pso(experiment, settings, seed, run: str):
+    """Objective + PSO of the thesis setup through `run`; (result, wall seconds, lane-steps simulated)."""
     started = time.perf_counter()
-    result = minimize(recording_cost, lower, upper, settings, seed=seed)
-    return result, time.perf_counter() - started, swarms
+    objective = Objective([experiment], CONTROLLER)
+    lower, upper = objective.default_bounds()
+    cost = objective if run == "compiled" else baseline_cost(objective, experiment, run)
+    result = minimize(cost, lower, upper, settings, seed=seed)
+    elapsed = time.perf_counter() - started
+    lane_steps = (settings.swarm_size * settings.iterations + 1) * experiment.steps
+    return result, elapsed, lane_steps
 
 
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--scalar-samples", type=int, default=4,
-                        help="iterations whose swarm the scalar loop evaluates (default 4)")
-    parser.add_argument("--full", action="store_true", help="run the scalar PSO for all 30 iterations")
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--skip-python", action="store_true", help="leave out the plain-Python baseline (~30 s)")
     parser.add_argument("--regenerate", action="store_true",
                         help="run the full tuning that produced the shipped gains, then exit")
     args = parser.parse_args()
@@ -63,47 +86,40 @@ def main() -> int:
         return subprocess.call(REGENERATE, cwd=ROOT)
 
     experiment = load_experiment(ROOT / "config" / "tdof_npid_setpoint.yaml")
-    objective = Objective([experiment], "tdof_npid")
-    lower, upper = objective.default_bounds()
     settings = PSOSettings()
-    steps = experiment.steps
-    print(f"thesis PSO setup: TDOF-NPID, swarm {settings.swarm_size} × {settings.iterations} iterations × "
-          f"{steps} steps, bounds {lower.tolist()}..{upper.tolist()}, objective IAE of {experiment.name}")
+    print(f"thesis PSO setup: TDOF-NPID, swarm {settings.swarm_size} x {settings.iterations} swarm evaluations "
+          f"(+1 reference run) x {experiment.steps} steps x 1 experiment ({experiment.name}, IAE); "
+          f"{os.cpu_count()} cores, load average {os.getloadavg()[0]:.1f}")
+    started = time.perf_counter()
+    load_compiled()
+    print(f"compiled code loaded/compiled in {time.perf_counter() - started:.2f} s (cache {jit.CACHE_DIR}), "
+          f"threading layer {jit.numba.threading_layer()}")
 
-    batched, batched_time, swarms = timed_pso(objective, lower, upper, settings, args.seed)
-    print(f"batched PSO: {batched_time:.2f} s measured ({batched_time / settings.iterations:.3f} s per iteration), "
-          f"best J {batched.best_cost:.6g} at {np.round(batched.best_position, 4).tolist()}")
+    runs = [("compiled, 1 thread", "compiled", 1), ("compiled, 2 threads", "compiled", 2),
+            ("numpy batch (main's path, bench/baselines.py)", "numpy", 1)]
+    if not args.skip_python:
+        runs.append(("plain Python floats, one particle at a time", "python", 1))
+    measured = {}
+    for label, run, threads in runs:
+        jit.set_threads(threads)
+        result, elapsed, lane_steps = timed_pso(experiment, settings, args.seed, run)
+        measured[label] = (result, elapsed)
+        print(f"{label:48s} {elapsed:8.3f} s  {elapsed / lane_steps * 1e9:9.1f} ns per particle-step  "
+              f"best J {result.best_cost:.10g}", flush=True)
+    jit.set_threads(jit.numba.config.NUMBA_NUM_THREADS)
 
-    def scalar_cost(positions):
-        return np.array([objective.scalar_cost(row) for row in positions])
-
-    if args.full:
-        scalar, scalar_time, _ = timed_pso(scalar_cost, lower, upper, settings, args.seed)
-        same = scalar.best_cost_history == batched.best_cost_history
-        print(f"scalar PSO:  {scalar_time:.2f} s measured over all {settings.iterations} iterations; "
-              f"same best cost at every iteration: {same}")
-        print(f"speed-up, thesis PSO setup (both measured): {scalar_time / batched_time:.1f}×")
-        return 0 if same else 1
-
-    count = max(1, min(args.scalar_samples, settings.iterations))
-    samples = np.unique(np.linspace(0, settings.iterations - 1, count).round().astype(int))
-    scalar_times, batched_times, same = [], [], True
-    for index in samples:
-        started = time.perf_counter()
-        batched_costs = objective(swarms[index])
-        batched_times.append(time.perf_counter() - started)
-        started = time.perf_counter()
-        scalar_costs = scalar_cost(swarms[index])
-        scalar_times.append(time.perf_counter() - started)
-        same &= bool(np.allclose(scalar_costs, batched_costs, rtol=1e-9, atol=0.0))
-    scalar_full = float(np.mean(scalar_times)) * settings.iterations
-    print(f"scalar loop: swarms of iterations {(samples + 1).tolist()} evaluated particle by particle: "
-          f"{np.mean(scalar_times):.3f} s per iteration (batched beside it: {np.mean(batched_times):.3f} s)")
-    print(f"scalar PSO:  ESTIMATED {scalar_full:.1f} s for {settings.iterations} iterations "
-          f"(mean of {len(samples)} measured iterations × {settings.iterations}; --full measures it)")
-    print(f"scalar costs equal the batched costs on the sampled swarms: {same}")
-    print(f"speed-up per iteration, measured side by side: {np.sum(scalar_times) / np.sum(batched_times):.1f}×")
-    print(f"speed-up, thesis PSO setup (batched measured, scalar estimated): {scalar_full / batched_time:.1f}×")
+    one, two = measured["compiled, 1 thread"][1], measured["compiled, 2 threads"][1]
+    reference = measured["compiled, 1 thread"][0]
+    same = all(np.array_equal(result.best_position, reference.best_position)
+               and np.allclose(result.best_cost_history, reference.best_cost_history, rtol=1e-12, atol=0.0)
+               for result, _ in measured.values())
+    print(f"particle-steps per run: {lane_steps} ({settings.swarm_size * settings.iterations + 1} lanes x "
+          f"{experiment.steps} steps)")
+    print(f"two-thread speed-up of the compiled PSO: {one / two:.2f}x")
+    for label in list(measured)[2:]:
+        elapsed = measured[label][1]
+        print(f"compiled 1 thread vs {label}: {elapsed / one:.1f}x   (2 threads: {elapsed / two:.1f}x)")
+    print(f"same best position, and best cost at every iteration to 1e-12, in all runs: {same}")
     return 0 if same else 1
 
 

@@ -1,49 +1,76 @@
-"""Plant steps per second: the batched simulator (40 gain sets at once) against a scalar loop, one run.
+"""Plant steps per second of the offline closed loop, compiled on 1 and 2 threads against two baselines, one run.
 
-    python bench/bench_simulator.py [--batch 40] [--steps 4000]
+    python bench/bench_simulator.py [--batch 40] [--steps 4000] [--repeat 5]
 
-The batch is the tuning case: 40 TDOF-NPID gain sets × 4000 steps of the thesis setpoint test.
+The batch is the tuning case: 40 TDOF-NPID gain sets x 4000 steps of the thesis setpoint test, through
+reactor_sim.core.simulate.run_experiment (compiled; best of --repeat runs, overheads included), against
+the numpy batch loop the package had before and a plain-Python float loop over the gain sets
+(bench/baselines.py, each run once). Every trajectory must equal the compiled one (exit code 1 otherwise).
 """
 import argparse
+import os
+import sys
 import time
 from pathlib import Path
 
 import numpy as np
 
-from reactor_control.core.controllers import Gains
-from reactor_sim.core.experiment import load_experiment
-from reactor_sim.core.simulate import run_experiment
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
 
-CONFIG = Path(__file__).resolve().parent.parent / "config"
+from bench.baselines import numpy_batch_run, python_float_run  # noqa: E402
+from reactor_control.core.controllers import Gains  # noqa: E402
+from reactor_sim.core import jit  # noqa: E402
+from reactor_sim.core.experiment import load_experiment  # noqa: E402
+from reactor_sim.core.simulate import load_compiled, run_experiment  # noqa: E402
 
 
-def main() -> None:
+def best_time(function, repeat: int):
+    times, result = [], None
+    for _ in range(repeat):
+        started = time.perf_counter()
+        result = function()
+        times.append(time.perf_counter() - started)
+    return min(times), result
+
+
+def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--batch", type=int, default=40)
     parser.add_argument("--steps", type=int, default=4000)
+    parser.add_argument("--repeat", type=int, default=5)
     args = parser.parse_args()
-    experiment = load_experiment(CONFIG / "tdof_npid_setpoint.yaml")
+    experiment = load_experiment(ROOT / "config" / "tdof_npid_setpoint.yaml")
     experiment = experiment.with_changes(duration=args.steps * experiment.h)
     rng = np.random.default_rng(0)
-    low, high = np.array([0, 0, 0, 0, 0]), np.array([5, 2, 2, 1, 1])
-    sets = rng.uniform(low, high, (args.batch, 5))
-    batch_gains = Gains(*sets.T, n=10.0, sigma=np.inf)
-
-    start = time.perf_counter()
-    batched = run_experiment(experiment, gains=batch_gains)
-    batched_time = time.perf_counter() - start
-
-    start = time.perf_counter()
-    scalar_y = [run_experiment(experiment, gains=Gains(*row, n=10.0, sigma=np.inf)).y for row in sets]
-    scalar_time = time.perf_counter() - start
-
-    difference = float(np.nanmax(np.abs(batched.y - np.array(scalar_y))))
+    sets = rng.uniform([0, 0, 0, 0, 0], [5, 2, 2, 1, 1], (args.batch, 5))
+    gains = Gains(*sets.T, n=10.0, sigma=np.inf)
     plant_steps = args.batch * args.steps
-    print(f"batch {args.batch} gain sets x {args.steps} steps = {plant_steps} plant steps")
-    print(f"batched: {batched_time:.3f} s  {plant_steps / batched_time:,.0f} plant-steps/s")
-    print(f"scalar : {scalar_time:.3f} s  {plant_steps / scalar_time:,.0f} plant-steps/s")
-    print(f"speed-up batched/scalar: {scalar_time / batched_time:.1f}x  (max |y_batched - y_scalar| = {difference:.2e} °C)")
+    print(f"batch {args.batch} gain sets x {args.steps} steps = {plant_steps} plant steps; {os.cpu_count()} cores, "
+          f"load average {os.getloadavg()[0]:.1f}")
+    load_compiled()
+
+    times, reference = {}, None
+    for threads in (1, 2):
+        jit.set_threads(threads)
+        times[f"compiled, {threads} thread{'s' * (threads > 1)}"], result = best_time(
+            lambda: run_experiment(experiment, gains=gains), args.repeat)
+        reference = result.y if reference is None else reference
+    jit.set_threads(jit.numba.config.NUMBA_NUM_THREADS)
+    times["numpy batch (main's path, bench/baselines.py)"], (numpy_y, _, _) = best_time(
+        lambda: numpy_batch_run(experiment, gains, "tdof_npid"), 1)
+    times["plain Python floats, one gain set at a time"], python_y = best_time(
+        lambda: np.array([python_float_run(experiment, {**dict(zip(("kp", "ki", "kd", "alpha", "beta"), row)),
+                                                        "n": 10.0, "sigma": np.inf}, "tdof_npid")[0]
+                          for row in sets]), 1)
+    one = times["compiled, 1 thread"]
+    for label, elapsed in times.items():
+        print(f"{label:48s} {elapsed:8.4f} s  {elapsed / plant_steps * 1e9:9.1f} ns per plant-step  "
+              f"{plant_steps / elapsed:12,.0f} plant-steps/s  ({elapsed / one:.1f}x the compiled 1-thread time)")
+    same = np.array_equal(numpy_y, reference) and np.array_equal(python_y, reference)
+    print(f"two-thread speed-up: {one / times['compiled, 2 threads']:.2f}x; trajectories identical: {same}")
+    return 0 if same else 1
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())

@@ -1,4 +1,4 @@
-"""The PID / NPID / TDOF-NPID law against hand-computed steps; batching; bumpless changes; validation."""
+"""The PID / NPID / TDOF-NPID law against hand-computed steps; bumpless changes; validation (lanes: test_lanes.py)."""
 import math
 from dataclasses import replace
 
@@ -67,21 +67,17 @@ def test_integral_preset_is_the_thesis_start():
     assert c.update(50.0, 50.0).u == pytest.approx(0.29 + 0.0)
 
 
-def test_batched_equals_scalar():
-    rng = np.random.default_rng(3)
-    kp, ki, kd = rng.uniform(0.1, 3, 8), rng.uniform(0, 2, 8), rng.uniform(0, 1, 8)
-    alpha, beta, sigma = rng.uniform(0, 1, 8), rng.uniform(0, 1, 8), rng.uniform(0.5, 30, 8)
-    batch = Controller("tdof_npid", Gains(kp, ki, kd, alpha, beta, 10.0, sigma), 0.05)
-    singles = [Controller("tdof_npid", Gains(kp[i], ki[i], kd[i], alpha[i], beta[i], 10.0, sigma[i]), 0.05)
-               for i in range(8)]
-    y = rng.uniform(20, 60, (50, 8))
-    batch.reset(50.0, y[0])
-    for i, c in enumerate(singles):
-        c.reset(50.0, y[0, i])
-    for k in range(50):
-        out = batch.update(50.0, y[k])
-        for i, c in enumerate(singles):
-            assert c.update(50.0, y[k, i]).u_raw == pytest.approx(out.u_raw[i], abs=1e-12)
+def test_gaussian_gain_does_not_overflow():
+    """k(e) for |e| beyond 1e154, where e² overflows: 1 for σ = inf, exp(−(e/σ)²/2) when σ² overflows too."""
+    assert nonlinear_gain(1e200, np.inf) == 1.0
+    assert nonlinear_gain(1e200, 1e200) == pytest.approx(math.exp(-0.5), rel=1e-15)
+    assert nonlinear_gain(1e200, 1.0) == 0.0
+    assert nonlinear_gain(3.0, 2.0) == math.exp(-9.0 / 8.0)
+
+
+def test_controller_is_one_loop():
+    with pytest.raises(ValueError, match="one loop"):
+        Controller("pid", Gains(kp=np.array([1.0, 2.0])), H)
 
 
 def test_gain_and_type_change_is_bumpless():

@@ -1,4 +1,4 @@
-"""The reactor model: RK4 against scipy's solve_ivp, u0(T), batching, parameter validation."""
+"""The reactor model: RK4 against scipy's solve_ivp, u0(T), parameter validation (lanes: test_lanes.py)."""
 import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
@@ -50,16 +50,6 @@ def test_steady_input_holds_temperature():
         u0 = steady_input(temperature, params)
         assert derivatives([0.0, 0.0, temperature], u0, 0.0, params)[2] == pytest.approx(0.0, abs=1e-12)
     assert steady_input(50.0, params) == pytest.approx((5.495 - 4.3145) / (1.4962 + 0.0515 * 50))
-
-
-def test_batched_step_equals_scalar_steps():
-    params = ReactorParameters(arrhenius_unit="kelvin")
-    x = np.array([[1.0, 0.0, 80.0], [0.5, 0.2, 60.0], [0.9, 0.1, 95.0]])
-    u = np.array([0.1, 0.5, 1.0])
-    d = np.array([0.0, 1.0, -0.5])
-    batched = rk4_step(x, u, d, 0.05, params)
-    for i in range(3):
-        np.testing.assert_allclose(batched[i], rk4_step(x[i], u[i], d[i], 0.05, params), rtol=0, atol=1e-13)
 
 
 def test_parameters_immutable_and_validated():

@@ -1,8 +1,11 @@
 """PID, NPID and TDOF-NPID temperature controllers (thesis chapter 4) as one family.
 
-One control law serves every user: the controller node (scalars), the offline simulator and the
-vectorised tuner (numpy arrays: every gain may be an array of shape (n,) and then the controller runs
-n independent loops at once).
+One control law serves every user: ``law_update`` below, compiled with numba, is what the controller
+node (through ``Controller``, the stateful object), the offline closed loop over lanes
+(reactor_sim.core.simulate, one lane per gain set) and the tuners run. Its parameters are a *law row*
+(float64, columns LAW_*, built by ``law_rows`` from the controller type, the Gains and the options), its
+state a *state row* (columns STATE_*); ``law_step``, ``law_reset``, ``law_track`` and ``law_configure``
+act on those rows in place.
 
 The law, with e = ys − y, sampled every h seconds (eq. 4.4–4.10):
 
@@ -20,11 +23,13 @@ as printed. With the thesis gains the second puts Tf below h and the NPID loop c
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, fields
 from typing import NamedTuple
 
 import numpy as np
 
+from reactor_sim.core.jit import jit
 from reactor_sim.core.model import U_MAX, U_MIN
 
 CONTROLLER_TYPES = ("pid", "npid", "tdof_npid")
@@ -34,6 +39,18 @@ DERIVATIVE_FILTERS = (FILTER_COEFFICIENT, FILTER_TIME_CONSTANT)
 ANTI_WINDUP_NONE = "none"
 ANTI_WINDUP_CLAMPING = "clamping"
 ANTI_WINDUP_MODES = (ANTI_WINDUP_NONE, ANTI_WINDUP_CLAMPING)
+
+#: Columns of a law row (float64, shape (LAW_COLUMNS,); one row per lane in the closed loop): the effective
+#: parameters of the chosen member of the family. α = β = 0 for pid and npid, σ = inf for pid;
+#: LAW_FILTER_TIME is Tf (1/N, or Kd/(Kp·N) with the time_constant form, 0 when Kp = 0);
+#: LAW_CLAMPING is 1.0 for clamping anti-windup, 0.0 for none; LAW_H the sample time h.
+(LAW_KP, LAW_KI, LAW_KD, LAW_ALPHA, LAW_BETA, LAW_FILTER_TIME, LAW_SIGMA, LAW_CLAMPING, LAW_H) = range(9)
+LAW_COLUMNS = 9
+#: Columns of a state row: integral and derivative actions, the previous sample's ys and y.
+(STATE_INTEGRAL, STATE_DERIVATIVE, STATE_PREVIOUS_YS, STATE_PREVIOUS_Y) = range(4)
+STATE_COLUMNS = 4
+#: Columns of an output row, in ControllerOutput's order (error, P, I, D, u_raw, u).
+OUTPUT_COLUMNS = 6
 
 
 @dataclass(frozen=True)
@@ -78,24 +95,132 @@ def gain_errors(gains: Gains) -> list[str]:
     return errors
 
 
-def nonlinear_gain(error, sigma):
-    """k(e) = exp(−e²/(2σ²)), eq. 4.6; equal to 1 for σ = inf."""
-    return np.exp(-np.square(error) / (2.0 * np.square(sigma)))
+@jit
+def nonlinear_gain_lane(error, sigma):
+    """k(e) = exp(−e²/(2σ²)), eq. 4.6; exactly 1 for σ = inf, and e² overflowing σ² gives exp(−(e/σ)²/2)."""
+    if sigma == math.inf:
+        return 1.0
+    exponent = error * error / (2.0 * (sigma * sigma))
+    if exponent != exponent:            # e² and σ² both overflow (|e|, σ > 1e154): the ratio is still defined
+        exponent = 0.5 * (error / sigma) * (error / sigma)
+    return math.exp(-exponent)
+
+
+def nonlinear_gain(error, sigma) -> float:
+    """k(e) of one error (nonlinear_gain_lane)."""
+    return nonlinear_gain_lane(float(error), float(sigma))
+
+
+@jit
+def law_update(law, integral, derivative, previous_ys, previous_y, ys, y):
+    """One sample of the law (module docstring) from the state (I, D, ys_{k−1}, y_{k−1}) at (ys_k, y_k).
+
+    Returns (e, P, I, D, u_raw, u); the new state is (I, D, ys, y).
+    """
+    h = law[LAW_H]
+    error = ys - y
+    proportional = law[LAW_KP] * ((1.0 - law[LAW_ALPHA]) * ys - y)
+    derivative_error = (1.0 - law[LAW_BETA]) * ys - y
+    previous_derivative_error = (1.0 - law[LAW_BETA]) * previous_ys - previous_y
+    filter_time = law[LAW_FILTER_TIME]
+    derivative = (filter_time * derivative + law[LAW_KD] * (derivative_error - previous_derivative_error)) \
+        / (filter_time + h)
+    new_integral = integral + law[LAW_KI] * h * nonlinear_gain_lane(error, law[LAW_SIGMA]) * error
+    u_raw = proportional + new_integral + derivative
+    if law[LAW_CLAMPING] != 0.0 and ((u_raw > U_MAX and error > 0.0) or (u_raw < U_MIN and error < 0.0)):
+        new_integral = integral
+        u_raw = proportional + new_integral + derivative
+    u = u_raw
+    if u < U_MIN:
+        u = U_MIN
+    elif u > U_MAX:
+        u = U_MAX
+    return error, proportional, new_integral, derivative, u_raw, u
+
+
+@jit
+def law_step(law, state, ys, y, output):
+    """law_update on a state row, in place; the six outputs into ``output``; returns u."""
+    error, proportional, integral, derivative, u_raw, u = law_update(
+        law, state[STATE_INTEGRAL], state[STATE_DERIVATIVE], state[STATE_PREVIOUS_YS], state[STATE_PREVIOUS_Y], ys, y)
+    state[STATE_INTEGRAL] = integral
+    state[STATE_DERIVATIVE] = derivative
+    state[STATE_PREVIOUS_YS] = ys
+    state[STATE_PREVIOUS_Y] = y
+    output[0], output[1], output[2], output[3], output[4], output[5] = (error, proportional, integral, derivative,
+                                                                        u_raw, u)
+    return u
+
+
+@jit
+def law_reset(state, ys, y, integral):
+    """Start at (ys, y) with the integral preset and the derivative at 0 (no kick at the first sample)."""
+    state[STATE_INTEGRAL] = integral
+    state[STATE_DERIVATIVE] = 0.0
+    state[STATE_PREVIOUS_YS] = ys
+    state[STATE_PREVIOUS_Y] = y
+
+
+@jit
+def law_track(law, state, u, ys, y):
+    """Bumpless start: reset so that the raw output at (ys, y) equals u (P + I = u, D = 0)."""
+    law_reset(state, ys, y, u - law[LAW_KP] * ((1.0 - law[LAW_ALPHA]) * ys - y))
+
+
+@jit
+def law_configure(old_law, new_law, state, last_u_raw):
+    """Bumpless change of law row: D rescaled to the new Kd, I absorbs the change of P and D at the last sample."""
+    old_kd = old_law[LAW_KD]
+    scale = new_law[LAW_KD] / old_kd if old_kd > 0.0 else 0.0
+    derivative = state[STATE_DERIVATIVE] * scale
+    proportional = new_law[LAW_KP] * ((1.0 - new_law[LAW_ALPHA]) * state[STATE_PREVIOUS_YS]
+                                      - state[STATE_PREVIOUS_Y])
+    state[STATE_INTEGRAL] = last_u_raw - proportional - derivative
+    state[STATE_DERIVATIVE] = derivative
+
+
+def law_rows(controller_type: str, gains: Gains, h: float, derivative_filter: str = FILTER_COEFFICIENT,
+             anti_windup: str = ANTI_WINDUP_NONE) -> np.ndarray:
+    """Law rows, shape (lanes, LAW_COLUMNS), of a controller type and Gains whose fields are floats or arrays (n,)."""
+    lanes = np.broadcast_shapes(*(np.shape(getattr(gains, name)) for name in Gains.field_names()))
+    lanes = int(np.prod(lanes)) if lanes else 1
+
+    def column(value):
+        return np.broadcast_to(np.asarray(value, dtype=np.float64).ravel() if np.ndim(value) else value, (lanes,))
+
+    kp, kd, n = column(gains.kp), column(gains.kd), column(gains.n)
+    rows = np.empty((lanes, LAW_COLUMNS))
+    rows[:, LAW_KP], rows[:, LAW_KI], rows[:, LAW_KD] = kp, column(gains.ki), kd
+    weighted = controller_type == "tdof_npid"
+    rows[:, LAW_ALPHA] = column(gains.alpha) if weighted else 0.0
+    rows[:, LAW_BETA] = column(gains.beta) if weighted else 0.0
+    if derivative_filter == FILTER_COEFFICIENT:
+        rows[:, LAW_FILTER_TIME] = 1.0 / n
+    else:
+        with np.errstate(divide="ignore", invalid="ignore"):
+            rows[:, LAW_FILTER_TIME] = np.where(kp > 0.0, kd / (kp * n), 0.0)
+    rows[:, LAW_SIGMA] = np.inf if controller_type == "pid" else column(gains.sigma)
+    rows[:, LAW_CLAMPING] = 1.0 if anti_windup == ANTI_WINDUP_CLAMPING else 0.0
+    rows[:, LAW_H] = h
+    return rows
 
 
 class ControllerOutput(NamedTuple):
     """One sample of the controller: error, the three actions, raw and saturated output."""
 
-    error: np.ndarray
-    proportional: np.ndarray
-    integral: np.ndarray
-    derivative: np.ndarray
-    u_raw: np.ndarray
-    u: np.ndarray
+    error: float
+    proportional: float
+    integral: float
+    derivative: float
+    u_raw: float
+    u: float
 
 
 class Controller:
-    """The PID / NPID / TDOF-NPID law above, with its state, for a scalar or a batch of gain sets."""
+    """One loop of the law above with its state: the object the nodes and the tests use (compiled step inside).
+
+    Many loops at once (gain sets, plants) run through the closed loop over lanes, reactor_sim.core.simulate.
+    """
 
     def __init__(self, controller_type: str, gains: Gains, h: float, *,
                  derivative_filter: str = FILTER_COEFFICIENT, anti_windup: str = ANTI_WINDUP_NONE):
@@ -108,42 +233,24 @@ class Controller:
         self.h = float(h)
         self.derivative_filter = derivative_filter
         self.anti_windup = anti_windup
-        self._check(controller_type, gains)
+        self.law = self._law(controller_type, gains)
         self.controller_type = controller_type
         self.gains = gains
-        self._integral = np.float64(0.0)
-        self._derivative = np.float64(0.0)
-        self._previous: tuple | None = None
+        self.state = np.zeros(STATE_COLUMNS)
+        self._output = np.zeros(OUTPUT_COLUMNS)
+        self._started = False
         self.last: ControllerOutput | None = None
 
-    @staticmethod
-    def _check(controller_type: str, gains: Gains):
+    def _law(self, controller_type: str, gains: Gains) -> np.ndarray:
         if controller_type not in CONTROLLER_TYPES:
             raise ValueError(f"controller_type must be one of {CONTROLLER_TYPES}, got {controller_type!r}")
         errors = gain_errors(gains)
         if errors:
             raise ValueError("; ".join(errors))
-
-    # effective parameters of the chosen member of the family
-    def _weights(self, controller_type=None, gains=None):
-        controller_type = controller_type or self.controller_type
-        gains = gains or self.gains
-        if controller_type == "tdof_npid":
-            return gains.alpha, gains.beta
-        return 0.0, 0.0
-
-    def _sigma(self, controller_type=None, gains=None):
-        controller_type = controller_type or self.controller_type
-        gains = gains or self.gains
-        return np.inf if controller_type == "pid" else gains.sigma
-
-    def _filter_time(self, gains=None):
-        gains = gains or self.gains
-        if self.derivative_filter == FILTER_COEFFICIENT:
-            return 1.0 / np.asarray(gains.n, dtype=float)
-        kp = np.asarray(gains.kp, dtype=float)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            return np.where(kp > 0.0, np.asarray(gains.kd, dtype=float) / (kp * gains.n), 0.0)
+        if any(np.ndim(value) for value in gains.as_dict().values()):
+            raise ValueError("Controller runs one loop: gains must be numbers (run gain batches through "
+                             "reactor_sim.core.simulate.run_experiment)")
+        return law_rows(controller_type, gains, self.h, self.derivative_filter, self.anti_windup)[0]
 
     def reset(self, ys, y, integral=0.0):
         """Start (or restart) at setpoint ys and measurement y with the integral action preset.
@@ -152,46 +259,22 @@ class Controller:
         from u0(50 °C) for the disturbance test); the derivative starts from the current error, so the
         first sample has no derivative kick.
         """
-        integral = np.asarray(integral, dtype=float)
-        self._integral = np.array(np.broadcast_to(integral, np.broadcast_shapes(integral.shape,
-                                                                                np.shape(self.gains.kp))))
-        self._derivative = np.zeros_like(self._integral)
-        self._previous = (np.asarray(ys, dtype=float), np.asarray(y, dtype=float))
+        law_reset(self.state, float(ys), float(y), float(integral))
+        self._started = True
         self.last = None
 
     def track(self, u, ys, y):
         """Bumpless transfer: restart so that the raw output at (ys, y) equals u (e.g. a restarted node)."""
-        alpha, _ = self._weights()
-        proportional = np.asarray(self.gains.kp) * ((1.0 - alpha) * np.asarray(ys) - np.asarray(y))
-        self.reset(ys, y, integral=np.asarray(u, dtype=float) - proportional)
+        law_track(self.law, self.state, float(u), float(ys), float(y))
+        self._started = True
+        self.last = None
 
     def update(self, ys, y) -> ControllerOutput:
         """Advance one sample with setpoint ys and measurement y; return the output and its parts."""
-        if self._previous is None:
+        if not self._started:
             self.reset(ys, y)
-        gains = self.gains
-        alpha, beta = self._weights()
-        ys = np.asarray(ys, dtype=float)
-        y = np.asarray(y, dtype=float)
-        error = ys - y
-        proportional = gains.kp * ((1.0 - alpha) * ys - y)
-        previous_ys, previous_y = self._previous
-        derivative_error = (1.0 - beta) * ys - y
-        previous_derivative_error = (1.0 - beta) * previous_ys - previous_y
-        filter_time = self._filter_time()
-        derivative = (filter_time * self._derivative + gains.kd * (derivative_error - previous_derivative_error)) \
-            / (filter_time + self.h)
-        integral = self._integral + gains.ki * self.h * nonlinear_gain(error, self._sigma()) * error
-        u_raw = proportional + integral + derivative
-        if self.anti_windup == ANTI_WINDUP_CLAMPING:
-            winding = ((u_raw > U_MAX) & (error > 0.0)) | ((u_raw < U_MIN) & (error < 0.0))
-            integral = np.where(winding, self._integral, integral)
-            u_raw = proportional + integral + derivative
-        u = np.clip(u_raw, U_MIN, U_MAX)
-        self._integral = integral
-        self._derivative = derivative
-        self._previous = (ys, y)
-        self.last = ControllerOutput(error, proportional, integral, derivative, u_raw, u)
+        law_step(self.law, self.state, float(ys), float(y), self._output)
+        self.last = ControllerOutput(*self._output.tolist())
         return self.last
 
     def configure(self, controller_type: str | None = None, gains: Gains | None = None):
@@ -203,16 +286,18 @@ class Controller:
         """
         controller_type = controller_type or self.controller_type
         gains = gains or self.gains
-        self._check(controller_type, gains)
+        law = self._law(controller_type, gains)
         if self.last is not None:
-            ys, y = self._previous
-            alpha, _ = self._weights(controller_type, gains)
-            old_kd = np.asarray(self.gains.kd, dtype=float)
-            with np.errstate(divide="ignore", invalid="ignore"):
-                scale = np.where(old_kd > 0.0, np.asarray(gains.kd, dtype=float) / old_kd, 0.0)
-            derivative = self._derivative * scale
-            proportional = gains.kp * ((1.0 - alpha) * ys - y)
-            self._integral = self.last.u_raw - proportional - derivative
-            self._derivative = derivative
+            law_configure(self.law, law, self.state, self.last.u_raw)
+        self.law = law
         self.controller_type = controller_type
         self.gains = gains
+
+
+def load_compiled() -> None:
+    """Compile the law now, or load it from the cache (a node calls this at start, not at its first sample)."""
+    controller = Controller("tdof_npid", Gains(kd=1.0, sigma=1.0), 0.05)
+    controller.track(0.5, 50.0, 49.0)
+    controller.update(50.0, 49.0)
+    controller.configure(gains=Gains(kd=2.0))
+    nonlinear_gain(1.0, 1.0)

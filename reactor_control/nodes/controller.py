@@ -17,7 +17,7 @@ from rclpy.node import Node
 from sensor_msgs.msg import JointState, Temperature
 
 from reactor_control.core.controllers import (ANTI_WINDUP_MODES, CONTROLLER_TYPES, DERIVATIVE_FILTERS,
-                                         Controller, Gains, gain_errors)
+                                              Controller, Gains, gain_errors, load_compiled)
 from reactor_control.nodes.sample_pairing import SamplePairing
 from reactor_sim.ros.diagnostics import Diagnostics
 from reactor_sim.ros.node_runtime import NodeStartError, run_node
@@ -74,6 +74,7 @@ class ControllerNode(SamplePairing, Node):
                                          anti_windup=value("anti_windup"))
         except ValueError as error:
             raise NodeStartError(str(error)) from None
+        load_compiled()          # the compiled law (or its cache) now, not at the first sample
         self.initial_output = value("initial_output")
         if not math.isfinite(self.initial_output):
             raise NodeStartError(f"initial_output={self.initial_output!r}: expected a finite number")
@@ -132,9 +133,8 @@ class ControllerNode(SamplePairing, Node):
             self.controller.reset(ys, y, integral=self.initial_output)
         out = self.controller.update(ys, y)
         position = self.state_msg.position
-        position[0], position[1], position[2] = float(out.error), float(out.proportional), float(out.integral)
-        position[3], position[4], position[5] = float(out.derivative), float(out.u_raw), float(out.u)
-        return float(out.u)
+        position[0], position[1], position[2], position[3], position[4], position[5] = out
+        return out.u
 
     def publish(self, stamp: int) -> None:
         set_stamp(self.control_msg.header.stamp, stamp)

@@ -16,7 +16,7 @@ import math
 from rclpy.node import Node
 from sensor_msgs.msg import JointState, Temperature
 
-from reactor_control.core.controllers import Controller, Gains
+from reactor_control.core.controllers import Controller, Gains, load_compiled
 from reactor_control.nodes.sample_pairing import SamplePairing
 from reactor_control.core.tuning.relay import (START_UP_SWITCHES, TYREUS_LUYBEN_RULES, Relay, RelayError,
                                           measure_limit_cycle, tyreus_luyben, upward_switches)
@@ -63,6 +63,7 @@ class RelayAutotunerNode(SamplePairing, Node):
             raise NodeStartError(f"cycles={self.cycles!r}: expected an integer >= 1")
         self.relay = None
         self.controller = None
+        load_compiled()          # the PID after the handover must not stall on a compile
         self.result = None
         self.t, self.y_log, self.u_log = [], [], []
         self.control_msg = JointState(name=["u"], position=[0.0])

@@ -1,14 +1,20 @@
 """The jacketed batch reactor, thesis eq. 3.25 with the constants of the appendix A code.
 
 States x = [C_A, C_B, T] (T in °C), input u in [0, 1] (already saturated), disturbance d added to
-dT/dt. Every function takes a single state of shape (3,) or a batch of shape (n, 3) with u and d
-broadcast per row.
+dT/dt. The model is written once, as compiled scalar functions of a *plant row* (the constants as a
+float64 array, columns PLANT_*; ``ReactorParameters.row``): ``rk4_lane`` is what the plant node, the
+offline closed loop over lanes (reactor_sim.core.simulate) and the tuners step. ``derivatives``,
+``rate_constants`` and ``rk4_step`` are the same functions for one state, called from Python.
 """
 from __future__ import annotations
 
+import math
 from dataclasses import asdict, dataclass, fields
+from functools import cached_property
 
 import numpy as np
+
+from reactor_sim.core.jit import jit
 
 CELSIUS = "celsius"
 KELVIN = "kelvin"
@@ -16,6 +22,12 @@ ARRHENIUS_UNITS = (CELSIUS, KELVIN)
 ZERO_CELSIUS_IN_KELVIN = 273.15
 #: the valve's range: u = 0 is full cooling, u = 1 full steam heating (the actuator saturates onto it).
 U_MIN, U_MAX = 0.0, 1.0
+
+#: Columns of a plant row (float64, shape (PLANT_COLUMNS,); one row per lane in the closed loop).
+#: PLANT_KELVIN is 1.0 for arrhenius_unit "kelvin" (T + 273.15 inside exp(-E/(R·T))), 0.0 for "celsius".
+(PLANT_A10, PLANT_A20, PLANT_E1, PLANT_E2, PLANT_R, PLANT_GAMMA1, PLANT_GAMMA2, PLANT_ALPHA1, PLANT_ALPHA2,
+ PLANT_BETA1, PLANT_BETA2, PLANT_KELVIN) = range(12)
+PLANT_COLUMNS = 12
 
 
 @dataclass(frozen=True)
@@ -51,38 +63,70 @@ class ReactorParameters:
     def as_dict(self) -> dict:
         return asdict(self)
 
+    @cached_property
+    def row(self) -> np.ndarray:
+        """The constants as a plant row (columns PLANT_*), what the compiled model reads."""
+        constants = [getattr(self, name) for name in self.field_names() if name != "arrhenius_unit"]
+        return np.array(constants + [1.0 if self.arrhenius_unit == KELVIN else 0.0], dtype=np.float64)
+
     @classmethod
     def field_names(cls) -> tuple[str, ...]:
         return tuple(f.name for f in fields(cls))
 
 
-def rate_constants(temperature, params: ReactorParameters):
-    """k1(T), k2(T) by the Arrhenius laws, eq. 3.3 and 3.4."""
-    t_abs = temperature + ZERO_CELSIUS_IN_KELVIN if params.arrhenius_unit == KELVIN else temperature
-    k1 = params.a10 * np.exp(-params.e1 / (params.r * t_abs))
-    k2 = params.a20 * np.exp(-params.e2 / (params.r * t_abs))
+@jit
+def rate_constants_lane(plant, temperature):
+    """k1(T), k2(T) by the Arrhenius laws, eq. 3.3 and 3.4, for a plant row."""
+    t_abs = temperature + ZERO_CELSIUS_IN_KELVIN if plant[PLANT_KELVIN] != 0.0 else temperature
+    k1 = plant[PLANT_A10] * math.exp(-plant[PLANT_E1] / (plant[PLANT_R] * t_abs))
+    k2 = plant[PLANT_A20] * math.exp(-plant[PLANT_E2] / (plant[PLANT_R] * t_abs))
     return k1, k2
 
 
-def derivatives(x, u, d, params: ReactorParameters):
+@jit
+def derivatives_lane(plant, c_a, c_b, temperature, u, d):
     """dx/dt = f(x, u, d), eq. 3.25a-c (with 3.25b's sign as in 3.15 and the appendix code)."""
-    x = np.asarray(x, dtype=float)
-    c_a, c_b, temperature = x[..., 0], x[..., 1], x[..., 2]
-    k1, k2 = rate_constants(temperature, params)
+    k1, k2 = rate_constants_lane(plant, temperature)
     r1 = k1 * c_a * c_a
     r2 = k2 * c_b
-    d_temperature = (params.gamma1 * r1 + params.gamma2 * r2 + params.alpha1 + params.alpha2 * temperature
-                     + (params.beta1 + params.beta2 * temperature) * u + d)
-    return np.stack(np.broadcast_arrays(-r1, r1 - r2, d_temperature), axis=-1)
+    d_temperature = (plant[PLANT_GAMMA1] * r1 + plant[PLANT_GAMMA2] * r2 + plant[PLANT_ALPHA1]
+                     + plant[PLANT_ALPHA2] * temperature + (plant[PLANT_BETA1] + plant[PLANT_BETA2] * temperature) * u
+                     + d)
+    return -r1, r1 - r2, d_temperature
 
 
-def rk4_step(x, u, d, h: float, params: ReactorParameters):
+@jit
+def rk4_lane(plant, c_a, c_b, temperature, u, d, h):
     """One classical Runge-Kutta step of length h with u and d held over the step (appendix B ``RK4``)."""
-    k1 = derivatives(x, u, d, params)
-    k2 = derivatives(x + 0.5 * h * k1, u, d, params)
-    k3 = derivatives(x + 0.5 * h * k2, u, d, params)
-    k4 = derivatives(x + h * k3, u, d, params)
-    return x + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+    half = 0.5 * h
+    a1, b1, t1 = derivatives_lane(plant, c_a, c_b, temperature, u, d)
+    a2, b2, t2 = derivatives_lane(plant, c_a + half * a1, c_b + half * b1, temperature + half * t1, u, d)
+    a3, b3, t3 = derivatives_lane(plant, c_a + half * a2, c_b + half * b2, temperature + half * t2, u, d)
+    a4, b4, t4 = derivatives_lane(plant, c_a + h * a3, c_b + h * b3, temperature + h * t3, u, d)
+    sixth = h / 6.0
+    return (c_a + sixth * (a1 + 2.0 * a2 + 2.0 * a3 + a4), c_b + sixth * (b1 + 2.0 * b2 + 2.0 * b3 + b4),
+            temperature + sixth * (t1 + 2.0 * t2 + 2.0 * t3 + t4))
+
+
+def rate_constants(temperature, params: ReactorParameters):
+    """k1(T), k2(T) (eq. 3.3, 3.4) at one temperature."""
+    return rate_constants_lane(params.row, float(temperature))
+
+
+def derivatives(x, u, d, params: ReactorParameters) -> np.ndarray:
+    """dx/dt = f(x, u, d) (eq. 3.25) of one state x = [C_A, C_B, T]."""
+    return np.array(derivatives_lane(params.row, float(x[0]), float(x[1]), float(x[2]), float(u), float(d)))
+
+
+def rk4_step(x, u, d, h: float, params: ReactorParameters) -> np.ndarray:
+    """One RK4 step (rk4_lane) of one state x = [C_A, C_B, T]."""
+    return np.array(rk4_lane(params.row, float(x[0]), float(x[1]), float(x[2]), float(u), float(d), float(h)))
+
+
+def load_compiled() -> None:
+    """Compile the model now, or load it from the cache (a node calls this at start, not at its first sample)."""
+    rk4_step((0.0, 0.0, 25.0), 0.0, 0.0, 0.05, ReactorParameters())
+    rate_constants(25.0, ReactorParameters())
 
 
 def steady_input(temperature, params: ReactorParameters):

@@ -1,9 +1,14 @@
-"""Offline closed loop: plant + controller + profiles, for one gain set or a batch of them.
+"""Offline closed loop: plant + controller + profiles over lanes, compiled (numba, a prange over lanes).
 
 Sample convention (appendix B): at t_k = k·h the controller reads y_k = T(t_k) and ys_k = ys(t_k) and
 computes u_k; the plant integrates one RK4 step with u_k and d_k = d(t_k) held over [t_k, t_k+1].
 Samples k = 0..N with N = duration/h (4001 samples for 200 s at h = 0.05). Runs whose |T| exceeds
 ``divergence_limit`` (the thesis code aborts at 1e7) are frozen and flagged in ``diverged``.
+
+A *lane* is one closed loop. Lanes may differ in everything: gains and law (one law row each), model
+constants (one plant row each), initial state, integral preset and profile samples. ``closed_loop_lanes``
+is the kernel; every array it takes is listed there, with its shape, in one place. ``run_lanes`` calls it
+from numpy arrays, ``run_experiment`` from an Experiment with one gain set or a batch of them.
 """
 from __future__ import annotations
 
@@ -11,10 +16,69 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from reactor_control.core.controllers import Controller, Gains
-from reactor_sim.core.model import ReactorParameters, rk4_step, steady_input
+from reactor_control.core.controllers import Gains, law_rows, law_update
+from reactor_sim.core.jit import parallel_jit, prange
+from reactor_sim.core.model import ReactorParameters, rk4_lane, steady_input
 
 DIVERGENCE_LIMIT = 1e7
+
+
+@parallel_jit
+def closed_loop_lanes(plant, law, x0, integral0, ys, d, h, divergence_limit, x_out, u_out, u_raw_out, diverged_out):
+    """Simulate L lanes of K samples each, in parallel over lanes (numba prange; inner loop scalar).
+
+    Inputs (float64, C-contiguous). Every per-lane array has L rows, or 1 row shared by all lanes:
+
+    ========== ================ ==========================================================================
+    plant      (L|1, PLANT_COLUMNS)  model constants, columns PLANT_* (reactor_sim.core.model; ReactorParameters.row)
+    law        (L|1, LAW_COLUMNS)    control law, columns LAW_* (reactor_control.core.controllers.law_rows)
+    x0         (L|1, 3)          initial state [C_A, C_B, T]
+    integral0  (L|1,)            integral preset of the controller (the u it starts from)
+    ys         (L|1, K)          setpoint samples ys_k (°C), the profile sampled at t_k beforehand
+    d          (L|1, K)          disturbance samples d_k (°C/s, added to dT/dt)
+    h          float             RK4 step (the law's own h is its column LAW_H)
+    divergence_limit float       |T| beyond it freezes the lane and flags it
+    ========== ================ ==========================================================================
+
+    Outputs (preallocated, written in place): x_out (L, K, 3) states x_k; u_out (L, K) saturated u_k;
+    u_raw_out (L, K) raw u_k; diverged_out (L,) bool.
+
+    To extend the loop (sensor, actuator, filter models): a new per-lane parameter is a column of a new
+    (L|1, C) row array with its column constants beside the model's or the law's; a new per-sample signal
+    (noise, ...) is a new (L|1, K) array; a new trajectory is a new (L, K) output. Keep the per-lane loop
+    scalar (floats in registers): that is what runs at ~100 ns per lane-step.
+    """
+    lanes = x_out.shape[0]
+    samples = x_out.shape[1]
+    for parallel_lane in prange(lanes):
+        lane = np.int64(parallel_lane)
+        p = plant[lane if plant.shape[0] > 1 else 0]
+        c = law[lane if law.shape[0] > 1 else 0]
+        start = x0[lane if x0.shape[0] > 1 else 0]
+        ys_row = ys[lane if ys.shape[0] > 1 else 0]
+        d_row = d[lane if d.shape[0] > 1 else 0]
+        c_a, c_b, temperature = start[0], start[1], start[2]
+        integral = integral0[lane if integral0.shape[0] > 1 else 0]
+        derivative = 0.0
+        previous_ys, previous_y = ys_row[0], temperature
+        diverged = False
+        for k in range(samples):
+            x_out[lane, k, 0] = c_a
+            x_out[lane, k, 1] = c_b
+            x_out[lane, k, 2] = temperature
+            setpoint = ys_row[k]
+            _, _, integral, derivative, u_raw, u = law_update(c, integral, derivative, previous_ys, previous_y,
+                                                              setpoint, temperature)
+            previous_ys, previous_y = setpoint, temperature
+            u_out[lane, k] = u
+            u_raw_out[lane, k] = u_raw
+            if k + 1 < samples and not diverged:
+                next_a, next_b, next_t = rk4_lane(p, c_a, c_b, temperature, u, d_row[k], h)
+                if abs(next_t) <= divergence_limit:
+                    c_a, c_b, temperature = next_a, next_b, next_t
+                else:
+                    diverged = True
+        diverged_out[lane] = diverged
 
 
 @dataclass
@@ -40,41 +104,76 @@ def sample_times(h: float, duration: float) -> np.ndarray:
     return np.arange(int(round(duration / h)) + 1) * h
 
 
-def closed_loop(params: ReactorParameters, x0, controller: Controller, setpoint, disturbance,
-                h: float, duration: float, initial_output=0.0, u0: float | None = None,
-                divergence_limit: float = DIVERGENCE_LIMIT) -> SimulationResult:
-    """Simulate the loop; the batch size is that of the controller's gains (scalars: one run)."""
-    t = sample_times(h, duration)
-    ys = np.asarray(setpoint(t), dtype=float)
-    d = np.asarray(disturbance(t), dtype=float)
-    batch = np.shape(controller.gains.kp)
-    x = np.broadcast_to(np.asarray(x0, dtype=float), batch + (3,)).copy()
-    xs = np.empty((len(t),) + batch + (3,))
-    us = np.empty((len(t),) + batch)
-    u_raws = np.empty((len(t),) + batch)
-    diverged = np.zeros(batch, dtype=bool)
-    controller.reset(ys[0], x[..., 2], integral=initial_output)
-    with np.errstate(over="ignore", invalid="ignore"):
-        for k in range(len(t)):
-            xs[k] = x
-            out = controller.update(ys[k], x[..., 2])
-            us[k] = out.u
-            u_raws[k] = out.u_raw
-            if k + 1 < len(t):
-                x_next = rk4_step(x, out.u, d[k], h, params)
-                diverged |= ~(np.abs(x_next[..., 2]) <= divergence_limit)
-                x = np.where(diverged[..., None], x, x_next) if batch else (x if diverged else x_next)
-    if u0 is None:
-        u0 = float(steady_input(ys[-1], params))
-    return SimulationResult(t=t, x=np.moveaxis(xs, 0, -2), ys=ys, d=d, u=np.moveaxis(us, 0, -1),
-                            u_raw=np.moveaxis(u_raws, 0, -1), u0=u0, diverged=diverged)
+def _rows(value, columns=None) -> np.ndarray:
+    """A per-lane input as a C-contiguous float64 array with a leading lane axis (1 = shared)."""
+    array = np.ascontiguousarray(value, dtype=np.float64)
+    return array.reshape((1,) * (array.ndim < (2 if columns else 1)) + array.shape)
 
 
-def run_experiment(experiment, gains: Gains | None = None, controller_type: str | None = None) -> SimulationResult:
-    """Simulate an Experiment (reactor_sim.core.experiment), optionally with other (batched) gains or type."""
-    controller = Controller(controller_type or experiment.controller_type, gains or experiment.gains,
-                            experiment.h, derivative_filter=experiment.derivative_filter,
-                            anti_windup=experiment.anti_windup)
-    return closed_loop(experiment.reactor, experiment.initial_state, controller, experiment.setpoint,
-                       experiment.disturbance, experiment.h, experiment.duration,
-                       initial_output=experiment.initial_output)
+def run_lanes(plant, law, x0, integral0, ys, d, h: float, divergence_limit: float = DIVERGENCE_LIMIT):
+    """closed_loop_lanes on arrays shaped as its docstring says (a 1-D plant/law/x0/ys/d row = shared).
+
+    Returns (x (L, K, 3), u (L, K), u_raw (L, K), diverged (L,)); L is the largest lane count given.
+    """
+    plant, law, x0 = _rows(plant, True), _rows(law, True), _rows(x0, True)
+    integral0, ys, d = _rows(integral0), _rows(ys, True), _rows(d, True)
+    lanes = max(a.shape[0] for a in (plant, law, x0, integral0, ys, d))
+    samples = ys.shape[1]
+    for name, array in (("plant", plant), ("law", law), ("x0", x0), ("integral0", integral0), ("ys", ys), ("d", d)):
+        if array.shape[0] not in (1, lanes):
+            raise ValueError(f"{name} has {array.shape[0]} lanes, expected 1 or {lanes}")
+    if d.shape[1] != samples:
+        raise ValueError(f"d has {d.shape[1]} samples, ys {samples}")
+    x = np.empty((lanes, samples, 3))
+    u = np.empty((lanes, samples))
+    u_raw = np.empty((lanes, samples))
+    diverged = np.zeros(lanes, dtype=np.bool_)
+    closed_loop_lanes(plant, law, x0, integral0, ys, d, float(h), float(divergence_limit), x, u, u_raw, diverged)
+    return x, u, u_raw, diverged
+
+
+@dataclass(frozen=True)
+class ExperimentSamples:
+    """An experiment's inputs to the kernel, sampled once: times, ys_k, d_k, plant row, x0, integral preset."""
+
+    t: np.ndarray
+    ys: np.ndarray
+    d: np.ndarray
+    plant: np.ndarray
+    x0: np.ndarray
+    initial_output: float
+
+
+def experiment_samples(experiment) -> ExperimentSamples:
+    """Sample an Experiment's profiles on its grid (reactor_sim.core.experiment)."""
+    t = sample_times(experiment.h, experiment.duration)
+    ys = np.broadcast_to(np.asarray(experiment.setpoint(t), dtype=float), t.shape)
+    d = np.broadcast_to(np.asarray(experiment.disturbance(t), dtype=float), t.shape)
+    return ExperimentSamples(t=t, ys=ys, d=d, plant=experiment.reactor.row,
+                             x0=np.asarray(experiment.initial_state, dtype=float),
+                             initial_output=float(experiment.initial_output))
+
+
+def run_experiment(experiment, gains: Gains | None = None, controller_type: str | None = None,
+                   samples: ExperimentSamples | None = None) -> SimulationResult:
+    """Simulate an Experiment (reactor_sim.core.experiment), optionally with other gains or type.
+
+    Gains whose fields are arrays of shape (n,) run n lanes at once; the result then has a leading axis n.
+    ``samples`` (experiment_samples of the same experiment) skips sampling the profiles again.
+    """
+    gains = gains or experiment.gains
+    controller_type = controller_type or experiment.controller_type
+    batched = any(np.ndim(value) for value in gains.as_dict().values())
+    law = law_rows(controller_type, gains, experiment.h, experiment.derivative_filter, experiment.anti_windup)
+    s = samples or experiment_samples(experiment)
+    x, u, u_raw, diverged = run_lanes(s.plant, law, s.x0, s.initial_output, s.ys, s.d, experiment.h)
+    if not batched:
+        x, u, u_raw, diverged = x[0], u[0], u_raw[0], diverged[0]
+    return SimulationResult(t=s.t, x=x, ys=np.array(s.ys), d=np.array(s.d), u=u, u_raw=u_raw,
+                            u0=float(steady_input(s.ys[-1], experiment.reactor)), diverged=np.asarray(diverged))
+
+
+def load_compiled() -> None:
+    """Compile the closed loop now, or load it from the cache."""
+    run_lanes(ReactorParameters().row, law_rows("pid", Gains(), 0.05), [0.0, 0.0, 25.0], 0.0, [50.0, 50.0],
+              [0.0, 0.0], 0.05)

@@ -1,4 +1,4 @@
-"""plant node: the reactor model (thesis eq. 3.25) integrated by reactor_sim.core.model.rk4_step.
+"""plant node: the reactor model (thesis eq. 3.25) integrated by the compiled reactor_sim.core.model.rk4_lane.
 
 Publishes `temperature`, `concentrations` and `/clock` (sim time); subscribes `control_input` and
 `disturbance`. Lockstep (docs/architecture.md): sample k is published, and the plant takes the RK4 step
@@ -16,13 +16,12 @@ from __future__ import annotations
 import math
 import time
 
-import numpy as np
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState, Temperature
 
-from reactor_sim.core.model import ARRHENIUS_UNITS, U_MAX, U_MIN, ReactorParameters, rk4_step
+from reactor_sim.core.model import ARRHENIUS_UNITS, U_MAX, U_MIN, ReactorParameters, load_compiled, rk4_lane
 from reactor_sim.ros.diagnostics import WARN_THROTTLE_S, Diagnostics
 from reactor_sim.ros.node_runtime import NodeStartError, run_node
 from reactor_sim.ros.parameters import ACCEPTED, descriptor, float_descriptor, rejected
@@ -80,7 +79,8 @@ class PlantNode(Node):
         state = [float(v) for v in value("initial_state")]
         if len(state) != 3 or not all(math.isfinite(v) for v in state):
             raise NodeStartError(f"initial_state={state!r}: expected three finite numbers [C_A, C_B, T]")
-        self.x = np.array(state)
+        self.x = tuple(state)
+        load_compiled()          # compiled (or loaded from the cache) now, not at the first sample
         self.lockstep = value("lockstep")
         self.settings = {name: value(name) for name in ("real_time_factor", "end_time", "running", "safety_limit",
                                                         "controller_timeout", "failsafe_u", "retry_interval")}
@@ -181,13 +181,13 @@ class PlantNode(Node):
         self.stamp = stamp
         header = self.temperature_msg.header
         set_stamp(header.stamp, stamp)
-        self.temperature_msg.temperature = float(self.x[2])
+        self.temperature_msg.temperature = self.x[2]
         self.temperature_pub.publish(self.temperature_msg)
         set_stamp(self.clock_msg.clock, stamp)
         self.clock_pub.publish(self.clock_msg)
         self.concentrations_msg.header.stamp = header.stamp
-        self.concentrations_msg.position[0] = float(self.x[0])
-        self.concentrations_msg.position[1] = float(self.x[1])
+        self.concentrations_msg.position[0] = self.x[0]
+        self.concentrations_msg.position[1] = self.x[1]
         self.concentrations_pub.publish(self.concentrations_msg)
         self.published_at = time.monotonic()
 
@@ -241,8 +241,8 @@ class PlantNode(Node):
 
     def advance(self, u: float, d: float) -> None:
         """One RK4 step with u and d held (thesis appendix B), the safety check, then the next sample."""
-        x = rk4_step(self.x, u, d, self.h, self.params)
-        temperature = float(x[2])
+        x = rk4_lane(self.params.row, self.x[0], self.x[1], self.x[2], float(u), float(d), self.h)
+        temperature = x[2]
         if not abs(temperature) <= self.settings["safety_limit"]:
             self.stopped = True
             reason = (f"temperature {temperature} °C at t = {(self.k + 1) * self.h:g} s beyond safety_limit "

@@ -29,7 +29,7 @@ from reactor_control.core.controllers import Gains
 from reactor_sim.core import metrics
 from reactor_sim.core.experiment import evaluate
 from reactor_sim.core.model import steady_input
-from reactor_sim.core.simulate import run_experiment
+from reactor_sim.core.simulate import experiment_samples, run_experiment
 
 TUNED_PARAMETERS = {"npid": ("kp", "ki", "kd"), "tdof_npid": ("kp", "ki", "kd", "alpha", "beta")}
 DEFAULT_BOUNDS = {  # thesis Table 5.2
@@ -116,7 +116,9 @@ class Objective:
         self.fixed = self.experiments[0].gains.as_dict() | {"sigma": float(sigma)}
         if controller_type == "npid":
             self.fixed |= {"alpha": 0.0, "beta": 0.0}
-        self.reference_iaeu = np.array([self._iaeu(e, run_experiment(e)) for e in self.experiments]).ravel()
+        self.samples = [experiment_samples(e) for e in self.experiments]    # profiles sampled once
+        self.reference_iaeu = np.array([self._iaeu(e, run_experiment(e, samples=s))
+                                        for e, s in zip(self.experiments, self.samples)]).ravel()
         for experiment, value in zip(self.experiments, self.reference_iaeu):
             if not (np.isfinite(value) and value > 0.0):
                 raise ValueError(f"{experiment.source}: the file's own controller gives IAEU {value}, "
@@ -157,8 +159,8 @@ class Objective:
     def cost_of(self, gains: Gains) -> np.ndarray:
         """J of a Gains (scalar or batched)."""
         cost = np.zeros(np.shape(gains.kp))
-        for experiment, scale in zip(self.experiments, self.reference_iaeu):
-            result = run_experiment(experiment, gains=gains, controller_type=self.controller_type)
+        for experiment, samples, scale in zip(self.experiments, self.samples, self.reference_iaeu):
+            result = run_experiment(experiment, gains=gains, controller_type=self.controller_type, samples=samples)
             cost = cost + self._iaeu(experiment, result) / scale
             if self.penalties.overshoot_limit is not None and experiment.metric_kind == "setpoint":
                 mp = metrics.overshoot(result.y, experiment.initial_state[2], result.ys[-1])

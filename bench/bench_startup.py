@@ -1,0 +1,109 @@
+"""Start-up times, cold (empty numba cache) and warm (cache filled by the cold run), measured in one run:
+
+1. `reactor-sim simulate config/pid_setpoint.yaml`: wall time of the whole command (a new process);
+2. the plant node: from process start to its first `temperature` sample received by a subscriber;
+3. the controller node: from process start to its first `control_input` answering a `temperature` sample.
+
+Each is run once against its own empty cache directory (NUMBA_CACHE_DIR = a new temporary directory: what a
+fresh install sees) and then --repeat times against the cache that run filled (the median is printed).
+The nodes run in real time (lockstep:=false), so the first sample after discovery is what is timed.
+
+    python bench/bench_startup.py [--repeat 3] [--domain-id 110] [--source DIR]
+
+--source runs another checkout of the package (PYTHONPATH=DIR), e.g. an older commit, for a before/after.
+Runs ROS processes: start it through `isolated` on a shared machine.
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+NODE_MAIN = "import sys; from {module} import main; sys.exit(main())"
+NODE_MODULES = {"plant": "reactor_sim.nodes.plant", "controller": "reactor_control.nodes.controller"}
+TIMEOUT_S = 120.0
+
+
+def environment(source: Path, cache_dir: str, domain_id: int) -> dict:
+    env = dict(os.environ)
+    env.update(PYTHONPATH=str(source), NUMBA_CACHE_DIR=cache_dir, ROS_DOMAIN_ID=str(domain_id),
+               ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
+    return env
+
+
+def simulate_time(env: dict, source: Path) -> float:
+    started = time.perf_counter()
+    subprocess.run([sys.executable, "-m", "reactor_sim.tools.cli", "simulate", str(source / "config" / "pid_setpoint.yaml")],
+                   env=env, cwd=source, check=True, stdout=subprocess.DEVNULL)
+    return time.perf_counter() - started
+
+
+def node_time(env: dict, node: str) -> float:
+    """Seconds from starting the node's process to its first sample (plant: temperature; controller: u)."""
+    import rclpy
+    from sensor_msgs.msg import JointState, Temperature
+
+    from reactor_sim.ros.common import LATCHED_QOS, SAMPLE_QOS
+
+    context = rclpy.Context()
+    rclpy.init(context=context, domain_id=int(env["ROS_DOMAIN_ID"]))
+    received = []
+    try:
+        probe = rclpy.create_node("startup_probe", context=context, enable_rosout=False)
+        if node == "plant":
+            probe.create_subscription(Temperature, "temperature", received.append, SAMPLE_QOS)
+        else:
+            probe.create_subscription(JointState, "control_input", received.append, SAMPLE_QOS)
+            setpoint = probe.create_publisher(Temperature, "setpoint", LATCHED_QOS)
+            temperature = probe.create_publisher(Temperature, "temperature", SAMPLE_QOS)
+            setpoint.publish(Temperature(temperature=50.0))
+        executor = rclpy.executors.SingleThreadedExecutor(context=context)
+        executor.add_node(probe)
+        command = [sys.executable, "-c", NODE_MAIN.format(module=NODE_MODULES[node]), "--ros-args",
+                   "-p", "lockstep:=false"]
+        started = time.perf_counter()
+        child = subprocess.Popen(command, env=env, start_new_session=True, stdout=subprocess.DEVNULL)
+        try:
+            while not received:
+                if node == "controller":
+                    temperature.publish(Temperature(temperature=25.0))
+                executor.spin_once(timeout_sec=0.005)
+                if time.perf_counter() - started > TIMEOUT_S or child.poll() is not None:
+                    raise RuntimeError(f"{node}: no first sample within {TIMEOUT_S} s (exit {child.poll()})")
+            return time.perf_counter() - started
+        finally:
+            os.killpg(child.pid, 2)
+            child.wait(timeout=20)
+            executor.shutdown()
+    finally:
+        rclpy.try_shutdown(context=context)
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--repeat", type=int, default=3, help="warm runs of each (median printed)")
+    parser.add_argument("--domain-id", type=int, default=110)
+    parser.add_argument("--source", type=Path, default=ROOT, help="checkout to run (PYTHONPATH)")
+    args = parser.parse_args()
+    source = args.source.resolve()
+    print(f"source {source}; {os.cpu_count()} cores, load average {os.getloadavg()[0]:.1f} at the start")
+    measures = {"reactor-sim simulate config/pid_setpoint.yaml": lambda env: simulate_time(env, source),
+                "plant node to first temperature": lambda env: node_time(env, "plant"),
+                "controller node to first control_input": lambda env: node_time(env, "controller")}
+    for name, measure in measures.items():
+        with tempfile.TemporaryDirectory(prefix="numba_cache_") as cache_dir:   # a fresh install's empty cache
+            env = environment(source, cache_dir, args.domain_id)
+            cold = measure(env)
+            warm = statistics.median(measure(env) for _ in range(args.repeat))
+        print(f"{name:45s} cold {cold:6.2f} s   warm {warm:6.2f} s (median of {args.repeat})", flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

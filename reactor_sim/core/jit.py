@@ -1,0 +1,68 @@
+"""numba for the compiled core (model, control law, closed loop over lanes), its cache where the user can write.
+
+Every compiled function is ``jit`` (nopython, ``cache=True``) or ``parallel_jit`` (also ``parallel=True``,
+for a ``prange`` over lanes). Floating point is IEEE as in numpy: ``error_model="numpy"`` (x/0 gives
+±inf or NaN instead of raising ZeroDivisionError) and no fastmath (no reassociation, no contraction), so
+the compiled law and model give numpy's results to the bit (exp from libm: numpy's AVX-512 exp may
+differ from it in the last bit). The machine code is cached on disk, so only the first use on a
+machine compiles (seconds); later processes load it (tens of ms).
+
+numba's default cache sits beside the source (``__pycache__``), which is not writable in a read-only
+install (site-packages owned by root, a colcon install tree). So, before numba is imported, the cache
+directory is set to
+
+    $NUMBA_CACHE_DIR                          if the user set it (numba's own variable), else
+    $XDG_CACHE_HOME/reactor_sim/numba         ($XDG_CACHE_HOME defaults to ~/.cache), else, when that
+    <tempdir>/reactor_sim-numba-<uid>         cannot be created or written (e.g. no home directory).
+
+numba keys the cache files by the source file's path and modification time, so several checkouts or
+installs share the directory without mixing their code.
+"""
+from __future__ import annotations
+
+import functools
+import os
+import tempfile
+from pathlib import Path
+
+
+def _writable(directory: Path) -> bool:
+    try:
+        directory.mkdir(parents=True, exist_ok=True)
+    except OSError:
+        return False
+    return os.access(directory, os.W_OK | os.X_OK)
+
+
+def cache_directory() -> str:
+    """The numba cache directory (module docstring), created if missing."""
+    chosen = os.environ.get("NUMBA_CACHE_DIR")
+    if chosen:
+        return chosen
+    xdg = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+    directory = Path(xdg) / "reactor_sim" / "numba"
+    if not _writable(directory):
+        directory = Path(tempfile.gettempdir()) / f"reactor_sim-numba-{os.getuid()}"
+        _writable(directory)
+    return str(directory)
+
+
+CACHE_DIR = cache_directory()
+os.environ["NUMBA_CACHE_DIR"] = CACHE_DIR
+
+import numba  # noqa: E402  (after NUMBA_CACHE_DIR is set)
+
+numba.config.CACHE_DIR = CACHE_DIR   # in case numba was imported before this module
+
+jit = functools.partial(numba.njit, cache=True, error_model="numpy")
+parallel_jit = functools.partial(numba.njit, cache=True, error_model="numpy", parallel=True)
+prange = numba.prange
+
+
+def set_threads(count: int) -> None:
+    """Threads the parallel kernels use (numba.set_num_threads; at most the cores numba found)."""
+    numba.set_num_threads(count)
+
+
+def thread_count() -> int:
+    return numba.get_num_threads()
