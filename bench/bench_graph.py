@@ -4,7 +4,8 @@
    the graph's sample QoS), once with SingleThreadedExecutor and once with EventsExecutor on both sides;
 2. lockstep closed-loop steps per second of the 4000-step thesis experiment through the graph
    (plant, controller, setpoint, disturbance processes and the runner's monitor), and its ratio to the
-   higher of the two ceilings;
+   higher of the two ceilings; the CPU time per step of each process over the run (user + system, from
+   the plant's start to the last sample at the monitor), and of the ping-pong's two processes per round trip;
 3. real time: the loop period's jitter |period − h| (p50, p99) of the temperature samples over a 30 s run.
 
     python bench/bench_graph.py [--quick] [--domain-id N] [--experiment config/pid_setpoint.yaml]
@@ -84,6 +85,7 @@ def ping_pong(round_trips: int, env: dict, executor_name: str) -> float:
             if received[0] < 1:
                 publisher.publish(msg)
         received[0] = 0
+        cpu_start = (process_cpu_s(os.getpid()), process_cpu_s(child.pid))
         start = time.perf_counter()
         for k in range(round_trips):
             msg.position[0] = float(k)
@@ -91,20 +93,49 @@ def ping_pong(round_trips: int, env: dict, executor_name: str) -> float:
             while received[0] <= k:
                 executor.spin_once(timeout_sec=1.0)
         elapsed = time.perf_counter() - start
+        cpu = (process_cpu_s(os.getpid()) - cpu_start[0], process_cpu_s(child.pid) - cpu_start[1])
         executor.shutdown()
         node.destroy_node()
-        return round_trips / elapsed
+        return round_trips / elapsed, [value / round_trips for value in cpu]
     finally:
         rclpy.try_shutdown(context=context)
         child.wait(timeout=10)
 
 
+def process_cpu_s(pid: int) -> float:
+    import psutil
+
+    times = psutil.Process(pid).cpu_times()
+    return times.user + times.system
+
+
 def graph_run(experiment, mode: str, namespace: str, domain_id: int):
+    """Run the graph; (graph, samples, {process: CPU seconds from the plant's start to the last sample})."""
     from reactor_sim.tools.runner import Graph
 
-    graph = Graph(experiment, mode, namespace, domain_id)
+    class MeasuredGraph(Graph):
+        cpu_start = cpu_end = None
+
+        def cpu_times(self) -> dict:
+            times = {child.name: process_cpu_s(child.popen.pid) for child in self.children}
+            times["monitor (runner)"] = process_cpu_s(os.getpid())
+            return times
+
+        def poll(self, executor) -> None:
+            if self.started_at is not None and self.cpu_start is None:
+                self.cpu_start = self.cpu_times()
+            super().poll(executor)
+
+        def complete(self) -> bool:
+            done = super().complete()
+            if done and self.cpu_end is None:
+                self.cpu_end = self.cpu_times()
+            return done
+
+    graph = MeasuredGraph(experiment, mode, namespace, domain_id)
     samples = graph.run()
-    return graph, samples
+    cpu = {name: graph.cpu_end[name] - graph.cpu_start[name] for name in graph.cpu_start}
+    return graph, samples, cpu
 
 
 def main() -> int:
@@ -128,15 +159,17 @@ def main() -> int:
                       ROS_AUTOMATIC_DISCOVERY_RANGE=env["ROS_AUTOMATIC_DISCOVERY_RANGE"])
     experiment = load_experiment(args.experiment)
 
+    print(f"{os.cpu_count()} cores, load average {os.getloadavg()[0]:.1f} at the start", flush=True)
     round_trips = 2000 if args.quick else 10000
     ceilings = {}
     for name in ("single_threaded", "events"):
-        ceilings[name] = ping_pong(round_trips, env, name)
+        ceilings[name], cpu = ping_pong(round_trips, env, name)
         print(f"ping-pong (2 processes, rclpy {name} executor): {ceilings[name]:8.0f} round trips/s "
-              f"({round_trips} round trips)")
+              f"({round_trips} round trips); CPU per round trip: ping {cpu[0] * 1e6:.0f} us, pong {cpu[1] * 1e6:.0f} us",
+              flush=True)
     ceiling = max(ceilings.values())
 
-    graph, samples = graph_run(experiment, "lockstep", "bench_lockstep", args.domain_id)
+    graph, samples, cpu = graph_run(experiment, "lockstep", "bench_lockstep", args.domain_id)
     steps = experiment.steps
     rate = steps / (graph.finished_at - graph.started_at)
     offline = run_experiment(experiment)
@@ -145,10 +178,12 @@ def main() -> int:
           f"   max |dT| vs offline {deviation:.1e} °C")
     print(f"ratio lockstep / ping-pong ceiling: {rate / ceiling:.2f} (vs single_threaded "
           f"{rate / ceilings['single_threaded']:.2f}, vs events {rate / ceilings['events']:.2f})")
+    print("CPU time per lockstep step: " + ", ".join(f"{name} {value / steps * 1e6:.0f} us" for name, value in cpu.items())
+          + f"; total {sum(cpu.values()) / steps * 1e6:.0f} us over {len(cpu)} processes on {os.cpu_count()} cores")
 
     duration = 5.0 if args.quick else 30.0
     realtime = experiment.with_changes(duration=duration, real_time_factor=1.0)
-    graph, samples = graph_run(realtime, "realtime", "bench_realtime", args.domain_id)
+    graph, samples, _ = graph_run(realtime, "realtime", "bench_realtime", args.domain_id)
     arrival = samples.arrival[~np.isnan(samples.arrival)]
     periods = np.diff(arrival)
     jitter = np.abs(periods - experiment.h) * 1e3
