@@ -17,6 +17,8 @@ from reactor_sim.core.experiment import load_experiment
 from reactor_sim.core.model import ReactorParameters, rk4_step
 from reactor_sim.core.simulate import run_experiment, run_lanes
 
+pytestmark = pytest.mark.core
+
 ROOT = Path(__file__).resolve().parents[1]
 H = 0.05
 STEPS = 400
