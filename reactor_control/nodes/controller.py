@@ -11,6 +11,7 @@ matched min_readers.
 """
 from __future__ import annotations
 
+import gc
 import math
 
 from rclpy.node import Node
@@ -75,6 +76,7 @@ class ControllerNode(SamplePairing, Node):
         except ValueError as error:
             raise NodeStartError(str(error)) from None
         load_compiled()          # the compiled law (or its cache) now, not at the first sample
+        gc.freeze()              # numba's many long-lived objects: out of every GC pass, and of the exit's
         self.initial_output = value("initial_output")
         if not math.isfinite(self.initial_output):
             raise NodeStartError(f"initial_output={self.initial_output!r}: expected a finite number")

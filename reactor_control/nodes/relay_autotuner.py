@@ -11,6 +11,7 @@ rule=… kp=… ki=… kd=…") and in the log. relay.py documents what Ku and P
 """
 from __future__ import annotations
 
+import gc
 import math
 
 from rclpy.node import Node
@@ -64,6 +65,7 @@ class RelayAutotunerNode(SamplePairing, Node):
         self.relay = None
         self.controller = None
         load_compiled()          # the PID after the handover must not stall on a compile
+        gc.freeze()              # numba's many long-lived objects: out of every GC pass, and of the exit's
         self.result = None
         self.t, self.y_log, self.u_log = [], [], []
         self.control_msg = JointState(name=["u"], position=[0.0])

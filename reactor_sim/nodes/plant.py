@@ -13,6 +13,7 @@ safety_limit (or non-finite) raises an ERROR alarm and stops the integration; so
 """
 from __future__ import annotations
 
+import gc
 import math
 import time
 
@@ -81,6 +82,7 @@ class PlantNode(Node):
             raise NodeStartError(f"initial_state={state!r}: expected three finite numbers [C_A, C_B, T]")
         self.x = tuple(state)
         load_compiled()          # compiled (or loaded from the cache) now, not at the first sample
+        gc.freeze()              # numba's many long-lived objects: out of every GC pass, and of the exit's
         self.lockstep = value("lockstep")
         self.settings = {name: value(name) for name in ("real_time_factor", "end_time", "running", "safety_limit",
                                                         "controller_timeout", "failsafe_u", "retry_interval")}
