@@ -22,7 +22,7 @@ def shipped_gains() -> Gains:
     document = yaml.safe_load((CONFIG / "tuned_tdof_npid.params.yaml").read_text())
     parameters = document["/**"]["ros__parameters"]
     assert parameters["controller_type"] == "tdof_npid"
-    return Gains(**{name: float(parameters[name]) for name in Gains.field_names()})
+    return Gains(**{name: float(parameters[name]) for name in Gains.field_names() if name in parameters})
 
 
 @pytest.fixture(scope="module")

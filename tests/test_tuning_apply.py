@@ -15,7 +15,7 @@ pytestmark = pytest.mark.ros
 DOMAIN_ID = 51
 NAMESPACE = "/tune_apply"
 NODE = f"{NAMESPACE}/controller"
-NAMES = ["controller_type", "kp", "ki", "kd", "alpha", "beta", "n", "sigma"]
+NAMES = ["controller_type", "kp", "ki", "kd", "alpha", "beta", "n", "sigma", "tf"]
 
 
 def node_parameters(context) -> dict:

@@ -14,6 +14,11 @@ The law, with e = ys − y, sampled every h seconds (eq. 4.4–4.10):
     D_k = (Tf·D_{k−1} + Kd·(ed_k − ed_{k−1}))/(Tf + h),  ed = (1 − β)·ys − y   eq. 4.1b/4.10 (backward Euler)
     u_k = sat(P_k + I_k + D_k)  with sat onto [0, 1]                      eq. 4.3
 
+An optional first-order measurement filter (time constant Tm = ``tf``, 0: off) puts the filtered reading in
+place of y in every term: y_f,k = (Tm·y_f,k−1 + h·y_k)/(Tm + h) (backward Euler), y_f = y at the start, and the
+state's previous y is y_f. It keeps a noisy reading from reaching the valve through Kp and Kd, and is tuned with
+the gains (reactor_control.core.tuning.robust).
+
 PID is the law with k(e) = 1 and α = β = 0; NPID adds the Gaussian integral gain; TDOF-NPID adds the
 setpoint weights α (proportional) and β (derivative). σ = inf makes k(e) = 1.
 
@@ -43,9 +48,11 @@ ANTI_WINDUP_MODES = (ANTI_WINDUP_NONE, ANTI_WINDUP_CLAMPING)
 #: Columns of a law row (float64, shape (LAW_COLUMNS,); one row per lane in the closed loop): the effective
 #: parameters of the chosen member of the family. α = β = 0 for pid and npid, σ = inf for pid;
 #: LAW_FILTER_TIME is Tf (1/N, or Kd/(Kp·N) with the time_constant form, 0 when Kp = 0);
-#: LAW_CLAMPING is 1.0 for clamping anti-windup, 0.0 for none; LAW_H the sample time h.
-(LAW_KP, LAW_KI, LAW_KD, LAW_ALPHA, LAW_BETA, LAW_FILTER_TIME, LAW_SIGMA, LAW_CLAMPING, LAW_H) = range(9)
-LAW_COLUMNS = 9
+#: LAW_CLAMPING is 1.0 for clamping anti-windup, 0.0 for none; LAW_H the sample time h; LAW_MEASUREMENT_FILTER
+#: the measurement filter's time constant Tm (Gains.tf; 0: no filter).
+(LAW_KP, LAW_KI, LAW_KD, LAW_ALPHA, LAW_BETA, LAW_FILTER_TIME, LAW_SIGMA, LAW_CLAMPING, LAW_H,
+ LAW_MEASUREMENT_FILTER) = range(10)
+LAW_COLUMNS = 10
 #: Columns of a state row: integral and derivative actions, the previous sample's ys and y.
 (STATE_INTEGRAL, STATE_DERIVATIVE, STATE_PREVIOUS_YS, STATE_PREVIOUS_Y) = range(4)
 STATE_COLUMNS = 4
@@ -64,6 +71,7 @@ class Gains:
     beta: float = 0.0
     n: float = 10.0
     sigma: float = np.inf
+    tf: float = 0.0
 
     @classmethod
     def field_names(cls) -> tuple[str, ...]:
@@ -92,6 +100,9 @@ def gain_errors(gains: Gains) -> list[str]:
     sigma = np.asarray(gains.sigma, dtype=float)
     if np.any(np.isnan(sigma)) or np.any(sigma <= 0.0):
         errors.append(f"sigma must be > 0 (inf: linear integral), got {sigma.tolist()}")
+    tf = np.asarray(gains.tf, dtype=float)
+    if not np.all(np.isfinite(tf)) or np.any(tf < 0.0):
+        errors.append(f"tf must be finite and >= 0 (0: no measurement filter), got {tf.tolist()}")
     return errors
 
 
@@ -115,9 +126,13 @@ def nonlinear_gain(error, sigma) -> float:
 def law_update(law, integral, derivative, previous_ys, previous_y, ys, y):
     """One sample of the law (module docstring) from the state (I, D, ys_{k−1}, y_{k−1}) at (ys_k, y_k).
 
-    Returns (e, P, I, D, u_raw, u); the new state is (I, D, ys, y).
+    Returns (e, P, I, D, u_raw, u, y_f); the new state is (I, D, ys, y_f), y_f the filtered reading (y itself
+    without the measurement filter).
     """
     h = law[LAW_H]
+    measurement_filter = law[LAW_MEASUREMENT_FILTER]
+    if measurement_filter > 0.0:
+        y = (measurement_filter * previous_y + h * y) / (measurement_filter + h)
     error = ys - y
     proportional = law[LAW_KP] * ((1.0 - law[LAW_ALPHA]) * ys - y)
     derivative_error = (1.0 - law[LAW_BETA]) * ys - y
@@ -135,18 +150,18 @@ def law_update(law, integral, derivative, previous_ys, previous_y, ys, y):
         u = U_MIN
     elif u > U_MAX:
         u = U_MAX
-    return error, proportional, new_integral, derivative, u_raw, u
+    return error, proportional, new_integral, derivative, u_raw, u, y
 
 
 @jit
 def law_step(law, state, ys, y, output):
     """law_update on a state row, in place; the six outputs into ``output``; returns u."""
-    error, proportional, integral, derivative, u_raw, u = law_update(
+    error, proportional, integral, derivative, u_raw, u, filtered = law_update(
         law, state[STATE_INTEGRAL], state[STATE_DERIVATIVE], state[STATE_PREVIOUS_YS], state[STATE_PREVIOUS_Y], ys, y)
     state[STATE_INTEGRAL] = integral
     state[STATE_DERIVATIVE] = derivative
     state[STATE_PREVIOUS_YS] = ys
-    state[STATE_PREVIOUS_Y] = y
+    state[STATE_PREVIOUS_Y] = filtered
     output[0], output[1], output[2], output[3], output[4], output[5] = (error, proportional, integral, derivative,
                                                                         u_raw, u)
     return u
@@ -202,6 +217,7 @@ def law_rows(controller_type: str, gains: Gains, h: float, derivative_filter: st
     rows[:, LAW_SIGMA] = np.inf if controller_type == "pid" else column(gains.sigma)
     rows[:, LAW_CLAMPING] = 1.0 if anti_windup == ANTI_WINDUP_CLAMPING else 0.0
     rows[:, LAW_H] = h
+    rows[:, LAW_MEASUREMENT_FILTER] = column(gains.tf)
     return rows
 
 

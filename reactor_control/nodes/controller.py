@@ -34,6 +34,7 @@ GAIN_DESCRIPTIONS = {
     "beta": ("TDOF setpoint weight β of the derivative path (eq. 4.10)", 0.0, 1.0),
     "n": ("derivative filter N (> 0)", 0.0, None),
     "sigma": ("NPID width σ of k(e) = exp(-e²/(2σ²)) (eq. 4.6; > 0, inf: linear)", 0.0, None),
+    "tf": ("time constant of the first-order measurement filter on y, s (0: off)", 0.0, None),
 }
 STATE_NAMES = ["e", "p", "i", "d", "u_raw", "u"]
 

@@ -25,7 +25,8 @@ def apply_gains(node_name: str, controller_type: str, gains: dict, timeout: floa
 
     check_node_name(node_name)
     service = node_name.rstrip("/") + "/set_parameters_atomically"
-    names = ["controller_type", "kp", "ki", "kd", "alpha", "beta", "n", "sigma"]
+    names = ["controller_type"] + [name for name in ("kp", "ki", "kd", "alpha", "beta", "n", "sigma", "tf")
+                                   if name in gains]
     request = SetParametersAtomically.Request()
     for name in names:
         if name == "controller_type":

@@ -1,13 +1,14 @@
-"""The controller node's ROS params file (/**: {ros__parameters: ...}) written from tuned gains."""
+"""The controller node's ROS params file (/**: {ros__parameters: ...}): written from tuned gains, read back."""
 from __future__ import annotations
 
 from pathlib import Path
 
 import yaml
 
+from reactor_control.core.controllers import CONTROLLER_TYPES, Gains, gain_errors
 from reactor_sim.tools.errors import UserError
 
-PARAMETER_ORDER = ("controller_type", "kp", "ki", "kd", "alpha", "beta", "n", "sigma")
+PARAMETER_ORDER = ("controller_type", "kp", "ki", "kd", "alpha", "beta", "n", "sigma", "tf")
 
 
 def params_document(controller_type: str, gains: dict) -> dict:
@@ -30,3 +31,29 @@ def write_params(path, controller_type: str, gains: dict, header: str) -> None:
     check_params_path(path)
     text = yaml.safe_dump(params_document(controller_type, gains), sort_keys=False)
     path.write_text("".join(f"# {line}\n" for line in header.splitlines()) + text)
+
+
+def load_controller_params(path) -> tuple[str, Gains]:
+    """(controller_type, Gains) of a params file; gains it does not name keep their defaults."""
+    path = Path(path)
+    if not path.is_file():
+        raise UserError(f"{path}: params file not found")
+    try:
+        document = yaml.safe_load(path.read_text())
+    except yaml.YAMLError as error:
+        raise UserError(f"{path}: not valid YAML: {error}") from None
+    try:
+        (parameters,) = [entry["ros__parameters"] for entry in document.values()]
+    except (AttributeError, KeyError, TypeError, ValueError):
+        raise UserError(f"{path}: expected one node entry with ros__parameters") from None
+    controller_type = parameters.get("controller_type", "pid")
+    if controller_type not in CONTROLLER_TYPES:
+        raise UserError(f"{path}: controller_type: expected one of {list(CONTROLLER_TYPES)}, got {controller_type!r}")
+    try:
+        gains = Gains(**{name: float(parameters[name]) for name in Gains.field_names() if name in parameters})
+    except (TypeError, ValueError) as error:
+        raise UserError(f"{path}: gains: {error}") from None
+    errors = gain_errors(gains)
+    if errors:
+        raise UserError(f"{path}: {'; '.join(errors)}")
+    return controller_type, gains

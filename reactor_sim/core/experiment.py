@@ -28,6 +28,7 @@ cascade:                           # optional: outer loop on C_B trimming the se
   analyser_delay: 0.0              # s, a whole number of samples
   analyser_noise: 0.0              # std of the C_B reading
   seed: 0
+realism: {seed: 0, sensor: {noise_std: 0.05}, actuator: {lag: 0.5}, uncertainty: {}}   # see realism.py
 ```
 
 Every error names the file, the key and what was expected (ExperimentError).
@@ -46,11 +47,12 @@ from reactor_control.core.controllers import (ANTI_WINDUP_MODES, CONTROLLER_TYPE
 from reactor_sim.core import metrics
 from reactor_sim.core.model import ARRHENIUS_UNITS, ReactorParameters, steady_input
 from reactor_sim.core.profiles import DISTURBANCE_PROFILES, SETPOINT_PROFILES, ProfileError, profile_from_spec
+from reactor_sim.core.realism import Realism, RealismError, realism_from_spec
 
 METRIC_KINDS = ("setpoint", "disturbance", "tracking")
 MODES = ("lockstep", "realtime")
 TOP_KEYS = {"name", "description", "h", "duration", "plant", "controller", "setpoint", "disturbance", "metrics",
-            "graph", "reference", "cascade"}
+            "graph", "reference", "cascade", "realism"}
 PLANT_KEYS = {"initial_state", "arrhenius_unit", "parameters"}
 CONTROLLER_KEYS = {"type", "gains", "derivative_filter", "anti_windup", "initial_output"}
 METRICS_KEYS = {"kind", "band", "settling_base", "w"}
@@ -91,6 +93,8 @@ class Experiment:
     description: str = ""
     source: str = ""
     cascade: CascadeSettings | None = None
+    realism: Realism = field(default_factory=Realism)
+    steady_start: bool = False          # initial_output: steady (u0 of the plant at ys(0))
 
     @property
     def steps(self) -> int:
@@ -194,6 +198,10 @@ def experiment_from_dict(data, source: str = "<experiment>") -> Experiment:
     where.mapping(reference, "reference", None)
     description = data.get("description", "")
     cascade = _cascade(data.get("cascade"), h, where)
+    try:
+        realism = realism_from_spec(data.get("realism", {}), reactor, state)
+    except RealismError as error:
+        raise ExperimentError(f"{source}: {error}") from None
 
     return Experiment(name=name, h=h, duration=duration, reactor=reactor, initial_state=tuple(float(v) for v in state),
                       controller_type=controller_type, gains=gains, setpoint=setpoint, disturbance=disturbance,
@@ -202,7 +210,8 @@ def experiment_from_dict(data, source: str = "<experiment>") -> Experiment:
                       initial_output=float(initial_output), metric_kind=kind, band=band, settling_base=base, w=w,
                       mode=mode, real_time_factor=real_time_factor, namespace=namespace.strip("/"),
                       graph=dict(graph), reference=dict(reference), description=str(description), source=source,
-                      cascade=cascade)
+                      cascade=cascade, realism=realism,
+                      steady_start=control.get("initial_output") == "steady")
 
 
 def evaluate(experiment: Experiment, t, ys, y, u, concentrations=None) -> dict:

@@ -12,6 +12,7 @@ import numpy as np
 SETTLING_BASE_FINAL = "final_value"
 SETTLING_BASE_STEP = "step"
 SETTLING_BASES = (SETTLING_BASE_FINAL, SETTLING_BASE_STEP)
+CHATTER_THRESHOLD = 1e-3
 
 
 def trapezoid(values, t) -> np.ndarray:
@@ -123,3 +124,21 @@ def tracking_metrics(t, ys, y, u=None, u0=0.0, w=0.0) -> dict:
         result["IAEU"] = float(iaeu(t, ys, y, u, u0, w))
     result["undefined"] = {}
     return result
+
+
+def chatter_count(u, threshold: float = CHATTER_THRESHOLD) -> np.ndarray:
+    """Sign reversals between consecutive significant increments of u (|Δu| > threshold), last axis."""
+    du = np.diff(np.asarray(u, dtype=float), axis=-1)
+    significant = np.abs(du) > threshold
+    sign = np.sign(du) * significant
+    index = np.arange(du.shape[-1])
+    last_significant = np.maximum.accumulate(np.where(significant, index, -1), axis=-1)
+    held_sign = np.where(last_significant >= 0,
+                         np.take_along_axis(sign, np.maximum(last_significant, 0), axis=-1), 0.0)
+    previous = np.concatenate([np.zeros(du.shape[:-1] + (1,)), held_sign[..., :-1]], axis=-1)
+    return np.sum(significant & (previous != 0.0) & (sign != previous), axis=-1)
+
+
+def total_variation(u) -> np.ndarray:
+    """Σ |u_k+1 − u_k| along the last axis: how far the actuator travels."""
+    return np.sum(np.abs(np.diff(np.asarray(u, dtype=float), axis=-1)), axis=-1)

@@ -129,6 +129,13 @@ def load_compiled() -> None:
     rate_constants(25.0, ReactorParameters())
 
 
-def steady_input(temperature, params: ReactorParameters):
-    """u0(T) = -(α1 + α2·T)/(β1 + β2·T), the input that holds T with no reaction (eq. 3.27)."""
-    return -(params.alpha1 + params.alpha2 * temperature) / (params.beta1 + params.beta2 * temperature)
+def steady_input(temperature, params: ReactorParameters, disturbance=0.0):
+    """u0(T) = -(α1 + α2·T + d)/(β1 + β2·T), the input that holds T with no reaction (eq. 3.27; d = 0 there)."""
+    return -(params.alpha1 + params.alpha2 * temperature + disturbance) / (params.beta1 + params.beta2 * temperature)
+
+
+def steady_input_rows(temperature, plant, disturbance=0.0) -> np.ndarray:
+    """steady_input for plant rows (shape (n, PLANT_COLUMNS)): one u0 per plant."""
+    plant = np.atleast_2d(plant)
+    return -(plant[:, PLANT_ALPHA1] + plant[:, PLANT_ALPHA2] * temperature + disturbance) \
+        / (plant[:, PLANT_BETA1] + plant[:, PLANT_BETA2] * temperature)

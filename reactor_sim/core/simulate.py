@@ -17,14 +17,19 @@ from dataclasses import dataclass
 import numpy as np
 
 from reactor_control.core.controllers import Gains, law_rows, law_update
+from reactor_sim.core.instruments import (SENSOR_COLUMNS, SENSOR_DELAY, SENSOR_NOISE_STD, SENSOR_QUANTIZATION,
+                                          VALVE_COLUMNS, VALVE_INITIAL, VALVE_LAG_COEFFICIENT, VALVE_RATE_STEP,
+                                          reading_lane, sensor_row, valve_lane, valve_rows)  # noqa: F401
 from reactor_sim.core.jit import parallel_jit, prange
 from reactor_sim.core.model import ReactorParameters, rk4_lane, steady_input
+from reactor_sim.core.realism import noise_stream
 
 DIVERGENCE_LIMIT = 1e7
 
 
 @parallel_jit
-def closed_loop_lanes(plant, law, x0, integral0, ys, d, h, divergence_limit, x_out, u_out, u_raw_out, diverged_out):
+def closed_loop_lanes(plant, law, x0, integral0, ys, d, sensor, noise, valve, h, divergence_limit, x_out, u_out,
+                      u_raw_out, diverged_out, y_out, v_out):
     """Simulate L lanes of K samples each, in parallel over lanes (numba prange; inner loop scalar).
 
     Inputs (float64, C-contiguous). Every per-lane array has L rows, or 1 row shared by all lanes:
@@ -36,12 +41,20 @@ def closed_loop_lanes(plant, law, x0, integral0, ys, d, h, divergence_limit, x_o
     integral0  (L|1,)            integral preset of the controller (the u it starts from)
     ys         (L|1, K)          setpoint samples ys_k (°C), the profile sampled at t_k beforehand
     d          (L|1, K)          disturbance samples d_k (°C/s, added to dT/dt)
+    sensor     (L|1, SENSOR_COLUMNS)  σ, q, delay D (reactor_sim.core.instruments)
+    noise      (L|1, K)          the sensor's standard normal draws z_k (a lane's noise stream)
+    valve      (L|1, VALVE_COLUMNS)   lag coefficient, rate step ρ·h, initial position (instruments)
     h          float             RK4 step (the law's own h is its column LAW_H)
     divergence_limit float       |T| beyond it freezes the lane and flags it
     ========== ================ ==========================================================================
 
     Outputs (preallocated, written in place): x_out (L, K, 3) states x_k; u_out (L, K) saturated u_k;
-    u_raw_out (L, K) raw u_k; diverged_out (L,) bool.
+    u_raw_out (L, K) raw u_k; diverged_out (L,) bool; y_out (L, K) the reading y_k the controller saw;
+    v_out (L, K) the valve position v_k the plant integrated with.
+
+    Sample k: y_k = reading_lane(T_j, z_j) with j = max(k − D, 0); u_k from the law at (ys_k, y_k); v_k =
+    valve_lane(v_k−1, u_k); one RK4 step with v_k and d_k (instruments.py). With σ = q = D = 0, no lag and no
+    rate limit, y_k = T_k and v_k = u_k exactly.
 
     To extend the loop (sensor, actuator, filter models): a new per-lane parameter is a column of a new
     (L|1, C) row array with its column constants beside the model's or the law's; a new per-sample signal
@@ -57,23 +70,34 @@ def closed_loop_lanes(plant, law, x0, integral0, ys, d, h, divergence_limit, x_o
         start = x0[lane if x0.shape[0] > 1 else 0]
         ys_row = ys[lane if ys.shape[0] > 1 else 0]
         d_row = d[lane if d.shape[0] > 1 else 0]
+        s = sensor[lane if sensor.shape[0] > 1 else 0]
+        z = noise[lane if noise.shape[0] > 1 else 0]
+        w = valve[lane if valve.shape[0] > 1 else 0]
+        noise_std, quantization, delay = s[SENSOR_NOISE_STD], s[SENSOR_QUANTIZATION], np.int64(s[SENSOR_DELAY])
+        lag_coefficient, rate_step = w[VALVE_LAG_COEFFICIENT], w[VALVE_RATE_STEP]
+        position = w[VALVE_INITIAL]
         c_a, c_b, temperature = start[0], start[1], start[2]
         integral = integral0[lane if integral0.shape[0] > 1 else 0]
         derivative = 0.0
-        previous_ys, previous_y = ys_row[0], temperature
+        previous_ys, previous_y = ys_row[0], reading_lane(temperature, z[0], noise_std, quantization)
         diverged = False
         for k in range(samples):
             x_out[lane, k, 0] = c_a
             x_out[lane, k, 1] = c_b
             x_out[lane, k, 2] = temperature
+            taken = k - delay if k > delay else 0
+            y = reading_lane(x_out[lane, taken, 2], z[taken], noise_std, quantization)
+            y_out[lane, k] = y
             setpoint = ys_row[k]
-            _, _, integral, derivative, u_raw, u = law_update(c, integral, derivative, previous_ys, previous_y,
-                                                              setpoint, temperature)
-            previous_ys, previous_y = setpoint, temperature
+            _, _, integral, derivative, u_raw, u, filtered = law_update(c, integral, derivative, previous_ys,
+                                                                        previous_y, setpoint, y)
+            previous_ys, previous_y = setpoint, filtered
             u_out[lane, k] = u
             u_raw_out[lane, k] = u_raw
+            position = valve_lane(position, u, lag_coefficient, rate_step)
+            v_out[lane, k] = position
             if k + 1 < samples and not diverged:
-                next_a, next_b, next_t = rk4_lane(p, c_a, c_b, temperature, u, d_row[k], h)
+                next_a, next_b, next_t = rk4_lane(p, c_a, c_b, temperature, position, d_row[k], h)
                 if abs(next_t) <= divergence_limit:
                     c_a, c_b, temperature = next_a, next_b, next_t
                 else:
@@ -93,6 +117,8 @@ class SimulationResult:
     u_raw: np.ndarray
     u0: float
     diverged: np.ndarray
+    y_measured: np.ndarray | None = None   # what the controller read (the sensor)
+    valve: np.ndarray | None = None        # valve position the plant integrated with
 
     @property
     def y(self) -> np.ndarray:
@@ -110,26 +136,42 @@ def _rows(value, columns=None) -> np.ndarray:
     return array.reshape((1,) * (array.ndim < (2 if columns else 1)) + array.shape)
 
 
-def run_lanes(plant, law, x0, integral0, ys, d, h: float, divergence_limit: float = DIVERGENCE_LIMIT):
+NO_SENSOR = np.zeros(SENSOR_COLUMNS)
+NO_VALVE = np.array([1.0, np.inf, 0.0])
+NO_NOISE = np.zeros(1)
+
+
+def run_lanes(plant, law, x0, integral0, ys, d, h: float, divergence_limit: float = DIVERGENCE_LIMIT,
+              sensor=NO_SENSOR, noise=None, valve=NO_VALVE, instruments: bool = False):
     """closed_loop_lanes on arrays shaped as its docstring says (a 1-D plant/law/x0/ys/d row = shared).
 
-    Returns (x (L, K, 3), u (L, K), u_raw (L, K), diverged (L,)); L is the largest lane count given.
+    Returns (x (L, K, 3), u (L, K), u_raw (L, K), diverged (L,)), and with ``instruments`` also (y (L, K),
+    v (L, K)); L is the largest lane count given. ``noise`` defaults to zeros (no draws).
     """
     plant, law, x0 = _rows(plant, True), _rows(law, True), _rows(x0, True)
     integral0, ys, d = _rows(integral0), _rows(ys, True), _rows(d, True)
-    lanes = max(a.shape[0] for a in (plant, law, x0, integral0, ys, d))
+    sensor, valve = _rows(sensor, True), _rows(valve, True)
     samples = ys.shape[1]
-    for name, array in (("plant", plant), ("law", law), ("x0", x0), ("integral0", integral0), ("ys", ys), ("d", d)):
+    noise = _rows(np.zeros(samples) if noise is None else noise, True)
+    lanes = max(a.shape[0] for a in (plant, law, x0, integral0, ys, d, sensor, noise, valve))
+    for name, array in (("plant", plant), ("law", law), ("x0", x0), ("integral0", integral0), ("ys", ys), ("d", d),
+                        ("sensor", sensor), ("noise", noise), ("valve", valve)):
         if array.shape[0] not in (1, lanes):
             raise ValueError(f"{name} has {array.shape[0]} lanes, expected 1 or {lanes}")
-    if d.shape[1] != samples:
-        raise ValueError(f"d has {d.shape[1]} samples, ys {samples}")
+    for name, array in (("d", d), ("noise", noise)):
+        if array.shape[1] != samples:
+            raise ValueError(f"{name} has {array.shape[1]} samples, ys {samples}")
+    if sensor.shape[1] != SENSOR_COLUMNS or valve.shape[1] != VALVE_COLUMNS:
+        raise ValueError(f"sensor rows need {SENSOR_COLUMNS} columns and valve rows {VALVE_COLUMNS}")
     x = np.empty((lanes, samples, 3))
     u = np.empty((lanes, samples))
     u_raw = np.empty((lanes, samples))
+    y = np.empty((lanes, samples))
+    v = np.empty((lanes, samples))
     diverged = np.zeros(lanes, dtype=np.bool_)
-    closed_loop_lanes(plant, law, x0, integral0, ys, d, float(h), float(divergence_limit), x, u, u_raw, diverged)
-    return x, u, u_raw, diverged
+    closed_loop_lanes(plant, law, x0, integral0, ys, d, sensor, noise, valve, float(h), float(divergence_limit),
+                      x, u, u_raw, diverged, y, v)
+    return (x, u, u_raw, diverged, y, v) if instruments else (x, u, u_raw, diverged)
 
 
 @dataclass(frozen=True)
@@ -166,14 +208,20 @@ def run_experiment(experiment, gains: Gains | None = None, controller_type: str 
     batched = any(np.ndim(value) for value in gains.as_dict().values())
     law = law_rows(controller_type, gains, experiment.h, experiment.derivative_filter, experiment.anti_windup)
     s = samples or experiment_samples(experiment)
-    x, u, u_raw, diverged = run_lanes(s.plant, law, s.x0, s.initial_output, s.ys, s.d, experiment.h)
+    realism = experiment.realism
+    noise = noise_stream(realism.seed, 0, len(s.t)) if realism.noise_std > 0.0 else None
+    x, u, u_raw, diverged, y, v = run_lanes(s.plant, law, s.x0, s.initial_output, s.ys, s.d, experiment.h,
+                                            sensor=sensor_row(realism), noise=noise,
+                                            valve=valve_rows(realism, experiment.h, s.initial_output),
+                                            instruments=True)
     if not batched:
-        x, u, u_raw, diverged = x[0], u[0], u_raw[0], diverged[0]
+        x, u, u_raw, diverged, y, v = x[0], u[0], u_raw[0], diverged[0], y[0], v[0]
     return SimulationResult(t=s.t, x=x, ys=np.array(s.ys), d=np.array(s.d), u=u, u_raw=u_raw,
-                            u0=float(steady_input(s.ys[-1], experiment.reactor)), diverged=np.asarray(diverged))
+                            u0=float(steady_input(s.ys[-1], experiment.reactor)), diverged=np.asarray(diverged),
+                            y_measured=y if realism.has_sensor else None, valve=v if realism.has_actuator else None)
 
 
 def load_compiled() -> None:
     """Compile the closed loop now, or load it from the cache."""
     run_lanes(ReactorParameters().row, law_rows("pid", Gains(), 0.05), [0.0, 0.0, 25.0], 0.0, [50.0, 50.0],
-              [0.0, 0.0], 0.05)
+              [0.0, 0.0], 0.05, sensor=[0.05, 0.01, 1.0], noise=[0.1, -0.1], valve=[0.1, 1.0, 0.0])

@@ -22,6 +22,8 @@ SUBCOMMANDS = {
     "tune": ("reactor_sim.tools.commands.tune", "tune NPID / TDOF-NPID gains by PSO on the model"),
     "autotune": ("reactor_sim.tools.commands.autotune", "relay test on the model, PID gains by Tyreus-Luyben"),
     "optimize": ("reactor_sim.tools.commands.optimize", "yield-optimal temperature and u of the batch (CasADi, IPOPT)"),
+    "montecarlo": ("reactor_sim.tools.commands.montecarlo", "an experiment over N sampled plants (noise, valve, "
+                   "model uncertainty) on Dask: percentiles, every run, plots"),
 }
 
 

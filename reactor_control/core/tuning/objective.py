@@ -27,6 +27,7 @@ import numpy as np
 
 from reactor_control.core.controllers import Gains
 from reactor_sim.core import metrics
+from reactor_sim.core.metrics import CHATTER_THRESHOLD, chatter_count, total_variation  # noqa: F401 (re-exported)
 from reactor_sim.core.experiment import evaluate
 from reactor_sim.core.model import steady_input
 from reactor_sim.core.simulate import experiment_samples, run_experiment
@@ -37,7 +38,6 @@ DEFAULT_BOUNDS = {  # thesis Table 5.2
     "tdof_npid": ((0.0, 0.0, 0.0, 0.0, 0.0), (5.0, 2.0, 2.0, 1.0, 1.0)),
 }
 DEFAULT_SIGMA_BOUNDS = (0.1, 10.0)
-CHATTER_THRESHOLD = 1e-3
 CHATTER_LIMIT = 10
 
 
@@ -48,24 +48,6 @@ def default_bounds(controller_type: str, tune_sigma: bool = False, sigma_bounds=
         lower.append(sigma_bounds[0])
         upper.append(sigma_bounds[1])
     return np.array(lower), np.array(upper)
-
-
-def chatter_count(u, threshold: float = CHATTER_THRESHOLD) -> np.ndarray:
-    """Sign reversals between consecutive significant increments of u (|Δu| > threshold), last axis."""
-    du = np.diff(np.asarray(u, dtype=float), axis=-1)
-    significant = np.abs(du) > threshold
-    sign = np.sign(du) * significant
-    index = np.arange(du.shape[-1])
-    last_significant = np.maximum.accumulate(np.where(significant, index, -1), axis=-1)
-    held_sign = np.where(last_significant >= 0,
-                         np.take_along_axis(sign, np.maximum(last_significant, 0), axis=-1), 0.0)
-    previous = np.concatenate([np.zeros(du.shape[:-1] + (1,)), held_sign[..., :-1]], axis=-1)
-    return np.sum(significant & (previous != 0.0) & (sign != previous), axis=-1)
-
-
-def total_variation(u) -> np.ndarray:
-    """Σ |u_k+1 − u_k| along the last axis: how far the actuator travels."""
-    return np.sum(np.abs(np.diff(np.asarray(u, dtype=float), axis=-1)), axis=-1)
 
 
 @dataclass(frozen=True)

@@ -1,0 +1,162 @@
+"""Monte Carlo studies: an experiment over N sampled plants (realism.py), metrics of every run, percentiles.
+
+A study is cut into chunks of sample indices; ``run_chunk`` simulates one chunk as one batch of lanes and
+returns every run's metrics (on the TRUE temperature; the controller reads the sensor) and its trajectory on
+a coarse grid for the envelope. A chunk's numbers depend only on the experiment, the gains and its sample
+indices, so the study gives the same figures wherever and in what order its chunks run (tools/dask_engine.py).
+
+Per run: the experiment's thesis metrics (setpoint: Mp, ts, IAE; disturbance: M_peak, t_rcy, IAE), the
+valve travel Σ|Δu| and the reversals of the command u (metrics.chatter_count), ``unsafe`` (|T| beyond the
+temperature limit, or diverged), ``unsettled`` (ts or t_rcy undefined) and ``holdable``: whether the valve
+range can hold the final setpoint against the final disturbance on that plant at all (0 <= u0 <= 1 with the
+disturbance, no reaction): a plant that cannot is lost to physics, whatever the controller.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from reactor_control.core.controllers import Gains, law_rows
+from reactor_sim.core import metrics
+from reactor_sim.core.instruments import sensor_row, valve_rows
+from reactor_sim.core.model import steady_input, steady_input_rows
+from reactor_sim.core.realism import Realism, noise_matrix, scenario_draws
+from reactor_sim.core.simulate import (DIVERGENCE_LIMIT, SimulationResult, experiment_samples, run_experiment,
+                                       run_lanes)
+
+THESIS_METRICS = {"setpoint": ("Mp", "ts", "IAE"), "disturbance": ("M_peak", "t_rcy", "IAE")}
+EFFORT_METRICS = ("travel", "reversals")
+ENVELOPE_POINTS = 400
+PERCENTILES = (5, 50, 95)
+
+
+def simulate_scenarios(experiment, gains: Gains, controller_type: str, indices) -> SimulationResult:
+    """The closed loop of ``experiment`` on the sampled plants ``indices``, one lane each, with their noise.
+
+    ``gains`` may be one gain set or arrays of shape (len(indices),) (a lane each: robust tuning). A test that
+    starts in steady state (initial_output: steady) starts each plant at its own u0(ys(0)): the loop had
+    settled on that plant before the test began.
+    """
+    indices = np.asarray(indices, dtype=np.int64)
+    realism = experiment.realism
+    plants = scenario_draws(realism, experiment.reactor, experiment.initial_state, indices)
+    law = law_rows(controller_type, gains, experiment.h, experiment.derivative_filter, experiment.anti_windup)
+    s = experiment_samples(experiment)
+    noise = noise_matrix(realism.seed, indices, len(s.t)) if realism.noise_std > 0.0 else None
+    initial_output = steady_input_rows(s.ys[0], plants.plant) if experiment.steady_start \
+        else np.full(len(indices), s.initial_output)
+    x, u, u_raw, diverged, y, v = run_lanes(plants.plant, law, plants.initial_state, initial_output, s.ys, s.d,
+                                            experiment.h, sensor=sensor_row(realism), noise=noise,
+                                            valve=valve_rows(realism, experiment.h, initial_output),
+                                            instruments=True)
+    return SimulationResult(t=s.t, x=x, ys=np.array(s.ys), d=np.array(s.d), u=u, u_raw=u_raw,
+                            u0=float(steady_input(s.ys[-1], experiment.reactor)), diverged=diverged,
+                            y_measured=y, valve=v)
+
+
+def envelope_stride(samples: int) -> int:
+    return max(1, samples // ENVELOPE_POINTS)
+
+
+def run_metrics(experiment, t, ys, y, u, diverged, temperature_limit: float) -> dict:
+    """The per-run figures of the module docstring for lanes y (n, samples), u (n, samples)."""
+    ys = np.broadcast_to(np.asarray(ys, dtype=float), y.shape)
+    figures = {}
+    if experiment.metric_kind == "setpoint":
+        y_initial, y_final = y[:, 0], ys[0, -1]
+        step = y_final - y_initial
+        with np.errstate(divide="ignore", invalid="ignore"):
+            figures["Mp"] = np.maximum(np.max((y - y_final) * np.sign(step)[:, None], axis=-1), 0.0) \
+                / np.abs(step) * 100.0
+        width = experiment.band * (abs(y_final) if experiment.settling_base == metrics.SETTLING_BASE_FINAL
+                                   else np.abs(step)[:, None])
+        figures["ts"] = metrics.last_exit_time(t, y - y_final, width) - t[0]
+        settled = figures["ts"]
+    elif experiment.metric_kind == "disturbance":
+        figures["M_peak"] = metrics.peak_deviation(y, ys)
+        figures["t_rcy"] = metrics.recovery_time(t, y, ys, experiment.band)
+        settled = figures["t_rcy"]
+    else:
+        raise ValueError(f"{experiment.source}: a Monte Carlo study needs a setpoint or disturbance test, "
+                         f"got metrics.kind {experiment.metric_kind!r}")
+    figures["IAE"] = metrics.iae(t, ys, y)
+    figures["travel"] = metrics.total_variation(u)
+    figures["reversals"] = metrics.chatter_count(u).astype(float)
+    figures["unsafe"] = diverged | ~(np.max(np.abs(y), axis=-1) <= temperature_limit)
+    figures["unsettled"] = np.isnan(settled)
+    return figures
+
+
+@dataclass
+class ChunkResult:
+    """One chunk of a study: its sample indices, every run's figures, the coarse trajectories of y."""
+
+    indices: np.ndarray
+    figures: dict
+    envelope_t: np.ndarray
+    envelope_y: np.ndarray
+
+
+def run_chunk(experiment, gains: Gains, controller_type: str, indices,
+              temperature_limit: float = DIVERGENCE_LIMIT) -> ChunkResult:
+    """Simulate and measure the plants ``indices`` (the unit of work of a study)."""
+    result = simulate_scenarios(experiment, gains, controller_type, indices)
+    figures = run_metrics(experiment, result.t, result.ys, result.y, result.u, result.diverged, temperature_limit)
+    plants = scenario_draws(experiment.realism, experiment.reactor, experiment.initial_state, indices)
+    u_hold = steady_input_rows(result.ys[-1], plants.plant, result.d[-1])
+    figures["holdable"] = (u_hold >= 0.0) & (u_hold <= 1.0)
+    stride = envelope_stride(len(result.t))
+    return ChunkResult(indices=np.asarray(indices), figures=figures, envelope_t=result.t[::stride],
+                       envelope_y=result.y[:, ::stride].copy())
+
+
+def chunks_of(samples: int, chunk_size: int) -> list[np.ndarray]:
+    """Sample indices 0..samples-1 cut into consecutive chunks of ``chunk_size``."""
+    if samples < 1 or chunk_size < 1:
+        raise ValueError(f"samples and chunk size must be >= 1, got {samples} and {chunk_size}")
+    return [np.arange(start, min(start + chunk_size, samples)) for start in range(0, samples, chunk_size)]
+
+
+def merge(chunks: list[ChunkResult]) -> ChunkResult:
+    """The chunks of a study as one, in sample order."""
+    chunks = sorted(chunks, key=lambda c: int(c.indices[0]))
+    return ChunkResult(indices=np.concatenate([c.indices for c in chunks]),
+                       figures={key: np.concatenate([c.figures[key] for c in chunks]) for key in chunks[0].figures},
+                       envelope_t=chunks[0].envelope_t,
+                       envelope_y=np.concatenate([c.envelope_y for c in chunks]))
+
+
+def percentile_summary(values) -> dict:
+    """p5, p50, p95 and the worst (largest) of one metric over the runs; an undefined run (NaN: never
+    settles) counts as worse than any number, so p95 is undefined (None) when more than 5 % never settle."""
+    values = np.asarray(values, dtype=float)
+    ranked = np.where(np.isnan(values), np.inf, values)
+    summary = {f"p{q}": float(np.percentile(ranked, q, method="inverted_cdf")) for q in PERCENTILES}
+    summary["worst"] = float(np.max(ranked))
+    return {key: (None if np.isinf(value) else value) for key, value in summary.items()}
+
+
+def summarize(experiment, study: ChunkResult) -> dict:
+    """Percentiles of every metric (over all runs, and over the holdable plants alone), the shares of unsafe,
+    unsettled and unholdable runs."""
+    keys = THESIS_METRICS[experiment.metric_kind] + EFFORT_METRICS
+    holdable = study.figures["holdable"]
+    return {"runs": int(len(study.indices)),
+            "metrics": {key: percentile_summary(study.figures[key]) for key in keys},
+            "unsafe_share": float(np.mean(study.figures["unsafe"])),
+            "unsettled_share": float(np.mean(study.figures["unsettled"])),
+            "unholdable_share": float(np.mean(~holdable)),
+            "metrics_holdable": {key: percentile_summary(study.figures[key][holdable]) for key in keys}
+            if np.any(holdable) else None}
+
+
+def envelope(study: ChunkResult) -> dict:
+    """p5, p50, p95 of y at each coarse sample time."""
+    low, mid, high = np.percentile(study.envelope_y, PERCENTILES, axis=0)
+    return {"t": study.envelope_t, "p5": low, "p50": mid, "p95": high}
+
+
+def nominal_run(experiment, gains: Gains, controller_type: str) -> SimulationResult:
+    """The nominal plant with no noise and an ideal valve: what the envelope is drawn beside."""
+    return run_experiment(experiment.with_changes(realism=Realism()), gains=gains, controller_type=controller_type)
