@@ -6,6 +6,13 @@ k → k+1 only with the control_input and disturbance stamped t_k. Real time: on
 h / real_time_factor wall seconds with the latest inputs; a controller silent for longer than
 controller_timeout is replaced by failsafe_u until it answers again.
 
+Realism (reactor_sim.core.instruments, the same stages as the offline loop): a sensor stage publishes on
+`temperature` what a sensor reads (noise σ·z_k from the seeded stream (noise_seed, noise_stream), quantisation,
+delay in samples) and the truth on `true_temperature`; an actuator stage moves the valve towards the received
+u with lag τ and rate limit before each RK4 step. noise_std, quantization, lag and rate_limit change live
+(`ros2 param set`), from the next sample on; with the defaults the plant is the exact model and both topics
+carry the same value.
+
 Inputs are checked before they reach the model: NaN/inf holds the last valid value, u outside [0, 1]
 is clamped; each rejection is counted on `diagnostics` and warned about (throttled). |T| beyond
 safety_limit (or non-finite) raises an ERROR alarm and stops the integration; so does a second publisher on
@@ -17,12 +24,16 @@ import gc
 import math
 import time
 
+import numpy as np
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState, Temperature
 
+from reactor_sim.core import instruments
+from reactor_sim.core.instruments import DelayLine, lag_coefficient, reading_lane, valve_lane
 from reactor_sim.core.model import ARRHENIUS_UNITS, U_MAX, U_MIN, ReactorParameters, load_compiled, rk4_lane
+from reactor_sim.core.realism import NOISE_STREAM, setting_error
 from reactor_sim.ros.diagnostics import WARN_THROTTLE_S, Diagnostics
 from reactor_sim.ros.node_runtime import NodeStartError, run_node
 from reactor_sim.ros.parameters import ACCEPTED, descriptor, float_descriptor, rejected
@@ -32,6 +43,7 @@ from reactor_sim.ros.stamps import sample_stamp_ns, set_stamp, stamp_ns
 EXIT_CONTROLLER_SILENT = 3
 SINGLE_PLANT_CHECK_S = 0.5
 MODEL_CONSTANTS = tuple(name for name in ReactorParameters.field_names() if name != "arrhenius_unit")
+INSTRUMENT_SETTINGS = ("noise_std", "quantization", "lag", "rate_limit")
 
 
 class PlantNode(Node):
@@ -66,6 +78,16 @@ class PlantNode(Node):
                                                                    "(0: full cooling)", U_MIN, U_MAX))
         self.declare_parameter("retry_interval", 0.2, float_descriptor(
             "lockstep: re-publish the sample after this many s without an answer", 1e-3, None))
+        self.declare_parameter("noise_std", 0.0, float_descriptor("sensor noise σ, °C (Gaussian, seeded)", 0.0, None))
+        self.declare_parameter("quantization", 0.0, float_descriptor("sensor resolution, °C (0: none)", 0.0, None))
+        self.declare_parameter("delay", 0, descriptor("sensor delay, samples", read_only=True))
+        self.declare_parameter("noise_seed", 0, descriptor("seed of the sensor noise (realism.seed)", read_only=True))
+        self.declare_parameter("noise_stream", 0, descriptor("noise stream: 0 = the offline run's, i = sampled plant i",
+                                                             read_only=True))
+        self.declare_parameter("lag", 0.0, float_descriptor("valve time constant τ, s (0: instantaneous)", 0.0, None))
+        self.declare_parameter("rate_limit", math.inf, float_descriptor("valve rate limit, 1/s (inf: none)", 0.0, None))
+        self.declare_parameter("initial_valve", 0.0, float_descriptor("valve position before the first sample",
+                                                                      U_MIN, U_MAX, read_only=True))
 
         value = self._value
         self.h = value("h")
@@ -82,6 +104,7 @@ class PlantNode(Node):
             raise NodeStartError(f"initial_state={state!r}: expected three finite numbers [C_A, C_B, T]")
         self.x = tuple(state)
         load_compiled()          # compiled (or loaded from the cache) now, not at the first sample
+        instruments.load_compiled()
         gc.freeze()              # numba's many long-lived objects: out of every GC pass, and of the exit's
         self.lockstep = value("lockstep")
         self.settings = {name: value(name) for name in ("real_time_factor", "end_time", "running", "safety_limit",
@@ -90,6 +113,21 @@ class PlantNode(Node):
             why = self._setting_error(name, setting)
             if why:
                 raise NodeStartError(f"{name}={setting!r}: {why}")
+
+        for name in INSTRUMENT_SETTINGS:
+            self.settings[name] = value(name)
+            why = setting_error(name, self.settings[name])
+            if why:
+                raise NodeStartError(f"{name}={self.settings[name]!r}: {why}")
+        delay = value("delay")
+        for name in ("delay", "noise_seed", "noise_stream"):
+            if not (isinstance(value(name), int) and value(name) >= 0):
+                raise NodeStartError(f"{name}={value(name)!r}: expected an integer >= 0")
+        self.noise = np.random.default_rng([value("noise_seed"), NOISE_STREAM, value("noise_stream")])
+        first_reading = self.sensor_reading()
+        self.measured = DelayLine(delay, first_reading)
+        self.measured_temperature = self.measured.push(first_reading)
+        self.valve = float(value("initial_valve"))
 
         self.k = 0
         self.stamp = 0
@@ -109,6 +147,8 @@ class PlantNode(Node):
         self.diagnostics = Diagnostics(self)
         self.clock_pub = self.diagnostics.create_publisher(Clock, "/clock", CLOCK_QOS)
         self.temperature_pub = self.diagnostics.create_publisher(Temperature, "temperature", SAMPLE_QOS)
+        self.true_temperature_pub = self.diagnostics.create_publisher(Temperature, "true_temperature", SAMPLE_QOS)
+        self.true_temperature_msg = Temperature()
         self.concentrations_pub = self.diagnostics.create_publisher(JointState, "concentrations", SAMPLE_QOS)
         self.create_subscription(JointState, "control_input", self.on_control_input, SAMPLE_QOS)
         self.create_subscription(JointState, "disturbance", self.on_disturbance, LATCHED_QOS)
@@ -126,6 +166,8 @@ class PlantNode(Node):
     def _setting_error(name, value) -> str:
         if name == "running":
             return "" if isinstance(value, bool) else "expected a bool"
+        if name in INSTRUMENT_SETTINGS:
+            return setting_error(name, value)
         if not isinstance(value, float) or math.isnan(value):
             return "expected a number"
         if name == "failsafe_u" and not U_MIN <= value <= U_MAX:
@@ -183,8 +225,11 @@ class PlantNode(Node):
         self.stamp = stamp
         header = self.temperature_msg.header
         set_stamp(header.stamp, stamp)
-        self.temperature_msg.temperature = self.x[2]
+        self.temperature_msg.temperature = self.measured_temperature
         self.temperature_pub.publish(self.temperature_msg)
+        self.true_temperature_msg.header.stamp = header.stamp
+        self.true_temperature_msg.temperature = float(self.x[2])
+        self.true_temperature_pub.publish(self.true_temperature_msg)
         set_stamp(self.clock_msg.clock, stamp)
         self.clock_pub.publish(self.clock_msg)
         self.concentrations_msg.header.stamp = header.stamp
@@ -241,9 +286,18 @@ class PlantNode(Node):
                     del self.disturbances[stamp]
             self.advance(self.u, d)
 
+    def sensor_reading(self) -> float:
+        """The sensor's reading of the current true temperature (draws the sample's noise: once per sample)."""
+        z = float(self.noise.standard_normal(1)[0])
+        return reading_lane(float(self.x[2]), z, self.settings["noise_std"], self.settings["quantization"])
+
     def advance(self, u: float, d: float) -> None:
-        """One RK4 step with u and d held (thesis appendix B), the safety check, then the next sample."""
-        x = rk4_lane(self.params.row, self.x[0], self.x[1], self.x[2], float(u), float(d), self.h)
+        """The valve stage, one RK4 step with the valve position and d held (thesis appendix B), the safety
+        check, the sensor stage, then the next sample."""
+        settings = self.settings
+        self.valve = valve_lane(self.valve, float(u), lag_coefficient(self.h, settings["lag"]),
+                                settings["rate_limit"] * self.h)
+        x = rk4_lane(self.params.row, self.x[0], self.x[1], self.x[2], self.valve, float(d), self.h)
         temperature = x[2]
         if not abs(temperature) <= self.settings["safety_limit"]:
             self.stopped = True
@@ -254,6 +308,7 @@ class PlantNode(Node):
             return
         self.x = x
         self.k += 1
+        self.measured_temperature = self.measured.push(self.sensor_reading())
         self.publish_sample()
 
     def on_tick(self) -> None:

@@ -3,7 +3,8 @@
 The runner (no ROS launch needed) loads the experiment file that `reactor-sim simulate` reads, starts
 plant, controller, setpoint, disturbance (and, with --bag, recorder) as processes in their own sessions
 in the experiment's namespace with their parameters, waits until the graph is connected, starts the
-plant (running := true), collects temperature, setpoint and control_input by stamp with its own rclpy
+plant (running := true), collects true_temperature (the metrics are on the truth; the controller reads the
+sensor on `temperature`), setpoint and control_input by stamp with its own rclpy
 node until the experiment's duration, stops every child (SIGINT to its process group, SIGTERM and
 SIGKILL after a grace period; also on Ctrl-C and SIGTERM of the runner) and prints the same metrics
 as `simulate`. A child that dies, or a plant alarm (diagnostics ERROR), ends the run with exit 1 and
@@ -120,6 +121,10 @@ def node_parameters(experiment: Experiment, mode: str) -> dict[str, dict]:
     for key in ("safety_limit", "controller_timeout"):
         if key in experiment.graph:
             plant[key] = float(experiment.graph[key])
+    realism = experiment.realism
+    plant.update({"noise_std": realism.noise_std, "quantization": realism.quantization, "delay": realism.delay,
+                  "noise_seed": realism.seed, "lag": realism.lag, "rate_limit": realism.rate_limit,
+                  "initial_valve": min(max(float(experiment.initial_output), 0.0), 1.0)})
     controller = {"controller_type": experiment.controller_type, "h": experiment.h, "lockstep": lockstep,
                   "derivative_filter": experiment.derivative_filter, "anti_windup": experiment.anti_windup,
                   "initial_output": experiment.initial_output}
@@ -385,7 +390,7 @@ class Graph:
                 if status.level == status.ERROR and self.alarm is None:
                     self.alarm = f"{status.name}: {status.message}"
 
-        node.create_subscription(Temperature, "temperature", on_temperature, SAMPLE_QOS)
+        node.create_subscription(Temperature, "true_temperature", on_temperature, SAMPLE_QOS)
         node.create_subscription(Temperature, "setpoint", store(samples.ys, "setpoint"), LATCHED_QOS)
         node.create_subscription(JointState, "control_input", store(samples.u, "control_input"), SAMPLE_QOS)
         node.create_subscription(DiagnosticArray, "diagnostics", on_diagnostics, DIAGNOSTICS_QOS)
@@ -403,7 +408,8 @@ class Graph:
         clock = f"/{self.namespace}/clock" if self.namespace else "/clock"
         prefix = f"/{self.namespace}/" if self.namespace else "/"
         cascade = self.experiment.cascade is not None
-        readers = {("plant", "temperature"): 2 + recorder, ("plant", clock): 2 + recorder,
+        readers = {("plant", "temperature"): 1 + recorder, ("plant", "true_temperature"): 1 + recorder,
+                   ("plant", clock): 2 + recorder,
                    ("plant", "concentrations"): recorder + full + cascade,
                    ("controller", "control_input"): 2 + recorder, ("controller", "controller_state"): recorder + full,
                    ("cascade" if cascade else "setpoint", "setpoint"): 2 + recorder,
