@@ -5,12 +5,19 @@ one line per iteration on stderr. Result: the gains, their metrics on both thesi
 thesis' rows and the bang-bang bound, a ROS params file for the controller node (``--params-out``), and
 optionally the gains set on a running controller node (``--apply NODE``, through rcl_interfaces
 SetParametersAtomically: all of them or none).
+
+Robust tuning (``--scenarios N``): the cost is a risk measure (``--risk`` mean | p95 | cvar) of J over N sampled
+plants with the experiments' realism (noise, valve, model uncertainty; default experiments
+config/realistic_tdof_npid_{setpoint,disturbance}.yaml), with the valve travel in J and the measurement filter
+tf tuned with the gains (reactor_control.core.tuning.robust); the swarm's simulations run as tasks on a Dask
+engine (embedded by default, ``--scheduler`` for a cluster).
 """
 from __future__ import annotations
 
 import json
 import sys
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -20,12 +27,18 @@ from reactor_control.core.tuning.objective import (CHATTER_LIMIT, DEFAULT_SIGMA_
                                               Penalties, assess, bang_bang_bound, default_bounds)
 from reactor_control.core.tuning.pso import PSOSettings, minimize
 from reactor_control.tools.params_file import PARAMETER_ORDER, check_params_path, write_params
+from reactor_control.core.tuning.robust import DEFAULT_FILTER_BOUNDS, RISKS, ScenarioObjective
 from reactor_sim.core.experiment import load_experiment
 from reactor_sim.core.simulate import run_experiment
 from reactor_sim.tools.errors import UserError
 from reactor_sim.tools.report import format_value, plot_runs
-from reactor_sim.tools.thesis import (CONTROLLER_LABELS, CONTROLLERS, TESTS, thesis_experiment_path,
+from reactor_sim.tools.thesis import (CONTROLLER_LABELS, CONTROLLERS, TESTS, config_dir, thesis_experiment_path,
                                      thesis_experiment_paths)
+
+
+def realistic_experiment_paths(controller_type: str) -> list[Path]:
+    """config/realistic_<controller>_<test>.yaml: the thesis tests with noise, valve lag and model uncertainty."""
+    return [config_dir() / f"realistic_{controller_type}_{test}.yaml" for test in TESTS]
 
 def add_arguments(parser) -> None:
     parser.add_argument("--controller", choices=sorted(TUNED_PARAMETERS), default="tdof_npid",
@@ -41,8 +54,8 @@ def add_arguments(parser) -> None:
                         help="penalise setpoint overshoot above this many %%")
     parser.add_argument("--overshoot-weight", type=float, default=1.0,
                         help="cost per %% of overshoot above the limit (default 1)")
-    parser.add_argument("--effort-weight", type=float, default=0.0,
-                        help="cost per unit of actuator travel Σ|Δu| (default 0)")
+    parser.add_argument("--effort-weight", type=float,
+                        help="cost per unit of actuator travel Σ|Δu| (default 0; 0.01 with --scenarios)")
     parser.add_argument("--chatter-weight", type=float, default=0.0,
                         help="cost per reversal of significant Δu, the chatter measure (default 0)")
     parser.add_argument("--tune-sigma", action="store_true", help="tune σ of the nonlinear integral too")
@@ -63,6 +76,19 @@ def add_arguments(parser) -> None:
                         "y and u of the thesis' three controllers and the tuned one")
     parser.add_argument("--json", action="store_true", help="print the result as JSON on stdout")
     parser.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
+    robust = parser.add_argument_group("robust tuning over sampled plants (realism section of the experiments)")
+    robust.add_argument("--scenarios", type=int, metavar="N", help="tune on N sampled plants with noise")
+    robust.add_argument("--risk", choices=RISKS, default="cvar",
+                        help="risk measure of J over the plants (default cvar: mean of the worst 10 %%)")
+    robust.add_argument("--scenario-seed", type=int, metavar="S",
+                        help="seed of the sampled plants (default: the experiments' realism.seed)")
+    robust.add_argument("--peak-weight", type=float, default=0.0,
+                        help="weight of Mp / M_peak relative to the file's controller on the same plant (default 0)")
+    robust.add_argument("--no-filter", action="store_true", help="do not tune the measurement filter tf")
+    robust.add_argument("--filter-bounds", type=float, nargs=2, metavar=("LOW", "HIGH"),
+                        default=DEFAULT_FILTER_BOUNDS, help=f"search range of tf, s (default {DEFAULT_FILTER_BOUNDS})")
+    robust.add_argument("--scheduler", metavar="tcp://HOST:8786", help="Dask cluster (default: embedded)")
+    robust.add_argument("--workers", type=int, help="worker processes of the embedded cluster (default: cores)")
 
 
 def _bounds(args):
@@ -87,14 +113,40 @@ def _bounds(args):
 
 def tune(args, log=None) -> dict:
     """Run the PSO of ``args`` (the subcommand's options); the report as a dict."""
+    if args.scenarios is not None:
+        from reactor_sim.tools.dask_engine import engine, map_tasks
+
+        if args.scenarios < 1:
+            raise UserError(f"--scenarios must be >= 1, got {args.scenarios}")
+        with engine(args.scheduler, args.workers) as client:
+            return _tune(args, log, mapper=lambda function, arguments: map_tasks(client, function, arguments))
+    if args.scheduler or args.workers:
+        raise UserError("--scheduler and --workers are for robust tuning (--scenarios N)")
+    return _tune(args, log)
+
+
+def _tune(args, log, mapper=None) -> dict:
     lower, upper = _bounds(args)
     settings = PSOSettings(swarm_size=args.swarm, iterations=args.iterations)
-    paths = [Path(p) for p in (args.experiments or thesis_experiment_paths(args.controller))]
+    robust = mapper is not None
+    paths = [Path(p) for p in (args.experiments or (realistic_experiment_paths if robust else thesis_experiment_paths)(args.controller))]
     experiments = [load_experiment(p) for p in paths]
-    penalties = Penalties(overshoot_limit=args.overshoot_limit, overshoot_weight=args.overshoot_weight,
-                          effort_weight=args.effort_weight, chatter_weight=args.chatter_weight)
-    objective = Objective(experiments, args.controller, w=args.w, tune_sigma=args.tune_sigma, sigma=args.sigma,
-                          penalties=penalties)
+    effort_weight = args.effort_weight if args.effort_weight is not None else (0.01 if robust else 0.0)
+    if robust:
+        if args.scenario_seed is not None:
+            experiments = [e.with_changes(realism=replace(e.realism, seed=args.scenario_seed)) for e in experiments]
+        objective = ScenarioObjective(experiments, args.controller, scenarios=args.scenarios, risk_measure=args.risk,
+                                      effort_weight=effort_weight, tune_sigma=args.tune_sigma, sigma=args.sigma,
+                                      tune_filter=not args.no_filter, mapper=mapper, peak_weight=args.peak_weight)
+        if not args.no_filter:
+            lower, upper = np.append(lower, args.filter_bounds[0]), np.append(upper, args.filter_bounds[1])
+            if not (0.0 <= lower[-1] < upper[-1] and np.isfinite(upper[-1])):
+                raise UserError(f"--filter-bounds must be finite with 0 <= LOW < HIGH, got {args.filter_bounds}")
+    else:
+        penalties = Penalties(overshoot_limit=args.overshoot_limit, overshoot_weight=args.overshoot_weight,
+                              effort_weight=effort_weight, chatter_weight=args.chatter_weight)
+        objective = Objective(experiments, args.controller, w=args.w, tune_sigma=args.tune_sigma, sigma=args.sigma,
+                              penalties=penalties)
     started = time.perf_counter()
 
     def progress(iteration, best_cost, best_position):
@@ -110,7 +162,9 @@ def tune(args, log=None) -> dict:
             "iterations": args.iterations, "w": args.w, "tuned": list(objective.names),
             "bounds": {"lower": lower.tolist(), "upper": upper.tolist()},
             "experiments": [str(p) for p in paths], "wall_time_s": time.perf_counter() - started,
-            "evaluation": thesis_comparison(args.controller, gains)}
+            "evaluation": thesis_comparison(args.controller, gains)} | (
+        {"scenarios": args.scenarios, "risk": args.risk, "effort_weight": effort_weight,
+         "scenario_seed": experiments[0].realism.seed} if robust else {})
 
 
 def thesis_comparison(controller_type: str, gains: dict) -> dict:
@@ -184,6 +238,10 @@ def command_line(args, report: dict) -> str:
     for option, value in (("--effort-weight", args.effort_weight), ("--chatter-weight", args.chatter_weight)):
         if value:
             words += [option, f"{value:g}"]
+    if args.scenarios is not None:
+        words += ["--scenarios", str(args.scenarios), "--risk", args.risk, "--scenario-seed",
+                  str(report["scenario_seed"]), "--peak-weight", f"{args.peak_weight:g}"]
+        words += ["--no-filter"] if args.no_filter else ["--filter-bounds", *(f"{v:g}" for v in args.filter_bounds)]
     return " ".join(words + ["--params-out", str(args.params_out)])
 
 

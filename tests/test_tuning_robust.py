@@ -1,0 +1,55 @@
+"""Robust tuning objective: risk measures, and J of the file's own controller is exactly m (one per test) on
+every sampled plant, whatever the noise and the plant, so the tuner compares candidates plant by plant."""
+import numpy as np
+import pytest
+import yaml
+
+from conftest import CONFIG
+from reactor_control.core.tuning.robust import ScenarioObjective, risk
+from reactor_sim.core import montecarlo
+from reactor_sim.core.experiment import experiment_from_dict
+
+pytestmark = pytest.mark.core
+
+EIGHT = ("a10", "a20", "gamma1", "gamma2", "alpha1", "alpha2", "beta1", "beta2")
+
+
+def short(test):
+    data = yaml.safe_load((CONFIG / f"realistic_tdof_npid_{test}.yaml").read_text())
+    data["duration"] = 10.0
+    return experiment_from_dict(data, source=f"{test}.yaml")
+
+
+def test_risk_measures():
+    values = np.arange(1.0, 21.0)[None, :]
+    assert risk(values, "mean")[0] == 10.5
+    assert risk(values, "p95")[0] == 19.0
+    assert risk(values, "cvar")[0] == 19.5                        # mean of the worst 10 %: 19 and 20
+    assert risk(np.array([[1.0, np.nan]]), "mean")[0] == np.inf    # a NaN run counts as lost
+
+
+def test_the_files_own_controller_scores_one_per_test_on_every_plant():
+    experiments = [short("setpoint"), short("disturbance")]
+    objective = ScenarioObjective(experiments, scenarios=4, risk_measure="mean", effort_weight=0.0, peak_weight=1.0,
+                                  tune_sigma=True, sigma=2.0)
+    thesis = experiments[0].gains
+    position = [[thesis.kp, thesis.ki, thesis.kd, thesis.alpha, thesis.beta, 2.0, 0.0]]
+    assert objective.names == ("kp", "ki", "kd", "alpha", "beta", "sigma", "tf")
+    costs = objective.scenario_costs(position)
+    # setpoint with the disturbance file's σ = 2 differs from the file's σ = inf; the disturbance test is the file's
+    disturbance_only = ScenarioObjective(experiments[1:], scenarios=4, effort_weight=0.0, peak_weight=1.0,
+                                         tune_sigma=True, sigma=2.0)
+    assert np.array_equal(disturbance_only.scenario_costs(position), np.full((1, 4), 2.0))
+    assert costs.shape == (1, 4) and np.all(np.isfinite(costs))
+    travel = montecarlo.run_chunk(experiments[1], experiments[1].gains, "tdof_npid", np.arange(4)).figures["travel"]
+    with_effort = ScenarioObjective(experiments[1:], scenarios=4, effort_weight=0.01, tune_sigma=True, sigma=2.0)
+    assert with_effort.scenario_costs(position)[0] == pytest.approx(1.0 + 0.01 * travel, rel=1e-12)
+
+
+def test_a_filtered_candidate_is_cheaper_than_the_noisy_thesis_loop():
+    objective = ScenarioObjective([short("setpoint")], scenarios=4, risk_measure="cvar", effort_weight=0.01)
+    thesis = short("setpoint").gains
+    thesis_row = [thesis.kp, thesis.ki, thesis.kd, thesis.alpha, thesis.beta, 0.0]
+    filtered = [1.0, 0.15, 1.4, 0.0, 0.4, 3.8]
+    cost = objective([thesis_row, filtered])
+    assert cost[1] < cost[0]
