@@ -1,0 +1,74 @@
+"""Monte Carlo throughput (plant-steps/s) on the Dask engine with 1 and 2 workers, in one run, against the same
+chunks simulated in this process with no Dask at all (the strongest honest alternative: no scheduling, no
+pickling), and optionally the wall time of the README's 10 000-plant study.
+
+The study is config/realistic_tdof_npid_setpoint.yaml (±10 % on eight constants, sensor noise 0.05 °C, valve
+lag 0.5 s; 4001 samples per plant). Every configuration runs the same plants in the same chunks, and the
+numbers must be identical (checked). On a machine shared with other work the ratios are what to read.
+
+    python bench/bench_montecarlo.py [--samples 2000] [--chunk 500] [--full-study]
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+
+from reactor_sim.core import montecarlo  # noqa: E402
+from reactor_sim.core.experiment import load_experiment  # noqa: E402
+from reactor_sim.tools.dask_engine import engine  # noqa: E402
+from reactor_sim.tools.study import run_study  # noqa: E402
+
+EXPERIMENT = ROOT / "config" / "realistic_tdof_npid_setpoint.yaml"
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--samples", type=int, default=2000)
+    parser.add_argument("--chunk", type=int, default=500)
+    parser.add_argument("--full-study", action="store_true", help="also time the 10 000-plant study on 2 workers "
+                        "(setpoint and disturbance tests, the thesis gains)")
+    args = parser.parse_args()
+    experiment = load_experiment(EXPERIMENT)
+    steps = args.samples * (experiment.steps + 1)
+    gains, kind = experiment.gains, experiment.controller_type
+
+    montecarlo.run_chunk(experiment, gains, kind, np.arange(4))      # imports and first-call costs out of the way
+    started = time.perf_counter()
+    serial = montecarlo.merge([montecarlo.run_chunk(experiment, gains, kind, c)
+                               for c in montecarlo.chunks_of(args.samples, args.chunk)])
+    rates = {"in-process, no Dask": steps / (time.perf_counter() - started)}
+    for workers in (1, 2):
+        with engine(workers=workers) as client:
+            client.run(lambda: montecarlo.run_chunk(experiment, gains, kind, np.arange(4)) and None)
+            started = time.perf_counter()
+            study = run_study(client, experiment, gains, kind, args.samples, args.chunk)
+            rates[f"Dask, {workers} worker{'s' if workers > 1 else ''}"] = steps / (time.perf_counter() - started)
+        assert all(np.array_equal(study.figures[k], serial.figures[k], equal_nan=True) for k in serial.figures)
+    print(f"{args.samples} plants × {experiment.steps + 1} samples, chunks of {args.chunk} "
+          f"(identical figures in every configuration)")
+    base = rates["in-process, no Dask"]
+    for name, rate in rates.items():
+        print(f"  {name:<20} {rate / 1e6:8.3f} M plant-steps/s   ({rate / base:.2f} × in-process)")
+    print(f"  2 workers / 1 worker: {rates['Dask, 2 workers'] / rates['Dask, 1 worker']:.2f}")
+    if args.full_study:
+        disturbance = load_experiment(ROOT / "config" / "realistic_tdof_npid_disturbance.yaml")
+        with engine(workers=2) as client:
+            started = time.perf_counter()
+            for study_experiment in (experiment, disturbance):
+                run_study(client, study_experiment, study_experiment.gains, study_experiment.controller_type,
+                          10000, args.chunk)
+            wall = time.perf_counter() - started
+        print(f"10 000-plant study (setpoint + disturbance tests, 2 × 10 000 × 4001 plant-steps) on 2 workers: "
+              f"{wall:.1f} s wall, {2e4 * 4001 / wall / 1e6:.3f} M plant-steps/s")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
