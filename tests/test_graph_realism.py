@@ -103,6 +103,7 @@ def test_noise_and_lag_change_live_and_a_bad_value_is_refused_with_its_reason():
         probe = Probe(context)
         assert np.all(probe.deviations() == 0.0)                       # no noise: the sensor reads the truth
         assert probe.set(noise_std=0.5).successful
+        probe.deviations(10)                                           # samples on their way before the change
         noisy = probe.deviations(40)
         assert 0.2 < np.std(noisy) < 1.0 and np.all(noisy > 0)
         assert probe.set(quantization=0.25).successful

@@ -58,6 +58,14 @@ def cluster():
                                            "--no-dashboard", "--host", "127.0.0.1"], cwd=ROOT, env=env,
                                           stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
                                           start_new_session=True))
+    deadline = time.monotonic() + 120
+    while True:                       # the scheduler listens (a loaded machine takes a while to start it)
+        try:
+            socket.create_connection(("127.0.0.1", port), timeout=1).close()
+            break
+        except OSError:
+            assert time.monotonic() < deadline, "dask scheduler did not start within 120 s"
+            time.sleep(0.2)
     try:
         yield address, processes[1:]
     finally:
@@ -67,7 +75,7 @@ def cluster():
             process.wait()
 
 
-def wait_for_workers(client, count, timeout=60.0):
+def wait_for_workers(client, count, timeout=120.0):
     client.wait_for_workers(count, timeout=timeout)
 
 
