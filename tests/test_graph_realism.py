@@ -103,15 +103,23 @@ def test_noise_and_lag_change_live_and_a_bad_value_is_refused_with_its_reason():
         probe = Probe(context)
         assert np.all(probe.deviations() == 0.0)                       # no noise: the sensor reads the truth
         assert probe.set(noise_std=0.5).successful
-        probe.deviations(10)                                           # samples on their way before the change
+        while probe.deviations(1)[0] == 0.0:                           # samples taken before the change
+            pass
         noisy = probe.deviations(40)
         assert 0.2 < np.std(noisy) < 1.0 and np.all(noisy > 0)
         assert probe.set(quantization=0.25).successful
-        probe.deviations(2)                                            # samples from before the change
-        start = max(probe.true)
+        def quantized(stamp):
+            return probe.measured[stamp] / 0.25 == round(probe.measured[stamp] / 0.25)
+
+        while True:                                                    # the first reading on the 0.25 grid
+            probe.deviations(1)
+            newest = max(stamp for stamp in probe.true if stamp in probe.measured)
+            if quantized(newest):
+                break
+        start = newest
         probe.deviations(10)
-        readings = [m for s, m in probe.measured.items() if s > start]
-        assert len(readings) >= 10 and all(m / 0.25 == round(m / 0.25) for m in readings)
+        later = [stamp for stamp in probe.measured if stamp > start and stamp in probe.true]
+        assert len(later) >= 10 and all(quantized(stamp) for stamp in later)
         refused = probe.set(noise_std=-0.1)
         assert not refused.successful and refused.reason.startswith("Parameter noise_std out of range Min: 0.0")
         assert probe.get("noise_std") == 0.5
