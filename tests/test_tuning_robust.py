@@ -53,3 +53,23 @@ def test_a_filtered_candidate_is_cheaper_than_the_noisy_thesis_loop():
     filtered = [1.0, 0.15, 1.4, 0.0, 0.4, 3.8]
     cost = objective([thesis_row, filtered])
     assert cost[1] < cost[0]
+
+
+def test_tune_scenarios_writes_the_filter_and_the_robust_options_to_the_params_file(tmp_path, capsys):
+    from reactor_sim.tools.cli import main
+
+    paths = []
+    for test in ("setpoint", "disturbance"):
+        data = yaml.safe_load((CONFIG / f"realistic_tdof_npid_{test}.yaml").read_text())
+        data["duration"] = 5.0
+        paths.append(tmp_path / f"{test}.yaml")
+        paths[-1].write_text(yaml.safe_dump(data))
+    params = tmp_path / "robust.yaml"
+    assert main(["tune", "--scenarios", "2", "--swarm", "2", "--iterations", "1", "--workers", "1", "--quiet",
+                 "--json", "--experiments", *map(str, paths), "--params-out", str(params)]) == 0
+    report = __import__("json").loads(capsys.readouterr().out)
+    assert report["scenarios"] == 2 and report["risk"] == "cvar" and report["effort_weight"] == 0.01
+    assert report["tuned"] == ["kp", "ki", "kd", "alpha", "beta", "tf"] and 0.0 <= report["gains"]["tf"] <= 5.0
+    values = yaml.safe_load(params.read_text())["/**"]["ros__parameters"]
+    assert values["tf"] == report["gains"]["tf"]
+    assert "--scenarios 2 --risk cvar --scenario-seed 0 --peak-weight 0 --filter-bounds 0 5" in params.read_text()
