@@ -1,10 +1,11 @@
 """Benchmark of the node graph, measured in one run on this machine:
 
 1. the ceiling: round trips per second of a bare rclpy ping-pong between two processes (JointState,
-   the graph's sample QoS), once with SingleThreadedExecutor and once with EventsExecutor on both sides;
+   the graph's sample QoS), with SingleThreadedExecutor, with EventsExecutor, and with EventsExecutor and
+   the messages sent and taken as CDR bytes (reactor_sim.ros.sample_codec, as the graph's nodes do);
 2. lockstep closed-loop steps per second of the 4000-step thesis experiment through the graph
    (plant, controller, setpoint, disturbance processes and the runner's monitor), and its ratio to the
-   higher of the two ceilings; the CPU time per step of each process over the run (user + system, from
+   EventsExecutor ping-pong (and to the two others); the CPU time per step of each process over the run (user + system, from
    the plant's start to the last sample at the monitor), and of the ping-pong's two processes per round trip;
 3. real time: the loop period's jitter |period − h| (p50, p99) of the temperature samples over a 30 s run.
 
@@ -30,11 +31,28 @@ def executor_class(name: str):
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.experimental import EventsExecutor
 
-    return {"single_threaded": SingleThreadedExecutor, "events": EventsExecutor}[name]
+    return {"single_threaded": SingleThreadedExecutor, "events": EventsExecutor, "events_cdr": EventsExecutor}[name]
+
+
+def endpoints(node, executor_name: str, topic_out: str, topic_in: str, callback):
+    """A JointState publisher and subscription with the graph's QoS; "events_cdr" sends and takes the messages
+    as CDR bytes through reactor_sim.ros.sample_codec, as the graph's nodes do."""
+    from sensor_msgs.msg import JointState
+
+    from reactor_sim.ros.common import SAMPLE_QOS
+    from reactor_sim.ros.sample_codec import SamplePublisher, create_sample_subscription
+
+    publisher = node.create_publisher(JointState, topic_out, SAMPLE_QOS)
+    if executor_name == "events_cdr":
+        create_sample_subscription(node, JointState, topic_in, callback, SAMPLE_QOS)
+        return SamplePublisher(publisher)
+    node.create_subscription(JointState, topic_in, callback, SAMPLE_QOS)
+    return publisher
 
 
 def pong(round_trips: int, executor_name: str) -> None:
-    """The echoing side of the ping-pong: answers every `ping` on `pong` with the same message."""
+    """The echoing side of the ping-pong: answers every `ping` on `pong` with the same message, until it has
+    answered the last timed one (position round_trips − 1; warm-up pings carry −1, however many were sent)."""
     import rclpy
     from sensor_msgs.msg import JointState
 
@@ -42,17 +60,19 @@ def pong(round_trips: int, executor_name: str) -> None:
 
     rclpy.init()
     node = rclpy.create_node("pong", enable_rosout=False)
-    publisher = node.create_publisher(JointState, "pong", SAMPLE_QOS)
-    answered = [0]
+    answered = [-1.0]
+    reply = JointState(name=["u"], position=[0.0])
 
     def on_ping(msg):
-        publisher.publish(msg)
-        answered[0] += 1
+        reply.header.stamp.sec, reply.header.stamp.nanosec = msg.header.stamp.sec, msg.header.stamp.nanosec
+        reply.position[0] = msg.position[0]
+        publisher.publish(reply)
+        answered[0] = msg.position[0]
 
-    node.create_subscription(JointState, "ping", on_ping, SAMPLE_QOS)
+    publisher = endpoints(node, executor_name, "pong", "ping", on_ping)
     executor = executor_class(executor_name)()
     executor.add_node(node)
-    while answered[0] < round_trips and rclpy.ok():
+    while answered[0] < round_trips - 1 and rclpy.ok():
         executor.spin_once(timeout_sec=1.0)
     node.destroy_node()
     rclpy.try_shutdown()
@@ -65,26 +85,30 @@ def ping_pong(round_trips: int, env: dict, executor_name: str) -> float:
 
     from reactor_sim.ros.qos import SAMPLE_QOS
 
-    child = subprocess.Popen([sys.executable, __file__, "--pong", str(round_trips + 1), "--executor", executor_name],
+    child = subprocess.Popen([sys.executable, __file__, "--pong", str(round_trips), "--executor", executor_name],
                              env=env, start_new_session=True)
     context = rclpy.Context()
     rclpy.init(context=context, domain_id=int(env["ROS_DOMAIN_ID"]))
     try:
         node = rclpy.create_node("ping", context=context, enable_rosout=False)
-        publisher = node.create_publisher(JointState, "ping", SAMPLE_QOS)
-        msg = JointState(name=["u"], position=[0.0])
+        msg = JointState(name=["u"], position=[-1.0])
         received = [0]
-        node.create_subscription(JointState, "pong", lambda m: received.__setitem__(0, received[0] + 1), SAMPLE_QOS)
+
+        def on_pong(answer):
+            if answer.position[0] >= 0.0:          # a timed round trip, not a warm-up echo
+                received[0] += 1
+
+        warmed_up = [False]
+        publisher = endpoints(node, executor_name, "ping", "pong", lambda m: (on_pong(m), warmed_up.__setitem__(0, True)))
         executor = executor_class(executor_name)(context=context)
         executor.add_node(node)
         while node.count_subscribers("ping") < 1 or node.count_publishers("pong") < 1:
             executor.spin_once(timeout_sec=0.05)
         publisher.publish(msg)          # warm-up round trip (discovery may still be completing)
-        while received[0] < 1:
+        while not warmed_up[0]:
             executor.spin_once(timeout_sec=0.05)
-            if received[0] < 1:
+            if not warmed_up[0]:
                 publisher.publish(msg)
-        received[0] = 0
         cpu_start = (process_cpu_s(os.getpid()), process_cpu_s(child.pid))
         start = time.perf_counter()
         for k in range(round_trips):
@@ -162,12 +186,11 @@ def main() -> int:
     print(f"{os.cpu_count()} cores, load average {os.getloadavg()[0]:.1f} at the start", flush=True)
     round_trips = 2000 if args.quick else 10000
     ceilings = {}
-    for name in ("single_threaded", "events"):
+    for name in ("single_threaded", "events", "events_cdr"):
         ceilings[name], cpu = ping_pong(round_trips, env, name)
         print(f"ping-pong (2 processes, rclpy {name} executor): {ceilings[name]:8.0f} round trips/s "
               f"({round_trips} round trips); CPU per round trip: ping {cpu[0] * 1e6:.0f} us, pong {cpu[1] * 1e6:.0f} us",
               flush=True)
-    ceiling = max(ceilings.values())
 
     graph, samples, cpu = graph_run(experiment, "lockstep", "bench_lockstep", args.domain_id)
     steps = experiment.steps
@@ -176,8 +199,9 @@ def main() -> int:
     deviation = float(np.max(np.abs(samples.y - offline.y)))
     print(f"lockstep graph ({experiment.name}, {steps} steps, 4 node processes + monitor): {rate:8.0f} steps/s"
           f"   max |dT| vs offline {deviation:.1e} °C")
-    print(f"ratio lockstep / ping-pong ceiling: {rate / ceiling:.2f} (vs single_threaded "
-          f"{rate / ceilings['single_threaded']:.2f}, vs events {rate / ceilings['events']:.2f})")
+    print(f"ratio lockstep / EventsExecutor ping-pong: {rate / ceilings['events']:.2f} (target >= 0.5); vs the "
+          f"ping-pong with the graph's CDR-bytes transport {rate / ceilings['events_cdr']:.2f}, vs single_threaded "
+          f"{rate / ceilings['single_threaded']:.2f}")
     print("CPU time per lockstep step: " + ", ".join(f"{name} {value / steps * 1e6:.0f} us" for name, value in cpu.items())
           + f"; total {sum(cpu.values()) / steps * 1e6:.0f} us over {len(cpu)} processes on {os.cpu_count()} cores")
 

@@ -49,7 +49,7 @@ def node_time(env: dict, node: str) -> float:
     import rclpy
     from sensor_msgs.msg import JointState, Temperature
 
-    from reactor_sim.ros.common import LATCHED_QOS, SAMPLE_QOS
+    from reactor_sim.ros.qos import LATCHED_QOS, SAMPLE_QOS
 
     context = rclpy.Context()
     rclpy.init(context=context, domain_id=int(env["ROS_DOMAIN_ID"]))
