@@ -1,11 +1,10 @@
 """Benchmark of the node graph, measured in one run on this machine:
 
 1. the ceiling: round trips per second of a bare rclpy ping-pong between two processes (JointState,
-   the graph's sample QoS), with SingleThreadedExecutor, with EventsExecutor, and with EventsExecutor and
-   the messages sent and taken as CDR bytes (reactor_sim.ros.sample_codec, as the graph's nodes do);
+   the graph's sample QoS), once with SingleThreadedExecutor and once with EventsExecutor on both sides;
 2. lockstep closed-loop steps per second of the 4000-step thesis experiment through the graph
    (plant, controller, setpoint, disturbance processes and the runner's monitor), and its ratio to the
-   EventsExecutor ping-pong (and to the two others); the CPU time per step of each process over the run (user + system, from
+   EventsExecutor ping-pong (and to the other); the CPU time per step of each process over the run (user + system, from
    the plant's start to the last sample at the monitor), and of the ping-pong's two processes per round trip;
 3. real time: the loop period's jitter |period − h| (p50, p99) of the temperature samples over a 30 s run.
 
@@ -31,21 +30,16 @@ def executor_class(name: str):
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.experimental import EventsExecutor
 
-    return {"single_threaded": SingleThreadedExecutor, "events": EventsExecutor, "events_cdr": EventsExecutor}[name]
+    return {"single_threaded": SingleThreadedExecutor, "events": EventsExecutor}[name]
 
 
-def endpoints(node, executor_name: str, topic_out: str, topic_in: str, callback):
-    """A JointState publisher and subscription with the graph's QoS; "events_cdr" sends and takes the messages
-    as CDR bytes through reactor_sim.ros.sample_codec, as the graph's nodes do."""
+def endpoints(node, topic_out: str, topic_in: str, callback):
+    """A JointState publisher and subscription with the graph's sample QoS."""
     from sensor_msgs.msg import JointState
 
-    from reactor_sim.ros.common import SAMPLE_QOS
-    from reactor_sim.ros.sample_codec import SamplePublisher, create_sample_subscription
+    from reactor_sim.ros.qos import SAMPLE_QOS
 
     publisher = node.create_publisher(JointState, topic_out, SAMPLE_QOS)
-    if executor_name == "events_cdr":
-        create_sample_subscription(node, JointState, topic_in, callback, SAMPLE_QOS)
-        return SamplePublisher(publisher)
     node.create_subscription(JointState, topic_in, callback, SAMPLE_QOS)
     return publisher
 
@@ -69,7 +63,7 @@ def pong(round_trips: int, executor_name: str) -> None:
         publisher.publish(reply)
         answered[0] = msg.position[0]
 
-    publisher = endpoints(node, executor_name, "pong", "ping", on_ping)
+    publisher = endpoints(node, "pong", "ping", on_ping)
     executor = executor_class(executor_name)()
     executor.add_node(node)
     while answered[0] < round_trips - 1 and rclpy.ok():
@@ -99,7 +93,7 @@ def ping_pong(round_trips: int, env: dict, executor_name: str) -> float:
                 received[0] += 1
 
         warmed_up = [False]
-        publisher = endpoints(node, executor_name, "ping", "pong", lambda m: (on_pong(m), warmed_up.__setitem__(0, True)))
+        publisher = endpoints(node, "ping", "pong", lambda m: (on_pong(m), warmed_up.__setitem__(0, True)))
         executor = executor_class(executor_name)(context=context)
         executor.add_node(node)
         while node.count_subscribers("ping") < 1 or node.count_publishers("pong") < 1:
@@ -186,7 +180,7 @@ def main() -> int:
     print(f"{os.cpu_count()} cores, load average {os.getloadavg()[0]:.1f} at the start", flush=True)
     round_trips = 2000 if args.quick else 10000
     ceilings = {}
-    for name in ("single_threaded", "events", "events_cdr"):
+    for name in ("single_threaded", "events"):
         ceilings[name], cpu = ping_pong(round_trips, env, name)
         print(f"ping-pong (2 processes, rclpy {name} executor): {ceilings[name]:8.0f} round trips/s "
               f"({round_trips} round trips); CPU per round trip: ping {cpu[0] * 1e6:.0f} us, pong {cpu[1] * 1e6:.0f} us",
@@ -199,9 +193,8 @@ def main() -> int:
     deviation = float(np.max(np.abs(samples.y - offline.y)))
     print(f"lockstep graph ({experiment.name}, {steps} steps, 4 node processes + monitor): {rate:8.0f} steps/s"
           f"   max |dT| vs offline {deviation:.1e} °C")
-    print(f"ratio lockstep / EventsExecutor ping-pong: {rate / ceilings['events']:.2f} (target >= 0.5); vs the "
-          f"ping-pong with the graph's CDR-bytes transport {rate / ceilings['events_cdr']:.2f}, vs single_threaded "
-          f"{rate / ceilings['single_threaded']:.2f}")
+    print(f"ratio lockstep / EventsExecutor ping-pong: {rate / ceilings['events']:.2f} (target >= 0.5); "
+          f"vs single_threaded {rate / ceilings['single_threaded']:.2f}")
     print("CPU time per lockstep step: " + ", ".join(f"{name} {value / steps * 1e6:.0f} us" for name, value in cpu.items())
           + f"; total {sum(cpu.values()) / steps * 1e6:.0f} us over {len(cpu)} processes on {os.cpu_count()} cores")
 
