@@ -29,6 +29,7 @@ setup(
             "controller = reactor_control.nodes.controller:main",
             "relay_autotuner = reactor_control.nodes.relay_autotuner:main",
             "cascade = reactor_control.nodes.cascade:main",
+            "nmpc = reactor_control.nodes.nmpc:main",
             "reactor-sim = reactor_sim.tools.cli:main",
         ],
     },

@@ -5,6 +5,7 @@ offline run, and the product they make.
   (C_B(t_f) >= 0.605; the thesis trajectory gives 0.594);
 - config/cascade_kelvin.yaml: the cascade node's outer loop on C_B around the same TDOF-NPID (within 0.5 % of
   the jacket-limited optimum 0.608454);
+- config/nmpc_kelvin.yaml: the yield NMPC in the controller's place (within 0.5 % of the optimum, no fallback);
 - the same cascade for 120 s with a delayed (10 s), noisy (std 0.01) analyser every 5 s: the analyser's path
   through the graph equals offline too.
 
@@ -22,6 +23,7 @@ import pytest
 
 from reactor_sim.core.experiment import load_experiment
 from reactor_sim.core.cascade_simulation import run_cascade
+from reactor_sim.core.nmpc_simulation import run_nmpc
 from reactor_sim.core.simulate import run_experiment
 from tests.rosgraph import NodeProcess, ros_env
 from tests.test_graph_lockstep import read_csv
@@ -31,6 +33,7 @@ pytestmark = pytest.mark.ros
 ROOT = Path(__file__).resolve().parents[1]
 OPTIMAL = ROOT / "config" / "optimal_trajectory_kelvin.yaml"
 CASCADE = ROOT / "config" / "cascade_kelvin.yaml"
+NMPC = ROOT / "config" / "nmpc_kelvin.yaml"
 #: C_B(t_f) of the jacket-limited optimum (reactor-sim optimize, 360 intervals; plant RK4 the same)
 JACKET_OPTIMUM = 0.608454
 DOMAIN_ID = 150
@@ -42,7 +45,7 @@ def graph_runs(tmp_path_factory):
     out = tmp_path_factory.mktemp("yield_runs")
     env = ros_env(DOMAIN_ID)
     runs = {}
-    for path in (OPTIMAL, CASCADE, analyser_variant(out)):
+    for path in (OPTIMAL, CASCADE, NMPC, analyser_variant(out)):
         command = [sys.executable, "-m", "reactor_sim.tools.cli", "run", str(path), "--mode", "lockstep", "--json",
                    "--namespace", f"ns_{path.stem}", "--csv", str(out / f"{path.stem}.csv")]
         runs[path.stem] = NodeProcess.start(command, env)
@@ -114,3 +117,14 @@ def test_delayed_noisy_analyser_through_the_graph_equals_offline(graph_runs):
     k_first_reading = round(10.0 / experiment.h)
     assert np.all(trim[:k_first_reading] == 0.0) and trim[k_first_reading] != 0.0   # the delay
     assert len(np.unique(trim)) > 10                                                # a new reading every 5 s
+
+
+def test_nmpc_through_the_graph_equals_offline_within_half_a_percent_of_the_optimum(graph_runs):
+    graph = graph_run(graph_runs, NMPC)
+    offline, controller = run_nmpc(load_experiment(NMPC))
+    assert len(graph["T"]) == len(offline.t)
+    assert np.max(np.abs(graph["T"] - offline.y)) <= 1e-9
+    assert np.max(np.abs(graph["u"] - offline.u)) <= 1e-9
+    assert np.max(np.abs(graph["C_B"] - offline.x[:, 1])) <= 1e-12
+    assert controller.diagnostics.failures == 0 and len(controller.diagnostics.solves) == 60
+    assert graph["C_B"][-1] >= (1 - 0.005) * JACKET_OPTIMUM

@@ -29,7 +29,15 @@ cascade:                           # optional: outer loop on C_B trimming the se
   analyser_noise: 0.0              # std of the C_B reading
   seed: 0
 realism: {seed: 0, sensor: {noise_std: 0.05}, actuator: {lag: 0.5}, uncertainty: {}}   # see realism.py
+nmpc:                              # optional: the yield NMPC in the controller's place (reactor_control.core.nmpc)
+  period: 60.0                     # s between solves, a whole number of samples
+  t_max: .inf                      # path limit T <= t_max, °C
+  rate_limit: .inf                 # path limit |du/dt|, 1/s
+  max_iterations: 100              # IPOPT bounds of one solve
+  max_solve_time: 10.0             # CPU s
+  safe_u: 0.0                      # u when a solve fails and no earlier plan covers the sample
 ```
+(``batch_end`` of the NMPC is the experiment's duration.)
 
 Every error names the file, the key and what was expected (ExperimentError).
 """
@@ -42,6 +50,7 @@ from pathlib import Path
 import yaml
 
 from reactor_control.core.cascade import CascadeSettings, cascade_errors, whole_samples
+from reactor_control.core.nmpc import NMPCSettings
 from reactor_control.core.controllers import (ANTI_WINDUP_MODES, CONTROLLER_TYPES, DERIVATIVE_FILTERS, Gains,
                                          gain_errors)
 from reactor_sim.core import metrics
@@ -52,7 +61,7 @@ from reactor_sim.core.realism import Realism, RealismError, realism_from_spec
 METRIC_KINDS = ("setpoint", "disturbance", "tracking")
 MODES = ("lockstep", "realtime")
 TOP_KEYS = {"name", "description", "h", "duration", "plant", "controller", "setpoint", "disturbance", "metrics",
-            "graph", "reference", "cascade", "realism"}
+            "graph", "reference", "cascade", "realism", "nmpc"}
 PLANT_KEYS = {"initial_state", "arrhenius_unit", "parameters"}
 CONTROLLER_KEYS = {"type", "gains", "derivative_filter", "anti_windup", "initial_output"}
 METRICS_KEYS = {"kind", "band", "settling_base", "w"}
@@ -95,6 +104,7 @@ class Experiment:
     cascade: CascadeSettings | None = None
     realism: Realism = field(default_factory=Realism)
     steady_start: bool = False          # initial_output: steady (u0 of the plant at ys(0))
+    nmpc: NMPCSettings | None = None
 
     @property
     def steps(self) -> int:
@@ -202,6 +212,10 @@ def experiment_from_dict(data, source: str = "<experiment>") -> Experiment:
         realism = realism_from_spec(data.get("realism", {}), reactor, state)
     except RealismError as error:
         raise ExperimentError(f"{source}: {error}") from None
+    nmpc = _nmpc(data.get("nmpc"), h, duration, where)
+    if cascade is not None and nmpc is not None:
+        where.fail("nmpc", "no cascade section beside it (the NMPC replaces the controller, the cascade its setpoint)",
+                   data.get("nmpc"))
 
     return Experiment(name=name, h=h, duration=duration, reactor=reactor, initial_state=tuple(float(v) for v in state),
                       controller_type=controller_type, gains=gains, setpoint=setpoint, disturbance=disturbance,
@@ -210,7 +224,7 @@ def experiment_from_dict(data, source: str = "<experiment>") -> Experiment:
                       initial_output=float(initial_output), metric_kind=kind, band=band, settling_base=base, w=w,
                       mode=mode, real_time_factor=real_time_factor, namespace=namespace.strip("/"),
                       graph=dict(graph), reference=dict(reference), description=str(description), source=source,
-                      cascade=cascade, realism=realism,
+                      cascade=cascade, realism=realism, nmpc=nmpc,
                       steady_start=control.get("initial_output") == "steady")
 
 
@@ -250,6 +264,19 @@ def _cascade(spec, h: float, where) -> CascadeSettings | None:
             whole_samples(getattr(settings, name), h, name)
     except ValueError as error:
         raise ExperimentError(f"{where.source}: cascade.{error}") from None
+    return settings
+
+
+def _nmpc(spec, h: float, duration: float, where) -> NMPCSettings | None:
+    """The optional nmpc section as NMPCSettings (batch_end = the duration); errors name nmpc.<key>."""
+    if spec is None:
+        return None
+    where.mapping(spec, "nmpc", set(NMPCSettings.__dataclass_fields__) - {"batch_end"})
+    try:
+        settings = NMPCSettings(**spec, batch_end=duration)
+        whole_samples(settings.period, h, "period")
+    except (TypeError, ValueError) as error:
+        raise ExperimentError(f"{where.source}: nmpc.{error}") from None
     return settings
 
 

@@ -134,7 +134,21 @@ def node_parameters(experiment: Experiment, mode: str) -> dict[str, dict]:
     if experiment.cascade is not None:
         return {"plant": plant, "controller": controller, "cascade": {**setpoint, **cascade_parameters(experiment)},
                 "disturbance": disturbance}
+    if experiment.nmpc is not None:
+        return {"plant": plant, "nmpc": nmpc_parameters(experiment, lockstep), "setpoint": setpoint,
+                "disturbance": disturbance}
     return {"plant": plant, "controller": controller, "setpoint": setpoint, "disturbance": disturbance}
+
+
+def nmpc_parameters(experiment: Experiment, lockstep: bool) -> dict:
+    """The nmpc node's parameters (it answers temperature and concentrations in the controller's place)."""
+    reactor = experiment.reactor
+    values = {name: getattr(experiment.nmpc, name) for name in ("period", "batch_end", "t_max", "rate_limit",
+                                                                 "max_iterations", "max_solve_time", "safe_u")}
+    values.update({name: float(getattr(reactor, name)) for name in ReactorParameters.field_names()
+                   if name != "arrhenius_unit"})
+    return {**values, "arrhenius_unit": reactor.arrhenius_unit, "h": experiment.h, "lockstep": lockstep,
+            "initial_output": experiment.initial_output}
 
 
 def cascade_parameters(experiment: Experiment) -> dict:
@@ -408,11 +422,12 @@ class Graph:
         clock = f"/{self.namespace}/clock" if self.namespace else "/clock"
         prefix = f"/{self.namespace}/" if self.namespace else "/"
         cascade = self.experiment.cascade is not None
+        controller = "nmpc" if self.experiment.nmpc is not None else "controller"
         readers = {("plant", "temperature"): 1 + recorder, ("plant", "true_temperature"): 1 + recorder,
                    ("plant", clock): 2 + recorder,
-                   ("plant", "concentrations"): recorder + full + cascade,
-                   ("controller", "control_input"): 2 + recorder, ("controller", "controller_state"): recorder + full,
-                   ("cascade" if cascade else "setpoint", "setpoint"): 2 + recorder,
+                   ("plant", "concentrations"): recorder + full + cascade + (controller == "nmpc"),
+                   (controller, "control_input"): 2 + recorder, (controller, "controller_state"): recorder + full,
+                   ("cascade" if cascade else "setpoint", "setpoint"): 1 + recorder + (controller == "controller"),
                    ("disturbance", "disturbance"): 1 + recorder + full}
         return {(node, topic if topic.startswith("/") else prefix + topic): count
                 for (node, topic), count in readers.items()}
