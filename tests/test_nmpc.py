@@ -21,8 +21,11 @@ from reactor_sim.core.experiment import ExperimentError, experiment_from_dict, l
 from reactor_sim.core.model import ReactorParameters
 from reactor_sim.core.nmpc_simulation import run_nmpc
 from reactor_sim.core.optimal_control import optimal_jacket
-from reactor_sim.ros.common import DIAGNOSTICS_QOS, SAMPLE_QOS, sample_stamp_ns, set_stamp, stamp_ns
+from reactor_sim.ros.qos import DIAGNOSTICS_QOS, SAMPLE_QOS
+from reactor_sim.ros.stamps import sample_stamp_ns, set_stamp, stamp_ns
 from tests.rosgraph import NodeProcess, ros_context, ros_env, wait_until
+
+pytestmark = pytest.mark.ros
 
 KELVIN = ReactorParameters(arrhenius_unit="kelvin")
 START = (1.0, 0.0, 25.0)

@@ -23,9 +23,11 @@ from sensor_msgs.msg import JointState, Temperature
 from reactor_control.core.cascade import whole_samples
 from reactor_control.core.nmpc import NMPCSettings, YieldNMPC
 from reactor_sim.core.model import ARRHENIUS_UNITS, ReactorParameters
-from reactor_sim.ros.common import (ACCEPTED, NANOSECONDS, SAMPLE_QOS, WARN_THROTTLE_S, Diagnostics,
-                                    NodeStartError, descriptor, float_descriptor, rejected, run_node,
-                                    sample_stamp_ns, set_stamp, stamp_ns)
+from reactor_sim.ros.diagnostics import WARN_THROTTLE_S, Diagnostics
+from reactor_sim.ros.node_runtime import NodeStartError, run_node
+from reactor_sim.ros.parameters import ACCEPTED, descriptor, float_descriptor, rejected
+from reactor_sim.ros.qos import SAMPLE_QOS
+from reactor_sim.ros.stamps import NANOSECONDS, sample_stamp_ns, set_stamp, stamp_ns
 
 STATE_NAMES = ["solve_time", "iterations", "fallbacks", "u"]
 SETTINGS_TEXT = {"period": "s of sim time between solves (a whole number of samples h)",
