@@ -49,7 +49,7 @@ def node_time(env: dict, node: str) -> float:
     import rclpy
     from sensor_msgs.msg import JointState, Temperature
 
-    from reactor_sim.ros.qos import LATCHED_QOS, SAMPLE_QOS
+    from reactor_sim.ros.qos import SAMPLE_QOS
 
     context = rclpy.Context()
     rclpy.init(context=context, domain_id=int(env["ROS_DOMAIN_ID"]))
@@ -60,7 +60,7 @@ def node_time(env: dict, node: str) -> float:
             probe.create_subscription(Temperature, "temperature", received.append, SAMPLE_QOS)
         else:
             probe.create_subscription(JointState, "control_input", received.append, SAMPLE_QOS)
-            setpoint = probe.create_publisher(Temperature, "setpoint", LATCHED_QOS)
+            setpoint = probe.create_publisher(Temperature, "setpoint", SAMPLE_QOS)
             temperature = probe.create_publisher(Temperature, "temperature", SAMPLE_QOS)
             setpoint.publish(Temperature(temperature=50.0))
         executor = rclpy.executors.SingleThreadedExecutor(context=context)

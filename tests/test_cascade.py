@@ -17,7 +17,7 @@ from sensor_msgs.msg import JointState, Temperature
 
 from reactor_control.core.cascade import CascadeSettings, ProductTrim
 from reactor_sim.core.experiment import ExperimentError, experiment_from_dict
-from reactor_sim.ros.qos import LATCHED_QOS, SAMPLE_QOS
+from reactor_sim.ros.qos import SAMPLE_QOS
 from reactor_sim.ros.stamps import sample_stamp_ns, set_stamp, stamp_ns
 from tests.rosgraph import NodeProcess, ros_context, ros_env, wait_until
 
@@ -100,7 +100,7 @@ def test_cascade_node_answers_concentrations_with_the_law_and_validates_live_par
         setpoints = {}
         probe.create_subscription(Temperature, "setpoint",
                                   lambda m: setpoints.__setitem__(round(stamp_ns(m.header.stamp) / (H * 1e9)),
-                                                                  m.temperature), LATCHED_QOS)
+                                                                  m.temperature), SAMPLE_QOS)
         publisher = probe.create_publisher(JointState, "concentrations", SAMPLE_QOS)
         client = probe.create_client(SetParameters, "cascade/set_parameters")
         assert wait_until(lambda: publisher.get_subscription_count() == 1 and client.service_is_ready()

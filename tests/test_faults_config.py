@@ -86,7 +86,7 @@ PARAMS_CASES = {
     "wrong_type": ("/**:\n  ros__parameters:\n    kp: fast\n", "kp: expected a double, got 'fast'"),
     "out_of_range": ("/**:\n  ros__parameters:\n    kp: -1.0\n", "kp: -1.0 out of range [0.0, inf]"),
     "bad_value": ("/**:\n  ros__parameters:\n    controller_type: pidd\n",
-                  "controller_type must be one of ('pid', 'npid', 'tdof_npid'), got 'pidd'"),
+                  "controller_type='pidd': expected one of ['pid', 'npid', 'tdof_npid']"),  # the run-time wording
 }
 
 
@@ -177,4 +177,4 @@ def test_run_time_rejection_names_parameter_value_and_range_and_keeps_the_config
     assert reasons[3].startswith("sigma=0.0: ") and "sigma must be > 0" in reasons[3]
     assert reasons[4].startswith("n=0.0: ") and "n" in reasons[4]
     assert atomic.reason.startswith("sigma=-1.0") or "sigma" in atomic.reason
-    assert [parameter_value_to_python(v) for v in values] == [1.7684, 0.0, "npid", 2.0, 10.0]
+    assert [parameter_value_to_python(v) for v in values] == [1.7684, 3.2153, "npid", 2.0, 10.0]

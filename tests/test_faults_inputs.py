@@ -73,7 +73,7 @@ def test_fuzzed_inputs_are_never_integrated_and_every_rejection_is_counted(graph
     from rclpy.executors import SingleThreadedExecutor
     from sensor_msgs.msg import JointState, Temperature
 
-    from reactor_sim.ros.qos import DIAGNOSTICS_QOS, LATCHED_QOS, SAMPLE_QOS
+    from reactor_sim.ros.qos import DIAGNOSTICS_QOS, SAMPLE_QOS
     from reactor_sim.ros.stamps import sample_stamp_ns, set_stamp, stamp_ns
 
     plant, controller = graph_nodes["plant"], graph_nodes["controller"]
@@ -99,9 +99,9 @@ def test_fuzzed_inputs_are_never_integrated_and_every_rejection_is_counted(graph
             node.create_subscription(DiagnosticArray, f"/fz{SESSION}_{name}/diagnostics",
                                      lambda m, name=name: counts[name].update(diagnostics_counts(m)), DIAGNOSTICS_QOS)
         u_pub = node.create_publisher(JointState, f"/fz{SESSION}_plant/control_input", SAMPLE_QOS)
-        d_pub = node.create_publisher(JointState, f"/fz{SESSION}_plant/disturbance", LATCHED_QOS)
+        d_pub = node.create_publisher(JointState, f"/fz{SESSION}_plant/disturbance", SAMPLE_QOS)
         y_pub = node.create_publisher(Temperature, f"/fz{SESSION}_controller/temperature", SAMPLE_QOS)
-        ys_pub = node.create_publisher(Temperature, f"/fz{SESSION}_controller/setpoint", LATCHED_QOS)
+        ys_pub = node.create_publisher(Temperature, f"/fz{SESSION}_controller/setpoint", SAMPLE_QOS)
 
         def spin(timeout):
             executor.spin_once(timeout_sec=timeout)
@@ -189,7 +189,7 @@ def test_fuzzed_clock_never_stops_the_profile_nodes(graph_nodes):
     from rosgraph_msgs.msg import Clock
     from sensor_msgs.msg import JointState, Temperature
 
-    from reactor_sim.ros.qos import CLOCK_QOS, LATCHED_QOS
+    from reactor_sim.ros.qos import CLOCK_QOS, SAMPLE_QOS
     from reactor_sim.ros.stamps import sample_stamp_ns, set_stamp, stamp_ns
 
     rng = np.random.default_rng(7)
@@ -200,10 +200,10 @@ def test_fuzzed_clock_never_stops_the_profile_nodes(graph_nodes):
         values = {"setpoint": {}, "disturbance": {}}
         node.create_subscription(Temperature, f"/fz{SESSION}_setpoint/setpoint",
                                  lambda m: values["setpoint"].update({stamp_ns(m.header.stamp): m.temperature}),
-                                 LATCHED_QOS)
+                                 SAMPLE_QOS)
         node.create_subscription(JointState, f"/fz{SESSION}_disturbance/disturbance",
                                  lambda m: values["disturbance"].update({stamp_ns(m.header.stamp): m.position[0]}),
-                                 LATCHED_QOS)
+                                 SAMPLE_QOS)
         publishers = [node.create_publisher(Clock, f"/fz{SESSION}_{name}/clock", CLOCK_QOS) for name in values]
         assert wait_until(lambda: all(p.get_subscription_count() for p in publishers), 30.0,
                           spin=lambda t: executor.spin_once(timeout_sec=t))

@@ -15,7 +15,7 @@ from sensor_msgs.msg import JointState, Temperature
 
 from conftest import CONFIG
 from reactor_sim.core.experiment import load_experiment
-from reactor_sim.ros.qos import DIAGNOSTICS_QOS, LATCHED_QOS, SAMPLE_QOS
+from reactor_sim.ros.qos import DIAGNOSTICS_QOS, SAMPLE_QOS
 from reactor_sim.tools.runner import format_parameter, node_parameters
 from tests.rosgraph import NodeProcess, ros_context, ros_env, wait_until
 
@@ -37,7 +37,7 @@ class Watch:
                                       SAMPLE_QOS)
         self.node.create_subscription(DiagnosticArray, "diagnostics", self.on_diagnostics, DIAGNOSTICS_QOS)
         self.control = self.node.create_publisher(JointState, "control_input", SAMPLE_QOS)
-        self.disturbance = self.node.create_publisher(JointState, "disturbance", LATCHED_QOS)
+        self.disturbance = self.node.create_publisher(JointState, "disturbance", SAMPLE_QOS)
         self.messages = []
 
     def on_diagnostics(self, msg):

@@ -20,7 +20,7 @@ from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState, Temperature
 
 from reactor_sim.core.experiment import load_experiment
-from reactor_sim.ros.qos import LATCHED_QOS, SAMPLE_QOS
+from reactor_sim.ros.qos import SAMPLE_QOS
 from reactor_sim.ros.stamps import stamp_ns
 from reactor_sim.tools.runner import format_parameter, node_parameters
 from tests.rosgraph import NodeProcess, ros_context, ros_env, wait_until
@@ -44,7 +44,7 @@ class Probe:
         self.h = h
         self.state, self.setpoint = {}, {}
         self.node.create_subscription(JointState, "controller_state", self.on_state, SAMPLE_QOS)
-        self.node.create_subscription(Temperature, "setpoint", self.on_setpoint, LATCHED_QOS)
+        self.node.create_subscription(Temperature, "setpoint", self.on_setpoint, SAMPLE_QOS)
         self.clients = {}
 
     def index(self, stamp) -> int:
@@ -170,7 +170,7 @@ def test_setpoint_change_and_rejected_profile_values(probe):
     k1 = probe.run_until(k0 + 20)
     assert probe.setpoint[k0] == probe.setpoint[k0 + 1] == 50.0         # sent before the change (lookahead 1)
     assert all(probe.setpoint[k] == 60.0 for k in range(k0 + 2, k1 + 1))
-    for values, expect in (({"profile": "bogus"}, "unknown profile"), ({"rate": 1.0}, "not a field"),
+    for values, expect in (({"profile": "bogus"}, "unknown profile"), ({"steps": [1.0, 2.0, 3.0]}, "pairs"),
                            ({"final": math.nan}, "finite")):
         result = probe.set("setpoint", **values)[0]
         assert not result.successful and expect in result.reason, (values, result.reason)

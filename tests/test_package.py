@@ -11,7 +11,7 @@ from conftest import ROOT
 
 pytestmark = pytest.mark.ros
 
-PACKAGE_FILES = ["package.xml", "setup.py", "setup.cfg", "resource", "config", "reactor_sim", "reactor_control"]
+PACKAGE_FILES = ["package.xml", "setup.py", "setup.cfg", "resource", "config", "launch", "reactor_sim", "reactor_control"]
 
 
 @pytest.fixture(scope="module")
@@ -42,6 +42,9 @@ def test_executables_under_lib(install):
 
 def test_config_installed_and_found_through_the_ament_index(install, tmp_path):
     assert (install / "share/reactor_sim/config/pid_setpoint.yaml").is_file()
+    assert (install / "share/reactor_sim/launch/experiment.launch.py").is_file()
+    for node in ("plant", "controller", "setpoint", "disturbance"):
+        assert (install / f"share/reactor_sim/config/{node}.params.yaml").is_file()
     site = next(install.glob("lib/python3*/site-packages"))
     env = dict(os.environ, PYTHONPATH=str(site), AMENT_PREFIX_PATH=f"{install}{os.pathsep}{sys.prefix}")
     result = subprocess.run([str(install / "lib/reactor_sim/reactor-sim"), "reproduce", "--json", "--out",
@@ -50,3 +53,31 @@ def test_config_installed_and_found_through_the_ament_index(install, tmp_path):
     assert str(site) in subprocess.run(
         [sys.executable, "-c", "import reactor_sim; print(reactor_sim.__file__)"], env=env, cwd=tmp_path,
         capture_output=True, text=True, check=True).stdout
+
+
+def test_runner_from_the_colcon_install_starts_the_install_trees_nodes(install, tmp_path):
+    """`ros2 run reactor_sim reactor-sim run $(ros2 pkg prefix --share reactor_sim)/config/pid_setpoint.yaml` of a
+    colcon workspace: the runner finds the nodes through the ament index in <prefix>/lib/reactor_sim (issue 14,
+    case 1) and the lockstep run gives the offline metrics."""
+    from tests.rosgraph import NodeProcess, processes_with, ros_env, wait_until
+
+    site = next(install.glob("lib/python3*/site-packages"))
+    env = ros_env(167, PYTHONPATH=str(site), AMENT_PREFIX_PATH=f"{install}{os.pathsep}{sys.prefix}")
+    plant = str(install / "lib/reactor_sim/plant")
+    runner = NodeProcess.start([str(install / "lib/reactor_sim/reactor-sim"), "run",
+                                str(install / "share/reactor_sim/config/pid_setpoint.yaml"), "--json"], env, cwd=tmp_path)
+    try:
+        assert wait_until(lambda: processes_with(plant) or not runner.alive(), 120), runner.output()
+        assert runner.wait(timeout=300) == 0, runner.output()
+    finally:
+        runner.kill_group()
+    import json
+
+    from reactor_sim.core.experiment import evaluate, load_experiment
+    from reactor_sim.core.simulate import run_experiment
+
+    experiment = load_experiment(ROOT / "config" / "pid_setpoint.yaml")
+    offline = run_experiment(experiment)
+    expected = evaluate(experiment, offline.t, offline.ys, offline.x[:, 2], offline.u)
+    report = json.loads(next(line for line in runner.output().splitlines() if line.startswith("{")))
+    assert report["metrics"]["IAE"] == pytest.approx(expected["IAE"], abs=1e-9), report

@@ -21,6 +21,7 @@ from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState, Temperature
 
 from reactor_control.core.cascade import CascadeSettings, ProductTrim
+from reactor_sim.core.node_defaults import SETPOINT, SETPOINT_FIELDS
 from reactor_sim.core.profiles import SETPOINT_PROFILES
 from reactor_sim.ros.diagnostics import WARN_THROTTLE_S
 from reactor_sim.ros.node_runtime import NodeStartError, run_node
@@ -40,6 +41,8 @@ C_B_INDEX = 1
 class CascadeNode(ProfileNode):
     NODE_NAME = "cascade"
     KINDS = SETPOINT_PROFILES
+    FIELDS = SETPOINT_FIELDS
+    START_PROFILE = SETPOINT["profile"]
     TOPIC = "setpoint"
 
     def declare_own_parameters(self) -> None:

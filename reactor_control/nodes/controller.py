@@ -7,7 +7,9 @@ through Controller.configure (bumpless), every check through gain_errors / confi
 
 Samples are paired as sample_pairing.SamplePairing does (lockstep: temperature and setpoint of one
 stamp; a non-finite input never reaches the controller); no sample is answered before the publishers have
-matched min_readers.
+matched min_readers. `~/reset` (std_srvs/Trigger) forgets the controller's state: the next sample starts it
+afresh from initial_output, as the first sample after start does; so does a jump back of the sample stamps
+(the plant reset).
 """
 from __future__ import annotations
 
@@ -16,14 +18,17 @@ import math
 
 from rclpy.node import Node
 from sensor_msgs.msg import JointState, Temperature
+from std_srvs.srv import Trigger
 
 from reactor_control.core.controllers import (ANTI_WINDUP_MODES, CONTROLLER_TYPES, DERIVATIVE_FILTERS,
                                               Controller, Gains, gain_errors, load_compiled)
 from reactor_control.nodes.sample_pairing import SamplePairing
+from reactor_sim.core.node_defaults import CONTROLLER
 from reactor_sim.ros.diagnostics import Diagnostics
 from reactor_sim.ros.node_runtime import NodeStartError, run_node
-from reactor_sim.ros.parameters import ACCEPTED, descriptor, float_descriptor, rejected
-from reactor_sim.ros.qos import LATCHED_QOS, SAMPLE_QOS
+from reactor_sim.ros.parameters import ACCEPTED, RCLPY_PARAMETERS, descriptor, float_descriptor, rejected
+from reactor_sim.ros.qos import SAMPLE_QOS
+from reactor_sim.ros.sim_time import use_sim_time_by_default
 from reactor_sim.ros.stamps import set_stamp
 
 GAIN_DESCRIPTIONS = {
@@ -45,19 +50,20 @@ class ControllerNode(SamplePairing, Node):
     def __init__(self):
         super().__init__(self.NODE_NAME)
         self.exit_code = None
-        defaults = Gains()
-        self.declare_parameter("controller_type", "pid", descriptor(
+        self.declare_parameter("controller_type", CONTROLLER["controller_type"], descriptor(
             "control law", additional_constraints=f"one of {list(CONTROLLER_TYPES)}"))
         for name, (text, low, high) in GAIN_DESCRIPTIONS.items():
-            self.declare_parameter(name, float(getattr(defaults, name)), float_descriptor(text, low, high))
-        self.declare_parameter("h", 0.05, float_descriptor("sample time, s", 1e-6, None, read_only=True))
+            self.declare_parameter(name, float(CONTROLLER.get(name, getattr(Gains(), name))),
+                                   float_descriptor(text, low, high))
+        self.declare_parameter("h", CONTROLLER["h"], float_descriptor("sample time, s", 1e-6, None, read_only=True))
         self.declare_parameter("derivative_filter", "coefficient", descriptor(
             "filter time 1/N (coefficient) or Kd/(Kp·N) (time_constant)", read_only=True,
             additional_constraints=f"one of {list(DERIVATIVE_FILTERS)}"))
         self.declare_parameter("anti_windup", "none", descriptor(
             "integrator anti-windup", read_only=True, additional_constraints=f"one of {list(ANTI_WINDUP_MODES)}"))
-        self.declare_parameter("initial_output", 0.0, float_descriptor(
-            "preset of the integral action at the first sample (bumpless start from this u)"))
+        self.declare_parameter("initial_output", CONTROLLER["initial_output"], float_descriptor(
+            "preset of the integral action at the first sample (bumpless start from this u); a change applies "
+            "at the next start: ~/reset or a jump back of the sample stamps"))
         self.declare_parameter("track_output", False, descriptor(
             "start from u = initial_output at the first sample's (ys, y) (Controller.track: a restarted node "
             "picks up without a bump) instead of presetting the integral to it", read_only=True))
@@ -67,9 +73,14 @@ class ControllerNode(SamplePairing, Node):
         self.declare_parameter("lockstep", True, descriptor(
             "answer each sample once both temperature and setpoint of its stamp are here", read_only=True))
 
+        use_sim_time_by_default(self)
+
         def value(name):
             return self.get_parameter(name).value
 
+        if value("controller_type") not in CONTROLLER_TYPES:
+            raise NodeStartError(rejected("controller_type", value("controller_type"),
+                                          f"expected one of {list(CONTROLLER_TYPES)}").reason)
         try:
             self.controller = Controller(value("controller_type"), self._gains({}), value("h"),
                                          derivative_filter=value("derivative_filter"),
@@ -92,8 +103,19 @@ class ControllerNode(SamplePairing, Node):
         self.control_pub = self.diagnostics.create_publisher(JointState, "control_input", SAMPLE_QOS)
         self.state_pub = self.diagnostics.create_publisher(JointState, "controller_state", SAMPLE_QOS)
         self.create_subscription(Temperature, "temperature", self.on_temperature, SAMPLE_QOS)
-        self.create_subscription(Temperature, "setpoint", self.on_setpoint, LATCHED_QOS)
+        self.create_subscription(Temperature, "setpoint", self.on_setpoint, SAMPLE_QOS)
         self.add_on_set_parameters_callback(self.on_set_parameters)
+        self.create_service(Trigger, "~/reset", self.on_reset)
+
+    def on_reset(self, request, response):
+        self.restart()
+        response.success, response.message = True, "controller state cleared: the next sample starts it afresh"
+        return response
+
+    def restart(self) -> None:
+        """Forget the state: the next sample starts the controller from initial_output (as after start)."""
+        self.init_pairing(self.lockstep)
+        self.controller.last = None
 
     def _gains(self, changes: dict) -> Gains:
         return Gains(**{name: float(changes.get(name, self.get_parameter(name).value))
@@ -103,11 +125,13 @@ class ControllerNode(SamplePairing, Node):
         """Validate a change as a whole; apply it through Controller.configure or keep the old config."""
         changes = {p.name: p.value for p in parameters}
         for name, new in changes.items():
+            if name in RCLPY_PARAMETERS:
+                continue
             if name == "controller_type" and new not in CONTROLLER_TYPES:
                 return rejected(name, new, f"expected one of {list(CONTROLLER_TYPES)}")
             if name == "initial_output" and not (isinstance(new, float) and math.isfinite(new)):
                 return rejected(name, new, "expected a finite number")
-            if name not in GAIN_DESCRIPTIONS and name not in ("controller_type", "initial_output"):
+            if name not in GAIN_DESCRIPTIONS and name not in ("controller_type", "initial_output", *RCLPY_PARAMETERS):
                 return rejected(name, new, "cannot be changed while the node runs")
         gains = self._gains(changes)
         for error in gain_errors(gains):

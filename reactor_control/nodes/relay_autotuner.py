@@ -25,7 +25,7 @@ from reactor_sim.core.model import ReactorParameters, steady_input
 from reactor_sim.ros.diagnostics import Diagnostics
 from reactor_sim.ros.node_runtime import NodeStartError, run_node
 from reactor_sim.ros.parameters import descriptor, float_descriptor
-from reactor_sim.ros.qos import LATCHED_QOS, SAMPLE_QOS
+from reactor_sim.ros.qos import SAMPLE_QOS
 from reactor_sim.ros.stamps import sample_time, set_stamp
 
 
@@ -73,7 +73,7 @@ class RelayAutotunerNode(SamplePairing, Node):
         self.diagnostics = Diagnostics(self)
         self.diagnostics.report(Diagnostics.OK, "relay: waiting for the first sample")
         self.create_subscription(Temperature, "temperature", self.on_temperature, SAMPLE_QOS)
-        self.create_subscription(Temperature, "setpoint", self.on_setpoint, LATCHED_QOS)
+        self.create_subscription(Temperature, "setpoint", self.on_setpoint, SAMPLE_QOS)
 
     def compute_u(self, ys: float, y: float) -> float:
         """The relay's u until the handover (tried after every relay sample), the tuned PID's after it."""

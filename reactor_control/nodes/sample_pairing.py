@@ -5,7 +5,8 @@ t_k are here, exactly once; a repeated temperature sample is answered with the s
 temperature sample is answered with the latest setpoint. A non-finite temperature or setpoint is counted on
 `diagnostics` (rejected_temperature_nonfinite, rejected_setpoint_nonfinite) and warned about, and never
 reaches the control law: the last valid setpoint is held, and a non-finite temperature is answered with the
-last u (or not at all before the first u).
+last u (or not at all before the first u). A temperature stamped before the last one answered means sim
+time went back (the plant was reset): the node restarts (``restart``), as at its first sample.
 """
 from __future__ import annotations
 
@@ -46,6 +47,10 @@ class SamplePairing(ABC):
     def ready_to_answer(self) -> bool:
         return True
 
+    def restart(self) -> None:
+        """Start afresh at the next sample (the node resets its control law too)."""
+        self.init_pairing(self.lockstep)
+
     def on_setpoint(self, msg: Temperature) -> None:
         ys = msg.temperature
         if not math.isfinite(ys):
@@ -65,6 +70,8 @@ class SamplePairing(ABC):
 
     def on_temperature(self, msg: Temperature) -> None:
         stamp = stamp_ns(msg.header.stamp)
+        if stamp < max(self.answered_stamp, self.y_stamp):
+            self.restart()
         if self.lockstep and stamp == self.answered_stamp:
             self.publish(stamp)
             return

@@ -13,10 +13,19 @@ u with lag τ and rate limit before each RK4 step. noise_std, quantization, lag 
 (`ros2 param set`), from the next sample on; with the defaults the plant is the exact model and both topics
 carry the same value.
 
-Inputs are checked before they reach the model: NaN/inf holds the last valid value, u outside [0, 1]
-is clamped; each rejection is counted on `diagnostics` and warned about (throttled). |T| beyond
-safety_limit (or non-finite) raises an ERROR alarm and stops the integration; so does a second publisher on
-`temperature` (another plant in the same namespace).
+
+Inputs are checked before they reach the model: NaN/inf holds the last valid value (and is no sign of
+life: a controller sending only NaN gets the fail-safe u in real time), u outside [0, 1] is clamped, a
+JointState whose name is not [u] (or [d]) is refused; each rejection is counted on `diagnostics` and warned
+about (throttled). |T| beyond safety_limit (or non-finite) raises an ERROR alarm and stops the integration;
+so does a second publisher on `temperature` or on the plant's /clock (another loop in the same namespace
+or on the same clock). Lockstep: a plant that has not stepped yet waits for its inputs (re-publishing sample 0);
+the controller_timeout counts once the loop has run.
+
+Start, stop, reset and re-arm without restarting the process (std_srvs/Trigger services, or the `running`
+parameter): `~/start` (running := true; after an alarm: re-armed, integration resumes from the last state
+within the limit), `~/stop` (running := false), `~/reset` (back to initial_state at t = 0; the other nodes
+follow the jump back of /clock).
 """
 from __future__ import annotations
 
@@ -27,21 +36,27 @@ import time
 import numpy as np
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
+from rclpy.parameter import Parameter
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState, Temperature
+from std_srvs.srv import Trigger
 
 from reactor_sim.core import instruments
 from reactor_sim.core.instruments import DelayLine, lag_coefficient, reading_lane, valve_lane
 from reactor_sim.core.model import ARRHENIUS_UNITS, U_MAX, U_MIN, ReactorParameters, load_compiled, rk4_lane
+from reactor_sim.core.node_defaults import PLANT
 from reactor_sim.core.realism import NOISE_STREAM, setting_error
 from reactor_sim.ros.diagnostics import WARN_THROTTLE_S, Diagnostics
 from reactor_sim.ros.node_runtime import NodeStartError, run_node
-from reactor_sim.ros.parameters import ACCEPTED, descriptor, float_descriptor, rejected
-from reactor_sim.ros.qos import CLOCK_QOS, LATCHED_QOS, SAMPLE_QOS
+from reactor_sim.ros.parameters import ACCEPTED, RCLPY_PARAMETERS, descriptor, float_descriptor, rejected
+from reactor_sim.ros.qos import CLOCK_QOS, SAMPLE_QOS
+from reactor_sim.ros.sim_time import use_sim_time_by_default, wall_timer
 from reactor_sim.ros.stamps import sample_stamp_ns, set_stamp, stamp_ns
 
 EXIT_CONTROLLER_SILENT = 3
 SINGLE_PLANT_CHECK_S = 0.5
+#: header.frame_id of the plant's samples: the reactor vessel they are measured in
+FRAME_ID = "reactor"
 MODEL_CONSTANTS = tuple(name for name in ReactorParameters.field_names() if name != "arrhenius_unit")
 INSTRUMENT_SETTINGS = ("noise_std", "quantization", "lag", "rate_limit")
 
@@ -53,8 +68,9 @@ class PlantNode(Node):
         super().__init__(self.NODE_NAME)
         self.exit_code = None
         defaults = ReactorParameters()
-        self.declare_parameter("h", 0.05, float_descriptor("RK4 step and sample time, s", 1e-6, None, read_only=True))
-        self.declare_parameter("initial_state", [0.0, 0.0, 25.0],
+        self.declare_parameter("h", PLANT["h"], float_descriptor("RK4 step and sample time, s", 1e-6, None,
+                                                                 read_only=True))
+        self.declare_parameter("initial_state", PLANT["initial_state"],
                                descriptor("initial [C_A, C_B, T] (mol/l, mol/l, °C)", read_only=True))
         self.declare_parameter("arrhenius_unit", defaults.arrhenius_unit,
                                descriptor("temperature unit inside the Arrhenius terms", read_only=True,
@@ -66,10 +82,11 @@ class PlantNode(Node):
                                                             "(else: real time)", read_only=True))
         self.declare_parameter("real_time_factor", 1.0, float_descriptor("sim seconds per wall second (real time)",
                                                                          1e-3, 1e3))
-        self.declare_parameter("end_time", math.inf, float_descriptor("sim time of the last sample, s (inf: none)",
-                                                                      0.0, None))
-        self.declare_parameter("running", True, descriptor("integrating; the runner starts with false and sets "
-                                                           "true once the graph is connected"))
+        self.declare_parameter("end_time", PLANT["end_time"], float_descriptor(
+            "sim time of the last sample, s (inf: none)", 0.0, None))
+        self.declare_parameter("running", True, descriptor(
+            "integrating; the runner starts with false and sets true once the graph is connected; false -> true "
+            "after an alarm re-arms the plant"))
         self.declare_parameter("safety_limit", 1e7, float_descriptor("|T| above this (°C) raises an alarm and "
                                                                      "stops the integration", 0.0, None))
         self.declare_parameter("controller_timeout", 2.0, float_descriptor(
@@ -89,6 +106,7 @@ class PlantNode(Node):
         self.declare_parameter("initial_valve", 0.0, float_descriptor("valve position before the first sample",
                                                                       U_MIN, U_MAX, read_only=True))
 
+        use_sim_time_by_default(self)
         value = self._value
         self.h = value("h")
         unit = value("arrhenius_unit")
@@ -102,7 +120,7 @@ class PlantNode(Node):
         state = [float(v) for v in value("initial_state")]
         if len(state) != 3 or not all(math.isfinite(v) for v in state):
             raise NodeStartError(f"initial_state={state!r}: expected three finite numbers [C_A, C_B, T]")
-        self.x = tuple(state)
+        self.initial_state = tuple(state)
         load_compiled()          # compiled (or loaded from the cache) now, not at the first sample
         instruments.load_compiled()
         gc.freeze()              # numba's many long-lived objects: out of every GC pass, and of the exit's
@@ -119,16 +137,45 @@ class PlantNode(Node):
             why = setting_error(name, self.settings[name])
             if why:
                 raise NodeStartError(f"{name}={self.settings[name]!r}: {why}")
-        delay = value("delay")
         for name in ("delay", "noise_seed", "noise_stream"):
             if not (isinstance(value(name), int) and value(name) >= 0):
                 raise NodeStartError(f"{name}={value(name)!r}: expected an integer >= 0")
+        self.restart_state()
+
+        self.clock_msg = Clock()
+        self.temperature_msg = Temperature()
+        self.temperature_msg.header.frame_id = FRAME_ID
+        self.true_temperature_msg = Temperature()
+        self.true_temperature_msg.header.frame_id = FRAME_ID
+        self.concentrations_msg = JointState(name=["C_A", "C_B"], position=[0.0, 0.0])
+        self.concentrations_msg.header.frame_id = FRAME_ID
+        self.diagnostics = Diagnostics(self)
+        self.clock_pub = self.diagnostics.create_publisher(Clock, "/clock", CLOCK_QOS)
+        self.temperature_pub = self.diagnostics.create_publisher(Temperature, "temperature", SAMPLE_QOS)
+        self.true_temperature_pub = self.diagnostics.create_publisher(Temperature, "true_temperature", SAMPLE_QOS)
+        self.concentrations_pub = self.diagnostics.create_publisher(JointState, "concentrations", SAMPLE_QOS)
+        self.create_subscription(JointState, "control_input", self.on_control_input, SAMPLE_QOS)
+        self.create_subscription(JointState, "disturbance", self.on_disturbance, SAMPLE_QOS)
+        self.add_on_set_parameters_callback(self.on_set_parameters)
+        self.step_timer = None
+        self.watchdog = wall_timer(self, min(0.05, self.settings["retry_interval"]), self.on_watchdog)
+        wall_timer(self, SINGLE_PLANT_CHECK_S, self.check_single_plant)
+        self.create_service(Trigger, "~/start", self.on_start)
+        self.create_service(Trigger, "~/stop", self.on_stop)
+        self.create_service(Trigger, "~/reset", self.on_reset)
+        if self.settings["running"]:
+            self.start()
+
+    def restart_state(self) -> None:
+        """The state at t = 0: initial_state, the sensor's noise stream and delay line and the valve as at
+        start, no input yet, no alarm, nothing published."""
+        value = self._value
+        self.x = self.initial_state
         self.noise = np.random.default_rng([value("noise_seed"), NOISE_STREAM, value("noise_stream")])
         first_reading = self.sensor_reading()
-        self.measured = DelayLine(delay, first_reading)
+        self.measured = DelayLine(value("delay"), first_reading)
         self.measured_temperature = self.measured.push(first_reading)
         self.valve = float(value("initial_valve"))
-
         self.k = 0
         self.stamp = 0
         self.u = None
@@ -137,27 +184,45 @@ class PlantNode(Node):
         self.disturbances: dict[int, float] = {}
         self.stopped = False
         self.failsafe = False
+        self.stepped = False
+        self.finished = False
         self.published_at = 0.0
         self.sample_since = 0.0
         self.last_u_wall = time.monotonic()
 
-        self.clock_msg = Clock()
-        self.temperature_msg = Temperature()
-        self.concentrations_msg = JointState(name=["C_A", "C_B"], position=[0.0, 0.0])
-        self.diagnostics = Diagnostics(self)
-        self.clock_pub = self.diagnostics.create_publisher(Clock, "/clock", CLOCK_QOS)
-        self.temperature_pub = self.diagnostics.create_publisher(Temperature, "temperature", SAMPLE_QOS)
-        self.true_temperature_pub = self.diagnostics.create_publisher(Temperature, "true_temperature", SAMPLE_QOS)
-        self.true_temperature_msg = Temperature()
-        self.concentrations_pub = self.diagnostics.create_publisher(JointState, "concentrations", SAMPLE_QOS)
-        self.create_subscription(JointState, "control_input", self.on_control_input, SAMPLE_QOS)
-        self.create_subscription(JointState, "disturbance", self.on_disturbance, LATCHED_QOS)
-        self.add_on_set_parameters_callback(self.on_set_parameters)
-        self.step_timer = None
-        self.watchdog = self.create_timer(min(0.05, self.settings["retry_interval"]), self.on_watchdog)
-        self.create_timer(SINGLE_PLANT_CHECK_S, self.check_single_plant)
+    def _set_running(self, running: bool, response):
+        result = self.set_parameters([Parameter("running", value=running)])[0]
+        response.success, response.message = result.successful, result.reason or (
+            f"running: integration from t = {self.k * self.h:g} s" if running else
+            f"stopped at t = {self.k * self.h:g} s")
+        return response
+
+    def rearm(self) -> None:
+        """After an alarm: clear it; integration resumes from the last state within the limit."""
+        if self.stopped:
+            self.stopped = False
+            message = f"re-armed: integration resumes at t = {self.k * self.h:g} s"
+            self.get_logger().info(message)
+            self.diagnostics.report(Diagnostics.OK, message)
+
+    def on_start(self, request, response):
+        if self.settings["running"] and self.stopped:
+            self.rearm()
+            self.start()
+        return self._set_running(True, response)
+
+    def on_stop(self, request, response):
+        return self._set_running(False, response)
+
+    def on_reset(self, request, response):
+        """Back to initial_state at t = 0, running or not as before (sample 0 is published when running)."""
+        self.restart_state()
+        self.diagnostics.report(Diagnostics.OK, "reset to initial_state at t = 0")
+        self.get_logger().info("reset to initial_state at t = 0")
         if self.settings["running"]:
             self.start()
+        response.success, response.message = True, "reset to initial_state at t = 0"
+        return response
 
     def _value(self, name):
         return self.get_parameter(name).value
@@ -184,6 +249,8 @@ class PlantNode(Node):
     def on_set_parameters(self, parameters) -> SetParametersResult:
         changes = {}
         for parameter in parameters:
+            if parameter.name in RCLPY_PARAMETERS:
+                continue
             if parameter.name not in self.settings:
                 return rejected(parameter.name, parameter.value, "cannot be changed while the node runs")
             why = self._setting_error(parameter.name, parameter.value)
@@ -194,8 +261,9 @@ class PlantNode(Node):
         self.settings.update(changes)
         if "real_time_factor" in changes and self.step_timer is not None:
             self.step_timer.cancel()
-            self.step_timer = self.create_timer(self.h / self.settings["real_time_factor"], self.on_tick)
+            self.step_timer = wall_timer(self, self.h / self.settings["real_time_factor"], self.on_tick)
         if self.settings["running"] and not was_running:
+            self.rearm()
             self.start()
         return ACCEPTED
 
@@ -215,7 +283,7 @@ class PlantNode(Node):
                 self.publish_sample()
         elif self.step_timer is None:
             self.publish_sample()
-            self.step_timer = self.create_timer(self.h / self.settings["real_time_factor"], self.on_tick)
+            self.step_timer = wall_timer(self, self.h / self.settings["real_time_factor"], self.on_tick)
 
     def publish_sample(self) -> None:
         """temperature stamped t_k (what the controller waits for), /clock = t_k, concentrations (protocol step 1)."""
@@ -238,12 +306,25 @@ class PlantNode(Node):
         self.concentrations_pub.publish(self.concentrations_msg)
         self.published_at = time.monotonic()
 
+    def misnamed(self, msg: JointState, name: str, topic: str) -> bool:
+        """A JointState named other than [name] (an unnamed one is taken as it is) is refused and counted."""
+        if not msg.name or list(msg.name) == [name]:
+            return False
+        self.diagnostics.count(f"rejected_{topic}_misnamed")
+        self.get_logger().warn(f"{topic} named {list(msg.name)}, expected [{name!r}]: ignored",
+                               throttle_duration_sec=WARN_THROTTLE_S)
+        return True
+
     def on_control_input(self, msg: JointState) -> None:
+        if self.misnamed(msg, "u", "control_input"):
+            return
         u = msg.position[0] if len(msg.position) == 1 else math.nan
         if not math.isfinite(u):
             self.diagnostics.count("rejected_control_input_nonfinite")
             self.get_logger().warn(f"control_input {list(msg.position)} is not one finite value: holding u = "
                                    f"{self.u}", throttle_duration_sec=WARN_THROTTLE_S)
+            if not self.lockstep:          # no sign of life: the fail-safe timer keeps running
+                return
             u = self.settings["failsafe_u"] if self.u is None else self.u
         elif not U_MIN <= u <= U_MAX:
             self.diagnostics.count("clamped_control_input")
@@ -261,6 +342,8 @@ class PlantNode(Node):
             self.try_step()
 
     def on_disturbance(self, msg: JointState) -> None:
+        if self.misnamed(msg, "d", "disturbance"):
+            return
         d = msg.position[0] if len(msg.position) == 1 else math.nan
         if not math.isfinite(d):
             self.diagnostics.count("rejected_disturbance_nonfinite")
@@ -295,9 +378,9 @@ class PlantNode(Node):
         """The valve stage, one RK4 step with the valve position and d held (thesis appendix B), the safety
         check, the sensor stage, then the next sample."""
         settings = self.settings
-        self.valve = valve_lane(self.valve, float(u), lag_coefficient(self.h, settings["lag"]),
-                                settings["rate_limit"] * self.h)
-        x = rk4_lane(self.params.row, self.x[0], self.x[1], self.x[2], self.valve, float(d), self.h)
+        valve = valve_lane(self.valve, float(u), lag_coefficient(self.h, settings["lag"]),
+                           settings["rate_limit"] * self.h)
+        x = rk4_lane(self.params.row, self.x[0], self.x[1], self.x[2], valve, float(d), self.h)
         temperature = x[2]
         if not abs(temperature) <= self.settings["safety_limit"]:
             self.stopped = True
@@ -305,15 +388,31 @@ class PlantNode(Node):
                       f"{self.settings['safety_limit']} °C: integration stopped")
             self.get_logger().error(reason)
             self.diagnostics.report(Diagnostics.ERROR, reason)
-            return
+            return                 # nothing applied: a re-armed plant takes this step again
+        self.valve = valve
         self.x = x
         self.k += 1
         self.measured_temperature = self.measured.push(self.sensor_reading())
+        if not self.stepped and self.diagnostics.level == Diagnostics.WARN:
+            self.diagnostics.report(Diagnostics.OK, "the loop runs")
+        self.stepped = True
         self.publish_sample()
+        if self.k >= self.last_k:
+            self.report_finished()
+
+    def report_finished(self) -> None:
+        """The last sample (end_time) is out: say so once (the plant stays up; `~/reset` runs it again)."""
+        if not self.finished:
+            self.finished = True
+            message = f"end_time {self.settings['end_time']:g} s reached: integration finished"
+            self.get_logger().info(message)
+            self.diagnostics.report(Diagnostics.OK, message)
 
     def on_tick(self) -> None:
         """Real time: step with the latest inputs (fail-safe u if the controller is silent), publish."""
         if not self.settings["running"] or self.stopped or self.k >= self.last_k:
+            if self.k >= self.last_k:
+                self.report_finished()
             return
         silent = time.monotonic() - self.last_u_wall > self.settings["controller_timeout"]
         if silent and not self.failsafe:
@@ -329,14 +428,16 @@ class PlantNode(Node):
     def check_single_plant(self) -> None:
         """Two plants in one namespace (a second one started by mistake) would both answer the controller:
         the first that sees another publisher on its temperature topic stops integrating and raises an ERROR."""
-        topic = self.temperature_pub.topic_name
-        publishers = self.count_publishers(topic)
-        if publishers > 1 and not self.stopped:
-            self.stopped = True
-            reason = (f"{publishers} publishers on {topic}: another plant runs in this namespace; "
-                      f"integration stopped")
-            self.get_logger().error(reason)
-            self.diagnostics.report(Diagnostics.ERROR, reason)
+        for publisher, other in ((self.temperature_pub, "another plant runs in this namespace"),
+                                 (self.clock_pub, "another loop publishes sim time on this clock (start "
+                                                  "namespaced loops with -r __ns:=/NS: their clock is /NS/clock)")):
+            topic = publisher.topic_name
+            publishers = self.count_publishers(topic)
+            if publishers > 1 and not self.stopped:
+                self.stopped = True
+                reason = f"{publishers} publishers on {topic}: {other}; integration stopped"
+                self.get_logger().error(reason)
+                self.diagnostics.report(Diagnostics.ERROR, reason)
 
     def on_watchdog(self) -> None:
         """Lockstep: re-publish an unanswered sample; stop with an error when an input stays silent."""
@@ -347,7 +448,11 @@ class PlantNode(Node):
         if not missing or (self.k >= self.last_k and "control_input" not in missing):
             return
         now = time.monotonic()
-        if now - self.sample_since > self.settings["controller_timeout"]:
+        if not self.stepped and now - self.sample_since > self.settings["controller_timeout"] \
+                and self.diagnostics.level == Diagnostics.OK:
+            self.diagnostics.report(Diagnostics.WARN, f"waiting for {' and '.join(missing)} of sample t = "
+                                                      f"{self.k * self.h:g} s")
+        if self.stepped and now - self.sample_since > self.settings["controller_timeout"]:
             reason = (f"lockstep: no {' and no '.join(missing)} for sample t = {self.k * self.h:g} s within "
                       f"controller_timeout {self.settings['controller_timeout']} s: experiment stopped")
             self.get_logger().error(reason)

@@ -5,6 +5,7 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.event_handler import PublisherEventCallbacks
 
 from reactor_sim.ros.qos import DIAGNOSTICS_QOS
+from reactor_sim.ros.sim_time import wall_timer
 
 #: a repeated warning (a stream of rejected inputs) is logged at most once per this many seconds.
 WARN_THROTTLE_S = 5.0
@@ -32,7 +33,7 @@ class Diagnostics:
         self.message = "ok"
         self._publisher = node.create_publisher(DiagnosticArray, "diagnostics", DIAGNOSTICS_QOS)
         self._name = node.get_fully_qualified_name()
-        self._timer = node.create_timer(period, self.publish)
+        self._timer = wall_timer(node, period, self.publish)
         self._parameter_changes = {"requested": 0, "applied": 0}
         node.add_pre_set_parameters_callback(self._on_parameter_request)
         node.add_post_set_parameters_callback(self._on_parameter_applied)

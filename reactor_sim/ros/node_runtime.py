@@ -32,6 +32,33 @@ def ignore_stop_signals() -> None:
         signal.signal(sig, signal.SIG_IGN)
 
 
+def remap_rules(args) -> list[str]:
+    """The `-r`/`--remap` rules of the ROS arguments in a command line ('[node:]from:=to')."""
+    args = list(args or [])
+    rules, ros = [], False
+    for i, arg in enumerate(args):
+        if arg == "--ros-args":
+            ros = True
+        elif arg == "--":
+            ros = False
+        elif ros and arg in ("-r", "--remap") and i + 1 < len(args):
+            rules.append(args[i + 1])
+    return rules
+
+
+def namespaced_clock(args) -> list[str]:
+    """The command line, with `-r /clock:=<ns>/clock` added for a node started in a namespace (`-r __ns:=`)
+    whose /clock is not remapped already: loops started by hand in /r1 and /r2 then keep their sim times
+    apart, as `reactor-sim run` does; a loop in the root namespace serves /clock to every use_sim_time node."""
+    args = list(args or [])
+    rules = [rule.split(":=", 1) for rule in remap_rules(args) if ":=" in rule]
+    namespaces = [to for source, to in rules if source.rsplit(":", 1)[-1] == "__ns"]
+    if not namespaces or namespaces[-1].strip("/") == "" or any(
+            source.rsplit(":", 1)[-1] in ("/clock", "clock") for source, _ in rules):
+        return args
+    return [*args, "--ros-args", "-r", f"/clock:=/{namespaces[-1].strip('/')}/clock"]
+
+
 def run_node(node_class, args=None) -> int:
     """main() of every node: init, spin until shutdown, return the exit code.
 
@@ -58,7 +85,7 @@ def run_node(node_class, args=None) -> int:
         print(f"{node_class.NODE_NAME}: error: {broken}", file=sys.stderr)
         return EXIT_USER_ERROR
     try:
-        rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+        rclpy.init(args=namespaced_clock(arguments), signal_handler_options=SignalHandlerOptions.NO)
     except RCLError as error:
         print(f"{node_class.NODE_NAME}: error: {start_checks.init_error(error, arguments)}", file=sys.stderr)
         return EXIT_USER_ERROR

@@ -28,3 +28,6 @@ def rejected(name: str, value, why: str) -> SetParametersResult:
 
 
 ACCEPTED = SetParametersResult(successful=True)
+
+#: parameters rclpy declares on every node and the node lets change at run time
+RCLPY_PARAMETERS = ("use_sim_time",)

@@ -1,4 +1,4 @@
-"""The QoS profiles of the graph's topics: samples, latched samples, /clock, diagnostics."""
+"""The QoS profiles of the graph's topics: samples, /clock, diagnostics."""
 from __future__ import annotations
 
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -8,12 +8,13 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 #: the history as it fills, so the depth costs memory only for samples actually held.
 HISTORY_DEPTH = 100_000
 
-#: every stamped sample (temperature, control_input, ...): reliable, KEEP_LAST HISTORY_DEPTH.
+#: every stamped sample (temperature, setpoint, disturbance, control_input, ...): reliable, volatile,
+#: KEEP_LAST HISTORY_DEPTH. A reliable volatile reader matches what `ros2 topic pub` offers by default
+#: (reliable, volatile) as well as a transient-local writer; volatile writers give a late joiner (`ros2 topic
+#: echo`, a controller started after the plant) the next sample, never a backlog of HISTORY_DEPTH old ones:
+#: lockstep samples repeat until answered and real-time ones come every h.
 SAMPLE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=HISTORY_DEPTH,
                         reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
-#: setpoint and disturbance: as SAMPLE_QOS, and a late joiner receives the values already published.
-LATCHED_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=HISTORY_DEPTH,
-                         reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
 #: /clock: reliable and as deep as the samples, so that a lagging recorder keeps every tick.
 CLOCK_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=HISTORY_DEPTH,
                        reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)

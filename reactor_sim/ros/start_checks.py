@@ -90,12 +90,32 @@ def file_parameters(args, node_name: str, fully_qualified: str | None = None) ->
     return found
 
 
+def command_line_parameters(args, node_name: str) -> list[str]:
+    """Names given this node with `-p name:=value` / `--param` (also `<node>:name:=value`)."""
+    args = list(args or [])
+    names, ros = [], False
+    for i, arg in enumerate(args):
+        if arg == "--ros-args":
+            ros = True
+        elif arg == "--":
+            ros = False
+        elif ros and arg in ("-p", "--param") and i + 1 < len(args) and ":=" in args[i + 1]:
+            target, _, name = args[i + 1].split(":=", 1)[0].rpartition(":")
+            if target in ("", node_name):
+                names.append(name)
+    return names
+
+
 def unknown_parameter_error(node, args) -> str | None:
-    """The first params-file key the node has no parameter for, as one line (None: all known)."""
+    """The first params-file key or `-p` name the node has no parameter for, as one line (None: all
+    known); rclpy would ignore it silently."""
+    declared = sorted(node._parameters)
     for name, (path, _) in file_parameters(args, node.get_name(), node.get_fully_qualified_name()).items():
         if not node.has_parameter(name):
-            declared = sorted(node._parameters)
             return f"{path}: {name}: unknown parameter of node {node.get_name()}; expected one of {declared}"
+    for name in command_line_parameters(args, node.get_name()):
+        if not node.has_parameter(name):
+            return f"-p {name}: unknown parameter of node {node.get_name()}; expected one of {declared}"
     return None
 
 

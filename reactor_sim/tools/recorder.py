@@ -40,12 +40,12 @@ from rclpy.signals import SignalHandlerOptions
 
 from reactor_sim.tools.bag import (DEFAULT_TOPICS, EXPERIMENT_FILE_KEY, EXPERIMENT_KEY, SAMPLE_TOPICS, BagError, BagWriter,
                              base_name, topic_type)
-from reactor_sim.ros.qos import CLOCK_QOS, DIAGNOSTICS_QOS, LATCHED_QOS, SAMPLE_QOS
+from reactor_sim.ros.qos import CLOCK_QOS, DIAGNOSTICS_QOS, SAMPLE_QOS
 from reactor_sim.core.experiment import ExperimentError, load_experiment
 
 #: the QoS the graph's nodes publish each of our topics with (reactor_sim.ros.qos).
 GRAPH_QOS = {"temperature": SAMPLE_QOS, "concentrations": SAMPLE_QOS, "control_input": SAMPLE_QOS,
-             "controller_state": SAMPLE_QOS, "setpoint": LATCHED_QOS, "disturbance": LATCHED_QOS, "clock": CLOCK_QOS,
+             "controller_state": SAMPLE_QOS, "setpoint": SAMPLE_QOS, "disturbance": SAMPLE_QOS, "clock": CLOCK_QOS,
              "diagnostics": DIAGNOSTICS_QOS}
 STAMP_LE, STAMP_BE = struct.Struct("<iI"), struct.Struct(">iI")
 DRAIN_IDLE_S = 0.3

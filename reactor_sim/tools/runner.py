@@ -160,15 +160,34 @@ def cascade_parameters(experiment: Experiment) -> dict:
             "seed": settings.seed}
 
 
+def package_prefixes() -> list[Path]:
+    """The ament prefixes (AMENT_PREFIX_PATH) whose resource index holds reactor_sim: a colcon install
+    (install/reactor_sim) or an apt install (/opt/ros/jazzy), where ament_python puts the node executables
+    in <prefix>/lib/reactor_sim."""
+    from ament_index_python import get_search_paths
+
+    return [Path(prefix) for prefix in get_search_paths()
+            if (Path(prefix) / "share" / "ament_index" / "resource_index" / "packages" / "reactor_sim").is_file()]
+
+
 def find_executable(name: str) -> str:
-    """A node executable: the console script beside this Python, in lib/reactor_sim, or on PATH."""
-    prefix = Path(sys.prefix)
-    for candidate in (prefix / "bin" / name, prefix / "lib" / "reactor_sim" / name):
+    """A node executable of the installation this runner belongs to: <prefix>/lib/reactor_sim/<name> of the
+    ament prefix that holds this module, else the console script beside this Python (a venv), else the
+    first ament prefix that has it, else PATH."""
+    here = Path(__file__).resolve()
+    prefixes = package_prefixes()
+    own = [prefix for prefix in prefixes if here.is_relative_to(prefix.resolve())]
+    python = Path(sys.prefix)
+    candidates = [prefix / "lib" / "reactor_sim" / name for prefix in own]
+    candidates += [python / "bin" / name, python / "lib" / "reactor_sim" / name]
+    candidates += [prefix / "lib" / "reactor_sim" / name for prefix in prefixes]
+    for candidate in candidates:
         if candidate.is_file():
             return str(candidate)
     found = shutil.which(name)
     if found is None:
-        raise FileNotFoundError(f"node executable {name!r} not found (is reactor_sim installed?)")
+        raise FileNotFoundError(f"node executable {name!r} not found in {[str(c.parent) for c in candidates]} "
+                                f"or on PATH (is reactor_sim installed, its setup.bash sourced?)")
     return found
 
 
@@ -354,7 +373,7 @@ class Graph:
         from diagnostic_msgs.msg import DiagnosticArray
         from sensor_msgs.msg import JointState, Temperature
 
-        from reactor_sim.ros.qos import DIAGNOSTICS_QOS, LATCHED_QOS, SAMPLE_QOS
+        from reactor_sim.ros.qos import DIAGNOSTICS_QOS, SAMPLE_QOS
         from reactor_sim.ros.stamps import stamp_ns
 
         node = rclpy.create_node("run_monitor", namespace="/" + self.namespace, context=context,
@@ -405,12 +424,12 @@ class Graph:
                     self.alarm = f"{status.name}: {status.message}"
 
         node.create_subscription(Temperature, "true_temperature", on_temperature, SAMPLE_QOS)
-        node.create_subscription(Temperature, "setpoint", store(samples.ys, "setpoint"), LATCHED_QOS)
+        node.create_subscription(Temperature, "setpoint", store(samples.ys, "setpoint"), SAMPLE_QOS)
         node.create_subscription(JointState, "control_input", store(samples.u, "control_input"), SAMPLE_QOS)
         node.create_subscription(DiagnosticArray, "diagnostics", on_diagnostics, DIAGNOSTICS_QOS)
         if self.full_record:
             node.create_subscription(JointState, "concentrations", on_concentrations, SAMPLE_QOS)
-            node.create_subscription(JointState, "disturbance", store(samples.d, "disturbance"), LATCHED_QOS)
+            node.create_subscription(JointState, "disturbance", store(samples.d, "disturbance"), SAMPLE_QOS)
             node.create_subscription(JointState, "controller_state", store(samples.u_raw, "controller_state"), SAMPLE_QOS)
         return node
 

@@ -1,0 +1,34 @@
+"""A node's clocks: sim time from /clock by default (use_sim_time), timers on the steady clock."""
+from __future__ import annotations
+
+from rclpy.clock import Clock, ClockType
+from rclpy.parameter import Parameter
+
+from reactor_sim.ros.stamps import NANOSECONDS
+
+
+def wall_timer(node, period: float, callback):
+    """A timer on the steady (wall) clock: it runs while sim time stands still (use_sim_time, a paused or
+    waiting lockstep loop), where a timer on the node's clock would not."""
+    return node.create_timer(period, callback, clock=Clock(clock_type=ClockType.STEADY_TIME))
+
+
+def use_sim_time_by_default(node) -> None:
+    """use_sim_time := true unless given at start: the plant is a simulator and publishes the sim time on
+    /clock in both modes, so every node's clock (stamps, diagnostics, `ros2 topic delay --use-sim-time`)
+    is the sim time of the samples. rclpy's TimeSource raises in its /clock callback on a tick with negative
+    seconds, which would end the node, and takes a nanosec field >= 1e9 into a time whose stamp no longer
+    fits a message; such ticks are dropped before they get there."""
+    source = node._time_source
+    take = source.clock_callback
+
+    def clock_callback(msg) -> None:
+        if msg.clock.sec >= 0 and msg.clock.nanosec < NANOSECONDS:
+            take(msg)
+
+    source.clock_callback = clock_callback
+    if source.ros_time_is_active:          # subscribed at start (use_sim_time given): again, guarded
+        source.ros_time_is_active = False
+        source.ros_time_is_active = True
+    if "use_sim_time" not in node._parameter_overrides:
+        node.set_parameters([Parameter("use_sim_time", value=True)])
