@@ -6,10 +6,13 @@ from __future__ import annotations
 import os
 import subprocess
 
+import pytest
 import yaml
 
 from tests.ros_cli import Cli
 from tests.rosgraph import NodeProcess, ros_context, ros_env
+
+pytestmark = pytest.mark.ros
 
 DOMAIN_ID = 163
 CHANGES = {"plant": {"safety_limit": 120.0, "failsafe_u": 0.25, "running": False},

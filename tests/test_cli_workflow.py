@@ -27,6 +27,8 @@ from tests.ros_cli import Cli
 from tests.rosgraph import NodeProcess, ros_context, ros_env, wait_until
 from conftest import CONFIG
 
+pytestmark = pytest.mark.ros
+
 DOMAIN_ID = 164
 NODES = ("plant", "controller", "setpoint", "disturbance")
 EXPERIMENT = load_experiment(CONFIG / "pid_setpoint.yaml")

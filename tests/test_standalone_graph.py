@@ -16,6 +16,8 @@ from reactor_sim.core.simulate import run_experiment
 from tests.rosgraph import NodeProcess, ros_context, ros_env, wait_until
 from conftest import CONFIG
 
+pytestmark = pytest.mark.ros
+
 DOMAIN_ID = 161
 ORDERS = {
     "plant_first": [("plant", 3.0), ("disturbance", 0.5), ("setpoint", 1.0), ("controller", 0.0)],
