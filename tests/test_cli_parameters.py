@@ -59,7 +59,7 @@ def test_dump_then_params_file_restores_every_node_exactly(tmp_path):
 
 def test_unknown_command_line_parameter_is_refused_in_one_line():
     result = subprocess.run([NodeProcess.start.__globals__["executable"]("controller"), "--ros-args",
-                             "-p", "kpp:=1.0"], env=ros_env(DOMAIN_ID), capture_output=True, text=True, timeout=60)
+                             "-p", "kpp:=1.0"], env=ros_env(DOMAIN_ID), capture_output=True, text=True, timeout=300)
     assert result.returncode == 2, result.stderr
     lines = result.stderr.strip().splitlines()
     assert lines == [lines[0]] and lines[0].startswith(

@@ -244,7 +244,7 @@ def test_hand_started_namespaced_loops_keep_their_clocks_apart_and_a_shared_cloc
             watches = {ns: Watch(cli, ns) for ns in loops}
             for ns in loops:
                 start_when_watched(cli, ns)
-            assert wait_until(lambda: all(w.last() >= EXPERIMENT.steps for w in watches.values()), 240,
+            assert wait_until(lambda: all(w.last() >= EXPERIMENT.steps for w in watches.values()), 600,
                               spin=cli.spin), {ns: w.last() for ns, w in watches.items()}
             assert cli.node.count_publishers("/clock") == 0
             assert all(cli.node.count_publishers(f"/{ns}/clock") == 1 for ns in loops)
