@@ -232,8 +232,10 @@ def test_fuzzed_clock_never_stops_the_profile_nodes(graph_nodes):
 
 
 PARAMETER_VALUES_PER_NODE = 2500
-#: the only non-finite parameter values that mean something: no end, no limit, a linear integral (NPID σ).
-MEANINGFUL_INFINITIES = {("end_time", math.inf), ("safety_limit", math.inf), ("sigma", math.inf)}
+#: the only non-finite parameter values that mean something: no end, no limit, a linear integral (NPID σ),
+#: a valve with no rate limit.
+MEANINGFUL_INFINITIES = {("end_time", math.inf), ("safety_limit", math.inf), ("sigma", math.inf),
+                         ("rate_limit", math.inf)}
 
 
 def parameter_value_equal(a, b) -> bool:
