@@ -22,7 +22,7 @@ def test_tune_writes_a_params_file_and_reports_both_thesis_tests(tmp_path, capsy
     report = json.loads(out)
     assert err.count("iteration") == 2 and "iteration   2/2  best J" in err
     assert report["tuned"] == ["kp", "ki", "kd", "alpha", "beta", "sigma"]
-    assert report["bounds"] == {"lower": [0, 0, 0, 0, 0, 0.1], "upper": [5, 2, 2, 1, 1, 10]}
+    assert report["bounds"] == {"lower": [0, 0, 0, 0, 0, 0.1], "upper": [5, 20, 2, 1, 1, 10]}
     document = yaml.safe_load(params.read_text())
     values = document["/**"]["ros__parameters"]
     assert list(values) == ["controller_type", "kp", "ki", "kd", "alpha", "beta", "n", "sigma", "tf"]
@@ -30,7 +30,7 @@ def test_tune_writes_a_params_file_and_reports_both_thesis_tests(tmp_path, capsy
     assert {k: values[k] for k in report["gains"]} == report["gains"]
     assert params.read_text().startswith("# controller node parameters from PSO tuning")
     assert (f"# regenerate: reactor-sim tune --controller tdof_npid --seed 3 --swarm 5 --iterations 2 --w 0 "
-            f"--lower 0 0 0 0 0 --upper 5 2 2 1 1 --tune-sigma --sigma-bounds 0.1 10 --params-out {params}\n"
+            f"--lower 0 0 0 0 0 --upper 5 20 2 1 1 --sigma-bounds 0.1 10 --params-out {params}\n"
             ) in params.read_text()
     setpoint = report["evaluation"]["setpoint"]
     assert setpoint["thesis"] == {"Mp": 28.46, "ts": 25.51, "IAE": 159.37}
@@ -39,6 +39,23 @@ def test_tune_writes_a_params_file_and_reports_both_thesis_tests(tmp_path, capsy
     gains = Gains(**report["gains"])
     expected = assess(load_experiment(CONFIG / "tdof_npid_setpoint.yaml"), gains, "tdof_npid")
     assert setpoint["ours"]["IAE"] == pytest.approx(expected["IAE"], rel=1e-12)
+
+
+def test_tune_defaults_are_the_recipe_that_beats_the_thesis_and_table_5_2_is_one_flag(tmp_path, capsys):
+    """Issue 11: `reactor-sim tune` with no option runs the recipe of the shipped tuned gains (σ tuned, Ki <= 20,
+    seed 1; J = 0.739 against the thesis gains' 2), `--table-5-2` the thesis' setup (Table 5.2 bounds, linear
+    integral): the regenerate lines of two one-iteration runs say so."""
+    default, thesis = tmp_path / "default.yaml", tmp_path / "thesis.yaml"
+    assert main(["tune", "--swarm", "2", "--iterations", "1", "--quiet", "--params-out", str(default)]) == 0
+    assert main(["tune", "--table-5-2", "--swarm", "2", "--iterations", "1", "--quiet", "--params-out",
+                 str(thesis)]) == 0
+    capsys.readouterr()
+    shipped = (CONFIG / "tuned_tdof_npid.params.yaml").read_text().splitlines()[1]
+    recipe = shipped.split("--swarm 40 --iterations 30 ")[1].replace(" --tune-sigma", "").rsplit(" --params-out", 1)[0]
+    assert f"--controller tdof_npid --seed 1 --swarm 2 --iterations 1 {recipe} --params-out" in default.read_text()
+    assert ("--controller tdof_npid --table-5-2 --seed 1 --swarm 2 --iterations 1 --w 0 --lower 0 0 0 0 0 "
+            "--upper 5 2 2 1 1 --params-out") in thesis.read_text()
+    assert yaml.safe_load(thesis.read_text())["/**"]["ros__parameters"]["sigma"] == float("inf")
 
 
 def test_tune_text_report_shows_thesis_rows_and_bound(capsys):
@@ -62,6 +79,7 @@ def test_tune_text_report_shows_thesis_rows_and_bound(capsys):
     (["tune", "--experiments", str(CONFIG / "exponential_trajectory_kelvin.yaml")],
      "needs a setpoint or disturbance test"),
     (["tune", "--tune-sigma", "--sigma-bounds", "0", "5"], "σ must stay > 0"),
+    (["tune", "--tune-sigma", "--table-5-2"], "--tune-sigma: cannot be combined with --sigma or --table-5-2"),
     (["tune", "--params-out", "/nonexistent/dir/p.yaml", *SHORT], "directory /nonexistent/dir does not exist"),
     (["tune", "--apply", "controller", *SHORT], "--apply needs a fully qualified node name"),
     (["autotune", "--amplitude", "0.5"], "must lie within [0, 1]"),

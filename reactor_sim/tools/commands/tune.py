@@ -40,13 +40,26 @@ def realistic_experiment_paths(controller_type: str) -> list[Path]:
     """config/realistic_<controller>_<test>.yaml: the thesis tests with noise, valve lag and model uncertainty."""
     return [config_dir() / f"realistic_{controller_type}_{test}.yaml" for test in TESTS]
 
+
+#: The defaults are the settings that beat the thesis' gains on both of its tests (README, "Tuning"): σ tuned
+#: (a linear integral winds up at full heat), Ki up to 20 (Table 5.2's Ki <= 2 cannot reach the thesis'
+#: disturbance IAE: IAE >= 0.246/Ki), seed 1 (the shipped tuned_tdof_npid files). `--table-5-2` is the
+#: thesis' own setup: Table 5.2's bounds and a linear integral (σ = inf, not tuned).
+DEFAULT_UPPER = {"npid": (5.0, 20.0, 2.0), "tdof_npid": (5.0, 20.0, 2.0, 1.0, 1.0)}
+DEFAULT_SEED = 1
+
+
 def add_arguments(parser) -> None:
     parser.add_argument("--controller", choices=sorted(TUNED_PARAMETERS), default="tdof_npid",
                         help="controller to tune (default: tdof_npid)")
     parser.add_argument("--experiments", nargs="+", metavar="FILE.yaml",
                         help="experiment files to tune on, all at once (default: the thesis' setpoint and "
                              "disturbance tests of the controller)")
-    parser.add_argument("--seed", type=int, default=0, help="random seed of the swarm (default 0)")
+    parser.add_argument("--seed", type=int, default=DEFAULT_SEED,
+                        help=f"random seed of the swarm (default {DEFAULT_SEED})")
+    parser.add_argument("--table-5-2", action="store_true",
+                        help="the thesis' setup: Table 5.2 bounds (3 3 3 for NPID, 5 2 2 1 1 for TDOF-NPID) and a "
+                             "linear integral (σ = inf, not tuned), instead of the defaults that beat the thesis")
     parser.add_argument("--swarm", type=int, default=40, help="swarm size (default 40, Table 5.2)")
     parser.add_argument("--iterations", type=int, default=30, help="swarm evaluations (default 30, Table 5.2)")
     parser.add_argument("--w", type=float, default=0.0, help="IAEU weight w of eq. 4.18 (default 0: IAE)")
@@ -58,15 +71,16 @@ def add_arguments(parser) -> None:
                         help="cost per unit of actuator travel Σ|Δu| (default 0; 0.01 with --scenarios)")
     parser.add_argument("--chatter-weight", type=float, default=0.0,
                         help="cost per reversal of significant Δu, the chatter measure (default 0)")
-    parser.add_argument("--tune-sigma", action="store_true", help="tune σ of the nonlinear integral too")
-    parser.add_argument("--sigma", type=float, default=float("inf"),
-                        help="σ when not tuned (default inf: linear integral)")
+    parser.add_argument("--tune-sigma", action="store_true",
+                        help="tune σ of the nonlinear integral too (the default, unless --sigma or --table-5-2)")
+    parser.add_argument("--sigma", type=float,
+                        help="keep σ fixed at this value instead of tuning it (inf: linear integral)")
     parser.add_argument("--sigma-bounds", type=float, nargs=2, metavar=("LOW", "HIGH"),
                         default=DEFAULT_SIGMA_BOUNDS, help=f"search range of σ (default {DEFAULT_SIGMA_BOUNDS})")
     parser.add_argument("--lower", type=float, nargs="+", help="lower bounds of kp ki kd [alpha beta] "
                         "(default Table 5.2: zeros)")
     parser.add_argument("--upper", type=float, nargs="+", help="upper bounds of kp ki kd [alpha beta] "
-                        "(default Table 5.2: 3 3 3 for NPID, 5 2 2 1 1 for TDOF-NPID)")
+                        "(default 5 20 2 for NPID, 5 20 2 1 1 for TDOF-NPID; Table 5.2's with --table-5-2)")
     parser.add_argument("--params-out", metavar="FILE.yaml", help="write a ROS params file for the controller node")
     parser.add_argument("--apply", metavar="NODE", help="set the gains on this running controller node "
                         "(fully qualified name, e.g. /tdof_npid_setpoint/controller)")
@@ -91,9 +105,22 @@ def add_arguments(parser) -> None:
     robust.add_argument("--workers", type=int, help="worker processes of the embedded cluster (default: cores)")
 
 
+def resolve_defaults(args) -> None:
+    """σ tuned unless --sigma or --table-5-2 fixes it; the linear integral with --table-5-2."""
+    if args.tune_sigma and (args.sigma is not None or args.table_5_2):
+        raise UserError("--tune-sigma: cannot be combined with --sigma or --table-5-2 (they fix σ)")
+    if args.table_5_2 and args.sigma is not None and args.sigma != float("inf"):
+        raise UserError("--table-5-2 uses a linear integral (σ = inf); drop --sigma")
+    args.tune_sigma = args.sigma is None and not args.table_5_2
+    if args.sigma is None:
+        args.sigma = float("inf")
+
+
 def _bounds(args):
     lower, upper = default_bounds(args.controller, args.tune_sigma, tuple(args.sigma_bounds))
     count = len(TUNED_PARAMETERS[args.controller])
+    if not args.table_5_2:
+        upper[:count] = DEFAULT_UPPER[args.controller]
     names = " ".join(TUNED_PARAMETERS[args.controller])
     for given, target, which in ((args.lower, lower, "lower"), (args.upper, upper, "upper")):
         if given is not None:
@@ -112,7 +139,7 @@ def _bounds(args):
 
 
 def tune(args, log=None) -> dict:
-    """Run the PSO of ``args`` (the subcommand's options); the report as a dict."""
+    """Run the PSO of ``args`` (the subcommand's options, after resolve_defaults); the report as a dict."""
     if args.scenarios is not None:
         from reactor_sim.tools.dask_engine import engine, map_tasks
 
@@ -222,7 +249,8 @@ def format_report(report: dict) -> str:
 
 def command_line(args, report: dict) -> str:
     """The `reactor-sim tune` command that reproduces this run (every option that shapes the result)."""
-    words = ["reactor-sim", "tune", "--controller", args.controller, "--seed", str(args.seed), "--swarm",
+    words = ["reactor-sim", "tune", "--controller", args.controller, *(["--table-5-2"] if args.table_5_2 else []),
+             "--seed", str(args.seed), "--swarm",
              str(args.swarm), "--iterations", str(args.iterations), "--w", f"{args.w:g}"]
     if args.experiments:
         words += ["--experiments", *args.experiments]
@@ -230,8 +258,8 @@ def command_line(args, report: dict) -> str:
     words += ["--lower", *(f"{v:g}" for v in report["bounds"]["lower"][:count])]
     words += ["--upper", *(f"{v:g}" for v in report["bounds"]["upper"][:count])]
     if args.tune_sigma:
-        words += ["--tune-sigma", "--sigma-bounds", *(f"{v:g}" for v in args.sigma_bounds)]
-    else:
+        words += ["--sigma-bounds", *(f"{v:g}" for v in args.sigma_bounds)]
+    elif not args.table_5_2:
         words += ["--sigma", f"{args.sigma:g}"]
     if args.overshoot_limit is not None:
         words += ["--overshoot-limit", f"{args.overshoot_limit:g}", "--overshoot-weight", f"{args.overshoot_weight:g}"]
@@ -246,6 +274,7 @@ def command_line(args, report: dict) -> str:
 
 
 def main(args) -> int:
+    resolve_defaults(args)
     log = None if args.quiet else (lambda line: print(line, file=sys.stderr, flush=True))
     if args.params_out:
         check_params_path(args.params_out)
