@@ -92,7 +92,7 @@ class ControllerNode(SamplePairing, Node):
         self.initial_output = value("initial_output")
         if not math.isfinite(self.initial_output):
             raise NodeStartError(f"initial_output={self.initial_output!r}: expected a finite number")
-        self.init_pairing(value("lockstep"))
+        self.init_pairing(value("lockstep"), value("h"))
         self.min_readers = list(value("min_readers"))
         if len(self.min_readers) != 2:
             raise NodeStartError(f"min_readers={self.min_readers!r}: expected [control_input, controller_state]")

@@ -52,7 +52,7 @@ class RelayAutotunerNode(SamplePairing, Node):
             return self.get_parameter(name).value
 
         self.h = value("h")
-        self.init_pairing(value("lockstep"))
+        self.init_pairing(value("lockstep"), value("h"))
         self.amplitude = value("amplitude")
         self.hysteresis = value("hysteresis")
         self.bias = value("bias")

@@ -16,7 +16,7 @@ from abc import ABC, abstractmethod
 from sensor_msgs.msg import Temperature
 
 from reactor_sim.ros.diagnostics import WARN_THROTTLE_S
-from reactor_sim.ros.stamps import stamp_ns
+from reactor_sim.ros.stamps import in_lookahead_window, stamp_ns
 
 
 class SamplePairing(ABC):
@@ -27,8 +27,9 @@ class SamplePairing(ABC):
     ready_to_answer may hold answers back (the sample stays pending until the next callback).
     """
 
-    def init_pairing(self, lockstep: bool) -> None:
+    def init_pairing(self, lockstep: bool, h: float) -> None:
         self.lockstep = lockstep
+        self.pairing_h = h
         self.y = None
         self.y_stamp = -1
         self.ys = None
@@ -63,8 +64,11 @@ class SamplePairing(ABC):
         self.ys = ys
         if self.lockstep:
             stamp = stamp_ns(msg.header.stamp)
-            if stamp > self.answered_stamp:
+            if stamp > self.answered_stamp and in_lookahead_window(stamp, max(self.y_stamp, self.answered_stamp),
+                                                                   self.pairing_h):
                 self.setpoints[stamp] = ys
+            elif stamp > self.answered_stamp:
+                self.diagnostics.count("ignored_setpoint_stamp")
             if stamp == self.y_stamp:
                 self.answer()
 

@@ -34,6 +34,9 @@ def apply_gains(node_name: str, controller_type: str, gains: dict, timeout: floa
         else:
             value = ParameterValue(type=ParameterType.PARAMETER_DOUBLE, double_value=float(gains[name]))
         request.parameters.append(Parameter(name=name, value=value))
+    from reactor_sim.ros.discovery import localhost_by_default
+
+    localhost_by_default()
     context = rclpy.Context()
     rclpy.init(context=context)
     try:

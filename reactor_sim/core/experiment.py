@@ -47,16 +47,15 @@ import math
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
-import yaml
-
 from reactor_control.core.cascade import CascadeSettings, cascade_errors, whole_samples
 from reactor_control.core.nmpc import NMPCSettings
 from reactor_control.core.controllers import (ANTI_WINDUP_MODES, CONTROLLER_TYPES, DERIVATIVE_FILTERS, Gains,
                                          gain_errors)
-from reactor_sim.core import metrics
+from reactor_sim.core import bounded_yaml, metrics
 from reactor_sim.core.model import ARRHENIUS_UNITS, ReactorParameters, steady_input
 from reactor_sim.core.profiles import DISTURBANCE_PROFILES, SETPOINT_PROFILES, ProfileError, profile_from_spec
 from reactor_sim.core.realism import Realism, RealismError, realism_from_spec
+from reactor_sim.core.ros_names import namespace_error
 
 METRIC_KINDS = ("setpoint", "disturbance", "tracking")
 MODES = ("lockstep", "realtime")
@@ -66,6 +65,14 @@ PLANT_KEYS = {"initial_state", "arrhenius_unit", "parameters"}
 CONTROLLER_KEYS = {"type", "gains", "derivative_filter", "anti_windup", "initial_output"}
 METRICS_KEYS = {"kind", "band", "settling_base", "w"}
 GRAPH_KEYS = {"mode", "real_time_factor", "namespace", "controller_timeout", "safety_limit", "respawn"}
+#: the plant node's accepted ranges (reactor_sim/nodes/plant.py descriptors and checks), checked here so that a
+#: value the plant would refuse stops `reactor-sim run` with exit 2 before any node starts.
+REAL_TIME_FACTOR_RANGE = (1e-3, 1e3)
+MIN_CONTROLLER_TIMEOUT_S = 1e-3
+#: the smallest sample time the nodes accept (their `h` descriptors).
+MIN_SAMPLE_TIME_S = 1e-6
+#: the most samples one run may have (the arrays of a run are allocated up front): 27.8 h at h = 0.05 s.
+MAX_SAMPLES = 2_000_000
 
 
 class ExperimentError(ValueError):
@@ -117,13 +124,26 @@ class Experiment:
 def load_experiment(path) -> Experiment:
     """Read and validate an experiment file; raises ExperimentError naming the file and key."""
     path = Path(path)
-    if not path.is_file():
-        raise ExperimentError(f"{path}: experiment file not found")
+    return experiment_from_dict(read_experiment_text(path)[1], source=str(path))
+
+
+def read_experiment_text(path) -> tuple[str, object]:
+    """(text, parsed YAML) of an experiment file, read by reactor_sim.core.bounded_yaml (size, file type,
+    UTF-8, aliases, depth, duplicate keys); ExperimentError naming the file otherwise."""
     try:
-        data = yaml.safe_load(path.read_text())
-    except yaml.YAMLError as error:
-        raise ExperimentError(f"{path}: not valid YAML: {error}") from None
-    return experiment_from_dict(data, source=str(path))
+        text = bounded_yaml.read_text(path)
+        return text, bounded_yaml.loads(text, str(path))
+    except bounded_yaml.BoundedYAMLError as error:
+        raise ExperimentError(str(error)) from None
+
+
+def experiment_from_text(text: str, source: str) -> Experiment:
+    """An experiment from YAML text stored elsewhere (a bag's custom_data), read under the same bounds."""
+    try:
+        data = bounded_yaml.loads(text, source)
+    except bounded_yaml.BoundedYAMLError as error:
+        raise ExperimentError(str(error)) from None
+    return experiment_from_dict(data, source=source)
 
 
 def experiment_from_dict(data, source: str = "<experiment>") -> Experiment:
@@ -132,7 +152,11 @@ def experiment_from_dict(data, source: str = "<experiment>") -> Experiment:
     where.mapping(data, "", TOP_KEYS, required={"name", "h", "duration"})
     name = where.string(data, "name")
     h = where.number(data, "h", positive=True)
+    if h < MIN_SAMPLE_TIME_S:
+        where.fail("h", f"a sample time of at least {MIN_SAMPLE_TIME_S:g} s", data["h"])
     duration = where.number(data, "duration", positive=True)
+    if duration / h > MAX_SAMPLES:
+        where.fail("duration", f"at most {MAX_SAMPLES} samples of h = {h} ({MAX_SAMPLES * h:g} s)", data["duration"])
     if abs(duration / h - round(duration / h)) > 1e-9 * max(1.0, duration / h):
         where.fail("duration", f"a whole number of samples h = {h}", duration)
 
@@ -201,9 +225,25 @@ def experiment_from_dict(data, source: str = "<experiment>") -> Experiment:
     if mode not in MODES:
         where.fail("graph.mode", f"one of {list(MODES)}", mode)
     real_time_factor = where.number(graph, "real_time_factor", positive=True, default=1.0, prefix="graph.")
+    low, high = REAL_TIME_FACTOR_RANGE
+    if not low <= real_time_factor <= high:
+        where.fail("graph.real_time_factor", f"a number in [{low:g}, {high:g}]", graph["real_time_factor"])
+    if "controller_timeout" in graph:
+        timeout = where.number(graph, "controller_timeout", positive=True, prefix="graph.")
+        if timeout < MIN_CONTROLLER_TIMEOUT_S:
+            where.fail("graph.controller_timeout", f"a finite number of seconds >= {MIN_CONTROLLER_TIMEOUT_S:g}",
+                       graph["controller_timeout"])
+    if "safety_limit" in graph:
+        where.number(graph, "safety_limit", positive=True, prefix="graph.", allow_inf=True)
+    if not isinstance(graph.get("respawn", False), bool):
+        where.fail("graph.respawn", "true or false", graph["respawn"])
     namespace = graph.get("namespace", name)
-    if not (isinstance(namespace, str) and all(c.isalnum() or c in "_/" for c in namespace)):
-        where.fail("graph.namespace", "a ROS namespace (letters, digits, _ and /)", namespace)
+    if not isinstance(namespace, str):
+        where.fail("graph.namespace", "a ROS namespace", namespace)
+    for key, value in (("name", name), ("graph.namespace", namespace)):
+        why = namespace_error(value)
+        if why:
+            where.fail(key, f"a ROS name (ASCII letters, digits, _ and /; {why})", value)
     reference = data.get("reference", {}) or {}
     where.mapping(reference, "reference", None)
     description = data.get("description", "")
@@ -280,8 +320,18 @@ def _nmpc(spec, h: float, duration: float, where) -> NMPCSettings | None:
     return settings
 
 
+def _as_float(value) -> float:
+    """A YAML number as a float; NaN for anything else, or for an integer beyond the float range."""
+    if not isinstance(value, (int, float)) or isinstance(value, bool):
+        return math.nan
+    try:
+        return float(value)
+    except OverflowError:
+        return math.nan
+
+
 def _is_finite_number(value) -> bool:
-    return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+    return math.isfinite(_as_float(value))
 
 
 class _Where:
@@ -291,11 +341,18 @@ class _Where:
         self.source = source
 
     def fail(self, key: str, expected: str, got):
-        raise ExperimentError(f"{self.source}: {key}: expected {expected}, got {got!r}")
+        text = repr(got)
+        text = text if len(text) <= 80 else f"{text[:60]}... ({len(text)} characters)"
+        raise ExperimentError(f"{self.source}: {key}: expected {expected}, got {text}")
 
     def mapping(self, value, key: str, allowed, required=()):
         if not isinstance(value, dict):
             self.fail(key or "<top level>", "a mapping", value)
+        for name in value:
+            if not isinstance(name, str):
+                prefix = f"{key}." if key else ""
+                raise ExperimentError(f"{self.source}: {prefix}{name!r}: expected a key that is a string, "
+                                      f"got {type(name).__name__} {name!r}")
         if allowed is not None:
             unknown = sorted(set(value) - set(allowed))
             if unknown:
@@ -313,11 +370,10 @@ class _Where:
         return value
 
     def number(self, data, key, positive=False, nonnegative=False, default=None, prefix="", allow_inf=False):
-        value = data.get(key, default)
-        ok = isinstance(value, (int, float)) and not isinstance(value, bool) and not math.isnan(value)
-        if ok and not allow_inf and math.isinf(value):
-            ok = False
+        given = data.get(key, default)
+        value = _as_float(given)
+        ok = not math.isnan(value) and (allow_inf or math.isfinite(value))
         if not ok or (positive and value <= 0) or (nonnegative and value < 0):
             what = "a positive number" if positive else "a non-negative number" if nonnegative else "a finite number"
-            self.fail(prefix + key, what, value)
-        return float(value)
+            self.fail(prefix + key, what, given)
+        return value

@@ -87,20 +87,58 @@ def _value(x):
     return None if np.isnan(x) else x
 
 
+#: a setpoint that changes more often than this is not a step test (use metrics kind "tracking").
+MAX_SETPOINT_STEPS = 100
+
+
+def setpoint_steps(ys, y) -> list[int]:
+    """The sample indices where a step starts: 0 when y(0) differs from ys(0) (the thesis' 25 → 50 °C at
+    t = 0), and every sample where ys changes."""
+    ys = np.asarray(ys, dtype=float)
+    starts = [0] if float(y[0]) != float(ys[0]) else []
+    return starts + [int(k) for k in np.flatnonzero(np.diff(ys) != 0) + 1]
+
+
+def step_response(t, ys, y, k0: int, k1: int, band: float, base: str) -> dict:
+    """Mp and ts of the step starting at sample k0 and lasting until k1 (the next step or the end): from
+    y(t_k0) to ys(t_k0), either direction; Mp in % of the step (0 when y never passes the new setpoint), ts
+    from the step's time."""
+    t, y = np.asarray(t[k0:k1], dtype=float), np.asarray(y[k0:k1], dtype=float)
+    y_initial, y_final = float(y[0]), float(ys[k0])
+    return {"t": float(t[0]), "from": y_initial, "to": y_final, "Mp": _value(overshoot(y, y_initial, y_final)),
+            "ts": _value(settling_time(t, y, y_initial, y_final, band, base))}
+
+
 def setpoint_metrics(t, ys, y, u=None, u0=0.0, w=0.0, band=0.02, base=SETTLING_BASE_FINAL) -> dict:
-    """Mp (%), ts (s), IAE and IAEU of one setpoint-step response (scalar run)."""
+    """Mp (%), ts (s), IAE and IAEU of a setpoint-step response (scalar run), per step.
+
+    Each step (setpoint_steps) is measured on its own stretch, up or down (step_response); Mp and ts are the
+    worst of the steps (the largest Mp, the longest ts), which for the thesis' single step at t = 0 are
+    its Mp and ts. With more than one step, ``steps`` lists each one's t, from, to, Mp and ts."""
     ys = np.broadcast_to(np.asarray(ys, dtype=float), np.shape(y))
-    y_initial, y_final = float(y[0]), float(ys[-1])
-    ts = _value(settling_time(t, y, y_initial, y_final, band, base))
-    mp = _value(overshoot(y, y_initial, y_final))
-    result = {"Mp": mp, "ts": ts, "IAE": float(iae(t, ys, y))}
+    starts = setpoint_steps(ys, y) or [0]
+    result = {"Mp": None, "ts": None, "IAE": float(iae(t, ys, y))}
     if u is not None:
         result["IAEU"] = float(iaeu(t, ys, y, u, u0, w))
-    result["undefined"] = {}
-    if mp is None:
-        result["undefined"]["Mp"] = "no setpoint step (initial and final value equal)"
-    if ts is None:
-        result["undefined"]["ts"] = f"never settles within {band:.0%} band"
+    undefined = result["undefined"] = {}
+    if len(starts) > MAX_SETPOINT_STEPS:
+        undefined["Mp"] = undefined["ts"] = (f"the setpoint changes {len(starts)} times, not a step test "
+                                             f"(metrics kind tracking measures it)")
+        return result
+    steps = [step_response(t, ys, y, k0, k1, band, base) for k0, k1 in zip(starts, starts[1:] + [len(y)])]
+    overshoots = [s["Mp"] for s in steps if s["Mp"] is not None]
+    result["Mp"] = max(overshoots) if overshoots else None
+    if result["Mp"] is None:
+        undefined["Mp"] = "no setpoint step (initial and final value equal)"
+    if any(s["ts"] is None for s in steps):
+        late = next(s for s in steps if s["ts"] is None)
+        undefined["ts"] = (f"never settles within {band:.0%} band" if len(steps) == 1 else
+                           f"the step at t = {late['t']:g} s never settles within {band:.0%} band before "
+                           f"{'the next step' if late is not steps[-1] else 'the end'}")
+    else:
+        result["ts"] = max(s["ts"] for s in steps)
+    if len(steps) > 1:
+        result["steps"] = steps
     return result
 
 

@@ -153,6 +153,8 @@ class Noise:
             raise ProfileError(f"noise interval must be > 0, got {self.interval}")
         if not self.std >= 0:
             raise ProfileError(f"noise std must be >= 0, got {self.std}")
+        if not 0 <= self.seed < 2**63:
+            raise ProfileError(f"noise seed must be in [0, 2**63 - 1] (a ROS integer parameter), got {self.seed}")
 
     def __call__(self, t):
         index = np.floor(np.asarray(t, dtype=float) / self.interval + 1e-9).astype(np.int64)
@@ -195,13 +197,21 @@ def profile_from_spec(spec: dict, kinds: dict, what: str = "profile"):
         raise ProfileError(f"{what}: {error}") from None
 
 
+def _float(value) -> float:
+    """A number as a float; NaN for an integer beyond the float range (refused as not finite)."""
+    try:
+        return float(value)
+    except OverflowError:
+        return math.nan
+
+
 def _coerce(value, spec_field, where):
     default = spec_field.default
     if spec_field.name in PAIR_FIELDS:
         if not isinstance(value, (list, tuple)) or not all(
                 isinstance(s, (list, tuple)) and len(s) == 2 and all(_is_number(v) for v in s) for s in value):
             raise ProfileError(f"{where}: expected a list of [time, value] pairs, got {value!r}")
-        if not all(math.isfinite(float(v)) for s in value for v in s):
+        if not all(math.isfinite(_float(v)) for s in value for v in s):
             raise ProfileError(f"{where}: times and values must be finite, got {value!r}")
         return tuple(tuple(s) for s in value)
     if isinstance(default, int) and not isinstance(default, bool):
@@ -210,7 +220,7 @@ def _coerce(value, spec_field, where):
         return value
     if not _is_number(value):
         raise ProfileError(f"{where}: expected a number, got {value!r}")
-    value = float(value)
+    value = _float(value)
     if math.isnan(value) or (math.isinf(value) and not (isinstance(default, float) and math.isinf(default))):
         raise ProfileError(f"{where}: expected a finite number, got {value!r}")
     return value

@@ -51,7 +51,7 @@ from reactor_sim.ros.node_runtime import NodeStartError, run_node
 from reactor_sim.ros.parameters import ACCEPTED, RCLPY_PARAMETERS, descriptor, float_descriptor, rejected
 from reactor_sim.ros.qos import CLOCK_QOS, SAMPLE_QOS
 from reactor_sim.ros.sim_time import use_sim_time_by_default, wall_timer
-from reactor_sim.ros.stamps import sample_stamp_ns, set_stamp, stamp_ns
+from reactor_sim.ros.stamps import in_lookahead_window, sample_stamp_ns, set_stamp, stamp_ns
 
 EXIT_CONTROLLER_SILENT = 3
 SINGLE_PLANT_CHECK_S = 0.5
@@ -353,8 +353,10 @@ class PlantNode(Node):
         self.d = d
         if self.lockstep:
             stamp = stamp_ns(msg.header.stamp)
-            if stamp >= self.stamp:
+            if in_lookahead_window(stamp, self.stamp, self.h):
                 self.disturbances[stamp] = d
+            elif stamp > self.stamp:
+                self.diagnostics.count("ignored_disturbance_stamp")
             if stamp == self.stamp:
                 self.try_step()
 

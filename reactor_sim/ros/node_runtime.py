@@ -12,6 +12,7 @@ from rclpy.impl.implementation_singleton import rclpy_implementation
 from rclpy.signals import SignalHandlerOptions
 
 from reactor_sim.ros import start_checks
+from reactor_sim.ros.discovery import localhost_by_default
 
 RCLError = rclpy_implementation.RCLError
 EXIT_USER_ERROR = 2
@@ -85,6 +86,7 @@ def run_node(node_class, args=None) -> int:
         print(f"{node_class.NODE_NAME}: error: {broken}", file=sys.stderr)
         return EXIT_USER_ERROR
     try:
+        localhost_by_default()
         rclpy.init(args=namespaced_clock(arguments), signal_handler_options=SignalHandlerOptions.NO)
     except RCLError as error:
         print(f"{node_class.NODE_NAME}: error: {start_checks.init_error(error, arguments)}", file=sys.stderr)

@@ -15,7 +15,7 @@ from reactor_sim.ros.node_runtime import NodeStartError
 from reactor_sim.ros.parameters import ACCEPTED, RCLPY_PARAMETERS, descriptor, float_descriptor, rejected
 from reactor_sim.ros.qos import CLOCK_QOS, SAMPLE_QOS
 from reactor_sim.ros.sim_time import use_sim_time_by_default, wall_timer
-from reactor_sim.ros.stamps import NANOSECONDS, sample_stamp_ns, sample_time, set_stamp, stamp_ns
+from reactor_sim.ros.stamps import MAX_LOOKAHEAD, NANOSECONDS, sample_stamp_ns, sample_time, set_stamp, stamp_ns
 
 
 class ProfileNode(Node):
@@ -57,7 +57,7 @@ class ProfileNode(Node):
         self.declare_parameter("lookahead", 1, ParameterDescriptor(
             description="lockstep: on /clock t_k publish up to t_(k+lookahead), so that the value is there "
                         "before the plant's sample (a run-time change applies from the first sample not yet sent)",
-            read_only=True, integer_range=[IntegerRange(from_value=0, to_value=100, step=1)]))
+            read_only=True, integer_range=[IntegerRange(from_value=0, to_value=MAX_LOOKAHEAD, step=1)]))
         self.declare_own_parameters()
         use_sim_time_by_default(self)
         self.h = self.get_parameter("h").value
@@ -148,7 +148,9 @@ class ProfileNode(Node):
                 self.sent[j] = self.publish(sample_stamp_ns(j, self.h))
             elif repeated:
                 self.publish(sample_stamp_ns(j, self.h), self.sent[j])
-        self.sent.pop(k - 1, None)
+        if len(self.sent) > self.lookahead + 1:  # only this tick's window is kept (a foreign tick's is dropped)
+            for j in [j for j in self.sent if not k <= j <= k + self.lookahead]:
+                del self.sent[j]
 
     def on_timer(self) -> None:
         self.publish(self.clock_ns if self.clock_ns is not None else time.monotonic_ns() - self.started)

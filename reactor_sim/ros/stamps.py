@@ -6,6 +6,8 @@ compared as integer nanoseconds so that a lockstep run pairs samples exactly.
 from __future__ import annotations
 
 NANOSECONDS = 1_000_000_000
+#: the most samples a setpoint/disturbance node publishes ahead of /clock (its `lookahead` parameter's range).
+MAX_LOOKAHEAD = 100
 
 
 def stamp_ns(stamp) -> int:
@@ -27,3 +29,13 @@ def sample_time(ns: int, h: float) -> float:
     """Sim time of a stamp: exactly k·h (the offline grid) when the stamp is sample k's, else ns·1e-9."""
     k = round(ns / (h * NANOSECONDS))
     return k * h if sample_stamp_ns(k, h) == ns else ns / NANOSECONDS
+
+
+def in_lookahead_window(stamp: int, current: int, h: float) -> bool:
+    """The rule that bounds what a lockstep node holds for later samples (issue 11, case 3): a stamped input
+    is kept only when it is a sample stamp k·h (none in between) no earlier than ``current`` and at most
+    MAX_LOOKAHEAD + 1 samples after it, the farthest a setpoint or disturbance node publishes ahead. So a node
+    holds at most MAX_LOOKAHEAD + 2 future samples, whatever stamps arrive."""
+    k = round(stamp / (h * NANOSECONDS))
+    return (sample_stamp_ns(k, h) == stamp and current <= stamp
+            <= max(current, 0) + sample_stamp_ns(MAX_LOOKAHEAD + 1, h))

@@ -19,14 +19,14 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
-import yaml
 from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime
 from rosbags.rosbag2 import Reader, ReaderError, StoragePlugin, Writer
 from rosbags.serde import SerdeError
 from rosbags.typesys import Stores, TypesysError, get_typestore
 
 from reactor_sim.tools.errors import UserError
-from reactor_sim.core.experiment import Experiment, experiment_from_dict
+from reactor_sim.core import bounded_yaml
+from reactor_sim.core.experiment import Experiment, ExperimentError, experiment_from_text
 
 TOPIC_TYPES = {
     "temperature": "sensor_msgs/msg/Temperature",
@@ -46,8 +46,11 @@ DEFAULT_TOPICS = ("temperature", "setpoint", "control_input", "disturbance", "co
 EXPERIMENT_KEY = "reactor_sim.experiment"
 EXPERIMENT_FILE_KEY = "reactor_sim.experiment_file"
 GRID_TOLERANCE_NS = 1000
+#: what reading a damaged bag raises inside rosbags (TypeError: an MCAP file that ends right after its magic).
 READ_ERRORS = (ReaderError, SerdeError, OSError, EOFError, ValueError, KeyError, IndexError, AssertionError,
-               struct.error)
+               struct.error, TypeError)
+#: metadata.yaml is read by the bounded reader first (reactor_sim.core.bounded_yaml; it holds the stored experiment)
+MAX_METADATA_BYTES = 16 << 20
 
 TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
 
@@ -147,17 +150,40 @@ class BagRun:
     notes: list = field(default_factory=list)
 
 
+def check_bag_files(path: Path) -> None:
+    """BagError unless ``path`` is a bag directory whose metadata.yaml passes the bounded reader (regular file,
+    size, no aliases, depth, unique keys) and whose storage files are regular files: nothing that could block
+    (a FIFO) or expand without bound reaches the rosbags reader."""
+    try:
+        if not path.exists():
+            raise BagError(f"{path}: no such bag")
+        if not path.is_dir():
+            raise BagError(f"{path}: not a rosbag2 bag (not a directory)")
+        if not (path / "metadata.yaml").exists():
+            storage = sorted(p.name for p in path.iterdir() if p.suffix in (".mcap", ".db3"))
+            if storage:
+                raise BagError(f"{path}: unfinished bag (no metadata.yaml; the recorder was killed before closing "
+                               f"it); the messages up to its last flush are in {storage[0]}")
+            raise BagError(f"{path}: not a rosbag2 bag (no metadata.yaml)")
+        metadata = bounded_yaml.loads(bounded_yaml.read_text(path / "metadata.yaml", "bag metadata",
+                                                             MAX_METADATA_BYTES),
+                                      str(path / "metadata.yaml"), MAX_METADATA_BYTES)
+        info = metadata.get("rosbag2_bagfile_information", {}) if isinstance(metadata, dict) else {}
+        files = info.get("relative_file_paths", []) if isinstance(info, dict) else []
+        for name in files if isinstance(files, list) else []:
+            storage = path / str(name)
+            if storage.exists() and not storage.is_file():
+                raise BagError(f"{storage}: the bag's storage file is not a regular file; refused")
+    except bounded_yaml.BoundedYAMLError as error:
+        raise BagError(str(error)) from None
+    except OSError as error:
+        raise BagError(f"{path}: cannot read the bag: {error.strerror or error}") from None
+
+
 def open_reader(path) -> Reader:
     """An open rosbags Reader of a bag directory, or BagError saying why the bag cannot be read."""
     path = Path(path)
-    if not path.exists():
-        raise BagError(f"{path}: no such bag")
-    if path.is_dir() and not (path / "metadata.yaml").is_file():
-        storage = sorted(p.name for p in path.iterdir() if p.suffix in (".mcap", ".db3"))
-        if storage:
-            raise BagError(f"{path}: unfinished bag (no metadata.yaml; the recorder was killed before closing "
-                           f"it); the messages up to its last flush are in {storage[0]}")
-        raise BagError(f"{path}: not a rosbag2 bag (no metadata.yaml)")
+    check_bag_files(path)
     try:
         reader = Reader(path)
         reader.open()
@@ -202,10 +228,9 @@ def bag_experiment(path, custom: dict, experiment: Experiment | None) -> Experim
         raise BagError(f"{path}: the bag holds no experiment (custom_data {EXPERIMENT_KEY}); "
                        "name its experiment file with --experiment")
     try:
-        data = yaml.safe_load(text)
-    except yaml.YAMLError as error:
-        raise BagError(f"{path}: stored experiment is not valid YAML: {_one_line(error)}") from None
-    return experiment_from_dict(data, source=f"{path} ({custom.get(EXPERIMENT_FILE_KEY, 'stored experiment')})")
+        return experiment_from_text(text, f"{path} ({custom.get(EXPERIMENT_FILE_KEY, 'stored experiment')})")
+    except ExperimentError as error:
+        raise BagError(str(error)) from None
 
 
 def _find_topic(path, samples: dict, name: str, namespace: str | None) -> TopicSamples:

@@ -26,7 +26,6 @@ import signal
 import struct
 import sys
 import time
-from pathlib import Path
 
 import rclpy
 from rclpy.event_handler import SubscriptionEventCallbacks
@@ -40,8 +39,9 @@ from rclpy.signals import SignalHandlerOptions
 
 from reactor_sim.tools.bag import (DEFAULT_TOPICS, EXPERIMENT_FILE_KEY, EXPERIMENT_KEY, SAMPLE_TOPICS, BagError, BagWriter,
                              base_name, topic_type)
+from reactor_sim.ros.discovery import localhost_by_default
 from reactor_sim.ros.qos import CLOCK_QOS, DIAGNOSTICS_QOS, SAMPLE_QOS
-from reactor_sim.core.experiment import ExperimentError, load_experiment
+from reactor_sim.core.experiment import ExperimentError, experiment_from_dict, read_experiment_text
 
 #: the QoS the graph's nodes publish each of our topics with (reactor_sim.ros.qos).
 GRAPH_QOS = {"temperature": SAMPLE_QOS, "concentrations": SAMPLE_QOS, "control_input": SAMPLE_QOS,
@@ -92,13 +92,15 @@ class Recorder(Node):
                 raise BagError(f"parameter topics: {name!r} is not a valid topic name") from None
         experiment_text = None
         if experiment_file:
-            load_experiment(experiment_file)
-            experiment_text = Path(experiment_file).read_text()
+            experiment_text, data = read_experiment_text(experiment_file)
+            experiment_from_dict(data, source=str(experiment_file))
         self.bag = BagWriter(bag_dir)
         if experiment_text is not None:
             self.bag.set_custom_data(EXPERIMENT_KEY, experiment_text)
             self.bag.set_custom_data(EXPERIMENT_FILE_KEY, str(experiment_file))
         self.received = 0
+        self.bad_stamps = 0
+        self.write_error = None
         self.on_sample_axis = any(base_name(name) in SAMPLE_TOPICS for name in topics)
         self.sim_now = 0
         self.latest_stamp = {}
@@ -137,19 +139,59 @@ class Recorder(Node):
         self.bag.add_topic(topic, msgtype, profiles[:1])
         if base_name(topic) in SAMPLE_TOPICS and (hasattr(cls, "header") or hasattr(cls, "clock")):
             def on_message(data: bytes) -> None:
-                stamp = cdr_stamp_ns(data)
+                stamp = cdr_stamp_ns(data) if len(data) >= 12 else -1
+                if stamp < 0:
+                    self.bad_stamps += 1
+                    self.write(topic, self.sim_now, data)
+                    return
                 self.sim_now = max(self.sim_now, stamp)
                 self.latest_stamp[topic] = max(self.latest_stamp.get(topic, stamp), stamp)
-                self.bag.write(topic, stamp, data)
-                self.received += 1
+                self.write(topic, stamp, data)
         else:
             def on_message(data: bytes) -> None:
-                self.bag.write(topic, self.sim_now if self.on_sample_axis else self.get_clock().now().nanoseconds,
-                               data)
-                self.received += 1
+                self.write(topic, self.sim_now if self.on_sample_axis else self.get_clock().now().nanoseconds, data)
 
         self._subscriptions_by_topic[topic] = self.create_subscription(
             cls, topic, on_message, qos, raw=True, event_callbacks=SubscriptionEventCallbacks(use_default_callbacks=False))
+
+    def write(self, topic: str, log_time_ns: int, data: bytes) -> None:
+        """One message into the bag. The stamp rule: a sample's log time is its stamp; a stamp before the sim
+        time axis starts (negative, which an MCAP log time cannot be) is logged at the latest sample time seen
+        and counted (bad_stamps). A write that fails (disk full) stops the recording with an ERROR; the
+        recorder then exits 1 after closing what it can."""
+        if self.write_error is not None:
+            return
+        try:
+            self.bag.write(topic, log_time_ns, data)
+        except OSError as error:
+            self.write_error = (f"{self.bag.path}: cannot write the bag ({error.strerror or error}): recording "
+                                f"stopped at sim time {self.sim_now * 1e-9:g} s after {self.bag.message_count} "
+                                f"messages")
+            self.get_logger().error(self.write_error)
+            self.publish_status(force=True)
+            return
+        self.received += 1
+
+    def flush(self) -> None:
+        """The pending chunk to disk; a failure (disk full) stops the recording as a failed write does."""
+        if self.write_error is None:
+            try:
+                self.bag.flush()
+            except OSError as error:
+                self.write_error = (f"{self.bag.path}: cannot write the bag ({error.strerror or error}): "
+                                    f"recording stopped at sim time {self.sim_now * 1e-9:g} s")
+                self.get_logger().error(self.write_error)
+                self.publish_status(force=True)
+
+    def close(self) -> bool:
+        """Write the MCAP summary and metadata.yaml; False (the reason logged) if the disk refuses them."""
+        try:
+            self.bag.close()
+            return True
+        except OSError as error:
+            self.get_logger().error(f"{self.bag.path}: cannot close the bag: {error.strerror or error}")
+            self.write_error = self.write_error or f"{self.bag.path}: cannot close the bag: {error.strerror or error}"
+            return False
 
     def unmatched(self) -> list[str]:
         """Topics not yet subscribed (type unknown) or whose subscription has no matched publisher."""
@@ -164,18 +206,20 @@ class Recorder(Node):
         value recorded_until_ns says how far the bag has every sample topic (the runner may stop the graph once
         it reaches the last sample)."""
         unmatched = self.unmatched()
-        status = ((DiagnosticStatus.WARN, f"waiting for publishers on {', '.join(unmatched)}") if unmatched else
+        status = ((DiagnosticStatus.ERROR, self.write_error) if self.write_error else
+                  (DiagnosticStatus.WARN, f"waiting for publishers on {', '.join(unmatched)}") if unmatched else
                   (DiagnosticStatus.OK, f"recording: all {len(self._subscriptions_by_topic)} topics matched"),
-                  self.recorded_until_ns())
+                  self.recorded_until_ns(), self.bad_stamps)
         if status == self._status and not force:
             return
         self._status = status
-        (level, message), recorded_until = status
+        (level, message), recorded_until, bad_stamps = status
         array = DiagnosticArray(status=[DiagnosticStatus(
             level=level, name=self.get_fully_qualified_name(), message=message, hardware_id=self.get_name(),
             values=[KeyValue(key="bag", value=str(self.bag.path)), KeyValue(key="messages", value=str(self.received)),
                     KeyValue(key="unmatched_topics", value=str(len(unmatched))),
-                    KeyValue(key="recorded_until_ns", value=str(recorded_until))])])
+                    KeyValue(key="recorded_until_ns", value=str(recorded_until)),
+                    KeyValue(key="bad_stamps", value=str(bad_stamps))])])
         array.header.stamp = self.get_clock().now().to_msg()
         self._status_publisher.publish(array)
 
@@ -199,9 +243,10 @@ def record(node_options: dict) -> int:
         return 2
     executor = SingleThreadedExecutor()
     executor.add_node(recorder)
+    closed = False
     try:
         last_flush = last_status = time.monotonic()
-        while not stop:
+        while not stop and recorder.write_error is None:
             executor.spin_once(timeout_sec=0.1)
             now = time.monotonic()
             if now - last_status >= STATUS_PERIOD_S:
@@ -209,26 +254,32 @@ def record(node_options: dict) -> int:
                 recorder.publish_status()
                 last_status = now
             if now - last_flush >= recorder.flush_period:
-                recorder.bag.flush()
+                recorder.flush()
                 recorder.publish_status(force=True)
                 last_flush = now
         idle_since = stopped_at = time.monotonic()
-        while time.monotonic() - idle_since < DRAIN_IDLE_S and time.monotonic() - stopped_at < DRAIN_MAX_S:
+        while recorder.write_error is None and time.monotonic() - idle_since < DRAIN_IDLE_S \
+                and time.monotonic() - stopped_at < DRAIN_MAX_S:
             before = recorder.received
             executor.spin_once(timeout_sec=0.05)
             if recorder.received != before:
                 idle_since = time.monotonic()
     finally:
-        recorder.bag.close()
+        closed = recorder.close()
         for sig, handler in previous.items():
             signal.signal(sig, handler)
-    print(f"recorder: closed {recorder.bag.path} with {recorder.bag.message_count} messages", file=sys.stderr)
     executor.remove_node(recorder)
     recorder.destroy_node()
+    if recorder.write_error is not None:
+        print(f"recorder: error: {recorder.write_error}" + ("" if closed else "; the bag could not be closed "
+                                                           "(no metadata.yaml)"), file=sys.stderr)
+        return 1
+    print(f"recorder: closed {recorder.bag.path} with {recorder.bag.message_count} messages", file=sys.stderr)
     return 0
 
 
 def main(argv=None) -> int:
+    localhost_by_default()
     rclpy.init(args=sys.argv if argv is None else argv, signal_handler_options=SignalHandlerOptions.NO)
     try:
         return record({})
@@ -243,6 +294,7 @@ def run_standalone(bag_dir: str, topics, namespace: str, experiment_file: str | 
     if experiment_file:
         overrides.append(Parameter("experiment_file", value=str(experiment_file)))
     cli_args = ["--ros-args", "-r", f"/clock:={namespace}/clock"] if namespace else []
+    localhost_by_default()
     rclpy.init(args=[], signal_handler_options=SignalHandlerOptions.NO)
     try:
         return record({"namespace": namespace or "/", "parameter_overrides": overrides, "cli_args": cli_args})

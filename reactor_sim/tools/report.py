@@ -18,8 +18,8 @@ METRIC_LABELS = {"Mp": "Mp (%)", "ts": "ts (s)", "M_peak": "M_peak (°C)", "t_rc
 def metrics_json(experiment: Experiment, metrics: dict, source: str) -> dict:
     """Machine-readable metrics of one run (None where a metric is undefined, with the reason)."""
     return {"experiment": experiment.name, "controller": experiment.controller_type, "kind": experiment.metric_kind,
-            "source": source, "metrics": {k: v for k, v in metrics.items() if k != "undefined"},
-            "undefined": metrics.get("undefined", {})}
+            "source": source, "metrics": {k: v for k, v in metrics.items() if k not in ("undefined", "steps")},
+            "undefined": metrics.get("undefined", {}), **({"steps": metrics["steps"]} if "steps" in metrics else {})}
 
 
 def format_value(value, reason: str | None = None) -> str:
@@ -34,6 +34,10 @@ def metrics_report(experiment: Experiment, metrics: dict, source: str) -> str:
     lines = [f"{experiment.name} ({experiment.controller_type}, {experiment.metric_kind} test, {source})"]
     for key, value in metrics.items():
         if key == "undefined":
+            continue
+        if key == "steps":
+            lines += [f"  step at t = {s['t']:g} s, {s['from']:.4g} -> {s['to']:.4g} °C: Mp {format_value(s['Mp'])} %, "
+                      f"ts {format_value(s['ts'], 'never settles')} s" for s in value]
             continue
         lines.append(f"  {METRIC_LABELS.get(key, key):<14} {format_value(value, undefined.get(key))}")
     return "\n".join(lines)

@@ -31,6 +31,8 @@ from reactor_sim.core.experiment import MODES, Experiment, evaluate, load_experi
 from reactor_sim.core.model import ReactorParameters
 from reactor_sim.core.profiles import PAIR_FIELDS, spec_of
 from reactor_sim.ros.stamps import sample_stamp_ns
+from reactor_sim.ros.discovery import localhost_by_default
+from reactor_sim.tools import arguments
 
 NODES = ("plant", "controller", "setpoint", "disturbance")
 RECORDED_TOPICS = ("temperature", "concentrations", "setpoint", "disturbance", "control_input",
@@ -194,7 +196,7 @@ def find_executable(name: str) -> str:
 def graph_environment(domain_id: int | None) -> dict:
     """The children's environment: localhost discovery unless the user chose a range, the ament prefix."""
     env = dict(os.environ)
-    env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    localhost_by_default(env)
     if domain_id is not None:
         env["ROS_DOMAIN_ID"] = str(domain_id)
     prefixes = [p for p in env.get("AMENT_PREFIX_PATH", "").split(os.pathsep) if p]
@@ -483,7 +485,7 @@ class Graph:
         from rclpy.experimental import EventsExecutor
         from rclpy.signals import SignalHandlerOptions
 
-        os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+        localhost_by_default()
         context = rclpy.Context()
         init = {"domain_id": self.domain_id} if self.domain_id is not None else {}
         rclpy.init(context=context, signal_handler_options=SignalHandlerOptions.NO, **init)
@@ -582,16 +584,18 @@ def run_in_graph(experiment: Experiment, mode: str = "lockstep", domain_id: int 
 
 
 def main(args) -> int:
+    arguments.domain_id(args.domain_id)
+    arguments.namespace(args.namespace)
+    if args.csv:
+        arguments.output_file(args.csv, "--csv")
+    if args.bag and Path(args.bag).exists():
+        raise ValueError(f"--bag {args.bag}: exists already; not overwriting it (choose a new bag directory)")
     experiment = load_experiment(args.experiment)
     mode = args.mode or experiment.mode
     namespace = args.namespace if args.namespace is not None else (experiment.namespace or experiment.name)
     from reactor_sim.tools.report import metrics_json, metrics_report, write_csv
 
     respawn = experiment.graph.get("respawn", False)
-    if not isinstance(respawn, bool):
-        print(f"reactor-sim run: error: {experiment.source}: graph.respawn: expected true or false, got {respawn!r}",
-              file=sys.stderr)
-        return EXIT_USER_ERROR
     graph = Graph(experiment, mode, namespace, args.domain_id, bag=args.bag, full_record=bool(args.csv),
                   respawn=args.respawn or respawn)
     try:

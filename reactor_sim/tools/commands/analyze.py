@@ -10,6 +10,7 @@ from __future__ import annotations
 import json
 import sys
 
+from reactor_sim.tools import arguments
 from reactor_sim.tools.bag import read_run
 from reactor_sim.tools.errors import UserError
 from reactor_sim.core.experiment import evaluate, load_experiment
@@ -28,6 +29,9 @@ def add_arguments(parser) -> None:
 
 
 def main(args) -> int:
+    if args.plot:
+        arguments.plot_file(args.plot)
+    arguments.namespace(args.namespace)
     files = args.experiment or []
     if len(files) not in (0, 1, len(args.bags)):
         raise UserError(f"--experiment: given {len(files)} times for {len(args.bags)} bags; "

@@ -4,6 +4,8 @@ Records until Ctrl-C or SIGTERM, then closes the bag (reactor_sim.tools.recorder
 """
 from __future__ import annotations
 
+from reactor_sim.core.experiment import load_experiment
+from reactor_sim.tools import arguments
 from reactor_sim.tools.bag import DEFAULT_TOPICS
 
 
@@ -17,5 +19,8 @@ def add_arguments(parser) -> None:
 
 
 def main(args) -> int:
+    arguments.namespace(args.namespace)
+    if args.experiment:
+        load_experiment(args.experiment)
     from reactor_sim.tools.recorder import run_standalone
     return run_standalone(args.bag, args.topics, args.namespace, args.experiment)

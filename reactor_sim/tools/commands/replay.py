@@ -11,10 +11,9 @@ from __future__ import annotations
 import sys
 import time
 
-import yaml
-
+from reactor_sim.tools import arguments
 from reactor_sim.tools.bag import EXPERIMENT_KEY, READ_ERRORS, BagError, base_name, custom_data, open_reader
-from reactor_sim.core.experiment import experiment_from_dict
+from reactor_sim.core.experiment import ExperimentError, experiment_from_text
 
 CLOCK_TYPE = "rosgraph_msgs/msg/Clock"
 ACK_TIMEOUT_S = 10.0
@@ -38,9 +37,9 @@ def recorded_namespace(reader) -> str:
     text = custom_data(reader).get(EXPERIMENT_KEY)
     if text:
         try:
-            namespace = experiment_from_dict(yaml.safe_load(text)).namespace
+            namespace = experiment_from_text(text, "stored experiment").namespace
             return "/" + namespace if namespace else ""
-        except (yaml.YAMLError, ValueError):
+        except ExperimentError:
             pass
     prefixes = {c.topic.rsplit("/", 1)[0] for c in reader.connections}
     return prefixes.pop() if len(prefixes) == 1 else ""
@@ -101,6 +100,7 @@ def main(args) -> int:
         raise BagError(f"--rate: expected a positive speed factor, got {args.rate}")
     if args.subscribers < 0 or not args.delay >= 0:
         raise BagError("--subscribers and --delay: expected non-negative numbers")
+    arguments.namespace(args.namespace)
     reader = open_reader(args.bag)
     try:
         return _replay(reader, args)
@@ -116,6 +116,7 @@ def _replay(reader, args) -> int:
     from rclpy.signals import SignalHandlerOptions
     from rosgraph_msgs.msg import Clock
 
+    from reactor_sim.ros.discovery import localhost_by_default
     from reactor_sim.tools.recorder import message_class
 
     old = recorded_namespace(reader)
@@ -123,6 +124,7 @@ def _replay(reader, args) -> int:
     new = "" if new == "/" else new
     clock_topics = [c.topic for c in reader.connections if c.msgtype == CLOCK_TYPE]
     clock_topic = renamed(clock_topics[0], old, new) if clock_topics else "/clock"
+    localhost_by_default()
     rclpy.init(args=[], signal_handler_options=SignalHandlerOptions.NO)
     try:
         node = rclpy.create_node("replay")

@@ -7,7 +7,9 @@ import numpy as np
 
 from reactor_sim.core.experiment import evaluate, load_experiment
 from reactor_sim.core.simulate import run_experiment
+from reactor_sim.tools import arguments
 from reactor_sim.tools.report import metrics_json, metrics_report, plot_runs, write_csv
+
 
 def add_arguments(parser) -> None:
     parser.add_argument("experiment", help="experiment YAML file")
@@ -17,6 +19,10 @@ def add_arguments(parser) -> None:
 
 
 def main(args) -> int:
+    if args.csv:
+        arguments.output_file(args.csv, "--csv")
+    if args.plot:
+        arguments.plot_file(args.plot)
     experiment = load_experiment(args.experiment)
     result = run_experiment(experiment)
     if bool(np.any(result.diverged)):

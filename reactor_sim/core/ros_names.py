@@ -1,0 +1,40 @@
+"""The one check of the names we put into the ROS graph: experiment names and namespaces (issue 11).
+
+A namespace is what rcl accepts for ``__ns`` (rmw_validate_namespace) and leaves room for our longest topic
+and service names under it: tokens of ASCII letters, digits and ``_``, none starting with a digit, separated
+by single ``/`` (a leading or trailing ``/`` is ignored), at most MAX_NAMESPACE_LENGTH characters. The same
+rule is applied by every command that takes a namespace (run, record, replay, analyze) before anything starts.
+"""
+from __future__ import annotations
+
+import re
+
+MAX_NAMESPACE_LENGTH = 100
+_TOKEN = re.compile(r"[A-Za-z_][A-Za-z0-9_]*\Z")
+
+
+def namespace_error(namespace: str) -> str | None:
+    """Why ``namespace`` is not usable as a graph namespace, or None when it is."""
+    if not isinstance(namespace, str):
+        return f"expected a string, got {type(namespace).__name__}"
+    text = namespace.strip("/") if namespace != "/" else ""
+    if len(text) > MAX_NAMESPACE_LENGTH:
+        return f"{len(text)} characters, at most {MAX_NAMESPACE_LENGTH}"
+    if not text:
+        return None
+    for token in text.split("/"):
+        if not token:
+            return "empty token ('//')"
+        if not _TOKEN.match(token):
+            if token[0].isdigit():
+                return f"token {token!r} starts with a digit"
+            return f"token {token!r} has a character other than ASCII letters, digits and _"
+    return None
+
+
+def checked_namespace(namespace: str, option: str) -> str:
+    """``namespace`` if usable, else ValueError('<option>: <namespace>: <why>') for a one-line error."""
+    why = namespace_error(namespace)
+    if why:
+        raise ValueError(f"{option}: {namespace!r} is not a ROS namespace: {why}")
+    return namespace

@@ -1,0 +1,208 @@
+"""Issue 11 against real nodes over Fast DDS: a recorder that never dies on a stamp (case 4) or a full disk,
+lockstep nodes whose memory stays bounded under unique future stamps (case 3), localhost discovery by default
+(case 12)."""
+from __future__ import annotations
+
+import os
+import shutil
+import signal
+import subprocess
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from tests.rosgraph import NodeProcess, executable, ros_context, ros_env, wait_until
+
+NAMESPACE = f"/edges_{os.getpid()}"
+
+
+def publish_until_acked(publisher, messages, timeout=20.0):
+    from rclpy.duration import Duration
+
+    for message in messages:
+        publisher.publish(message)
+    assert publisher.wait_for_all_acked(Duration(seconds=timeout))
+
+
+def wait_matched(publisher, node_count=1, timeout=20.0):
+    assert wait_until(lambda: publisher.get_subscription_count() >= node_count, timeout), "no subscriber matched"
+    time.sleep(0.3)
+
+
+def test_recorder_survives_negative_and_huge_stamps_and_closes_the_bag(tmp_path):
+    """One /clock and one temperature with a negative stamp, one of each with the largest stamp (int32 s): the
+    recorder keeps running, logs the negative ones at the latest sample time (counted bad_stamps), and SIGINT
+    closes a bag with its metadata.yaml and every message."""
+    import rclpy
+    import rclpy.executors
+    from rosbags.rosbag2 import Reader
+    from rosgraph_msgs.msg import Clock
+    from sensor_msgs.msg import Temperature
+
+    from diagnostic_msgs.msg import DiagnosticArray
+
+    from reactor_sim.ros.qos import CLOCK_QOS, DIAGNOSTICS_QOS, SAMPLE_QOS
+
+    domain = 120
+    bag = tmp_path / "stamps"
+    command = ["recorder", "--ros-args", "-r", f"__ns:={NAMESPACE}", "-r", f"/clock:={NAMESPACE}/clock",
+               "-p", f"bag_dir:={bag}", "-p", "topics:=[temperature, /clock]"]
+    with NodeProcess.start(command, ros_env(domain)) as recorder, ros_context(domain) as context:
+        node = rclpy.create_node("stamp_probe", namespace=NAMESPACE, context=context)
+        clock_pub = node.create_publisher(Clock, "clock", CLOCK_QOS)
+        temperature_pub = node.create_publisher(Temperature, "temperature", SAMPLE_QOS)
+        wait_matched(clock_pub)
+        wait_matched(temperature_pub)
+        stamps = [(0, 0), (-5, 0), (1, 0), (2**31 - 1, 999_999_999), (-2**31, 0), (2, 0)]
+        clocks, temperatures = [], []
+        for sec, nanosec in stamps:
+            clock = Clock()
+            clock.clock.sec, clock.clock.nanosec = sec, nanosec
+            clocks.append(clock)
+            temperature = Temperature(temperature=float(sec))
+            temperature.header.stamp.sec, temperature.header.stamp.nanosec = sec, nanosec
+            temperatures.append(temperature)
+        bad_stamps = []
+
+        def on_diagnostics(msg):
+            for status in msg.status:
+                bad_stamps.extend(int(v.value) for v in status.values if v.key == "bad_stamps")
+
+        node.create_subscription(DiagnosticArray, "diagnostics", on_diagnostics, DIAGNOSTICS_QOS)
+        executor = rclpy.executors.SingleThreadedExecutor(context=context)
+        executor.add_node(node)
+        publish_until_acked(clock_pub, clocks)
+        assert wait_until(lambda: bad_stamps[-1:] == [2], 20, spin=lambda t: executor.spin_once(timeout_sec=t))
+        publish_until_acked(temperature_pub, temperatures)
+        assert wait_until(lambda: bad_stamps[-1:] == [4], 20, spin=lambda t: executor.spin_once(timeout_sec=t))
+        assert recorder.alive(), recorder.output()
+        recorder.signal(signal.SIGINT)
+        assert recorder.wait(20) == 0, recorder.output()
+        output = recorder.output()
+        node.destroy_node()
+    assert "Traceback" not in output and (bag / "metadata.yaml").is_file(), output
+    with Reader(bag) as reader:
+        logged = {}
+        for connection, log_time, _ in reader.messages():
+            logged.setdefault(connection.topic.rsplit("/", 1)[-1], []).append(log_time)
+    largest = (2**31 - 1) * 10**9 + 999_999_999
+    # a negative stamp is logged at the latest sample time the recorder has seen (of any topic; all clocks were
+    # recorded before the temperatures); the reader returns them sorted by log time
+    assert logged["clock"] == sorted([0, 0, 10**9, largest, largest, 2 * 10**9]), logged["clock"]
+    assert logged["temperature"] == sorted([0, largest, 10**9, largest, largest, 2 * 10**9]), logged["temperature"]
+
+
+@pytest.mark.skipif(shutil.which("unshare") is None, reason="needs unshare(1) and mount for a small tmpfs")
+def test_full_disk_during_recording_is_one_line_and_exit_1(tmp_path):
+    """`reactor-sim record` into a 256 KiB tmpfs (own mount namespace) fed 8 KB messages until the disk is full:
+    the recorder stops with one error line naming the bag and ENOSPC, exit 1, no traceback."""
+    import rclpy
+    from sensor_msgs.msg import JointState
+
+    from reactor_sim.ros.qos import SAMPLE_QOS
+
+    domain = 121
+    disk = tmp_path / "disk"
+    disk.mkdir()
+    script = (f"mount -t tmpfs -o size=256k tmpfs {disk} || exit 99; exec {executable('reactor-sim')} record "
+              f"{disk}/bag --topics control_input --namespace {NAMESPACE}")
+    popen = subprocess.Popen(["unshare", "-m", "sh", "-c", script], env=ros_env(domain), stdout=subprocess.PIPE,
+                             stderr=subprocess.PIPE, text=True, start_new_session=True)
+    try:
+        with ros_context(domain) as context:
+            node = rclpy.create_node("disk_filler", namespace=NAMESPACE, context=context)
+            publisher = node.create_publisher(JointState, "control_input", SAMPLE_QOS)
+            if not wait_until(lambda: publisher.get_subscription_count() >= 1 or popen.poll() is not None, 30):
+                pytest.fail("the recorder never subscribed")
+            if popen.poll() == 99:
+                pytest.skip("cannot mount a tmpfs here")
+            message = JointState(name=["u"], position=list(np.arange(1000.0)))
+            k = 0
+            while popen.poll() is None and k < 2000:
+                message.header.stamp.sec = k
+                publisher.publish(message)
+                k += 1
+                time.sleep(0.005)
+            node.destroy_node()
+        out, err = popen.communicate(timeout=30)
+    finally:
+        if popen.poll() is None:
+            os.killpg(popen.pid, signal.SIGKILL)
+            popen.wait()
+    lines = [line for line in err.splitlines() if line.startswith("recorder: error") or "Traceback" in line
+             or line.startswith("reactor-sim")]
+    assert popen.returncode == 1, err
+    assert "Traceback" not in err, err
+    assert len(lines) == 1 and lines[0].startswith(f"recorder: error: {disk}/bag: cannot write the bag (No space "
+                                                   f"left on device): recording stopped at sim time "), err
+
+
+def test_unique_future_stamps_keep_controller_and_plant_memory_bounded():
+    """300 000 setpoints to the controller and 150 000 disturbances to the plant, each with a unique future
+    stamp (as at 5 kHz): each node holds at most MAX_LOOKAHEAD + 2 of them and counts the rest ignored; the
+    samples of the lookahead window are still held and paired."""
+    import rclpy
+    from sensor_msgs.msg import JointState, Temperature
+
+    from reactor_control.nodes.controller import ControllerNode
+    from reactor_sim.nodes.plant import PlantNode
+    from reactor_sim.ros.stamps import MAX_LOOKAHEAD
+
+    rclpy.init(args=["--ros-args", "-r", f"__ns:={NAMESPACE}", "-p", "running:=false"], domain_id=122)
+    try:
+        controller, plant = ControllerNode(), PlantNode()  # not spun: their callbacks are called directly
+        setpoint = Temperature(temperature=50.0)
+        for k in range(300_000):
+            setpoint.header.stamp.sec, setpoint.header.stamp.nanosec = 10 + k // 20, (k % 20) * 50_000_000 + 1
+            controller.on_setpoint(setpoint)
+        for k in range(300_000):
+            setpoint.header.stamp.sec, setpoint.header.stamp.nanosec = 10 + k // 20, (k % 20) * 50_000_000
+            controller.on_setpoint(setpoint)
+        disturbance = JointState(name=["d"], position=[0.5])
+        for k in range(150_000):
+            disturbance.header.stamp.sec, disturbance.header.stamp.nanosec = 10 + k // 20, (k % 20) * 50_000_000
+            plant.on_disturbance(disturbance)
+        assert len(controller.setpoints) == 0 and len(plant.disturbances) == 0
+        for k in range(MAX_LOOKAHEAD + 10):  # the window from sample 0: MAX_LOOKAHEAD + 2 samples held
+            setpoint.header.stamp.sec, setpoint.header.stamp.nanosec = divmod(k * 50_000_000, 10**9)
+            controller.on_setpoint(setpoint)
+            disturbance.header.stamp.sec, disturbance.header.stamp.nanosec = divmod(k * 50_000_000, 10**9)
+            plant.on_disturbance(disturbance)
+        assert sorted(controller.setpoints) == [k * 50_000_000 for k in range(MAX_LOOKAHEAD + 2)]
+        assert sorted(plant.disturbances) == [k * 50_000_000 for k in range(MAX_LOOKAHEAD + 2)]
+        assert controller.diagnostics.counts["ignored_setpoint_stamp"] == 600_000 + 8
+        assert plant.diagnostics.counts["ignored_disturbance_stamp"] == 150_000 + 8
+        controller.destroy_node()
+        plant.destroy_node()
+    finally:
+        rclpy.try_shutdown()
+
+
+def multicast_ports_open(domain: int) -> bool:
+    """Whether a UDP socket is bound to the domain's discovery multicast port (7400 + 250·domain)."""
+    port = f"{7400 + 250 * domain:04X}"
+    lines = Path("/proc/net/udp").read_text().splitlines()[1:] + Path("/proc/net/udp6").read_text().splitlines()[1:]
+    return any(line.split()[1].rsplit(":", 1)[1] == port for line in lines)
+
+
+@pytest.mark.parametrize("choice, multicast", [({}, False), ({"ROS_AUTOMATIC_DISCOVERY_RANGE": "SUBNET"}, True)])
+def test_node_started_alone_defaults_to_localhost_discovery(choice, multicast):
+    """A plant started as `ros2 run` would, with ROS_AUTOMATIC_DISCOVERY_RANGE unset, opens no socket on the
+    discovery multicast port (localhost discovery); a user's SUBNET is kept (the port is open)."""
+    domain = 123 if multicast else 124
+    env = {k: v for k, v in ros_env(domain).items()
+           if k not in ("ROS_AUTOMATIC_DISCOVERY_RANGE", "ROS_STATIC_PEERS", "ROS_LOCALHOST_ONLY")}
+    env.update(choice)
+    import rclpy
+
+    assert not multicast_ports_open(domain)
+    with NodeProcess.start(["plant", "--ros-args", "-r", f"__ns:={NAMESPACE}", "-p", "running:=false"],
+                           env) as plant, ros_context(domain) as context:
+        probe = rclpy.create_node("discovery_probe", context=context)
+        # the plant's participant is up (its sockets bound) once a localhost peer discovers it
+        assert wait_until(lambda: ("plant", NAMESPACE) in probe.get_node_names_and_namespaces(), 30), plant.output()
+        assert plant.alive(), plant.output()
+        assert multicast_ports_open(domain) == multicast
+        probe.destroy_node()
