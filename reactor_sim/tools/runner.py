@@ -33,6 +33,8 @@ from reactor_sim.core.profiles import PAIR_FIELDS, spec_of
 from reactor_sim.ros.stamps import sample_stamp_ns
 from reactor_sim.ros.discovery import localhost_by_default
 from reactor_sim.tools import arguments
+from reactor_sim.tools.child_process import launcher
+from reactor_sim.tools.shm_cleanup import reclaim_dead_segments
 
 NODES = ("plant", "controller", "setpoint", "disturbance")
 RECORDED_TOPICS = ("temperature", "concentrations", "setpoint", "disturbance", "control_input",
@@ -48,7 +50,21 @@ AUXILIARY_WAIT_S = 3.0
 SIGNAL_TOPICS = ("temperature", "setpoint", "control_input")
 EXIT_FAILED = 1
 EXIT_USER_ERROR = 2
+#: a node outside the run publishes into the lockstep loop (issue 11, case 6)
+EXIT_FOREIGN_PUBLISHER = 4
+#: the run ended but its data are not the experiment's alone: fail-safe episodes, samples missing, an incomplete
+#: bag (issue 11, case 8); the metrics are printed, with the faults
+EXIT_INCOMPLETE = 5
 EXIT_INTERRUPTED = 130
+#: the loop topics each must have exactly one publisher, the node of the run that owns it (plant: clock;
+#: controller: control_input; setpoint; disturbance). A second plant is the plant's own check (it watches
+#: temperature and stops with "another plant runs in this namespace", exit 1), so plants count once on clock.
+LOOP_TOPICS = ("clock", "control_input", "setpoint", "disturbance")
+PUBLISHER_CHECK_S = 0.25
+#: how long a restarted node's dead predecessor may stay in the graph (Fast DDS' default lease is 20 s)
+STALE_PUBLISHER_S = 30.0
+#: how many values a well-formed message of each monitored JointState topic has
+JOINT_COUNTS = {"control_input": 1, "disturbance": 1, "controller_state": 6, "concentrations": 2}
 #: nodes the runner may restart (--respawn); a restarted plant would lose the reactor's state, so it never is.
 RESPAWNABLE = ("controller", "setpoint", "disturbance")
 MAX_RESPAWNS = 5
@@ -64,6 +80,14 @@ RESPAWN_DRAIN_MAX_S = 10.0
 
 class RunError(Exception):
     """The graph failed: a node died, raised an alarm or never connected (exit 1, the message says which)."""
+
+    exit_code = EXIT_FAILED
+
+
+class ForeignPublisherError(RunError):
+    """Lockstep: a loop topic has a publisher that is not the run's node (exit 4)."""
+
+    exit_code = EXIT_FOREIGN_PUBLISHER
 
 
 def add_arguments(parser) -> None:
@@ -263,6 +287,16 @@ class Graph:
         self.signals_complete_at = None
         self.received = dict.fromkeys(SIGNAL_TOPICS + (
             ("concentrations", "disturbance", "controller_state") if full_record else ()), 0)
+        #: what makes the run's data other than the experiment's (reported, exit EXIT_INCOMPLETE)
+        self.faults: list[str] = []
+        #: real time: loop topics a second publisher (a value published by hand) wrote to
+        self.overrides: list[str] = []
+        self.malformed: dict[str, int] = {}
+        self.failsafe_engaged = 0
+        self.stale_publishers: dict[str, tuple] = {}  # topic -> (allowed until, two publishers seen)
+        self.publishers_checked_at = 0.0
+        self.recorder_code = None
+        self.monitor = None
 
     # children ---------------------------------------------------------------------------------------
     def ros_arguments(self, parameters: dict) -> list[str]:
@@ -291,7 +325,7 @@ class Graph:
     @staticmethod
     def spawn(name: str, command: list, env: dict) -> Child:
         log = tempfile.TemporaryFile()
-        popen = subprocess.Popen(command, env=env, stdin=subprocess.DEVNULL, stdout=log,
+        popen = subprocess.Popen(launcher(command), env=env, stdin=subprocess.DEVNULL, stdout=log,
                                  stderr=subprocess.STDOUT, start_new_session=True)
         return Child(name, popen, log)
 
@@ -311,6 +345,9 @@ class Graph:
         if child.name == "controller" and executor is not None:
             self.drain_control_input(executor)
         self.respawns[child.name] = self.respawns.get(child.name, 0) + 1
+        for name in {"controller": ("control_input",), "setpoint": ("setpoint",),
+                     "disturbance": ("disturbance",)}.get(child.name, ()):
+            self.stale_publishers[self.loop_topic(name)] = (time.monotonic() + STALE_PUBLISHER_S, False)
         command = self.commands[child.name]
         note = ""
         if child.name == "controller":
@@ -331,6 +368,8 @@ class Graph:
     def check_children(self, executor=None) -> None:
         for index, child in enumerate(self.children):
             code = child.popen.poll()
+            if code is not None:
+                reclaim_dead_segments()
             if code is not None and self.respawn and child.name in RESPAWNABLE \
                     and self.respawns.get(child.name, 0) < MAX_RESPAWNS:
                 self.restart(index, code, executor)
@@ -388,13 +427,30 @@ class Graph:
             k = round(stamp_ns(stamp) / h_ns)
             return k if 0 <= k < size else -1
 
+        malformed = self.malformed
+
+        def value_of(msg, key):
+            """The sample's value, or None for a message that is not one (counted): the monitor takes a value
+            only from a well-formed, finite message (a JointState of the topic's length)."""
+            if isinstance(msg, Temperature):
+                value = msg.temperature
+            elif len(msg.position) == JOINT_COUNTS[key]:
+                value = msg.position[-1]
+            else:
+                value = math.nan
+            if not math.isfinite(value):
+                malformed[key] = malformed.get(key, 0) + 1
+                return None
+            return value
+
         def store(array, key):
             def callback(msg):
                 k = index(msg.header.stamp)
-                if k >= 0:
+                value = value_of(msg, key) if k >= 0 else None
+                if value is not None:
                     if math.isnan(array[k]):
                         received[key] += 1
-                    array[k] = msg.temperature if isinstance(msg, Temperature) else msg.position[-1]
+                    array[k] = value
             return callback
 
         on_temperature_sample = store(samples.y, "temperature")
@@ -407,7 +463,7 @@ class Graph:
 
         def on_concentrations(msg):
             k = index(msg.header.stamp)
-            if k >= 0:
+            if k >= 0 and value_of(msg, "concentrations") is not None:
                 if math.isnan(samples.x[k, 0]):
                     received["concentrations"] += 1
                 samples.x[k, 0], samples.x[k, 1] = msg.position[0], msg.position[1]
@@ -422,6 +478,8 @@ class Graph:
                 for value in status.values:
                     if value.key.startswith("subscribers "):
                         self.readers[(status.hardware_id, value.key.split(" ", 1)[1])] = int(value.value)
+                    elif value.key == "failsafe_engaged" and status.hardware_id == "plant":
+                        self.failsafe_engaged = max(self.failsafe_engaged, int(value.value))
                 if status.level == status.ERROR and self.alarm is None:
                     self.alarm = f"{status.name}: {status.message}"
 
@@ -493,7 +551,7 @@ class Graph:
         executor = EventsExecutor(context=context)
         node = None
         try:
-            node = self.create_monitor(context)
+            node = self.monitor = self.create_monitor(context)
             executor.add_node(node)
             self.start_children()
             deadline = time.monotonic() + READY_TIMEOUT_S
@@ -537,6 +595,14 @@ class Graph:
             return self.samples
         finally:
             forced = self.stop_children()
+            self.monitor = None
+            recorder = [c for c in self.children if c.name == "recorder"]
+            if recorder and self.finished_at is not None:
+                self.recorder_code = recorder[0].popen.returncode
+                if self.recorder_code != 0:
+                    self.faults.append(f"the recorder exited with code {self.recorder_code}: the bag is incomplete")
+                elif not (Path(self.bag) / "metadata.yaml").is_file():
+                    self.faults.append(f"the bag {self.bag} has no metadata.yaml")
             if forced:
                 print(f"reactor-sim run: warning: {', '.join(forced)} did not stop on SIGINT", file=sys.stderr)
             executor.shutdown()
@@ -545,6 +611,7 @@ class Graph:
             rclpy.try_shutdown(context=context)
             for sig, handler in previous.items():
                 signal.signal(sig, handler)
+            reclaim_dead_segments(orphan_ports=True)
 
     def wait_for_recorder(self, executor) -> None:
         """Let a recorder that lags behind the graph write every sample topic up to the last sample."""
@@ -553,9 +620,8 @@ class Graph:
         while self.recorded_until_ns < last_stamp:
             self.poll(executor)
             if time.monotonic() > deadline:
-                print(f"reactor-sim run: warning: the recorder had the samples up to "
-                      f"{max(self.recorded_until_ns, 0) * 1e-9:g} s only after {RECORDER_CATCH_UP_S:g} s; "
-                      f"the bag ends there", file=sys.stderr)
+                self.faults.append(f"the recorder had the samples up to {max(self.recorded_until_ns, 0) * 1e-9:g} s "
+                                   f"only after {RECORDER_CATCH_UP_S:g} s (stalled?): the bag ends there")
                 return
 
     def poll(self, executor) -> None:
@@ -563,6 +629,47 @@ class Graph:
         if self.stop_requested is not None:
             raise KeyboardInterrupt
         self.check_children(executor)
+        if time.monotonic() - self.publishers_checked_at >= PUBLISHER_CHECK_S:
+            self.publishers_checked_at = time.monotonic()
+            self.check_loop_publishers()
+
+    def loop_topic(self, name: str) -> str:
+        return f"/{self.namespace}/{name}" if self.namespace else f"/{name}"
+
+    def check_loop_publishers(self) -> None:
+        """The rule of a lockstep loop (issue 11, case 6): it takes samples only from its own members, so each
+        loop topic has exactly one publisher, the run's node. A second one (another controller, a hand
+        publisher, a replay) stops a lockstep run (ForeignPublisherError, exit 4); in real time a value
+        published by hand is a legitimate override: reported, the run goes on. A restarted node's dead
+        predecessor may stay in the graph until its lease ends: one more publisher is allowed on its topics
+        until the count, having been two, drops back to one (at most STALE_PUBLISHER_S)."""
+        if self.monitor is None:
+            return
+        for name in LOOP_TOPICS:
+            topic = self.loop_topic(name)
+            count = self.monitor.count_publishers(topic)
+            if name == "clock" and count > 1:
+                names = [i.node_name for i in self.monitor.get_publishers_info_by_topic(topic)]
+                count = min(1, names.count("plant")) + sum(n != "plant" for n in names)
+            stale = self.stale_publishers.get(topic)
+            if stale is not None and (stale[1] and count <= 1 or time.monotonic() > stale[0]):
+                del self.stale_publishers[topic]  # the dead node's endpoint is gone (or its lease is over)
+                stale = None
+            if count <= 1:
+                continue
+            if stale is not None and count == 2:
+                self.stale_publishers[topic] = (stale[0], True)
+                continue
+            nodes = sorted(f"{i.node_namespace.rstrip('/')}/{i.node_name}"
+                           for i in self.monitor.get_publishers_info_by_topic(topic))
+            text = f"{count} publishers on {topic} ({', '.join(nodes)})"
+            if self.mode == "lockstep":
+                raise ForeignPublisherError(f"{text}: a node outside this run publishes into the lockstep loop; "
+                                            f"run stopped (its samples would be taken for the experiment's)")
+            if topic not in self.overrides:
+                self.overrides.append(topic)
+                print(f"reactor-sim run: warning: {text}: a value published by hand overrides the graph's "
+                      f"(real time)", file=sys.stderr)
 
     def on_signal(self, signum, frame) -> None:
         self.stop_requested = signum
@@ -602,7 +709,7 @@ def main(args) -> int:
         samples = graph.run()
     except RunError as error:
         print(f"reactor-sim run: error: {error}", file=sys.stderr)
-        return EXIT_FAILED
+        return error.exit_code
     except KeyboardInterrupt:
         print("reactor-sim run: interrupted: every node stopped", file=sys.stderr)
         return EXIT_INTERRUPTED
@@ -619,6 +726,16 @@ def main(args) -> int:
     if args.csv:
         samples.x[:, 2] = samples.y
         write_csv(args.csv, samples)
-    print(json.dumps(metrics_json(experiment, metrics, source)) if args.json
-          else metrics_report(experiment, metrics, source))
-    return 0
+    if graph.failsafe_engaged:
+        graph.faults.insert(0, f"the plant applied the fail-safe u {graph.failsafe_engaged} time(s) (controller "
+                               f"silent longer than controller_timeout): not the experiment's controller")
+    if args.json:
+        report = metrics_json(experiment, metrics, source)
+        report.update(complete=not graph.faults, faults=graph.faults, overrides=graph.overrides,
+                      malformed_messages=graph.malformed)
+        print(json.dumps(report))
+    else:
+        print(metrics_report(experiment, metrics, source))
+    for fault in graph.faults:
+        print(f"reactor-sim run: error: {fault}", file=sys.stderr)
+    return EXIT_INCOMPLETE if graph.faults else 0
