@@ -19,6 +19,8 @@ from reactor_sim.core.experiment import ExperimentError, experiment_from_text, l
 from reactor_sim.tools import cli
 from reactor_sim.tools.bag import EXPERIMENT_KEY, BagError, BagWriter
 
+pytestmark = pytest.mark.core
+
 BASE = (CONFIG / "pid_setpoint.yaml").read_text()
 #: 10 nested levels of 9 aliases each: 9**10 = 3.5e9 strings once expanded.
 ALIAS_BOMB = "a0: &a0 [x, x, x, x, x, x, x, x, x]\n" + "".join(

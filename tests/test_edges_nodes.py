@@ -15,6 +15,8 @@ import pytest
 
 from tests.rosgraph import NodeProcess, executable, ros_context, ros_env, wait_until
 
+pytestmark = pytest.mark.ros
+
 NAMESPACE = f"/edges_{os.getpid()}"
 
 
@@ -206,3 +208,71 @@ def test_node_started_alone_defaults_to_localhost_discovery(choice, multicast):
         assert plant.alive(), plant.output()
         assert multicast_ports_open(domain) == multicast
         probe.destroy_node()
+
+
+def fastdds_files() -> set[str]:
+    return {p.name for p in Path("/dev/shm").iterdir() if "fastrtps" in p.name}
+
+
+def test_shared_memory_files_of_sigkilled_nodes_are_reclaimed_and_a_living_nodes_kept():
+    """With the shared-memory transport (SUBNET discovery, as a user may choose) two nodes create Fast DDS files
+    in /dev/shm; after kill -9 of one, reclaim_dead_segments removes exactly the files no living process holds
+    locked: the living node's stay, and once it is killed too, every file goes."""
+    from reactor_sim.tools.shm_cleanup import reclaim_dead_segments
+
+    if fastdds_files():
+        pytest.skip("/dev/shm already holds Fast DDS files of other processes (run under `isolated`)")
+    env = ros_env(125, ROS_AUTOMATIC_DISCOVERY_RANGE="SUBNET")
+    plant = NodeProcess.start(["plant", "--ros-args", "-r", f"__ns:={NAMESPACE}", "-p", "running:=false"], env)
+    controller = NodeProcess.start(["controller", "--ros-args", "-r", f"__ns:={NAMESPACE}"], env)
+    try:
+        assert wait_until(lambda: len([n for n in fastdds_files() if n.endswith("_el")]) >= 3, 30), fastdds_files()
+        time.sleep(1.0)
+        before = fastdds_files()
+        assert reclaim_dead_segments() == [] and fastdds_files() == before  # both alive: nothing is touched
+        os.killpg(plant.pid, signal.SIGKILL)
+        plant.wait(10)
+        removed = reclaim_dead_segments()
+        assert removed and set(removed) <= before, (removed, before)
+        left = fastdds_files()
+        assert left == before - set(removed) and any(n.endswith("_el") for n in left), left
+        assert controller.alive(), controller.output()
+        os.killpg(controller.pid, signal.SIGKILL)
+        controller.wait(10)
+        reclaim_dead_segments()
+        assert fastdds_files() == set()
+    finally:
+        plant.kill_group()
+        controller.kill_group()
+
+
+def test_a_node_started_through_the_launcher_dies_with_its_parent(tmp_path):
+    """The runner's launcher (reactor_sim.tools.child_process): a node whose parent is SIGKILLed gets SIGTERM and
+    stops (exit 0, a node's Ctrl-C); the same node under a parent that lives keeps running."""
+    import sys
+
+    from tests.rosgraph import processes_with
+
+    namespace = f"{NAMESPACE}_orphan"
+    script = ("import subprocess, sys, time\n"
+              "from reactor_sim.tools.child_process import launcher\n"
+              f"child = subprocess.Popen(launcher({[executable('plant'), '--ros-args', '-r', f'__ns:={namespace}', '-p', 'running:=false']!r}))\n"
+              "print(child.pid, flush=True)\n"
+              "time.sleep(600)\n")
+    parent = subprocess.Popen([sys.executable, "-c", script], env=ros_env(126), stdout=subprocess.PIPE, text=True,
+                              start_new_session=True)
+    try:
+        node_pid = int(parent.stdout.readline())
+        assert wait_until(lambda: node_pid in processes_with(f"__ns:={namespace}"), 30)
+        time.sleep(1.0)
+        assert node_pid in processes_with(f"__ns:={namespace}")  # alive while its parent lives
+        parent.kill()
+        parent.wait(10)
+        assert wait_until(lambda: node_pid not in processes_with(f"__ns:={namespace}"), 30), \
+            "the node outlived its killed parent"
+    finally:
+        with __import__("contextlib").suppress(ProcessLookupError):
+            os.killpg(parent.pid, signal.SIGKILL)
+        for pid in processes_with(f"__ns:={namespace}"):
+            with __import__("contextlib").suppress(ProcessLookupError):
+                os.kill(pid, signal.SIGKILL)

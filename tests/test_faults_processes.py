@@ -393,7 +393,8 @@ def test_realtime_killed_controller_failsafe_then_respawned_controller_takes_ove
             runner.kill_group()
             probe.close()
     output = runner.output()
-    assert code == 0, output
+    assert code == 5, output  # the metrics are printed, but the fail-safe episode is not the experiment's
+    assert "reactor-sim run: error: the plant applied the fail-safe u 1 time(s)" in output
     assert "node 'controller' exited with code -9; respawned (1/5, bumpless from u = " in output
     plant = [s for s in probe.statuses if s.name == f"/{name}/plant"]
     failsafe = next(i for i, s in enumerate(plant) if s.level == DiagnosticStatus.WARN)

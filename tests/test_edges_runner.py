@@ -1,0 +1,171 @@
+"""Issue 11 against `reactor-sim run`: malformed messages never crash the monitor (case 5), a lockstep loop takes
+samples only from its own members (case 6), a run whose data are not the experiment's never ends 0 (case 8),
+children die with their runner and the shared memory of dead children is reclaimed (case 11)."""
+from __future__ import annotations
+
+import json
+import os
+import signal
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from tests.rosgraph import NodeProcess, processes_with, ros_context, ros_env, wait_until
+from tests.test_faults_processes import child_pid, experiment_file, unique
+
+pytestmark = pytest.mark.ros
+
+DOMAIN_ID = 127
+
+
+def start_runner(path: Path, *extra, **env) -> NodeProcess:
+    return NodeProcess.start([sys.executable, "-m", "reactor_sim.tools.cli", "run", str(path), *extra],
+                             ros_env(DOMAIN_ID, **env))
+
+
+def wait_started(runner: NodeProcess) -> None:
+    assert wait_until(lambda: "run started" in runner.output() or not runner.alive(), 120), runner.output()
+    assert runner.alive(), runner.output()
+
+
+def test_malformed_messages_never_crash_the_monitor(tmp_path):
+    """Real time (a hand-published value is an override there): one JointState with an empty `position` on
+    control_input, disturbance, controller_state and concentrations each; the runner's monitor ignores them,
+    warns of the override, the run ends with its metrics and no traceback."""
+    import rclpy
+    from sensor_msgs.msg import JointState
+
+    from reactor_sim.ros.qos import LATCHED_QOS, SAMPLE_QOS
+
+    name = unique("malformed")
+    path = experiment_file(tmp_path, "pid_setpoint", name, 10.0, mode="realtime")
+    with ros_context(DOMAIN_ID) as context:
+        node = rclpy.create_node("malformed_publisher", namespace=f"/{name}", context=context)
+        publishers = [node.create_publisher(JointState, topic, LATCHED_QOS if topic == "disturbance" else SAMPLE_QOS)
+                      for topic in ("control_input", "disturbance", "controller_state", "concentrations")]
+        with start_runner(path, "--json", "--csv", str(tmp_path / "run.csv")) as runner:
+            wait_started(runner)
+            empty = JointState()
+            empty.header.stamp.sec = 2
+            for publisher in publishers:
+                publisher.publish(empty)
+            assert wait_until(lambda: not runner.alive(), 120), runner.output()
+            code = runner.wait(1.0)
+            output = runner.output()
+        node.destroy_node()
+    assert "Traceback" not in output, output
+    assert code == 0, output
+    assert f"publishers on /{name}/control_input" in output and "overrides the graph's (real time)" in output
+    report = json.loads(next(line for line in output.splitlines() if line.startswith("{")))
+    assert report["complete"] is True and report["faults"] == []
+    assert f"/{name}/control_input" in report["overrides"]
+    assert report["malformed_messages"].get("control_input") == 1
+    assert report["metrics"]["IAE"] > 0
+
+
+@pytest.mark.parametrize("intruder", ["second_controller", "nan_control_input", "foreign_setpoint"])
+def test_foreign_publisher_in_a_lockstep_loop_stops_the_run_with_exit_4(tmp_path, intruder):
+    """A second controller started in the namespace of a lockstep run, NaN control_input at 1 kHz stamped with
+    the plant's current sample, foreign finite setpoints: the runner stops with exit 4 naming the topic and
+    the publishers, instead of ending 0 with an IAE of another experiment."""
+    import rclpy
+    from sensor_msgs.msg import JointState, Temperature
+
+    from reactor_sim.ros.qos import LATCHED_QOS, SAMPLE_QOS
+
+    name = unique(f"foreign_{intruder}")
+    path = experiment_file(tmp_path, "pid_setpoint", name, 2000.0)
+    topic = "setpoint" if intruder == "foreign_setpoint" else "control_input"
+    with ros_context(DOMAIN_ID) as context, start_runner(path) as runner:
+        wait_started(runner)
+        node = rclpy.create_node("intruder", namespace=f"/{name}", context=context)
+        second = None
+        if intruder == "second_controller":
+            second = NodeProcess.start(["controller", "--ros-args", "-r", f"__ns:=/{name}"], ros_env(DOMAIN_ID))
+            assert wait_until(lambda: not runner.alive(), 120), runner.output()
+            second.kill_group()
+        else:
+            message = Temperature(temperature=1e300) if topic == "setpoint" else \
+                JointState(name=["u"], position=[float("nan")])
+            publisher = node.create_publisher(type(message), topic, LATCHED_QOS if topic == "setpoint" else SAMPLE_QOS)
+            k = 0
+            while runner.alive() and k < 120_000:
+                message.header.stamp.sec, message.header.stamp.nanosec = divmod(k * 50_000_000, 10**9)
+                publisher.publish(message)
+                k += 1
+                time.sleep(0.001)
+        node.destroy_node()
+        code = runner.wait(30)
+        output = runner.output()
+    assert code == 4, output
+    assert "Traceback" not in output
+    error = [line for line in output.splitlines() if line.startswith("reactor-sim run: error:")]
+    assert len(error) == 1 and f"publishers on /{name}/{topic} (" in error[0], output
+    assert error[0].endswith("a node outside this run publishes into the lockstep loop; run stopped (its samples "
+                             "would be taken for the experiment's)"), error
+
+
+def test_realtime_failsafe_episode_is_reported_with_exit_5(tmp_path):
+    """Real time, the controller stopped (SIGSTOP) longer than controller_timeout: the plant applies the
+    fail-safe u; the run prints its metrics but says so on stderr and in the JSON (complete: false) and ends
+    with exit 5 instead of 0."""
+    name = unique("failsafe")
+    path = experiment_file(tmp_path, "pid_setpoint", name, 12.0, mode="realtime", controller_timeout=0.5)
+    with start_runner(path, "--json") as runner:
+        wait_started(runner)
+        controller = child_pid(runner.pid, "controller")
+        assert controller is not None
+        time.sleep(1.0)
+        os.kill(controller, signal.SIGSTOP)
+        time.sleep(2.0)
+        os.kill(controller, signal.SIGCONT)
+        assert wait_until(lambda: not runner.alive(), 120), runner.output()
+        code = runner.wait(1.0)
+        output = runner.output()
+    assert code == 5, output
+    assert "reactor-sim run: error: the plant applied the fail-safe u 1 time(s)" in output
+    report = json.loads(next(line for line in output.splitlines() if line.startswith("{")))
+    assert report["complete"] is False and report["faults"][0].startswith("the plant applied the fail-safe u 1")
+
+
+def test_children_die_with_a_sigkilled_runner(tmp_path):
+    """kill -9 of the runner: every node it started gets SIGTERM from the kernel (PR_SET_PDEATHSIG, set by the
+    launcher) and stops, so the next run in the namespace finds no leftover publishers."""
+    name = unique("orphans")
+    path = experiment_file(tmp_path, "pid_setpoint", name, 2000.0)
+    runner = start_runner(path)
+    try:
+        wait_started(runner)
+        nodes = processes_with(f"__ns:=/{name}")
+        assert len(nodes) == 4, nodes
+        runner.popen.send_signal(signal.SIGKILL)
+        runner.wait(10)
+        assert wait_until(lambda: not processes_with(f"__ns:=/{name}"), 30), processes_with(f"__ns:=/{name}")
+    finally:
+        runner.kill_group()
+        for pid in processes_with(f"__ns:=/{name}"):
+            os.kill(pid, signal.SIGKILL)
+
+
+def test_shared_memory_of_a_killed_and_respawned_controller_is_reclaimed(tmp_path):
+    """With the shared-memory transport (SUBNET discovery) kill -9 of the controller leaves its Fast DDS files;
+    the runner respawns it and reclaims the files of the dead one, and after the run nothing is left in
+    /dev/shm."""
+    from tests.test_edges_nodes import fastdds_files
+
+    before = fastdds_files()  # files of other processes (other tests) are not this run's
+    name = unique("shm")
+    path = experiment_file(tmp_path, "pid_setpoint", name, 400.0)
+    with start_runner(path, "--respawn", ROS_AUTOMATIC_DISCOVERY_RANGE="SUBNET") as runner:
+        wait_started(runner)
+        assert wait_until(lambda: len(fastdds_files() - before) > 0, 30)
+        controller = child_pid(runner.pid, "controller")
+        os.kill(controller, signal.SIGKILL)
+        assert wait_until(lambda: not runner.alive(), 180), runner.output()
+        code = runner.wait(1.0)
+        output = runner.output()
+    assert code == 0, output
+    assert "respawned (1/5" in output
+    assert fastdds_files() - before == set()
