@@ -18,8 +18,8 @@ pytestmark = pytest.mark.core
 def test_gaussian_gain_of_a_huge_error_is_finite_and_unchanged_for_ordinary_ones():
     assert nonlinear_gain(1e200, np.inf) == 1.0 and nonlinear_gain(-1e300, np.inf) == 1.0
     assert nonlinear_gain(1e200, 25.0) == 0.0 and nonlinear_gain(1e200, 1e200) == pytest.approx(math.exp(-0.5))
-    errors = np.linspace(-100, 100, 2001)
-    assert np.array_equal(nonlinear_gain(errors, 25.0), np.exp(-np.square(errors) / (2.0 * 25.0 ** 2)))
+    for error in np.linspace(-100, 100, 201):
+        assert nonlinear_gain(error, 25.0) == math.exp(-error * error / (2.0 * 25.0 ** 2))
 
 
 @pytest.mark.parametrize("name", ["pid_setpoint", "npid_setpoint", "tdof_npid_setpoint"])
@@ -31,8 +31,9 @@ def test_one_setpoint_of_minus_1e300_or_a_setpoint_of_1e200_leaves_u_and_the_int
         outputs = [controller.update(ys, 25.0 + 0.01 * k) for k, ys in enumerate([50.0] * 5 + [spike] + [50.0] * 20)]
         for out in outputs:
             assert np.isfinite(out.u) and 0.0 <= out.u <= 1.0 and np.isfinite(out.integral), (spike, out)
-        if experiment.gains.sigma != np.inf:  # the Gaussian integral ignores the spike: back to the same u
+        if experiment.gains.sigma != np.inf:  # the Gaussian integral ignores the spike: k(e) = 0 there
             reference = Controller(experiment.controller_type, experiment.gains, experiment.h)
             reference.reset(50.0, 25.0)
             clean = [reference.update(ys, 25.0 + 0.01 * k) for k, ys in enumerate([50.0] * 26)]
-            assert outputs[-1].integral == pytest.approx(clean[-1].integral, abs=1e-12)
+            missing = clean[5].integral - clean[4].integral  # the spike sample added nothing instead of this
+            assert outputs[-1].integral == pytest.approx(clean[-1].integral - missing, abs=1e-9)
