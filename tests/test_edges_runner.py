@@ -37,13 +37,13 @@ def test_malformed_messages_never_crash_the_monitor(tmp_path):
     import rclpy
     from sensor_msgs.msg import JointState
 
-    from reactor_sim.ros.qos import LATCHED_QOS, SAMPLE_QOS
+    from reactor_sim.ros.qos import SAMPLE_QOS
 
     name = unique("malformed")
     path = experiment_file(tmp_path, "pid_setpoint", name, 10.0, mode="realtime")
     with ros_context(DOMAIN_ID) as context:
         node = rclpy.create_node("malformed_publisher", namespace=f"/{name}", context=context)
-        publishers = [node.create_publisher(JointState, topic, LATCHED_QOS if topic == "disturbance" else SAMPLE_QOS)
+        publishers = [node.create_publisher(JointState, topic, SAMPLE_QOS)
                       for topic in ("control_input", "disturbance", "controller_state", "concentrations")]
         with start_runner(path, "--json", "--csv", str(tmp_path / "run.csv")) as runner:
             wait_started(runner)
@@ -73,7 +73,7 @@ def test_foreign_publisher_in_a_lockstep_loop_stops_the_run_with_exit_4(tmp_path
     import rclpy
     from sensor_msgs.msg import JointState, Temperature
 
-    from reactor_sim.ros.qos import LATCHED_QOS, SAMPLE_QOS
+    from reactor_sim.ros.qos import SAMPLE_QOS
 
     name = unique(f"foreign_{intruder}")
     path = experiment_file(tmp_path, "pid_setpoint", name, 2000.0)
@@ -89,7 +89,7 @@ def test_foreign_publisher_in_a_lockstep_loop_stops_the_run_with_exit_4(tmp_path
         else:
             message = Temperature(temperature=1e300) if topic == "setpoint" else \
                 JointState(name=["u"], position=[float("nan")])
-            publisher = node.create_publisher(type(message), topic, LATCHED_QOS if topic == "setpoint" else SAMPLE_QOS)
+            publisher = node.create_publisher(type(message), topic, SAMPLE_QOS)
             k = 0
             while runner.alive() and k < 120_000:
                 message.header.stamp.sec, message.header.stamp.nanosec = divmod(k * 50_000_000, 10**9)
