@@ -69,7 +69,7 @@ def test_tune_scenarios_writes_the_filter_and_the_robust_options_to_the_params_f
                  "--json", "--experiments", *map(str, paths), "--params-out", str(params)]) == 0
     report = __import__("json").loads(capsys.readouterr().out)
     assert report["scenarios"] == 2 and report["risk"] == "cvar" and report["effort_weight"] == 0.01
-    assert report["tuned"] == ["kp", "ki", "kd", "alpha", "beta", "tf"] and 0.0 <= report["gains"]["tf"] <= 5.0
+    assert report["tuned"] == ["kp", "ki", "kd", "alpha", "beta", "sigma", "tf"] and 0.0 <= report["gains"]["tf"] <= 5.0
     values = yaml.safe_load(params.read_text())["/**"]["ros__parameters"]
     assert values["tf"] == report["gains"]["tf"]
     assert "--scenarios 2 --risk cvar --scenario-seed 0 --peak-weight 0 --filter-bounds 0 5" in params.read_text()
