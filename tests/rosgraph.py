@@ -101,6 +101,16 @@ class NodeProcess:
         self.log.close()
 
 
+def spin_for(executor):
+    """spin(seconds) for wait_until: every callback that is ready within the seconds, not just the first
+    (spin_once takes one message, so a backlog of thousands would outlast any timeout)."""
+    def spin(seconds: float) -> None:
+        deadline = time.monotonic() + seconds
+        while (left := deadline - time.monotonic()) > 0:
+            executor.spin_once(timeout_sec=left)
+    return spin
+
+
 def wait_until(predicate, timeout: float, interval: float = 0.05, spin=None) -> bool:
     """Poll predicate until true or timeout; spin(interval) (e.g. an executor's spin_once) between polls."""
     deadline = time.monotonic() + timeout

@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from tests.rosgraph import NodeProcess, executable, ros_context, ros_env, wait_until
+from tests.rosgraph import NodeProcess, executable, ros_context, ros_env, spin_for, wait_until
 
 pytestmark = pytest.mark.ros
 
@@ -76,9 +76,9 @@ def test_recorder_survives_negative_and_huge_stamps_and_closes_the_bag(tmp_path)
         executor = rclpy.executors.SingleThreadedExecutor(context=context)
         executor.add_node(node)
         publish_until_acked(clock_pub, clocks)
-        assert wait_until(lambda: bad_stamps[-1:] == [2], 20, spin=lambda t: executor.spin_once(timeout_sec=t))
+        assert wait_until(lambda: bad_stamps[-1:] == [2], 20, spin=spin_for(executor))
         publish_until_acked(temperature_pub, temperatures)
-        assert wait_until(lambda: bad_stamps[-1:] == [4], 20, spin=lambda t: executor.spin_once(timeout_sec=t))
+        assert wait_until(lambda: bad_stamps[-1:] == [4], 20, spin=spin_for(executor))
         assert recorder.alive(), recorder.output()
         recorder.signal(signal.SIGINT)
         assert recorder.wait(20) == 0, recorder.output()

@@ -23,7 +23,7 @@ import pytest
 from reactor_control.core.controllers import Controller, Gains
 from reactor_sim.core.model import ReactorParameters, rk4_step
 from tests import fuzz_inputs as fuzz
-from tests.rosgraph import NodeProcess, ros_context, ros_env, wait_until
+from tests.rosgraph import NodeProcess, ros_context, ros_env, spin_for, wait_until
 
 pytestmark = pytest.mark.ros
 
@@ -189,7 +189,9 @@ def test_fuzzed_clock_never_stops_the_profile_nodes(graph_nodes):
     from rosgraph_msgs.msg import Clock
     from sensor_msgs.msg import JointState, Temperature
 
-    from reactor_sim.ros.qos import CLOCK_QOS, SAMPLE_QOS
+    from rclpy.qos import QoSProfile
+
+    from reactor_sim.ros.qos import CLOCK_QOS
     from reactor_sim.ros.stamps import sample_stamp_ns, set_stamp, stamp_ns
 
     rng = np.random.default_rng(7)
@@ -198,15 +200,16 @@ def test_fuzzed_clock_never_stops_the_profile_nodes(graph_nodes):
         executor = SingleThreadedExecutor(context=context)
         executor.add_node(node)
         values = {"setpoint": {}, "disturbance": {}}
+        newest_only = QoSProfile(depth=10)  # the answers to 10 000 fuzzed ticks need not all be taken
         node.create_subscription(Temperature, f"/fz{SESSION}_setpoint/setpoint",
                                  lambda m: values["setpoint"].update({stamp_ns(m.header.stamp): m.temperature}),
-                                 SAMPLE_QOS)
+                                 newest_only)
         node.create_subscription(JointState, f"/fz{SESSION}_disturbance/disturbance",
                                  lambda m: values["disturbance"].update({stamp_ns(m.header.stamp): m.position[0]}),
-                                 SAMPLE_QOS)
+                                 newest_only)
         publishers = [node.create_publisher(Clock, f"/fz{SESSION}_{name}/clock", CLOCK_QOS) for name in values]
         assert wait_until(lambda: all(p.get_subscription_count() for p in publishers), 30.0,
-                          spin=lambda t: executor.spin_once(timeout_sec=t))
+                          spin=spin_for(executor))
         clock = Clock()
         for i in range(CLOCK_TICKS):
             clock.clock.sec = int(rng.integers(-2**31, 2**31))
@@ -223,7 +226,7 @@ def test_fuzzed_clock_never_stops_the_profile_nodes(graph_nodes):
                 publisher.publish(clock)
             return all(final in v for v in values.values())
 
-        assert wait_until(answered, 20.0, interval=0.2, spin=lambda t: executor.spin_once(timeout_sec=t))
+        assert wait_until(answered, 20.0, interval=0.2, spin=spin_for(executor))
         node.destroy_node()
         executor.shutdown()
     assert graph_nodes["setpoint"].alive(), graph_nodes["setpoint"].output()[-2000:]
@@ -317,7 +320,7 @@ def test_fuzzed_parameters_are_rejected_with_a_reason_and_change_nothing(graph_n
                         (parameter.name, parameter.value, result.reason)
         final = current()
         wait_until(lambda: counted.get("rejected_parameter_changes") == rejected, 5.0,
-                   spin=lambda t: executor.spin_once(timeout_sec=t))
+                   spin=spin_for(executor))
         node.destroy_node()
         executor.shutdown()
     for n in names:
