@@ -124,6 +124,7 @@ def test_tuned_params_file_starts_the_controller(tmp_path):
     ("controller_timeout:=0.0", "controller_timeout"),
     ("initial_state:=[0.0,25.0]", "initial_state=[0.0, 25.0]: expected three finite numbers [C_A, C_B, T]"),
     ("arrhenius_unit:=rankine", "arrhenius_unit='rankine': expected one of ['celsius', 'kelvin']"),
+    ("initial_state:=[0.0,0.0,-5.0]", "T(0) = -5 °C lies in -7.083…0 °C, where the celsius Arrhenius law"),
 ])
 def test_bad_start_parameter_of_the_plant_gives_one_line_and_exit_2(argument, expected):
     with NodeProcess.start(["plant", "--ros-args", "-p", argument], ros_env(DOMAIN_ID)) as node:

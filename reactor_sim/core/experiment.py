@@ -52,7 +52,7 @@ from reactor_control.core.nmpc import NMPCSettings
 from reactor_control.core.controllers import (ANTI_WINDUP_MODES, CONTROLLER_TYPES, DERIVATIVE_FILTERS, Gains,
                                          gain_errors)
 from reactor_sim.core import bounded_yaml, metrics
-from reactor_sim.core.model import ARRHENIUS_UNITS, ReactorParameters, steady_input
+from reactor_sim.core.model import ARRHENIUS_UNITS, ReactorParameters, singular_start, steady_input
 from reactor_sim.core.profiles import DISTURBANCE_PROFILES, SETPOINT_PROFILES, ProfileError, profile_from_spec
 from reactor_sim.core.realism import Realism, RealismError, realism_from_spec
 from reactor_sim.core.ros_names import namespace_error
@@ -173,6 +173,8 @@ def experiment_from_dict(data, source: str = "<experiment>") -> Experiment:
     state = plant.get("initial_state", [0.0, 0.0, 25.0])
     if not (isinstance(state, list) and len(state) == 3 and all(_is_finite_number(v) for v in state)):
         where.fail("plant.initial_state", "a list of three finite numbers [C_A, C_B, T]", state)
+    if (problem := singular_start(float(state[2]), reactor)) is not None:
+        raise ExperimentError(f"{where.source}: plant.initial_state: {problem}")
 
     control = data.get("controller", {}) or {}
     where.mapping(control, "controller", CONTROLLER_KEYS)

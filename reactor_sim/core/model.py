@@ -9,6 +9,7 @@ offline closed loop over lanes (reactor_sim.core.simulate) and the tuners step. 
 from __future__ import annotations
 
 import math
+import sys
 from dataclasses import asdict, dataclass, fields
 from functools import cached_property
 
@@ -20,6 +21,10 @@ CELSIUS = "celsius"
 KELVIN = "kelvin"
 ARRHENIUS_UNITS = (CELSIUS, KELVIN)
 ZERO_CELSIUS_IN_KELVIN = 273.15
+#: exp(x) overflows float64 above this x (709.78).
+EXP_OVERFLOW = math.log(sys.float_info.max)
+#: the real-axis limit of classical RK4's stability region: |R(z)| <= 1 for z in [-2.785, 0].
+RK4_REAL_STABILITY_LIMIT = 2.785
 #: the valve's range: u = 0 is full cooling, u = 1 full steam heating (the actuator saturates onto it).
 U_MIN, U_MAX = 0.0, 1.0
 
@@ -127,6 +132,65 @@ def load_compiled() -> None:
     """Compile the model now, or load it from the cache (a node calls this at start, not at its first sample)."""
     rk4_step((0.0, 0.0, 25.0), 0.0, 0.0, 0.05, ReactorParameters())
     rate_constants(25.0, ReactorParameters())
+
+
+def arrhenius_singular_band(params: ReactorParameters) -> tuple[float, float]:
+    """The temperatures (°C, lower, upper] where exp(-E/(R·T_abs)) of eq. 3.3/3.4 overflows or divides by zero:
+    T_abs in (-max(E1, E2)/(R·709.78), 0], T_abs = T for "celsius" (-7.08…0 °C with the thesis' constants),
+    T + 273.15 for "kelvin". A state there makes the rates infinite and the step non-finite."""
+    offset = ZERO_CELSIUS_IN_KELVIN if params.arrhenius_unit == KELVIN else 0.0
+    return -max(params.e1, params.e2) / (params.r * EXP_OVERFLOW) - offset, 0.0 - offset
+
+
+def singular_start(temperature: float, params: ReactorParameters) -> str | None:
+    """Why a run cannot start at this T(0) (°C), or None: inside arrhenius_singular_band the first step is NaN."""
+    low, high = arrhenius_singular_band(params)
+    if low < temperature <= high:
+        return (f"T(0) = {temperature:g} °C lies in {low:.4g}…{high:.4g} °C, where the {params.arrhenius_unit} "
+                "Arrhenius law exp(-E/(R·T)) overflows (use arrhenius_unit: kelvin, or start above 0 °C)")
+    return None
+
+
+def rk4_amplification(z):
+    """|R(z)|, R(z) = 1 + z + z²/2 + z³/6 + z⁴/24: RK4's growth per step on dx/dt = λx with z = h·λ."""
+    z = np.asarray(z, dtype=complex)
+    return np.abs(1 + z + z * z / 2 + z ** 3 / 6 + z ** 4 / 24)
+
+
+def jacobian(x, u, d, params: ReactorParameters) -> np.ndarray:
+    """∂f/∂x of eq. 3.25 at (x, u, d), by central differences (3 × 3)."""
+    x = np.asarray(x, dtype=float)
+    columns = []
+    for i in range(3):
+        step = 1e-6 * max(1.0, abs(x[i]))
+        up, down = x.copy(), x.copy()
+        up[i] += step
+        down[i] -= step
+        columns.append((derivatives(up, u, d, params) - derivatives(down, u, d, params)) / (2 * step))
+    return np.column_stack(columns)
+
+
+def rk4_stable_step(params: ReactorParameters, states, inputs=(U_MIN, U_MAX)) -> tuple[float, dict]:
+    """The largest h (from 2.785/|λ| down in 1 % steps) for which RK4 amplifies no mode of the model
+    linearised at each state in ``states`` and each u in ``inputs`` (|R(h·λ)| <= 1 for every eigenvalue λ),
+    and where it binds ({"lambda", "T", "u"}). Modes with λ >= 0 (growing in the model itself) and states
+    where the model is not finite (arrhenius_singular_band) do not limit h."""
+    best, where = math.inf, {}
+    for x in states:
+        for u in inputs:
+            with np.errstate(all="ignore"):
+                linearised = jacobian(x, u, 0.0, params)
+            if not np.all(np.isfinite(linearised)):
+                continue
+            for lam in np.linalg.eigvals(linearised):
+                if lam.real >= 0 or not np.isfinite(lam):
+                    continue
+                h = RK4_REAL_STABILITY_LIMIT / abs(lam)
+                while h > 0 and rk4_amplification(h * lam) > 1.0:
+                    h *= 0.99
+                if h < best:
+                    best, where = float(h), {"lambda": complex(lam), "T": float(x[2]), "u": float(u)}
+    return best, where
 
 
 def steady_input(temperature, params: ReactorParameters, disturbance=0.0):

@@ -46,10 +46,10 @@ def simulate_scenarios(experiment, gains: Gains, controller_type: str, indices) 
     noise = noise_matrix(realism.seed, indices, len(s.t)) if realism.noise_std > 0.0 else None
     initial_output = steady_input_rows(s.ys[0], plants.plant) if experiment.steady_start \
         else np.full(len(indices), s.initial_output)
-    x, u, u_raw, diverged, y, v = run_lanes(plants.plant, law, plants.initial_state, initial_output, s.ys, s.d,
-                                            experiment.h, sensor=sensor_row(realism), noise=noise,
-                                            valve=valve_rows(realism, experiment.h, initial_output),
-                                            instruments=True)
+    x, u, u_raw, diverged, y, v, _ = run_lanes(plants.plant, law, plants.initial_state, initial_output, s.ys, s.d,
+                                               experiment.h, sensor=sensor_row(realism), noise=noise,
+                                               valve=valve_rows(realism, experiment.h, initial_output),
+                                               instruments=True)
     return SimulationResult(t=s.t, x=x, ys=np.array(s.ys), d=np.array(s.d), u=u, u_raw=u_raw,
                             u0=float(steady_input(s.ys[-1], experiment.reactor)), diverged=diverged,
                             y_measured=y, valve=v)

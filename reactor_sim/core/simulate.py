@@ -3,7 +3,8 @@
 Sample convention (appendix B): at t_k = k·h the controller reads y_k = T(t_k) and ys_k = ys(t_k) and
 computes u_k; the plant integrates one RK4 step with u_k and d_k = d(t_k) held over [t_k, t_k+1].
 Samples k = 0..N with N = duration/h (4001 samples for 200 s at h = 0.05). Runs whose |T| exceeds
-``divergence_limit`` (the thesis code aborts at 1e7) are frozen and flagged in ``diverged``.
+``divergence_limit`` (the thesis code aborts at 1e7), or whose step gives a non-finite state (the Celsius
+Arrhenius law's overflow band, see ``divergence_cause``), are frozen and flagged in ``diverged``.
 
 A *lane* is one closed loop. Lanes may differ in everything: gains and law (one law row each), model
 constants (one plant row each), initial state, integral preset and profile samples. ``closed_loop_lanes``
@@ -12,6 +13,7 @@ from numpy arrays, ``run_experiment`` from an Experiment with one gain set or a 
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -21,7 +23,8 @@ from reactor_sim.core.instruments import (SENSOR_COLUMNS, SENSOR_DELAY, SENSOR_N
                                           VALVE_COLUMNS, VALVE_INITIAL, VALVE_LAG_COEFFICIENT, VALVE_RATE_STEP,
                                           reading_lane, sensor_row, valve_lane, valve_rows)  # noqa: F401
 from reactor_sim.core.jit import parallel_jit, prange
-from reactor_sim.core.model import ReactorParameters, rk4_lane, steady_input
+from reactor_sim.core.model import (ReactorParameters, arrhenius_singular_band, rk4_lane, rk4_stable_step, rk4_step,
+                                    steady_input)
 from reactor_sim.core.realism import noise_stream
 
 DIVERGENCE_LIMIT = 1e7
@@ -29,7 +32,7 @@ DIVERGENCE_LIMIT = 1e7
 
 @parallel_jit
 def closed_loop_lanes(plant, law, x0, integral0, ys, d, sensor, noise, valve, h, divergence_limit, x_out, u_out,
-                      u_raw_out, diverged_out, y_out, v_out):
+                      u_raw_out, frozen_out, y_out, v_out):
     """Simulate L lanes of K samples each, in parallel over lanes (numba prange; inner loop scalar).
 
     Inputs (float64, C-contiguous). Every per-lane array has L rows, or 1 row shared by all lanes:
@@ -45,11 +48,12 @@ def closed_loop_lanes(plant, law, x0, integral0, ys, d, sensor, noise, valve, h,
     noise      (L|1, K)          the sensor's standard normal draws z_k (a lane's noise stream)
     valve      (L|1, VALVE_COLUMNS)   lag coefficient, rate step ρ·h, initial position (instruments)
     h          float             RK4 step (the law's own h is its column LAW_H)
-    divergence_limit float       |T| beyond it freezes the lane and flags it
+    divergence_limit float       |T| beyond it (or a non-finite state) freezes the lane and flags it
     ========== ================ ==========================================================================
 
     Outputs (preallocated, written in place): x_out (L, K, 3) states x_k; u_out (L, K) saturated u_k;
-    u_raw_out (L, K) raw u_k; diverged_out (L,) bool; y_out (L, K) the reading y_k the controller saw;
+    u_raw_out (L, K) raw u_k; frozen_out (L,) int64 the sample k whose step diverged (the lane keeps x_k from
+    there on), −1 if none; y_out (L, K) the reading y_k the controller saw;
     v_out (L, K) the valve position v_k the plant integrated with.
 
     Sample k: y_k = reading_lane(T_j, z_j) with j = max(k − D, 0); u_k from the law at (ys_k, y_k); v_k =
@@ -80,7 +84,7 @@ def closed_loop_lanes(plant, law, x0, integral0, ys, d, sensor, noise, valve, h,
         integral = integral0[lane if integral0.shape[0] > 1 else 0]
         derivative = 0.0
         previous_ys, previous_y = ys_row[0], reading_lane(temperature, z[0], noise_std, quantization)
-        diverged = False
+        frozen = -1
         for k in range(samples):
             x_out[lane, k, 0] = c_a
             x_out[lane, k, 1] = c_b
@@ -96,13 +100,13 @@ def closed_loop_lanes(plant, law, x0, integral0, ys, d, sensor, noise, valve, h,
             u_raw_out[lane, k] = u_raw
             position = valve_lane(position, u, lag_coefficient, rate_step)
             v_out[lane, k] = position
-            if k + 1 < samples and not diverged:
+            if k + 1 < samples and frozen < 0:
                 next_a, next_b, next_t = rk4_lane(p, c_a, c_b, temperature, position, d_row[k], h)
-                if abs(next_t) <= divergence_limit:
+                if abs(next_t) <= divergence_limit and math.isfinite(next_a) and math.isfinite(next_b):
                     c_a, c_b, temperature = next_a, next_b, next_t
                 else:
-                    diverged = True
-        diverged_out[lane] = diverged
+                    frozen = k
+        frozen_out[lane] = frozen
 
 
 @dataclass
@@ -117,6 +121,7 @@ class SimulationResult:
     u_raw: np.ndarray
     u0: float
     diverged: np.ndarray
+    diverged_at: np.ndarray | None = None  # the time t_k whose step diverged (NaN if none)
     y_measured: np.ndarray | None = None   # what the controller read (the sensor)
     valve: np.ndarray | None = None        # valve position the plant integrated with
 
@@ -146,7 +151,8 @@ def run_lanes(plant, law, x0, integral0, ys, d, h: float, divergence_limit: floa
     """closed_loop_lanes on arrays shaped as its docstring says (a 1-D plant/law/x0/ys/d row = shared).
 
     Returns (x (L, K, 3), u (L, K), u_raw (L, K), diverged (L,)), and with ``instruments`` also (y (L, K),
-    v (L, K)); L is the largest lane count given. ``noise`` defaults to zeros (no draws).
+    v (L, K), frozen (L,): the sample whose step diverged, −1 if none); L is the largest lane count given.
+    ``noise`` defaults to zeros (no draws).
     """
     plant, law, x0 = _rows(plant, True), _rows(law, True), _rows(x0, True)
     integral0, ys, d = _rows(integral0), _rows(ys, True), _rows(d, True)
@@ -168,10 +174,11 @@ def run_lanes(plant, law, x0, integral0, ys, d, h: float, divergence_limit: floa
     u_raw = np.empty((lanes, samples))
     y = np.empty((lanes, samples))
     v = np.empty((lanes, samples))
-    diverged = np.zeros(lanes, dtype=np.bool_)
+    frozen = np.empty(lanes, dtype=np.int64)
     closed_loop_lanes(plant, law, x0, integral0, ys, d, sensor, noise, valve, float(h), float(divergence_limit),
-                      x, u, u_raw, diverged, y, v)
-    return (x, u, u_raw, diverged, y, v) if instruments else (x, u, u_raw, diverged)
+                      x, u, u_raw, frozen, y, v)
+    diverged = frozen >= 0
+    return (x, u, u_raw, diverged, y, v, frozen) if instruments else (x, u, u_raw, diverged)
 
 
 @dataclass(frozen=True)
@@ -210,15 +217,49 @@ def run_experiment(experiment, gains: Gains | None = None, controller_type: str 
     s = samples or experiment_samples(experiment)
     realism = experiment.realism
     noise = noise_stream(realism.seed, 0, len(s.t)) if realism.noise_std > 0.0 else None
-    x, u, u_raw, diverged, y, v = run_lanes(s.plant, law, s.x0, s.initial_output, s.ys, s.d, experiment.h,
-                                            sensor=sensor_row(realism), noise=noise,
-                                            valve=valve_rows(realism, experiment.h, s.initial_output),
-                                            instruments=True)
+    x, u, u_raw, diverged, y, v, frozen = run_lanes(s.plant, law, s.x0, s.initial_output, s.ys, s.d, experiment.h,
+                                                    sensor=sensor_row(realism), noise=noise,
+                                                    valve=valve_rows(realism, experiment.h, s.initial_output),
+                                                    instruments=True)
+    diverged_at = np.where(frozen >= 0, s.t[np.maximum(frozen, 0)], np.nan)
     if not batched:
-        x, u, u_raw, diverged, y, v = x[0], u[0], u_raw[0], diverged[0], y[0], v[0]
+        x, u, u_raw, diverged, y, v, diverged_at = x[0], u[0], u_raw[0], diverged[0], y[0], v[0], diverged_at[0]
     return SimulationResult(t=s.t, x=x, ys=np.array(s.ys), d=np.array(s.d), u=u, u_raw=u_raw,
                             u0=float(steady_input(s.ys[-1], experiment.reactor)), diverged=np.asarray(diverged),
+                            diverged_at=np.asarray(diverged_at),
                             y_measured=y if realism.has_sensor else None, valve=v if realism.has_actuator else None)
+
+
+def divergence(experiment, result: SimulationResult) -> dict | None:
+    """Of one run: None, or {"time": t_k, "cause": ...} for the sample whose step the kernel refused."""
+    if not bool(result.diverged):
+        return None
+    k = int(np.searchsorted(result.t, float(result.diverged_at)))
+    x = result.x[k]
+    u = result.valve[k] if result.valve is not None else result.u[k]
+    following = rk4_step(x, u, result.d[k], experiment.h, experiment.reactor)
+    if np.all(np.isfinite(following)):
+        cause = f"|T| = {abs(following[2]):.3g} °C exceeded {DIVERGENCE_LIMIT:g} °C"
+    else:
+        low, high = arrhenius_singular_band(experiment.reactor)
+        cause = (f"the step from T = {x[2]:.4g} °C gave a non-finite state: the {experiment.reactor.arrhenius_unit} "
+                 f"Arrhenius law exp(-E/(R·T)) overflows for T in {low:.4g}…{high:.4g} °C")
+    return {"time": float(result.t[k]), "cause": cause}
+
+
+def step_warnings(experiment) -> list[str]:
+    """Numerical warnings about an experiment: h beyond RK4's stability limit for the model linearised at the
+    initial state and at the setpoint's extremes, with the valve shut and fully open (model.rk4_stable_step)."""
+    s = experiment_samples(experiment)
+    c_a, c_b, _ = s.x0
+    states = [s.x0] + [np.array([c_a, c_b, t]) for t in (float(np.min(s.ys)), float(np.max(s.ys)))]
+    limit, where = rk4_stable_step(experiment.reactor, states)
+    if experiment.h <= limit:
+        return []
+    lam = where["lambda"]
+    return [f"h = {experiment.h:g} s exceeds RK4's stability limit for this plant, about {limit:.3g} s "
+            f"(|R(h·λ)| > 1 for λ = {lam.real:.3g}{'' if lam.imag == 0 else f'{lam.imag:+.3g}j'} 1/s at "
+            f"T = {where['T']:g} °C, u = {where['u']:g}): the trajectory is a numerical artefact"]
 
 
 def load_compiled() -> None:

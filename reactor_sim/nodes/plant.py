@@ -43,7 +43,8 @@ from std_srvs.srv import Trigger
 
 from reactor_sim.core import instruments
 from reactor_sim.core.instruments import DelayLine, lag_coefficient, reading_lane, valve_lane
-from reactor_sim.core.model import ARRHENIUS_UNITS, U_MAX, U_MIN, ReactorParameters, load_compiled, rk4_lane
+from reactor_sim.core.model import (ARRHENIUS_UNITS, U_MAX, U_MIN, ReactorParameters, load_compiled, rk4_lane,
+                                    singular_start)
 from reactor_sim.core.node_defaults import PLANT
 from reactor_sim.core.realism import NOISE_STREAM, setting_error
 from reactor_sim.ros.diagnostics import WARN_THROTTLE_S, Diagnostics
@@ -120,6 +121,8 @@ class PlantNode(Node):
         state = [float(v) for v in value("initial_state")]
         if len(state) != 3 or not all(math.isfinite(v) for v in state):
             raise NodeStartError(f"initial_state={state!r}: expected three finite numbers [C_A, C_B, T]")
+        if (problem := singular_start(state[2], self.params)) is not None:
+            raise NodeStartError(f"initial_state={state!r}: {problem}")
         self.initial_state = tuple(state)
         load_compiled()          # compiled (or loaded from the cache) now, not at the first sample
         instruments.load_compiled()

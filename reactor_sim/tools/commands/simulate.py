@@ -2,11 +2,10 @@
 from __future__ import annotations
 
 import json
-
-import numpy as np
+import sys
 
 from reactor_sim.core.experiment import evaluate, load_experiment
-from reactor_sim.core.simulate import run_experiment
+from reactor_sim.core.simulate import divergence, run_experiment, step_warnings
 from reactor_sim.tools import arguments
 from reactor_sim.tools.report import metrics_json, metrics_report, plot_runs, write_csv
 
@@ -24,16 +23,25 @@ def main(args) -> int:
     if args.plot:
         arguments.plot_file(args.plot)
     experiment = load_experiment(args.experiment)
+    warnings = step_warnings(experiment)
+    for warning in warnings:
+        print(f"warning: {experiment.name}: {warning}", file=sys.stderr)
     result = run_experiment(experiment)
-    if bool(np.any(result.diverged)):
-        print(f"warning: {experiment.name}: |T| exceeded 1e7, the run diverged")
+    diverged = divergence(experiment, result)
     metrics = evaluate(experiment, result.t, result.ys, result.y, result.u, result.x[:, :2])
+    if diverged:
+        print(f"reactor-sim simulate: error: {experiment.name}: the run diverged at t = {diverged['time']:g} s: "
+              f"{diverged['cause']}; no metric is defined", file=sys.stderr)
+        reason = f"the run diverged at t = {diverged['time']:g} s"
+        names = [k for k in metrics if k not in ("undefined", "steps")]
+        metrics = {**dict.fromkeys(names), "undefined": dict.fromkeys(names, reason)}
     if args.json:
-        print(json.dumps(metrics_json(experiment, metrics, "simulate"), indent=2))
+        print(json.dumps({**metrics_json(experiment, metrics, "simulate"), "diverged": diverged,
+                          "warnings": warnings}, indent=2))
     else:
         print(metrics_report(experiment, metrics, "simulate"))
     if args.csv:
         write_csv(args.csv, result)
     if args.plot:
         plot_runs(args.plot, [(experiment.controller_type, result.t, result.ys, result.y, result.u)], experiment.name)
-    return 0
+    return 1 if diverged else 0
