@@ -3,6 +3,7 @@ valve stages and the measurement filter against hand-computed steps, Monte Carlo
 import math
 import subprocess
 import sys
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -218,3 +219,46 @@ def test_percentiles_count_an_unsettled_run_as_the_worst():
     summary = montecarlo.percentile_summary([1.0, 2.0, np.nan] + [3.0] * 17)
     assert summary["p5"] == 1.0 and summary["p50"] == 3.0 and summary["p95"] == 3.0 and summary["worst"] is None
     assert montecarlo.percentile_summary([np.nan] * 2 + [1.0] * 18)["p95"] is None
+
+
+def test_bands_under_noise_are_at_least_the_sensor_noise_floor():
+    """Without noise the thesis' band (2 % of M_peak) is unchanged; with σ the band is at least 2σ of the
+    reading error, on the true temperature, in evaluate (simulate, run) and in the Monte Carlo figures alike."""
+    from reactor_sim.core import metrics
+    from reactor_sim.core.experiment import evaluate
+    assert Realism().band_floor == 0.0
+    assert Realism(noise_std=0.05).band_floor == pytest.approx(0.1)
+    assert Realism(noise_std=0.03, quantization=0.12).band_floor == pytest.approx(2 * math.sqrt(0.03 ** 2 + 0.0012))
+    t = np.arange(0.0, 10.0, 0.5)
+    y = 50.0 + np.where(t < 2.0, 1.0, 0.05 * np.cos(3 * t))            # peak 1 °C, then a 0.05 °C ripple
+    assert metrics.recovery_time(t, y, 50.0) != metrics.recovery_time(t, y, 50.0)        # NaN: never within 0.02
+    assert metrics.recovery_time(t, y, 50.0, floor=0.1) == 2.0
+    base = yaml.safe_load((CONFIG / "realistic_tdof_npid_disturbance.yaml").read_text())
+    noisy = experiment_from_dict(dict(base, realism={"sensor": {"noise_std": 0.05}}), source="e.yaml")
+    exact = experiment_from_dict({k: v for k, v in base.items() if k != "realism"}, source="e.yaml")
+    for experiment in (noisy, exact):
+        r = run_experiment(experiment)
+        figures = evaluate(experiment, r.t, r.ys, r.y, r.u)
+        width = max(0.02 * figures["M_peak"], experiment.realism.band_floor)
+        k = np.searchsorted(r.t, figures["t_rcy"])
+        assert np.all(np.abs(r.y[k:] - 50.0) <= width) and abs(r.y[k - 1] - 50.0) > width
+        chunk = montecarlo.run_chunk(experiment.with_changes(realism=replace(experiment.realism, uncertainty={})),
+                                     experiment.gains, experiment.controller_type, [0])
+        assert chunk.figures["t_rcy"][0] == figures["t_rcy"]
+    assert figures["t_rcy"] == 35.5    # the exact loop: the thesis' t_rcy of Table 5.5 (test_reproduce)
+
+
+def test_an_unholdable_plant_is_lost_to_physics_whatever_the_controller():
+    """On the plants of the held-fixed set whose valve range cannot hold 50 °C against d = 1 (u0 < 0), every
+    controller's M_peak and IAE are at least those of the plant with the valve held at u = 0 (the comparison
+    bound of montecarlo.physical_bound), and the thesis' and the robust gains both come within 1e-9 °C of it at p50."""
+    from reactor_control.tools.params_file import load_controller_params
+    experiment = load_experiment(CONFIG / "realistic_tdof_npid_disturbance.yaml")
+    robust = load_controller_params(CONFIG / "robust_tdof_npid.params.yaml")
+    for controller_type, gains in ((experiment.controller_type, experiment.gains), robust):
+        figures = montecarlo.run_chunk(experiment, gains, controller_type, np.arange(60)).figures
+        lost = ~figures["holdable"]
+        assert 0.2 < np.mean(lost) < 0.5 and np.all(np.isnan(figures["M_peak_bound"][~lost]))
+        assert np.all(figures["M_peak"][lost] >= figures["M_peak_bound"][lost] - 1e-12)
+        assert np.all(figures["IAE"][lost] >= figures["IAE_bound"][lost])
+        assert np.median(figures["M_peak"][lost] - figures["M_peak_bound"][lost]) < 1e-9

@@ -273,14 +273,18 @@ def experiment_from_dict(data, source: str = "<experiment>") -> Experiment:
 def evaluate(experiment: Experiment, t, ys, y, u, concentrations=None) -> dict:
     """The experiment's metrics (its metrics.kind) of one run's samples; the same for simulate, run, analyze.
 
+    Settling and recovery bands are at least the sensor's noise floor (realism.band_floor; 0 without noise).
+
     ``concentrations`` (samples × [C_A, C_B]), when given, adds the final C_A, C_B and the yield
     C_B(end)/C_A(0) of the batch to a tracking run's metrics.
     """
     u0 = float(steady_input(ys[-1], experiment.reactor))
     if experiment.metric_kind == "setpoint":
-        return metrics.setpoint_metrics(t, ys, y, u, u0, experiment.w, experiment.band, experiment.settling_base)
+        return metrics.setpoint_metrics(t, ys, y, u, u0, experiment.w, experiment.band, experiment.settling_base,
+                                        experiment.realism.band_floor)
     if experiment.metric_kind == "disturbance":
-        return metrics.disturbance_metrics(t, ys, y, u, u0, experiment.w, experiment.band)
+        return metrics.disturbance_metrics(t, ys, y, u, u0, experiment.w, experiment.band,
+                                           experiment.realism.band_floor)
     result = metrics.tracking_metrics(t, ys, y, u, u0, experiment.w)
     if concentrations is not None:
         undefined = result.pop("undefined")

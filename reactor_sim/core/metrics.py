@@ -4,6 +4,11 @@ Setpoint tests: overshoot Mp (%), settling time ts (2 % band), IAE. Disturbance 
 M_peak, recovery time t_rcy, IAE. IAE and IAEU (eq. 4.18) use the trapezoid rule of the appendix B code.
 A metric that is undefined (a response that never settles or recovers) is ``None``, and the reason is
 given in ``undefined``; it is never a number that looks valid.
+
+Under sensor noise (issue 12) the metrics stay on the true temperature, and a settling or recovery band is
+never narrower than ``floor`` (°C): the noise floor, 2σ of the sensor's reading error (realism.band_floor).
+A band below what the instrument resolves cannot be verified on the plant, and the true temperature of any
+loop closed on that sensor ripples by a part of it. ``floor`` = 0 (no noise) is the thesis' definition.
 """
 from __future__ import annotations
 
@@ -58,16 +63,17 @@ def last_exit_time(t, deviation, band):
     return np.where(~any_outside, t[0], np.where(settled, t[index], np.nan))
 
 
-def settling_time(t, y, y_initial, y_final, band: float = 0.02, base: str = SETTLING_BASE_FINAL):
+def settling_time(t, y, y_initial, y_final, band: float = 0.02, base: str = SETTLING_BASE_FINAL,
+                  floor: float = 0.0):
     """ts: time after which y stays within band·base of the final value, measured from the step at t[0].
 
     base "final_value": band·|y_final| (2 % of 50 °C = 1 °C, as the thesis'
-    figures imply); base "step": band·|y_final − y_initial|.
+    figures imply); base "step": band·|y_final − y_initial|. The width is at least ``floor`` (°C).
     """
     if base not in SETTLING_BASES:
         raise ValueError(f"settling base must be one of {SETTLING_BASES}, got {base!r}")
     width = band * (abs(y_final) if base == SETTLING_BASE_FINAL else abs(y_final - y_initial))
-    return last_exit_time(t, np.asarray(y) - y_final, width) - t[0]
+    return last_exit_time(t, np.asarray(y) - y_final, np.maximum(width, floor)) - t[0]
 
 
 def peak_deviation(y, ys) -> np.ndarray:
@@ -75,11 +81,12 @@ def peak_deviation(y, ys) -> np.ndarray:
     return np.max(np.abs(np.asarray(y, dtype=float) - np.asarray(ys, dtype=float)), axis=-1)
 
 
-def recovery_time(t, y, ys, band: float = 0.02):
-    """t_rcy: time after which |y − ys| stays within band·M_peak, the 2 % band of the peak deviation."""
+def recovery_time(t, y, ys, band: float = 0.02, floor: float = 0.0):
+    """t_rcy: time after which |y − ys| stays within band·M_peak, the 2 % band of the peak deviation (at least
+    ``floor`` °C wide)."""
     deviation = np.asarray(y, dtype=float) - np.asarray(ys, dtype=float)
     width = band * np.max(np.abs(deviation), axis=-1, keepdims=True)
-    return last_exit_time(t, deviation, width) - t[0]
+    return last_exit_time(t, deviation, np.maximum(width, floor)) - t[0]
 
 
 def _value(x):
@@ -99,17 +106,17 @@ def setpoint_steps(ys, y) -> list[int]:
     return starts + [int(k) for k in np.flatnonzero(np.diff(ys) != 0) + 1]
 
 
-def step_response(t, ys, y, k0: int, k1: int, band: float, base: str) -> dict:
+def step_response(t, ys, y, k0: int, k1: int, band: float, base: str, floor: float = 0.0) -> dict:
     """Mp and ts of the step starting at sample k0 and lasting until k1 (the next step or the end): from
     y(t_k0) to ys(t_k0), either direction; Mp in % of the step (0 when y never passes the new setpoint), ts
     from the step's time."""
     t, y = np.asarray(t[k0:k1], dtype=float), np.asarray(y[k0:k1], dtype=float)
     y_initial, y_final = float(y[0]), float(ys[k0])
     return {"t": float(t[0]), "from": y_initial, "to": y_final, "Mp": _value(overshoot(y, y_initial, y_final)),
-            "ts": _value(settling_time(t, y, y_initial, y_final, band, base))}
+            "ts": _value(settling_time(t, y, y_initial, y_final, band, base, floor))}
 
 
-def setpoint_metrics(t, ys, y, u=None, u0=0.0, w=0.0, band=0.02, base=SETTLING_BASE_FINAL) -> dict:
+def setpoint_metrics(t, ys, y, u=None, u0=0.0, w=0.0, band=0.02, base=SETTLING_BASE_FINAL, floor=0.0) -> dict:
     """Mp (%), ts (s), IAE and IAEU of a setpoint-step response (scalar run), per step.
 
     Each step (setpoint_steps) is measured on its own stretch, up or down (step_response); Mp and ts are the
@@ -125,7 +132,7 @@ def setpoint_metrics(t, ys, y, u=None, u0=0.0, w=0.0, band=0.02, base=SETTLING_B
         undefined["Mp"] = undefined["ts"] = (f"the setpoint changes {len(starts)} times, not a step test "
                                              f"(metrics kind tracking measures it)")
         return result
-    steps = [step_response(t, ys, y, k0, k1, band, base) for k0, k1 in zip(starts, starts[1:] + [len(y)])]
+    steps = [step_response(t, ys, y, k0, k1, band, base, floor) for k0, k1 in zip(starts, starts[1:] + [len(y)])]
     overshoots = [s["Mp"] for s in steps if s["Mp"] is not None]
     result["Mp"] = max(overshoots) if overshoots else None
     if result["Mp"] is None:
@@ -142,14 +149,15 @@ def setpoint_metrics(t, ys, y, u=None, u0=0.0, w=0.0, band=0.02, base=SETTLING_B
     return result
 
 
-def disturbance_metrics(t, ys, y, u=None, u0=0.0, w=0.0, band=0.02) -> dict:
+def disturbance_metrics(t, ys, y, u=None, u0=0.0, w=0.0, band=0.02, floor=0.0) -> dict:
     """M_peak (°C), t_rcy (s), IAE and IAEU of one disturbance response (scalar run)."""
     ys = np.broadcast_to(np.asarray(ys, dtype=float), np.shape(y))
-    t_rcy = _value(recovery_time(t, y, ys, band))
+    t_rcy = _value(recovery_time(t, y, ys, band, floor))
     result = {"M_peak": float(peak_deviation(y, ys)), "t_rcy": t_rcy, "IAE": float(iae(t, ys, y))}
     if u is not None:
         result["IAEU"] = float(iaeu(t, ys, y, u, u0, w))
-    result["undefined"] = {} if t_rcy is not None else {"t_rcy": f"never recovers within {band:.0%} of M_peak"}
+    within = f"{band:.0%} of M_peak" + (f" (at least {floor:g} °C)" if floor else "")
+    result["undefined"] = {} if t_rcy is not None else {"t_rcy": f"never recovers within {within}"}
     return result
 
 

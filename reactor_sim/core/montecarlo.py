@@ -10,6 +10,14 @@ valve travel Σ|Δu| and the reversals of the command u (metrics.chatter_count),
 temperature limit, or diverged), ``unsettled`` (ts or t_rcy undefined) and ``holdable``: whether the valve
 range can hold the final setpoint against the final disturbance on that plant at all (0 <= u0 <= 1 with the
 disturbance, no reaction): a plant that cannot is lost to physics, whatever the controller.
+
+The proof, and the bound every controller meets on such a plant (``physical_bound``): with no reactant (the
+thesis' disturbance test starts at C_A = C_B = 0, so no reaction ever runs) dT/dt = α1 + α2·T + d + (β1 + β2·T)·u,
+increasing in u wherever β1 + β2·T > 0. If u0 < 0, then dT/dt > 0 at T = ys even at u = 0 for every u in
+[0, 1], and by the comparison theorem T(t) >= T_0(t), the plant with the valve held at u = 0 (at u = 1, and
+T <= T_1(t), if u0 > 1). So M_peak >= max|T_0 − ys| and IAE >= ∫|T_0 − ys| dt for any controller, noise or
+valve: ``M_peak_bound`` and ``IAE_bound`` (NaN on a holdable plant or when the test has reactant).
+Settling and recovery bands are at least the sensor's noise floor (realism.band_floor, metrics docstring).
 """
 from __future__ import annotations
 
@@ -62,6 +70,7 @@ def envelope_stride(samples: int) -> int:
 def run_metrics(experiment, t, ys, y, u, diverged, temperature_limit: float) -> dict:
     """The per-run figures of the module docstring for lanes y (n, samples), u (n, samples)."""
     ys = np.broadcast_to(np.asarray(ys, dtype=float), y.shape)
+    floor = experiment.realism.band_floor
     figures = {}
     if experiment.metric_kind == "setpoint":
         y_initial, y_final = y[:, 0], ys[0, -1]
@@ -71,11 +80,11 @@ def run_metrics(experiment, t, ys, y, u, diverged, temperature_limit: float) -> 
                 / np.abs(step) * 100.0
         width = experiment.band * (abs(y_final) if experiment.settling_base == metrics.SETTLING_BASE_FINAL
                                    else np.abs(step)[:, None])
-        figures["ts"] = metrics.last_exit_time(t, y - y_final, width) - t[0]
+        figures["ts"] = metrics.last_exit_time(t, y - y_final, np.maximum(width, floor)) - t[0]
         settled = figures["ts"]
     elif experiment.metric_kind == "disturbance":
         figures["M_peak"] = metrics.peak_deviation(y, ys)
-        figures["t_rcy"] = metrics.recovery_time(t, y, ys, experiment.band)
+        figures["t_rcy"] = metrics.recovery_time(t, y, ys, experiment.band, floor)
         settled = figures["t_rcy"]
     else:
         raise ValueError(f"{experiment.source}: a Monte Carlo study needs a setpoint or disturbance test, "
@@ -106,9 +115,28 @@ def run_chunk(experiment, gains: Gains, controller_type: str, indices,
     plants = scenario_draws(experiment.realism, experiment.reactor, experiment.initial_state, indices)
     u_hold = steady_input_rows(result.ys[-1], plants.plant, result.d[-1])
     figures["holdable"] = (u_hold >= 0.0) & (u_hold <= 1.0)
+    if experiment.metric_kind == "disturbance":
+        figures.update(physical_bound(experiment, plants, u_hold))
     stride = envelope_stride(len(result.t))
     return ChunkResult(indices=np.asarray(indices), figures=figures, envelope_t=result.t[::stride],
                        envelope_y=result.y[:, ::stride].copy())
+
+
+def physical_bound(experiment, plants, u_hold) -> dict:
+    """M_peak_bound, IAE_bound of the plants whose u_hold is outside [0, 1] (module docstring): the plant's own
+    RK4 loop with the valve held at the limit it violates from t = 0, an exact sensor and valve; NaN elsewhere
+    and for every plant when it starts with reactant (the comparison does not hold with reactions)."""
+    bound = {"M_peak_bound": np.full(len(u_hold), np.nan), "IAE_bound": np.full(len(u_hold), np.nan)}
+    lost = np.flatnonzero((u_hold < 0.0) | (u_hold > 1.0))
+    if len(lost) == 0 or np.any(plants.initial_state[:, :2] != 0.0):
+        return bound
+    held = np.where(u_hold[lost] < 0.0, 0.0, 1.0)
+    s = experiment_samples(experiment)
+    law = law_rows("pid", Gains(kp=0.0, ki=0.0, kd=0.0), experiment.h)
+    x, u, _, _ = run_lanes(plants.plant[lost], law, plants.initial_state[lost], held, s.ys, s.d, experiment.h)
+    bound["M_peak_bound"][lost] = metrics.peak_deviation(x[:, :, 2], s.ys)
+    bound["IAE_bound"][lost] = metrics.iae(s.t, s.ys, x[:, :, 2])
+    return bound
 
 
 def chunks_of(samples: int, chunk_size: int) -> list[np.ndarray]:
@@ -139,16 +167,23 @@ def percentile_summary(values) -> dict:
 
 def summarize(experiment, study: ChunkResult) -> dict:
     """Percentiles of every metric (over all runs, and over the holdable plants alone), the shares of unsafe,
-    unsettled and unholdable runs."""
+    unsettled and unholdable runs (and of holdable runs that never settle), the band floor, and on the
+    unholdable plants how far M_peak and IAE are above their physical bound (0 = what physics forces)."""
+    figures = study.figures
     keys = THESIS_METRICS[experiment.metric_kind] + EFFORT_METRICS
-    holdable = study.figures["holdable"]
+    holdable = figures["holdable"]
+    bounded = ~np.isnan(figures["M_peak_bound"]) if "M_peak_bound" in figures else np.zeros_like(holdable)
     return {"runs": int(len(study.indices)),
-            "metrics": {key: percentile_summary(study.figures[key]) for key in keys},
-            "unsafe_share": float(np.mean(study.figures["unsafe"])),
-            "unsettled_share": float(np.mean(study.figures["unsettled"])),
+            "band_floor": experiment.realism.band_floor,
+            "metrics": {key: percentile_summary(figures[key]) for key in keys},
+            "unsafe_share": float(np.mean(figures["unsafe"])),
+            "unsettled_share": float(np.mean(figures["unsettled"])),
             "unholdable_share": float(np.mean(~holdable)),
-            "metrics_holdable": {key: percentile_summary(study.figures[key][holdable]) for key in keys}
-            if np.any(holdable) else None}
+            "metrics_holdable": {key: percentile_summary(figures[key][holdable]) for key in keys}
+            if np.any(holdable) else None,
+            "unsettled_share_holdable": float(np.mean(figures["unsettled"][holdable])) if np.any(holdable) else None,
+            "unholdable_above_bound": {key: percentile_summary(figures[key][bounded] - figures[f"{key}_bound"][bounded])
+                                       for key in ("M_peak", "IAE")} if np.any(bounded) else None}
 
 
 def envelope(study: ChunkResult) -> dict:

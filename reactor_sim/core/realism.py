@@ -98,6 +98,12 @@ class Realism:
     def has_actuator(self) -> bool:
         return self.lag > 0.0 or math.isfinite(self.rate_limit)
 
+    @property
+    def band_floor(self) -> float:
+        """The narrowest settling/recovery band (°C) the sensor can verify: 2σ of its reading error, the noise
+        σ and the quantisation's q/√12 (metrics module docstring); 0 for an exact sensor (the thesis' band)."""
+        return 2.0 * math.sqrt(self.noise_std ** 2 + self.quantization ** 2 / 12.0)
+
     def spec(self) -> dict:
         """The settings as an experiment file's `realism` mapping."""
         uncertainty = {}

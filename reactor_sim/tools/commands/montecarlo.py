@@ -108,20 +108,28 @@ def format_summary(report: dict) -> str:
              f"plants, seed {realism.seed}, noise σ = {realism.noise_std:g} °C, valve lag {realism.lag:g} s, "
              f"{len(realism.uncertainty)} uncertain entries ({report['wall_time_s']:.1f} s)",
              f"  {'':<16}{'p5':>11}{'p50':>11}{'p95':>11}{'worst':>11}"]
-    for key, values in summary["metrics"].items():
-        lines.append(f"  {LABELS[key]:<16}" + "".join(
-            f"{'undefined' if values[q] is None else format(values[q], '.4g'):>11}" for q in ("p5", "p50", "p95",
-                                                                                               "worst")))
+    lines += _rows(summary["metrics"])
+    if summary["band_floor"] > 0:
+        lines.append(f"  settling/recovery band at least {summary['band_floor']:g} °C (2σ of the sensor's reading "
+                     "error), on the true temperature")
     lines.append(f"  unsafe (|T| > {report['temperature_limit']:g} °C or diverged): {summary['unsafe_share']:.1%};"
                  f"  never settle: {summary['unsettled_share']:.1%}")
     if summary["unholdable_share"] > 0:
         lines.append(f"  {summary['unholdable_share']:.1%} of the plants cannot hold the setpoint with u in [0, 1] "
                      "(physics); over the others:")
-        for key, values in (summary["metrics_holdable"] or {}).items():
-            lines.append(f"  {LABELS[key]:<16}" + "".join(
-                f"{'undefined' if values[q] is None else format(values[q], '.4g'):>11}"
-                for q in ("p5", "p50", "p95", "worst")))
+        lines += _rows(summary["metrics_holdable"] or {})
+        if summary["unsettled_share_holdable"] is not None:
+            lines.append(f"  never settle, of the holdable plants: {summary['unsettled_share_holdable']:.1%}")
+        if summary.get("unholdable_above_bound"):
+            lines.append("  the unholdable plants, above the bound no controller can beat (valve held at its limit):")
+            lines += _rows({f"{key} − bound": values for key, values in summary["unholdable_above_bound"].items()})
     return "\n".join(lines)
+
+
+def _rows(metrics: dict) -> list[str]:
+    return [f"  {LABELS.get(key, key):<16}" + "".join(
+        f"{'undefined' if values[q] is None else format(values[q], '.4g'):>11}" for q in ("p5", "p50", "p95", "worst"))
+        for key, values in metrics.items()]
 
 
 def summary_json(report: dict) -> dict:
