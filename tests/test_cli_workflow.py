@@ -190,7 +190,6 @@ def test_profile_and_controller_switched_field_by_field_publish_no_foreign_value
     assert np.max(np.abs(got_u - u)) <= 1e-9, outputs
 
 
-@pytest.mark.xfail(reason="open: since the merge of issue 11 (lockstep inputs held only within the look-ahead window) the run after ~/reset does not start (no sample within 120 s); re-arm itself still works", strict=False)
 def test_rearm_after_a_safety_alarm_and_reset_without_restarting_a_process(started):
     from std_srvs.srv import Trigger
 

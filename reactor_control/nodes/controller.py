@@ -114,7 +114,7 @@ class ControllerNode(SamplePairing, Node):
 
     def restart(self) -> None:
         """Forget the state: the next sample starts the controller from initial_output (as after start)."""
-        self.init_pairing(self.lockstep)
+        self.init_pairing(self.lockstep, self.pairing_h)
         self.controller.last = None
 
     def _gains(self, changes: dict) -> Gains:

@@ -50,7 +50,7 @@ class SamplePairing(ABC):
 
     def restart(self) -> None:
         """Start afresh at the next sample (the node resets its control law too)."""
-        self.init_pairing(self.lockstep)
+        self.init_pairing(self.lockstep, self.pairing_h)
 
     def on_setpoint(self, msg: Temperature) -> None:
         ys = msg.temperature
