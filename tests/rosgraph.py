@@ -11,6 +11,7 @@ process group afterwards.
 from __future__ import annotations
 
 import contextlib
+import csv
 import os
 import signal
 import subprocess
@@ -18,6 +19,8 @@ import sys
 import tempfile
 import time
 from pathlib import Path
+
+import numpy as np
 
 VENV = Path(sys.prefix)
 
@@ -152,3 +155,29 @@ def processes_with(text: str) -> list[int]:
         if text in cmdline and state != "Z":
             found.append(int(entry.name))
     return found
+
+
+def read_csv(path) -> dict:
+    """A `reactor-sim run --csv` file as {column: array}."""
+    with open(path) as handle:
+        rows = list(csv.DictReader(handle))
+    return {key: np.array([float(row[key]) for row in rows]) for key in rows[0]}
+
+
+def run_experiments_through_the_graph(paths, out: Path, env: dict, timeout: float) -> dict:
+    """`reactor-sim run --mode lockstep --json --csv` of each experiment file at once, each in namespace
+    ns_<stem>: {stem: (exit code, output)}; the trajectories are in out/<stem>.csv (read_csv)."""
+    runs = {}
+    for path in paths:
+        command = [sys.executable, "-m", "reactor_sim.tools.cli", "run", str(path), "--mode", "lockstep", "--json",
+                   "--namespace", f"ns_{path.stem}", "--csv", str(out / f"{path.stem}.csv")]
+        runs[path.stem] = NodeProcess.start(command, env)
+    results = {}
+    try:
+        for name, process in runs.items():
+            code = process.wait(timeout=timeout)
+            results[name] = (code, process.output())
+    finally:
+        for process in runs.values():
+            process.kill_group()
+    return results

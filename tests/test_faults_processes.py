@@ -301,7 +301,7 @@ def test_respawned_controller_picks_up_without_a_bump(tmp_path):
     and the temperature stays within 0.01 °C of the uninterrupted offline run."""
     from reactor_sim.core.experiment import load_experiment
     from reactor_sim.core.simulate import run_experiment
-    from tests.test_graph_lockstep import read_csv
+    from tests.rosgraph import read_csv
 
     csv = tmp_path / "respawn.csv"
     name = unique("respawn")

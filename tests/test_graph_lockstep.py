@@ -6,9 +6,7 @@ shows that the graphs do not talk across namespaces.
 """
 from __future__ import annotations
 
-import csv
 import json
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -17,7 +15,7 @@ import pytest
 from reactor_sim.tools.report import metrics_json
 from reactor_sim.core.experiment import evaluate, load_experiment
 from reactor_sim.core.simulate import run_experiment
-from tests.rosgraph import NodeProcess, ros_env
+from tests.rosgraph import read_csv, ros_env, run_experiments_through_the_graph
 
 pytestmark = pytest.mark.ros
 
@@ -28,32 +26,11 @@ DOMAIN_ID = 10
 RUN_TIMEOUT_S = 240
 
 
-def read_csv(path) -> dict:
-    with open(path) as handle:
-        rows = list(csv.DictReader(handle))
-    return {key: np.array([float(row[key]) for row in rows]) for key in rows[0]}
-
-
 @pytest.fixture(scope="module")
 def graph_runs(tmp_path_factory):
     """reactor-sim run --csv of every thesis experiment, concurrently, in namespaces ns_<name>."""
     out = tmp_path_factory.mktemp("graph_runs")
-    env = ros_env(DOMAIN_ID)
-    runs = {}
-    for path in EXPERIMENTS:
-        name = path.stem
-        command = [sys.executable, "-m", "reactor_sim.tools.cli", "run", str(path), "--mode", "lockstep", "--json",
-                   "--namespace", f"ns_{name}", "--csv", str(out / f"{name}.csv")]
-        runs[name] = NodeProcess.start(command, env)
-    results = {}
-    try:
-        for name, process in runs.items():
-            code = process.wait(timeout=RUN_TIMEOUT_S)
-            results[name] = (code, process.output())
-    finally:
-        for process in runs.values():
-            process.kill_group()
-    return out, results
+    return out, run_experiments_through_the_graph(EXPERIMENTS, out, ros_env(DOMAIN_ID), RUN_TIMEOUT_S)
 
 
 def test_the_thesis_experiments_have_4000_steps():
