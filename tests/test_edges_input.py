@@ -17,7 +17,7 @@ from conftest import CONFIG
 from reactor_sim.core import bounded_yaml, metrics
 from reactor_sim.core.experiment import ExperimentError, experiment_from_text, load_experiment
 from reactor_sim.tools import cli
-from reactor_sim.tools.bag import EXPERIMENT_KEY, BagError, BagWriter
+from reactor_sim.tools.bag import EXPERIMENT_KEY, BagWriter
 
 pytestmark = pytest.mark.core
 

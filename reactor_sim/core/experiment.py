@@ -47,7 +47,7 @@ import math
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
-from reactor_control.core.cascade import CascadeSettings, cascade_errors, whole_samples
+from reactor_control.core.cascade import CascadeSettings, whole_samples
 from reactor_control.core.nmpc import NMPCSettings
 from reactor_control.core.controllers import (ANTI_WINDUP_MODES, CONTROLLER_TYPES, DERIVATIVE_FILTERS, Gains,
                                          gain_errors)

@@ -27,7 +27,7 @@ import numpy as np
 
 from reactor_control.core.controllers import Gains
 from reactor_sim.core import metrics
-from reactor_sim.core.metrics import CHATTER_THRESHOLD, chatter_count, total_variation  # noqa: F401 (re-exported)
+from reactor_sim.core.metrics import chatter_count, total_variation
 from reactor_sim.core.experiment import evaluate
 from reactor_sim.core.model import steady_input
 from reactor_sim.core.simulate import experiment_samples, run_experiment
