@@ -68,6 +68,15 @@ class Penalties:
                 raise ValueError(f"{name.replace('_', ' ')} must be finite and >= 0, got {value!r}")
 
 
+def tuning_experiments(experiments) -> list:
+    """The experiments as a list, each a setpoint or disturbance test (what the objectives measure)."""
+    for experiment in experiments:
+        if experiment.metric_kind not in ("setpoint", "disturbance"):
+            raise ValueError(f"{experiment.source}: tuning needs a setpoint or disturbance test, "
+                             f"got metrics.kind {experiment.metric_kind!r}")
+    return list(experiments)
+
+
 class Objective:
     """J(θ) of the module docstring for a controller type over a list of experiments.
 
@@ -85,11 +94,7 @@ class Objective:
             raise ValueError(f"IAEU weight w must be finite and >= 0, got {w!r}")
         if np.isnan(sigma) or sigma <= 0.0:
             raise ValueError(f"sigma must be > 0 (inf: linear integral), got {sigma!r}")
-        for experiment in experiments:
-            if experiment.metric_kind not in ("setpoint", "disturbance"):
-                raise ValueError(f"{experiment.source}: tuning needs a setpoint or disturbance test, "
-                                 f"got metrics.kind {experiment.metric_kind!r}")
-        self.experiments = list(experiments)
+        self.experiments = tuning_experiments(experiments)
         self.controller_type = controller_type
         self.w = float(w)
         self.tune_sigma = tune_sigma

@@ -21,7 +21,8 @@ from __future__ import annotations
 import numpy as np
 
 from reactor_control.core.controllers import Gains
-from reactor_control.core.tuning.objective import DEFAULT_SIGMA_BOUNDS, TUNED_PARAMETERS, default_bounds
+from reactor_control.core.tuning.objective import (DEFAULT_SIGMA_BOUNDS, TUNED_PARAMETERS, default_bounds,
+                                                   tuning_experiments)
 from reactor_sim.core.montecarlo import run_chunk
 from reactor_sim.core.simulate import DIVERGENCE_LIMIT
 
@@ -67,11 +68,7 @@ class ScenarioObjective:
             if not (np.isfinite(value) and value >= 0.0):
                 raise ValueError(f"{name} must be finite and >= 0, got {value!r}")
         self.peak_weight = float(peak_weight)
-        for experiment in experiments:
-            if experiment.metric_kind not in ("setpoint", "disturbance"):
-                raise ValueError(f"{experiment.source}: tuning needs a setpoint or disturbance test, "
-                                 f"got metrics.kind {experiment.metric_kind!r}")
-        self.experiments = list(experiments)
+        self.experiments = tuning_experiments(experiments)
         self.controller_type = controller_type
         self.scenarios = int(scenarios)
         self.risk_measure = risk_measure
