@@ -15,7 +15,7 @@ import pytest
 from reactor_control.core.controllers import Controller, Gains, law_rows
 from reactor_sim.core.experiment import load_experiment
 from reactor_sim.core.model import ReactorParameters, rk4_step
-from reactor_sim.core.simulate import run_experiment, run_lanes
+from reactor_sim.core.simulate import lane_outputs, run_experiment, run_lanes
 
 pytestmark = pytest.mark.core
 
@@ -77,6 +77,28 @@ def test_shared_rows_broadcast_over_lanes():
         np.testing.assert_array_equal(batch.u_raw[i], single.u_raw)
     with pytest.raises(ValueError, match="lanes"):
         run_lanes(ReactorParameters().row, np.zeros((2, 9)), np.zeros((3, 3)), 0.0, [50.0, 50.0], [0.0, 0.0], H)
+
+
+def test_one_lane_runs_the_serial_kernel_and_never_touches_the_parallel_one():
+    code = ("from reactor_sim.core import simulate; from reactor_sim.core.experiment import load_experiment; "
+            "simulate.run_experiment(load_experiment('config/pid_setpoint.yaml')); "
+            "print(len(simulate.closed_loop_lanes_serial.signatures), len(simulate.closed_loop_lanes.signatures))")
+    out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, check=True)
+    assert out.stdout.split() == ["1", "0"]
+
+
+def test_outputs_are_reused_when_given():
+    experiment = load_experiment(ROOT / "config" / "tdof_npid_setpoint.yaml")
+    kp = np.array([0.5, 1.1, 3.0])
+    gains = Gains(**{**experiment.gains.as_dict(), "kp": kp})
+    outputs = lane_outputs(3, 4001)
+    reused = run_experiment(experiment, gains=gains, outputs=outputs)
+    assert reused.x is outputs[0] and reused.u is outputs[1]
+    fresh = run_experiment(experiment, gains=gains)
+    np.testing.assert_array_equal(reused.x, fresh.x)
+    np.testing.assert_array_equal(reused.u_raw, fresh.u_raw)
+    with pytest.raises(ValueError, match=r"lane_outputs\(3, 4001\)"):
+        run_experiment(experiment, gains=gains, outputs=lane_outputs(2, 4001))
 
 
 def test_divergence_freezes_the_lane_and_flags_it():

@@ -71,6 +71,18 @@ def test_iae_is_the_appendix_trapezoid():
     assert metrics.iaeu(t, e, 0 * e, u, 0.3, w=2.0) == pytest.approx(appendix + 2 * 0.2 * 200.0, rel=1e-12)
 
 
+@pytest.mark.parametrize("samples", [1, 2, 9, 129, 137, 258, 4001, 20001])
+def test_trapezoid_is_numpys_expression_to_the_bit(samples):
+    rng = np.random.default_rng(samples)
+    t = np.cumsum(rng.random(samples))
+    values = np.abs(rng.normal(0.0, 10.0, (3, 4, samples)))
+    numpy_trapezoid = np.sum(0.5 * np.diff(t) * (values[..., 1:] + values[..., :-1]), axis=-1)
+    np.testing.assert_array_equal(metrics.trapezoid(values, t), numpy_trapezoid)
+    assert metrics.trapezoid(values[1, 2], t) == numpy_trapezoid[1, 2]
+    with pytest.raises(ValueError, match="one time per sample"):
+        metrics.trapezoid(values, t[:-1])
+
+
 def test_never_settling_is_undefined_not_a_number():
     t = np.arange(0, 10, 0.1)
     y = 1.0 + 0.5 * np.sin(t)

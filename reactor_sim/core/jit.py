@@ -1,8 +1,10 @@
 """numba for the compiled core (model, control law, closed loop over lanes), its cache where the user can write.
 
-Every compiled function is ``jit`` (nopython, ``cache=True``) or ``parallel_jit`` (also ``parallel=True``,
-for a ``prange`` over lanes). Floating point is IEEE as in numpy: ``error_model="numpy"`` (x/0 gives
-±inf or NaN instead of raising ZeroDivisionError) and no fastmath (no reassociation, no contraction), so
+Every compiled function is ``jit`` (nopython, ``cache=True``) or, for a ``prange`` over lanes,
+``lane_kernels``: one source compiled twice, with ``parallel=True`` (batches, all threads) and without (one
+lane: prange read as range, so a single-lane run neither compiles the parallel kernel, ~1.5 CPU-seconds of
+a cold start, nor starts the threading layer). Floating point is IEEE as in numpy: ``error_model="numpy"``
+(x/0 gives ±inf or NaN instead of raising ZeroDivisionError) and no fastmath (no reassociation, no contraction), so
 the compiled law and model give numpy's results to the bit (exp from libm: numpy's AVX-512 exp may
 differ from it in the last bit). The machine code is cached on disk, so only the first use on a
 machine compiles (seconds); later processes load it (tens of ms).
@@ -23,6 +25,7 @@ from __future__ import annotations
 import functools
 import os
 import tempfile
+import types
 from pathlib import Path
 
 
@@ -57,6 +60,18 @@ numba.config.CACHE_DIR = CACHE_DIR   # in case numba was imported before this mo
 jit = functools.partial(numba.njit, cache=True, error_model="numpy")
 parallel_jit = functools.partial(numba.njit, cache=True, error_model="numpy", parallel=True)
 prange = numba.prange
+
+
+def lane_kernels(function):
+    """(parallel, serial): ``function`` compiled with parallel=True and, as ``<name>_serial``, without.
+
+    The serial compilation is of a copy under its own name, so the two have their own cache files.
+    """
+    serial = types.FunctionType(function.__code__, function.__globals__, f"{function.__name__}_serial",
+                                function.__defaults__, function.__closure__)
+    serial.__qualname__ = f"{function.__qualname__}_serial"
+    serial.__doc__ = function.__doc__
+    return parallel_jit(function), jit(serial)
 
 
 def set_threads(count: int) -> None:

@@ -14,27 +14,105 @@ from __future__ import annotations
 
 import numpy as np
 
+from reactor_sim.core.jit import jit
+
 SETTLING_BASE_FINAL = "final_value"
 SETTLING_BASE_STEP = "step"
 SETTLING_BASES = (SETTLING_BASE_FINAL, SETTLING_BASE_STEP)
 CHATTER_THRESHOLD = 1e-3
 
 
+@jit
+def _trapezoid_rows(values, t, out):
+    """out[r] = Σ_k 0.5·(t_k+1 − t_k)·(v_r,k+1 + v_r,k) in numpy's np.sum order (pairwise summation: blocks of
+    <= 128 terms added by 8 accumulators, a longer range split in two at a multiple of 8 below its middle).
+    numpy recurses; this walks the same tree with an explicit stack (numba's cache cannot load a recursive
+    function), all in one function (one compile)."""
+    frame_start = np.empty(64, dtype=np.int64)
+    frame_count = np.empty(64, dtype=np.int64)
+    frame_stage = np.empty(64, dtype=np.int64)
+    sums = np.empty(64)
+    partial = np.empty(8)
+    for row in range(values.shape[0]):
+        v = values[row]
+        frame_start[0], frame_count[0], frame_stage[0] = 0, values.shape[1] - 1, 0
+        top, filled = 0, 0
+        while top >= 0:
+            start, count = frame_start[top], frame_count[top]
+            half = count // 2
+            half -= half % 8
+            if count < 8:
+                total = -0.0
+                for k in range(start, start + count):
+                    total += 0.5 * (t[k + 1] - t[k]) * (v[k + 1] + v[k])
+                sums[filled] = total
+                filled += 1
+                top -= 1
+            elif count <= 128:
+                for j in range(8):
+                    k = start + j
+                    partial[j] = 0.5 * (t[k + 1] - t[k]) * (v[k + 1] + v[k])
+                i = 8
+                while i < count - count % 8:
+                    for j in range(8):
+                        k = start + i + j
+                        partial[j] += 0.5 * (t[k + 1] - t[k]) * (v[k + 1] + v[k])
+                    i += 8
+                total = ((partial[0] + partial[1]) + (partial[2] + partial[3])) \
+                    + ((partial[4] + partial[5]) + (partial[6] + partial[7]))
+                for k in range(start + i, start + count):
+                    total += 0.5 * (t[k + 1] - t[k]) * (v[k + 1] + v[k])
+                sums[filled] = total
+                filled += 1
+                top -= 1
+            elif frame_stage[top] < 2:
+                frame_stage[top] += 1
+                first = frame_stage[top] == 1
+                top += 1
+                frame_start[top] = start if first else start + half
+                frame_count[top] = half if first else count - half
+                frame_stage[top] = 0
+            else:
+                filled -= 1
+                sums[filled - 1] = sums[filled - 1] + sums[filled]
+                top -= 1
+        out[row] = 0.0 + sums[0]
+
+
 def trapezoid(values, t) -> np.ndarray:
-    """∫ values dt by the trapezoid rule along the last axis: 0.5·h·(v0 + 2·Σ v_inner + v_end) for even h."""
+    """∫ values dt by the trapezoid rule along the last axis: Σ 0.5·Δt_k·(v_k+1 + v_k) (appendix B).
+
+    Compiled; the terms and their summation order are numpy's ``np.sum(0.5 * np.diff(t) * (v[..., 1:] +
+    v[..., :-1]), axis=-1)`` (pairwise summation), so the result is that expression's to the bit, without
+    its four temporary arrays (the tuner integrates 40 × 4001 samples per swarm evaluation).
+    """
     values = np.asarray(values, dtype=float)
-    dt = np.diff(np.asarray(t, dtype=float))
-    return np.sum(0.5 * dt * (values[..., 1:] + values[..., :-1]), axis=-1)
+    t = np.require(t, dtype=np.float64, requirements=("C", "W"))
+    if t.ndim != 1 or t.shape[0] != values.shape[-1]:
+        raise ValueError(f"trapezoid needs one time per sample: t {t.shape}, values {values.shape}")
+    rows = np.require(values.reshape(-1, values.shape[-1]), requirements=("C", "W"))
+    out = np.zeros(rows.shape[0])
+    if values.shape[-1] > 1:
+        _trapezoid_rows(rows, t, out)
+    return out.reshape(values.shape[:-1]) if values.ndim > 1 else out[0]
+
+
+def _absolute_difference(a, b) -> np.ndarray:
+    """|a − b| as one new float array (abs in place: for 40 lanes a second temporary costs more than the sums)."""
+    difference = np.subtract(a, b, dtype=float)
+    return np.abs(difference, out=difference)
 
 
 def iae(t, ys, y) -> np.ndarray:
     """Integral of absolute error ∫|ys − y| dt, eq. 4.14 / 5.1."""
-    return trapezoid(np.abs(np.asarray(ys) - np.asarray(y)), t)
+    return trapezoid(_absolute_difference(ys, y), t)
 
 
 def iaeu(t, ys, y, u, u0, w: float) -> np.ndarray:
-    """IAEU = ∫ |e| + w·|u − u0| dt, eq. 4.18 (w = 0 gives the IAE)."""
-    return trapezoid(np.abs(np.asarray(ys) - np.asarray(y)) + w * np.abs(np.asarray(u) - u0), t)
+    """IAEU = ∫ |e| + w·|u − u0| dt, eq. 4.18 (w = 0 gives the IAE, and skips the u term)."""
+    if not w:
+        return iae(t, ys, y)
+    return trapezoid(_absolute_difference(ys, y) + w * np.abs(np.asarray(u) - u0), t)
 
 
 def overshoot(y, y_initial, y_final) -> np.ndarray:

@@ -8,8 +8,11 @@ Arrhenius law's overflow band, see ``divergence_cause``), are frozen and flagged
 
 A *lane* is one closed loop. Lanes may differ in everything: gains and law (one law row each), model
 constants (one plant row each), initial state, integral preset and profile samples. ``closed_loop_lanes``
-is the kernel; every array it takes is listed there, with its shape, in one place. ``run_lanes`` calls it
-from numpy arrays, ``run_experiment`` from an Experiment with one gain set or a batch of them.
+is the kernel; every array it takes is listed there, with its shape, in one place. It is compiled twice from
+that one source (reactor_sim.core.jit.lane_kernels): in parallel for batches, serially
+(``closed_loop_lanes_serial``) for a single lane, so one-lane runs (``reactor-sim simulate``, ``reproduce``)
+never compile the parallel kernel. ``run_lanes`` calls the one that fits from numpy arrays, ``run_experiment``
+from an Experiment with one gain set or a batch of them.
 """
 from __future__ import annotations
 
@@ -22,7 +25,7 @@ from reactor_control.core.controllers import Gains, law_rows, law_update
 from reactor_sim.core.instruments import (SENSOR_COLUMNS, SENSOR_DELAY, SENSOR_NOISE_STD, SENSOR_QUANTIZATION,
                                           VALVE_COLUMNS, VALVE_INITIAL, VALVE_LAG_COEFFICIENT, VALVE_RATE_STEP,
                                           reading_lane, sensor_row, valve_lane, valve_rows)  # noqa: F401
-from reactor_sim.core.jit import parallel_jit, prange
+from reactor_sim.core.jit import lane_kernels, prange
 from reactor_sim.core.model import (ReactorParameters, arrhenius_singular_band, rk4_lane, rk4_stable_step, rk4_step,
                                     steady_input)
 from reactor_sim.core.realism import noise_stream
@@ -30,7 +33,6 @@ from reactor_sim.core.realism import noise_stream
 DIVERGENCE_LIMIT = 1e7
 
 
-@parallel_jit
 def closed_loop_lanes(plant, law, x0, integral0, ys, d, sensor, noise, valve, h, divergence_limit, x_out, u_out,
                       u_raw_out, frozen_out, y_out, v_out):
     """Simulate L lanes of K samples each, in parallel over lanes (numba prange; inner loop scalar).
@@ -109,6 +111,9 @@ def closed_loop_lanes(plant, law, x0, integral0, ys, d, sensor, noise, valve, h,
         frozen_out[lane] = frozen
 
 
+closed_loop_lanes, closed_loop_lanes_serial = lane_kernels(closed_loop_lanes)
+
+
 @dataclass
 class SimulationResult:
     """Trajectories on the sample grid; batched runs carry a leading batch axis (n, N+1)."""
@@ -136,8 +141,12 @@ def sample_times(h: float, duration: float) -> np.ndarray:
 
 
 def _rows(value, columns=None) -> np.ndarray:
-    """A per-lane input as a C-contiguous float64 array with a leading lane axis (1 = shared)."""
-    array = np.ascontiguousarray(value, dtype=np.float64)
+    """A per-lane input as a C-contiguous float64 array with a leading lane axis (1 = shared).
+
+    Writable, too (a read-only input is copied): numba compiles a read-only array as another type, and the
+    kernel compiled (or cached) by load_compiled must be the one every call uses.
+    """
+    array = np.require(value, dtype=np.float64, requirements=("C", "W"))
     return array.reshape((1,) * (array.ndim < (2 if columns else 1)) + array.shape)
 
 
@@ -146,13 +155,22 @@ NO_VALVE = np.array([1.0, np.inf, 0.0])
 NO_NOISE = np.zeros(1)
 
 
+def lane_outputs(lanes: int, samples: int) -> tuple:
+    """Output arrays for closed_loop_lanes: (x (L, K, 3), u, u_raw (L, K), frozen (L,), y, v (L, K))."""
+    return (np.empty((lanes, samples, 3)), np.empty((lanes, samples)), np.empty((lanes, samples)),
+            np.empty(lanes, dtype=np.int64), np.empty((lanes, samples)), np.empty((lanes, samples)))
+
+
 def run_lanes(plant, law, x0, integral0, ys, d, h: float, divergence_limit: float = DIVERGENCE_LIMIT,
-              sensor=NO_SENSOR, noise=None, valve=NO_VALVE, instruments: bool = False):
+              sensor=NO_SENSOR, noise=None, valve=NO_VALVE, instruments: bool = False, outputs=None):
     """closed_loop_lanes on arrays shaped as its docstring says (a 1-D plant/law/x0/ys/d row = shared).
 
     Returns (x (L, K, 3), u (L, K), u_raw (L, K), diverged (L,)), and with ``instruments`` also (y (L, K),
     v (L, K), frozen (L,): the sample whose step diverged, −1 if none); L is the largest lane count given.
-    ``noise`` defaults to zeros (no draws).
+    ``noise`` defaults to zeros (no draws). ``outputs`` (lane_outputs(L, K)) are written into and returned
+    instead of new arrays: a caller that runs batch after batch (the tuner) reuses them rather than have ~9 MB
+    per 40 lanes allocated and page-faulted each time. One lane runs the serial compilation of the kernel, more
+    lanes the parallel one.
     """
     plant, law, x0 = _rows(plant, True), _rows(law, True), _rows(x0, True)
     integral0, ys, d = _rows(integral0), _rows(ys, True), _rows(d, True)
@@ -169,14 +187,15 @@ def run_lanes(plant, law, x0, integral0, ys, d, h: float, divergence_limit: floa
             raise ValueError(f"{name} has {array.shape[1]} samples, ys {samples}")
     if sensor.shape[1] != SENSOR_COLUMNS or valve.shape[1] != VALVE_COLUMNS:
         raise ValueError(f"sensor rows need {SENSOR_COLUMNS} columns and valve rows {VALVE_COLUMNS}")
-    x = np.empty((lanes, samples, 3))
-    u = np.empty((lanes, samples))
-    u_raw = np.empty((lanes, samples))
-    y = np.empty((lanes, samples))
-    v = np.empty((lanes, samples))
-    frozen = np.empty(lanes, dtype=np.int64)
-    closed_loop_lanes(plant, law, x0, integral0, ys, d, sensor, noise, valve, float(h), float(divergence_limit),
-                      x, u, u_raw, frozen, y, v)
+    if outputs is None:
+        outputs = lane_outputs(lanes, samples)
+    elif [a.shape for a in outputs] != [(lanes, samples, 3), (lanes, samples), (lanes, samples), (lanes,),
+                                        (lanes, samples), (lanes, samples)]:
+        raise ValueError(f"outputs must be lane_outputs({lanes}, {samples})")
+    x, u, u_raw, frozen, y, v = outputs
+    kernel = closed_loop_lanes if lanes > 1 else closed_loop_lanes_serial
+    kernel(plant, law, x0, integral0, ys, d, sensor, noise, valve, float(h), float(divergence_limit),
+           x, u, u_raw, frozen, y, v)
     diverged = frozen >= 0
     return (x, u, u_raw, diverged, y, v, frozen) if instruments else (x, u, u_raw, diverged)
 
@@ -204,11 +223,13 @@ def experiment_samples(experiment) -> ExperimentSamples:
 
 
 def run_experiment(experiment, gains: Gains | None = None, controller_type: str | None = None,
-                   samples: ExperimentSamples | None = None) -> SimulationResult:
+                   samples: ExperimentSamples | None = None, outputs=None) -> SimulationResult:
     """Simulate an Experiment (reactor_sim.core.experiment), optionally with other gains or type.
 
     Gains whose fields are arrays of shape (n,) run n lanes at once; the result then has a leading axis n.
-    ``samples`` (experiment_samples of the same experiment) skips sampling the profiles again.
+    ``samples`` (experiment_samples of the same experiment) skips sampling the profiles again; ``outputs``
+    (lane_outputs(n, samples)) are reused for the trajectories (run_lanes), so the result is valid until the
+    next call with the same outputs.
     """
     gains = gains or experiment.gains
     controller_type = controller_type or experiment.controller_type
@@ -220,7 +241,7 @@ def run_experiment(experiment, gains: Gains | None = None, controller_type: str 
     x, u, u_raw, diverged, y, v, frozen = run_lanes(s.plant, law, s.x0, s.initial_output, s.ys, s.d, experiment.h,
                                                     sensor=sensor_row(realism), noise=noise,
                                                     valve=valve_rows(realism, experiment.h, s.initial_output),
-                                                    instruments=True)
+                                                    instruments=True, outputs=outputs)
     diverged_at = np.where(frozen >= 0, s.t[np.maximum(frozen, 0)], np.nan)
     if not batched:
         x, u, u_raw, diverged, y, v, diverged_at = x[0], u[0], u_raw[0], diverged[0], y[0], v[0], diverged_at[0]
@@ -263,6 +284,7 @@ def step_warnings(experiment) -> list[str]:
 
 
 def load_compiled() -> None:
-    """Compile the closed loop now, or load it from the cache."""
-    run_lanes(ReactorParameters().row, law_rows("pid", Gains(), 0.05), [0.0, 0.0, 25.0], 0.0, [50.0, 50.0],
-              [0.0, 0.0], 0.05, sensor=[0.05, 0.01, 1.0], noise=[0.1, -0.1], valve=[0.1, 1.0, 0.0])
+    """Compile the closed loop now (serial: one lane, parallel: two), or load it from the cache."""
+    for lanes in (1, 2):
+        run_lanes(ReactorParameters().row, law_rows("pid", Gains(kp=np.ones(lanes)), 0.05), [0.0, 0.0, 25.0], 0.0,
+                  [50.0, 50.0], [0.0, 0.0], 0.05, sensor=[0.05, 0.01, 1.0], noise=[0.1, -0.1], valve=[0.1, 1.0, 0.0])

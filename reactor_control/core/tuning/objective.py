@@ -30,7 +30,7 @@ from reactor_sim.core import metrics
 from reactor_sim.core.metrics import chatter_count, total_variation
 from reactor_sim.core.experiment import evaluate
 from reactor_sim.core.model import steady_input
-from reactor_sim.core.simulate import experiment_samples, run_experiment
+from reactor_sim.core.simulate import experiment_samples, lane_outputs, run_experiment
 
 TUNED_PARAMETERS = {"npid": ("kp", "ki", "kd"), "tdof_npid": ("kp", "ki", "kd", "alpha", "beta")}
 DEFAULT_BOUNDS = {  # thesis Table 5.2
@@ -104,6 +104,7 @@ class Objective:
         if controller_type == "npid":
             self.fixed |= {"alpha": 0.0, "beta": 0.0}
         self.samples = [experiment_samples(e) for e in self.experiments]    # profiles sampled once
+        self._outputs = [lane_outputs(0, len(s.t)) for s in self.samples]    # trajectories, reused batch to batch
         self.reference_iaeu = np.array([self._iaeu(e, run_experiment(e, samples=s))
                                         for e, s in zip(self.experiments, self.samples)]).ravel()
         for experiment, value in zip(self.experiments, self.reference_iaeu):
@@ -146,8 +147,12 @@ class Objective:
     def cost_of(self, gains: Gains) -> np.ndarray:
         """J of a Gains (scalar or batched)."""
         cost = np.zeros(np.shape(gains.kp))
-        for experiment, samples, scale in zip(self.experiments, self.samples, self.reference_iaeu):
-            result = run_experiment(experiment, gains=gains, controller_type=self.controller_type, samples=samples)
+        lanes = int(np.prod(cost.shape, dtype=int))
+        for index, (experiment, samples, scale) in enumerate(zip(self.experiments, self.samples, self.reference_iaeu)):
+            if len(self._outputs[index][3]) != lanes:
+                self._outputs[index] = lane_outputs(lanes, len(samples.t))
+            result = run_experiment(experiment, gains=gains, controller_type=self.controller_type, samples=samples,
+                                    outputs=self._outputs[index])
             cost = cost + self._iaeu(experiment, result) / scale
             if self.penalties.overshoot_limit is not None and experiment.metric_kind == "setpoint":
                 mp = metrics.overshoot(result.y, experiment.initial_state[2], result.ys[-1])
