@@ -5,9 +5,11 @@
    reactor_control/core/controllers.py Controller.update/reset, reactor_sim/core/simulate.py
    closed_loop), every gain an array over the batch, one numpy operation per term and sample.
 2. ``python_float_run``: the same loop for one gain set in plain Python floats with math.exp, the
-   strongest loop without a compiler.
+   strongest loop without a compiler (``float_loop``);
+3. ``compiled_float_run``: that very loop compiled by numba (``compiled_float_loop``), one gain set per call:
+   the compiled limit, what a hand-written scalar loop reaches without lanes, rows or instruments.
 
-Both return (y (…, K), u (…, K), diverged) for an Experiment and gains (reactor_sim.core.experiment), so a
+All return (y (…, K), u (…, K), diverged) for an Experiment and gains (reactor_sim.core.experiment), so a
 benchmark feeds them to the same cost as the compiled path and checks the figures agree.
 """
 from __future__ import annotations
@@ -16,6 +18,7 @@ import math
 
 import numpy as np
 
+from reactor_sim.core.jit import jit
 from reactor_sim.core.simulate import DIVERGENCE_LIMIT, sample_times
 
 ZERO_CELSIUS_IN_KELVIN = 273.15
@@ -115,42 +118,33 @@ def numpy_batch_run(experiment, gains, controller_type):
     return np.moveaxis(xs, 0, -2)[..., 2], np.moveaxis(us, 0, -1), diverged
 
 
-# --- 2. plain Python floats ---------------------------------------------------------------------------------
+# --- 2. plain Python floats, and the same loop compiled: the compiled limit ---------------------------------
 
-def python_float_run(experiment, gains: dict, controller_type: str):
-    """One gain set, one sample at a time in Python floats: (y (K,), u (K,), diverged)."""
-    h = experiment.h
-    t = sample_times(h, experiment.duration)
-    ys = [float(v) for v in np.broadcast_to(experiment.setpoint(t), t.shape)]
-    ds = [float(v) for v in np.broadcast_to(experiment.disturbance(t), t.shape)]
-    p = experiment.reactor
-    a10, a20, e1, e2, r = p.a10, p.a20, p.e1, p.e2, p.r
-    g1, g2, al1, al2, b1, b2 = p.gamma1, p.gamma2, p.alpha1, p.alpha2, p.beta1, p.beta2
-    offset = ZERO_CELSIUS_IN_KELVIN if p.arrhenius_unit == "kelvin" else None
-    kp, ki, kd, n = gains["kp"], gains["ki"], gains["kd"], gains["n"]
-    alpha, beta = (gains["alpha"], gains["beta"]) if controller_type == "tdof_npid" else (0.0, 0.0)
-    sigma = math.inf if controller_type == "pid" else gains["sigma"]
-    if experiment.derivative_filter == "coefficient":
-        tf = 1.0 / n
-    else:
-        tf = kd / (kp * n) if kp > 0.0 else 0.0
-    clamping = experiment.anti_windup == "clamping"
+def float_loop(ys, ds, c_a, c_b, temperature, integral, h, plant, law, y_out, u_out):
+    """The closed loop of one gain set, one sample at a time in scalars; y_k, u_k into y_out, u_out; diverged.
+
+    ``plant`` = (a10, a20, e1, e2, r, γ1, γ2, α1, α2, β1, β2, offset added to T inside exp), ``law`` = (Kp, Ki,
+    Kd, α, β, Tf, σ, clamping 1.0/0.0). Run as it is on lists of floats (plain Python) or compiled by numba
+    on arrays (the compiled limit: no lanes, no rows, no instruments).
+    """
+    a10, a20, e1, e2, r, g1, g2, al1, al2, b1, b2, offset = plant
+    kp, ki, kd, alpha, beta, tf, sigma, clamping = law
 
     def f(c_a, c_b, temperature, u, d):
-        t_abs = temperature + offset if offset is not None else temperature
+        t_abs = temperature + offset
         k1 = a10 * math.exp(-e1 / (r * t_abs))
         k2 = a20 * math.exp(-e2 / (r * t_abs))
         r1 = k1 * c_a * c_a
         r2 = k2 * c_b
         return -r1, r1 - r2, g1 * r1 + g2 * r2 + al1 + al2 * temperature + (b1 + b2 * temperature) * u + d
 
-    c_a, c_b, temperature = (float(v) for v in experiment.initial_state)
-    integral, derivative = float(experiment.initial_output), 0.0
+    samples = len(ys)
+    derivative = 0.0
     previous_ys, previous_y = ys[0], temperature
-    y_out, u_out, diverged = [], [], False
+    diverged = False
     half, sixth = 0.5 * h, h / 6.0
-    for k in range(len(t)):
-        y_out.append(temperature)
+    for k in range(samples):
+        y_out[k] = temperature
         setpoint = ys[k]
         error = setpoint - temperature
         proportional = kp * ((1.0 - alpha) * setpoint - temperature)
@@ -159,14 +153,14 @@ def python_float_run(experiment, gains: dict, controller_type: str):
         gain = 1.0 if sigma == math.inf else math.exp(-(error * error) / (2.0 * (sigma * sigma)))
         new_integral = integral + ki * h * gain * error
         u_raw = proportional + new_integral + derivative
-        if clamping and ((u_raw > 1.0 and error > 0.0) or (u_raw < 0.0 and error < 0.0)):
+        if clamping != 0.0 and ((u_raw > 1.0 and error > 0.0) or (u_raw < 0.0 and error < 0.0)):
             new_integral = integral
             u_raw = proportional + new_integral + derivative
         integral = new_integral
         u = 0.0 if u_raw < 0.0 else 1.0 if u_raw > 1.0 else u_raw
         previous_ys, previous_y = setpoint, temperature
-        u_out.append(u)
-        if k + 1 < len(t) and not diverged:
+        u_out[k] = u
+        if k + 1 < samples and not diverged:
             d = ds[k]
             a1, b1_, t1 = f(c_a, c_b, temperature, u, d)
             a2, b2_, t2 = f(c_a + half * a1, c_b + half * b1_, temperature + half * t1, u, d)
@@ -178,4 +172,44 @@ def python_float_run(experiment, gains: dict, controller_type: str):
                 temperature = next_t
             else:
                 diverged = True
-    return np.array(y_out), np.array(u_out), diverged
+    return diverged
+
+
+compiled_float_loop = jit(float_loop)
+
+
+def _float_loop_inputs(experiment, gains: dict, controller_type: str):
+    t = sample_times(experiment.h, experiment.duration)
+    ys = np.array(np.broadcast_to(experiment.setpoint(t), t.shape), dtype=float)
+    ds = np.array(np.broadcast_to(experiment.disturbance(t), t.shape), dtype=float)
+    p = experiment.reactor
+    plant = (p.a10, p.a20, p.e1, p.e2, p.r, p.gamma1, p.gamma2, p.alpha1, p.alpha2, p.beta1, p.beta2,
+             ZERO_CELSIUS_IN_KELVIN if p.arrhenius_unit == "kelvin" else 0.0)
+    kp, kd, n = gains["kp"], gains["kd"], gains["n"]
+    alpha, beta = (gains["alpha"], gains["beta"]) if controller_type == "tdof_npid" else (0.0, 0.0)
+    sigma = math.inf if controller_type == "pid" else gains["sigma"]
+    if experiment.derivative_filter == "coefficient":
+        tf = 1.0 / n
+    else:
+        tf = kd / (kp * n) if kp > 0.0 else 0.0
+    law = tuple(float(v) for v in (kp, gains["ki"], kd, alpha, beta, tf, sigma,
+                                   1.0 if experiment.anti_windup == "clamping" else 0.0))
+    c_a, c_b, temperature = (float(v) for v in experiment.initial_state)
+    return ys, ds, c_a, c_b, temperature, float(experiment.initial_output), float(experiment.h), \
+        tuple(float(v) for v in plant), law
+
+
+def python_float_run(experiment, gains: dict, controller_type: str):
+    """One gain set in plain Python floats (float_loop on lists): (y (K,), u (K,), diverged)."""
+    ys, ds, *scalars = _float_loop_inputs(experiment, gains, controller_type)
+    y, u = [0.0] * len(ys), [0.0] * len(ys)
+    diverged = float_loop(ys.tolist(), ds.tolist(), *scalars, y, u)
+    return np.array(y), np.array(u), diverged
+
+
+def compiled_float_run(experiment, gains: dict, controller_type: str):
+    """One gain set through the compiled float_loop (the compiled limit): (y (K,), u (K,), diverged)."""
+    ys, ds, *scalars = _float_loop_inputs(experiment, gains, controller_type)
+    y, u = np.empty(len(ys)), np.empty(len(ys))
+    diverged = compiled_float_loop(ys, ds, *scalars, y, u)
+    return y, u, diverged

@@ -1,4 +1,4 @@
-"""The thesis' PSO run end to end: compiled closed loop on one and two cores against two baselines, one run.
+"""The thesis' PSO run end to end: compiled closed loop on one and two cores against three baselines, one run.
 
 The thesis' setup (Table 5.2): TDOF-NPID, swarm 40, 30 swarm evaluations, Table 5.2 bounds, each cost one
 4000-step simulation of the setpoint test (its stated objective, IAE); the Objective also simulates the
@@ -7,10 +7,16 @@ Objective's construction to the result, overheads included (profile sampling, la
 itself); the figure is wall time per particle-step (one controller update and one RK4 step of one lane):
 
 1. compiled (reactor_sim.core.simulate.closed_loop_lanes) with numba on 1 thread, then on 2 threads;
-2. numpy batch: the numpy-broadcast batch loop the package had before (a faithful copy in bench/baselines.py);
-3. plain Python floats: the same loop for one particle at a time in Python floats (bench/baselines.py).
+2. the compiled limit: a plain scalar loop (bench/baselines.py float_loop) compiled by numba, one particle per
+   call, 1 thread: what the kernel's lanes, rows and instruments cost against it is the code's own overhead,
+   measured under the same machine load;
+3. numpy batch: the numpy-broadcast batch loop the package had before (a faithful copy in bench/baselines.py);
+4. plain Python floats: float_loop itself, for one particle at a time in Python floats.
 
-All four must find the same best position, and the same best cost at every iteration to 1e-12 relative
+Each line also prints the process CPU time of the run: on a machine shared with other work, wall time above
+CPU time (or, for 2 threads, CPU time below twice the wall time) is time the run waited for a core.
+
+All five must find the same best position, and the same best cost at every iteration to 1e-12 relative
 (exit code 1 otherwise; the trajectories are identical, the IAE sums differ in the last bits with the
 memory layout of the trajectories). Compiling (or loading
 the compiled code from the cache) happens before the timing and is printed apart.
@@ -32,7 +38,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from bench.baselines import numpy_batch_run, python_float_run  # noqa: E402
+from bench.baselines import compiled_float_run, numpy_batch_run, python_float_run  # noqa: E402
 from reactor_control.core.tuning.objective import Objective  # noqa: E402
 from reactor_control.core.tuning.pso import PSOSettings, minimize  # noqa: E402
 from reactor_sim.core import jit, metrics  # noqa: E402
@@ -58,20 +64,21 @@ def baseline_cost(objective: Objective, experiment, run):
 
     if run == "numpy":
         return lambda positions: cost(*numpy_batch_run(experiment, objective.gains(positions), CONTROLLER))
-    return lambda positions: np.array([float(cost(*python_float_run(experiment, objective.gains_dict(row),
-                                                                     CONTROLLER))) for row in positions])
+    one_particle = python_float_run if run == "python" else compiled_float_run
+    return lambda positions: np.array([float(cost(*one_particle(experiment, objective.gains_dict(row), CONTROLLER)))
+                                       for row in positions])
 
 
 def timed_pso(experiment, settings, seed, run: str):
-    """Objective + PSO of the thesis setup through `run`; (result, wall seconds, lane-steps simulated)."""
-    started = time.perf_counter()
+    """Objective + PSO of the thesis setup through `run`; (result, wall s, CPU s, lane-steps simulated)."""
+    started, cpu_started = time.perf_counter(), time.process_time()
     objective = Objective([experiment], CONTROLLER)
     lower, upper = objective.default_bounds()
     cost = objective if run == "compiled" else baseline_cost(objective, experiment, run)
     result = minimize(cost, lower, upper, settings, seed=seed)
-    elapsed = time.perf_counter() - started
+    elapsed, cpu = time.perf_counter() - started, time.process_time() - cpu_started
     lane_steps = (settings.swarm_size * settings.iterations + 1) * experiment.steps
-    return result, elapsed, lane_steps
+    return result, elapsed, cpu, lane_steps
 
 
 def main() -> int:
@@ -92,20 +99,22 @@ def main() -> int:
           f"{os.cpu_count()} cores, load average {os.getloadavg()[0]:.1f}")
     started = time.perf_counter()
     load_compiled()
+    compiled_float_run(experiment, experiment.gains.as_dict(), CONTROLLER)
     print(f"compiled code loaded/compiled in {time.perf_counter() - started:.2f} s (cache {jit.CACHE_DIR}), "
           f"threading layer {jit.numba.threading_layer()}")
 
     runs = [("compiled, 1 thread", "compiled", 1), ("compiled, 2 threads", "compiled", 2),
+            ("compiled limit (scalar loop, one particle a call)", "limit", 1),
             ("numpy batch (main's path, bench/baselines.py)", "numpy", 1)]
     if not args.skip_python:
         runs.append(("plain Python floats, one particle at a time", "python", 1))
     measured = {}
     for label, run, threads in runs:
         jit.set_threads(threads)
-        result, elapsed, lane_steps = timed_pso(experiment, settings, args.seed, run)
+        result, elapsed, cpu, lane_steps = timed_pso(experiment, settings, args.seed, run)
         measured[label] = (result, elapsed)
-        print(f"{label:48s} {elapsed:8.3f} s  {elapsed / lane_steps * 1e9:9.1f} ns per particle-step  "
-              f"best J {result.best_cost:.10g}", flush=True)
+        print(f"{label:50s} {elapsed:8.3f} s {elapsed / lane_steps * 1e9:8.1f} ns per particle-step (CPU "
+              f"{cpu:7.3f} s, {cpu / lane_steps * 1e9:7.1f} ns)  best J {result.best_cost:.10g}", flush=True)
     jit.set_threads(jit.numba.config.NUMBA_NUM_THREADS)
 
     one, two = measured["compiled, 1 thread"][1], measured["compiled, 2 threads"][1]
@@ -116,10 +125,13 @@ def main() -> int:
     print(f"particle-steps per run: {lane_steps} ({settings.swarm_size * settings.iterations + 1} lanes x "
           f"{experiment.steps} steps)")
     print(f"two-thread speed-up of the compiled PSO: {one / two:.2f}x")
-    for label in list(measured)[2:]:
+    limit = measured["compiled limit (scalar loop, one particle a call)"][1]
+    print(f"compiled 1 thread against the compiled limit: {one / limit:.2f}x its time")
+    for label in list(measured)[3:]:
         elapsed = measured[label][1]
         print(f"compiled 1 thread vs {label}: {elapsed / one:.1f}x   (2 threads: {elapsed / two:.1f}x)")
     print(f"same best position, and best cost at every iteration to 1e-12, in all runs: {same}")
+    print(f"load average {os.getloadavg()[0]:.1f} at the end")
     return 0 if same else 1
 
 

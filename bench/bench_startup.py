@@ -5,7 +5,9 @@
 3. the controller node: from process start to its first `control_input` answering a `temperature` sample.
 
 Each is run once against its own empty cache directory (NUMBA_CACHE_DIR = a new temporary directory: what a
-fresh install sees) and then --repeat times against the cache that run filled (the median is printed).
+fresh install sees) and then --repeat times against the cache that run filled (the median is printed). Beside
+each wall time is the CPU time (user + system) of the process (a node's until it has exited after its first
+sample): on a shared machine the wall time waits for a core, the CPU time is the start's own cost.
 The nodes run in real time (lockstep:=false), so the first sample after discovery is what is timed.
 
     python bench/bench_startup.py [--repeat 3] [--domain-id 110] [--source DIR]
@@ -17,6 +19,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import resource
 import statistics
 import subprocess
 import sys
@@ -37,6 +40,18 @@ def environment(source: Path, cache_dir: str, domain_id: int) -> dict:
     return env
 
 
+def children_cpu() -> float:
+    usage = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return usage.ru_utime + usage.ru_stime
+
+
+def with_cpu(measure):
+    """(wall s, CPU s of the processes it started and waited for) of one measurement."""
+    cpu = children_cpu()
+    wall = measure()
+    return wall, children_cpu() - cpu
+
+
 def simulate_time(env: dict, source: Path) -> float:
     started = time.perf_counter()
     subprocess.run([sys.executable, "-m", "reactor_sim.tools.cli", "simulate", str(source / "config" / "pid_setpoint.yaml")],
@@ -44,7 +59,7 @@ def simulate_time(env: dict, source: Path) -> float:
     return time.perf_counter() - started
 
 
-def node_time(env: dict, node: str) -> float:
+def node_time(env: dict, node: str, source: Path) -> float:
     """Seconds from starting the node's process to its first sample (plant: temperature; controller: u)."""
     import rclpy
     from sensor_msgs.msg import JointState, Temperature
@@ -62,16 +77,16 @@ def node_time(env: dict, node: str) -> float:
             probe.create_subscription(JointState, "control_input", received.append, SAMPLE_QOS)
             setpoint = probe.create_publisher(Temperature, "setpoint", SAMPLE_QOS)
             temperature = probe.create_publisher(Temperature, "temperature", SAMPLE_QOS)
-            setpoint.publish(Temperature(temperature=50.0))
         executor = rclpy.executors.SingleThreadedExecutor(context=context)
         executor.add_node(probe)
         command = [sys.executable, "-c", NODE_MAIN.format(module=NODE_MODULES[node]), "--ros-args",
                    "-p", "lockstep:=false"]
         started = time.perf_counter()
-        child = subprocess.Popen(command, env=env, start_new_session=True, stdout=subprocess.DEVNULL)
+        child = subprocess.Popen(command, env=env, cwd=source, start_new_session=True, stdout=subprocess.DEVNULL)
         try:
             while not received:
-                if node == "controller":
+                if node == "controller":     # both inputs until the node has matched and answers
+                    setpoint.publish(Temperature(temperature=50.0))
                     temperature.publish(Temperature(temperature=25.0))
                 executor.spin_once(timeout_sec=0.005)
                 if time.perf_counter() - started > TIMEOUT_S or child.poll() is not None:
@@ -94,14 +109,17 @@ def main() -> int:
     source = args.source.resolve()
     print(f"source {source}; {os.cpu_count()} cores, load average {os.getloadavg()[0]:.1f} at the start")
     measures = {"reactor-sim simulate config/pid_setpoint.yaml": lambda env: simulate_time(env, source),
-                "plant node to first temperature": lambda env: node_time(env, "plant"),
-                "controller node to first control_input": lambda env: node_time(env, "controller")}
+                "plant node to first temperature": lambda env: node_time(env, "plant", source),
+                "controller node to first control_input": lambda env: node_time(env, "controller", source)}
     for name, measure in measures.items():
         with tempfile.TemporaryDirectory(prefix="numba_cache_") as cache_dir:   # a fresh install's empty cache
             env = environment(source, cache_dir, args.domain_id)
-            cold = measure(env)
-            warm = statistics.median(measure(env) for _ in range(args.repeat))
-        print(f"{name:45s} cold {cold:6.2f} s   warm {warm:6.2f} s (median of {args.repeat})", flush=True)
+            cold, cold_cpu = with_cpu(lambda: measure(env))
+            warm = [with_cpu(lambda: measure(env)) for _ in range(args.repeat)]
+        warm_wall, warm_cpu = (statistics.median(column) for column in zip(*warm))
+        print(f"{name:40s} cold {cold:6.2f} s (CPU {cold_cpu:5.2f} s)   warm {warm_wall:6.2f} s (CPU {warm_cpu:5.2f} s;"
+              f" medians of {args.repeat})", flush=True)
+    print(f"load average {os.getloadavg()[0]:.1f} at the end")
     return 0
 
 
