@@ -262,3 +262,19 @@ def test_an_unholdable_plant_is_lost_to_physics_whatever_the_controller():
         assert np.all(figures["M_peak"][lost] >= figures["M_peak_bound"][lost] - 1e-12)
         assert np.all(figures["IAE"][lost] >= figures["IAE_bound"][lost])
         assert np.median(figures["M_peak"][lost] - figures["M_peak_bound"][lost]) < 1e-9
+
+
+def test_the_cascade_loop_on_a_sampled_plant_is_the_monte_carlo_lane_bit_for_bit():
+    """run_cascade(sample=i) steps plant i of the realism (constants, noise stream, valve) as lane i of
+    montecarlo.simulate_scenarios does: with the outer gain 0 the two loops are the same, bit for bit."""
+    from reactor_sim.core.cascade_simulation import run_cascade
+    spec = yaml.safe_load((CONFIG / "cascade_kelvin.yaml").read_text())
+    spec["cascade"]["gain"] = 0.0
+    realism = yaml.safe_load((CONFIG / "realistic_tdof_npid_setpoint.yaml").read_text())["realism"]
+    experiment = experiment_from_dict(dict(spec, duration=30.0, realism=realism), source="e.yaml")
+    lanes = montecarlo.simulate_scenarios(experiment, experiment.gains, experiment.controller_type, [3, 7])
+    for lane, sample in enumerate((3, 7)):
+        run = run_cascade(experiment, sample)
+        assert np.array_equal(run.x, lanes.x[lane]) and np.array_equal(run.u, lanes.u[lane])
+        assert np.array_equal(run.y_measured, lanes.y_measured[lane]) and np.array_equal(run.valve, lanes.valve[lane])
+    assert not np.array_equal(lanes.x[0], lanes.x[1])

@@ -1,7 +1,7 @@
 """Offline cascade loop: the outer product law (reactor_control.core.cascade) around the inner loop of
-reactor_sim.core.simulate, with the same Controller and the plant's rk4_step, sample by sample as the graph
+reactor_sim.core.simulate, with the same Controller and the plant's RK4, sample by sample as the graph
 runs it: at t_k the analyser sees C_B(t_k), the outer law gives T_sp(t_k) = T*(t_k) + ΔT_k, the controller
-reads (T_sp(t_k), y_k) and answers u_k, the plant steps with u_k and d_k.
+reads (T_sp(t_k), y_k) and answers u_k, the plant (its sensor and valve, sampled_plant.py) steps with u_k and d_k.
 """
 from __future__ import annotations
 
@@ -9,31 +9,38 @@ import numpy as np
 
 from reactor_control.core.cascade import ProductTrim
 from reactor_control.core.controllers import Controller
-from reactor_sim.core.model import rk4_step, steady_input
+from reactor_sim.core.model import steady_input
+from reactor_sim.core.sampled_plant import SampledPlant
 from reactor_sim.core.simulate import SimulationResult, sample_times
 
 
-def run_cascade(experiment) -> SimulationResult:
-    """Simulate an Experiment with a ``cascade`` section; ``ys`` holds the trimmed setpoint T_sp."""
+def run_cascade(experiment, sample: int | None = None) -> SimulationResult:
+    """Simulate an Experiment with a ``cascade`` section on its plant, or on plant ``sample`` of its realism
+    (sampled_plant.py: sensor, valve, sampled constants); ``ys`` holds the trimmed setpoint T_sp, ``y`` the
+    true temperature, ``y_measured`` the reading the controller saw."""
     if experiment.cascade is None:
         raise ValueError(f"{experiment.source}: no cascade section: nothing to run the outer loop with")
     h = experiment.h
     controller = Controller(experiment.controller_type, experiment.gains, h,
                             derivative_filter=experiment.derivative_filter, anti_windup=experiment.anti_windup)
     outer = ProductTrim(experiment.cascade, h)
+    plant = SampledPlant(experiment, sample)
     t = sample_times(h, experiment.duration)
     feedforward = np.asarray(experiment.setpoint(t), dtype=float)
     d = np.asarray(experiment.disturbance(t), dtype=float)
-    x = np.asarray(experiment.initial_state, dtype=float)
-    xs, ys, us, u_raws = np.empty((len(t), 3)), np.empty(len(t)), np.empty(len(t)), np.empty(len(t))
+    xs, ys, us, u_raws, readings, valve = (np.empty((len(t), 3)), np.empty(len(t)), np.empty(len(t)),
+                                           np.empty(len(t)), np.empty(len(t)), np.empty(len(t)))
     for k in range(len(t)):
-        xs[k] = x
-        ys[k] = feedforward[k] + outer.update(k, float(x[1]))
+        xs[k] = plant.x
+        readings[k] = plant.reading()
+        ys[k] = feedforward[k] + outer.update(k, float(plant.x[1]))
         if k == 0:
-            controller.reset(ys[0], x[2], integral=experiment.initial_output)
-        out = controller.update(ys[k], x[2])
+            controller.reset(ys[0], readings[0], integral=plant.initial_output)
+        out = controller.update(ys[k], readings[k])
         us[k], u_raws[k] = out.u, out.u_raw
-        if k + 1 < len(t):
-            x = rk4_step(x, float(out.u), float(d[k]), h, experiment.reactor)
+        plant.step(float(out.u), float(d[k]))
+        valve[k] = plant.valve
+    realism = experiment.realism
     return SimulationResult(t=t, x=xs, ys=ys, d=d, u=us, u_raw=u_raws, u0=float(steady_input(ys[-1], experiment.reactor)),
-                            diverged=np.array(False))
+                            diverged=np.array(False), y_measured=readings if realism.has_sensor else None,
+                            valve=valve if realism.has_actuator else None)

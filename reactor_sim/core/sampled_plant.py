@@ -1,0 +1,65 @@
+"""One plant of an experiment's realism stepped sample by sample, as the plant node steps it: the scalar
+counterpart of the closed loop over lanes (reactor_sim.core.simulate) for the loops that are not a law row
+(the cascade's outer law, the NMPC).
+
+``sample=None`` is the experiment's own plant (nominal constants, noise stream 0: what `simulate`, `run` and
+the graph's plant use); ``sample=i`` is plant i of a Monte Carlo study (its constants and initial state from
+realism.scenario_draws, its noise stream i, a steady start at its own u0), the same plant a lane of
+montecarlo.simulate_scenarios runs.
+At sample k: ``reading(k)`` is y_k = r_max(k−D, 0) with r_j = Q(T_j + σ·z_j) (instruments.py), ``step(u, d)``
+moves the valve with the command u_k and takes one RK4 step with the valve position and d_k held. Without
+realism the reading is T_k and the valve position is u_k, bit for bit.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from reactor_sim.core.instruments import lag_coefficient, reading_lane, valve_lane
+from reactor_sim.core.model import ReactorParameters, rk4_lane, steady_input_rows
+from reactor_sim.core.realism import noise_stream, scenario_draws
+
+
+class SampledPlant:
+    """Plant ``sample`` of ``experiment`` with its sensor and valve (module docstring); ``x`` its true state."""
+
+    def __init__(self, experiment, sample: int | None = None, initial_output: float | None = None):
+        realism = experiment.realism
+        self.h = experiment.h
+        samples = experiment.steps + 1
+        if sample is None:
+            self.row, x0, stream = experiment.reactor.row, np.asarray(experiment.initial_state, dtype=float), 0
+        else:
+            draws = scenario_draws(realism, experiment.reactor, experiment.initial_state, [sample])
+            self.row, x0, stream = draws.plant[0], draws.initial_state[0], int(sample)
+        self.x = np.array(x0, dtype=float)
+        self.z = noise_stream(realism.seed, stream, samples) if realism.noise_std > 0.0 else np.zeros(samples)
+        self.noise_std, self.quantization, self.delay = realism.noise_std, realism.quantization, realism.delay
+        self.lag_coefficient = lag_coefficient(self.h, realism.lag)
+        self.rate_step = realism.rate_limit * self.h
+        start = experiment.initial_output if initial_output is None else initial_output
+        if experiment.steady_start and sample is not None and initial_output is None:
+            start = float(steady_input_rows(float(experiment.setpoint(0.0)), self.row)[0])
+        self.initial_output = float(start)
+        self.valve = float(np.clip(start, 0.0, 1.0))
+        self.readings: list[float] = []
+
+    @property
+    def reactor(self) -> ReactorParameters:
+        """The plant's constants (the sampled ones for a sample)."""
+        names = [n for n in ReactorParameters.field_names() if n != "arrhenius_unit"]
+        unit = "kelvin" if self.row[-1] != 0.0 else "celsius"
+        return ReactorParameters(**{n: float(v) for n, v in zip(names, self.row)}, arrhenius_unit=unit)
+
+    def reading(self) -> float:
+        """y_k of the current sample k (the k-th call): the sensor reading the controller sees."""
+        k = len(self.readings)
+        self.readings.append(float(reading_lane(float(self.x[2]), float(self.z[k]), self.noise_std,
+                                                self.quantization)))
+        return self.readings[max(k - self.delay, 0)]
+
+    def step(self, u: float, d: float) -> np.ndarray:
+        """The valve stage for command u, then one RK4 step with the valve position and d; the new true state."""
+        self.valve = float(valve_lane(self.valve, float(u), self.lag_coefficient, self.rate_step))
+        self.x = np.array(rk4_lane(self.row, float(self.x[0]), float(self.x[1]), float(self.x[2]), self.valve,
+                                   float(d), self.h))
+        return self.x
