@@ -6,10 +6,14 @@ when it is absent, and the one that collects the metrics and records bags):
     ros2 launch reactor_sim experiment.launch.py experiment:=my.yaml mode:=realtime namespace:=r1
 
 Starts plant, controller, setpoint and disturbance with the experiment's parameters (the ones `reactor-sim run`
-gives them) in the experiment's namespace (graph.namespace, else its name; `namespace:=/` for the root, where
-the plant serves /clock to every use_sim_time node). The nodes need no start order: a lockstep plant waits
-for its controller. Ctrl-C stops every node (exit 0).
+gives them; a cascade or nmpc experiment starts that node in the controller's place) in the experiment's
+namespace (graph.namespace, else its name; `namespace:=/` for the root, where the plant serves /clock to every
+use_sim_time node). The nodes need no start order: a lockstep plant waits for its controller. Ctrl-C stops
+every node (exit 0). Each node is started through the runner's launcher (reactor_sim.tools.child_process), so
+it also stops (exit 0) when launch itself dies: launch leaves its processes running on SIGTERM. A
+`--launch-prefix` (e.g. gdb) still applies, after the launcher.
 """
+import shlex
 from pathlib import Path
 
 from ament_index_python.packages import get_package_share_directory
@@ -19,9 +23,8 @@ from launch.substitutions import LaunchConfiguration
 from launch_ros.actions import Node
 
 from reactor_sim.core.experiment import load_experiment
+from reactor_sim.tools.child_process import launcher
 from reactor_sim.tools.runner import node_parameters
-
-NODES = ("plant", "controller", "setpoint", "disturbance")
 
 
 def experiment_nodes(context):
@@ -30,8 +33,10 @@ def experiment_nodes(context):
     namespace = LaunchConfiguration("namespace").perform(context) or experiment.namespace or experiment.name
     parameters = node_parameters(experiment, mode)
     parameters["plant"]["running"] = True
-    return [Node(package="reactor_sim", executable=name, name=name, namespace=namespace.strip("/") or None,
-                 parameters=[parameters[name]], output="screen") for name in NODES]
+    prefix = [shlex.join(launcher([])), " ", LaunchConfiguration("launch-prefix", default="")]
+    return [Node(package="reactor_sim", executable=name, name=name, exec_name=name,
+                 namespace=namespace.strip("/") or None, parameters=[values], output="screen", prefix=prefix)
+            for name, values in parameters.items()]
 
 
 def generate_launch_description():

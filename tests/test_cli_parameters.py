@@ -64,3 +64,25 @@ def test_unknown_command_line_parameter_is_refused_in_one_line():
     lines = result.stderr.strip().splitlines()
     assert lines == [lines[0]] and lines[0].startswith(
         "controller: error: -p kpp: unknown parameter of node controller; expected one of ["), result.stderr
+
+
+def test_params_file_as_launch_ros_writes_it_is_read(tmp_path):
+    """launch_ros's Node(parameters=[dict]) writes the dict with yaml.dump, a list as `!!python/tuple` (rcl reads it
+    as a sequence): the plant takes initial_state from it (issue 14, case 14: the launch file's plant exited 2)."""
+    namespace = f"launch_params_{os.getpid()}"
+    path = tmp_path / "launch_params_plant"
+    path.write_text(yaml.dump({"/**": {"ros__parameters": {"initial_state": (0.0, 0.0, 30.0), "running": False}}},
+                              default_flow_style=False))
+    assert "!!python/tuple" in path.read_text()
+    plant = start(namespace, "plant", ros_env(DOMAIN_ID), "--params-file", str(path))
+    try:
+        with ros_context(DOMAIN_ID) as context:
+            cli = Cli(context)
+            try:
+                values = cli.param_values(f"/{namespace}/plant")
+            finally:
+                cli.close()
+        assert values["initial_state"] == [0.0, 0.0, 30.0] and values["running"] is False
+        assert plant.alive(), plant.output()
+    finally:
+        plant.kill_group()

@@ -18,6 +18,18 @@ TYPE_NAMES = {"DOUBLE": "a double", "INTEGER": "an integer", "BOOL": "a bool", "
               "BOOL_ARRAY": "a list of bools", "STRING_ARRAY": "a list of strings", "BYTE_ARRAY": "a list of bytes"}
 
 
+class ParamsFileLoader(yaml.SafeLoader):
+    """YAML as rcl's params-file parser reads it: safe, and a `!!python/tuple` sequence (what launch_ros's Node
+    writes for a list parameter given in a dict, e.g. initial_state) is a list."""
+
+
+ParamsFileLoader.add_constructor("tag:yaml.org,2002:python/tuple", lambda loader, node: loader.construct_sequence(node))
+
+
+def read_params_file(path: str):
+    return yaml.load(Path(path).read_text(), Loader=ParamsFileLoader)
+
+
 def params_files(args) -> list[str]:
     """The files given with --params-file in a node's command line."""
     args = list(args or [])
@@ -26,7 +38,7 @@ def params_files(args) -> list[str]:
 
 def _yaml_error(path: str) -> str | None:
     try:
-        yaml.safe_load(Path(path).read_text())
+        read_params_file(path)
     except yaml.YAMLError as error:
         mark = getattr(error, "problem_mark", None)
         where = f" (line {mark.line + 1}, column {mark.column + 1})" if mark is not None else ""
@@ -78,7 +90,7 @@ def file_parameters(args, node_name: str, fully_qualified: str | None = None) ->
     found = {}
     for path in params_files(args):
         try:
-            data = yaml.safe_load(Path(path).read_text()) or {}
+            data = read_params_file(path) or {}
         except (OSError, yaml.YAMLError):
             continue
         if not isinstance(data, dict):
