@@ -16,25 +16,23 @@ from __future__ import annotations
 import dataclasses
 import math
 
-from rcl_interfaces.msg import ParameterDescriptor
-from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState, Temperature
 
 from reactor_control.core.cascade import CascadeSettings, ProductTrim
-from reactor_sim.core.node_defaults import SETPOINT, SETPOINT_FIELDS
+from reactor_sim.core import interface
+from reactor_sim.core.node_defaults import SETPOINT_FIELDS
 from reactor_sim.core.profiles import SETPOINT_PROFILES
 from reactor_sim.ros.diagnostics import WARN_THROTTLE_S
 from reactor_sim.ros.node_runtime import NodeStartError, run_node
-from reactor_sim.ros.parameters import ACCEPTED, float_descriptor, rejected
+from reactor_sim.ros.parameters import ACCEPTED, rejected
 from reactor_sim.ros.profile_node import ProfileNode
 from reactor_sim.ros.qos import SAMPLE_QOS
 from reactor_sim.ros.stamps import NANOSECONDS, sample_stamp_ns, sample_time, stamp_ns
 
-LIVE = {"gain": "°C of setpoint per unit of C_B deficit (K_c)",
-        "max_trim": "limit of the trim |ΔT|, °C",
-        "analyser_noise": "std of the analyser's C_B reading"}
-FIXED = {"analyser_period": "s between analyser samples (a whole number of samples h)",
-         "analyser_delay": "s from an analyser sample to its reading (a whole number of samples h)"}
+#: the outer loop's settings as parameters (besides product_reference); LIVE: those changeable at run time
+OWN = tuple(entry.name for entry in interface.CASCADE
+            if entry.name in CascadeSettings.field_names() and entry.name != "product_reference")
+LIVE = tuple(name for name in OWN if not interface.parameter("cascade", name).read_only)
 C_B_INDEX = 1
 
 
@@ -42,26 +40,14 @@ class CascadeNode(ProfileNode):
     NODE_NAME = "cascade"
     KINDS = SETPOINT_PROFILES
     FIELDS = SETPOINT_FIELDS
-    START_PROFILE = SETPOINT["profile"]
     TOPIC = "setpoint"
-
-    def declare_own_parameters(self) -> None:
-        defaults = {f.name: f.default for f in dataclasses.fields(CascadeSettings)}
-        for name, text in LIVE.items():
-            self.declare_parameter(name, float(defaults[name]), float_descriptor(text, 0.0, None))
-        for name, text in FIXED.items():
-            self.declare_parameter(name, float(defaults[name]), float_descriptor(text, 0.0, None, read_only=True))
-        self.declare_parameter("seed", 0, ParameterDescriptor(description="seed of the analyser noise",
-                                                              read_only=True))
-        self.declare_parameter("product_reference", Parameter.Type.DOUBLE_ARRAY, ParameterDescriptor(
-            description="planned C_B*(t) as [t0, C_B0, t1, C_B1, ...]", read_only=True))
 
     def __init__(self):
         super().__init__()
         flat = self.get_parameter_or("product_reference").value
         if flat is None or len(flat) % 2 or not flat:
             raise NodeStartError(f"product_reference={flat!r}: expected pairs [t0, C_B0, t1, C_B1, ...]")
-        values = {name: self.get_parameter(name).value for name in (*LIVE, *FIXED, "seed")}
+        values = {name: self.get_parameter(name).value for name in OWN}
         try:
             settings = CascadeSettings(product_reference=[[flat[i], flat[i + 1]] for i in range(0, len(flat), 2)],
                                        **values)

@@ -14,33 +14,21 @@ afresh from initial_output, as the first sample after start does; so does a jump
 from __future__ import annotations
 
 import gc
-import math
 
 from rclpy.node import Node
 from sensor_msgs.msg import JointState, Temperature
 from std_srvs.srv import Trigger
 
-from reactor_control.core.controllers import (ANTI_WINDUP_MODES, CONTROLLER_TYPES, DERIVATIVE_FILTERS,
-                                              Controller, Gains, gain_errors, load_compiled)
+from reactor_control.core.controllers import Controller, Gains, gain_errors, load_compiled
 from reactor_control.nodes.sample_pairing import SamplePairing
-from reactor_sim.core.node_defaults import CONTROLLER
+from reactor_sim.core import interface
 from reactor_sim.ros.diagnostics import Diagnostics
 from reactor_sim.ros.node_runtime import NodeStartError, run_node
-from reactor_sim.ros.parameters import ACCEPTED, RCLPY_PARAMETERS, descriptor, float_descriptor, rejected
+from reactor_sim.ros.parameters import ACCEPTED, RCLPY_PARAMETERS, declare, refusal, rejected
 from reactor_sim.ros.qos import SAMPLE_QOS
 from reactor_sim.ros.sim_time import use_sim_time_by_default
 from reactor_sim.ros.stamps import set_stamp
 
-GAIN_DESCRIPTIONS = {
-    "kp": ("proportional gain Kp (eq. 4.10)", 0.0, None),
-    "ki": ("integral gain Ki (eq. 4.4)", 0.0, None),
-    "kd": ("derivative gain Kd (eq. 4.1b)", 0.0, None),
-    "alpha": ("TDOF setpoint weight α of the proportional path (eq. 4.10)", 0.0, 1.0),
-    "beta": ("TDOF setpoint weight β of the derivative path (eq. 4.10)", 0.0, 1.0),
-    "n": ("derivative filter N (> 0)", 0.0, None),
-    "sigma": ("NPID width σ of k(e) = exp(-e²/(2σ²)) (eq. 4.6; > 0, inf: linear)", 0.0, None),
-    "tf": ("time constant of the first-order measurement filter on y, s (0: off)", 0.0, None),
-}
 STATE_NAMES = ["e", "p", "i", "d", "u_raw", "u"]
 
 
@@ -50,37 +38,13 @@ class ControllerNode(SamplePairing, Node):
     def __init__(self):
         super().__init__(self.NODE_NAME)
         self.exit_code = None
-        self.declare_parameter("controller_type", CONTROLLER["controller_type"], descriptor(
-            "control law", additional_constraints=f"one of {list(CONTROLLER_TYPES)}"))
-        for name, (text, low, high) in GAIN_DESCRIPTIONS.items():
-            self.declare_parameter(name, float(CONTROLLER.get(name, getattr(Gains(), name))),
-                                   float_descriptor(text, low, high))
-        self.declare_parameter("h", CONTROLLER["h"], float_descriptor("sample time, s", 1e-6, None, read_only=True))
-        self.declare_parameter("derivative_filter", "coefficient", descriptor(
-            "filter time 1/N (coefficient) or Kd/(Kp·N) (time_constant)", read_only=True,
-            additional_constraints=f"one of {list(DERIVATIVE_FILTERS)}"))
-        self.declare_parameter("anti_windup", "none", descriptor(
-            "integrator anti-windup", read_only=True, additional_constraints=f"one of {list(ANTI_WINDUP_MODES)}"))
-        self.declare_parameter("initial_output", CONTROLLER["initial_output"], float_descriptor(
-            "preset of the integral action at the first sample (bumpless start from this u); a change applies "
-            "at the next start: ~/reset or a jump back of the sample stamps"))
-        self.declare_parameter("track_output", False, descriptor(
-            "start from u = initial_output at the first sample's (ys, y) (Controller.track: a restarted node "
-            "picks up without a bump) instead of presetting the integral to it", read_only=True))
-        self.declare_parameter("min_readers", [0, 0], descriptor(
-            "[control_input, controller_state]: answer no sample before the publishers have matched this many "
-            "readers (a restarted node: so that the runner's monitor and the recorder miss none)", read_only=True))
-        self.declare_parameter("lockstep", True, descriptor(
-            "answer each sample once both temperature and setpoint of its stamp are here", read_only=True))
+        declare(self, interface.CONTROLLER)
 
         use_sim_time_by_default(self)
 
         def value(name):
             return self.get_parameter(name).value
 
-        if value("controller_type") not in CONTROLLER_TYPES:
-            raise NodeStartError(rejected("controller_type", value("controller_type"),
-                                          f"expected one of {list(CONTROLLER_TYPES)}").reason)
         try:
             self.controller = Controller(value("controller_type"), self._gains({}), value("h"),
                                          derivative_filter=value("derivative_filter"),
@@ -90,8 +54,6 @@ class ControllerNode(SamplePairing, Node):
         load_compiled()          # the compiled law (or its cache) now, not at the first sample
         gc.freeze()              # numba's many long-lived objects: out of every GC pass, and of the exit's
         self.initial_output = value("initial_output")
-        if not math.isfinite(self.initial_output):
-            raise NodeStartError(f"initial_output={self.initial_output!r}: expected a finite number")
         self.init_pairing(value("lockstep"), value("h"))
         self.min_readers = list(value("min_readers"))
         if len(self.min_readers) != 2:
@@ -125,18 +87,15 @@ class ControllerNode(SamplePairing, Node):
         """Validate a change as a whole; apply it through Controller.configure or keep the old config."""
         changes = {p.name: p.value for p in parameters}
         for name, new in changes.items():
-            if name in RCLPY_PARAMETERS:
-                continue
-            if name == "controller_type" and new not in CONTROLLER_TYPES:
-                return rejected(name, new, f"expected one of {list(CONTROLLER_TYPES)}")
-            if name == "initial_output" and not (isinstance(new, float) and math.isfinite(new)):
-                return rejected(name, new, "expected a finite number")
-            if name not in GAIN_DESCRIPTIONS and name not in ("controller_type", "initial_output", *RCLPY_PARAMETERS):
+            if name not in Gains.field_names() and name not in ("controller_type", "initial_output", *RCLPY_PARAMETERS):
                 return rejected(name, new, "cannot be changed while the node runs")
         gains = self._gains(changes)
         for error in gain_errors(gains):
             name = error.split()[0]
             return rejected(name, changes.get(name, getattr(gains, name)), error)
+        refused = refusal(interface.CONTROLLER, parameters)
+        if refused:
+            return refused
         try:
             self.controller.configure(changes.get("controller_type", self.controller.controller_type), gains)
         except ValueError as error:

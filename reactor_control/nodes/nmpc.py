@@ -16,25 +16,22 @@ from __future__ import annotations
 import dataclasses
 import math
 
-from rcl_interfaces.msg import IntegerRange, ParameterDescriptor
 from rclpy.node import Node
 from sensor_msgs.msg import JointState, Temperature
 
 from reactor_control.core.cascade import whole_samples
 from reactor_control.core.nmpc import NMPCSettings, YieldNMPC
-from reactor_sim.core.model import ARRHENIUS_UNITS, ReactorParameters
+from reactor_sim.core import interface
+from reactor_sim.core.model import ReactorParameters
 from reactor_sim.ros.diagnostics import WARN_THROTTLE_S, Diagnostics
 from reactor_sim.ros.node_runtime import NodeStartError, run_node
-from reactor_sim.ros.parameters import ACCEPTED, descriptor, float_descriptor, rejected
+from reactor_sim.ros.parameters import ACCEPTED, declare, rejected
 from reactor_sim.ros.qos import SAMPLE_QOS
 from reactor_sim.ros.stamps import NANOSECONDS, sample_stamp_ns, set_stamp, stamp_ns
 
 STATE_NAMES = ["solve_time", "iterations", "fallbacks", "u"]
-SETTINGS_TEXT = {"period": "s of sim time between solves (a whole number of samples h)",
-                 "batch_end": "end of the batch, s: the horizon shrinks to it",
-                 "t_max": "path limit T <= t_max, °C (inf: none)",
-                 "rate_limit": "path limit |du/dt| <= rate_limit on the moves, 1/s (inf: none)",
-                 "max_solve_time": "IPOPT CPU-time limit of one solve, s"}
+#: the NMPCSettings fields that are node parameters (batch_end included)
+SETTINGS = tuple(entry.name for entry in interface.NMPC if entry.name in NMPCSettings.__dataclass_fields__)
 
 
 class NMPCNode(Node):
@@ -43,32 +40,13 @@ class NMPCNode(Node):
     def __init__(self):
         super().__init__(self.NODE_NAME)
         self.exit_code = None
-        defaults = NMPCSettings()
-        for name, text in SETTINGS_TEXT.items():
-            self.declare_parameter(name, float(getattr(defaults, name)), float_descriptor(text, read_only=True))
-        self.declare_parameter("max_iterations", defaults.max_iterations, ParameterDescriptor(
-            description="IPOPT iteration limit of one solve", read_only=True,
-            integer_range=[IntegerRange(from_value=1, to_value=100000, step=1)]))
-        self.declare_parameter("safe_u", defaults.safe_u, float_descriptor(
-            "u applied when a solve fails and no earlier plan covers the sample", 0.0, 1.0))
-        self.declare_parameter("initial_output", 0.0, float_descriptor(
-            "u before the first solve (the first move's rate limit is against it)", 0.0, 1.0, read_only=True))
-        self.declare_parameter("h", 0.05, float_descriptor("sample time, s", 1e-6, None, read_only=True))
-        self.declare_parameter("lockstep", True, descriptor(
-            "answer each sample once temperature and concentrations of its stamp are here", read_only=True))
-        reactor = ReactorParameters()
-        self.declare_parameter("arrhenius_unit", reactor.arrhenius_unit, descriptor(
-            "the model's Arrhenius temperature", read_only=True, additional_constraints=f"one of {list(ARRHENIUS_UNITS)}"))
-        for name in ReactorParameters.field_names():
-            if name != "arrhenius_unit":
-                self.declare_parameter(name, float(getattr(reactor, name)), float_descriptor(
-                    f"model constant {name} (as the plant's)", read_only=True))
+        declare(self, interface.NMPC)
 
         def value(name):
             return self.get_parameter(name).value
 
         try:
-            settings = NMPCSettings(**{name: value(name) for name in (*SETTINGS_TEXT, "max_iterations", "safe_u")})
+            settings = NMPCSettings(**{name: value(name) for name in SETTINGS})
             params = ReactorParameters(**{name: value(name) for name in ReactorParameters.field_names()})
             self.h = value("h")
             self.period = whole_samples(settings.period, self.h, "period")

@@ -19,12 +19,13 @@ from sensor_msgs.msg import JointState, Temperature
 
 from reactor_control.core.controllers import Controller, Gains, load_compiled
 from reactor_control.nodes.sample_pairing import SamplePairing
-from reactor_control.core.tuning.relay import (START_UP_SWITCHES, TYREUS_LUYBEN_RULES, Relay, RelayError,
-                                          measure_limit_cycle, tyreus_luyben, upward_switches)
+from reactor_control.core.tuning.relay import (START_UP_SWITCHES, Relay, RelayError, measure_limit_cycle,
+                                               tyreus_luyben, upward_switches)
+from reactor_sim.core import interface
 from reactor_sim.core.model import ReactorParameters, steady_input
 from reactor_sim.ros.diagnostics import Diagnostics
-from reactor_sim.ros.node_runtime import NodeStartError, run_node
-from reactor_sim.ros.parameters import descriptor, float_descriptor
+from reactor_sim.ros.node_runtime import run_node
+from reactor_sim.ros.parameters import declare
 from reactor_sim.ros.qos import SAMPLE_QOS
 from reactor_sim.ros.stamps import sample_time, set_stamp
 
@@ -35,18 +36,7 @@ class RelayAutotunerNode(SamplePairing, Node):
     def __init__(self):
         super().__init__(self.NODE_NAME)
         self.exit_code = None
-        self.declare_parameter("h", 0.05, float_descriptor("sample time, s", 1e-6, None, read_only=True))
-        self.declare_parameter("lockstep", True, descriptor(
-            "answer each sample once both temperature and setpoint of its stamp are here", read_only=True))
-        self.declare_parameter("amplitude", 0.2, float_descriptor("relay amplitude d", 0.0, 1.0, read_only=True))
-        self.declare_parameter("hysteresis", 0.05, float_descriptor("relay hysteresis ε, degC", 0.0, None,
-                                                                    read_only=True))
-        self.declare_parameter("bias", math.nan, float_descriptor(
-            "relay bias u_b (nan: the model's steady input u0 at the first setpoint, eq. 3.27)", read_only=True))
-        self.declare_parameter("cycles", 10, descriptor("limit cycles to measure after the start-up switches",
-                                                        read_only=True))
-        self.declare_parameter("rule", "thesis", descriptor(
-            "Tyreus-Luyben rule", read_only=True, additional_constraints=f"one of {sorted(TYREUS_LUYBEN_RULES)}"))
+        declare(self, interface.RELAY_AUTOTUNER)
 
         def value(name):
             return self.get_parameter(name).value
@@ -58,10 +48,6 @@ class RelayAutotunerNode(SamplePairing, Node):
         self.bias = value("bias")
         self.cycles = value("cycles")
         self.rule = value("rule")
-        if self.rule not in TYREUS_LUYBEN_RULES:
-            raise NodeStartError(f"rule={self.rule!r}: expected one of {sorted(TYREUS_LUYBEN_RULES)}")
-        if not (isinstance(self.cycles, int) and self.cycles >= 1):
-            raise NodeStartError(f"cycles={self.cycles!r}: expected an integer >= 1")
         self.relay = None
         self.controller = None
         load_compiled()          # the PID after the handover must not stall on a compile

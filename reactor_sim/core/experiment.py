@@ -49,28 +49,24 @@ from pathlib import Path
 
 from reactor_control.core.cascade import CascadeSettings, whole_samples
 from reactor_control.core.nmpc import NMPCSettings
-from reactor_control.core.controllers import (ANTI_WINDUP_MODES, CONTROLLER_TYPES, DERIVATIVE_FILTERS, Gains,
-                                         gain_errors)
+from reactor_control.core.controllers import Gains, gain_errors
 from reactor_sim.core import bounded_yaml, metrics
-from reactor_sim.core.model import ARRHENIUS_UNITS, ReactorParameters, singular_start, steady_input
+from reactor_sim.core.interface import GRAPH, MIN_SAMPLE_TIME_S, parameter
+from reactor_sim.core.model import ReactorParameters, singular_start, steady_input
 from reactor_sim.core.profiles import DISTURBANCE_PROFILES, SETPOINT_PROFILES, ProfileError, profile_from_spec
 from reactor_sim.core.realism import Realism, RealismError, realism_from_spec
 from reactor_sim.core.ros_names import namespace_error
 
 METRIC_KINDS = ("setpoint", "disturbance", "tracking")
-MODES = ("lockstep", "realtime")
 TOP_KEYS = {"name", "description", "h", "duration", "plant", "controller", "setpoint", "disturbance", "metrics",
             "graph", "reference", "cascade", "realism", "nmpc"}
 PLANT_KEYS = {"initial_state", "arrhenius_unit", "parameters"}
 CONTROLLER_KEYS = {"type", "gains", "derivative_filter", "anti_windup", "initial_output"}
 METRICS_KEYS = {"kind", "band", "settling_base", "w"}
-GRAPH_KEYS = {"mode", "real_time_factor", "namespace", "controller_timeout", "safety_limit", "respawn"}
-#: the plant node's accepted ranges (reactor_sim/nodes/plant.py descriptors and checks), checked here so that a
-#: value the plant would refuse stops `reactor-sim run` with exit 2 before any node starts.
-REAL_TIME_FACTOR_RANGE = (1e-3, 1e3)
-MIN_CONTROLLER_TIMEOUT_S = 1e-3
-#: the smallest sample time the nodes accept (their `h` descriptors).
-MIN_SAMPLE_TIME_S = 1e-6
+#: the graph section (reactor_sim.core.interface.GRAPH): the runner's keys and the plant parameters it passes on,
+#: checked here against the plant's table entries so that a value the plant would refuse stops `reactor-sim run`
+#: with exit 2 before any node starts
+GRAPH_KEYS = {entry.name for entry in GRAPH}
 #: the most samples one run may have (the arrays of a run are allocated up front): 27.8 h at h = 0.05 s.
 MAX_SAMPLES = 2_000_000
 
@@ -166,9 +162,7 @@ def experiment_from_dict(data, source: str = "<experiment>") -> Experiment:
     where.mapping(overrides, "plant.parameters", set(ReactorParameters.field_names()) - {"arrhenius_unit"})
     for key in overrides:
         where.number(overrides, key, prefix="plant.parameters.")
-    unit = plant.get("arrhenius_unit", "celsius")
-    if unit not in ARRHENIUS_UNITS:
-        where.fail("plant.arrhenius_unit", f"one of {list(ARRHENIUS_UNITS)}", unit)
+    unit = where.choice(plant, "plant.arrhenius_unit", parameter("plant", "arrhenius_unit"))
     reactor = ReactorParameters(**{k: float(v) for k, v in overrides.items()}, arrhenius_unit=unit)
     state = plant.get("initial_state", [0.0, 0.0, 25.0])
     if not (isinstance(state, list) and len(state) == 3 and all(_is_finite_number(v) for v in state)):
@@ -178,9 +172,8 @@ def experiment_from_dict(data, source: str = "<experiment>") -> Experiment:
 
     control = data.get("controller", {}) or {}
     where.mapping(control, "controller", CONTROLLER_KEYS)
-    controller_type = control.get("type", "pid")
-    if controller_type not in CONTROLLER_TYPES:
-        where.fail("controller.type", f"one of {list(CONTROLLER_TYPES)}", controller_type)
+    controller_type = where.choice(control, "controller.type", parameter("controller", "controller_type"),
+                                   default="pid")
     gains_data = control.get("gains", {}) or {}
     where.mapping(gains_data, "controller.gains", set(Gains.field_names()))
     for key in gains_data:
@@ -189,12 +182,9 @@ def experiment_from_dict(data, source: str = "<experiment>") -> Experiment:
     errors = gain_errors(gains)
     if errors:
         raise ExperimentError(f"{source}: controller.gains: {'; '.join(errors)}")
-    derivative_filter = control.get("derivative_filter", "coefficient")
-    if derivative_filter not in DERIVATIVE_FILTERS:
-        where.fail("controller.derivative_filter", f"one of {list(DERIVATIVE_FILTERS)}", derivative_filter)
-    anti_windup = control.get("anti_windup", "none")
-    if anti_windup not in ANTI_WINDUP_MODES:
-        where.fail("controller.anti_windup", f"one of {list(ANTI_WINDUP_MODES)}", anti_windup)
+    derivative_filter = where.choice(control, "controller.derivative_filter", parameter("controller",
+                                                                                         "derivative_filter"))
+    anti_windup = where.choice(control, "controller.anti_windup", parameter("controller", "anti_windup"))
 
     try:
         setpoint_spec = dict(data.get("setpoint", {"profile": "constant", "value": float(state[2])}) or {})
@@ -223,17 +213,15 @@ def experiment_from_dict(data, source: str = "<experiment>") -> Experiment:
 
     graph = data.get("graph", {}) or {}
     where.mapping(graph, "graph", GRAPH_KEYS)
-    mode = graph.get("mode", "lockstep")
-    if mode not in MODES:
-        where.fail("graph.mode", f"one of {list(MODES)}", mode)
+    entries = {entry.name: entry for entry in GRAPH}
+    mode = where.choice(graph, "graph.mode", entries["mode"])
     real_time_factor = where.number(graph, "real_time_factor", positive=True, default=1.0, prefix="graph.")
-    low, high = REAL_TIME_FACTOR_RANGE
-    if not low <= real_time_factor <= high:
-        where.fail("graph.real_time_factor", f"a number in [{low:g}, {high:g}]", graph["real_time_factor"])
+    if entries["real_time_factor"].problem(float(real_time_factor)):
+        where.fail("graph.real_time_factor", entries["real_time_factor"].expectation(), graph["real_time_factor"])
     if "controller_timeout" in graph:
         timeout = where.number(graph, "controller_timeout", positive=True, prefix="graph.")
-        if timeout < MIN_CONTROLLER_TIMEOUT_S:
-            where.fail("graph.controller_timeout", f"a finite number of seconds >= {MIN_CONTROLLER_TIMEOUT_S:g}",
+        if entries["controller_timeout"].problem(float(timeout)):
+            where.fail("graph.controller_timeout", f"a finite number of seconds >= {entries['controller_timeout'].low:g}",
                        graph["controller_timeout"])
     if "safety_limit" in graph:
         where.number(graph, "safety_limit", positive=True, prefix="graph.", allow_inf=True)
@@ -368,6 +356,13 @@ class _Where:
         for name in sorted(required):
             if name not in value:
                 self.fail(name, "a value (required key missing)", None)
+
+    def choice(self, data, key: str, entry, default=None):
+        """data's value of the last part of ``key`` (default: the entry's), one of the table entry's choices."""
+        value = data.get(key.rsplit(".", 1)[-1], entry.default if default is None else default)
+        if value not in entry.choices:
+            self.fail(key, entry.expectation(), value)
+        return value
 
     def string(self, data, key):
         value = data.get(key)

@@ -7,7 +7,7 @@ from __future__ import annotations
 
 from sensor_msgs.msg import JointState
 
-from reactor_sim.core.node_defaults import DISTURBANCE_FIELDS, DISTURBANCE
+from reactor_sim.core.node_defaults import DISTURBANCE_FIELDS
 from reactor_sim.core.profiles import DISTURBANCE_PROFILES
 from reactor_sim.ros.node_runtime import run_node
 from reactor_sim.ros.profile_node import ProfileNode
@@ -17,7 +17,6 @@ class DisturbanceNode(ProfileNode):
     NODE_NAME = "disturbance"
     KINDS = DISTURBANCE_PROFILES
     FIELDS = DISTURBANCE_FIELDS
-    START_PROFILE = DISTURBANCE["profile"]
     TOPIC = "disturbance"
 
     def make_message(self):

@@ -41,15 +41,13 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState, Temperature
 from std_srvs.srv import Trigger
 
-from reactor_sim.core import instruments
+from reactor_sim.core import instruments, interface
 from reactor_sim.core.instruments import DelayLine, lag_coefficient, reading_lane, valve_lane
-from reactor_sim.core.model import (ARRHENIUS_UNITS, U_MAX, U_MIN, ReactorParameters, load_compiled, rk4_lane,
-                                    singular_start)
-from reactor_sim.core.node_defaults import PLANT
+from reactor_sim.core.model import U_MAX, U_MIN, ReactorParameters, load_compiled, rk4_lane, singular_start
 from reactor_sim.core.realism import NOISE_STREAM, setting_error
 from reactor_sim.ros.diagnostics import WARN_THROTTLE_S, Diagnostics
 from reactor_sim.ros.node_runtime import NodeStartError, run_node
-from reactor_sim.ros.parameters import ACCEPTED, RCLPY_PARAMETERS, descriptor, float_descriptor, rejected
+from reactor_sim.ros.parameters import ACCEPTED, RCLPY_PARAMETERS, declare, refusal, rejected
 from reactor_sim.ros.qos import CLOCK_QOS, SAMPLE_QOS
 from reactor_sim.ros.sim_time import use_sim_time_by_default, wall_timer
 from reactor_sim.ros.stamps import in_lookahead_window, sample_stamp_ns, set_stamp, stamp_ns
@@ -68,54 +66,14 @@ class PlantNode(Node):
     def __init__(self):
         super().__init__(self.NODE_NAME)
         self.exit_code = None
-        defaults = ReactorParameters()
-        self.declare_parameter("h", PLANT["h"], float_descriptor("RK4 step and sample time, s", 1e-6, None,
-                                                                 read_only=True))
-        self.declare_parameter("initial_state", PLANT["initial_state"],
-                               descriptor("initial [C_A, C_B, T] (mol/l, mol/l, °C)", read_only=True))
-        self.declare_parameter("arrhenius_unit", defaults.arrhenius_unit,
-                               descriptor("temperature unit inside the Arrhenius terms", read_only=True,
-                                          additional_constraints=f"one of {list(ARRHENIUS_UNITS)}"))
-        for name in MODEL_CONSTANTS:
-            self.declare_parameter(name, getattr(defaults, name),
-                                   float_descriptor(f"model constant {name} (thesis Table 5.1)", read_only=True))
-        self.declare_parameter("lockstep", True, descriptor("step only when the controller answered the sample "
-                                                            "(else: real time)", read_only=True))
-        self.declare_parameter("real_time_factor", 1.0, float_descriptor("sim seconds per wall second (real time)",
-                                                                         1e-3, 1e3))
-        self.declare_parameter("end_time", PLANT["end_time"], float_descriptor(
-            "sim time of the last sample, s (inf: none)", 0.0, None))
-        self.declare_parameter("running", True, descriptor(
-            "integrating; the runner starts with false and sets true once the graph is connected; false -> true "
-            "after an alarm re-arms the plant"))
-        self.declare_parameter("safety_limit", 1e7, float_descriptor("|T| above this (°C) raises an alarm and "
-                                                                     "stops the integration", 0.0, None))
-        self.declare_parameter("controller_timeout", 2.0, float_descriptor(
-            "s without control_input before fail-safe (real time) or stop (lockstep)", 1e-3, None))
-        self.declare_parameter("failsafe_u", 0.0, float_descriptor("u applied while the controller is silent "
-                                                                   "(0: full cooling)", U_MIN, U_MAX))
-        self.declare_parameter("retry_interval", 0.2, float_descriptor(
-            "lockstep: re-publish the sample after this many s without an answer", 1e-3, None))
-        self.declare_parameter("noise_std", 0.0, float_descriptor("sensor noise σ, °C (Gaussian, seeded)", 0.0, None))
-        self.declare_parameter("quantization", 0.0, float_descriptor("sensor resolution, °C (0: none)", 0.0, None))
-        self.declare_parameter("delay", 0, descriptor("sensor delay, samples", read_only=True))
-        self.declare_parameter("noise_seed", 0, descriptor("seed of the sensor noise (realism.seed)", read_only=True))
-        self.declare_parameter("noise_stream", 0, descriptor("noise stream: 0 = the offline run's, i = sampled plant i",
-                                                             read_only=True))
-        self.declare_parameter("lag", 0.0, float_descriptor("valve time constant τ, s (0: instantaneous)", 0.0, None))
-        self.declare_parameter("rate_limit", math.inf, float_descriptor("valve rate limit, 1/s (inf: none)", 0.0, None))
-        self.declare_parameter("initial_valve", 0.0, float_descriptor("valve position before the first sample",
-                                                                      U_MIN, U_MAX, read_only=True))
+        declare(self, interface.PLANT)
 
         use_sim_time_by_default(self)
         value = self._value
         self.h = value("h")
-        unit = value("arrhenius_unit")
-        if unit not in ARRHENIUS_UNITS:
-            raise NodeStartError(f"arrhenius_unit={unit!r}: expected one of {list(ARRHENIUS_UNITS)}")
         try:
             self.params = ReactorParameters(**{name: float(value(name)) for name in MODEL_CONSTANTS},
-                                            arrhenius_unit=unit)
+                                            arrhenius_unit=value("arrhenius_unit"))
         except ValueError as error:
             raise NodeStartError(str(error)) from None
         state = [float(v) for v in value("initial_state")]
@@ -128,21 +86,7 @@ class PlantNode(Node):
         instruments.load_compiled()
         gc.freeze()              # numba's many long-lived objects: out of every GC pass, and of the exit's
         self.lockstep = value("lockstep")
-        self.settings = {name: value(name) for name in ("real_time_factor", "end_time", "running", "safety_limit",
-                                                        "controller_timeout", "failsafe_u", "retry_interval")}
-        for name, setting in self.settings.items():
-            why = self._setting_error(name, setting)
-            if why:
-                raise NodeStartError(f"{name}={setting!r}: {why}")
-
-        for name in INSTRUMENT_SETTINGS:
-            self.settings[name] = value(name)
-            why = setting_error(name, self.settings[name])
-            if why:
-                raise NodeStartError(f"{name}={self.settings[name]!r}: {why}")
-        for name in ("delay", "noise_seed", "noise_stream"):
-            if not (isinstance(value(name), int) and value(name) >= 0):
-                raise NodeStartError(f"{name}={value(name)!r}: expected an integer >= 0")
+        self.settings = {entry.name: value(entry.name) for entry in interface.PLANT if not entry.read_only}
         self.restart_state()
 
         self.clock_msg = Clock()
@@ -230,33 +174,19 @@ class PlantNode(Node):
     def _value(self, name):
         return self.get_parameter(name).value
 
-    @staticmethod
-    def _setting_error(name, value) -> str:
-        if name == "running":
-            return "" if isinstance(value, bool) else "expected a bool"
-        if name in INSTRUMENT_SETTINGS:
-            return setting_error(name, value)
-        if not isinstance(value, float) or math.isnan(value):
-            return "expected a number"
-        if name == "failsafe_u" and not U_MIN <= value <= U_MAX:
-            return f"expected u in [{U_MIN}, {U_MAX}]"
-        if name == "end_time" and value < 0.0:
-            return "expected >= 0 (inf: run forever)"
-        if name in ("real_time_factor", "controller_timeout", "retry_interval") and not (
-                value > 0.0 and math.isfinite(value)):
-            return "expected a finite number > 0"
-        if name == "safety_limit" and not value > 0.0:
-            return "expected > 0 (°C)"
-        return ""
-
     def on_set_parameters(self, parameters) -> SetParametersResult:
+        """A change of a live setting, checked by its table entry (and a sensor/actuator one by the realism
+        rule), applied from the next sample on."""
+        refused = refusal(interface.PLANT, parameters)
+        if refused:
+            return refused
         changes = {}
         for parameter in parameters:
             if parameter.name in RCLPY_PARAMETERS:
                 continue
             if parameter.name not in self.settings:
                 return rejected(parameter.name, parameter.value, "cannot be changed while the node runs")
-            why = self._setting_error(parameter.name, parameter.value)
+            why = setting_error(parameter.name, parameter.value) if parameter.name in INSTRUMENT_SETTINGS else ""
             if why:
                 return rejected(parameter.name, parameter.value, why)
             changes[parameter.name] = parameter.value

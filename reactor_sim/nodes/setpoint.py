@@ -7,7 +7,7 @@ from __future__ import annotations
 
 from sensor_msgs.msg import Temperature
 
-from reactor_sim.core.node_defaults import SETPOINT_FIELDS, SETPOINT
+from reactor_sim.core.node_defaults import SETPOINT_FIELDS
 from reactor_sim.core.profiles import SETPOINT_PROFILES
 from reactor_sim.ros.node_runtime import run_node
 from reactor_sim.ros.profile_node import ProfileNode
@@ -17,7 +17,6 @@ class SetpointNode(ProfileNode):
     NODE_NAME = "setpoint"
     KINDS = SETPOINT_PROFILES
     FIELDS = SETPOINT_FIELDS
-    START_PROFILE = SETPOINT["profile"]
     TOPIC = "setpoint"
 
     def make_message(self):

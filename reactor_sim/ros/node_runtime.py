@@ -19,7 +19,15 @@ EXIT_USER_ERROR = 2
 
 
 class NodeStartError(Exception):
-    """A parameter value given at start that the node cannot run with (reported in one line, exit 2)."""
+    """A parameter value given at start that the node cannot run with (reported in one line, exit 2).
+
+    ``parameter`` names it, so that the line names the params file that gave it; without, the message's
+    leading name (a node's own '<name>=<value>: why') does.
+    """
+
+    def __init__(self, message: str, parameter: str | None = None):
+        super().__init__(message)
+        self.parameter = parameter
 
 
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
@@ -74,8 +82,9 @@ def run_node(node_class, args=None) -> int:
     KeyboardInterrupt is ever raised, so none can hit rclpy's teardown (a second one there aborts the
     process), and the node exits 0. A NodeStartError (bad
     start parameter) prints one line and returns 2; so do a broken params file, a start value of the
-    wrong type or out of range and a params-file key the node does not have
-    (reactor_sim.ros.start_checks: the line names the file, the key and the expectation).
+    wrong type or out of range (refused from the interface table before it is declared: reactor_sim.ros.parameters.declare)
+    and a params-file key the node does not have (reactor_sim.ros.start_checks: the line names the file, the
+    key and the expectation).
     """
     arguments = sys.argv if args is None else args
     stop = []
@@ -97,7 +106,7 @@ def run_node(node_class, args=None) -> int:
         try:
             node = node_class()
         except ParameterException as error:
-            raise NodeStartError(start_checks.declare_error(error, arguments, node_class.NODE_NAME)) from None
+            raise NodeStartError(str(error)) from None
         unknown = start_checks.unknown_parameter_error(node, arguments)
         if unknown:
             raise NodeStartError(unknown)
@@ -105,8 +114,8 @@ def run_node(node_class, args=None) -> int:
         while not stop and rclpy.ok() and node.exit_code is None:
             executor.spin_once(timeout_sec=STOP_POLL_S)
     except NodeStartError as error:
-        print(f"{node_class.NODE_NAME}: error: {start_checks.start_error(str(error), arguments, node_class.NODE_NAME)}",
-              file=sys.stderr)
+        line = start_checks.start_error(str(error), error.parameter, arguments, node_class.NODE_NAME)
+        print(f"{node_class.NODE_NAME}: error: {line}", file=sys.stderr)
         return EXIT_USER_ERROR
     except ExternalShutdownException:
         pass

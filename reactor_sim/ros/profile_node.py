@@ -5,23 +5,24 @@ import math
 import time
 from dataclasses import fields as dataclass_fields
 
-from rcl_interfaces.msg import IntegerRange, ParameterDescriptor
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 
+from reactor_sim.core import interface
 from reactor_sim.core.profiles import PAIR_FIELDS, ProfileError, profile_from_spec
 from reactor_sim.ros.diagnostics import Diagnostics
 from reactor_sim.ros.node_runtime import NodeStartError
-from reactor_sim.ros.parameters import ACCEPTED, RCLPY_PARAMETERS, descriptor, float_descriptor, rejected
+from reactor_sim.ros.parameters import ACCEPTED, RCLPY_PARAMETERS, declare, rejected
 from reactor_sim.ros.qos import CLOCK_QOS, SAMPLE_QOS
 from reactor_sim.ros.sim_time import use_sim_time_by_default, wall_timer
-from reactor_sim.ros.stamps import MAX_LOOKAHEAD, NANOSECONDS, sample_stamp_ns, sample_time, set_stamp, stamp_ns
+from reactor_sim.ros.stamps import NANOSECONDS, sample_stamp_ns, sample_time, set_stamp, stamp_ns
 
 
 class ProfileNode(Node):
     """Base of the setpoint and disturbance nodes: a reactor_sim.core.profiles profile as ROS parameters.
 
-    Parameters: ``profile`` (its name) and every field of every profile in ``KINDS``, each with a value
+    Parameters (reactor_sim.core.interface.NODES[NODE_NAME]): ``profile`` (its name) and every field of every
+    profile in ``KINDS``, each with a value
     (``FIELDS``, reactor_sim.core.node_defaults: the thesis experiment's, else the profile's default; a
     schedule's ``steps``, a table's ``points`` flattened to [t0, v0, t1, v1, ...]). The profile is built with profile_from_spec
     from ``profile`` and the values of its fields, so a value it rejects is rejected here with the same
@@ -37,7 +38,6 @@ class ProfileNode(Node):
     NODE_NAME = ""
     KINDS: dict = {}
     FIELDS: dict = {}
-    START_PROFILE = "constant"
     TOPIC = ""
 
     def __init__(self):
@@ -45,20 +45,7 @@ class ProfileNode(Node):
         self.exit_code = None
         self.users = {name: sorted(k for k, cls in self.KINDS.items() if name in {f.name for f in dataclass_fields(cls)})
                       for name in self.FIELDS}
-        self.declare_parameter("profile", self.START_PROFILE, descriptor(
-            f"{self.TOPIC} profile", additional_constraints=f"one of {sorted(self.KINDS)}"))
-        for name, value in sorted(self.FIELDS.items()):
-            text = f"field {name} of the profiles {self.users[name]}" + (
-                " as [t0, v0, t1, v1, ...]" if name in PAIR_FIELDS else "")
-            self.declare_parameter(name, value, descriptor(text))
-        self.declare_parameter("h", 0.05, float_descriptor("sample time, s", 1e-6, None, read_only=True))
-        self.declare_parameter("lockstep", True, descriptor("publish on each /clock tick (else every h s)",
-                                                            read_only=True))
-        self.declare_parameter("lookahead", 1, ParameterDescriptor(
-            description="lockstep: on /clock t_k publish up to t_(k+lookahead), so that the value is there "
-                        "before the plant's sample (a run-time change applies from the first sample not yet sent)",
-            read_only=True, integer_range=[IntegerRange(from_value=0, to_value=MAX_LOOKAHEAD, step=1)]))
-        self.declare_own_parameters()
+        declare(self, interface.NODES[self.NODE_NAME])
         use_sim_time_by_default(self)
         self.h = self.get_parameter("h").value
         self.lookahead = self.get_parameter("lookahead").value
@@ -78,9 +65,6 @@ class ProfileNode(Node):
         if not self.lockstep:
             wall_timer(self, self.h, self.on_timer)
         self.add_on_set_parameters_callback(self.on_set_parameters)
-
-    def declare_own_parameters(self) -> None:
-        """A subclass's further parameters, declared before the parameter callbacks are attached."""
 
     def make_message(self):
         raise NotImplementedError

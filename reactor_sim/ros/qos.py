@@ -1,7 +1,9 @@
-"""The QoS profiles of the graph's topics: samples, /clock, diagnostics."""
+"""The QoS profiles of the graph's topics (samples, /clock, diagnostics) and of each topic of the interface table."""
 from __future__ import annotations
 
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+from reactor_sim.core.interface import TOPICS
 
 #: Samples a reader may fall behind a writer without losing one. Lockstep does not wait for the runner's
 #: monitor or the recorder, which on a loaded machine can lag by thousands of samples; Fast DDS allocates
@@ -20,3 +22,8 @@ CLOCK_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=HISTORY_DEPTH,
                        reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
 DIAGNOSTICS_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
                              reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
+
+#: the profiles by the names the interface table gives them
+QOS_PROFILES = {"sample": SAMPLE_QOS, "clock": CLOCK_QOS, "diagnostics": DIAGNOSTICS_QOS}
+#: the QoS the graph's nodes publish each of its topics with, by the topic's last name component
+TOPIC_QOS = {topic.base: QOS_PROFILES[topic.qos] for topic in TOPICS}

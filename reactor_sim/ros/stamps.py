@@ -5,9 +5,9 @@ compared as integer nanoseconds so that a lockstep run pairs samples exactly.
 """
 from __future__ import annotations
 
+from reactor_sim.core.interface import MAX_LOOKAHEAD
+
 NANOSECONDS = 1_000_000_000
-#: the most samples a setpoint/disturbance node publishes ahead of /clock (its `lookahead` parameter's range).
-MAX_LOOKAHEAD = 100
 
 
 def stamp_ns(stamp) -> int:

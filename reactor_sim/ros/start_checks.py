@@ -1,9 +1,10 @@
 """A node's start-up errors as one line naming the file, the key and what was expected (issue 5).
 
-rclpy reports a broken params file (missing, not YAML) as an RCLError from rclpy.init, a value of the wrong
-type or out of its descriptor's range as an exception from declare_parameter, and silently ignores a key no
-parameter is declared for. node_runtime.run_node turns each into one line (exit 2) with these helpers, so
-that `controller --ros-args --params-file tuned.yaml` with a typo says where and what.
+rclpy reports a broken params file (missing, not YAML) as an RCLError from rclpy.init and silently ignores a
+key no parameter is declared for; a value of the wrong type or out of range is refused from the interface
+table before it is declared (reactor_sim.ros.parameters.declare). node_runtime.run_node turns each into one
+line (exit 2) with these helpers, so that `controller --ros-args --params-file tuned.yaml` with a typo says
+where and what.
 """
 from __future__ import annotations
 
@@ -11,11 +12,6 @@ import re
 from pathlib import Path
 
 import yaml
-
-RANGE_REASON = re.compile(r"out of range Min: (\S+), Max: (\S+), value: (.+)$")
-TYPE_NAMES = {"DOUBLE": "a double", "INTEGER": "an integer", "BOOL": "a bool", "STRING": "a string",
-              "DOUBLE_ARRAY": "a list of doubles", "INTEGER_ARRAY": "a list of integers",
-              "BOOL_ARRAY": "a list of bools", "STRING_ARRAY": "a list of strings", "BYTE_ARRAY": "a list of bytes"}
 
 
 class ParamsFileLoader(yaml.SafeLoader):
@@ -136,24 +132,8 @@ def _source(name: str, args, node_name: str) -> str:
     return f"{path}: " if path else ""
 
 
-def declare_error(error: Exception, args, node_name: str) -> str:
-    """One line for a rejected start value (wrong type, out of range): the file, the key, the expectation."""
-    text = str(error)
-    named = re.search(r": ([^\s:]+)$", text)
-    name = named.group(1) if named else ""
-    text = text[:named.start()] if named else text
-    where = _source(name, args, node_name)
-    typed = re.search(r"to '(.*)' of type '\w+', expecting type '(?:Type\.)?(\w+)'", text)
-    if typed:
-        return f"{where}{name}: expected {TYPE_NAMES.get(typed.group(2), typed.group(2))}, got {typed.group(1)!r}"
-    ranged = RANGE_REASON.search(text)
-    if ranged:
-        low, high, value = ranged.groups()
-        return f"{where}{name}: {value} out of range [{low}, {high}]"
-    return f"{where}{name}: {text}"
-
-
-def start_error(message: str, args, node_name: str) -> str:
-    """A node's own start error ('<name>=<value>: why' or '<name> ...') prefixed by the params file that set it."""
-    name = re.split(r"[=: ]", message, maxsplit=1)[0]
+def start_error(message: str, parameter: str | None, args, node_name: str) -> str:
+    """A start error prefixed by the params file that set the parameter (named, else the message's leading
+    name, as in a node's own '<name>=<value>: why')."""
+    name = parameter or re.split(r"[=: ]", message, maxsplit=1)[0]
     return _source(name, args, node_name) + message

@@ -27,22 +27,8 @@ from rosbags.typesys import Stores, TypesysError, get_typestore
 from reactor_sim.tools.errors import UserError
 from reactor_sim.core import bounded_yaml
 from reactor_sim.core.experiment import Experiment, ExperimentError, experiment_from_text
+from reactor_sim.core.interface import TOPIC_TYPES
 
-TOPIC_TYPES = {
-    "temperature": "sensor_msgs/msg/Temperature",
-    "setpoint": "sensor_msgs/msg/Temperature",
-    "concentrations": "sensor_msgs/msg/JointState",
-    "disturbance": "sensor_msgs/msg/JointState",
-    "control_input": "sensor_msgs/msg/JointState",
-    "controller_state": "sensor_msgs/msg/JointState",
-    "clock": "rosgraph_msgs/msg/Clock",
-    "diagnostics": "diagnostic_msgs/msg/DiagnosticArray",
-}
-#: topics whose stamp is the sim time of the sample they belong to (header.stamp; Clock.clock).
-SAMPLE_TOPICS = ("temperature", "setpoint", "concentrations", "disturbance", "control_input", "controller_state",
-                 "clock")
-DEFAULT_TOPICS = ("temperature", "setpoint", "control_input", "disturbance", "controller_state", "concentrations",
-                  "/clock", "diagnostics")
 EXPERIMENT_KEY = "reactor_sim.experiment"
 EXPERIMENT_FILE_KEY = "reactor_sim.experiment_file"
 GRID_TOLERANCE_NS = 1000

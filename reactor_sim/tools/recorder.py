@@ -1,16 +1,16 @@
 """recorder node: writes the experiment's topics to a rosbag2 bag (reactor_sim.tools.bag), as published.
 
-ROS parameters:
+ROS parameters (reactor_sim.core.interface.RECORDER):
 - ``bag_dir`` (string, required): the new bag directory; an existing one is never overwritten;
-- ``topics`` (string array): names relative to the node's namespace (default reactor_sim.tools.bag.DEFAULT_TOPICS;
+- ``topics`` (string array): names relative to the node's namespace (default reactor_sim.core.interface.RECORDED_TOPICS;
   ``/clock`` follows the runner's remapping to ``<ns>/clock``);
 - ``experiment_file`` (string, optional): the experiment file, stored in the bag for `reactor-sim analyze`;
 - ``flush_period`` (double, s of wall time, default 1.0): how often the pending chunk goes to disk.
 
 Subscriptions are raw (the CDR bytes as published) and KEEP_ALL, with the reliability and durability the
-publishers offer (those already in the graph, else the graph's own QoS of our topics, GRAPH_QOS), so no sample
+publishers offer (those already in the graph, else the graph's own QoS of our topics, reactor_sim.ros.qos.TOPIC_QOS), so no sample
 is dropped and a latched value published before the recorder joined is kept. Types of our topics are known
-(reactor_sim.tools.bag.TOPIC_TYPES); other topics are subscribed once a publisher shows their type in the graph.
+(reactor_sim.core.interface.TOPIC_TYPES); other topics are subscribed once a publisher shows their type in the graph.
 No parameter services and no QoS event handlers: each adds to the wait set every message costs.
 Log times follow reactor_sim.tools.bag: a sample's stamp, else the latest sample time seen (one sim-time axis).
 On ``diagnostics`` the recorder reports WARN "waiting for publishers on ..." until every topic has a matched
@@ -37,16 +37,14 @@ from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
 
-from reactor_sim.tools.bag import (DEFAULT_TOPICS, EXPERIMENT_FILE_KEY, EXPERIMENT_KEY, SAMPLE_TOPICS, BagError, BagWriter,
-                             base_name, topic_type)
-from reactor_sim.ros.discovery import localhost_by_default
-from reactor_sim.ros.qos import CLOCK_QOS, DIAGNOSTICS_QOS, SAMPLE_QOS
+from reactor_sim.core import interface
 from reactor_sim.core.experiment import ExperimentError, experiment_from_dict, read_experiment_text
-
-#: the QoS the graph's nodes publish each of our topics with (reactor_sim.ros.qos).
-GRAPH_QOS = {"temperature": SAMPLE_QOS, "concentrations": SAMPLE_QOS, "control_input": SAMPLE_QOS,
-             "controller_state": SAMPLE_QOS, "setpoint": SAMPLE_QOS, "disturbance": SAMPLE_QOS, "clock": CLOCK_QOS,
-             "diagnostics": DIAGNOSTICS_QOS}
+from reactor_sim.core.interface import SAMPLE_TOPICS
+from reactor_sim.ros.discovery import localhost_by_default
+from reactor_sim.ros.node_runtime import NodeStartError
+from reactor_sim.ros.parameters import declare
+from reactor_sim.ros.qos import DIAGNOSTICS_QOS, TOPIC_QOS
+from reactor_sim.tools.bag import EXPERIMENT_FILE_KEY, EXPERIMENT_KEY, BagError, BagWriter, base_name, topic_type
 STAMP_LE, STAMP_BE = struct.Struct("<iI"), struct.Struct(">iI")
 DRAIN_IDLE_S = 0.3
 DRAIN_MAX_S = 4.0
@@ -76,14 +74,11 @@ class Recorder(Node):
 
     def __init__(self, **node_options):
         super().__init__("recorder", start_parameter_services=False, **node_options)
-        bag_dir = self.declare_parameter("bag_dir", "").value
-        topics = self.declare_parameter("topics", list(DEFAULT_TOPICS)).value
-        experiment_file = self.declare_parameter("experiment_file", "").value
-        self.flush_period = float(self.declare_parameter("flush_period", 1.0).value)
+        declare(self, interface.RECORDER)
+        bag_dir, topics, experiment_file, self.flush_period = (
+            self.get_parameter(name).value for name in ("bag_dir", "topics", "experiment_file", "flush_period"))
         if not bag_dir:
             raise BagError("parameter bag_dir: expected the new bag directory, got nothing")
-        if not self.flush_period > 0:
-            raise BagError(f"parameter flush_period: expected a positive number of seconds, got {self.flush_period}")
         resolved = []
         for name in topics:
             try:
@@ -130,7 +125,7 @@ class Recorder(Node):
     def _subscribe(self, topic: str, msgtype: str) -> None:
         cls = message_class(msgtype)
         offered = [info.qos_profile for info in self.get_publishers_info_by_topic(topic)]
-        profiles = offered or ([GRAPH_QOS[base_name(topic)]] if base_name(topic) in GRAPH_QOS else [])
+        profiles = offered or ([TOPIC_QOS[base_name(topic)]] if base_name(topic) in TOPIC_QOS else [])
         durable = bool(profiles) and all(q.durability == DurabilityPolicy.TRANSIENT_LOCAL for q in profiles)
         best_effort = any(q.reliability == ReliabilityPolicy.BEST_EFFORT for q in profiles)
         qos = QoSProfile(history=HistoryPolicy.KEEP_ALL,
@@ -238,7 +233,7 @@ def record(node_options: dict) -> int:
                 for sig in (signal.SIGINT, signal.SIGTERM)}
     try:
         recorder = Recorder(**node_options)
-    except (BagError, ExperimentError, OSError, ParameterException) as error:
+    except (BagError, ExperimentError, OSError, NodeStartError, ParameterException) as error:
         print(f"recorder: error: {error}", file=sys.stderr)
         return 2
     executor = SingleThreadedExecutor()

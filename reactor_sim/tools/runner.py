@@ -27,7 +27,8 @@ from pathlib import Path
 
 import numpy as np
 
-from reactor_sim.core.experiment import MODES, Experiment, evaluate, load_experiment
+from reactor_sim.core import interface
+from reactor_sim.core.experiment import Experiment, evaluate, load_experiment
 from reactor_sim.core.model import ReactorParameters
 from reactor_sim.core.profiles import PAIR_FIELDS, spec_of
 from reactor_sim.ros.stamps import sample_stamp_ns
@@ -36,9 +37,6 @@ from reactor_sim.tools import arguments
 from reactor_sim.tools.child_process import launcher
 from reactor_sim.tools.shm_cleanup import reclaim_dead_segments
 
-NODES = ("plant", "controller", "setpoint", "disturbance")
-RECORDED_TOPICS = ("temperature", "concentrations", "setpoint", "disturbance", "control_input",
-                   "controller_state", "diagnostics", "clock")
 STOP_GRACE_S = 5.0
 KILL_GRACE_S = 2.0
 RECORDER_DRAIN_S = 4.0
@@ -92,7 +90,7 @@ class ForeignPublisherError(RunError):
 
 def add_arguments(parser) -> None:
     parser.add_argument("experiment", help="experiment YAML file (the same as for `reactor-sim simulate`)")
-    parser.add_argument("--mode", choices=MODES, help="lockstep (deterministic, as fast as the graph allows) or "
+    parser.add_argument("--mode", choices=interface.MODES, help="lockstep (deterministic, as fast as the graph allows) or "
                                                       "realtime (1/h Hz of wall clock); default: the file's graph.mode")
     parser.add_argument("--json", action="store_true", help="print machine-readable metrics")
     parser.add_argument("--bag", metavar="DIR", help="record the experiment's topics into a rosbag2 in DIR")
@@ -122,6 +120,15 @@ def format_parameter(value) -> str:
     if isinstance(value, (list, tuple)):
         return "[" + ",".join(format_parameter(v) for v in value) + "]"
     return json.dumps(str(value))
+
+
+def typed(entry, value):
+    """A value as the type its interface-table entry declares (a YAML integer given for a double, say)."""
+    if entry.type == "double":
+        return float(value)
+    if entry.type == "double_array":
+        return [float(v) for v in value]
+    return value
 
 
 def profile_parameters(profile) -> dict:
@@ -299,12 +306,12 @@ class Graph:
         self.monitor = None
 
     # children ---------------------------------------------------------------------------------------
-    def ros_arguments(self, parameters: dict) -> list[str]:
+    def ros_arguments(self, node: str, parameters: dict) -> list[str]:
         arguments = ["--ros-args"]
         if self.namespace:
             arguments += ["-r", f"__ns:=/{self.namespace}", "-r", f"/clock:=/{self.namespace}/clock"]
         for name, value in parameters.items():
-            arguments += ["-p", f"{name}:={format_parameter(value)}"]
+            arguments += ["-p", f"{name}:={format_parameter(typed(interface.parameter(node, name), value))}"]
         return arguments
 
     def start_children(self) -> None:
@@ -313,11 +320,12 @@ class Graph:
         if self.respawn and self.mode == "lockstep" and "controller_timeout" not in self.experiment.graph:
             parameters["plant"]["controller_timeout"] = RESPAWN_CONTROLLER_TIMEOUT_S
         self.parameters = parameters
-        commands = {name: [find_executable(name), *self.ros_arguments(values)] for name, values in parameters.items()}
+        commands = {name: [find_executable(name), *self.ros_arguments(name, values)]
+                    for name, values in parameters.items()}
         if self.bag:
-            commands["recorder"] = [find_executable("recorder"), *self.ros_arguments(
-                {"bag_dir": str(self.bag), "topics": list(RECORDED_TOPICS),
-                 "experiment_file": str(Path(self.experiment.source).resolve())})]
+            commands["recorder"] = [find_executable("recorder"), *self.ros_arguments("recorder", {
+                "bag_dir": str(self.bag), "topics": list(interface.RECORDED_TOPICS),
+                "experiment_file": str(Path(self.experiment.source).resolve())})]
         self.commands = commands
         for name, command in commands.items():
             self.children.append(self.spawn(name, command, env))
@@ -358,7 +366,7 @@ class Graph:
             values = dict(self.parameters["controller"], initial_output=u, track_output=True,
                           min_readers=[readers[("controller", prefix + "control_input")],
                                        readers[("controller", prefix + "controller_state")]])
-            command = [find_executable("controller"), *self.ros_arguments(values)]
+            command = [find_executable("controller"), *self.ros_arguments("controller", values)]
             note = f", bumpless from u = {u:.6g}"
         print(f"reactor-sim run: warning: node {child.name!r} exited with code {code}; respawned "
               f"({self.respawns[child.name]}/{MAX_RESPAWNS}{note})", file=sys.stderr)

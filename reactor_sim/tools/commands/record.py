@@ -6,12 +6,12 @@ from __future__ import annotations
 
 from reactor_sim.core.experiment import load_experiment
 from reactor_sim.tools import arguments
-from reactor_sim.tools.bag import DEFAULT_TOPICS
+from reactor_sim.core.interface import RECORDED_TOPICS
 
 
 def add_arguments(parser) -> None:
     parser.add_argument("bag", metavar="DIR", help="new bag directory (never overwritten)")
-    parser.add_argument("--topics", nargs="+", default=list(DEFAULT_TOPICS), metavar="TOPIC",
+    parser.add_argument("--topics", nargs="+", default=list(RECORDED_TOPICS), metavar="TOPIC",
                         help="topics relative to the namespace (default: %(default)s)")
     parser.add_argument("--namespace", default="", metavar="NS",
                         help="the experiment's namespace; /clock is read from NS/clock as the runner remaps it")

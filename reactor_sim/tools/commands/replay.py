@@ -55,18 +55,16 @@ def replay_qos(connection):
     """The recorded publisher's reliability and durability, else the graph's QoS of the topic, else reliable."""
     from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-    from reactor_sim.tools.recorder import GRAPH_QOS
+    from reactor_sim.ros.qos import HISTORY_DEPTH, TOPIC_QOS
 
     offered = connection.ext.offered_qos_profiles[:1]
-    graph = GRAPH_QOS.get(base_name(connection.topic))
+    graph = TOPIC_QOS.get(base_name(connection.topic))
     if offered:
         best_effort = offered[0].reliability.name == "BEST_EFFORT"
         durable = offered[0].durability.name == "TRANSIENT_LOCAL"
     else:
         best_effort = graph is not None and graph.reliability == ReliabilityPolicy.BEST_EFFORT
         durable = graph is not None and graph.durability == DurabilityPolicy.TRANSIENT_LOCAL
-    from reactor_sim.ros.qos import HISTORY_DEPTH
-
     return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=HISTORY_DEPTH,
                       reliability=ReliabilityPolicy.BEST_EFFORT if best_effort else ReliabilityPolicy.RELIABLE,
                       durability=DurabilityPolicy.TRANSIENT_LOCAL if durable else DurabilityPolicy.VOLATILE)

@@ -1,0 +1,438 @@
+"""The graph's interface as data: every node's parameters, topics and services, each written once.
+
+Pure data (no ROS), in the spirit of control_toolbox's ``*_parameters.yaml``. What follows from it: the
+nodes declare their parameters from it (reactor_sim.ros.parameters.declare: a ParameterDescriptor per
+entry, each start value checked against the entry before it is declared; ``refusal`` answers a run-time
+change with the entry's rule); the experiment file's ``graph`` section and the choices of its plant and
+controller are checked against it (reactor_sim.core.experiment); the runner types its node arguments by it;
+the recorder's, replay's, bag's and runner's topic lists and QoS follow from TOPICS; the README's interface
+tables are generated from it (``python -m reactor_sim.tools.interface_doc``). Adding a parameter is one entry.
+
+A range is what the node enforces, closed or open: ``low``/``high`` are the bounds (None: none), ``above``
+says that ``low`` itself is refused, ``finite`` that an infinity is. A double's descriptor carries the closed
+range [low, high] (rclpy checks it); an integer's carries an IntegerRange only when both bounds exist (ROS
+has no open integer range); what the descriptor cannot say stands in its ``additional_constraints``, and the
+table's own check (start and run time) enforces it. Start values follow reactor_sim.core.node_defaults.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, fields
+
+from reactor_control.core.cascade import CascadeSettings
+from reactor_control.core.controllers import ANTI_WINDUP_MODES, CONTROLLER_TYPES, DERIVATIVE_FILTERS, Gains
+from reactor_control.core.nmpc import NMPCSettings
+from reactor_control.core.tuning.relay import TYREUS_LUYBEN_RULES
+from reactor_sim.core import node_defaults
+from reactor_sim.core.model import ARRHENIUS_UNITS, U_MAX, U_MIN, ReactorParameters
+from reactor_sim.core.node_defaults import H
+from reactor_sim.core.profiles import DISTURBANCE_PROFILES, PAIR_FIELDS, SETPOINT_PROFILES
+
+#: parameter types, named as rclpy's Parameter.Type members (lower case)
+TYPES = ("bool", "integer", "double", "string", "bool_array", "integer_array", "double_array", "string_array")
+#: a value of each type in words
+TYPE_WORDS = {"bool": "a bool", "integer": "an integer", "double": "a double", "string": "a string",
+              "bool_array": "a list of bools", "integer_array": "a list of integers",
+              "double_array": "a list of doubles", "string_array": "a list of strings"}
+#: rclpy's relative tolerance at a range's edges (rclpy.node.Node.PARAM_REL_TOL)
+EDGE_REL_TOL = 1e-6
+#: the most samples a setpoint/disturbance node publishes ahead of /clock (its `lookahead` range; the plant
+#: holds inputs only this far ahead, reactor_sim.ros.stamps.in_lookahead_window)
+MAX_LOOKAHEAD = 100
+#: the smallest sample time the nodes accept
+MIN_SAMPLE_TIME_S = 1e-6
+
+
+def value_type(value) -> str | None:
+    """The parameter type of a Python value, as rclpy infers it (None: no parameter type)."""
+    scalar = {bool: "bool", int: "integer", float: "double", str: "string"}
+    if type(value) in scalar:
+        return scalar[type(value)]
+    if isinstance(value, (list, tuple)) and value:
+        kinds = {type(v) for v in value}
+        if len(kinds) == 1 and next(iter(kinds)) in scalar:
+            return scalar[next(iter(kinds))] + "_array"
+    return None
+
+
+def _bound(value: float) -> str:
+    return f"{value:g}"
+
+
+@dataclass(frozen=True)
+class Parameter:
+    """One node parameter: type, default (None: unset until given), description, what it accepts."""
+
+    name: str
+    type: str
+    default: object
+    description: str
+    low: float | None = None
+    high: float | None = None
+    above: bool = False
+    finite: bool = False
+    choices: tuple = ()
+    read_only: bool = False
+
+    def __post_init__(self):
+        assert self.type in TYPES, self.type
+
+    @property
+    def numeric(self) -> bool:
+        return self.type in ("integer", "double")
+
+    @property
+    def descriptor_range(self) -> tuple[float, float] | None:
+        """The closed range the ParameterDescriptor carries (None: none)."""
+        if self.type == "double" and (self.low is not None or self.high is not None):
+            return (-math.inf if self.low is None else float(self.low), math.inf if self.high is None else float(self.high))
+        if self.type == "integer" and self.low is not None and self.high is not None:
+            return (int(self.low), int(self.high))
+        return None
+
+    def expectation(self) -> str:
+        """What the parameter accepts, in words: 'a finite number > 0', "one of ['pid', ...]", ..."""
+        if self.choices:
+            return f"one of {list(self.choices)}"
+        if not self.numeric:
+            return TYPE_WORDS[self.type]
+        bounded = self.low is not None and self.high is not None
+        kind = "an integer" if self.type == "integer" else "a finite number" if self.finite and not bounded else "a number"
+        if bounded:
+            return f"{kind} in [{_bound(self.low)}, {_bound(self.high)}]"
+        if self.low is not None:
+            return f"{kind} {'>' if self.above else '>='} {_bound(self.low)}"
+        if self.high is not None:
+            return f"{kind} <= {_bound(self.high)}"
+        return kind
+
+    @property
+    def constraints(self) -> str:
+        """The descriptor's additional_constraints: what its type and range do not say ('' if nothing)."""
+        open_end = self.low is None or self.high is None
+        if self.choices or self.above or (self.finite and open_end) or (
+                self.numeric and self.descriptor_range is None and (self.low, self.high) != (None, None)):
+            return self.expectation()
+        return ""
+
+    def type_problem(self, value) -> str | None:
+        """'expected a double, got 'fast'' for a value of another type (None: the type is right)."""
+        if value_type(value) == self.type:
+            return None
+        return f"expected {TYPE_WORDS[self.type]}, got {value!r}"
+
+    def range_problem(self, value) -> bool:
+        """Whether the descriptor's closed range (rclpy's check, with its edge tolerance) refuses value."""
+        bounds = self.descriptor_range
+        if bounds is None:
+            return False
+        low, high = bounds
+        if isinstance(value, float) and math.isnan(value):
+            return True
+        if self.type == "double" and any(math.isclose(value, edge, rel_tol=EDGE_REL_TOL) for edge in bounds):
+            return False
+        return not low <= value <= high
+
+    def rule_problem(self, value) -> bool:
+        """Whether the table's own rule, beyond the descriptor, refuses value (choices, open bounds, finiteness)."""
+        if self.choices:
+            return value not in self.choices
+        if not self.numeric:
+            return False
+        if isinstance(value, float) and math.isnan(value):
+            return self.low is not None or self.high is not None or self.finite
+        if self.finite and math.isinf(value):
+            return True
+        if self.above and value <= self.low:
+            return True
+        if self.descriptor_range is not None:       # the closed bounds: rclpy's check, range_problem
+            return False
+        return (self.low is not None and value < self.low) or (self.high is not None and value > self.high)
+
+    def problem(self, value) -> str | None:
+        """Why a node refuses ``value`` ('<name>...: why'; None: accepted)."""
+        wrong_type = self.type_problem(value)
+        if wrong_type:
+            return f"{self.name}: {wrong_type}"
+        if self.range_problem(value):
+            low, high = self.descriptor_range
+            return f"{self.name}: {value} out of range [{low}, {high}]"
+        if self.rule_problem(value):
+            return f"{self.name}={value!r}: expected {self.expectation()}"
+        return None
+
+    def file_problem(self, value) -> str | None:
+        """The expectation if ``value`` read from a YAML file (an integer counts as a number) is refused."""
+        if self.type == "double" and value_type(value) == "integer":
+            value = float(value)
+        return self.expectation() if self.problem(value) else None
+
+
+@dataclass(frozen=True)
+class Topic:
+    """One topic of the graph: relative name (or /clock), message type, QoS profile name, who talks on it."""
+
+    name: str
+    type: str
+    qos: str
+    stamped: bool
+    publishers: tuple[str, ...]
+    subscribers: tuple[str, ...]
+    content: str
+
+    @property
+    def base(self) -> str:
+        return self.name.lstrip("/")
+
+
+@dataclass(frozen=True)
+class Service:
+    """One service of a node: its name relative to the node (``~/start``), type and what a call does."""
+
+    node: str
+    name: str
+    type: str
+    effect: str
+
+
+def sample_time(default: float = H) -> Parameter:
+    return Parameter("h", "double", default, "sample time and RK4 step, s", low=MIN_SAMPLE_TIME_S, finite=True,
+                     read_only=True)
+
+
+def lockstep(text: str) -> Parameter:
+    return Parameter("lockstep", "bool", True, text, read_only=True)
+
+
+PAIRED_LOCKSTEP = "answer each sample once both temperature and setpoint of its stamp are here"
+
+
+def model_constants(text: str) -> tuple[Parameter, ...]:
+    """The model's constants (reactor_sim.core.model.ReactorParameters, thesis Table 5.1), read-only."""
+    defaults = ReactorParameters()
+    return (Parameter("arrhenius_unit", "string", defaults.arrhenius_unit, "temperature unit inside the Arrhenius "
+                      "terms", choices=ARRHENIUS_UNITS, read_only=True),
+            *(Parameter(name, "double", float(getattr(defaults, name)), f"model constant {name} ({text})",
+                        read_only=True)
+              for name in ReactorParameters.field_names() if name != "arrhenius_unit"))
+
+
+PLANT = (
+    sample_time(node_defaults.PLANT["h"]),
+    Parameter("initial_state", "double_array", node_defaults.PLANT["initial_state"],
+              "initial [C_A, C_B, T] (mol/l, mol/l, °C), three finite numbers", read_only=True),
+    *model_constants("thesis Table 5.1"),
+    lockstep("step only when the controller answered the sample (else: real time)"),
+    Parameter("real_time_factor", "double", 1.0, "sim seconds per wall second (real time)", low=1e-3, high=1e3),
+    Parameter("end_time", "double", node_defaults.PLANT["end_time"], "sim time of the last sample, s (inf: none)",
+              low=0.0),
+    Parameter("running", "bool", True, "integrating; the runner starts with false and sets true once the graph "
+              "is connected; false -> true after an alarm re-arms the plant"),
+    Parameter("safety_limit", "double", 1e7, "|T| above this (°C) raises an alarm and stops the integration "
+              "(inf: none)", low=0.0, above=True),
+    Parameter("controller_timeout", "double", 2.0, "s without control_input before fail-safe (real time) or stop "
+              "(lockstep)", low=1e-3, finite=True),
+    Parameter("failsafe_u", "double", 0.0, "u applied while the controller is silent (0: full cooling)",
+              low=U_MIN, high=U_MAX),
+    Parameter("retry_interval", "double", 0.2, "lockstep: re-publish the sample after this many s without an "
+              "answer", low=1e-3, finite=True),
+    Parameter("noise_std", "double", 0.0, "sensor noise σ, °C (Gaussian, seeded)", low=0.0, finite=True),
+    Parameter("quantization", "double", 0.0, "sensor resolution, °C (0: none)", low=0.0, finite=True),
+    Parameter("delay", "integer", 0, "sensor delay, samples", low=0, read_only=True),
+    Parameter("noise_seed", "integer", 0, "seed of the sensor noise (realism.seed)", low=0, read_only=True),
+    Parameter("noise_stream", "integer", 0, "noise stream: 0 = the offline run's, i = sampled plant i", low=0,
+              read_only=True),
+    Parameter("lag", "double", 0.0, "valve time constant τ, s (0: instantaneous)", low=0.0, finite=True),
+    Parameter("rate_limit", "double", math.inf, "valve rate limit, 1/s (inf: none)", low=0.0, above=True),
+    Parameter("initial_valve", "double", 0.0, "valve position before the first sample", low=U_MIN, high=U_MAX,
+              read_only=True),
+)
+
+GAIN_DESCRIPTIONS = {
+    "kp": ("proportional gain Kp (eq. 4.10)", None),
+    "ki": ("integral gain Ki (eq. 4.4)", None),
+    "kd": ("derivative gain Kd (eq. 4.1b)", None),
+    "alpha": ("TDOF setpoint weight α of the proportional path (eq. 4.10)", 1.0),
+    "beta": ("TDOF setpoint weight β of the derivative path (eq. 4.10)", 1.0),
+    "n": ("derivative filter N", None),
+    "sigma": ("NPID width σ of k(e) = exp(-e²/(2σ²)) (eq. 4.6; inf: linear)", None),
+    "tf": ("time constant of the first-order measurement filter on y, s (0: off)", None),
+}
+#: gains whose zero the law refuses (reactor_control.core.controllers.gain_errors)
+POSITIVE_GAINS = ("n", "sigma")
+
+CONTROLLER = (
+    Parameter("controller_type", "string", node_defaults.CONTROLLER["controller_type"],
+              "control law (a change is bumpless)", choices=CONTROLLER_TYPES),
+    *(Parameter(name, "double", float(node_defaults.CONTROLLER.get(name, getattr(Gains(), name))), text, low=0.0,
+                high=high, above=name in POSITIVE_GAINS, finite=name not in ("sigma",))
+      for name, (text, high) in GAIN_DESCRIPTIONS.items()),
+    sample_time(node_defaults.CONTROLLER["h"]),
+    Parameter("derivative_filter", "string", DERIVATIVE_FILTERS[0],
+              "filter time 1/N (coefficient) or Kd/(Kp·N) (time_constant)", choices=DERIVATIVE_FILTERS,
+              read_only=True),
+    Parameter("anti_windup", "string", ANTI_WINDUP_MODES[0], "integrator anti-windup", choices=ANTI_WINDUP_MODES,
+              read_only=True),
+    Parameter("initial_output", "double", node_defaults.CONTROLLER["initial_output"],
+              "preset of the integral action at the first sample (bumpless start from this u); a change applies "
+              "at the next start: ~/reset or a jump back of the sample stamps", finite=True),
+    Parameter("track_output", "bool", False, "start from u = initial_output at the first sample's (ys, y) "
+              "(Controller.track: a restarted node picks up without a bump) instead of presetting the integral to "
+              "it", read_only=True),
+    Parameter("min_readers", "integer_array", [0, 0], "[control_input, controller_state]: answer no sample before "
+              "the publishers have matched this many readers (a restarted node: so that the runner's monitor and "
+              "the recorder miss none)", read_only=True),
+    lockstep(PAIRED_LOCKSTEP),
+)
+
+RELAY_AUTOTUNER = (
+    sample_time(),
+    lockstep(PAIRED_LOCKSTEP),
+    Parameter("amplitude", "double", 0.2, "relay amplitude d", low=0.0, high=1.0, read_only=True),
+    Parameter("hysteresis", "double", 0.05, "relay hysteresis ε, degC", low=0.0, read_only=True),
+    Parameter("bias", "double", math.nan, "relay bias u_b (nan: the model's steady input u0 at the first "
+              "setpoint, eq. 3.27)", read_only=True),
+    Parameter("cycles", "integer", 10, "limit cycles to measure after the start-up switches", low=1, read_only=True),
+    Parameter("rule", "string", "thesis", "Tyreus-Luyben rule", choices=tuple(sorted(TYREUS_LUYBEN_RULES)),
+              read_only=True),
+)
+
+
+def profile_parameters(topic: str, kinds: dict, values: dict, start_profile: str) -> tuple[Parameter, ...]:
+    """The setpoint or disturbance node's parameters: ``profile`` and every field of its profiles, each with
+    its start value (``values``: reactor_sim.core.node_defaults; steps and points flattened to [t0, v0, ...])."""
+    users = {name: sorted(kind for kind, cls in kinds.items() if name in {f.name for f in fields(cls)})
+             for name in values}
+    return (
+        Parameter("profile", "string", start_profile, f"{topic} profile", choices=tuple(sorted(kinds))),
+        *(Parameter(name, value_type(value), value, f"field {name} of the profiles {users[name]}"
+                    + (" as [t0, v0, t1, v1, ...]" if name in PAIR_FIELDS else ""))
+          for name, value in sorted(values.items())),
+        sample_time(),
+        lockstep("publish on each /clock tick (else every h s)"),
+        Parameter("lookahead", "integer", 1, "lockstep: on /clock t_k publish up to t_(k+lookahead), so that the "
+                  "value is there before the plant's sample (a run-time change applies from the first sample not "
+                  "yet sent)", low=0, high=MAX_LOOKAHEAD, read_only=True),
+    )
+
+
+SETPOINT = profile_parameters("setpoint", SETPOINT_PROFILES, node_defaults.SETPOINT_FIELDS,
+                              node_defaults.SETPOINT["profile"])
+DISTURBANCE = profile_parameters("disturbance", DISTURBANCE_PROFILES, node_defaults.DISTURBANCE_FIELDS,
+                                 node_defaults.DISTURBANCE["profile"])
+
+CASCADE_DEFAULTS = {f.name: f.default for f in fields(CascadeSettings)}
+#: the cascade node: the setpoint node's parameters and the outer loop's (reactor_control.core.cascade)
+CASCADE = (
+    *SETPOINT,
+    Parameter("gain", "double", float(CASCADE_DEFAULTS["gain"]), "°C of setpoint per unit of C_B deficit (K_c)",
+              low=0.0, finite=True),
+    Parameter("max_trim", "double", float(CASCADE_DEFAULTS["max_trim"]), "limit of the trim |ΔT|, °C", low=0.0,
+              finite=True),
+    Parameter("analyser_noise", "double", float(CASCADE_DEFAULTS["analyser_noise"]),
+              "std of the analyser's C_B reading", low=0.0, finite=True),
+    Parameter("analyser_period", "double", float(CASCADE_DEFAULTS["analyser_period"]),
+              "s between analyser samples (a whole number of samples h)", low=0.0, above=True, finite=True,
+              read_only=True),
+    Parameter("analyser_delay", "double", float(CASCADE_DEFAULTS["analyser_delay"]),
+              "s from an analyser sample to its reading (a whole number of samples h)", low=0.0, finite=True,
+              read_only=True),
+    Parameter("seed", "integer", CASCADE_DEFAULTS["seed"], "seed of the analyser noise", read_only=True),
+    Parameter("product_reference", "double_array", None, "planned C_B*(t) as [t0, C_B0, t1, C_B1, ...] "
+              "(required)", read_only=True),
+)
+
+NMPC_DEFAULTS = NMPCSettings()
+#: the nmpc node: the yield NMPC (reactor_control.core.nmpc) in the controller's place; the limits of
+#: NMPCSettings (nmpc_errors), the model's constants as the plant's
+NMPC = (
+    Parameter("period", "double", NMPC_DEFAULTS.period, "s of sim time between solves (a whole number of samples "
+              "h)", low=0.0, above=True, finite=True, read_only=True),
+    Parameter("batch_end", "double", NMPC_DEFAULTS.batch_end, "end of the batch, s: the horizon shrinks to it",
+              low=0.0, above=True, finite=True, read_only=True),
+    Parameter("t_max", "double", NMPC_DEFAULTS.t_max, "path limit T <= t_max, °C (inf: none)", low=0.0,
+              above=True, read_only=True),
+    Parameter("rate_limit", "double", NMPC_DEFAULTS.rate_limit, "path limit |du/dt| <= rate_limit on the moves, "
+              "1/s (inf: none)", low=0.0, above=True, read_only=True),
+    Parameter("max_solve_time", "double", NMPC_DEFAULTS.max_solve_time, "IPOPT CPU-time limit of one solve, s",
+              low=0.0, above=True, finite=True, read_only=True),
+    Parameter("max_iterations", "integer", NMPC_DEFAULTS.max_iterations, "IPOPT iteration limit of one solve",
+              low=1, read_only=True),
+    Parameter("safe_u", "double", NMPC_DEFAULTS.safe_u, "u applied when a solve fails and no earlier plan covers "
+              "the sample", low=U_MIN, high=U_MAX),
+    Parameter("initial_output", "double", 0.0, "u before the first solve (the first move's rate limit is against "
+              "it)", low=U_MIN, high=U_MAX, read_only=True),
+    sample_time(),
+    lockstep("answer each sample once temperature and concentrations of its stamp are here"),
+    *model_constants("as the plant's"),
+)
+
+TOPICS = (
+    Topic("temperature", "sensor_msgs/msg/Temperature", "sample", True, ("plant",),
+          ("controller", "relay_autotuner", "nmpc"), "y in °C, `header.stamp` = sim time t_k = k·h"),
+    Topic("true_temperature", "sensor_msgs/msg/Temperature", "sample", True, ("plant",), (),
+          "the true T in °C (`temperature` is what the sensor stage reads); the runner measures on it"),
+    Topic("concentrations", "sensor_msgs/msg/JointState", "sample", True, ("plant",), ("cascade", "nmpc"),
+          "name [C_A, C_B], position = values"),
+    Topic("setpoint", "sensor_msgs/msg/Temperature", "sample", True, ("setpoint", "cascade"),
+          ("controller", "relay_autotuner"), "ys in °C for the stamp"),
+    Topic("disturbance", "sensor_msgs/msg/JointState", "sample", True, ("disturbance",), ("plant",),
+          "name [d], added to dT/dt (°C/s)"),
+    Topic("control_input", "sensor_msgs/msg/JointState", "sample", True, ("controller", "relay_autotuner", "nmpc"),
+          ("plant",), "name [u], saturated u ∈ [0, 1], stamp of the sample it answers"),
+    Topic("controller_state", "sensor_msgs/msg/JointState", "sample", True, ("controller", "nmpc"), (),
+          "name [e, p, i, d, u_raw, u] (nmpc: [solve_time, iterations, fallbacks, u])"),
+    Topic("/clock", "rosgraph_msgs/msg/Clock", "clock", True, ("plant",), ("setpoint", "disturbance", "cascade"),
+          "sim time (lockstep and real time); every node with use_sim_time reads it"),
+    Topic("diagnostics", "diagnostic_msgs/msg/DiagnosticArray", "diagnostics", False,
+          ("plant", "controller", "setpoint", "disturbance", "relay_autotuner", "cascade", "nmpc", "recorder"), (),
+          "rejected inputs and parameter changes (counted), fail-safe, alarms (ERROR), matched readers"),
+)
+#: the message type of each topic by its last name component
+TOPIC_TYPES = {topic.base: topic.type for topic in TOPICS}
+#: topics whose stamp is the sim time of their sample (header.stamp, Clock.clock)
+SAMPLE_TOPICS = tuple(topic.base for topic in TOPICS if topic.stamped)
+#: what the recorder records by default: every topic of the graph but the truth only the runner reads
+RECORDED_TOPICS = tuple(topic.name for topic in TOPICS if topic.name != "true_temperature")
+
+TRIGGER = "std_srvs/srv/Trigger"
+SERVICES = (
+    Service("plant", "~/start", TRIGGER, "running := true; after an alarm: re-armed, the integration resumes from "
+            "the last state within the limit"),
+    Service("plant", "~/stop", TRIGGER, "running := false"),
+    Service("plant", "~/reset", TRIGGER, "back to initial_state at t = 0 (the other nodes follow the jump back of "
+            "/clock)"),
+    Service("controller", "~/reset", TRIGGER, "forget the controller's state: the next sample starts it afresh "
+            "from initial_output"),
+)
+
+RECORDER = (
+    Parameter("bag_dir", "string", "", "the new bag directory (required; never overwritten)", read_only=True),
+    Parameter("topics", "string_array", list(RECORDED_TOPICS), "topics to record, relative to the namespace",
+              read_only=True),
+    Parameter("experiment_file", "string", "", "experiment file stored in the bag's metadata (custom_data)",
+              read_only=True),
+    Parameter("flush_period", "double", 1.0, "wall s between flushes of the pending MCAP chunk to disk", low=0.0,
+              above=True, read_only=True),
+)
+
+NODES = {"plant": PLANT, "controller": CONTROLLER, "setpoint": SETPOINT, "disturbance": DISTURBANCE,
+         "relay_autotuner": RELAY_AUTOTUNER, "cascade": CASCADE, "nmpc": NMPC, "recorder": RECORDER}
+
+MODES = ("lockstep", "realtime")
+#: the experiment file's graph section: the runner's own keys and the plant parameters it passes on
+GRAPH = (
+    Parameter("mode", "string", "lockstep", "lockstep (deterministic) or realtime (1/h Hz of wall clock)",
+              choices=MODES),
+    Parameter("namespace", "string", "", "ROS namespace of the graph (default: the experiment's name)"),
+    Parameter("respawn", "bool", False, "restart a controller, setpoint or disturbance node that dies"),
+    *(p for p in PLANT if p.name in ("real_time_factor", "controller_timeout", "safety_limit")),
+)
+
+
+def parameter(node: str, name: str) -> Parameter:
+    """The table's entry of one parameter of a node (KeyError naming the node's parameters if it has none)."""
+    for entry in NODES[node]:
+        if entry.name == name:
+            return entry
+    raise KeyError(f"{name}: no parameter of node {node}; expected one of {sorted(p.name for p in NODES[node])}")
