@@ -3,7 +3,9 @@
 Each experiment's `realism` section says what varies (model constants, initial state, sensor noise, valve);
 plant i draws from (seed, i) alone. Prints, per experiment, p5/p50/p95/worst of its thesis metrics (setpoint:
 Mp, ts, IAE; disturbance: M_peak, t_rcy, IAE) on the true temperature, the valve travel Σ|Δu| and reversals
-of u, and the shares of runs beyond the temperature limit (unsafe) and never settling. ``--runs`` writes
+of u, and the shares of runs beyond the temperature limit (unsafe) and never settling; where some plants
+cannot hold the setpoint at all, the same over the others and the excess of the rest over their physical
+bound (reactor_sim.core.montecarlo). Bands are at least the sensor's noise floor. ``--runs`` writes
 every run (CSV or JSON), ``--plot-dir`` histograms and the p5–p95 envelope of T beside the nominal run.
 """
 from __future__ import annotations
