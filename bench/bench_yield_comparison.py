@@ -6,8 +6,8 @@ tests/test_graph_yield.py), on the nominal plant and over the uncertain, noisy p
 
 thesis trajectory + TDOF-NPID (config/exponential_trajectory_kelvin.yaml), optimal trajectory + TDOF-NPID
 (config/optimal_trajectory_kelvin.yaml), the same with issue 12's robust-tuned gains
-(config/robust_tdof_npid.params.yaml, measurement filter tf included), cascade (config/cascade_kelvin.yaml), NMPC
-(config/nmpc_kelvin.yaml):
+(config/robust_tdof_npid.params.yaml, measurement filter tf included), cascade (config/cascade_kelvin.yaml; also
+with the robust-tuned inner gains), NMPC (config/nmpc_kelvin.yaml):
 final C_B, C_A, max T, valve travel Σ|Δu|, and the controller's computation per sample (the control law
 replayed on the run's own inputs, timed per call; the NMPC's solves from its diagnostics: mean per sample and
 the longest solve).
@@ -44,6 +44,7 @@ STRATEGIES = (("thesis trajectory + TDOF-NPID", "exponential_trajectory_kelvin")
               ("optimal trajectory + TDOF-NPID", "optimal_trajectory_kelvin"),
               ("optimal trajectory + robust-tuned TDOF-NPID", "optimal_trajectory_kelvin+robust"),
               ("cascade (outer loop on C_B) + TDOF-NPID", "cascade_kelvin"),
+              ("cascade + robust-tuned TDOF-NPID", "cascade_kelvin+robust"),
               ("NMPC (shrinking horizon, 60 s moves)", "nmpc_kelvin"))
 EIGHT = ("a10", "a20", "gamma1", "gamma2", "alpha1", "alpha2", "beta1", "beta2")
 ISSUE_12_REALISM = {"seed": 0, "sensor": {"noise_std": 0.05}, "actuator": {"lag": 0.5},
