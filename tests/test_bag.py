@@ -38,24 +38,31 @@ def _stamped(msgtype, ns, **fields):
     return TYPESTORE.serialize_cdr(message, msgtype)
 
 
-def write_simulated_bag(path, experiment_path=EXPERIMENT, store_experiment=True, flush_every=None):
-    """A bag of the offline simulation of an experiment, as the graph would publish it (stamps t_k = k·h)."""
+def write_simulated_bag(path, experiment_path=EXPERIMENT, store_experiment=True, flush_every=None, truth=False,
+                        namespace=NAMESPACE):
+    """A bag of the offline simulation of an experiment, as the graph would publish it (stamps t_k = k·h):
+    temperature is what the controller read (the sensor's reading), with ``truth`` also true_temperature."""
     experiment = load_experiment(experiment_path)
     result = run_experiment(experiment)
+    measured = result.y if result.y_measured is None else result.y_measured
     writer = BagWriter(path)
     if store_experiment:
         writer.set_custom_data(EXPERIMENT_KEY, Path(experiment_path).read_text())
-    for name, msgtype in SIGNAL_TOPICS.items():
-        writer.add_topic(f"{NAMESPACE}/{name}", msgtype)
+    topics = {**SIGNAL_TOPICS, **({"true_temperature": "sensor_msgs/msg/Temperature"} if truth else {})}
+    for name, msgtype in topics.items():
+        writer.add_topic(f"{namespace}/{name}", msgtype)
     empty = np.array([], dtype=float)
     for k in range(len(result.t)):
         ns = round(k * experiment.h * 1e9)
-        writer.write(f"{NAMESPACE}/clock", ns, _stamped("rosgraph_msgs/msg/Clock", ns))
-        writer.write(f"{NAMESPACE}/temperature", ns, _stamped("sensor_msgs/msg/Temperature", ns,
-                                                              temperature=float(result.y[k]), variance=0.0))
-        writer.write(f"{NAMESPACE}/setpoint", ns, _stamped("sensor_msgs/msg/Temperature", ns,
+        writer.write(f"{namespace}/clock", ns, _stamped("rosgraph_msgs/msg/Clock", ns))
+        writer.write(f"{namespace}/temperature", ns, _stamped("sensor_msgs/msg/Temperature", ns,
+                                                              temperature=float(measured[k]), variance=0.0))
+        if truth:
+            writer.write(f"{namespace}/true_temperature", ns, _stamped("sensor_msgs/msg/Temperature", ns,
+                                                                       temperature=float(result.y[k]), variance=0.0))
+        writer.write(f"{namespace}/setpoint", ns, _stamped("sensor_msgs/msg/Temperature", ns,
                                                            temperature=float(result.ys[k]), variance=0.0))
-        writer.write(f"{NAMESPACE}/control_input", ns, _stamped(
+        writer.write(f"{namespace}/control_input", ns, _stamped(
             "sensor_msgs/msg/JointState", ns, name=["u"], position=np.array([float(result.u[k])]),
             velocity=empty, effort=empty))
         if flush_every and k % flush_every == flush_every - 1:
@@ -116,6 +123,17 @@ def test_analyze_prints_exactly_what_simulate_prints(simulated_bag, capsys, tmp_
     ours, theirs = json.loads(analyzed_json), json.loads(simulated_json)
     assert ours["metrics"] == theirs["metrics"] and ours["undefined"] == theirs["undefined"]
     assert ours["source"] == f"bag {path}"
+
+
+def test_analyze_measures_a_noisy_run_on_the_true_temperature_when_the_bag_has_it(tmp_path, capsys):
+    noisy = CONFIG / "realistic_tdof_npid_setpoint.yaml"
+    _, simulated, _ = run_cli(["simulate", str(noisy), "--json"], capsys)
+    for truth in (True, False):
+        write_simulated_bag(tmp_path / str(truth), noisy, truth=truth, namespace="/realistic")
+        code, analyzed, err = run_cli(["analyze", str(tmp_path / str(truth)), "--json"], capsys)
+        assert code == 0, err
+        same = json.loads(analyzed)["metrics"] == json.loads(simulated)["metrics"]
+        assert same is truth   # without true_temperature: measured on the noisy reading, as a real plant's bag
 
 
 def test_analyze_of_three_bags_prints_the_comparison_table(tmp_path, capsys):

@@ -98,6 +98,6 @@ def test_graph_section_accepts_what_the_plant_accepts():
 def test_topic_lists_follow_from_the_table():
     from reactor_sim.tools.bag import topic_type
 
-    assert interface.RECORDED_TOPICS == tuple(t.name for t in interface.TOPICS if t.name != "true_temperature")
+    assert interface.RECORDED_TOPICS == tuple(t.name for t in interface.TOPICS)
     assert set(interface.SAMPLE_TOPICS) == {t.base for t in interface.TOPICS} - {"diagnostics"}
     assert topic_type("/ns/clock") == "rosgraph_msgs/msg/Clock" and topic_type("/ns/other") is None

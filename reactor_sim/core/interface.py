@@ -371,7 +371,7 @@ TOPICS = (
     Topic("temperature", "sensor_msgs/msg/Temperature", "sample", True, ("plant",),
           ("controller", "relay_autotuner", "nmpc"), "y in °C, `header.stamp` = sim time t_k = k·h"),
     Topic("true_temperature", "sensor_msgs/msg/Temperature", "sample", True, ("plant",), (),
-          "the true T in °C (`temperature` is what the sensor stage reads); the runner measures on it"),
+          "the true T in °C (`temperature` is what the sensor stage reads); the runner and analyze measure on it"),
     Topic("concentrations", "sensor_msgs/msg/JointState", "sample", True, ("plant",), ("cascade", "nmpc"),
           "name [C_A, C_B], position = values"),
     Topic("setpoint", "sensor_msgs/msg/Temperature", "sample", True, ("setpoint", "cascade"),
@@ -392,8 +392,9 @@ TOPICS = (
 TOPIC_TYPES = {topic.base: topic.type for topic in TOPICS}
 #: topics whose stamp is the sim time of their sample (header.stamp, Clock.clock)
 SAMPLE_TOPICS = tuple(topic.base for topic in TOPICS if topic.stamped)
-#: what the recorder records by default: every topic of the graph but the truth only the runner reads
-RECORDED_TOPICS = tuple(topic.name for topic in TOPICS if topic.name != "true_temperature")
+#: what the recorder records by default: every topic of the graph (true_temperature too: analyze measures a
+#: noisy run on the truth, as the runner does)
+RECORDED_TOPICS = tuple(topic.name for topic in TOPICS)
 
 TRIGGER = "std_srvs/srv/Trigger"
 SERVICES = (

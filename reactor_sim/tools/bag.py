@@ -219,9 +219,13 @@ def bag_experiment(path, custom: dict, experiment: Experiment | None) -> Experim
         raise BagError(str(error)) from None
 
 
+def _candidates(samples: dict, name: str, namespace: str | None) -> list:
+    return [s for topic, s in samples.items() if topic.rsplit("/", 1)[-1] == name
+            and (namespace is None or topic.strip("/").rsplit("/", 1)[0] == namespace.strip("/"))]
+
+
 def _find_topic(path, samples: dict, name: str, namespace: str | None) -> TopicSamples:
-    candidates = [s for topic, s in samples.items() if topic.rsplit("/", 1)[-1] == name
-                  and (namespace is None or topic.strip("/").rsplit("/", 1)[0] == namespace.strip("/"))]
+    candidates = _candidates(samples, name, namespace)
     if not candidates:
         where = f" in namespace {namespace}" if namespace is not None else ""
         raise BagError(f"{path}: no {name} topic ({TOPIC_TYPES[name]}){where} in the bag")
@@ -252,18 +256,22 @@ def _joint_value(topic: TopicSamples, joint: str):
 def read_run(path, experiment: Experiment | None = None, namespace: str | None = None) -> BagRun:
     """The run's temperature y, setpoint ys and input u on the samples all three cover, by header stamp.
 
-    Times are placed on the experiment's grid t_k = k·h when every stamp lies on it (within 1 µs), so the
-    metrics are those `simulate` computes for the same samples.
+    y is the plant's true_temperature where the bag has it (a run with sensor noise is measured on the truth,
+    as the runner measures it), else the temperature the controller read (a bag of a real plant). Times are
+    placed on the experiment's grid t_k = k·h when every stamp lies on it (within 1 µs), so the metrics are
+    those `simulate` computes for the same samples.
     """
     path = Path(path)
-    names = ("temperature", "setpoint", "control_input")
+    names = ("temperature", "true_temperature", "setpoint", "control_input")
     samples, custom = read_topics(path, lambda topic, msgtype: base_name(topic) in names
                                   and TOPIC_TYPES[base_name(topic)] == msgtype)
     experiment = bag_experiment(path, custom, experiment)
     if namespace is None and experiment.namespace and any(
             t.strip("/").rsplit("/", 1)[0] == experiment.namespace for t in samples):
         namespace = experiment.namespace
-    y = _by_stamp(_find_topic(path, samples, "temperature", namespace), lambda m: float(m.temperature))
+    truth = any(topic.messages for topic in _candidates(samples, "true_temperature", namespace))
+    y = _by_stamp(_find_topic(path, samples, "true_temperature" if truth else "temperature", namespace),
+                  lambda m: float(m.temperature))
     ys = _by_stamp(_find_topic(path, samples, "setpoint", namespace), lambda m: float(m.temperature))
     control = _find_topic(path, samples, "control_input", namespace)
     u = _by_stamp(control, _joint_value(control, "u"))

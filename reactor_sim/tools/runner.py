@@ -510,7 +510,7 @@ class Graph:
         prefix = f"/{self.namespace}/" if self.namespace else "/"
         cascade = self.experiment.cascade is not None
         controller = "nmpc" if self.experiment.nmpc is not None else "controller"
-        readers = {("plant", "temperature"): 1 + recorder, ("plant", "true_temperature"): 1,
+        readers = {("plant", "temperature"): 1 + recorder, ("plant", "true_temperature"): 1 + recorder,
                    ("plant", clock): 2 + recorder,
                    ("plant", "concentrations"): recorder + full + cascade + (controller == "nmpc"),
                    (controller, "control_input"): 2 + recorder, (controller, "controller_state"): recorder + full,
