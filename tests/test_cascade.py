@@ -121,10 +121,10 @@ def test_cascade_node_answers_concentrations_with_the_law_and_validates_live_par
         concentrations(0, 0.05)
         assert wait_until(lambda: 0 in setpoints, 10, spin=executor.spin_once), node.output()
         assert setpoints[0] == pytest.approx(60.0 + 20.0 * (0.1 - 0.05))
-        result = set_parameter("gain", -1.0)                                  # rclpy's range check
-        assert not result.successful and "gain out of range Min: 0.0" in result.reason
-        result = set_parameter("gain", math.inf)                              # the core's cascade_errors
-        assert not result.successful and result.reason == "gain=inf: gain: expected a finite number >= 0, got inf"
+        result = set_parameter("gain", -1.0)                                  # the table's words, as at start
+        assert not result.successful and result.reason == "gain: -1.0 out of range [0.0, 1.7976931348623157e+308]"
+        result = set_parameter("gain", math.inf)
+        assert not result.successful and result.reason == "gain=inf: expected a finite number >= 0"
         result = set_parameter("analyser_period", 2.0)
         assert not result.successful
         assert set_parameter("gain", 10.0).successful

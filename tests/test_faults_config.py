@@ -84,7 +84,7 @@ PARAMS_CASES = {
     "syntax_error": ("/**:\n  ros__parameters:\n    kp: [1.0, 2.0\n", "not valid YAML"),
     "unknown_key": ("/**:\n  ros__parameters:\n    kpp: 1.0\n", "kpp: unknown parameter of node controller"),
     "wrong_type": ("/**:\n  ros__parameters:\n    kp: fast\n", "kp: expected a double, got 'fast'"),
-    "out_of_range": ("/**:\n  ros__parameters:\n    kp: -1.0\n", "kp: -1.0 out of range [0.0, inf]"),
+    "out_of_range": ("/**:\n  ros__parameters:\n    kp: -1.0\n", "kp: -1.0 out of range [0.0, 1.7976931348623157e+308]"),
     "bad_value": ("/**:\n  ros__parameters:\n    controller_type: pidd\n",
                   "controller_type='pidd': expected one of ['pid', 'npid', 'tdof_npid']"),  # the run-time wording
 }
@@ -172,10 +172,10 @@ def test_run_time_rejection_names_parameter_value_and_range_and_keeps_the_config
         assert node.alive()
     reasons = [r.reason for r in results]
     assert not any(r.successful for r in results) and not atomic.successful
-    assert reasons[0] == "Parameter kp out of range Min: 0.0, Max: inf, value: -1.0"
-    assert reasons[1] == "Parameter ki out of range Min: 0.0, Max: inf, value: nan"
+    assert reasons[0] == "kp: -1.0 out of range [0.0, 1.7976931348623157e+308]"       # the words a start value gets
+    assert reasons[1] == "ki=nan: expected a finite number >= 0"
     assert reasons[2] == "controller_type='pidd': expected one of ['pid', 'npid', 'tdof_npid']"
-    assert reasons[3].startswith("sigma=0.0: ") and "sigma must be > 0" in reasons[3]
-    assert reasons[4].startswith("n=0.0: ") and "n" in reasons[4]
+    assert reasons[3] == "sigma=0.0: expected a number > 0"
+    assert reasons[4] == "n=0.0: expected a finite number > 0"
     assert atomic.reason.startswith("sigma=-1.0") or "sigma" in atomic.reason
     assert [parameter_value_to_python(v) for v in values] == [1.7684, 3.2153, "npid", 2.0, 10.0]

@@ -170,7 +170,7 @@ def test_setpoint_change_and_rejected_profile_values(probe):
     k1 = probe.run_until(k0 + 20)
     assert probe.setpoint[k0] == probe.setpoint[k0 + 1] == 50.0         # sent before the change (lookahead 1)
     assert all(probe.setpoint[k] == 60.0 for k in range(k0 + 2, k1 + 1))
-    for values, expect in (({"profile": "bogus"}, "unknown profile"), ({"steps": [1.0, 2.0, 3.0]}, "pairs"),
+    for values, expect in (({"profile": "bogus"}, "expected one of"), ({"steps": [1.0, 2.0, 3.0]}, "pairs"),
                            ({"final": math.nan}, "finite")):
         result = probe.set("setpoint", **values)[0]
         assert not result.successful and expect in result.reason, (values, result.reason)

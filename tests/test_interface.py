@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 import re
+import sys
 
 import pytest
 
@@ -42,7 +43,7 @@ def test_each_parameter_is_declared_once_per_node_with_a_default_it_accepts():
 
 
 @pytest.mark.parametrize("node, name, value, words", [
-    ("controller", "kp", -1.0, "kp: -1.0 out of range [0.0, inf]"),
+    ("controller", "kp", -1.0, "kp: -1.0 out of range [0.0, 1.7976931348623157e+308]"),
     ("controller", "kp", "fast", "kp: expected a double, got 'fast'"),
     ("controller", "kp", math.inf, "kp=inf: expected a finite number >= 0"),
     ("controller", "sigma", math.inf, None),
@@ -69,6 +70,24 @@ def test_descriptor_ranges_are_closed_where_ros_can_say_it_and_the_rest_is_in_wo
     assert [interface_doc.allowed(interface.parameter(*key)) for key in (
         ("plant", "safety_limit"), ("plant", "controller_timeout"), ("plant", "delay"), ("controller", "alpha"),
         ("controller", "initial_output"))] == ["(0, inf]", "[0.001, inf)", "[0, inf)", "[0, 1]", "finite"]
+
+
+def test_every_descriptor_range_is_the_range_enforced():
+    """Issue 14, case 13: what `ros2 param describe` shows is enforced: each end of a double's descriptor range
+    is accepted (or refused in words, an open bound), an infinite end only where infinity is accepted, and
+    beyond each finite end is refused."""
+    for node, entries in interface.NODES.items():
+        for entry in entries:
+            if entry.type != "double" or entry.descriptor_range is None:
+                continue
+            for end, beyond in zip(entry.descriptor_range, (-math.inf, math.inf)):
+                if entry.problem(end):
+                    assert entry.above and end == entry.low and entry.constraints, (node, entry.name, end)
+                if math.isfinite(end) and end != beyond:
+                    assert entry.problem(beyond), (node, entry.name, beyond)
+                assert math.isfinite(end) or entry.problem(end) is None, (node, entry.name, end)
+    kp = interface.parameter("controller", "kp")
+    assert kp.descriptor_range == (0.0, sys.float_info.max) and kp.problem(math.inf)
 
 
 def test_unknown_parameter_names_the_node_and_its_parameters():

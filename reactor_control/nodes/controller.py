@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import gc
 
-from rclpy.node import Node
 from sensor_msgs.msg import JointState, Temperature
 from std_srvs.srv import Trigger
 
@@ -24,7 +23,7 @@ from reactor_control.nodes.sample_pairing import SamplePairing
 from reactor_sim.core import interface
 from reactor_sim.ros.diagnostics import Diagnostics
 from reactor_sim.ros.node_runtime import NodeStartError, run_node
-from reactor_sim.ros.parameters import ACCEPTED, RCLPY_PARAMETERS, declare, refusal, rejected
+from reactor_sim.ros.parameters import ACCEPTED, RCLPY_PARAMETERS, TableNode, declare, rejected
 from reactor_sim.ros.qos import SAMPLE_QOS
 from reactor_sim.ros.sim_time import use_sim_time_by_default
 from reactor_sim.ros.stamps import set_stamp
@@ -32,7 +31,7 @@ from reactor_sim.ros.stamps import set_stamp
 STATE_NAMES = ["e", "p", "i", "d", "u_raw", "u"]
 
 
-class ControllerNode(SamplePairing, Node):
+class ControllerNode(SamplePairing, TableNode):
     NODE_NAME = "controller"
 
     def __init__(self):
@@ -93,9 +92,6 @@ class ControllerNode(SamplePairing, Node):
         for error in gain_errors(gains):
             name = error.split()[0]
             return rejected(name, changes.get(name, getattr(gains, name)), error)
-        refused = refusal(interface.CONTROLLER, parameters)
-        if refused:
-            return refused
         try:
             self.controller.configure(changes.get("controller_type", self.controller.controller_type), gains)
         except ValueError as error:

@@ -16,7 +16,6 @@ from __future__ import annotations
 import dataclasses
 import math
 
-from rclpy.node import Node
 from sensor_msgs.msg import JointState, Temperature
 
 from reactor_control.core.cascade import whole_samples
@@ -25,7 +24,7 @@ from reactor_sim.core import interface
 from reactor_sim.core.model import ReactorParameters
 from reactor_sim.ros.diagnostics import WARN_THROTTLE_S, Diagnostics
 from reactor_sim.ros.node_runtime import NodeStartError, run_node
-from reactor_sim.ros.parameters import ACCEPTED, declare, rejected
+from reactor_sim.ros.parameters import ACCEPTED, TableNode, declare, rejected
 from reactor_sim.ros.qos import SAMPLE_QOS
 from reactor_sim.ros.stamps import NANOSECONDS, sample_stamp_ns, set_stamp, stamp_ns
 
@@ -34,7 +33,7 @@ STATE_NAMES = ["solve_time", "iterations", "fallbacks", "u"]
 SETTINGS = tuple(entry.name for entry in interface.NMPC if entry.name in NMPCSettings.__dataclass_fields__)
 
 
-class NMPCNode(Node):
+class NMPCNode(TableNode):
     NODE_NAME = "nmpc"
 
     def __init__(self):

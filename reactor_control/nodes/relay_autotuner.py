@@ -14,7 +14,6 @@ from __future__ import annotations
 import gc
 import math
 
-from rclpy.node import Node
 from sensor_msgs.msg import JointState, Temperature
 
 from reactor_control.core.controllers import Controller, Gains, load_compiled
@@ -25,12 +24,12 @@ from reactor_sim.core import interface
 from reactor_sim.core.model import ReactorParameters, steady_input
 from reactor_sim.ros.diagnostics import Diagnostics
 from reactor_sim.ros.node_runtime import run_node
-from reactor_sim.ros.parameters import declare
+from reactor_sim.ros.parameters import TableNode, declare
 from reactor_sim.ros.qos import SAMPLE_QOS
 from reactor_sim.ros.stamps import sample_time, set_stamp
 
 
-class RelayAutotunerNode(SamplePairing, Node):
+class RelayAutotunerNode(SamplePairing, TableNode):
     NODE_NAME = "relay_autotuner"
 
     def __init__(self):

@@ -2,8 +2,8 @@
 
 Pure data (no ROS), in the spirit of control_toolbox's ``*_parameters.yaml``. What follows from it: the
 nodes declare their parameters from it (reactor_sim.ros.parameters.declare: a ParameterDescriptor per
-entry, each start value checked against the entry before it is declared; ``refusal`` answers a run-time
-change with the entry's rule); the experiment file's ``graph`` section and the choices of its plant and
+entry, each start value checked against the entry before it is declared; a run-time change is checked by
+its entry before the node's callback, TableNode); the experiment file's ``graph`` section and the choices of its plant and
 controller are checked against it (reactor_sim.core.experiment); the runner types its node arguments by it;
 the recorder's, replay's, bag's and runner's topic lists and QoS follow from TOPICS; the README's interface
 tables are generated from it (``python -m reactor_sim.tools.interface_doc``). Adding a parameter is one entry.
@@ -17,6 +17,7 @@ table's own check (start and run time) enforces it. Start values follow reactor_
 from __future__ import annotations
 
 import math
+import sys
 from dataclasses import dataclass, fields
 
 from reactor_control.core.cascade import CascadeSettings
@@ -39,6 +40,8 @@ EDGE_REL_TOL = 1e-6
 #: the most samples a setpoint/disturbance node publishes ahead of /clock (its `lookahead` range; the plant
 #: holds inputs only this far ahead, reactor_sim.ros.stamps.in_lookahead_window)
 MAX_LOOKAHEAD = 100
+#: the open end of a finite double's descriptor range (rclpy refuses inf beyond it)
+LARGEST_DOUBLE = sys.float_info.max
 #: the smallest sample time the nodes accept
 MIN_SAMPLE_TIME_S = 1e-6
 
@@ -83,9 +86,11 @@ class Parameter:
 
     @property
     def descriptor_range(self) -> tuple[float, float] | None:
-        """The closed range the ParameterDescriptor carries (None: none)."""
+        """The closed range the ParameterDescriptor carries (None: none): an open end is ±inf, or the largest
+        double where infinities are refused, so that `ros2 param describe` shows the range enforced."""
         if self.type == "double" and (self.low is not None or self.high is not None):
-            return (-math.inf if self.low is None else float(self.low), math.inf if self.high is None else float(self.high))
+            end = LARGEST_DOUBLE if self.finite else math.inf
+            return (-end if self.low is None else float(self.low), end if self.high is None else float(self.high))
         if self.type == "integer" and self.low is not None and self.high is not None:
             return (int(self.low), int(self.high))
         return None
@@ -154,11 +159,11 @@ class Parameter:
         wrong_type = self.type_problem(value)
         if wrong_type:
             return f"{self.name}: {wrong_type}"
+        if self.rule_problem(value):
+            return f"{self.name}={value!r}: expected {self.expectation()}"
         if self.range_problem(value):
             low, high = self.descriptor_range
             return f"{self.name}: {value} out of range [{low}, {high}]"
-        if self.rule_problem(value):
-            return f"{self.name}={value!r}: expected {self.expectation()}"
         return None
 
     def file_problem(self, value) -> str | None:

@@ -35,7 +35,6 @@ import time
 
 import numpy as np
 from rcl_interfaces.msg import SetParametersResult
-from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState, Temperature
@@ -47,7 +46,7 @@ from reactor_sim.core.model import U_MAX, U_MIN, ReactorParameters, load_compile
 from reactor_sim.core.realism import NOISE_STREAM, setting_error
 from reactor_sim.ros.diagnostics import WARN_THROTTLE_S, Diagnostics
 from reactor_sim.ros.node_runtime import NodeStartError, run_node
-from reactor_sim.ros.parameters import ACCEPTED, RCLPY_PARAMETERS, declare, refusal, rejected
+from reactor_sim.ros.parameters import ACCEPTED, RCLPY_PARAMETERS, TableNode, declare, rejected
 from reactor_sim.ros.qos import CLOCK_QOS, SAMPLE_QOS
 from reactor_sim.ros.sim_time import use_sim_time_by_default, wall_timer
 from reactor_sim.ros.stamps import in_lookahead_window, sample_stamp_ns, set_stamp, stamp_ns
@@ -60,7 +59,7 @@ MODEL_CONSTANTS = tuple(name for name in ReactorParameters.field_names() if name
 INSTRUMENT_SETTINGS = ("noise_std", "quantization", "lag", "rate_limit")
 
 
-class PlantNode(Node):
+class PlantNode(TableNode):
     NODE_NAME = "plant"
 
     def __init__(self):
@@ -177,9 +176,6 @@ class PlantNode(Node):
     def on_set_parameters(self, parameters) -> SetParametersResult:
         """A change of a live setting, checked by its table entry (and a sensor/actuator one by the realism
         rule), applied from the next sample on."""
-        refused = refusal(interface.PLANT, parameters)
-        if refused:
-            return refused
         changes = {}
         for parameter in parameters:
             if parameter.name in RCLPY_PARAMETERS:

@@ -1,13 +1,16 @@
 """A node's parameters from the interface table: declarations with descriptors, start checks, run-time answers.
 
-One rule per parameter (reactor_sim.core.interface.Parameter): at start, a value given with ``-p`` or a
-params file is checked against its entry before it is declared (run_node prints the refusal in one line
-naming the file, exit 2); at run time rclpy checks the type, read-only and the descriptor's range before
-the node's callback, and ``refusal`` adds what the descriptor cannot say (choices, open bounds, finiteness).
+One rule per parameter (reactor_sim.core.interface.Parameter), in the same words at start and at run time:
+at start, a value given with ``-p`` or a params file is checked against its entry before it is declared
+(run_node prints the refusal in one line naming the file, exit 2); at run time a TableNode checks every
+change against its entry where rclpy checks the descriptor (read-only, type, range), before the node's
+callback: the entry's words replace rclpy's, and what the descriptor cannot say (choices, open bounds,
+finiteness) is refused there too.
 """
 from __future__ import annotations
 
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult
+from rclpy.node import Node
 from rclpy.parameter import Parameter
 
 from reactor_sim.ros.node_runtime import NodeStartError
@@ -33,6 +36,7 @@ def descriptor(entry) -> ParameterDescriptor:
 def declare(node, entries) -> None:
     """Declare a node's parameters from its table entries; a start value an entry refuses raises NodeStartError
     (naming the parameter, so that the line names the params file that gave it)."""
+    node.parameter_entries = {entry.name: entry for entry in entries}
     overrides = node._parameter_overrides  # the -p and --params-file values rclpy applies at declaration
     for entry in entries:
         if entry.name in overrides:
@@ -44,18 +48,28 @@ def declare(node, entries) -> None:
         node.declare_parameter(entry.name, initial, descriptor(entry))
 
 
-def refusal(entries, parameters) -> SetParametersResult | None:
-    """The table's answer to a run-time change rclpy let through: the first value an entry's rule refuses
-    (None: the table accepts every one; the node's own checks follow)."""
-    by_name = {entry.name: entry for entry in entries}
-    for parameter in parameters:
-        entry = by_name.get(parameter.name)
-        problem = entry.problem(parameter.value) if entry is not None else None
-        if problem:
-            return SetParametersResult(successful=False, reason=problem)
-    return None
+class TableNode(Node):
+    """An rclpy Node whose parameters are declared from the interface table (``declare``).
+
+    A run-time change is checked by its entry in rclpy's descriptor check (``Node._apply_descriptor``, which
+    runs before any on-set callback): a value the entry refuses gets the entry's words (the ones it gets at
+    start) instead of rclpy's ('Wrong parameter type ...', 'Parameter kp out of range ...'), and the entry's
+    rule beyond the descriptor (choices, open bounds, finiteness) refuses it there too. Declarations and
+    read-only parameters keep rclpy's check as it is.
+    """
+
+    parameter_entries: dict = {}
+
+    def _apply_descriptor(self, parameter, descriptor=None, check_read_only=True):
+        result = super()._apply_descriptor(parameter, descriptor, check_read_only)
+        entry = self.parameter_entries.get(parameter.name)
+        if not check_read_only or entry is None or entry.read_only:
+            return result
+        value = list(parameter.value) if parameter.type_.name.endswith("_ARRAY") else parameter.value
+        problem = entry.problem(value)
+        return SetParametersResult(successful=False, reason=problem) if problem else result
 
 
 def rejected(name: str, value, why: str) -> SetParametersResult:
-    """A node's own refusal of a value (beyond the table's rules): '<name>=<value>: <why>'."""
+    """A node's own refusal of a value (beyond its table entry's rule): '<name>=<value>: <why>'."""
     return SetParametersResult(successful=False, reason=f"{name}={value!r}: {why}")

@@ -5,20 +5,19 @@ import math
 import time
 from dataclasses import fields as dataclass_fields
 
-from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 
 from reactor_sim.core import interface
 from reactor_sim.core.profiles import PAIR_FIELDS, ProfileError, profile_from_spec
 from reactor_sim.ros.diagnostics import Diagnostics
 from reactor_sim.ros.node_runtime import NodeStartError
-from reactor_sim.ros.parameters import ACCEPTED, RCLPY_PARAMETERS, declare, rejected
+from reactor_sim.ros.parameters import ACCEPTED, RCLPY_PARAMETERS, TableNode, declare, rejected
 from reactor_sim.ros.qos import CLOCK_QOS, SAMPLE_QOS
 from reactor_sim.ros.sim_time import use_sim_time_by_default, wall_timer
 from reactor_sim.ros.stamps import NANOSECONDS, sample_stamp_ns, sample_time, set_stamp, stamp_ns
 
 
-class ProfileNode(Node):
+class ProfileNode(TableNode):
     """Base of the setpoint and disturbance nodes: a reactor_sim.core.profiles profile as ROS parameters.
 
     Parameters (reactor_sim.core.interface.NODES[NODE_NAME]): ``profile`` (its name) and every field of every

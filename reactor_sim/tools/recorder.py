@@ -32,7 +32,6 @@ from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.exceptions import InvalidTopicNameException, ParameterException
 from rclpy.executors import SingleThreadedExecutor
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
@@ -42,7 +41,7 @@ from reactor_sim.core.experiment import ExperimentError, experiment_from_dict, r
 from reactor_sim.core.interface import SAMPLE_TOPICS
 from reactor_sim.ros.discovery import localhost_by_default
 from reactor_sim.ros.node_runtime import NodeStartError
-from reactor_sim.ros.parameters import declare
+from reactor_sim.ros.parameters import TableNode, declare
 from reactor_sim.ros.qos import DIAGNOSTICS_QOS, TOPIC_QOS
 from reactor_sim.tools.bag import EXPERIMENT_FILE_KEY, EXPERIMENT_KEY, BagError, BagWriter, base_name, topic_type
 STAMP_LE, STAMP_BE = struct.Struct("<iI"), struct.Struct(">iI")
@@ -69,7 +68,7 @@ def cdr_stamp_ns(data: bytes) -> int:
     return sec * 1_000_000_000 + nanosec
 
 
-class Recorder(Node):
+class Recorder(TableNode):
     """Subscribes to the topics and streams their messages into a BagWriter."""
 
     def __init__(self, **node_options):
