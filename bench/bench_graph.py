@@ -6,6 +6,10 @@
    (plant, controller, setpoint, disturbance processes and the runner's monitor), and its ratio to the
    EventsExecutor ping-pong (and to the other); the CPU time per step of each process over the run (user + system, from
    the plant's start to the last sample at the monitor), and of the ping-pong's two processes per round trip;
+   the deliveries of a step, read from the running graph (every reader matched to each topic, rclpy's time
+   sources included; each sample topic carries one message per step), and for each process the messages it
+   sends and takes per step and its CPU per step and per message, beside the ping-pong's CPU per message
+   (a quarter of both sides' CPU per round trip: each side sends one message and takes one);
 3. real time: the loop period's jitter |period − h| (p50, p99) of the temperature samples over a 30 s run.
 
     python bench/bench_graph.py [--quick] [--domain-id N] [--experiment config/pid_setpoint.yaml]
@@ -127,12 +131,48 @@ def process_cpu_s(pid: int) -> float:
     return times.user + times.system
 
 
+LOOP_TOPICS = ("temperature", "true_temperature", "concentrations", "/clock", "setpoint", "disturbance",
+               "control_input", "controller_state")
+
+
+def deliveries(node, namespace: str) -> dict:
+    """{topic: (publisher node names, reader node names with one entry per matched reader)} of the loop."""
+    found = {}
+    for topic in LOOP_TOPICS:
+        name = f"/{namespace}/{topic.lstrip('/')}"
+        found[topic] = ([info.node_name for info in node.get_publishers_info_by_topic(name)],
+                        sorted(info.node_name for info in node.get_subscriptions_info_by_topic(name)))
+    return found
+
+
+def print_deliveries(found: dict, cpu: dict, steps: int, message_cpu_s: float) -> None:
+    """The step's deliveries and, per process, messages out/in per step against its CPU per step."""
+    print("deliveries per lockstep step (topic: publisher -> readers):")
+    sent, taken = {}, {}
+    for topic, (publishers, readers) in found.items():
+        print(f"  {topic:17s} {', '.join(publishers) or '-'} -> {', '.join(readers) or 'no reader'}")
+        for publisher in publishers:
+            sent[publisher] = sent.get(publisher, 0) + 1
+        for reader in readers:
+            taken[reader] = taken.get(reader, 0) + 1
+    print(f"  {sum(len(r) for _, r in found.values())} deliveries, {sum(sent.values())} messages sent per step")
+    names = {"monitor (runner)": "run_monitor"}
+    for process, seconds in cpu.items():
+        node = names.get(process, process)
+        messages = sent.get(node, 0) + taken.get(node, 0)
+        per_step = seconds / steps
+        print(f"  {process:17s} sends {sent.get(node, 0)}, takes {taken.get(node, 0)}: CPU {per_step * 1e6:4.0f} us per "
+              f"step, {per_step / max(messages, 1) * 1e6:3.0f} us per message (the ping-pong: "
+              f"{message_cpu_s * 1e6:.0f} us)")
+
+
 def graph_run(experiment, mode: str, namespace: str, domain_id: int):
     """Run the graph; (graph, samples, {process: CPU seconds from the plant's start to the last sample})."""
     from reactor_sim.tools.runner import Graph
 
     class MeasuredGraph(Graph):
         cpu_start = cpu_end = None
+        found = None
 
         def cpu_times(self) -> dict:
             times = {child.name: process_cpu_s(child.popen.pid) for child in self.children}
@@ -142,6 +182,7 @@ def graph_run(experiment, mode: str, namespace: str, domain_id: int):
         def poll(self, executor) -> None:
             if self.started_at is not None and self.cpu_start is None:
                 self.cpu_start = self.cpu_times()
+                self.found = deliveries(self.monitor, self.namespace)
             super().poll(executor)
 
         def complete(self) -> bool:
@@ -180,8 +221,10 @@ def main() -> int:
     print(f"{os.cpu_count()} cores, load average {os.getloadavg()[0]:.1f} at the start", flush=True)
     round_trips = 2000 if args.quick else 10000
     ceilings = {}
+    message_cpu = {}
     for name in ("single_threaded", "events"):
         ceilings[name], cpu = ping_pong(round_trips, env, name)
+        message_cpu[name] = sum(cpu) / 4.0          # a round trip: two messages, each sent once and taken once
         print(f"ping-pong (2 processes, rclpy {name} executor): {ceilings[name]:8.0f} round trips/s "
               f"({round_trips} round trips); CPU per round trip: ping {cpu[0] * 1e6:.0f} us, pong {cpu[1] * 1e6:.0f} us",
               flush=True)
@@ -197,6 +240,7 @@ def main() -> int:
           f"vs single_threaded {rate / ceilings['single_threaded']:.2f}")
     print("CPU time per lockstep step: " + ", ".join(f"{name} {value / steps * 1e6:.0f} us" for name, value in cpu.items())
           + f"; total {sum(cpu.values()) / steps * 1e6:.0f} us over {len(cpu)} processes on {os.cpu_count()} cores")
+    print_deliveries(graph.found, cpu, steps, message_cpu["events"])
 
     duration = 5.0 if args.quick else 30.0
     realtime = experiment.with_changes(duration=duration, real_time_factor=1.0)

@@ -48,7 +48,7 @@ from reactor_sim.ros.diagnostics import WARN_THROTTLE_S, Diagnostics
 from reactor_sim.ros.node_runtime import NodeStartError, run_node
 from reactor_sim.ros.parameters import ACCEPTED, RCLPY_PARAMETERS, TableNode, declare, rejected
 from reactor_sim.ros.qos import CLOCK_QOS, SAMPLE_QOS
-from reactor_sim.ros.sim_time import use_sim_time_by_default, wall_timer
+from reactor_sim.ros.sim_time import feed_sim_time, use_sim_time_by_default, wall_timer
 from reactor_sim.ros.stamps import in_lookahead_window, sample_stamp_ns, set_stamp, stamp_ns
 
 EXIT_CONTROLLER_SILENT = 3
@@ -67,7 +67,7 @@ class PlantNode(TableNode):
         self.exit_code = None
         declare(self, interface.PLANT)
 
-        use_sim_time_by_default(self)
+        use_sim_time_by_default(self, clock_in_hand=True)
         value = self._value
         self.h = value("h")
         try:
@@ -229,6 +229,7 @@ class PlantNode(TableNode):
         self.true_temperature_pub.publish(self.true_temperature_msg)
         set_stamp(self.clock_msg.clock, stamp)
         self.clock_pub.publish(self.clock_msg)
+        feed_sim_time(self, self.clock_msg)
         self.concentrations_msg.header.stamp = header.stamp
         self.concentrations_msg.position[0] = self.x[0]
         self.concentrations_msg.position[1] = self.x[1]

@@ -13,7 +13,7 @@ from reactor_sim.ros.diagnostics import Diagnostics
 from reactor_sim.ros.node_runtime import NodeStartError
 from reactor_sim.ros.parameters import ACCEPTED, RCLPY_PARAMETERS, TableNode, declare, rejected
 from reactor_sim.ros.qos import CLOCK_QOS, SAMPLE_QOS
-from reactor_sim.ros.sim_time import use_sim_time_by_default, wall_timer
+from reactor_sim.ros.sim_time import feed_sim_time, use_sim_time_by_default, wall_timer
 from reactor_sim.ros.stamps import NANOSECONDS, sample_stamp_ns, sample_time, set_stamp, stamp_ns
 
 
@@ -45,7 +45,7 @@ class ProfileNode(TableNode):
         self.users = {name: sorted(k for k, cls in self.KINDS.items() if name in {f.name for f in dataclass_fields(cls)})
                       for name in self.FIELDS}
         declare(self, interface.NODES[self.NODE_NAME])
-        use_sim_time_by_default(self)
+        use_sim_time_by_default(self, clock_in_hand=True)
         self.h = self.get_parameter("h").value
         self.lookahead = self.get_parameter("lookahead").value
         self.sent: dict[int, float] = {}
@@ -115,6 +115,7 @@ class ProfileNode(TableNode):
     def on_clock(self, msg) -> None:
         """Lockstep: on /clock t_k publish the samples up to t_{k+lookahead} not yet sent; when t_k repeats
         (the plant re-publishes a sample whose inputs were lost) send the same values again."""
+        feed_sim_time(self, msg)
         self.clock_ns = stamp_ns(msg.clock)
         if not self.lockstep:
             return
