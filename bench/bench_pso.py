@@ -14,7 +14,9 @@ itself); the figure is wall time per particle-step (one controller update and on
 4. plain Python floats: float_loop itself, for one particle at a time in Python floats.
 
 Each line also prints the process CPU time of the run: on a machine shared with other work, wall time above
-CPU time (or, for 2 threads, CPU time below twice the wall time) is time the run waited for a core.
+CPU time (or, for 2 threads, CPU time below twice the wall time) is time the run waited for a core. A last
+1-thread run times the kernel calls apart (CPU time): their share bounds the two-core speed-up (Amdahl)
+whatever the load.
 
 All five must find the same best position, and the same best cost at every iteration to 1e-12 relative
 (exit code 1 otherwise; the trajectories are identical, the IAE sums differ in the last bits with the
@@ -41,7 +43,7 @@ sys.path.insert(0, str(ROOT))
 from bench.baselines import compiled_float_run, numpy_batch_run, python_float_run  # noqa: E402
 from reactor_control.core.tuning.objective import Objective  # noqa: E402
 from reactor_control.core.tuning.pso import PSOSettings, minimize  # noqa: E402
-from reactor_sim.core import jit, metrics  # noqa: E402
+from reactor_sim.core import jit, metrics, simulate  # noqa: E402
 from reactor_sim.core.experiment import load_experiment  # noqa: E402
 from reactor_sim.core.model import steady_input  # noqa: E402
 from reactor_sim.core.simulate import load_compiled  # noqa: E402
@@ -81,6 +83,24 @@ def timed_pso(experiment, settings, seed, run: str):
     return result, elapsed, cpu, lane_steps
 
 
+def kernel_share(experiment, settings, seed) -> float:
+    """The share of a 1-thread compiled PSO's CPU time spent inside the parallel kernel (the rest is serial)."""
+    kernel, inside = simulate.closed_loop_lanes, [0.0]
+
+    def timed_kernel(*arrays):
+        started = time.process_time()
+        kernel(*arrays)
+        inside[0] += time.process_time() - started
+
+    jit.set_threads(1)
+    simulate.closed_loop_lanes = timed_kernel
+    try:
+        _, _, cpu, _ = timed_pso(experiment, settings, seed, "compiled")
+    finally:
+        simulate.closed_loop_lanes = kernel
+    return inside[0] / cpu
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seed", type=int, default=0)
@@ -115,6 +135,7 @@ def main() -> int:
         measured[label] = (result, elapsed)
         print(f"{label:50s} {elapsed:8.3f} s {elapsed / lane_steps * 1e9:8.1f} ns per particle-step (CPU "
               f"{cpu:7.3f} s, {cpu / lane_steps * 1e9:7.1f} ns)  best J {result.best_cost:.10g}", flush=True)
+    share = kernel_share(experiment, settings, args.seed)
     jit.set_threads(jit.numba.config.NUMBA_NUM_THREADS)
 
     one, two = measured["compiled, 1 thread"][1], measured["compiled, 2 threads"][1]
@@ -124,7 +145,8 @@ def main() -> int:
                for result, _ in measured.values())
     print(f"particle-steps per run: {lane_steps} ({settings.swarm_size * settings.iterations + 1} lanes x "
           f"{experiment.steps} steps)")
-    print(f"two-thread speed-up of the compiled PSO: {one / two:.2f}x")
+    print(f"two-thread speed-up of the compiled PSO: {one / two:.2f}x; the parallel kernel is {100 * share:.1f} % of "
+          f"the 1-thread PSO's CPU time (the rest serial), so 2 free cores give at most {1 / (1 - share / 2):.2f}x")
     limit = measured["compiled limit (scalar loop, one particle a call)"][1]
     print(f"compiled 1 thread against the compiled limit: {one / limit:.2f}x its time")
     for label in list(measured)[3:]:
