@@ -162,7 +162,9 @@ def test_publishers_subscriptions_and_services_are_exactly_the_table(graph, name
     if name in SERVED:
         sim_time = call(node, executor, GetParameters, f"{NAMESPACE}/{name}/get_parameters",
                         GetParameters.Request(names=["use_sim_time"])).values[0].bool_value
-        if sim_time:    # rclpy's time source reads the sim time
+        clock = next(t for t in interface.TOPICS if t.name == "/clock")
+        if sim_time and name not in clock.publishers:   # rclpy's time source reads the sim time (the plant
+            # hands the /clock it publishes to its time source: ros/sim_time.py, clock_in_hand)
             expected_subscriptions.add((resolved("/clock"), "rosgraph_msgs/msg/Clock"))
 
     def by_node(kind):
