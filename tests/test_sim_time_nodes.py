@@ -51,8 +51,9 @@ def test_plant_and_profile_nodes_follow_clock_with_one_endpoint_each():
         # the real-time plant publishes /clock k·h: its own diagnostics are stamped on that axis, not wall time
         assert wait_until(lambda: any(0.0 < t < 1e4 for t in stamps.get("plant", [])), 60.0, spin=spin), \
             (stamps, plant.output())
-        assert clock_readers(node, "plant") == 0
-        assert clock_readers(node, "setpoint") == 1
+        assert wait_until(lambda: clock_readers(node, "setpoint") >= 1, 30.0, spin=spin)   # discovered
+        spin(1.0)
+        assert clock_readers(node, "setpoint") == 1 and clock_readers(node, "plant") == 0
         # the setpoint node's clock follows the (plant's) /clock it takes for its lockstep samples
         assert wait_until(lambda: any(0.0 < t < 1e4 for t in stamps.get("setpoint", [])), 30.0, spin=spin), \
             (stamps, setpoint.output())
