@@ -23,7 +23,7 @@ ROOT = Path(__file__).resolve().parents[1]
 EXPERIMENTS = [ROOT / "config" / f"{controller}_{test}.yaml" for controller in ("pid", "npid", "tdof_npid")
                for test in ("setpoint", "disturbance")]
 DOMAIN_ID = 10
-RUN_TIMEOUT_S = 240
+RUN_TIMEOUT_S = 600  # six 4000-step runs at once; ~50 s on an idle 2-core machine, over 240 s under load 15
 
 
 @pytest.fixture(scope="module")

@@ -121,7 +121,7 @@ def test_noise_and_lag_change_live_and_a_bad_value_is_refused_with_its_reason():
         later = [stamp for stamp in probe.measured if stamp > start and stamp in probe.true]
         assert len(later) >= 10 and all(quantized(stamp) for stamp in later)
         refused = probe.set(noise_std=-0.1)
-        assert not refused.successful and refused.reason.startswith("Parameter noise_std out of range Min: 0.0")
+        assert not refused.successful and refused.reason.startswith("noise_std: -0.1 out of range [0.0, ")
         assert probe.get("noise_std") == 0.5
         assert probe.set(lag=2.0).successful and probe.get("lag") == 2.0
         refused = probe.set(lag=math.nan)
