@@ -105,6 +105,7 @@ class PlantNode(TableNode):
         self.add_on_set_parameters_callback(self.on_set_parameters)
         self.step_timer = None
         self.watchdog = wall_timer(self, min(0.05, self.settings["retry_interval"]), self.on_watchdog)
+        self.clock_clash_seen = False
         wall_timer(self, SINGLE_PLANT_CHECK_S, self.check_single_plant)
         self.create_service(Trigger, "~/start", self.on_start)
         self.create_service(Trigger, "~/stop", self.on_stop)
@@ -359,13 +360,18 @@ class PlantNode(TableNode):
 
     def check_single_plant(self) -> None:
         """Two plants in one namespace (a second one started by mistake) would both answer the controller:
-        the first that sees another publisher on its temperature topic stops integrating and raises an ERROR."""
-        for publisher, other in ((self.temperature_pub, "another plant runs in this namespace"),
-                                 (self.clock_pub, "another loop publishes sim time on this clock (start "
-                                                  "namespaced loops with -r __ns:=/NS: their clock is /NS/clock)")):
+        the first that sees another publisher on its temperature topic stops integrating and raises an ERROR.
+        Another publisher on the clock alone is another loop, once it is seen on two checks in a row (a second
+        plant's clock may be discovered a moment before its temperature)."""
+        clock_clash = self.count_publishers(self.clock_pub.topic_name) > 1
+        confirmed_clock_clash, self.clock_clash_seen = clock_clash and self.clock_clash_seen, clock_clash
+        for publisher, other, clash in (
+                (self.temperature_pub, "another plant runs in this namespace", True),
+                (self.clock_pub, "another loop publishes sim time on this clock (start namespaced loops with "
+                                 "-r __ns:=/NS: their clock is /NS/clock)", confirmed_clock_clash)):
             topic = publisher.topic_name
             publishers = self.count_publishers(topic)
-            if publishers > 1 and not self.stopped:
+            if publishers > 1 and clash and not self.stopped:
                 self.stopped = True
                 reason = f"{publishers} publishers on {topic}: {other}; integration stopped"
                 self.get_logger().error(reason)
