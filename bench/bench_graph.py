@@ -182,7 +182,7 @@ def graph_run(experiment, mode: str, namespace: str, domain_id: int):
         def poll(self, executor) -> None:
             if self.started_at is not None and self.cpu_start is None:
                 self.cpu_start = self.cpu_times()
-                self.found = deliveries(self.monitor, self.namespace)
+                self.found = deliveries(self.monitor.node, self.namespace)
             super().poll(executor)
 
         def complete(self) -> bool:
@@ -210,7 +210,7 @@ def main() -> int:
         return 0
 
     from reactor_sim.core.experiment import load_experiment
-    from reactor_sim.tools.runner import graph_environment
+    from reactor_sim.tools.processes import graph_environment
     from reactor_sim.core.simulate import run_experiment
 
     env = graph_environment(args.domain_id)

@@ -40,11 +40,12 @@ def measured_graph(experiment, namespace: str, domain_id: int):
 
     from reactor_sim.ros.qos import SAMPLE_QOS
     from reactor_sim.ros.stamps import stamp_ns
+    from reactor_sim.tools.monitor import Monitor
     from reactor_sim.tools.runner import Graph
 
-    class DeadlineGraph(Graph):
-        def create_monitor(self, context):
-            node = super().create_monitor(context)
+    class DeadlineMonitor(Monitor):
+        def create_node(self, context):
+            node = super().create_node(context)
             size, h_ns = len(self.samples.t), self.experiment.h * 1e9
             self.answered_at = np.full(size, np.nan)
             self.state = np.full((size, 4), np.nan)
@@ -67,6 +68,9 @@ def measured_graph(experiment, namespace: str, domain_id: int):
             node.create_subscription(JointState, "controller_state", on_controller_state, SAMPLE_QOS)
             return node
 
+    class DeadlineGraph(Graph):
+        MONITOR = DeadlineMonitor
+
     return DeadlineGraph(experiment, "realtime", namespace, domain_id, full_record=True)
 
 
@@ -81,7 +85,7 @@ def main() -> int:
 
     from reactor_sim.core.experiment import load_experiment
     from reactor_sim.core.nmpc_simulation import run_nmpc
-    from reactor_sim.tools.runner import graph_environment
+    from reactor_sim.tools.processes import graph_environment
 
     env = graph_environment(args.domain_id)
     os.environ.update(ROS_DOMAIN_ID=env["ROS_DOMAIN_ID"], AMENT_PREFIX_PATH=env["AMENT_PREFIX_PATH"],
@@ -101,12 +105,12 @@ def main() -> int:
     every = round(period / h)
     solve_samples = np.arange(0, len(samples.t), every)
     solve_samples = solve_samples[samples.t[solve_samples] < experiment.nmpc.batch_end - 1e-9]
-    latency = graph.answered_at - samples.arrival
+    latency = graph.monitor.answered_at - samples.arrival
     answered = ~np.isnan(latency)
     solve_latency = latency[solve_samples]
     between = np.setdiff1d(np.flatnonzero(answered), solve_samples)
-    solve_times = graph.state[solve_samples, 0]
-    fallbacks = int(np.nanmax(graph.state[:, 2])) if np.any(~np.isnan(graph.state[:, 2])) else None
+    solve_times = graph.monitor.state[solve_samples, 0]
+    fallbacks = int(np.nanmax(graph.monitor.state[:, 2])) if np.any(~np.isnan(graph.monitor.state[:, 2])) else None
     missed_solve = int(np.sum(~(solve_latency <= period / factor)))
     missed_between = int(np.sum(latency[between] > h / factor))
     late_samples = np.ceil(solve_latency[~np.isnan(solve_latency)] * factor / h)
@@ -127,7 +131,7 @@ def main() -> int:
           f"between solves missed {missed_between} of {len(between)} (latency p50 "
           f"{np.percentile(latency[between], 50) * 1e3:.2f} ms, p99 {np.percentile(latency[between], 99) * 1e3:.2f} ms)")
     print(f"samples never answered: {int(np.sum(~answered))} of {len(samples.t)}; plant fail-safe episodes: "
-          f"{graph.failsafe_engaged}; faults: {graph.faults or 'none'}")
+          f"{graph.monitor.failsafe_engaged}; faults: {graph.faults or 'none'}")
     print(f"C_B(t_f): real-time graph {c_b_graph:.6f}, offline (no latency) {offline.x[-1, 1]:.6f} "
           f"({100 * (c_b_graph / offline.x[-1, 1] - 1):+.3f} %); load average at the end {load_end:.1f}")
     return 0

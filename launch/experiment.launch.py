@@ -24,7 +24,7 @@ from launch_ros.actions import Node
 
 from reactor_sim.core.experiment import load_experiment
 from reactor_sim.tools.child_process import launcher
-from reactor_sim.tools.runner import node_parameters
+from reactor_sim.tools.node_arguments import node_parameters
 
 
 def experiment_nodes(context):

@@ -1,6 +1,6 @@
 """Test helpers for real ROS 2 processes: each test starts node executables (or the runner) as processes
-in their own session, on their own ROS_DOMAIN_ID, with localhost-only discovery, and kills the whole
-process group afterwards.
+in their own session, on their own ROS_DOMAIN_ID, with localhost-only discovery, and stops the whole
+process group afterwards (NodeProcess is the runner's own, reactor_sim.tools.processes).
 
     env = ros_env(domain_id=12)
     with NodeProcess.start(["plant", "--ros-args", "-p", "running:=false"], env) as plant:
@@ -13,14 +13,17 @@ from __future__ import annotations
 import contextlib
 import csv
 import os
-import signal
-import subprocess
 import sys
-import tempfile
 import time
 from pathlib import Path
 
 import numpy as np
+
+from reactor_sim.tools.processes import NodeProcess
+from reactor_sim.tools.processes import find_executable as executable
+
+__all__ = ["NodeProcess", "executable", "processes_with", "read_csv", "ros_context", "ros_env",
+           "run_experiments_through_the_graph", "spin_for", "wait_until"]
 
 VENV = Path(sys.prefix)
 
@@ -36,72 +39,6 @@ def ros_env(domain_id: int, **extra) -> dict:
                PATH=f"{VENV / 'bin'}{os.pathsep}{env.get('PATH', '')}")
     env.update({k: str(v) for k, v in extra.items()})
     return env
-
-
-def executable(name: str) -> str:
-    """Path of a console script of the package (venv bin, or lib/reactor_sim of an install tree)."""
-    for candidate in (VENV / "bin" / name, VENV / "lib" / "reactor_sim" / name):
-        if candidate.exists():
-            return str(candidate)
-    raise FileNotFoundError(f"executable {name!r} not found under {VENV}")
-
-
-class NodeProcess:
-    """A child process in its own session (process group); output goes to a temporary file."""
-
-    def __init__(self, popen: subprocess.Popen, log):
-        self.popen = popen
-        self.log = log
-
-    @classmethod
-    def start(cls, command: list, env: dict, cwd=None) -> "NodeProcess":
-        """Start command (its first word a package executable name or a path) with env."""
-        command = list(command)
-        if os.sep not in command[0]:
-            command[0] = executable(command[0])
-        log = tempfile.TemporaryFile()
-        popen = subprocess.Popen(command, env=env, cwd=cwd, stdout=log, stderr=subprocess.STDOUT,
-                                 start_new_session=True)
-        return cls(popen, log)
-
-    @property
-    def pid(self) -> int:
-        return self.popen.pid
-
-    def alive(self) -> bool:
-        return self.popen.poll() is None
-
-    def wait(self, timeout: float) -> int:
-        """Wait for exit; raises subprocess.TimeoutExpired after timeout s."""
-        return self.popen.wait(timeout=timeout)
-
-    def signal(self, sig=signal.SIGINT) -> None:
-        """Send sig to the child only (not its group), as Ctrl-C of a terminal would to a foreground program."""
-        if self.alive():
-            self.popen.send_signal(sig)
-
-    def output(self) -> str:
-        self.log.seek(0)
-        return self.log.read().decode(errors="replace")
-
-    def kill_group(self, grace: float = 3.0) -> None:
-        """SIGINT to the process group, SIGKILL after grace s; reaps the child."""
-        with contextlib.suppress(ProcessLookupError):
-            os.killpg(self.popen.pid, signal.SIGINT)
-        try:
-            self.popen.wait(timeout=grace)
-        except subprocess.TimeoutExpired:
-            pass
-        with contextlib.suppress(ProcessLookupError):
-            os.killpg(self.popen.pid, signal.SIGKILL)
-        self.popen.wait(timeout=10)
-
-    def __enter__(self):
-        return self
-
-    def __exit__(self, *exc):
-        self.kill_group()
-        self.log.close()
 
 
 def spin_for(executor):

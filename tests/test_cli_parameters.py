@@ -10,7 +10,7 @@ import pytest
 import yaml
 
 from tests.ros_cli import Cli
-from tests.rosgraph import NodeProcess, ros_context, ros_env
+from tests.rosgraph import NodeProcess, executable, ros_context, ros_env
 
 pytestmark = pytest.mark.ros
 
@@ -58,7 +58,7 @@ def test_dump_then_params_file_restores_every_node_exactly(tmp_path):
 
 
 def test_unknown_command_line_parameter_is_refused_in_one_line():
-    result = subprocess.run([NodeProcess.start.__globals__["executable"]("controller"), "--ros-args",
+    result = subprocess.run([executable("controller"), "--ros-args",
                              "-p", "kpp:=1.0"], env=ros_env(DOMAIN_ID), capture_output=True, text=True, timeout=300)
     assert result.returncode == 2, result.stderr
     lines = result.stderr.strip().splitlines()

@@ -16,7 +16,7 @@ from sensor_msgs.msg import JointState, Temperature
 from conftest import CONFIG
 from reactor_sim.core.experiment import load_experiment
 from reactor_sim.ros.qos import DIAGNOSTICS_QOS, SAMPLE_QOS
-from reactor_sim.tools.runner import format_parameter, node_parameters
+from reactor_sim.tools.node_arguments import format_parameter, node_parameters
 from tests.rosgraph import NodeProcess, ros_context, ros_env, wait_until
 
 pytestmark = pytest.mark.ros

@@ -10,7 +10,7 @@ import pytest
 from reactor_control.core.controllers import Controller, Gains
 from reactor_control.core.tuning.relay import RelaySettings, measure_limit_cycle, relay_test, tyreus_luyben
 from reactor_sim.core.experiment import experiment_from_dict
-from reactor_sim.tools.runner import format_parameter, node_parameters
+from reactor_sim.tools.node_arguments import format_parameter, node_parameters
 from rosgraph import NodeProcess, ros_context, ros_env, wait_until
 
 pytestmark = pytest.mark.ros

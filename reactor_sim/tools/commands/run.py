@@ -1,0 +1,106 @@
+"""`reactor-sim run EXPERIMENT.yaml`: the experiment through the ROS 2 node graph, one process per node.
+
+The runner (no ROS launch needed) loads the experiment file that `reactor-sim simulate` reads, runs it in
+the graph (reactor_sim.tools.runner.Graph: the nodes in the experiment's namespace, connected, the plant
+started, the samples collected, every node stopped; also on Ctrl-C and SIGTERM) and prints the same metrics
+as `simulate`. A child that dies, or a plant alarm (diagnostics ERROR), ends the run with exit 1 and the
+node's name and reason; a foreign publisher in a lockstep loop with exit 4; a run whose data are not the
+experiment's alone (fail-safe episodes, lost samples, an incomplete bag) prints its metrics and its faults
+and exits 5.
+"""
+from __future__ import annotations
+
+import json
+import math
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from reactor_sim.core import interface
+from reactor_sim.core.experiment import evaluate, load_experiment
+from reactor_sim.tools import arguments
+from reactor_sim.tools.monitor import Samples
+from reactor_sim.tools.runner import Graph
+from reactor_sim.tools.supervision import RunError
+
+#: the run ended but its data are not the experiment's alone: fail-safe episodes, samples missing, an incomplete
+#: bag (issue 11, case 8); the metrics are printed, with the faults
+EXIT_INCOMPLETE = 5
+EXIT_INTERRUPTED = 130
+
+
+def add_arguments(parser) -> None:
+    parser.add_argument("experiment", help="experiment YAML file (the same as for `reactor-sim simulate`)")
+    parser.add_argument("--mode", choices=interface.MODES, help="lockstep (deterministic, as fast as the graph allows) or "
+                                                      "realtime (1/h Hz of wall clock); default: the file's graph.mode")
+    parser.add_argument("--json", action="store_true", help="print machine-readable metrics")
+    parser.add_argument("--bag", metavar="DIR", help="record the experiment's topics into a rosbag2 in DIR")
+    parser.add_argument("--namespace", metavar="NS", help="ROS namespace of the graph (default: graph.namespace)")
+    parser.add_argument("--domain-id", type=int, metavar="N", help="ROS_DOMAIN_ID of the graph (default: the "
+                                                                   "environment's)")
+    parser.add_argument("--csv", metavar="FILE", help="write the collected samples (the columns of simulate --csv)")
+    parser.add_argument("--respawn", action="store_true",
+                        help="restart a controller, setpoint or disturbance node that dies (as launch's respawn); "
+                             "the restarted controller starts bumplessly from the last u and the plant's current "
+                             "sample (default: graph.respawn)")
+
+
+def filled(values: np.ndarray) -> np.ndarray:
+    """Hold the last value over samples that did not arrive (real time only; lockstep has every sample)."""
+    values = values.copy()
+    for k in range(1, len(values)):
+        if math.isnan(values[k]):
+            values[k] = values[k - 1]
+    return values
+
+
+def main(args) -> int:
+    arguments.domain_id(args.domain_id)
+    arguments.namespace(args.namespace)
+    if args.csv:
+        arguments.output_file(args.csv, "--csv")
+    if args.bag and Path(args.bag).exists():
+        raise ValueError(f"--bag {args.bag}: exists already; not overwriting it (choose a new bag directory)")
+    experiment = load_experiment(args.experiment)
+    mode = args.mode or experiment.mode
+    namespace = args.namespace if args.namespace is not None else (experiment.namespace or experiment.name)
+    from reactor_sim.tools.report import metrics_json, metrics_report, write_csv
+
+    respawn = experiment.graph.get("respawn", False)
+    graph = Graph(experiment, mode, namespace, args.domain_id, bag=args.bag, full_record=bool(args.csv),
+                  respawn=args.respawn or respawn)
+    try:
+        samples = graph.run()
+    except RunError as error:
+        print(f"reactor-sim run: error: {error}", file=sys.stderr)
+        return error.exit_code
+    except KeyboardInterrupt:
+        print("reactor-sim run: interrupted: every node stopped", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    lost = np.flatnonzero(np.isnan(samples.u))
+    if mode == "lockstep" and lost.size:
+        print(f"reactor-sim run: warning: control_input of t = {', '.join(f'{t:g}' for t in samples.t[lost])} s "
+              f"lost with the killed controller: the previous u is held there", file=sys.stderr)
+        samples.u = filled(samples.u)
+    if mode == "realtime":
+        samples = Samples(t=samples.t, y=filled(samples.y), ys=filled(samples.ys), u=filled(samples.u),
+                          d=filled(samples.d), u_raw=filled(samples.u_raw), x=samples.x)
+    metrics = evaluate(experiment, samples.t, samples.ys, samples.y, samples.u)
+    source = f"ROS graph, {mode}"
+    if args.csv:
+        samples.x[:, 2] = samples.y
+        write_csv(args.csv, samples)
+    if graph.monitor.failsafe_engaged:
+        graph.faults.insert(0, f"the plant applied the fail-safe u {graph.monitor.failsafe_engaged} time(s) (controller "
+                               f"silent longer than controller_timeout): not the experiment's controller")
+    if args.json:
+        report = metrics_json(experiment, metrics, source)
+        report.update(complete=not graph.faults, faults=graph.faults, overrides=graph.monitor.overrides,
+                      malformed_messages=graph.monitor.malformed)
+        print(json.dumps(report))
+    else:
+        print(metrics_report(experiment, metrics, source))
+    for fault in graph.faults:
+        print(f"reactor-sim run: error: {fault}", file=sys.stderr)
+    return EXIT_INCOMPLETE if graph.faults else 0

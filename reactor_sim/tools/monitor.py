@@ -1,0 +1,255 @@
+"""The runner's monitor node: the samples by stamp and the graph's diagnostics; from those, whether the graph
+is connected (readiness), whether the run is complete, and whether only the run's nodes publish into its loop.
+
+It collects true_temperature (the metrics are on the truth; the controller reads the sensor on `temperature`),
+setpoint and control_input (with --csv also concentrations, disturbance, controller_state), each only from a
+well-formed, finite message (the others are counted in ``malformed``).
+"""
+from __future__ import annotations
+
+import math
+import sys
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from reactor_sim.core.experiment import Experiment
+from reactor_sim.tools.supervision import ForeignPublisherError
+
+SIGNAL_TOPICS = ("temperature", "setpoint", "control_input")
+AUXILIARY_TOPICS = ("concentrations", "disturbance", "controller_state")
+#: lockstep with --csv: how long the auxiliary topics are waited for once the signals are complete
+AUXILIARY_WAIT_S = 3.0
+#: how many values a well-formed message of each monitored JointState topic has
+JOINT_COUNTS = {"control_input": 1, "disturbance": 1, "controller_state": 6, "concentrations": 2}
+#: the loop topics each must have exactly one publisher, the node of the run that owns it (plant: clock;
+#: controller: control_input; setpoint; disturbance). A second plant is the plant's own check (it watches
+#: temperature and stops with "another plant runs in this namespace", exit 1), so plants count once on clock.
+LOOP_TOPICS = ("clock", "control_input", "setpoint", "disturbance")
+#: how long a restarted node's dead predecessor may stay in the graph (Fast DDS' default lease is 20 s)
+STALE_PUBLISHER_S = 30.0
+#: before a controller restart the monitor reads control_input until it is quiet this long (at most
+#: RESPAWN_DRAIN_MAX_S), so that the u it starts from is the last one the dead controller published.
+RESPAWN_DRAIN_QUIET_S = 0.5
+RESPAWN_DRAIN_MAX_S = 10.0
+
+
+@dataclass
+class Samples:
+    """What the monitor collected, on the sample grid t_k = k·h (NaN where nothing arrived)."""
+
+    t: np.ndarray
+    y: np.ndarray
+    ys: np.ndarray
+    u: np.ndarray
+    d: np.ndarray
+    u_raw: np.ndarray
+    x: np.ndarray = field(default=None)
+    arrival: np.ndarray = field(default=None)
+
+
+class Monitor:
+    """The samples, diagnostics and loop publishers of one run, seen by an rclpy node in its namespace."""
+
+    def __init__(self, experiment: Experiment, mode: str, namespace: str, bag: bool, full_record: bool):
+        self.experiment = experiment
+        self.mode = mode
+        self.namespace = namespace
+        self.bag = bag
+        self.full_record = full_record
+        n = experiment.steps + 1
+        self.samples = Samples(t=np.arange(n) * experiment.h, y=np.full(n, np.nan), ys=np.full(n, np.nan),
+                               u=np.full(n, np.nan), d=np.full(n, np.nan), u_raw=np.full(n, np.nan),
+                               x=np.full((n, 3), np.nan), arrival=np.full(n, np.nan))
+        self.received = dict.fromkeys(SIGNAL_TOPICS + (AUXILIARY_TOPICS if full_record else ()), 0)
+        self.malformed: dict[str, int] = {}
+        self.readers: dict[tuple, int] = {}
+        self.recorder_ready = False
+        self.recorded_until_ns = -1
+        self.alarm = None
+        self.failsafe_engaged = 0
+        self.signals_complete_at = None
+        #: real time: loop topics a second publisher (a value published by hand) wrote to
+        self.overrides: list[str] = []
+        self.stale_publishers: dict[str, tuple] = {}  # topic -> (allowed until, two publishers seen)
+        self.node = None
+
+    def create_node(self, context):
+        """The monitor's rclpy node (no parameter services, no rosout: nothing beyond what it reads)."""
+        import rclpy
+        from diagnostic_msgs.msg import DiagnosticArray
+        from sensor_msgs.msg import JointState, Temperature
+
+        from reactor_sim.ros.qos import DIAGNOSTICS_QOS, SAMPLE_QOS
+        from reactor_sim.ros.stamps import stamp_ns
+
+        node = rclpy.create_node("run_monitor", namespace="/" + self.namespace, context=context,
+                                 start_parameter_services=False, enable_rosout=False)
+        h_ns = self.experiment.h * 1e9
+        samples, received, malformed = self.samples, self.received, self.malformed
+        size = len(samples.t)
+
+        def index(stamp) -> int:
+            k = round(stamp_ns(stamp) / h_ns)
+            return k if 0 <= k < size else -1
+
+        def value_of(msg, key):
+            """The sample's value, or None for a message that is not one (counted)."""
+            if isinstance(msg, Temperature):
+                value = msg.temperature
+            elif len(msg.position) == JOINT_COUNTS[key]:
+                value = msg.position[-1]
+            else:
+                value = math.nan
+            if not math.isfinite(value):
+                malformed[key] = malformed.get(key, 0) + 1
+                return None
+            return value
+
+        def store(array, key):
+            def callback(msg):
+                k = index(msg.header.stamp)
+                value = value_of(msg, key) if k >= 0 else None
+                if value is not None:
+                    if math.isnan(array[k]):
+                        received[key] += 1
+                    array[k] = value
+            return callback
+
+        on_temperature_sample = store(samples.y, "temperature")
+
+        def on_temperature(msg):
+            k = index(msg.header.stamp)
+            if k >= 0 and math.isnan(samples.arrival[k]):
+                samples.arrival[k] = time.monotonic()
+            on_temperature_sample(msg)
+
+        def on_concentrations(msg):
+            k = index(msg.header.stamp)
+            if k >= 0 and value_of(msg, "concentrations") is not None:
+                if math.isnan(samples.x[k, 0]):
+                    received["concentrations"] += 1
+                samples.x[k, 0], samples.x[k, 1] = msg.position[0], msg.position[1]
+
+        node.create_subscription(Temperature, "true_temperature", on_temperature, SAMPLE_QOS)
+        node.create_subscription(Temperature, "setpoint", store(samples.ys, "setpoint"), SAMPLE_QOS)
+        node.create_subscription(JointState, "control_input", store(samples.u, "control_input"), SAMPLE_QOS)
+        node.create_subscription(DiagnosticArray, "diagnostics", self.on_diagnostics, DIAGNOSTICS_QOS)
+        if self.full_record:
+            node.create_subscription(JointState, "concentrations", on_concentrations, SAMPLE_QOS)
+            node.create_subscription(JointState, "disturbance", store(samples.d, "disturbance"), SAMPLE_QOS)
+            node.create_subscription(JointState, "controller_state", store(samples.u_raw, "controller_state"),
+                                     SAMPLE_QOS)
+        self.node = node
+        return node
+
+    def on_diagnostics(self, msg) -> None:
+        """Matched readers of every writer, the recorder's progress, fail-safe episodes, the first ERROR."""
+        for status in msg.status:
+            if status.hardware_id == "recorder" and status.level == status.OK:
+                self.recorder_ready = True
+                for value in status.values:
+                    if value.key == "recorded_until_ns":
+                        self.recorded_until_ns = max(self.recorded_until_ns, int(value.value))
+            for value in status.values:
+                if value.key.startswith("subscribers "):
+                    self.readers[(status.hardware_id, value.key.split(" ", 1)[1])] = int(value.value)
+                elif value.key == "failsafe_engaged" and status.hardware_id == "plant":
+                    self.failsafe_engaged = max(self.failsafe_engaged, int(value.value))
+            if status.level == status.ERROR and self.alarm is None:
+                self.alarm = f"{status.name}: {status.message}"
+
+    def expected_readers(self) -> dict:
+        """(node, topic) -> readers its publisher must have matched before the plant starts: the monitor,
+        the recorder and the nodes of the loop, so that no reader misses a sample."""
+        recorder = 1 if self.bag else 0
+        full = 1 if self.full_record else 0
+        clock = f"/{self.namespace}/clock" if self.namespace else "/clock"
+        prefix = f"/{self.namespace}/" if self.namespace else "/"
+        cascade = self.experiment.cascade is not None
+        controller = "nmpc" if self.experiment.nmpc is not None else "controller"
+        readers = {("plant", "temperature"): 1 + recorder, ("plant", "true_temperature"): 1 + recorder,
+                   ("plant", clock): 2 + recorder,
+                   ("plant", "concentrations"): recorder + full + cascade + (controller == "nmpc"),
+                   (controller, "control_input"): 2 + recorder, (controller, "controller_state"): recorder + full,
+                   ("cascade" if cascade else "setpoint", "setpoint"): 1 + recorder + (controller == "controller"),
+                   ("disturbance", "disturbance"): 1 + recorder + full}
+        return {(node, topic if topic.startswith("/") else prefix + topic): count
+                for (node, topic), count in readers.items()}
+
+    def connected(self) -> bool:
+        """Every writer has matched its readers, and the recorder (with --bag) reports all topics matched."""
+        if self.bag and not self.recorder_ready:
+            return False
+        return all(self.readers.get(key, 0) >= count for key, count in self.expected_readers().items())
+
+    def complete(self, respawns: dict) -> bool:
+        """Lockstep: every sample of temperature, setpoint and control_input is here (and, for --csv, of the
+        other topics, or AUXILIARY_WAIT_S have passed: a controller killed between its control_input and its
+        controller_state leaves that one sample NaN). Real time: the last sample and its answer are here."""
+        n = len(self.samples.t)
+        if self.mode != "lockstep":
+            return not math.isnan(self.samples.y[-1]) and not math.isnan(self.samples.u[-1])
+        # the control_input a controller published as it was killed may have reached the plant only
+        lost = {"control_input": respawns.get("controller", 0)}
+        if any(self.received[topic] < n - lost.get(topic, 0) for topic in SIGNAL_TOPICS):
+            return False
+        if all(count >= n for count in self.received.values()):
+            return True
+        if self.signals_complete_at is None:
+            self.signals_complete_at = time.monotonic()
+        return time.monotonic() - self.signals_complete_at > AUXILIARY_WAIT_S
+
+    def drain_control_input(self, executor) -> None:
+        """Spin the monitor until no new control_input sample arrives for RESPAWN_DRAIN_QUIET_S."""
+        deadline = time.monotonic() + RESPAWN_DRAIN_MAX_S
+        seen, since = self.received["control_input"], time.monotonic()
+        while time.monotonic() - since < RESPAWN_DRAIN_QUIET_S and time.monotonic() < deadline:
+            executor.spin_once(timeout_sec=0.02)
+            if self.received["control_input"] != seen:
+                seen, since = self.received["control_input"], time.monotonic()
+
+    def loop_topic(self, name: str) -> str:
+        return f"/{self.namespace}/{name}" if self.namespace else f"/{name}"
+
+    def restarting(self, node: str) -> None:
+        """A node is being restarted: its dead predecessor may linger as a second publisher on its topics."""
+        for name in {"controller": ("control_input",), "setpoint": ("setpoint",),
+                     "disturbance": ("disturbance",)}.get(node, ()):
+            self.stale_publishers[self.loop_topic(name)] = (time.monotonic() + STALE_PUBLISHER_S, False)
+
+    def check_loop_publishers(self) -> None:
+        """The rule of a lockstep loop (issue 11, case 6): it takes samples only from its own members, so each
+        loop topic has exactly one publisher, the run's node. A second one (another controller, a hand
+        publisher, a replay) stops a lockstep run (ForeignPublisherError, exit 4); in real time a value
+        published by hand is a legitimate override: reported, the run goes on. A restarted node's dead
+        predecessor may stay in the graph until its lease ends: one more publisher is allowed on its topics
+        until the count, having been two, drops back to one (at most STALE_PUBLISHER_S)."""
+        if self.node is None:
+            return
+        for name in LOOP_TOPICS:
+            topic = self.loop_topic(name)
+            count = self.node.count_publishers(topic)
+            if name == "clock" and count > 1:
+                names = [i.node_name for i in self.node.get_publishers_info_by_topic(topic)]
+                count = min(1, names.count("plant")) + sum(n != "plant" for n in names)
+            stale = self.stale_publishers.get(topic)
+            if stale is not None and (stale[1] and count <= 1 or time.monotonic() > stale[0]):
+                del self.stale_publishers[topic]  # the dead node's endpoint is gone (or its lease is over)
+                stale = None
+            if count <= 1:
+                continue
+            if stale is not None and count == 2:
+                self.stale_publishers[topic] = (stale[0], True)
+                continue
+            nodes = sorted(f"{i.node_namespace.rstrip('/')}/{i.node_name}"
+                           for i in self.node.get_publishers_info_by_topic(topic))
+            text = f"{count} publishers on {topic} ({', '.join(nodes)})"
+            if self.mode == "lockstep":
+                raise ForeignPublisherError(f"{text}: a node outside this run publishes into the lockstep loop; "
+                                            f"run stopped (its samples would be taken for the experiment's)")
+            if topic not in self.overrides:
+                self.overrides.append(topic)
+                print(f"reactor-sim run: warning: {text}: a value published by hand overrides the graph's "
+                      f"(real time)", file=sys.stderr)

@@ -1,0 +1,77 @@
+"""The run's node processes: started tied to the runner, watched for exits (respawned where allowed), stopped."""
+from __future__ import annotations
+
+import sys
+
+from reactor_sim.tools.processes import STOP_GRACE_S, NodeProcess, stop_processes
+from reactor_sim.tools.shm_cleanup import reclaim_dead_segments
+
+EXIT_FAILED = 1
+#: a node outside the run publishes into the lockstep loop (issue 11, case 6)
+EXIT_FOREIGN_PUBLISHER = 4
+#: nodes the runner may restart (--respawn); a restarted plant would lose the reactor's state, so it never is.
+RESPAWNABLE = ("controller", "setpoint", "disturbance")
+MAX_RESPAWNS = 5
+RECORDER_DRAIN_S = 4.0
+
+
+class RunError(Exception):
+    """The graph failed: a node died, raised an alarm or never connected (exit 1, the message says which)."""
+
+    exit_code = EXIT_FAILED
+
+
+class ForeignPublisherError(RunError):
+    """Lockstep: a loop topic has a publisher that is not the run's node (exit 4)."""
+
+    exit_code = EXIT_FOREIGN_PUBLISHER
+
+
+class Supervisor:
+    """The node processes of a run by name; ``restart_command(name)`` gives a respawned node's command and a
+    note for the warning."""
+
+    def __init__(self, respawn: bool, restart_command):
+        self.env: dict = {}
+        self.respawn = respawn
+        self.restart_command = restart_command
+        self.commands: dict[str, list] = {}
+        self.children: list[NodeProcess] = []
+        self.respawns: dict[str, int] = {}
+
+    def start(self, commands: dict[str, list], env: dict) -> None:
+        self.commands, self.env = commands, env
+        self.children = [NodeProcess.start(command, env, name=name, tied=True) for name, command in commands.items()]
+
+    def check(self) -> None:
+        """Respawn a child that exited (if allowed), else raise RunError naming it with its last output; a dead
+        child's Fast DDS shared-memory files are reclaimed."""
+        for index, child in enumerate(self.children):
+            code = child.popen.poll()
+            if code is None:
+                continue
+            reclaim_dead_segments()
+            if self.respawn and child.name in RESPAWNABLE and self.respawns.get(child.name, 0) < MAX_RESPAWNS:
+                command, note = self.restart_command(child.name)
+                self.respawns[child.name] = self.respawns.get(child.name, 0) + 1
+                print(f"reactor-sim run: warning: node {child.name!r} exited with code {code}; respawned "
+                      f"({self.respawns[child.name]}/{MAX_RESPAWNS}{note})", file=sys.stderr)
+                child.log.close()
+                self.children[index] = NodeProcess.start(command, self.env, name=child.name, tied=True)
+            else:
+                raise RunError(f"node {child.name!r} exited with code {code} during the experiment"
+                               + (f":\n{child.tail()}" if child.tail() else ""))
+
+    def returncode(self, name: str) -> int | None:
+        return next((child.popen.returncode for child in self.children if child.name == name), None)
+
+    def stop(self) -> list[str]:
+        """Stop every child; the names of those forced past SIGINT. The recorder goes first, while the
+        publishers are still alive to deliver what it has not yet received (it writes until its input is
+        quiet, then closes the bag)."""
+        recorder = [c for c in self.children if c.name == "recorder"]
+        others = [c for c in self.children if c.name != "recorder"]
+        forced = stop_processes(recorder, STOP_GRACE_S + RECORDER_DRAIN_S) + stop_processes(others, STOP_GRACE_S)
+        for child in self.children:
+            child.log.close()
+        return forced
