@@ -54,8 +54,6 @@ def pong(round_trips: int, executor_name: str) -> None:
     import rclpy
     from sensor_msgs.msg import JointState
 
-    from reactor_sim.ros.qos import SAMPLE_QOS
-
     rclpy.init()
     node = rclpy.create_node("pong", enable_rosout=False)
     answered = [-1.0]
@@ -80,8 +78,6 @@ def ping_pong(round_trips: int, env: dict, executor_name: str) -> float:
     """Round trips per second between this process and a pong process, both spinning executor_name."""
     import rclpy
     from sensor_msgs.msg import JointState
-
-    from reactor_sim.ros.qos import SAMPLE_QOS
 
     child = subprocess.Popen([sys.executable, __file__, "--pong", str(round_trips), "--executor", executor_name],
                              env=env, start_new_session=True)

@@ -13,7 +13,7 @@ from mcap.stream_reader import StreamReader
 
 from conftest import CONFIG
 from reactor_sim.tools import cli
-from rosgraph import NodeProcess, ros_context, ros_env, wait_until
+from rosgraph import NodeProcess, ros_context, ros_env, spin_for, wait_until
 from test_bag import EXPERIMENT, NAMESPACE, mcap_messages, write_simulated_bag
 
 pytestmark = pytest.mark.ros
@@ -103,9 +103,8 @@ def test_replay_reproduces_the_temperature_topic_and_the_recorder_records_it_all
             while replay.alive():
                 executor.spin_once(timeout_sec=0.05)
             assert replay.wait(1) == 0, replay.output()
-        deadline = time.monotonic() + 10
-        while (len(received) < SAMPLES or recorded_until[-1:] != [200 * 10**9]) and time.monotonic() < deadline:
-            executor.spin_once(timeout_sec=0.05)
+        wait_until(lambda: len(received) >= SAMPLES and recorded_until[-1:] == [200 * 10**9], 60.0, interval=0.5,
+                   spin=spin_for(executor))    # the probe's backlog of 4 × 4001 samples, taken one by one
         assert recorded_until[-1:] == [200 * 10**9], "the recorder never reported the last sample recorded"
         recorder.signal(signal.SIGINT)
         assert recorder.wait(20) == 0, recorder.output()

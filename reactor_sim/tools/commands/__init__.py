@@ -1,1 +1,1 @@
-"""Subcommands of `reactor-sim` that are not a module of their own."""
+"""The sub-commands of `reactor-sim`, a module each (reactor_sim.tools.cli registers them)."""
