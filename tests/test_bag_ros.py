@@ -97,7 +97,7 @@ def test_replay_reproduces_the_temperature_topic_and_the_recorder_records_it_all
                 if status.name == f"{NAMESPACE}/recorder":
                     values = {v.key: v.value for v in status.values}
                     recorded_until.append(int(values["recorded_until_ns"]))
-        node.create_subscription(DiagnosticArray, f"{NAMESPACE}/diagnostics", on_diagnostics, 100)
+        node.create_subscription(DiagnosticArray, "/diagnostics", on_diagnostics, 100)
         with NodeProcess.start(["reactor-sim", "replay", str(simulated_bag), "--rate", "20", "--clock",
                                 "--subscribers", "2", "--delay", "15"], env) as replay:
             while replay.alive():

@@ -43,6 +43,7 @@ class Watch:
         from diagnostic_msgs.msg import DiagnosticArray
         from sensor_msgs.msg import JointState, Temperature
 
+        from reactor_sim.core.ros_names import status_node
         from reactor_sim.ros.qos import DIAGNOSTICS_QOS, SAMPLE_QOS
         from reactor_sim.ros.stamps import stamp_ns
 
@@ -60,8 +61,8 @@ class Watch:
         node.create_subscription(JointState, f"/{namespace}/control_input", keep(self.u, lambda m: m.position[0]), SAMPLE_QOS)
         node.create_subscription(JointState, f"/{namespace}/controller_state",
                                  keep(self.state, lambda m: dict(zip(m.name, m.position))), SAMPLE_QOS)
-        node.create_subscription(DiagnosticArray, f"/{namespace}/diagnostics",
-                                 lambda m: self.statuses.extend(m.status), DIAGNOSTICS_QOS)
+        node.create_subscription(DiagnosticArray, "/diagnostics", lambda m: self.statuses.extend(
+            s for s in m.status if status_node(s.name, namespace)), DIAGNOSTICS_QOS)
 
     def last(self) -> int:
         return max(self.u, default=-1)

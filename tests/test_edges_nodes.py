@@ -72,7 +72,7 @@ def test_recorder_survives_negative_and_huge_stamps_and_closes_the_bag(tmp_path)
             for status in msg.status:
                 bad_stamps.extend(int(v.value) for v in status.values if v.key == "bad_stamps")
 
-        node.create_subscription(DiagnosticArray, "diagnostics", on_diagnostics, DIAGNOSTICS_QOS)
+        node.create_subscription(DiagnosticArray, "/diagnostics", on_diagnostics, DIAGNOSTICS_QOS)
         executor = rclpy.executors.SingleThreadedExecutor(context=context)
         executor.add_node(node)
         publish_until_acked(clock_pub, clocks)

@@ -22,6 +22,7 @@ import pytest
 
 from reactor_control.core.controllers import Controller, Gains
 from reactor_sim.core.model import ReactorParameters, rk4_step
+from reactor_sim.core.ros_names import status_node
 from tests import fuzz_inputs as fuzz
 from tests.rosgraph import NodeProcess, ros_context, ros_env, spin_for, wait_until
 
@@ -36,8 +37,10 @@ CLOCK_TICKS = 10_000
 GAINS = Gains(kp=1.7684, ki=3.2153, kd=0.0702, n=10.0)
 
 
-def diagnostics_counts(msg) -> dict[str, int]:
-    return {kv.key: int(kv.value) for status in msg.status for kv in status.values if kv.value.isdigit()}
+def diagnostics_counts(msg, namespace: str) -> dict[str, int]:
+    """The counters of the statuses of the nodes in namespace (/diagnostics is every loop's)."""
+    return {kv.key: int(kv.value) for status in msg.status if status_node(status.name, namespace)
+            for kv in status.values if kv.value.isdigit()}
 
 
 @pytest.fixture(scope="module")
@@ -96,8 +99,8 @@ def test_fuzzed_inputs_are_never_integrated_and_every_rejection_is_counted(graph
         node.create_subscription(JointState, f"/fz{SESSION}_controller/control_input",
                                  lambda m: u_of.setdefault(stamp_ns(m.header.stamp), m.position[0]), SAMPLE_QOS)
         for name in counts:
-            node.create_subscription(DiagnosticArray, f"/fz{SESSION}_{name}/diagnostics",
-                                     lambda m, name=name: counts[name].update(diagnostics_counts(m)), DIAGNOSTICS_QOS)
+            node.create_subscription(DiagnosticArray, "/diagnostics", lambda m, name=name: counts[name].update(
+                diagnostics_counts(m, f"fz{SESSION}_{name}")), DIAGNOSTICS_QOS)
         u_pub = node.create_publisher(JointState, f"/fz{SESSION}_plant/control_input", SAMPLE_QOS)
         d_pub = node.create_publisher(JointState, f"/fz{SESSION}_plant/disturbance", SAMPLE_QOS)
         y_pub = node.create_publisher(Temperature, f"/fz{SESSION}_controller/temperature", SAMPLE_QOS)
@@ -282,8 +285,8 @@ def test_fuzzed_parameters_are_rejected_with_a_reason_and_change_nothing(graph_n
             return future.result()
 
         counted = {}
-        node.create_subscription(DiagnosticArray, f"/fz{SESSION}_{process}/diagnostics",
-                                 lambda m: counted.update(diagnostics_counts(m)), DIAGNOSTICS_QOS)
+        node.create_subscription(DiagnosticArray, "/diagnostics",
+                                 lambda m: counted.update(diagnostics_counts(m, f"fz{SESSION}_{process}")), DIAGNOSTICS_QOS)
         prefix = f"/fz{SESSION}_{process}/{name}"
         clients = {service: node.create_client(kind, f"{prefix}/{service}") for service, kind in
                    (("list_parameters", ListParameters), ("set_parameters", SetParameters),

@@ -69,6 +69,7 @@ class Probe:
         from rclpy.executors import SingleThreadedExecutor
         from sensor_msgs.msg import Temperature
 
+        from reactor_sim.core.ros_names import status_node
         from reactor_sim.ros.qos import DIAGNOSTICS_QOS, SAMPLE_QOS
 
         self.node = rclpy.create_node("probe", namespace=namespace, context=context)
@@ -79,8 +80,8 @@ class Probe:
         self.node.create_subscription(Temperature, "temperature",
                                       lambda m: self.temperatures.append((time.monotonic(), m.temperature)),
                                       SAMPLE_QOS)
-        self.node.create_subscription(DiagnosticArray, "diagnostics", lambda m: self.statuses.extend(m.status),
-                                      DIAGNOSTICS_QOS)
+        self.node.create_subscription(DiagnosticArray, "/diagnostics", lambda m: self.statuses.extend(
+            s for s in m.status if status_node(s.name, namespace)), DIAGNOSTICS_QOS)
 
     def spin(self, seconds: float) -> None:
         self.executor.spin_once(timeout_sec=seconds)

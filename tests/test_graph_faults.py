@@ -15,6 +15,7 @@ from sensor_msgs.msg import JointState, Temperature
 
 from conftest import CONFIG
 from reactor_sim.core.experiment import load_experiment
+from reactor_sim.core.ros_names import status_node
 from reactor_sim.ros.qos import DIAGNOSTICS_QOS, SAMPLE_QOS
 from reactor_sim.tools.node_arguments import format_parameter, node_parameters
 from tests.rosgraph import NodeProcess, ros_context, ros_env, wait_until
@@ -35,16 +36,19 @@ class Watch:
         self.temperatures, self.status = [], {}
         self.node.create_subscription(Temperature, "temperature", lambda m: self.temperatures.append(m.temperature),
                                       SAMPLE_QOS)
-        self.node.create_subscription(DiagnosticArray, "diagnostics", self.on_diagnostics, DIAGNOSTICS_QOS)
+        self.node.create_subscription(DiagnosticArray, "/diagnostics", self.on_diagnostics, DIAGNOSTICS_QOS)
         self.control = self.node.create_publisher(JointState, "control_input", SAMPLE_QOS)
         self.disturbance = self.node.create_publisher(JointState, "disturbance", SAMPLE_QOS)
         self.messages = []
 
     def on_diagnostics(self, msg):
         for status in msg.status:
+            node = status_node(status.name, NAMESPACE)
+            if node is None:
+                continue
             values = {v.key: v.value for v in status.values}
-            self.status[status.hardware_id] = (status.level, status.message, values)
-            self.messages.append((status.hardware_id, status.level, status.message))
+            self.status[node] = (status.level, status.message, values)
+            self.messages.append((node, status.level, status.message))
 
     def spin(self, seconds):
         self.executor.spin_once(timeout_sec=seconds)

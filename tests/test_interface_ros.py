@@ -27,8 +27,9 @@ SERVED = [name for name in interface.NODES if name != "recorder"]
 
 
 def resolved(topic: str) -> str:
-    """A table topic as a node in NAMESPACE resolves it (/clock is remapped into the namespace)."""
-    return f"{NAMESPACE}/{topic.lstrip('/')}"
+    """A table topic as a node in NAMESPACE resolves it (/clock is remapped into the namespace; /diagnostics is
+    every loop's)."""
+    return topic if topic == interface.DIAGNOSTICS_TOPIC else f"{NAMESPACE}/{topic.lstrip('/')}"
 
 
 @pytest.fixture(scope="module")

@@ -112,7 +112,7 @@ def test_nmpc_node_answers_the_state_and_survives_a_forced_failure():
         def on_diagnostics(msg):
             for status in msg.status:
                 counts.update({v.key: v.value for v in status.values})
-        probe.create_subscription(DiagnosticArray, "diagnostics", on_diagnostics, DIAGNOSTICS_QOS)
+        probe.create_subscription(DiagnosticArray, "/diagnostics", on_diagnostics, DIAGNOSTICS_QOS)
         temperature = probe.create_publisher(Temperature, "temperature", SAMPLE_QOS)
         concentrations = probe.create_publisher(JointState, "concentrations", SAMPLE_QOS)
         client = probe.create_client(SetParameters, "nmpc/set_parameters")

@@ -35,7 +35,7 @@ def test_node_stopped_by_repeated_signals_exits_0_without_traceback(pattern):
 
             probe = rclpy.create_node("probe", namespace=f"/{namespace}", context=context)
             try:
-                assert wait_until(lambda: probe.count_publishers("diagnostics") == len(NODES), 60), \
+                assert wait_until(lambda: probe.count_publishers("/diagnostics") == len(NODES), 60), \
                     [p.output() for p in processes]
             finally:
                 probe.destroy_node()

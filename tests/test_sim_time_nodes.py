@@ -31,6 +31,7 @@ def test_plant_and_profile_nodes_follow_clock_with_one_endpoint_each():
     import rclpy.executors
     from diagnostic_msgs.msg import DiagnosticArray
 
+    from reactor_sim.core.ros_names import status_node
     from reactor_sim.ros.qos import DIAGNOSTICS_QOS
 
     env = ros_env(DOMAIN)
@@ -42,9 +43,10 @@ def test_plant_and_profile_nodes_follow_clock_with_one_endpoint_each():
 
         def on_diagnostics(msg):
             for status in msg.status:
-                stamps.setdefault(status.hardware_id, []).append(msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9)
+                stamps.setdefault(status_node(status.name, NAMESPACE), []).append(
+                    msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9)
 
-        node.create_subscription(DiagnosticArray, "diagnostics", on_diagnostics, DIAGNOSTICS_QOS)
+        node.create_subscription(DiagnosticArray, "/diagnostics", on_diagnostics, DIAGNOSTICS_QOS)
         executor = rclpy.executors.SingleThreadedExecutor(context=context)
         executor.add_node(node)
         spin = spin_for(executor)

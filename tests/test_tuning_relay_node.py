@@ -80,7 +80,7 @@ def graph_run():
 
         node.create_subscription(Temperature, "temperature", store(y), SAMPLE_QOS)
         node.create_subscription(JointState, "control_input", store(u), SAMPLE_QOS)
-        node.create_subscription(DiagnosticArray, "diagnostics",
+        node.create_subscription(DiagnosticArray, "/diagnostics",
                                  lambda msg: messages.extend(s.message for s in msg.status), DIAGNOSTICS_QOS)
         try:
             # the probe subscribes first so that it misses no sample

@@ -42,6 +42,8 @@ EDGE_REL_TOL = 1e-6
 MAX_LOOKAHEAD = 100
 #: the open end of a finite double's descriptor range (rclpy refuses inf beyond it)
 LARGEST_DOUBLE = sys.float_info.max
+#: the one diagnostics topic of the ROS convention: absolute, shared by every loop (reactor_sim.ros.diagnostics)
+DIAGNOSTICS_TOPIC = "/diagnostics"
 #: the smallest sample time the nodes accept
 MIN_SAMPLE_TIME_S = 1e-6
 
@@ -175,7 +177,8 @@ class Parameter:
 
 @dataclass(frozen=True)
 class Topic:
-    """One topic of the graph: relative name (or /clock), message type, QoS profile name, who talks on it."""
+    """One topic of the graph: relative name (or absolute: /clock, remapped into a loop's namespace;
+    /diagnostics, shared by every loop), message type, QoS profile name, who talks on it."""
 
     name: str
     type: str
@@ -389,9 +392,10 @@ TOPICS = (
           "name [e, p, i, d, u_raw, u] (nmpc: [solve_time, iterations, fallbacks, u])"),
     Topic("/clock", "rosgraph_msgs/msg/Clock", "clock", True, ("plant",), ("setpoint", "disturbance", "cascade"),
           "sim time (lockstep and real time); every node with use_sim_time reads it"),
-    Topic("diagnostics", "diagnostic_msgs/msg/DiagnosticArray", "diagnostics", False,
+    Topic(DIAGNOSTICS_TOPIC, "diagnostic_msgs/msg/DiagnosticArray", "diagnostics", False,
           ("plant", "controller", "setpoint", "disturbance", "relay_autotuner", "cascade", "nmpc", "recorder"), (),
-          "rejected inputs and parameter changes (counted), fail-safe, alarms (ERROR), matched readers"),
+          "one status per node (name: its fully qualified name /NS/NODE, hardware_id: reactor_sim:/NS): rejected "
+          "inputs and parameter changes (counted), fail-safe, alarms (ERROR), matched readers"),
 )
 #: the message type of each topic by its last name component
 TOPIC_TYPES = {topic.base: topic.type for topic in TOPICS}

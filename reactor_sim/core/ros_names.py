@@ -13,6 +13,19 @@ MAX_NAMESPACE_LENGTH = 100
 _TOKEN = re.compile(r"[A-Za-z_][A-Za-z0-9_]*\Z")
 
 
+def hardware_id(namespace: str) -> str:
+    """The diagnostics hardware_id of every node of the loop in ``namespace``: the simulated reactor they serve."""
+    return f"reactor_sim:{namespace}"
+
+
+def status_node(name: str, namespace: str) -> str | None:
+    """The node a diagnostics status named ``name`` (a fully qualified node name) is from, if it is a node of
+    the loop in ``namespace`` ('' or '/': the root), else None."""
+    prefix = "/" + namespace.strip("/") + "/" if namespace.strip("/") else "/"
+    node = name[len(prefix):] if name.startswith(prefix) else ""
+    return node if node and "/" not in node else None
+
+
 def namespace_error(namespace: str) -> str | None:
     """Why ``namespace`` is not usable as a graph namespace, or None when it is."""
     if not isinstance(namespace, str):

@@ -1,9 +1,15 @@
-"""A node's counters and state on `diagnostics` (diagnostic_msgs/DiagnosticArray)."""
+"""A node's counters and state on `/diagnostics` (diagnostic_msgs/DiagnosticArray), in the ROS diagnostics
+convention: every node of every loop publishes on the one absolute topic the ROS tools listen on
+(diagnostic_aggregator, rqt_robot_monitor), each status named by the node's fully qualified name
+(``/pid_setpoint/plant``) with the loop as its hardware_id (``reactor_sim:/pid_setpoint``); a reader of one
+loop takes the statuses named in its namespace (reactor_sim.core.ros_names.status_node)."""
 from __future__ import annotations
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.event_handler import PublisherEventCallbacks
 
+from reactor_sim.core.interface import DIAGNOSTICS_TOPIC
+from reactor_sim.core.ros_names import hardware_id
 from reactor_sim.ros.qos import DIAGNOSTICS_QOS
 from reactor_sim.ros.sim_time import wall_timer
 
@@ -12,7 +18,7 @@ WARN_THROTTLE_S = 5.0
 
 
 class Diagnostics:
-    """The node's counters and state on `diagnostics` (diagnostic_msgs/DiagnosticArray).
+    """The node's counters and state on `/diagnostics` (diagnostic_msgs/DiagnosticArray).
 
     Besides the counters, each status carries ``subscribers <topic>``: how many readers each watched
     publisher has matched (writer side), published again whenever that changes; the runner starts
@@ -31,8 +37,9 @@ class Diagnostics:
         self.counts: dict[str, int] = {}
         self.level = self.OK
         self.message = "ok"
-        self._publisher = node.create_publisher(DiagnosticArray, "diagnostics", DIAGNOSTICS_QOS)
+        self._publisher = node.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC, DIAGNOSTICS_QOS)
         self._name = node.get_fully_qualified_name()
+        self._hardware_id = hardware_id(node.get_namespace())
         self._timer = wall_timer(node, period, self.publish)
         self._parameter_changes = {"requested": 0, "applied": 0}
         node.add_pre_set_parameters_callback(self._on_parameter_request)
@@ -67,7 +74,7 @@ class Diagnostics:
         if rejected:
             self.counts["rejected_parameter_changes"] = rejected
         status = DiagnosticStatus(level=self.level, name=self._name, message=self.message,
-                                  hardware_id=self.node.get_name(),
+                                  hardware_id=self._hardware_id,
                                   values=[KeyValue(key=k, value=str(v)) for k, v in sorted(self.counts.items())])
         status.values.extend(KeyValue(key=f"subscribers {p.topic_name}", value=str(p.get_subscription_count()))
                              for p in self._watched)

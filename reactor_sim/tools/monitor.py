@@ -15,6 +15,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from reactor_sim.core.experiment import Experiment
+from reactor_sim.core.interface import DIAGNOSTICS_TOPIC
+from reactor_sim.core.ros_names import status_node
 from reactor_sim.tools.supervision import ForeignPublisherError
 
 SIGNAL_TOPICS = ("temperature", "setpoint", "control_input")
@@ -135,7 +137,7 @@ class Monitor:
         node.create_subscription(Temperature, "true_temperature", on_temperature, SAMPLE_QOS)
         node.create_subscription(Temperature, "setpoint", store(samples.ys, "setpoint"), SAMPLE_QOS)
         node.create_subscription(JointState, "control_input", store(samples.u, "control_input"), SAMPLE_QOS)
-        node.create_subscription(DiagnosticArray, "diagnostics", self.on_diagnostics, DIAGNOSTICS_QOS)
+        node.create_subscription(DiagnosticArray, DIAGNOSTICS_TOPIC, self.on_diagnostics, DIAGNOSTICS_QOS)
         if self.full_record:
             node.create_subscription(JointState, "concentrations", on_concentrations, SAMPLE_QOS)
             node.create_subscription(JointState, "disturbance", store(samples.d, "disturbance"), SAMPLE_QOS)
@@ -145,17 +147,21 @@ class Monitor:
         return node
 
     def on_diagnostics(self, msg) -> None:
-        """Matched readers of every writer, the recorder's progress, fail-safe episodes, the first ERROR."""
+        """Matched readers of every writer, the recorder's progress, fail-safe episodes, the first ERROR, from
+        the statuses of this run's nodes (/diagnostics is shared by every loop)."""
         for status in msg.status:
-            if status.hardware_id == "recorder" and status.level == status.OK:
+            node = status_node(status.name, self.namespace)
+            if node is None:
+                continue
+            if node == "recorder" and status.level == status.OK:
                 self.recorder_ready = True
                 for value in status.values:
                     if value.key == "recorded_until_ns":
                         self.recorded_until_ns = max(self.recorded_until_ns, int(value.value))
             for value in status.values:
                 if value.key.startswith("subscribers "):
-                    self.readers[(status.hardware_id, value.key.split(" ", 1)[1])] = int(value.value)
-                elif value.key == "failsafe_engaged" and status.hardware_id == "plant":
+                    self.readers[(node, value.key.split(" ", 1)[1])] = int(value.value)
+                elif value.key == "failsafe_engaged" and node == "plant":
                     self.failsafe_engaged = max(self.failsafe_engaged, int(value.value))
             if status.level == status.ERROR and self.alarm is None:
                 self.alarm = f"{status.name}: {status.message}"

@@ -3,7 +3,7 @@
 ROS parameters (reactor_sim.core.interface.RECORDER):
 - ``bag_dir`` (string, required): the new bag directory; an existing one is never overwritten;
 - ``topics`` (string array): names relative to the node's namespace (default reactor_sim.core.interface.RECORDED_TOPICS;
-  ``/clock`` follows the runner's remapping to ``<ns>/clock``);
+  ``/clock`` follows the runner's remapping to ``<ns>/clock``; ``/diagnostics`` is every loop's, as published);
 - ``experiment_file`` (string, optional): the experiment file, stored in the bag for `reactor-sim analyze`;
 - ``flush_period`` (double, s of wall time, default 1.0): how often the pending chunk goes to disk.
 
@@ -13,7 +13,7 @@ is dropped and a latched value published before the recorder joined is kept. Typ
 (reactor_sim.core.interface.TOPIC_TYPES); other topics are subscribed once a publisher shows their type in the graph.
 No parameter services and no QoS event handlers: each adds to the wait set every message costs.
 Log times follow reactor_sim.tools.bag: a sample's stamp, else the latest sample time seen (one sim-time axis).
-On ``diagnostics`` the recorder reports WARN "waiting for publishers on ..." until every topic has a matched
+On ``/diagnostics`` the recorder reports WARN "waiting for publishers on ..." until every topic has a matched
 publisher, then OK (again on every flush and whenever value ``recorded_until_ns`` advances, at most at 10 Hz):
 a runner starts the experiment once it reads OK, and stops the graph once recorded_until_ns reaches the
 last sample's stamp (the sample time every sample topic heard from has reached in the bag). SIGINT or
@@ -38,7 +38,8 @@ from rclpy.signals import SignalHandlerOptions
 
 from reactor_sim.core import interface
 from reactor_sim.core.experiment import ExperimentError, experiment_from_dict, read_experiment_text
-from reactor_sim.core.interface import SAMPLE_TOPICS
+from reactor_sim.core.interface import DIAGNOSTICS_TOPIC, SAMPLE_TOPICS
+from reactor_sim.core.ros_names import hardware_id
 from reactor_sim.ros.discovery import localhost_by_default
 from reactor_sim.ros.node_runtime import NodeStartError
 from reactor_sim.ros.parameters import TableNode, declare
@@ -98,7 +99,7 @@ class Recorder(TableNode):
         self.on_sample_axis = any(base_name(name) in SAMPLE_TOPICS for name in topics)
         self.sim_now = 0
         self.latest_stamp = {}
-        self._status_publisher = self.create_publisher(DiagnosticArray, "diagnostics", DIAGNOSTICS_QOS)
+        self._status_publisher = self.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC, DIAGNOSTICS_QOS)
         self._status = None
         self._subscriptions_by_topic = {}
         self._pending = resolved
@@ -196,7 +197,7 @@ class Recorder(TableNode):
         return min(self.latest_stamp.values(), default=-1)
 
     def publish_status(self, force: bool = False) -> None:
-        """On `diagnostics`: OK once every topic has a matched publisher (the runner may start then), else WARN;
+        """On `/diagnostics`: OK once every topic has a matched publisher (the runner may start then), else WARN;
         value recorded_until_ns says how far the bag has every sample topic (the runner may stop the graph once
         it reaches the last sample)."""
         unmatched = self.unmatched()
@@ -209,7 +210,7 @@ class Recorder(TableNode):
         self._status = status
         (level, message), recorded_until, bad_stamps = status
         array = DiagnosticArray(status=[DiagnosticStatus(
-            level=level, name=self.get_fully_qualified_name(), message=message, hardware_id=self.get_name(),
+            level=level, name=self.get_fully_qualified_name(), message=message, hardware_id=hardware_id(self.get_namespace()),
             values=[KeyValue(key="bag", value=str(self.bag.path)), KeyValue(key="messages", value=str(self.received)),
                     KeyValue(key="unmatched_topics", value=str(len(unmatched))),
                     KeyValue(key="recorded_until_ns", value=str(recorded_until)),

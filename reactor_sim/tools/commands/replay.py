@@ -11,6 +11,7 @@ from __future__ import annotations
 import sys
 import time
 
+from reactor_sim.core.interface import DIAGNOSTICS_TOPIC
 from reactor_sim.tools import arguments
 from reactor_sim.tools.bag import EXPERIMENT_KEY, READ_ERRORS, BagError, base_name, custom_data, open_reader
 from reactor_sim.core.experiment import ExperimentError, experiment_from_text
@@ -41,7 +42,7 @@ def recorded_namespace(reader) -> str:
             return "/" + namespace if namespace else ""
         except ExperimentError:
             pass
-    prefixes = {c.topic.rsplit("/", 1)[0] for c in reader.connections}
+    prefixes = {c.topic.rsplit("/", 1)[0] for c in reader.connections if c.topic != DIAGNOSTICS_TOPIC}
     return prefixes.pop() if len(prefixes) == 1 else ""
 
 
