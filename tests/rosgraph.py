@@ -22,10 +22,14 @@ import numpy as np
 from reactor_sim.tools.processes import NodeProcess
 from reactor_sim.tools.processes import find_executable as executable
 
-__all__ = ["NodeProcess", "executable", "processes_with", "read_csv", "ros_context", "ros_env",
+__all__ = ["NodeProcess", "OWN_NETWORK", "executable", "processes_with", "read_csv", "ros_context", "ros_env",
            "run_experiments_through_the_graph", "spin_for", "wait_until"]
 
 VENV = Path(sys.prefix)
+
+#: a command prefix: its own network namespace with only loopback up, so that discovery opened wider than
+#: LOCALHOST (multicast on SUBNET) still reaches no other address
+OWN_NETWORK = ["unshare", "--user", "--map-root-user", "--net", "sh", "-c", 'ip link set lo up && exec "$@"', "sh"]
 
 
 def ros_env(domain_id: int, **extra) -> dict:

@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from tests.rosgraph import NodeProcess, executable, ros_context, ros_env, spin_for, wait_until
+from tests.rosgraph import OWN_NETWORK, NodeProcess, executable, ros_context, ros_env, spin_for, wait_until
 
 pytestmark = pytest.mark.ros
 
@@ -182,32 +182,32 @@ def test_unique_future_stamps_keep_controller_and_plant_memory_bounded():
         rclpy.try_shutdown()
 
 
-def multicast_ports_open(domain: int) -> bool:
-    """Whether a UDP socket is bound to the domain's discovery multicast port (7400 + 250·domain)."""
-    port = f"{7400 + 250 * domain:04X}"
-    lines = Path("/proc/net/udp").read_text().splitlines()[1:] + Path("/proc/net/udp6").read_text().splitlines()[1:]
-    return any(line.split()[1].rsplit(":", 1)[1] == port for line in lines)
+def domain_ports(pid: int, domain: int) -> set[int]:
+    """The UDP ports of the domain (7400 + 250·domain + 0..249) bound in the network namespace of process pid."""
+    base = 7400 + 250 * domain
+    lines = (Path(f"/proc/{pid}/net/udp").read_text().splitlines()[1:]
+             + Path(f"/proc/{pid}/net/udp6").read_text().splitlines()[1:])
+    ports = {int(line.split()[1].rsplit(":", 1)[1], 16) for line in lines}
+    return {port for port in ports if base <= port < base + 250}
 
 
 @pytest.mark.parametrize("choice, multicast", [({}, False), ({"ROS_AUTOMATIC_DISCOVERY_RANGE": "SUBNET"}, True)])
 def test_node_started_alone_defaults_to_localhost_discovery(choice, multicast):
     """A plant started as `ros2 run` would, with ROS_AUTOMATIC_DISCOVERY_RANGE unset, opens no socket on the
-    discovery multicast port (localhost discovery); a user's SUBNET is kept (the port is open)."""
+    discovery multicast port 7400 + 250·domain (localhost discovery); a user's SUBNET is kept (the port is open).
+    The plant runs in a network namespace of its own with only loopback, so SUBNET multicast leaves nothing."""
     domain = 123 if multicast else 124
     env = {k: v for k, v in ros_env(domain).items()
            if k not in ("ROS_AUTOMATIC_DISCOVERY_RANGE", "ROS_STATIC_PEERS", "ROS_LOCALHOST_ONLY")}
     env.update(choice)
-    import rclpy
-
-    assert not multicast_ports_open(domain)
-    with NodeProcess.start(["plant", "--ros-args", "-r", f"__ns:={NAMESPACE}", "-p", "running:=false"],
-                           env) as plant, ros_context(domain) as context:
-        probe = rclpy.create_node("discovery_probe", context=context)
-        # the plant's participant is up (its sockets bound) once a localhost peer discovers it
-        assert wait_until(lambda: ("plant", NAMESPACE) in probe.get_node_names_and_namespaces(), 30), plant.output()
+    with NodeProcess.start([*OWN_NETWORK, executable("plant"), "--ros-args", "-r", f"__ns:={NAMESPACE}", "-p",
+                            "running:=false"], env) as plant:
+        # the participant is up once its unicast ports (7400 + 250·domain + 10 + ...) are bound
+        assert wait_until(lambda: any(port >= 7410 + 250 * domain for port in domain_ports(plant.pid, domain)),
+                          30), plant.output()
+        time.sleep(1.0)
         assert plant.alive(), plant.output()
-        assert multicast_ports_open(domain) == multicast
-        probe.destroy_node()
+        assert (7400 + 250 * domain in domain_ports(plant.pid, domain)) == multicast
 
 
 def fastdds_files() -> set[str]:
@@ -223,8 +223,10 @@ def test_shared_memory_files_of_sigkilled_nodes_are_reclaimed_and_a_living_nodes
     if fastdds_files():
         pytest.skip("/dev/shm already holds Fast DDS files of other processes (run under `isolated`)")
     env = ros_env(125, ROS_AUTOMATIC_DISCOVERY_RANGE="SUBNET")
-    plant = NodeProcess.start(["plant", "--ros-args", "-r", f"__ns:={NAMESPACE}", "-p", "running:=false"], env)
-    controller = NodeProcess.start(["controller", "--ros-args", "-r", f"__ns:={NAMESPACE}"], env)
+    plant = NodeProcess.start([*OWN_NETWORK, executable("plant"), "--ros-args", "-r", f"__ns:={NAMESPACE}", "-p",
+                               "running:=false"], env)
+    controller = NodeProcess.start([*OWN_NETWORK, executable("controller"), "--ros-args", "-r", f"__ns:={NAMESPACE}"],
+                                   env)
     try:
         assert wait_until(lambda: len([n for n in fastdds_files() if n.endswith("_el")]) >= 3, 30), fastdds_files()
         time.sleep(1.0)

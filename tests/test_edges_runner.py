@@ -12,7 +12,7 @@ from pathlib import Path
 
 import pytest
 
-from tests.rosgraph import NodeProcess, processes_with, ros_context, ros_env, wait_until
+from tests.rosgraph import OWN_NETWORK, NodeProcess, processes_with, ros_context, ros_env, wait_until
 from tests.test_faults_processes import child_pid, experiment_file, unique
 
 pytestmark = pytest.mark.ros
@@ -20,8 +20,8 @@ pytestmark = pytest.mark.ros
 DOMAIN_ID = 127
 
 
-def start_runner(path: Path, *extra, **env) -> NodeProcess:
-    return NodeProcess.start([sys.executable, "-m", "reactor_sim.tools.cli", "run", str(path), *extra],
+def start_runner(path: Path, *extra, prefix=(), **env) -> NodeProcess:
+    return NodeProcess.start([*prefix, sys.executable, "-m", "reactor_sim.tools.cli", "run", str(path), *extra],
                              ros_env(DOMAIN_ID, **env))
 
 
@@ -150,15 +150,15 @@ def test_children_die_with_a_sigkilled_runner(tmp_path):
 
 
 def test_shared_memory_of_a_killed_and_respawned_controller_is_reclaimed(tmp_path):
-    """With the shared-memory transport (SUBNET discovery) kill -9 of the controller leaves its Fast DDS files;
-    the runner respawns it and reclaims the files of the dead one, and after the run nothing is left in
-    /dev/shm."""
+    """With the shared-memory transport (SUBNET discovery, in a network namespace of its own with only
+    loopback) kill -9 of the controller leaves its Fast DDS files; the runner respawns it and reclaims the
+    files of the dead one, and after the run nothing is left in /dev/shm."""
     from tests.test_edges_nodes import fastdds_files
 
     before = fastdds_files()  # files of other processes (other tests) are not this run's
     name = unique("shm")
     path = experiment_file(tmp_path, "pid_setpoint", name, 400.0)
-    with start_runner(path, "--respawn", ROS_AUTOMATIC_DISCOVERY_RANGE="SUBNET") as runner:
+    with start_runner(path, "--respawn", prefix=OWN_NETWORK, ROS_AUTOMATIC_DISCOVERY_RANGE="SUBNET") as runner:
         wait_started(runner)
         assert wait_until(lambda: len(fastdds_files() - before) > 0, 30)
         controller = child_pid(runner.pid, "controller")
