@@ -43,16 +43,7 @@ def ignore_stop_signals() -> None:
 
 def remap_rules(args) -> list[str]:
     """The `-r`/`--remap` rules of the ROS arguments in a command line ('[node:]from:=to')."""
-    args = list(args or [])
-    rules, ros = [], False
-    for i, arg in enumerate(args):
-        if arg == "--ros-args":
-            ros = True
-        elif arg == "--":
-            ros = False
-        elif ros and arg in ("-r", "--remap") and i + 1 < len(args):
-            rules.append(args[i + 1])
-    return rules
+    return start_checks.ros_option_values(args, ("-r", "--remap"))
 
 
 def namespaced_clock(args) -> list[str]:

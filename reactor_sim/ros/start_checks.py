@@ -98,19 +98,28 @@ def file_parameters(args, node_name: str, fully_qualified: str | None = None) ->
     return found
 
 
-def command_line_parameters(args, node_name: str) -> list[str]:
-    """Names given this node with `-p name:=value` / `--param` (also `<node>:name:=value`)."""
+def ros_option_values(args, options: tuple[str, ...]) -> list[str]:
+    """The values of the ROS arguments ``options`` (e.g. ("-p", "--param")) in a command line: what follows each
+    of them between `--ros-args` and `--` (or the end)."""
     args = list(args or [])
-    names, ros = [], False
+    values, ros = [], False
     for i, arg in enumerate(args):
         if arg == "--ros-args":
             ros = True
         elif arg == "--":
             ros = False
-        elif ros and arg in ("-p", "--param") and i + 1 < len(args) and ":=" in args[i + 1]:
-            target, _, name = args[i + 1].split(":=", 1)[0].rpartition(":")
-            if target in ("", node_name):
-                names.append(name)
+        elif ros and arg in options and i + 1 < len(args):
+            values.append(args[i + 1])
+    return values
+
+
+def command_line_parameters(args, node_name: str) -> list[str]:
+    """Names given this node with `-p name:=value` / `--param` (also `<node>:name:=value`)."""
+    names = []
+    for value in ros_option_values(args, ("-p", "--param")):
+        target, _, name = value.split(":=", 1)[0].rpartition(":")
+        if ":=" in value and target in ("", node_name):
+            names.append(name)
     return names
 
 
