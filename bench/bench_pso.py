@@ -13,10 +13,11 @@ itself); the figure is wall time per particle-step (one controller update and on
 3. numpy batch: the numpy-broadcast batch loop the package had before (a faithful copy in bench/baselines.py);
 4. plain Python floats: float_loop itself, for one particle at a time in Python floats.
 
-Each line also prints the process CPU time of the run: on a machine shared with other work, wall time above
-CPU time (or, for 2 threads, CPU time below twice the wall time) is time the run waited for a core. A last
-1-thread run times the kernel calls apart (CPU time): their share bounds the two-core speed-up (Amdahl)
-whatever the load.
+The compiled variants (under a second each) run the whole PSO ``--repeat`` times, interleaved, and print
+the median and the range; the baselines run once. Each line also prints the process CPU time of the run: on a machine shared with other work, wall time above
+CPU time (or, for 2 threads, CPU time below twice the wall time) is time the run waited for a core. Last, 1-thread
+runs time the kernel calls apart (CPU time, the median of ``--repeat`` runs): their share bounds the two-core
+speed-up (Amdahl) whatever the load.
 
 All five must find the same best position, and the same best cost at every iteration to 1e-12 relative
 (exit code 1 otherwise; the trajectories are identical, the IAE sums differ in the last bits with the
@@ -51,6 +52,7 @@ from reactor_sim.core.simulate import load_compiled  # noqa: E402
 REGENERATE = ["reactor-sim", "tune", "--controller", "tdof_npid", "--tune-sigma", "--upper", "5", "20", "2", "1",
               "1", "--seed", "1", "--params-out", "config/tuned_tdof_npid.params.yaml"]
 CONTROLLER = "tdof_npid"
+REPEATED = ("compiled", "limit")   # under a second each: run --repeat times (the baselines take 10 s, once)
 
 
 def baseline_cost(objective: Objective, experiment, run):
@@ -104,6 +106,8 @@ def kernel_share(experiment, settings, seed) -> float:
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--repeat", type=int, default=7,
+                        help="whole PSO runs of each compiled variant, interleaved; the median is reported")
     parser.add_argument("--skip-python", action="store_true", help="leave out the plain-Python baseline (~30 s)")
     parser.add_argument("--regenerate", action="store_true",
                         help="run the full tuning that produced the shipped gains, then exit")
@@ -128,14 +132,26 @@ def main() -> int:
             ("numpy batch (main's path, bench/baselines.py)", "numpy", 1)]
     if not args.skip_python:
         runs.append(("plain Python floats, one particle at a time", "python", 1))
+    timings = {label: [] for label, _, _ in runs}
+    results = {}
+    for repetition in range(args.repeat):
+        for label, run, threads in runs:
+            if repetition and run not in REPEATED:
+                continue
+            jit.set_threads(threads)
+            result, elapsed, cpu, lane_steps = timed_pso(experiment, settings, args.seed, run)
+            timings[label].append((elapsed, cpu))
+            results[label] = result
     measured = {}
-    for label, run, threads in runs:
-        jit.set_threads(threads)
-        result, elapsed, cpu, lane_steps = timed_pso(experiment, settings, args.seed, run)
-        measured[label] = (result, elapsed)
+    for label, times in timings.items():
+        elapsed, cpu = (float(np.median(column)) for column in zip(*times))
+        measured[label] = (results[label], elapsed)
+        spread = (f"median of {len(times)} runs, {min(t for t, _ in times):.3f}-{max(t for t, _ in times):.3f} s"
+                  if len(times) > 1 else "1 run")
         print(f"{label:50s} {elapsed:8.3f} s {elapsed / lane_steps * 1e9:8.1f} ns per particle-step (CPU "
-              f"{cpu:7.3f} s, {cpu / lane_steps * 1e9:7.1f} ns)  best J {result.best_cost:.10g}", flush=True)
-    share = kernel_share(experiment, settings, args.seed)
+              f"{cpu:7.3f} s, {cpu / lane_steps * 1e9:7.1f} ns)  best J {results[label].best_cost:.10g}  ({spread})",
+              flush=True)
+    share = float(np.median([kernel_share(experiment, settings, args.seed) for _ in range(args.repeat)]))
     jit.set_threads(jit.numba.config.NUMBA_NUM_THREADS)
 
     one, two = measured["compiled, 1 thread"][1], measured["compiled, 2 threads"][1]

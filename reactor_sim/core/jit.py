@@ -74,6 +74,16 @@ def lane_kernels(function):
     return parallel_jit(function), jit(serial)
 
 
+def lanes_one_at_a_time():
+    """A context in which a prange hands its iterations to the threads one at a time, first come first served.
+
+    numba's default splits a prange into equal blocks fixed up front; lanes differ in cost (a lane whose run
+    diverges is frozen and skips its RK4 steps), so equal blocks leave a core idle at the end of a batch. The
+    chunk size is numba's per calling thread (numba.parallel_chunksize), so it is set around each call.
+    """
+    return numba.parallel_chunksize(1)
+
+
 def set_threads(count: int) -> None:
     """Threads the parallel kernels use (numba.set_num_threads; at most the cores numba found)."""
     numba.set_num_threads(count)

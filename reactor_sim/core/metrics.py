@@ -23,18 +23,25 @@ CHATTER_THRESHOLD = 1e-3
 
 
 @jit
-def _trapezoid_rows(values, t, out):
-    """out[r] = Σ_k 0.5·(t_k+1 − t_k)·(v_r,k+1 + v_r,k) in numpy's np.sum order (pairwise summation: blocks of
-    <= 128 terms added by 8 accumulators, a longer range split in two at a multiple of 8 below its middle).
-    numpy recurses; this walks the same tree with an explicit stack (numba's cache cannot load a recursive
-    function), all in one function (one compile)."""
+def _integrand(values, reference, row, k):
+    """v_r,k: values[r, k], or |values[r, k] − reference[r, k]| when reference has rows (one row: shared)."""
+    if reference.shape[0] == 0:
+        return values[row, k]
+    return abs(values[row, k] - reference[row if reference.shape[0] > 1 else 0, k])
+
+
+@jit
+def _trapezoid_rows(values, reference, t, out):
+    """out[r] = Σ_k 0.5·(t_k+1 − t_k)·(v_r,k+1 + v_r,k), v = _integrand, in numpy's np.sum order (pairwise
+    summation: blocks of <= 128 terms added by 8 accumulators, a longer range split in two at a multiple of 8
+    below its middle). numpy recurses; this walks the same tree with an explicit stack (numba's cache cannot
+    load a recursive function), all in one function (one compile)."""
     frame_start = np.empty(64, dtype=np.int64)
     frame_count = np.empty(64, dtype=np.int64)
     frame_stage = np.empty(64, dtype=np.int64)
     sums = np.empty(64)
     partial = np.empty(8)
     for row in range(values.shape[0]):
-        v = values[row]
         frame_start[0], frame_count[0], frame_stage[0] = 0, values.shape[1] - 1, 0
         top, filled = 0, 0
         while top >= 0:
@@ -44,24 +51,24 @@ def _trapezoid_rows(values, t, out):
             if count < 8:
                 total = -0.0
                 for k in range(start, start + count):
-                    total += 0.5 * (t[k + 1] - t[k]) * (v[k + 1] + v[k])
+                    total += 0.5 * (t[k + 1] - t[k]) * (_integrand(values, reference, row, k + 1) + _integrand(values, reference, row, k))
                 sums[filled] = total
                 filled += 1
                 top -= 1
             elif count <= 128:
                 for j in range(8):
                     k = start + j
-                    partial[j] = 0.5 * (t[k + 1] - t[k]) * (v[k + 1] + v[k])
+                    partial[j] = 0.5 * (t[k + 1] - t[k]) * (_integrand(values, reference, row, k + 1) + _integrand(values, reference, row, k))
                 i = 8
                 while i < count - count % 8:
                     for j in range(8):
                         k = start + i + j
-                        partial[j] += 0.5 * (t[k + 1] - t[k]) * (v[k + 1] + v[k])
+                        partial[j] += 0.5 * (t[k + 1] - t[k]) * (_integrand(values, reference, row, k + 1) + _integrand(values, reference, row, k))
                     i += 8
                 total = ((partial[0] + partial[1]) + (partial[2] + partial[3])) \
                     + ((partial[4] + partial[5]) + (partial[6] + partial[7]))
                 for k in range(start + i, start + count):
-                    total += 0.5 * (t[k + 1] - t[k]) * (v[k + 1] + v[k])
+                    total += 0.5 * (t[k + 1] - t[k]) * (_integrand(values, reference, row, k + 1) + _integrand(values, reference, row, k))
                 sums[filled] = total
                 filled += 1
                 top -= 1
@@ -86,33 +93,50 @@ def trapezoid(values, t) -> np.ndarray:
     v[..., :-1]), axis=-1)`` (pairwise summation), so the result is that expression's to the bit, without
     its four temporary arrays (the tuner integrates 40 × 4001 samples per swarm evaluation).
     """
+    return _integrate(t, values, NO_REFERENCE)
+
+
+def absolute_error_integral(t, reference, values) -> np.ndarray:
+    """∫ |reference − values| dt, the trapezoid rule of ``trapezoid`` on the absolute error, which is formed term
+    by term (no temporary array); ``reference`` is one row shared by every row of ``values`` or one row each."""
+    values = np.asarray(values, dtype=float)
+    reference = np.asarray(reference, dtype=float)
+    if reference.shape not in (values.shape, values.shape[-1:]):
+        raise ValueError(f"the reference needs the shape of the values or of one row: {reference.shape}, "
+                         f"values {values.shape}")
+    return _integrate(t, values, _writable(reference.reshape(-1, reference.shape[-1])))
+
+
+NO_REFERENCE = np.empty((0, 0))
+
+
+def _writable(array) -> np.ndarray:
+    """The array itself when numba can take it as it is (writable: read-only arrays compile as another type)."""
+    return np.require(array, dtype=np.float64, requirements="W")
+
+
+def _integrate(t, values, reference) -> np.ndarray:
     values = np.asarray(values, dtype=float)
     t = np.require(t, dtype=np.float64, requirements=("C", "W"))
     if t.ndim != 1 or t.shape[0] != values.shape[-1]:
         raise ValueError(f"trapezoid needs one time per sample: t {t.shape}, values {values.shape}")
-    rows = np.require(values.reshape(-1, values.shape[-1]), requirements=("C", "W"))
+    rows = _writable(values.reshape(-1, values.shape[-1]))
     out = np.zeros(rows.shape[0])
     if values.shape[-1] > 1:
-        _trapezoid_rows(rows, t, out)
+        _trapezoid_rows(rows, reference, t, out)
     return out.reshape(values.shape[:-1]) if values.ndim > 1 else out[0]
-
-
-def _absolute_difference(a, b) -> np.ndarray:
-    """|a − b| as one new float array (abs in place: for 40 lanes a second temporary costs more than the sums)."""
-    difference = np.subtract(a, b, dtype=float)
-    return np.abs(difference, out=difference)
 
 
 def iae(t, ys, y) -> np.ndarray:
     """Integral of absolute error ∫|ys − y| dt, eq. 4.14 / 5.1."""
-    return trapezoid(_absolute_difference(ys, y), t)
+    return absolute_error_integral(t, ys, y)
 
 
 def iaeu(t, ys, y, u, u0, w: float) -> np.ndarray:
     """IAEU = ∫ |e| + w·|u − u0| dt, eq. 4.18 (w = 0 gives the IAE, and skips the u term)."""
     if not w:
         return iae(t, ys, y)
-    return trapezoid(_absolute_difference(ys, y) + w * np.abs(np.asarray(u) - u0), t)
+    return trapezoid(np.abs(np.subtract(ys, y, dtype=float)) + w * np.abs(np.asarray(u) - u0), t)
 
 
 def overshoot(y, y_initial, y_final) -> np.ndarray:

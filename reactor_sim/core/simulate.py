@@ -25,7 +25,7 @@ from reactor_control.core.controllers import Gains, law_rows, law_update
 from reactor_sim.core.instruments import (SENSOR_COLUMNS, SENSOR_DELAY, SENSOR_NOISE_STD, SENSOR_QUANTIZATION,
                                           VALVE_COLUMNS, VALVE_INITIAL, VALVE_LAG_COEFFICIENT, VALVE_RATE_STEP,
                                           reading_lane, sensor_row, valve_lane, valve_rows)  # noqa: F401
-from reactor_sim.core.jit import lane_kernels, prange
+from reactor_sim.core.jit import lane_kernels, lanes_one_at_a_time, prange
 from reactor_sim.core.model import (ReactorParameters, arrhenius_singular_band, rk4_lane, rk4_stable_step, rk4_step,
                                     steady_input)
 from reactor_sim.core.realism import noise_stream
@@ -170,7 +170,7 @@ def run_lanes(plant, law, x0, integral0, ys, d, h: float, divergence_limit: floa
     ``noise`` defaults to zeros (no draws). ``outputs`` (lane_outputs(L, K)) are written into and returned
     instead of new arrays: a caller that runs batch after batch (the tuner) reuses them rather than have ~9 MB
     per 40 lanes allocated and page-faulted each time. One lane runs the serial compilation of the kernel, more
-    lanes the parallel one.
+    lanes the parallel one, its lanes handed to the threads one at a time (jit.lanes_one_at_a_time).
     """
     plant, law, x0 = _rows(plant, True), _rows(law, True), _rows(x0, True)
     integral0, ys, d = _rows(integral0), _rows(ys, True), _rows(d, True)
@@ -193,9 +193,13 @@ def run_lanes(plant, law, x0, integral0, ys, d, h: float, divergence_limit: floa
                                         (lanes, samples), (lanes, samples)]:
         raise ValueError(f"outputs must be lane_outputs({lanes}, {samples})")
     x, u, u_raw, frozen, y, v = outputs
-    kernel = closed_loop_lanes if lanes > 1 else closed_loop_lanes_serial
-    kernel(plant, law, x0, integral0, ys, d, sensor, noise, valve, float(h), float(divergence_limit),
-           x, u, u_raw, frozen, y, v)
+    arrays = (plant, law, x0, integral0, ys, d, sensor, noise, valve, float(h), float(divergence_limit),
+              x, u, u_raw, frozen, y, v)
+    if lanes > 1:
+        with lanes_one_at_a_time():
+            closed_loop_lanes(*arrays)
+    else:
+        closed_loop_lanes_serial(*arrays)
     diverged = frozen >= 0
     return (x, u, u_raw, diverged, y, v, frozen) if instruments else (x, u, u_raw, diverged)
 
