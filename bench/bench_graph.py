@@ -1,18 +1,21 @@
 """Benchmark of the node graph, measured in one run on this machine:
 
 1. the ceiling: round trips per second of a bare rclpy ping-pong between two processes (JointState,
-   the graph's sample QoS), once with SingleThreadedExecutor and once with EventsExecutor on both sides;
+   the graph's sample QoS), once with SingleThreadedExecutor and, before each lockstep run, with EventsExecutor on
+   both sides;
 2. lockstep closed-loop steps per second of the 4000-step thesis experiment through the graph
-   (plant, controller, setpoint, disturbance processes and the runner's monitor), and its ratio to the
-   EventsExecutor ping-pong (and to the other); the CPU time per step of each process over the run (user + system, from
-   the plant's start to the last sample at the monitor), and of the ping-pong's two processes per round trip;
-   the deliveries of a step, read from the running graph (every reader matched to each topic, rclpy's time
-   sources included; each sample topic carries one message per step), and for each process the messages it
-   sends and takes per step and its CPU per step and per message, beside the ping-pong's CPU per message
-   (a quarter of both sides' CPU per round trip: each side sends one message and takes one);
+   (plant, controller, setpoint, disturbance processes and the runner's monitor), ``--repeat`` times (default 3)
+   interleaved with the EventsExecutor ping-pong, and the ratio of the medians (and the range pair by pair; a
+   2-second run on a shared machine varies by some 10 %); the CPU time per step of each process over the run
+   (user + system, from the plant's start to the last sample at the monitor; median over the runs), and of the
+   ping-pong's two processes per round trip; the deliveries of a step, read from the running graph (every reader
+   matched to each topic, rclpy's time sources included; each sample topic carries one message per step, /clock
+   one every CLOCK_INTERVAL samples), and for each process the messages it sends and takes per step and its CPU
+   per step and per message, beside the ping-pong's CPU per message (a quarter of both sides' CPU per round
+   trip: each side sends one message and takes one);
 3. real time: the loop period's jitter |period − h| (p50, p99) of the temperature samples over a 30 s run.
 
-    python bench/bench_graph.py [--quick] [--domain-id N] [--experiment config/pid_setpoint.yaml]
+    python bench/bench_graph.py [--quick] [--repeat 3] [--domain-id N] [--experiment config/pid_setpoint.yaml]
 """
 from __future__ import annotations
 
@@ -142,22 +145,28 @@ def deliveries(node, namespace: str) -> dict:
 
 
 def print_deliveries(found: dict, cpu: dict, steps: int, message_cpu_s: float) -> None:
-    """The step's deliveries and, per process, messages out/in per step against its CPU per step."""
+    """The step's deliveries and, per process, messages out/in per step against its CPU per step (/clock
+    ticks every CLOCK_INTERVAL samples: that share of a message per step)."""
+    from reactor_sim.core.interface import CLOCK_INTERVAL
+
     print("deliveries per lockstep step (topic: publisher -> readers):")
     sent, taken = {}, {}
     for topic, (publishers, readers) in found.items():
-        print(f"  {topic:17s} {', '.join(publishers) or '-'} -> {', '.join(readers) or 'no reader'}")
+        share = 1.0 / CLOCK_INTERVAL if topic == "/clock" else 1.0
+        note = f"   (every {CLOCK_INTERVAL}th sample)" if topic == "/clock" else ""
+        print(f"  {topic:17s} {', '.join(publishers) or '-'} -> {', '.join(readers) or 'no reader'}{note}")
         for publisher in publishers:
-            sent[publisher] = sent.get(publisher, 0) + 1
+            sent[publisher] = sent.get(publisher, 0) + share
         for reader in readers:
-            taken[reader] = taken.get(reader, 0) + 1
-    print(f"  {sum(len(r) for _, r in found.values())} deliveries, {sum(sent.values())} messages sent per step")
+            taken[reader] = taken.get(reader, 0) + share
+    print(f"  {sum(len(r) * (1.0 / CLOCK_INTERVAL if t == '/clock' else 1.0) for t, (_, r) in found.items()):g} "
+          f"deliveries, {sum(sent.values()):g} messages sent per step")
     names = {"monitor (runner)": "run_monitor"}
     for process, seconds in cpu.items():
         node = names.get(process, process)
         messages = sent.get(node, 0) + taken.get(node, 0)
         per_step = seconds / steps
-        print(f"  {process:17s} sends {sent.get(node, 0)}, takes {taken.get(node, 0)}: CPU {per_step * 1e6:4.0f} us per "
+        print(f"  {process:17s} sends {sent.get(node, 0):g}, takes {taken.get(node, 0):g}: CPU {per_step * 1e6:4.0f} us per "
               f"step, {per_step / max(messages, 1) * 1e6:3.0f} us per message (the ping-pong: "
               f"{message_cpu_s * 1e6:.0f} us)")
 
@@ -198,6 +207,8 @@ def main() -> int:
     parser.add_argument("--quick", action="store_true", help="shorter runs (ping-pong 2000, real time 5 s)")
     parser.add_argument("--domain-id", type=int, default=DEFAULT_DOMAIN_ID)
     parser.add_argument("--experiment", default=str(ROOT / "config" / "pid_setpoint.yaml"))
+    parser.add_argument("--repeat", type=int, default=3,
+                        help="ping-pong and lockstep run pairs, interleaved; the medians are compared")
     parser.add_argument("--pong", type=int, help=argparse.SUPPRESS)
     parser.add_argument("--executor", default="single_threaded", help=argparse.SUPPRESS)
     args = parser.parse_args()
@@ -216,27 +227,37 @@ def main() -> int:
 
     print(f"{os.cpu_count()} cores, load average {os.getloadavg()[0]:.1f} at the start", flush=True)
     round_trips = 2000 if args.quick else 10000
-    ceilings = {}
-    message_cpu = {}
-    for name in ("single_threaded", "events"):
-        ceilings[name], cpu = ping_pong(round_trips, env, name)
-        message_cpu[name] = sum(cpu) / 4.0          # a round trip: two messages, each sent once and taken once
-        print(f"ping-pong (2 processes, rclpy {name} executor): {ceilings[name]:8.0f} round trips/s "
-              f"({round_trips} round trips); CPU per round trip: ping {cpu[0] * 1e6:.0f} us, pong {cpu[1] * 1e6:.0f} us",
-              flush=True)
-
-    graph, samples, cpu = graph_run(experiment, "lockstep", "bench_lockstep", args.domain_id)
+    ceilings = {"single_threaded": [], "events": []}
+    message_cpu = []
+    rates, cpus, deviation = [], [], 0.0
     steps = experiment.steps
-    rate = steps / (graph.finished_at - graph.started_at)
     offline = run_experiment(experiment)
-    deviation = float(np.max(np.abs(samples.y - offline.y)))
-    print(f"lockstep graph ({experiment.name}, {steps} steps, 4 node processes + monitor): {rate:8.0f} steps/s"
-          f"   max |dT| vs offline {deviation:.1e} °C")
-    print(f"ratio lockstep / EventsExecutor ping-pong: {rate / ceilings['events']:.2f} (target >= 0.5); "
-          f"vs single_threaded {rate / ceilings['single_threaded']:.2f}")
-    print("CPU time per lockstep step: " + ", ".join(f"{name} {value / steps * 1e6:.0f} us" for name, value in cpu.items())
+    for repetition in range(args.repeat):
+        for name in ("single_threaded", "events") if repetition == 0 else ("events",):
+            ceiling, cpu = ping_pong(round_trips, env, name)
+            ceilings[name].append(ceiling)
+            if name == "events":
+                message_cpu.append(sum(cpu) / 4.0)      # a round trip: two messages, each sent once and taken once
+            print(f"ping-pong (2 processes, rclpy {name} executor): {ceiling:8.0f} round trips/s "
+                  f"({round_trips} round trips); CPU per round trip: ping {cpu[0] * 1e6:.0f} us, pong "
+                  f"{cpu[1] * 1e6:.0f} us", flush=True)
+        graph, samples, cpu = graph_run(experiment, "lockstep", "bench_lockstep", args.domain_id)
+        rates.append(steps / (graph.finished_at - graph.started_at))
+        cpus.append(cpu)
+        deviation = max(deviation, float(np.max(np.abs(samples.y - offline.y))))
+        print(f"lockstep graph ({experiment.name}, {steps} steps, 4 node processes + monitor): {rates[-1]:8.0f} "
+              f"steps/s, ratio to the ping-pong just before {rates[-1] / ceilings['events'][-1]:.2f}", flush=True)
+    rate, events = float(np.median(rates)), float(np.median(ceilings["events"]))
+    ratios = [r / c for r, c in zip(rates, ceilings["events"])]
+    print(f"median of {args.repeat}: lockstep {rate:.0f} steps/s, EventsExecutor ping-pong {events:.0f} round trips/s; "
+          f"max |dT| vs offline over all runs {deviation:.1e} °C")
+    print(f"ratio lockstep / EventsExecutor ping-pong: {rate / events:.2f} (target >= 0.5; pair by pair "
+          f"{min(ratios):.2f}-{max(ratios):.2f}); vs single_threaded {rate / ceilings['single_threaded'][0]:.2f}")
+    cpu = {name: float(np.median([c[name] for c in cpus])) for name in cpus[0]}
+    print("CPU time per lockstep step (median): " + ", ".join(f"{name} {value / steps * 1e6:.0f} us"
+                                                            for name, value in cpu.items())
           + f"; total {sum(cpu.values()) / steps * 1e6:.0f} us over {len(cpu)} processes on {os.cpu_count()} cores")
-    print_deliveries(graph.found, cpu, steps, message_cpu["events"])
+    print_deliveries(graph.found, cpu, steps, float(np.median(message_cpu)))
 
     duration = 5.0 if args.quick else 30.0
     realtime = experiment.with_changes(duration=duration, real_time_factor=1.0)

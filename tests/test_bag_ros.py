@@ -12,6 +12,7 @@ from mcap.records import Channel, Message
 from mcap.stream_reader import StreamReader
 
 from conftest import CONFIG
+from reactor_sim.core.interface import CLOCK_INTERVAL
 from reactor_sim.tools import cli
 from rosgraph import NodeProcess, ros_context, ros_env, spin_for, wait_until
 from test_bag import EXPERIMENT, NAMESPACE, mcap_messages, write_simulated_bag
@@ -183,17 +184,19 @@ def test_record_command_refuses_an_existing_bag_directory(tmp_path):
 
 
 def test_lockstep_run_bag_holds_every_sample_and_analyze_matches_simulate(tmp_path, capsys):
-    """Every sample of every sample topic and of /clock: the runner stops the graph only once the recorder has
-    written every topic up to the last sample."""
+    """Every sample of every sample topic, and /clock at every CLOCK_INTERVAL-th and the last: the runner stops
+    the graph only once the recorder has written every topic up to the last sample."""
     bag = tmp_path / "run"
     run = subprocess.run(["reactor-sim", "run", str(CONFIG / "pid_setpoint.yaml"), "--bag", str(bag),
                           "--domain-id", "37"], env=ros_env(37), capture_output=True, text=True, timeout=180)
     assert run.returncode == 0, run.stdout + run.stderr
     assert (bag / "metadata.yaml").is_file()
     messages = mcap_messages(bag)
-    expected = {k * H_NS for k in range(SAMPLES)}
-    for name in ("temperature", "setpoint", "control_input", "concentrations", "disturbance", "controller_state",
-                 "clock"):
+    every_sample = {k * H_NS for k in range(SAMPLES)}
+    ticks = {k * H_NS for k in range(SAMPLES) if k % CLOCK_INTERVAL == 0 or k == SAMPLES - 1}
+    for name in ("temperature", "true_temperature", "setpoint", "control_input", "concentrations", "disturbance",
+                 "controller_state", "clock"):
+        expected = ticks if name == "clock" else every_sample
         stamps = {t for topic, t, _ in messages if topic == f"{NAMESPACE}/{name}"}
         missing = sorted(expected - stamps)
         assert not missing, f"{name}: {len(missing)} of the {SAMPLES} samples missing, from t = {missing[0] / 1e9} s"

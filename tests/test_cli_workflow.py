@@ -20,6 +20,7 @@ import pytest
 
 from reactor_control.core.controllers import Controller, Gains
 from reactor_sim.core.experiment import load_experiment
+from reactor_sim.core.interface import LOOKAHEAD
 from reactor_sim.core.model import ReactorParameters, rk4_step
 from reactor_sim.core.profiles import Exponential, Step
 from reactor_sim.core.simulate import run_experiment
@@ -179,7 +180,7 @@ def test_profile_and_controller_switched_field_by_field_publish_no_foreign_value
     outputs = stop_loop(processes)
     step, exp = Step(initial=25.0, final=50.0, time=0.0), Exponential(**exponential)
     switched = min(k for k in range(k1 + 1, k3 + 1) if watch.ys[k] != 50.0)
-    assert k1 + 1 <= switched <= k1 + 2          # from the first sample not yet sent (lookahead 1)
+    assert k1 + 1 <= switched <= k1 + LOOKAHEAD + 1    # from the first sample not yet sent (the tick's window)
     assert all(watch.ys[k] == step(k * H) for k in range(switched)), "a setpoint sample before the switch changed"
     assert all(watch.ys[k] == exp(k * H) for k in range(switched, k3 + 1)), "a foreign setpoint value"
     y, u = offline_loop(k3, {k2 + 1: {"controller_type": "tdof_npid",

@@ -20,6 +20,7 @@ from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState, Temperature
 
 from reactor_sim.core.experiment import load_experiment
+from reactor_sim.core.interface import LOOKAHEAD
 from reactor_sim.ros.qos import SAMPLE_QOS
 from reactor_sim.ros.stamps import stamp_ns
 from reactor_sim.tools.node_arguments import format_parameter, node_parameters
@@ -167,9 +168,11 @@ def test_gain_change_rejection_and_type_switch(probe):
 def test_setpoint_change_and_rejected_profile_values(probe):
     k0 = probe.run_until(probe.last() + 10)
     assert probe.set("setpoint", final=60.0)[0].successful
-    k1 = probe.run_until(k0 + 20)
-    assert probe.setpoint[k0] == probe.setpoint[k0 + 1] == 50.0         # sent before the change (lookahead 1)
-    assert all(probe.setpoint[k] == 60.0 for k in range(k0 + 2, k1 + 1))
+    k1 = probe.run_until(k0 + LOOKAHEAD + 20)
+    switched = min(k for k in range(k0, k1 + 1) if probe.setpoint[k] == 60.0)
+    assert k0 < switched <= k0 + LOOKAHEAD + 1      # from the first sample not yet sent (the tick's window)
+    assert all(probe.setpoint[k] == 50.0 for k in range(k0, switched))
+    assert all(probe.setpoint[k] == 60.0 for k in range(switched, k1 + 1))
     for values, expect in (({"profile": "bogus"}, "expected one of"), ({"steps": [1.0, 2.0, 3.0]}, "pairs"),
                            ({"final": math.nan}, "finite")):
         result = probe.set("setpoint", **values)[0]

@@ -123,7 +123,8 @@ class ControllerNode(SamplePairing, TableNode):
         self.state_msg.header.stamp = self.control_msg.header.stamp
         self.control_msg.position[0] = self.u
         self.control_pub.publish(self.control_msg)
-        self.state_pub.publish(self.state_msg)
+        if self.state_pub.get_subscription_count():   # built only for a reader (rclpy's conversion is the cost)
+            self.state_pub.publish(self.state_msg)
 
 
 def main(args=None) -> int:

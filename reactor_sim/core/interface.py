@@ -40,6 +40,11 @@ EDGE_REL_TOL = 1e-6
 #: the most samples a setpoint/disturbance node publishes ahead of /clock (its `lookahead` range; the plant
 #: holds inputs only this far ahead, reactor_sim.ros.stamps.in_lookahead_window)
 MAX_LOOKAHEAD = 100
+#: lockstep: the plant publishes /clock at every CLOCK_INTERVAL-th sample, and the setpoint and disturbance
+#: nodes publish LOOKAHEAD samples ahead of each tick (at least CLOCK_INTERVAL - 1 keeps the loop from waiting
+#: for them; twice the interval sends the next window while the loop still works in the current one)
+CLOCK_INTERVAL = 20
+LOOKAHEAD = 2 * CLOCK_INTERVAL
 #: the open end of a finite double's descriptor range (rclpy refuses inf beyond it)
 LARGEST_DOUBLE = sys.float_info.max
 #: the one diagnostics topic of the ROS convention: absolute, shared by every loop (reactor_sim.ros.diagnostics)
@@ -244,6 +249,9 @@ PLANT = (
               low=U_MIN, high=U_MAX),
     Parameter("retry_interval", "double", 0.2, "lockstep: re-publish the sample after this many s without an "
               "answer", low=1e-3, finite=True),
+    Parameter("clock_interval", "integer", CLOCK_INTERVAL, "lockstep: /clock at every clock_interval-th sample, "
+              "at a re-published one and at end_time (real time: every sample); keep it at most the profile "
+              "nodes' lookahead + 1", low=1, high=MAX_LOOKAHEAD + 1, read_only=True),
     Parameter("noise_std", "double", 0.0, "sensor noise σ, °C (Gaussian, seeded)", low=0.0, finite=True),
     Parameter("quantization", "double", 0.0, "sensor resolution, °C (0: none)", low=0.0, finite=True),
     Parameter("delay", "integer", 0, "sensor delay, samples", low=0, read_only=True),
@@ -318,9 +326,10 @@ def profile_parameters(topic: str, kinds: dict, values: dict, start_profile: str
           for name, value in sorted(values.items())),
         sample_time(),
         lockstep("publish on each /clock tick (else every h s)"),
-        Parameter("lookahead", "integer", 1, "lockstep: on /clock t_k publish up to t_(k+lookahead), so that the "
-                  "value is there before the plant's sample (a run-time change applies from the first sample not "
-                  "yet sent)", low=0, high=MAX_LOOKAHEAD, read_only=True),
+        Parameter("lookahead", "integer", LOOKAHEAD, "lockstep: on /clock t_k publish up to t_(k+lookahead), so "
+                  "that the values are there before the plant's samples until its next tick (the plant's "
+                  "clock_interval; a run-time change applies from the first sample not yet sent)", low=0,
+                  high=MAX_LOOKAHEAD, read_only=True),
     )
 
 

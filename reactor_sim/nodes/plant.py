@@ -2,7 +2,8 @@
 
 Publishes `temperature`, `concentrations` and `/clock` (sim time); subscribes `control_input` and
 `disturbance`. Lockstep (docs/architecture.md): sample k is published, and the plant takes the RK4 step
-k → k+1 only with the control_input and disturbance stamped t_k. Real time: one step every
+k → k+1 only with the control_input and disturbance stamped t_k; /clock ticks every clock_interval samples
+(the setpoint and disturbance nodes send their samples that far ahead of a tick). Real time: one step every
 h / real_time_factor wall seconds with the latest inputs; a controller silent for longer than
 controller_timeout is replaced by failsafe_u until it answers again.
 
@@ -85,10 +86,12 @@ class PlantNode(TableNode):
         instruments.load_compiled()
         gc.freeze()              # numba's many long-lived objects: out of every GC pass, and of the exit's
         self.lockstep = value("lockstep")
+        self.clock_interval = value("clock_interval")
         self.settings = {entry.name: value(entry.name) for entry in interface.PLANT if not entry.read_only}
         self.restart_state()
 
         self.clock_msg = Clock()
+        self.true_temperatures: list[tuple[int, float]] = []   # (stamp, T) not yet sent
         self.temperature_msg = Temperature()
         self.temperature_msg.header.frame_id = FRAME_ID
         self.true_temperature_msg = Temperature()
@@ -163,6 +166,7 @@ class PlantNode(TableNode):
 
     def on_reset(self, request, response):
         """Back to initial_state at t = 0, running or not as before (sample 0 is published when running)."""
+        self.publish_true_temperatures()
         self.restart_state()
         self.diagnostics.report(Diagnostics.OK, "reset to initial_state at t = 0")
         self.get_logger().info("reset to initial_state at t = 0")
@@ -216,26 +220,42 @@ class PlantNode(TableNode):
             self.step_timer = wall_timer(self, self.h / self.settings["real_time_factor"], self.on_tick)
 
     def publish_sample(self) -> None:
-        """temperature stamped t_k (what the controller waits for), /clock = t_k, concentrations (protocol step 1)."""
+        """temperature stamped t_k (what the controller waits for), /clock = t_k (lockstep: every clock_interval-th
+        sample, a re-published one and the last) with the true temperatures up to it, concentrations (protocol
+        step 1)."""
         stamp = sample_stamp_ns(self.k, self.h)
-        if stamp != self.stamp:
+        republished = stamp == self.stamp
+        if not republished:
             self.sample_since = time.monotonic()
         self.stamp = stamp
         header = self.temperature_msg.header
         set_stamp(header.stamp, stamp)
         self.temperature_msg.temperature = self.measured_temperature
         self.temperature_pub.publish(self.temperature_msg)
-        self.true_temperature_msg.header.stamp = header.stamp
-        self.true_temperature_msg.temperature = float(self.x[2])
-        self.true_temperature_pub.publish(self.true_temperature_msg)
+        self.true_temperatures.append((stamp, float(self.x[2])))
         set_stamp(self.clock_msg.clock, stamp)
-        self.clock_pub.publish(self.clock_msg)
+        if not self.lockstep or republished or self.k % self.clock_interval == 0 or self.k >= self.last_k:
+            self.clock_pub.publish(self.clock_msg)
+            self.publish_true_temperatures()
         feed_sim_time(self, self.clock_msg)
-        self.concentrations_msg.header.stamp = header.stamp
-        self.concentrations_msg.position[0] = self.x[0]
-        self.concentrations_msg.position[1] = self.x[1]
-        self.concentrations_pub.publish(self.concentrations_msg)
+        if self.concentrations_pub.get_subscription_count():   # built only for a reader (cascade, nmpc, a bag)
+            self.concentrations_msg.header.stamp = header.stamp
+            self.concentrations_msg.position[0] = self.x[0]
+            self.concentrations_msg.position[1] = self.x[1]
+            self.concentrations_pub.publish(self.concentrations_msg)
         self.published_at = time.monotonic()
+
+    def publish_true_temperatures(self) -> None:
+        """The true temperatures held since the last /clock tick, each stamped with its sample. true_temperature
+        is an observer's topic (the runner's monitor, a bag): sent with the tick (in real time: every sample),
+        its reader wakes once per tick rather than once per sample of the CPU-bound lockstep loop; the watchdog
+        sends what a paused or stopped loop holds."""
+        msg = self.true_temperature_msg
+        for stamp, temperature in self.true_temperatures:
+            set_stamp(msg.header.stamp, stamp)
+            msg.temperature = temperature
+            self.true_temperature_pub.publish(msg)
+        self.true_temperatures.clear()
 
     def misnamed(self, msg: JointState, name: str, topic: str) -> bool:
         """A JointState named other than [name] (an unnamed one is taken as it is) is refused and counted."""
@@ -379,6 +399,7 @@ class PlantNode(TableNode):
 
     def on_watchdog(self) -> None:
         """Lockstep: re-publish an unanswered sample; stop with an error when an input stays silent."""
+        self.publish_true_temperatures()
         if not self.lockstep or not self.settings["running"] or self.stopped or self.exit_code is not None:
             return
         missing = [name for name, here in (("control_input", self.u_stamp == self.stamp),

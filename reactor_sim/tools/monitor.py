@@ -76,6 +76,7 @@ class Monitor:
         self.overrides: list[str] = []
         self.stale_publishers: dict[str, tuple] = {}  # topic -> (allowed until, two publishers seen)
         self.node = None
+        self.callbacks_run = 0
 
     def create_node(self, context):
         """The monitor's rclpy node (no parameter services, no rosout: nothing beyond what it reads)."""
@@ -111,6 +112,7 @@ class Monitor:
 
         def store(array, key):
             def callback(msg):
+                self.callbacks_run += 1
                 k = index(msg.header.stamp)
                 value = value_of(msg, key) if k >= 0 else None
                 if value is not None:
@@ -122,12 +124,14 @@ class Monitor:
         on_temperature_sample = store(samples.y, "temperature")
 
         def on_temperature(msg):
+            self.callbacks_run += 1
             k = index(msg.header.stamp)
             if k >= 0 and math.isnan(samples.arrival[k]):
                 samples.arrival[k] = time.monotonic()
             on_temperature_sample(msg)
 
         def on_concentrations(msg):
+            self.callbacks_run += 1
             k = index(msg.header.stamp)
             if k >= 0 and value_of(msg, "concentrations") is not None:
                 if math.isnan(samples.x[k, 0]):
@@ -149,6 +153,7 @@ class Monitor:
     def on_diagnostics(self, msg) -> None:
         """Matched readers of every writer, the recorder's progress, fail-safe episodes, the first ERROR, from
         the statuses of this run's nodes (/diagnostics is shared by every loop)."""
+        self.callbacks_run += 1
         for status in msg.status:
             node = status_node(status.name, self.namespace)
             if node is None:
@@ -206,6 +211,17 @@ class Monitor:
         if self.signals_complete_at is None:
             self.signals_complete_at = time.monotonic()
         return time.monotonic() - self.signals_complete_at > AUXILIARY_WAIT_S
+
+    def take_ready(self, executor, most_s: float = 0.05) -> None:
+        """Run the monitor's callbacks that are ready, for at most most_s (spin_once runs one callback and
+        returns at once when none is ready; another node event, e.g. a service answer, ends the batch early:
+        the rest is taken at the next call)."""
+        deadline = time.monotonic() + most_s
+        while time.monotonic() < deadline:
+            before = self.callbacks_run
+            executor.spin_once(timeout_sec=0)
+            if self.callbacks_run == before:
+                return
 
     def drain_control_input(self, executor) -> None:
         """Spin the monitor until no new control_input sample arrives for RESPAWN_DRAIN_QUIET_S."""

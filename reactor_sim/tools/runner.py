@@ -33,6 +33,7 @@ DRAIN_TIMEOUT_S = 30.0
 #: how long the runner waits, after the last sample, for the recorder to have written every sample topic
 RECORDER_CATCH_UP_S = 60.0
 PUBLISHER_CHECK_S = 0.25
+LOCKSTEP_POLL_S = 0.01
 #: the plant's lockstep controller_timeout while respawn is on (unless the experiment sets one): long enough
 #: for a restarted controller process to start and answer. In real time the plant keeps its timeout and
 #: applies the fail-safe u until the restarted controller answers.
@@ -208,7 +209,15 @@ class Graph:
             self.faults.append(f"the bag {self.bag} has no metadata.yaml")
 
     def poll(self, executor) -> None:
-        executor.spin_once(timeout_sec=0.05)
+        """Run the monitor's callbacks, then the checks of the run. Lockstep: every LOCKSTEP_POLL_S, all the
+        callbacks ready by then in one go; waking for each message, and checking after each, doubled the
+        monitor's CPU per sample on a graph that is CPU-bound on 2 cores (the monitor only observes: nothing
+        waits for it). Real time: at each message, so that the arrival times it notes are the messages'."""
+        if self.mode == "lockstep":
+            time.sleep(LOCKSTEP_POLL_S)
+            self.monitor.take_ready(executor)
+        else:
+            executor.spin_once(timeout_sec=0.05)
         if self.stop_requested is not None:
             raise KeyboardInterrupt
         self.supervisor.check()
