@@ -388,9 +388,10 @@ TOPICS = (
     Topic("temperature", "sensor_msgs/msg/Temperature", "sample", True, ("plant",),
           ("controller", "relay_autotuner", "nmpc"), "y in °C, `header.stamp` = sim time t_k = k·h"),
     Topic("true_temperature", "sensor_msgs/msg/Temperature", "sample", True, ("plant",), (),
-          "the true T in °C (`temperature` is what the sensor stage reads); the runner and analyze measure on it"),
+          "the true T in °C (`temperature` is what the sensor stage reads); the runner and analyze measure on it; "
+          "lockstep: the samples since the last /clock tick are sent with it"),
     Topic("concentrations", "sensor_msgs/msg/JointState", "sample", True, ("plant",), ("cascade", "nmpc"),
-          "name [C_A, C_B], position = values"),
+          "name [C_A, C_B], position = values (built only when it has a reader)"),
     Topic("setpoint", "sensor_msgs/msg/Temperature", "sample", True, ("setpoint", "cascade"),
           ("controller", "relay_autotuner"), "ys in °C for the stamp"),
     Topic("disturbance", "sensor_msgs/msg/JointState", "sample", True, ("disturbance",), ("plant",),
@@ -398,9 +399,11 @@ TOPICS = (
     Topic("control_input", "sensor_msgs/msg/JointState", "sample", True, ("controller", "relay_autotuner", "nmpc"),
           ("plant",), "name [u], saturated u ∈ [0, 1], stamp of the sample it answers"),
     Topic("controller_state", "sensor_msgs/msg/JointState", "sample", True, ("controller", "nmpc"), (),
-          "name [e, p, i, d, u_raw, u] (nmpc: [solve_time, iterations, fallbacks, u])"),
+          "name [e, p, i, d, u_raw, u] (nmpc: [solve_time, iterations, fallbacks, u]); controller: built only "
+          "when it has a reader"),
     Topic("/clock", "rosgraph_msgs/msg/Clock", "clock", True, ("plant",), ("setpoint", "disturbance", "cascade"),
-          "sim time (lockstep and real time); every node with use_sim_time reads it"),
+          "sim time: real time every sample, lockstep every clock_interval-th (the plant's parameter, 20); every "
+          "node with use_sim_time reads it"),
     Topic(DIAGNOSTICS_TOPIC, "diagnostic_msgs/msg/DiagnosticArray", "diagnostics", False,
           ("plant", "controller", "setpoint", "disturbance", "relay_autotuner", "cascade", "nmpc", "recorder"), (),
           "one status per node (name: its fully qualified name /NS/NODE, hardware_id: reactor_sim:/NS): rejected "
