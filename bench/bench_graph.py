@@ -155,8 +155,8 @@ def print_deliveries(found: dict, cpu: dict, steps: int, message_cpu_s: float) -
         share = 1.0 / CLOCK_INTERVAL if topic == "/clock" else 1.0
         note = f"   (every {CLOCK_INTERVAL}th sample)" if topic == "/clock" else ""
         print(f"  {topic:17s} {', '.join(publishers) or '-'} -> {', '.join(readers) or 'no reader'}{note}")
-        for publisher in publishers:
-            sent[publisher] = sent.get(publisher, 0) + share
+        for publisher in publishers:      # a topic with no reader is not built (concentrations, controller_state)
+            sent[publisher] = sent.get(publisher, 0) + (share if readers else 0.0)
         for reader in readers:
             taken[reader] = taken.get(reader, 0) + share
     print(f"  {sum(len(r) * (1.0 / CLOCK_INTERVAL if t == '/clock' else 1.0) for t, (_, r) in found.items()):g} "

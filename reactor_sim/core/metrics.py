@@ -274,17 +274,28 @@ def tracking_metrics(t, ys, y, u=None, u0=0.0, w=0.0) -> dict:
     return result
 
 
+@jit
+def _chatter_rows(u, threshold, out):
+    """out[r]: reversals of row r of u (chatter_count), one pass, no temporaries."""
+    for row in range(u.shape[0]):
+        count, previous = 0, 0.0
+        for k in range(u.shape[1] - 1):
+            du = u[row, k + 1] - u[row, k]
+            if abs(du) > threshold:
+                sign = 1.0 if du > 0.0 else -1.0
+                if previous != 0.0 and sign != previous:
+                    count += 1
+                previous = sign
+        out[row] = count
+
+
 def chatter_count(u, threshold: float = CHATTER_THRESHOLD) -> np.ndarray:
     """Sign reversals between consecutive significant increments of u (|Δu| > threshold), last axis."""
-    du = np.diff(np.asarray(u, dtype=float), axis=-1)
-    significant = np.abs(du) > threshold
-    sign = np.sign(du) * significant
-    index = np.arange(du.shape[-1])
-    last_significant = np.maximum.accumulate(np.where(significant, index, -1), axis=-1)
-    held_sign = np.where(last_significant >= 0,
-                         np.take_along_axis(sign, np.maximum(last_significant, 0), axis=-1), 0.0)
-    previous = np.concatenate([np.zeros(du.shape[:-1] + (1,)), held_sign[..., :-1]], axis=-1)
-    return np.sum(significant & (previous != 0.0) & (sign != previous), axis=-1)
+    u = np.asarray(u, dtype=float)
+    rows = _writable(u.reshape(-1, u.shape[-1]))
+    out = np.zeros(rows.shape[0], dtype=np.int64)
+    _chatter_rows(rows, float(threshold), out)
+    return out.reshape(u.shape[:-1]) if u.ndim > 1 else out[0]
 
 
 def total_variation(u) -> np.ndarray:

@@ -30,21 +30,22 @@ from reactor_sim.core import metrics
 from reactor_sim.core.instruments import sensor_row, valve_rows
 from reactor_sim.core.model import steady_input, steady_input_rows
 from reactor_sim.core.realism import Realism, noise_matrix, scenario_draws
-from reactor_sim.core.simulate import (DIVERGENCE_LIMIT, SimulationResult, experiment_samples, run_experiment,
-                                       run_lanes)
+from reactor_sim.core.simulate import (DIVERGENCE_LIMIT, SimulationResult, experiment_samples, lane_outputs,
+                                       run_experiment, run_lanes)
 
 THESIS_METRICS = {"setpoint": ("Mp", "ts", "IAE"), "disturbance": ("M_peak", "t_rcy", "IAE")}
 EFFORT_METRICS = ("travel", "reversals")
 ENVELOPE_POINTS = 400
+LANES_PER_BATCH = 64
 PERCENTILES = (5, 50, 95)
 
 
-def simulate_scenarios(experiment, gains: Gains, controller_type: str, indices) -> SimulationResult:
+def simulate_scenarios(experiment, gains: Gains, controller_type: str, indices, outputs=None) -> SimulationResult:
     """The closed loop of ``experiment`` on the sampled plants ``indices``, one lane each, with their noise.
 
     ``gains`` may be one gain set or arrays of shape (len(indices),) (a lane each: robust tuning). A test that
     starts in steady state (initial_output: steady) starts each plant at its own u0(ys(0)): the loop had
-    settled on that plant before the test began.
+    settled on that plant before the test began. ``outputs``: simulate.lane_outputs to write into (run_lanes).
     """
     indices = np.asarray(indices, dtype=np.int64)
     realism = experiment.realism
@@ -57,7 +58,7 @@ def simulate_scenarios(experiment, gains: Gains, controller_type: str, indices) 
     x, u, u_raw, diverged, y, v, _ = run_lanes(plants.plant, law, plants.initial_state, initial_output, s.ys, s.d,
                                                experiment.h, sensor=sensor_row(realism), noise=noise,
                                                valve=valve_rows(realism, experiment.h, initial_output),
-                                               instruments=True)
+                                               instruments=True, outputs=outputs)
     return SimulationResult(t=s.t, x=x, ys=np.array(s.ys), d=np.array(s.d), u=u, u_raw=u_raw,
                             u0=float(steady_input(s.ys[-1], experiment.reactor)), diverged=diverged,
                             y_measured=y, valve=v)
@@ -109,17 +110,36 @@ class ChunkResult:
 
 def run_chunk(experiment, gains: Gains, controller_type: str, indices,
               temperature_limit: float = DIVERGENCE_LIMIT) -> ChunkResult:
-    """Simulate and measure the plants ``indices`` (the unit of work of a study)."""
-    result = simulate_scenarios(experiment, gains, controller_type, indices)
-    figures = run_metrics(experiment, result.t, result.ys, result.y, result.u, result.diverged, temperature_limit)
+    """Simulate and measure the plants ``indices`` (the unit of work of a study), LANES_PER_BATCH at a time in
+    the same trajectory arrays: a chunk's trajectories at once (~220 MB for 1000 plants) were page-faulted in
+    fresh for every chunk and streamed through memory twice, which kept two workers on two cores at 1.2x one."""
+    indices = np.asarray(indices, dtype=np.int64)
+    samples = len(experiment_samples(experiment).t)
+    outputs = lane_outputs(min(len(indices), LANES_PER_BATCH), samples)
+    parts, envelopes = [], []
+    for start in range(0, len(indices), LANES_PER_BATCH):
+        batch = slice(start, start + LANES_PER_BATCH)
+        lanes = len(indices[batch])
+        result = simulate_scenarios(experiment, lane_gains(gains, batch), controller_type, indices[batch],
+                                    outputs if lanes == len(outputs[3]) else None)
+        parts.append(run_metrics(experiment, result.t, result.ys, result.y, result.u, result.diverged,
+                                 temperature_limit))
+        stride = envelope_stride(samples)
+        envelopes.append(result.y[:, ::stride].copy())
+    figures = {key: np.concatenate([part[key] for part in parts]) for key in parts[0]} if parts else {}
     plants = scenario_draws(experiment.realism, experiment.reactor, experiment.initial_state, indices)
-    u_hold = steady_input_rows(result.ys[-1], plants.plant, result.d[-1])
+    s = experiment_samples(experiment)
+    u_hold = steady_input_rows(s.ys[-1], plants.plant, s.d[-1])
     figures["holdable"] = (u_hold >= 0.0) & (u_hold <= 1.0)
     if experiment.metric_kind == "disturbance":
         figures.update(physical_bound(experiment, plants, u_hold))
-    stride = envelope_stride(len(result.t))
-    return ChunkResult(indices=np.asarray(indices), figures=figures, envelope_t=result.t[::stride],
-                       envelope_y=result.y[:, ::stride].copy())
+    return ChunkResult(indices=indices, figures=figures, envelope_t=s.t[::envelope_stride(samples)],
+                       envelope_y=np.concatenate(envelopes) if envelopes else np.empty((0, 0)))
+
+
+def lane_gains(gains: Gains, lanes: slice) -> Gains:
+    """The gains of a slice of the lanes (a field that is one value is shared by all)."""
+    return Gains(**{name: value[lanes] if np.ndim(value) else value for name, value in gains.as_dict().items()})
 
 
 def physical_bound(experiment, plants, u_hold) -> dict:

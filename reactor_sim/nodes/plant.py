@@ -235,8 +235,8 @@ class PlantNode(TableNode):
         self.true_temperatures.append((stamp, float(self.x[2])))
         set_stamp(self.clock_msg.clock, stamp)
         if not self.lockstep or republished or self.k % self.clock_interval == 0 or self.k >= self.last_k:
-            self.clock_pub.publish(self.clock_msg)
             self.publish_true_temperatures()
+            self.clock_pub.publish(self.clock_msg)
         feed_sim_time(self, self.clock_msg)
         if self.concentrations_pub.get_subscription_count():   # built only for a reader (cascade, nmpc, a bag)
             self.concentrations_msg.header.stamp = header.stamp

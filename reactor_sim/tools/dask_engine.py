@@ -5,7 +5,8 @@ LocalCluster of ``workers`` single-threaded worker processes (default: this mach
 with no setup; with ``tcp://HOST:8786`` the cluster behind that scheduler (`dask scheduler` and
 `dask worker tcp://HOST:8786` on the machines, each with reactor_sim installed).
 
-``map_tasks`` submits one task per argument tuple and returns the results in submission order. A worker that
+``map_tasks`` submits one task per argument tuple (its compiled kernels on one thread: ``on_one_thread``) and
+returns the results in submission order. A worker that
 dies mid-study loses nothing: the scheduler reruns the tasks it held on the other workers (up to
 ALLOWED_FAILURES deaths per task). Each task's result depends only on its arguments (per-sample seeds),
 so the outcome is the same on any cluster, any number of workers, any order of completion.
@@ -61,7 +62,7 @@ def map_tasks(client, function: Callable, arguments: Iterable[tuple], progress: 
 
     arguments = list(arguments)
     weights = list(weights) if weights is not None else [1] * len(arguments)
-    futures = [client.submit(function, *args, pure=False) for args in arguments]
+    futures = [client.submit(on_one_thread, function, *args, pure=False) for args in arguments]
     position = {future.key: i for i, future in enumerate(futures)}
     results = [None] * len(futures)
     done, total = 0, sum(weights)
@@ -72,6 +73,18 @@ def map_tasks(client, function: Callable, arguments: Iterable[tuple], progress: 
         if progress:
             progress(done, total)
     return results
+
+
+def on_one_thread(function: Callable, *args):
+    """function(*args) with the compiled kernels on the calling thread alone (numba's thread count is per
+    thread). Dask runs one task per worker thread, so a study's parallelism is its tasks'. The embedded
+    workers' NUMBA_NUM_THREADS=1 is not enough: a spawned worker re-imports the parent's __main__ first, and
+    where that imports numba (a script, a bench) numba has read its thread count before the worker's
+    environment is set, so each worker ran its kernels on every core of the machine."""
+    from reactor_sim.core.jit import set_threads
+
+    set_threads(1)
+    return function(*args)
 
 
 class ProgressBar:
