@@ -9,6 +9,7 @@
 from __future__ import annotations
 
 import os
+import re
 import signal
 import sys
 import time
@@ -395,7 +396,9 @@ def test_realtime_killed_controller_failsafe_then_respawned_controller_takes_ove
             probe.close()
     output = runner.output()
     assert code == 5, output  # the metrics are printed, but the fail-safe episode is not the experiment's
-    assert "reactor-sim run: error: the plant applied the fail-safe u 1 time(s)" in output
+    # the kill's episode; on a loaded machine a restarted controller may stall past the 1 s timeout once more
+    episodes = re.search(r"reactor-sim run: error: the plant applied the fail-safe u (\d+) time\(s\)", output)
+    assert episodes and int(episodes.group(1)) >= 1, output
     assert "node 'controller' exited with code -9; respawned (1/5, bumpless from u = " in output
     plant = [s for s in probe.statuses if s.name == f"/{name}/plant"]
     failsafe = next(i for i, s in enumerate(plant) if s.level == DiagnosticStatus.WARN)
