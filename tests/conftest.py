@@ -7,7 +7,6 @@ import pytest
 
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
-os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
 os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
 if os.environ.get("VIRTUAL_ENV") and os.environ["VIRTUAL_ENV"] not in os.environ.get("AMENT_PREFIX_PATH", ""):
     os.environ["AMENT_PREFIX_PATH"] = os.pathsep.join(

@@ -81,6 +81,15 @@ class Watch:
                 self.cli.spin(0.05)
 
 
+    def every_sample(self, last: int) -> None:
+        """Spin until y, u and ys hold every sample 0..last. A sample that a reliable reader got late (its
+        shared-memory delivery dropped while the machine was busy) is repaired at the writer's next heartbeat,
+        seconds later: quiet() alone can end before it."""
+        def whole() -> bool:
+            return all(k in self.y and k in self.u and k in self.ys for k in range(last + 1))
+        assert wait_until(whole, 30, spin=self.cli.spin), [k for k in range(last + 1) if k not in self.y]
+
+
 def watched(cli: Cli, namespace: str) -> None:
     """Wait until the watch sees every publisher of the loop."""
     assert wait_until(lambda: all(cli.node.count_publishers(f"/{namespace}/{topic}") == 1 for topic in (
@@ -175,6 +184,7 @@ def test_profile_and_controller_switched_field_by_field_publish_no_foreign_value
             k2 = run_until(cli, watch, plant, k1 + 100)
             assert cli.param_set_atomically(controller, controller_type="tdof_npid", **tdof).successful
             k3 = run_until(cli, watch, plant, k2 + 200)
+            watch.every_sample(k3)
         finally:
             cli.close()
     outputs = stop_loop(processes)
@@ -217,13 +227,13 @@ def test_rearm_after_a_safety_alarm_and_reset_without_restarting_a_process(start
             assert answer.success, answer.message
             assert wait_until(lambda: watch.last() >= EXPERIMENT.steps, 120, spin=cli.spin), watch.last()
             assert any("re-armed" in s.message for s in watch.statuses)
-            watch.quiet()
+            watch.every_sample(EXPERIMENT.steps)
             first = np.array([watch.y[k] for k in range(EXPERIMENT.steps + 1)])
             watch.y.clear(), watch.u.clear()
             answer = cli.service_call(f"{plant}/reset", Trigger)
             assert answer.success, answer.message
             assert wait_until(lambda: watch.last() >= EXPERIMENT.steps, 120, spin=cli.spin), watch.last()
-            watch.quiet()
+            watch.every_sample(EXPERIMENT.steps)
             second = np.array([watch.y[k] for k in range(EXPERIMENT.steps + 1)])
             u = np.array([watch.u[k] for k in range(EXPERIMENT.steps + 1)])
         finally:
@@ -251,7 +261,7 @@ def test_hand_started_namespaced_loops_keep_their_clocks_apart_and_a_shared_cloc
             assert cli.node.count_publishers("/clock") == 0
             assert all(cli.node.count_publishers(f"/{ns}/clock") == 1 for ns in loops)
             for ns, watch in watches.items():
-                watch.quiet()
+                watch.every_sample(EXPERIMENT.steps)
                 y = np.array([watch.y[k] for k in range(EXPERIMENT.steps + 1)])
                 assert np.max(np.abs(y - offline.x[:, 2])) <= 1e-9, ns
             shared = {ns: start(started, ["plant", "--ros-args", "-r", f"__ns:=/{ns}", "-r",

@@ -51,6 +51,7 @@ def test_lockstep_graph_equals_offline_simulator(graph_runs, path):
     assert np.max(np.abs(graph["ys"] - offline.ys)) == 0.0
     assert np.max(np.abs(graph["C_A"] - offline.x[:, 0])) <= 1e-12
     assert np.max(np.abs(graph["d"] - offline.d)) == 0.0
+    assert np.max(np.abs(graph["u_raw"] - offline.u_raw)) <= 1e-9     # controller_state's u_raw, not its u
 
 
 @pytest.mark.parametrize("path", EXPERIMENTS, ids=lambda p: p.stem)

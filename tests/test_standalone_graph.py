@@ -24,6 +24,9 @@ ORDERS = {
     "controller_first": [("controller", 1.0), ("setpoint", 0.5), ("plant", 2.5), ("disturbance", 0.0)],
 }
 
+#: the topic of each node the probe records (discovery of a participant can take a few seconds)
+WATCHED = {"plant": "/temperature", "controller": "/control_input", "setpoint": "/setpoint"}
+
 
 class Probe:
     """temperature, control_input and setpoint by sample index k, from a default-QoS subscription."""
@@ -70,6 +73,9 @@ def test_four_nodes_started_alone_in_any_order_give_the_offline_pid_setpoint_run
             try:
                 for name, delay in ORDERS[order]:
                     processes[name] = NodeProcess.start([name], env)
+                    if name in WATCHED:     # the probe must not join late (a sample sent before is gone)
+                        assert wait_until(lambda: probe.node.count_publishers(WATCHED[name]) == 1, 60,
+                                          spin=probe.spin), f"the probe never saw {name}'s {WATCHED[name]}"
                     deadline = time.monotonic() + delay
                     while time.monotonic() < deadline:
                         probe.spin(0.05)

@@ -63,8 +63,7 @@ class CascadeNode(ProfileNode):
         self.msg.temperature = value
 
     def on_clock(self, msg) -> None:
-        """The setpoint answers concentrations, not /clock: only the time is kept."""
-        self.clock_ns = stamp_ns(msg.clock)
+        """The setpoint answers concentrations, not /clock (the tick has set the node's clock)."""
 
     def on_timer(self) -> None:
         """Real time too publishes one setpoint per concentrations sample."""

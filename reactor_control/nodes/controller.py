@@ -60,6 +60,7 @@ class ControllerNode(SamplePairing, TableNode):
 
         self.control_msg = JointState(name=["u"], position=[0.0])
         self.state_msg = JointState(name=STATE_NAMES, position=[0.0] * len(STATE_NAMES))
+        self.state_msg.header.stamp = self.control_msg.header.stamp   # one Time object, set in place per sample
         self.diagnostics = Diagnostics(self)
         self.control_pub = self.diagnostics.create_publisher(JointState, "control_input", SAMPLE_QOS)
         self.state_pub = self.diagnostics.create_publisher(JointState, "controller_state", SAMPLE_QOS)
@@ -119,8 +120,7 @@ class ControllerNode(SamplePairing, TableNode):
         return out.u
 
     def publish(self, stamp: int) -> None:
-        set_stamp(self.control_msg.header.stamp, stamp)
-        self.state_msg.header.stamp = self.control_msg.header.stamp
+        set_stamp(self.control_msg.header.stamp, stamp)      # state_msg shares this stamp (__init__)
         self.control_msg.position[0] = self.u
         self.control_pub.publish(self.control_msg)
         if self.state_pub.get_subscription_count():   # built only for a reader (rclpy's conversion is the cost)

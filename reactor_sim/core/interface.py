@@ -173,12 +173,6 @@ class Parameter:
             return f"{self.name}: {value} out of range [{low}, {high}]"
         return None
 
-    def file_problem(self, value) -> str | None:
-        """The expectation if ``value`` read from a YAML file (an integer counts as a number) is refused."""
-        if self.type == "double" and value_type(value) == "integer":
-            value = float(value)
-        return self.expectation() if self.problem(value) else None
-
 
 @dataclass(frozen=True)
 class Topic:

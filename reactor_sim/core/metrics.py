@@ -101,6 +101,8 @@ def absolute_error_integral(t, reference, values) -> np.ndarray:
     by term (no temporary array); ``reference`` is one row shared by every row of ``values`` or one row each."""
     values = np.asarray(values, dtype=float)
     reference = np.asarray(reference, dtype=float)
+    if reference.ndim == 2 and reference.strides[0] == 0:     # one row broadcast to every row: that row
+        reference = reference[0]
     if reference.shape not in (values.shape, values.shape[-1:]):
         raise ValueError(f"the reference needs the shape of the values or of one row: {reference.shape}, "
                          f"values {values.shape}")

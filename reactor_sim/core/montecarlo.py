@@ -40,18 +40,20 @@ LANES_PER_BATCH = 64
 PERCENTILES = (5, 50, 95)
 
 
-def simulate_scenarios(experiment, gains: Gains, controller_type: str, indices, outputs=None) -> SimulationResult:
+def simulate_scenarios(experiment, gains: Gains, controller_type: str, indices, outputs=None,
+                       samples=None) -> SimulationResult:
     """The closed loop of ``experiment`` on the sampled plants ``indices``, one lane each, with their noise.
 
     ``gains`` may be one gain set or arrays of shape (len(indices),) (a lane each: robust tuning). A test that
     starts in steady state (initial_output: steady) starts each plant at its own u0(ys(0)): the loop had
-    settled on that plant before the test began. ``outputs``: simulate.lane_outputs to write into (run_lanes).
+    settled on that plant before the test began. ``outputs``: simulate.lane_outputs to write into (run_lanes);
+    ``samples``: experiment_samples of the experiment, when the caller has them.
     """
     indices = np.asarray(indices, dtype=np.int64)
     realism = experiment.realism
     plants = scenario_draws(realism, experiment.reactor, experiment.initial_state, indices)
     law = law_rows(controller_type, gains, experiment.h, experiment.derivative_filter, experiment.anti_windup)
-    s = experiment_samples(experiment)
+    s = samples or experiment_samples(experiment)
     noise = noise_matrix(realism.seed, indices, len(s.t)) if realism.noise_std > 0.0 else None
     initial_output = steady_input_rows(s.ys[0], plants.plant) if experiment.steady_start \
         else np.full(len(indices), s.initial_output)
@@ -114,27 +116,25 @@ def run_chunk(experiment, gains: Gains, controller_type: str, indices,
     the same trajectory arrays: a chunk's trajectories at once (~220 MB for 1000 plants) were page-faulted in
     fresh for every chunk and streamed through memory twice, which kept two workers on two cores at 1.2x one."""
     indices = np.asarray(indices, dtype=np.int64)
-    samples = len(experiment_samples(experiment).t)
-    outputs = lane_outputs(min(len(indices), LANES_PER_BATCH), samples)
+    s = experiment_samples(experiment)
+    stride = envelope_stride(len(s.t))
+    outputs = lane_outputs(min(len(indices), LANES_PER_BATCH), len(s.t))
     parts, envelopes = [], []
     for start in range(0, len(indices), LANES_PER_BATCH):
         batch = slice(start, start + LANES_PER_BATCH)
         lanes = len(indices[batch])
         result = simulate_scenarios(experiment, lane_gains(gains, batch), controller_type, indices[batch],
-                                    outputs if lanes == len(outputs[3]) else None)
+                                    outputs if lanes == len(outputs[3]) else None, samples=s)
         parts.append(run_metrics(experiment, result.t, result.ys, result.y, result.u, result.diverged,
                                  temperature_limit))
-        stride = envelope_stride(samples)
         envelopes.append(result.y[:, ::stride].copy())
-    figures = {key: np.concatenate([part[key] for part in parts]) for key in parts[0]} if parts else {}
+    figures = {key: np.concatenate([part[key] for part in parts]) for key in parts[0]}
     plants = scenario_draws(experiment.realism, experiment.reactor, experiment.initial_state, indices)
-    s = experiment_samples(experiment)
     u_hold = steady_input_rows(s.ys[-1], plants.plant, s.d[-1])
     figures["holdable"] = (u_hold >= 0.0) & (u_hold <= 1.0)
     if experiment.metric_kind == "disturbance":
         figures.update(physical_bound(experiment, plants, u_hold))
-    return ChunkResult(indices=indices, figures=figures, envelope_t=s.t[::envelope_stride(samples)],
-                       envelope_y=np.concatenate(envelopes) if envelopes else np.empty((0, 0)))
+    return ChunkResult(indices=indices, figures=figures, envelope_t=s.t[::stride], envelope_y=np.concatenate(envelopes))
 
 
 def lane_gains(gains: Gains, lanes: slice) -> Gains:

@@ -6,7 +6,7 @@ counterpart of the closed loop over lanes (reactor_sim.core.simulate) for the lo
 the graph's plant use); ``sample=i`` is plant i of a Monte Carlo study (its constants and initial state from
 realism.scenario_draws, its noise stream i, a steady start at its own u0), the same plant a lane of
 montecarlo.simulate_scenarios runs.
-At sample k: ``reading(k)`` is y_k = r_max(k−D, 0) with r_j = Q(T_j + σ·z_j) (instruments.py), ``step(u, d)``
+At sample k: ``reading()`` (its k-th call) is y_k = r_max(k−D, 0) with r_j = Q(T_j + σ·z_j) (instruments.py), ``step(u, d)``
 moves the valve with the command u_k and takes one RK4 step with the valve position and d_k held. Without
 realism the reading is T_k and the valve position is u_k, bit for bit.
 """
@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from reactor_sim.core.instruments import lag_coefficient, reading_lane, valve_lane
+from reactor_sim.core.instruments import DelayLine, lag_coefficient, reading_lane, valve_lane
 from reactor_sim.core.model import ReactorParameters, rk4_lane, steady_input_rows
 from reactor_sim.core.realism import noise_stream, scenario_draws
 
@@ -41,7 +41,8 @@ class SampledPlant:
             start = float(steady_input_rows(float(experiment.setpoint(0.0)), self.row)[0])
         self.initial_output = float(start)
         self.valve = float(np.clip(start, 0.0, 1.0))
-        self.readings: list[float] = []
+        self.k = 0
+        self.delay_line = DelayLine(self.delay, self.sensor_reading())
 
     @property
     def reactor(self) -> ReactorParameters:
@@ -50,12 +51,15 @@ class SampledPlant:
         unit = "kelvin" if self.row[-1] != 0.0 else "celsius"
         return ReactorParameters(**{n: float(v) for n, v in zip(names, self.row)}, arrhenius_unit=unit)
 
+    def sensor_reading(self) -> float:
+        """r_k = Q(T_k + σ·z_k) of the current true state and sample k."""
+        return float(reading_lane(float(self.x[2]), float(self.z[self.k]), self.noise_std, self.quantization))
+
     def reading(self) -> float:
-        """y_k of the current sample k (the k-th call): the sensor reading the controller sees."""
-        k = len(self.readings)
-        self.readings.append(float(reading_lane(float(self.x[2]), float(self.z[k]), self.noise_std,
-                                                self.quantization)))
-        return self.readings[max(k - self.delay, 0)]
+        """y_k of the current sample k (the k-th call): the sensor reading the controller sees (its delay line)."""
+        value = self.delay_line.push(self.sensor_reading())
+        self.k += 1
+        return value
 
     def step(self, u: float, d: float) -> np.ndarray:
         """The valve stage for command u, then one RK4 step with the valve position and d; the new true state."""

@@ -219,8 +219,8 @@ class ExperimentSamples:
 def experiment_samples(experiment) -> ExperimentSamples:
     """Sample an Experiment's profiles on its grid (reactor_sim.core.experiment)."""
     t = sample_times(experiment.h, experiment.duration)
-    ys = np.broadcast_to(np.asarray(experiment.setpoint(t), dtype=float), t.shape)
-    d = np.broadcast_to(np.asarray(experiment.disturbance(t), dtype=float), t.shape)
+    ys = np.array(np.broadcast_to(np.asarray(experiment.setpoint(t), dtype=float), t.shape))   # writable: run_lanes
+    d = np.array(np.broadcast_to(np.asarray(experiment.disturbance(t), dtype=float), t.shape))  # takes them as they are
     return ExperimentSamples(t=t, ys=ys, d=d, plant=experiment.reactor.row,
                              x0=np.asarray(experiment.initial_state, dtype=float),
                              initial_output=float(experiment.initial_output))

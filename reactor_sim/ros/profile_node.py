@@ -60,7 +60,7 @@ class ProfileNode(TableNode):
         self.msg = self.make_message()
         self.diagnostics = Diagnostics(self)
         self.publisher = self.diagnostics.create_publisher(type(self.msg), self.TOPIC, SAMPLE_QOS)
-        self.create_subscription(Clock, "/clock", self.on_clock, CLOCK_QOS)
+        self.create_subscription(Clock, "/clock", self.take_clock, CLOCK_QOS)
         if not self.lockstep:
             wall_timer(self, self.h, self.on_timer)
         self.add_on_set_parameters_callback(self.on_set_parameters)
@@ -112,10 +112,14 @@ class ProfileNode(TableNode):
         self.profile = profile
         return ACCEPTED
 
+    def take_clock(self, msg) -> None:
+        """A /clock tick: to the node's clock (its time source does not read /clock itself), then on_clock."""
+        feed_sim_time(self, msg)
+        self.on_clock(msg)
+
     def on_clock(self, msg) -> None:
         """Lockstep: on /clock t_k publish the samples up to t_{k+lookahead} not yet sent; when t_k repeats
         (the plant re-publishes a sample whose inputs were lost) send the same values again."""
-        feed_sim_time(self, msg)
         self.clock_ns = stamp_ns(msg.clock)
         if not self.lockstep:
             return

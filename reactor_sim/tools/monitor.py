@@ -25,6 +25,11 @@ AUXILIARY_TOPICS = ("concentrations", "disturbance", "controller_state")
 AUXILIARY_WAIT_S = 3.0
 #: how many values a well-formed message of each monitored JointState topic has
 JOINT_COUNTS = {"control_input": 1, "disturbance": 1, "controller_state": 6, "concentrations": 2}
+#: the controller's controller_state [e, p, i, d, u_raw, u]: where u_raw is (the other topics: their last value)
+CONTROLLER_U_RAW = 4
+#: the nmpc node's controller_state: [solve_time, iterations, fallbacks, u] (its u is within [0, 1] by
+#: construction: it is its own u_raw)
+NMPC_STATE_COUNT = 4
 #: the loop topics each must have exactly one publisher, the node of the run that owns it (plant: clock;
 #: controller: control_input; setpoint; disturbance). A second plant is the plant's own check (it watches
 #: temperature and stops with "another plant runs in this namespace", exit 1), so plants count once on clock.
@@ -92,6 +97,10 @@ class Monitor:
         h_ns = self.experiment.h * 1e9
         samples, received, malformed = self.samples, self.received, self.malformed
         size = len(samples.t)
+        nmpc = self.experiment.nmpc is not None
+        joint_counts = dict(JOINT_COUNTS,
+                            controller_state=NMPC_STATE_COUNT if nmpc else JOINT_COUNTS["controller_state"])
+        u_raw_at = -1 if nmpc else CONTROLLER_U_RAW
 
         def index(stamp) -> int:
             k = round(stamp_ns(stamp) / h_ns)
@@ -101,8 +110,8 @@ class Monitor:
             """The sample's value, or None for a message that is not one (counted)."""
             if isinstance(msg, Temperature):
                 value = msg.temperature
-            elif len(msg.position) == JOINT_COUNTS[key]:
-                value = msg.position[-1]
+            elif len(msg.position) == joint_counts[key]:
+                value = msg.position[u_raw_at if key == "controller_state" else -1]
             else:
                 value = math.nan
             if not math.isfinite(value):
@@ -123,8 +132,7 @@ class Monitor:
 
         on_temperature_sample = store(samples.y, "temperature")
 
-        def on_temperature(msg):
-            self.callbacks_run += 1
+        def on_temperature(msg):        # real time: the arrival of each reading too (the benches' jitter)
             k = index(msg.header.stamp)
             if k >= 0 and math.isnan(samples.arrival[k]):
                 samples.arrival[k] = time.monotonic()
@@ -138,7 +146,8 @@ class Monitor:
                     received["concentrations"] += 1
                 samples.x[k, 0], samples.x[k, 1] = msg.position[0], msg.position[1]
 
-        node.create_subscription(Temperature, "true_temperature", on_temperature, SAMPLE_QOS)
+        node.create_subscription(Temperature, "true_temperature",
+                                 on_temperature_sample if self.mode == "lockstep" else on_temperature, SAMPLE_QOS)
         node.create_subscription(Temperature, "setpoint", store(samples.ys, "setpoint"), SAMPLE_QOS)
         node.create_subscription(JointState, "control_input", store(samples.u, "control_input"), SAMPLE_QOS)
         node.create_subscription(DiagnosticArray, DIAGNOSTICS_TOPIC, self.on_diagnostics, DIAGNOSTICS_QOS)

@@ -93,10 +93,9 @@ class Graph:
         answered = np.flatnonzero(~np.isnan(self.samples.u))
         u = float(self.samples.u[answered[-1]]) if answered.size else self.experiment.initial_output
         readers = self.monitor.expected_readers()
-        prefix = f"/{self.namespace}/" if self.namespace else "/"
         values = dict(self.parameters["controller"], initial_output=u, track_output=True,
-                      min_readers=[readers[("controller", prefix + "control_input")],
-                                   readers[("controller", prefix + "controller_state")]])
+                      min_readers=[readers[("controller", self.monitor.loop_topic("control_input"))],
+                                   readers[("controller", self.monitor.loop_topic("controller_state"))]])
         return [find_executable("controller"), *ros_arguments("controller", values, self.namespace)], \
             f", bumpless from u = {u:.6g}"
 

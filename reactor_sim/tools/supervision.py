@@ -59,8 +59,9 @@ class Supervisor:
                 child.log.close()
                 self.children[index] = NodeProcess.start(command, self.env, name=child.name, tied=True)
             else:
+                tail = child.tail()
                 raise RunError(f"node {child.name!r} exited with code {code} during the experiment"
-                               + (f":\n{child.tail()}" if child.tail() else ""))
+                               + (f":\n{tail}" if tail else ""))
 
     def returncode(self, name: str) -> int | None:
         return next((child.popen.returncode for child in self.children if child.name == name), None)
