@@ -30,8 +30,8 @@ from reactor_sim.core.nmpc_simulation import run_nmpc  # noqa: E402
 from reactor_sim.core.simulate import run_experiment  # noqa: E402
 
 JACKET_OPTIMUM = 0.608454
-RUNS = {"optimal_trajectory_kelvin": (lambda e: run_experiment(e), 0.605),
-        "cascade_kelvin": (lambda e: run_cascade(e), (1 - 0.005) * JACKET_OPTIMUM),
+RUNS = {"optimal_trajectory_kelvin": (run_experiment, 0.605),
+        "cascade_kelvin": (run_cascade, (1 - 0.005) * JACKET_OPTIMUM),
         "nmpc_kelvin": (lambda e: run_nmpc(e)[0], (1 - 0.005) * JACKET_OPTIMUM)}
 
 

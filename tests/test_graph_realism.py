@@ -3,7 +3,6 @@ controller's measurement filter, a lockstep run equals the offline run bit for b
 noise and lag change live through `ros2 param set` (SetParameters), a bad value is refused with its reason."""
 from __future__ import annotations
 
-import csv
 import math
 import sys
 
@@ -21,18 +20,12 @@ from reactor_sim.core.experiment import load_experiment
 from reactor_sim.core.simulate import run_experiment
 from reactor_sim.ros.qos import SAMPLE_QOS
 from reactor_sim.ros.stamps import stamp_ns
-from tests.rosgraph import NodeProcess, ros_context, ros_env, wait_until
+from tests.rosgraph import NodeProcess, read_csv, ros_context, ros_env, wait_until
 
 pytestmark = pytest.mark.ros
 LOCKSTEP_DOMAIN, LIVE_DOMAIN = 140, 141
 REALISM = {"seed": 5, "sensor": {"noise_std": 0.05, "quantization": 0.01, "delay": 2},
            "actuator": {"lag": 0.5, "rate_limit": 2.0}}
-
-
-def read_csv(path) -> dict:
-    with open(path) as handle:
-        rows = list(csv.DictReader(handle))
-    return {key: np.array([float(row[key]) for row in rows]) for key in rows[0]}
 
 
 def test_seeded_noise_in_lockstep_equals_the_offline_run_bit_for_bit(tmp_path):

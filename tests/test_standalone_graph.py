@@ -26,6 +26,9 @@ ORDERS = {
 
 #: the topic of each node the probe records (discovery of a participant can take a few seconds)
 WATCHED = {"plant": "/temperature", "controller": "/control_input", "setpoint": "/setpoint"}
+#: the controller answers sample 0 once the plant and this probe read control_input: an answer sent before the
+#: probe matched would be gone (volatile), and the plant stops re-publishing a sample once it is answered
+EXTRA_ARGUMENTS = {"controller": ["--ros-args", "-p", "min_readers:=[2, 0]"]}
 
 
 class Probe:
@@ -72,7 +75,7 @@ def test_four_nodes_started_alone_in_any_order_give_the_offline_pid_setpoint_run
             probe = Probe(context, experiment.h)
             try:
                 for name, delay in ORDERS[order]:
-                    processes[name] = NodeProcess.start([name], env)
+                    processes[name] = NodeProcess.start([name, *EXTRA_ARGUMENTS.get(name, [])], env)
                     if name in WATCHED:     # the probe must not join late (a sample sent before is gone)
                         assert wait_until(lambda: probe.node.count_publishers(WATCHED[name]) == 1, 60,
                                           spin=probe.spin), f"the probe never saw {name}'s {WATCHED[name]}"

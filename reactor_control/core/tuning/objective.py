@@ -147,7 +147,7 @@ class Objective:
     def cost_of(self, gains: Gains) -> np.ndarray:
         """J of a Gains (scalar or batched)."""
         cost = np.zeros(np.shape(gains.kp))
-        lanes = int(np.prod(cost.shape, dtype=int))
+        lanes = cost.size
         for index, (experiment, samples, scale) in enumerate(zip(self.experiments, self.samples, self.reference_iaeu)):
             if len(self._outputs[index][3]) != lanes:
                 self._outputs[index] = lane_outputs(lanes, len(samples.t))
