@@ -1,27 +1,26 @@
-"""Monte Carlo on Dask: a real `dask scheduler` with two `dask worker` processes (on 127.0.0.1) gives exactly the
-embedded cluster's numbers, also when one worker is killed with SIGKILL mid-study (its tasks rerun elsewhere)."""
+"""Monte Carlo on Dask: a real `dask scheduler` with two `dask worker` processes over TLS (the README's recipe, on
+127.0.0.1) gives exactly the embedded cluster's numbers, and the in-process engine's, also when one worker is
+killed with SIGKILL mid-study (its tasks rerun elsewhere); neither cluster lets a client without its certificate
+in (each intruder in its own process), and the embedded one listens on loopback only, with no HTTP route."""
 import os
 import signal
-import socket
-import subprocess
-import sys
-import time
-from pathlib import Path
 
 import numpy as np
+import psutil
 import pytest
 import yaml
 
-from conftest import CONFIG, ROOT
+from conftest import CONFIG
+from dask_cluster import free_port, intrude, make_certificates, start_scheduler, start_worker, stop
 from reactor_sim.core.experiment import experiment_from_dict
-from reactor_sim.tools.dask_engine import engine
+from reactor_sim.tools.dask_engine import Cluster, Connection, InProcess, engine
 from reactor_sim.tools.study import run_study
 
 pytestmark = pytest.mark.core
 
-DASK = str(Path(sys.executable).parent / "dask")
 EIGHT = ("a10", "a20", "gamma1", "gamma2", "alpha1", "alpha2", "beta1", "beta2")
 SAMPLES, CHUNK = 24, 2
+INTRUSIONS = ("tcp", "tls-no-certificate", "own-certificate")
 
 
 def study_experiment():
@@ -32,51 +31,35 @@ def study_experiment():
     return experiment_from_dict(data, source="study.yaml")
 
 
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
+@pytest.fixture(scope="module")
+def embedded():
+    """The study on an embedded cluster of 2 workers, and that cluster, kept running for the module."""
+    experiment = study_experiment()
+    with engine(Connection(workers=2)) as cluster:
+        assert isinstance(cluster, Cluster)
+        yield cluster, run_study(cluster, experiment, experiment.gains, "tdof_npid", SAMPLES, CHUNK)
 
 
 @pytest.fixture(scope="module")
-def embedded():
-    experiment = study_experiment()
-    with engine(workers=2) as client:
-        return run_study(client, experiment, experiment.gains, "tdof_npid", SAMPLES, CHUNK)
+def tls(tmp_path_factory):
+    return make_certificates(tmp_path_factory.mktemp("tls"))
 
 
 @pytest.fixture
-def cluster():
+def cluster(tls):
     port = free_port()
-    address = f"tcp://127.0.0.1:{port}"
-    env = dict(os.environ, OMP_NUM_THREADS="1", NUMBA_NUM_THREADS="1", PYTHONPATH=str(ROOT))
-    processes = [subprocess.Popen([DASK, "scheduler", "--host", "127.0.0.1", "--port", str(port), "--no-dashboard"],
-                                  cwd=ROOT, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
-                                  start_new_session=True)]
-    for _ in range(2):
-        processes.append(subprocess.Popen([DASK, "worker", address, "--nthreads", "1", "--no-nanny",
-                                           "--no-dashboard", "--host", "127.0.0.1"], cwd=ROOT, env=env,
-                                          stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
-                                          start_new_session=True))
-    deadline = time.monotonic() + 120
-    while True:                       # the scheduler listens (a loaded machine takes a while to start it)
-        try:
-            socket.create_connection(("127.0.0.1", port), timeout=1).close()
-            break
-        except OSError:
-            assert time.monotonic() < deadline, "dask scheduler did not start within 120 s"
-            time.sleep(0.2)
+    address = f"tls://127.0.0.1:{port}"
+    processes = [start_scheduler(port, tls)]
+    processes += [start_worker(address, tls) for _ in range(2)]
     try:
         yield address, processes[1:]
     finally:
-        for process in processes:
-            if process.poll() is None:
-                os.killpg(process.pid, signal.SIGKILL)
-            process.wait()
+        stop(processes)
 
 
-def wait_for_workers(client, count, timeout=120.0):
-    client.wait_for_workers(count, timeout=timeout)
+def on(address, tls) -> Connection:
+    return Connection(scheduler=address, tls_ca_file=tls["ca"], tls_cert=tls["cert"], tls_key=tls["key"],
+                      timeout=120.0)
 
 
 def assert_same(study, reference):
@@ -86,19 +69,31 @@ def assert_same(study, reference):
     assert np.array_equal(study.envelope_y, reference.envelope_y)
 
 
-def test_a_scheduler_and_two_workers_give_exactly_the_embedded_numbers(embedded, cluster):
-    address, workers = cluster
+def test_in_process_gives_exactly_the_embedded_clusters_numbers(embedded):
     experiment = study_experiment()
-    with engine(scheduler=address) as client:
-        wait_for_workers(client, 2)
-        study = run_study(client, experiment, experiment.gains, "tdof_npid", SAMPLES, CHUNK)
-        ran_on = {worker for worker, keys in client.has_what().items()}
-    assert_same(study, embedded)
-    assert len(ran_on) == 2
+    with engine(Connection(), plants=SAMPLES) as here:
+        assert isinstance(here, InProcess)
+        study = run_study(here, experiment, experiment.gains, "tdof_npid", SAMPLES, CHUNK)
+    assert_same(study, embedded[1])
     assert len(set(study.figures["IAE"])) == SAMPLES   # 24 different plants
 
 
-def test_kill_9_of_a_worker_mid_study_gives_the_same_result(embedded, cluster):
+def test_a_tls_scheduler_and_two_workers_give_exactly_the_embedded_numbers(embedded, cluster, tls, tmp_path):
+    address, workers = cluster
+    experiment = study_experiment()
+    with engine(on(address, tls)) as remote:
+        remote.client.wait_for_workers(2, timeout=120)
+        study = run_study(remote, experiment, experiment.gains, "tdof_npid", SAMPLES, CHUNK)
+        ran_on = set(remote.client.has_what())
+    assert_same(study, embedded[1])
+    assert len(ran_on) == 2
+    for mode in INTRUSIONS:
+        marker = tmp_path / f"{mode}.ran"
+        assert intrude(address, marker, mode) != "CONNECTED", mode
+        assert not marker.exists(), mode
+
+
+def test_kill_9_of_a_worker_mid_study_gives_the_same_result(embedded, cluster, tls):
     address, workers = cluster
     experiment = study_experiment()
     killed = {}
@@ -108,12 +103,26 @@ def test_kill_9_of_a_worker_mid_study_gives_the_same_result(embedded, cluster):
             killed["at"] = (done, total)
             os.killpg(workers[0].pid, signal.SIGKILL)
 
-    with engine(scheduler=address) as client:
-        wait_for_workers(client, 2)
-        study = run_study(client, experiment, experiment.gains, "tdof_npid", SAMPLES, CHUNK,
-                          progress=kill_one_worker)
-        survivors = len(client.scheduler_info()["workers"])
+    with engine(on(address, tls)) as remote:
+        remote.client.wait_for_workers(2, timeout=120)
+        study = run_study(remote, experiment, experiment.gains, "tdof_npid", SAMPLES, CHUNK, progress=kill_one_worker)
+        survivors = len(remote.client.scheduler_info()["workers"])
     assert killed["at"][0] < SAMPLES, "the worker must die while tasks are left"
     assert workers[0].wait(timeout=10) == -signal.SIGKILL
     assert survivors == 1
-    assert_same(study, embedded)
+    assert_same(study, embedded[1])
+
+
+def test_the_embedded_cluster_admits_no_client_without_its_certificate(embedded, tmp_path):
+    cluster, _ = embedded
+    assert cluster.address.startswith("tls://127.0.0.1:")
+    for mode in INTRUSIONS:
+        marker = tmp_path / f"{mode}.ran"
+        assert intrude(cluster.address, marker, mode).startswith(("REFUSED", "HUNG")), mode
+        assert not marker.exists(), mode
+    this = psutil.Process()
+    listening = [c.laddr for p in [this, *this.children(recursive=True)] for c in p.net_connections("inet")
+                 if c.status == psutil.CONN_LISTEN]
+    assert len(listening) >= 4                     # scheduler, its HTTP server, a worker each
+    assert all(address.ip == "127.0.0.1" for address in listening), listening
+    assert 8787 not in {address.port for address in listening}

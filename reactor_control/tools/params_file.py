@@ -6,6 +6,7 @@ from pathlib import Path
 import yaml
 
 from reactor_control.core.controllers import CONTROLLER_TYPES, Gains, gain_errors
+from reactor_sim.core.bounded_yaml import BoundedYAMLError, load_file
 from reactor_sim.tools.errors import UserError
 
 PARAMETER_ORDER = ("controller_type", "kp", "ki", "kd", "alpha", "beta", "n", "sigma", "tf")
@@ -34,14 +35,14 @@ def write_params(path, controller_type: str, gains: dict, header: str) -> None:
 
 
 def load_controller_params(path) -> tuple[str, Gains]:
-    """(controller_type, Gains) of a params file; gains it does not name keep their defaults."""
+    """(controller_type, Gains) of a params file; gains it does not name keep their defaults. Read as an
+    experiment file is (reactor_sim.core.bounded_yaml: a regular file of at most 1 MiB, no aliases, bounded
+    depth, unique keys)."""
     path = Path(path)
-    if not path.is_file():
-        raise UserError(f"{path}: params file not found")
     try:
-        document = yaml.safe_load(path.read_text())
-    except yaml.YAMLError as error:
-        raise UserError(f"{path}: not valid YAML: {error}") from None
+        document = load_file(path, "params file")
+    except BoundedYAMLError as error:
+        raise UserError(str(error)) from None
     try:
         (parameters,) = [entry["ros__parameters"] for entry in document.values()]
     except (AttributeError, KeyError, TypeError, ValueError):

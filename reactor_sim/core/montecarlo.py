@@ -96,6 +96,7 @@ def run_metrics(experiment, t, ys, y, u, diverged, temperature_limit: float) -> 
     figures["travel"] = metrics.total_variation(u)
     figures["reversals"] = metrics.chatter_count(u).astype(float)
     figures["unsafe"] = diverged | ~(np.max(np.abs(y), axis=-1) <= temperature_limit)
+    figures["diverged"] = np.asarray(diverged, dtype=bool)
     figures["unsettled"] = np.isnan(settled)
     return figures
 
@@ -179,6 +180,8 @@ def percentile_summary(values) -> dict:
     """p5, p50, p95 and the worst (largest) of one metric over the runs; an undefined run (NaN: never
     settles) counts as worse than any number, so p95 is undefined (None) when more than 5 % never settle."""
     values = np.asarray(values, dtype=float)
+    if values.size == 0:
+        return dict.fromkeys([f"p{q}" for q in PERCENTILES] + ["worst"])
     ranked = np.where(np.isnan(values), np.inf, values)
     summary = {f"p{q}": float(np.percentile(ranked, q, method="inverted_cdf")) for q in PERCENTILES}
     summary["worst"] = float(np.max(ranked))
@@ -188,17 +191,24 @@ def percentile_summary(values) -> dict:
 def summarize(experiment, study: ChunkResult) -> dict:
     """Percentiles of every metric (over all runs, and over the holdable plants alone), the shares of unsafe,
     unsettled and unholdable runs (and of holdable runs that never settle), the band floor, and on the
-    unholdable plants how far M_peak and IAE are above their physical bound (0 = what physics forces)."""
-    figures = study.figures
+    unholdable plants how far M_peak and IAE are above their physical bound (0 = what physics forces).
+
+    A run that diverged (simulate: frozen at a non-finite state or beyond the divergence limit) has no
+    figures: its frozen trajectory is not a response. It counts in ``diverged_share`` (and as unsafe) and
+    nowhere else; the percentiles are of the other runs (``runs_measured``), undefined when none is left."""
+    diverged = study.figures["diverged"]
+    figures = {key: values[~diverged] for key, values in study.figures.items()}
     keys = THESIS_METRICS[experiment.metric_kind] + EFFORT_METRICS
     holdable = figures["holdable"]
     bounded = ~np.isnan(figures["M_peak_bound"]) if "M_peak_bound" in figures else np.zeros_like(holdable)
     return {"runs": int(len(study.indices)),
+            "runs_measured": int(np.count_nonzero(~diverged)),
+            "diverged_share": float(np.mean(diverged)),
             "band_floor": experiment.realism.band_floor,
             "metrics": {key: percentile_summary(figures[key]) for key in keys},
-            "unsafe_share": float(np.mean(figures["unsafe"])),
-            "unsettled_share": float(np.mean(figures["unsettled"])),
-            "unholdable_share": float(np.mean(~holdable)),
+            "unsafe_share": float(np.mean(study.figures["unsafe"])),
+            "unsettled_share": float(np.mean(figures["unsettled"])) if len(holdable) else None,
+            "unholdable_share": float(np.mean(~study.figures["holdable"])),
             "metrics_holdable": {key: percentile_summary(figures[key][holdable]) for key in keys}
             if np.any(holdable) else None,
             "unsettled_share_holdable": float(np.mean(figures["unsettled"][holdable])) if np.any(holdable) else None,

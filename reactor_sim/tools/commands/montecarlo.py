@@ -1,4 +1,4 @@
-"""`reactor-sim montecarlo E.yaml... --samples N --seed S`: the experiments over N sampled plants, on Dask.
+"""`reactor-sim montecarlo E.yaml... --samples N --seed S`: the experiments over N sampled plants.
 
 Each experiment's `realism` section says what varies (model constants, initial state, sensor noise, valve);
 plant i draws from (seed, i) alone. Prints, per experiment, p5/p50/p95/worst of its thesis metrics (setpoint:
@@ -7,11 +7,17 @@ of u, and the shares of runs beyond the temperature limit (unsafe) and never set
 cannot hold the setpoint at all, the same over the others and the excess of the rest over their physical
 bound (reactor_sim.core.montecarlo). Bands are at least the sensor's noise floor. ``--runs`` writes
 every run (CSV or JSON), ``--plot-dir`` histograms and the p5–p95 envelope of T beside the nominal run.
+A run that diverged has no figures: it is counted apart (core.montecarlo.summarize). ``--json`` is strict
+JSON: a non-finite number is null, named under ``non_finite``. Small studies run in process, larger ones on
+an embedded TLS Dask cluster or a cluster by address (tools/dask_engine.py); a fault of the cluster is one
+line, exit 1.
 """
 from __future__ import annotations
 
 import csv
 import json
+import math
+import sys
 import time
 from dataclasses import replace
 from pathlib import Path
@@ -21,9 +27,12 @@ import numpy as np
 from reactor_control.tools.params_file import load_controller_params
 from reactor_sim.core import montecarlo
 from reactor_sim.core.experiment import load_experiment
-from reactor_sim.tools.errors import UserError
-from reactor_sim.tools.dask_engine import ProgressBar, engine
-from reactor_sim.tools.study import DEFAULT_CHUNK, run_study, temperature_limit_of
+from reactor_sim.core.simulate import DIVERGENCE_LIMIT
+from reactor_sim.tools.errors import UserError, one_line
+from reactor_sim.tools import dask_engine
+from reactor_sim.tools.dask_engine import EngineError, ProgressBar
+from reactor_sim.tools.study import (DEFAULT_CHUNK, MAX_SAMPLES, check_temperature_limit, initial_temperature_error,
+                                     run_study, temperature_limit_of)
 
 LABELS = {"Mp": "Mp (%)", "ts": "ts (s)", "IAE": "IAE", "M_peak": "M_peak (°C)", "t_rcy": "t_rcy (s)",
           "travel": "travel Σ|Δu|", "reversals": "reversals of u"}
@@ -38,34 +47,33 @@ def add_arguments(parser) -> None:
     parser.add_argument("--chunk", type=int, default=DEFAULT_CHUNK,
                         help=f"plants per task (default {DEFAULT_CHUNK}); the result does not depend on it "
                              "being split over workers, only on this size")
-    parser.add_argument("--scheduler", metavar="tcp://HOST:8786", help="run on this Dask cluster "
-                        "(default: an embedded cluster on this machine's cores)")
-    parser.add_argument("--workers", type=int, help="worker processes of the embedded cluster (default: cores)")
     parser.add_argument("--temperature-limit", type=float, metavar="°C",
                         help="|T| beyond this counts as unsafe (default: graph.safety_limit, else 1e7)")
     parser.add_argument("--runs", metavar="FILE.csv|FILE.json", help="write every run's figures")
     parser.add_argument("--plot-dir", metavar="DIR", help="write <name>_histograms.png and <name>_envelope.png")
     parser.add_argument("--json", action="store_true", help="print the summary as JSON")
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
+    dask_engine.add_arguments(parser.add_argument_group("where the study runs (reactor_sim/tools/dask_engine.py)"))
 
 
-def _check(args) -> None:
-    if args.samples < 1:
-        raise UserError(f"--samples must be >= 1, got {args.samples}")
-    if args.chunk < 1:
-        raise UserError(f"--chunk must be >= 1, got {args.chunk}")
-    if args.seed is not None and args.seed < 0:
-        raise UserError(f"--seed must be >= 0, got {args.seed}")
-    if args.workers is not None and args.workers < 1:
-        raise UserError(f"--workers must be >= 1, got {args.workers}")
-    if args.scheduler and args.workers:
-        raise UserError("--workers sizes the embedded cluster; a --scheduler's cluster has its own workers")
+def _check(args) -> dask_engine.Connection:
+    """The options checked before any work (UserError, exit 2); the engine's connection."""
+    if not 1 <= args.samples <= MAX_SAMPLES:
+        raise UserError(f"--samples must be in [1, {MAX_SAMPLES}] (every run's figures and coarse trajectory are "
+                        f"kept, ~3.3 KB a plant), got {args.samples}")
+    if not 1 <= args.chunk <= MAX_SAMPLES:
+        raise UserError(f"--chunk must be in [1, {MAX_SAMPLES}], got {args.chunk}")
+    if args.seed is not None and not 0 <= args.seed < 2 ** 63:
+        raise UserError(f"--seed must be in [0, 2**63), got {args.seed}")
+    if args.temperature_limit is not None:
+        check_temperature_limit(args.temperature_limit)
     if args.plot_dir and not Path(args.plot_dir).is_dir():
         raise UserError(f"--plot-dir {args.plot_dir}: no such directory")
     if args.runs and Path(args.runs).suffix not in (".csv", ".json"):
         raise UserError(f"--runs {args.runs}: expected a .csv or .json file name")
     if args.runs and not Path(args.runs).resolve().parent.is_dir():
         raise UserError(f"--runs {args.runs}: directory {Path(args.runs).parent} does not exist")
+    return dask_engine.connection_of(args)
 
 
 def study_experiments(args):
@@ -86,15 +94,20 @@ def study_experiments(args):
 
 def run(args, log=None) -> list[dict]:
     """Every experiment's study; a list of {experiment, summary, study, ...} in the order given."""
-    _check(args)
+    connection = _check(args)
     studied = study_experiments(args)
+    limits = [args.temperature_limit if args.temperature_limit is not None else temperature_limit_of(experiment)
+              for experiment, _, _ in studied]
+    for (experiment, _, _), limit in zip(studied, limits):
+        error = initial_temperature_error(experiment, limit)
+        if error:
+            raise UserError(error)
     reports = []
-    with engine(args.scheduler, args.workers) as client:
-        for experiment, controller_type, gains in studied:
-            limit = args.temperature_limit if args.temperature_limit is not None else temperature_limit_of(experiment)
+    with dask_engine.engine(connection, plants=args.samples) as engine:
+        for (experiment, controller_type, gains), limit in zip(studied, limits):
             bar = None if args.quiet else ProgressBar(experiment.name, "plants")
             started = time.perf_counter()
-            study = run_study(client, experiment, gains, controller_type, args.samples, args.chunk, limit, bar)
+            study = run_study(engine, experiment, gains, controller_type, args.samples, args.chunk, limit, bar)
             wall = time.perf_counter() - started
             reports.append({"experiment": experiment, "controller_type": controller_type, "gains": gains,
                             "study": study, "summary": montecarlo.summarize(experiment, study), "wall_time_s": wall,
@@ -114,8 +127,13 @@ def format_summary(report: dict) -> str:
     if summary["band_floor"] > 0:
         lines.append(f"  settling/recovery band at least {summary['band_floor']:g} °C (2σ of the sensor's reading "
                      "error), on the true temperature")
+    if summary["diverged_share"] > 0:
+        lines.append(f"  diverged: {summary['diverged_share']:.1%} of the runs (a non-finite state or |T| beyond "
+                     f"{DIVERGENCE_LIMIT:g} °C; frozen there: no figures, not in the percentiles, which are of the "
+                     f"other {summary['runs_measured']})")
+    unsettled = "undefined" if summary["unsettled_share"] is None else f"{summary['unsettled_share']:.1%}"
     lines.append(f"  unsafe (|T| > {report['temperature_limit']:g} °C or diverged): {summary['unsafe_share']:.1%};"
-                 f"  never settle: {summary['unsettled_share']:.1%}")
+                 f"  never settle: {unsettled}")
     if summary["unholdable_share"] > 0:
         lines.append(f"  {summary['unholdable_share']:.1%} of the plants cannot hold the setpoint with u in [0, 1] "
                      "(physics); over the others:")
@@ -152,7 +170,7 @@ def write_runs(path, reports) -> None:
             rows.append({"experiment": report["experiment"].name, "sample": int(index),
                          **{k: _plain(study.figures[k][j]) for k in keys}})
     if Path(path).suffix == ".json":
-        Path(path).write_text(json.dumps(rows, indent=1))
+        Path(path).write_text(json.dumps(strict_json(rows, {}), indent=1, allow_nan=False))
         return
     with open(path, "w", newline="") as handle:
         writer = csv.DictWriter(handle, fieldnames=list(dict.fromkeys(key for row in rows for key in row)))
@@ -204,13 +222,35 @@ def plot(directory, report) -> list[str]:
     return [str(histograms), str(envelope_path)]
 
 
+def strict_json(value, notes: dict, path: str = ""):
+    """``value`` with every non-finite number replaced by null (JSON has none: JSON.parse refuses NaN and
+    Infinity), each recorded in ``notes`` under its path ("gains.sigma": "inf")."""
+    if isinstance(value, dict):
+        return {key: strict_json(item, notes, f"{path}.{key}" if path else str(key)) for key, item in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [strict_json(item, notes, f"{path}[{i}]") for i, item in enumerate(value)]
+    if isinstance(value, (float, np.floating)) and not math.isfinite(value):
+        notes[path] = str(float(value))
+        return None
+    return value
+
+
 def main(args) -> int:
-    reports = run(args)
+    try:
+        reports = run(args)
+    except EngineError as error:
+        print(f"reactor-sim montecarlo: error: {one_line(error)}", file=sys.stderr)
+        return 1
     if args.runs:
         write_runs(args.runs, reports)
     written = [path for report in reports for path in (plot(args.plot_dir, report) if args.plot_dir else [])]
     if args.json:
-        print(json.dumps([summary_json(r) for r in reports], indent=2))
+        summaries = []
+        for report in reports:
+            notes = {}
+            summary = strict_json(summary_json(report), notes)
+            summaries.append(summary | ({"non_finite": notes} if notes else {}))
+        print(json.dumps(summaries, indent=2, allow_nan=False))
     else:
         print("\n".join(format_summary(r) for r in reports))
         for path in ([args.runs] if args.runs else []) + written:

@@ -30,7 +30,9 @@ from reactor_control.tools.params_file import PARAMETER_ORDER, check_params_path
 from reactor_control.core.tuning.robust import DEFAULT_FILTER_BOUNDS, RISKS, ScenarioObjective
 from reactor_sim.core.experiment import load_experiment
 from reactor_sim.core.simulate import run_experiment
-from reactor_sim.tools.errors import UserError
+from reactor_sim.tools import dask_engine
+from reactor_sim.tools.errors import UserError, one_line
+from reactor_sim.tools.study import initial_temperature_error, temperature_limit_of
 from reactor_sim.tools.report import format_value, plot_runs
 from reactor_sim.tools.thesis import (CONTROLLER_LABELS, CONTROLLERS, TESTS, config_dir, thesis_experiment_path,
                                      thesis_experiment_paths)
@@ -101,8 +103,7 @@ def add_arguments(parser) -> None:
     robust.add_argument("--no-filter", action="store_true", help="do not tune the measurement filter tf")
     robust.add_argument("--filter-bounds", type=float, nargs=2, metavar=("LOW", "HIGH"),
                         default=DEFAULT_FILTER_BOUNDS, help=f"search range of tf, s (default {DEFAULT_FILTER_BOUNDS})")
-    robust.add_argument("--scheduler", metavar="tcp://HOST:8786", help="Dask cluster (default: embedded)")
-    robust.add_argument("--workers", type=int, help="worker processes of the embedded cluster (default: cores)")
+    dask_engine.add_arguments(robust)
 
 
 def resolve_defaults(args) -> None:
@@ -141,14 +142,16 @@ def _bounds(args):
 def tune(args, log=None) -> dict:
     """Run the PSO of ``args`` (the subcommand's options, after resolve_defaults); the report as a dict."""
     if args.scenarios is not None:
-        from reactor_sim.tools.dask_engine import engine, map_tasks
-
         if args.scenarios < 1:
             raise UserError(f"--scenarios must be >= 1, got {args.scenarios}")
-        with engine(args.scheduler, args.workers) as client:
-            return _tune(args, log, mapper=lambda function, arguments: map_tasks(client, function, arguments))
-    if args.scheduler or args.workers:
-        raise UserError("--scheduler and --workers are for robust tuning (--scenarios N)")
+        if args.scenario_seed is not None and not 0 <= args.scenario_seed < 2 ** 63:
+            raise UserError(f"--scenario-seed must be in [0, 2**63), got {args.scenario_seed}")
+        connection = dask_engine.connection_of(args)
+        with dask_engine.engine(connection) as engine:
+            return _tune(args, log, mapper=lambda function, arguments: dask_engine.map_tasks(engine, function,
+                                                                                              arguments))
+    if args.scheduler or args.workers or args.tls_ca_file or args.tls_cert or args.tls_key:
+        raise UserError("--scheduler, --workers and --tls-* are for robust tuning (--scenarios N)")
     return _tune(args, log)
 
 
@@ -162,6 +165,10 @@ def _tune(args, log, mapper=None) -> dict:
     if robust:
         if args.scenario_seed is not None:
             experiments = [e.with_changes(realism=replace(e.realism, seed=args.scenario_seed)) for e in experiments]
+        for experiment in experiments:
+            error = initial_temperature_error(experiment, temperature_limit_of(experiment))
+            if error:
+                raise UserError(error)
         objective = ScenarioObjective(experiments, args.controller, scenarios=args.scenarios, risk_measure=args.risk,
                                       effort_weight=effort_weight, tune_sigma=args.tune_sigma, sigma=args.sigma,
                                       tune_filter=not args.no_filter, mapper=mapper, peak_weight=args.peak_weight)
@@ -183,6 +190,10 @@ def _tune(args, log, mapper=None) -> dict:
                 f"({time.perf_counter() - started:.1f} s)")
 
     result = minimize(objective, lower, upper, settings, seed=args.seed, progress=progress)
+    if not np.isfinite(result.best_cost):
+        raise TuningFailed(f"no gain set of the {settings.swarm_size} × {settings.iterations} evaluated gave a finite "
+                           f"cost (J = {result.best_cost}): every one diverged or never settled on some "
+                           f"{'sampled plant' if robust else 'experiment'}; no gains are reported")
     gains = objective.gains_dict(result.best_position)
     return {"controller_type": args.controller, "gains": gains, "cost": result.best_cost,
             "cost_history": result.best_cost_history, "seed": args.seed, "swarm": args.swarm,
@@ -273,7 +284,19 @@ def command_line(args, report: dict) -> str:
     return " ".join(words + ["--params-out", str(args.params_out)])
 
 
+class TuningFailed(RuntimeError):
+    """A tuning run that found nothing to report (one line, exit status 1)."""
+
+
 def main(args) -> int:
+    try:
+        return _main(args)
+    except (TuningFailed, dask_engine.EngineError) as error:
+        print(f"reactor-sim tune: error: {one_line(error)}", file=sys.stderr)
+        return 1
+
+
+def _main(args) -> int:
     resolve_defaults(args)
     log = None if args.quiet else (lambda line: print(line, file=sys.stderr, flush=True))
     if args.params_out:
