@@ -160,14 +160,14 @@ def plot_trajectories(path, runs) -> None:
 
 
 def uncertain(args) -> None:
-    from reactor_sim.tools.dask_engine import engine, map_tasks
+    from reactor_sim.tools.dask_engine import Connection, engine, map_tasks
 
     plants = list(range(args.plants))
     tasks = [(name, i, i == 0) for _, name in STRATEGIES for i in plants]
     started = time.perf_counter()
-    with engine(None, args.workers) as client:
-        results = map_tasks(client, run_strategy, tasks)
-        optima = np.array(map_tasks(client, own_optimum, [(i,) for i in plants]))
+    with engine(Connection(workers=args.workers)) as where:
+        results = map_tasks(where, run_strategy, tasks)
+        optima = np.array(map_tasks(where, own_optimum, [(i,) for i in plants]))
     wall = time.perf_counter() - started
     print(f"{args.plants} plants of issue 12's realism (seed 0), {wall:.0f} s wall; each plant's own jacket "
           f"optimum C_B p5/p50/p95 {' / '.join(f'{v:.4f}' for v in np.percentile(optima, (5, 50, 95)))}")

@@ -31,6 +31,7 @@ import asyncio
 import contextlib
 import ipaddress
 import logging
+import math
 import os
 import socket
 import ssl
@@ -151,13 +152,16 @@ def is_loopback(host: str) -> bool:
 
 
 @contextlib.contextmanager
-def engine(connection: Connection | None = None, plants: int | None = None):
-    """The engine of the module docstring for a study of ``plants`` (None: unknown, large); closes what it
+def engine(connection: Connection | None = None, plants: int | None = None, in_process: bool | None = None):
+    """The engine of the module docstring for a study of ``plants`` (None: unknown, large); ``in_process``
+    overrides the choice (False: a cluster even for one worker, as a bench compares them); closes what it
     started."""
     connection = connection or Connection()
     check(connection)
-    if connection.scheduler is None and (connection.workers == 1
-                                         or (plants is not None and plants <= IN_PROCESS_PLANTS)):
+    if in_process is None:
+        in_process = connection.scheduler is None and (connection.workers == 1 or (
+            plants is not None and plants <= IN_PROCESS_PLANTS))
+    if in_process:
         yield InProcess()
         return
     with _quiet_dask(), _cluster_client(connection) as (client, address):
@@ -193,38 +197,34 @@ class Cluster:
             weights: Iterable[int] | None = None) -> list:
         """function(*args) for each args as a Dask task (its compiled kernels on one thread: ``on_one_thread``);
         the results in the order of ``arguments``. ``progress(done_weight, total_weight)`` as tasks complete."""
-        from distributed import wait
-        from distributed.client import FuturesCancelledError
+        from distributed import as_completed
 
         arguments = list(arguments)
         weights = list(weights) if weights is not None else [1] * len(arguments)
         futures = [self.client.submit(on_one_thread, function, *args, pure=False) for args in arguments]
         position = {future.key: i for i, future in enumerate(futures)}
         results = [None] * len(futures)
-        pending, done, total = set(futures), 0, sum(weights)
+        completed, finished, done, total = as_completed(futures), 0, 0, sum(weights)
         watch = _Watch(self)
         try:
-            while pending:
-                try:
-                    finished, pending = wait(pending, timeout=POLL_S, return_when="FIRST_COMPLETED")
-                except TimeoutError:
-                    finished = set()
-                except (FuturesCancelledError, OSError):
-                    raise EngineError(f"{self.where}: lost the scheduler mid-study ({len(futures) - len(pending)} "
-                                      f"of {len(futures)} tasks finished): the connection to it closed") from None
-                for future in finished:
+            while finished < len(futures):
+                batch = completed.next_batch(block=False)
+                for future in batch:
                     i = position[future.key]
-                    results[i] = self._result(future, len(futures) - len(pending))
+                    results[i] = self._result(future, finished, len(futures))
+                    finished += 1
                     done += weights[i]
                     if progress:
                         progress(done, total)
-                watch.check(len(futures) - len(pending), len(futures))
+                if not batch:
+                    watch.check(finished, len(futures))
+                    time.sleep(POLL_S / 10)
         finally:
             with contextlib.suppress(Exception):
-                self.client.cancel(list(pending))
+                self.client.cancel([future for future in futures if not future.done()])
         return results
 
-    def _result(self, future, finished: int):
+    def _result(self, future, finished: int, tasks: int):
         from distributed.client import FutureCancelledError
 
         try:
@@ -232,9 +232,9 @@ class Cluster:
         except TimeoutError:
             raise EngineError(f"{self.where}: a finished task's result could not be fetched from its worker "
                               f"within {self.timeout:g} s (the worker was killed or stalls)") from None
-        except (FutureCancelledError, OSError) as error:
-            raise EngineError(f"{self.where}: lost the scheduler mid-study ({finished} tasks finished): "
-                              f"{_short(error)}") from None
+        except (FutureCancelledError, OSError):
+            raise EngineError(f"{self.where}: lost the scheduler mid-study ({finished} of {tasks} tasks finished)"
+                              ": the connection to it closed") from None
 
 
 class _Watch:
@@ -244,9 +244,13 @@ class _Watch:
     def __init__(self, cluster: Cluster):
         self.cluster = cluster
         self.lost_since = self.no_workers_since = None
+        self.checked = -math.inf
 
     def check(self, finished: int, total: int) -> None:
         client, timeout, now = self.cluster.client, self.cluster.timeout, time.monotonic()
+        if now - self.checked < POLL_S:
+            return
+        self.checked = now
         if client.status != "running":
             self.lost_since = self.lost_since or now
             if now - self.lost_since > timeout:
@@ -317,15 +321,17 @@ def _security_of(connection: Connection):
         raise UserError(f"--tls-ca-file/--tls-cert/--tls-key: {_short(error)}") from None
 
 
-def probe(address: str, security, timeout: float) -> dict:
+def probe(address: str, security, timeout: float, greet: bool = True) -> dict:
     """The scheduler's identity (its ``identity`` answer), asked within ``timeout`` s; EngineError naming the
     fault otherwise. distributed's Client has no deadline of its own for a port that accepts and never
     answers, and reads a length from the first bytes of any other service (an HTTP answer: 3 EiB); so the
-    first bytes are read here first (``greeting``): a Dask server sends its handshake as soon as it accepts."""
+    first bytes are read here first (``greeting``; ``greet`` False once they were): a Dask server sends its
+    handshake as soon as it accepts."""
     from distributed.comm import connect
 
     arguments = security.get_connection_args("client") if security else {}
-    greeting(address, arguments.get("ssl_context"), timeout)
+    if greet:
+        greeting(address, arguments.get("ssl_context"), timeout)
 
     async def ask() -> dict:
         comm = await connect(address, timeout=timeout, **arguments)
@@ -387,10 +393,10 @@ def _wait_for_a_worker(connection: Connection, security) -> None:
     deadline = time.monotonic() + connection.timeout
     while time.monotonic() < deadline:
         time.sleep(POLL_S)
-        if probe(connection.scheduler, security, connection.timeout).get("workers"):
+        if probe(connection.scheduler, security, connection.timeout, greet=False).get("workers"):
             return
     raise EngineError(f"Dask scheduler {connection.scheduler}: no worker within {connection.timeout:g} s "
-                      "(start `dask worker` for it)")
+                      "(start a dask worker for it)")
 
 
 @contextlib.contextmanager
