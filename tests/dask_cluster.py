@@ -47,14 +47,15 @@ def start(arguments: list[str]) -> subprocess.Popen:
 
 def start_scheduler(port: int, tls: dict | None) -> subprocess.Popen:
     protocol = ["--protocol", "tls", *tls_options(tls)] if tls else []
-    process = start(["scheduler", "--host", "127.0.0.1", "--port", str(port), "--no-dashboard", *protocol])
+    process = start(["scheduler", "--host", "127.0.0.1", "--port", str(port), "--no-dashboard", "--dashboard-address",
+                     "127.0.0.1:0", *protocol])
     wait_listening(port)
     return process
 
 
 def start_worker(address: str, tls: dict | None, nanny: bool = False) -> subprocess.Popen:
     return start(["worker", address, "--nthreads", "1", *([] if nanny else ["--no-nanny"]), "--no-dashboard",
-                  "--host", "127.0.0.1", *(tls_options(tls) if tls else [])])
+                  "--dashboard-address", "127.0.0.1:0", "--host", "127.0.0.1", *(tls_options(tls) if tls else [])])
 
 
 def wait_listening(port: int, timeout: float = 120.0) -> None:
@@ -77,6 +78,18 @@ def wait_for_workers(address: str, count: int, timeout: float = 120.0) -> None:
     while len(probe(address, None, 10.0).get("workers", {})) < count:
         assert time.monotonic() < deadline, f"{count} workers did not join {address} within {timeout} s"
         time.sleep(0.5)
+
+
+def listening(processes) -> list:
+    """The addresses the processes (and their children) listen on."""
+    import psutil
+
+    found = []
+    for process in processes:
+        parent = psutil.Process(process.pid)
+        for each in [parent, *parent.children(recursive=True)]:
+            found += [c.laddr for c in each.net_connections("inet") if c.status == psutil.CONN_LISTEN]
+    return found
 
 
 def stop(processes) -> None:

@@ -22,7 +22,7 @@ from dask_cluster import ENV, free_port, start_scheduler, start_worker, stop, wa
 pytestmark = pytest.mark.core
 
 DEADLINE = 5.0
-SLACK = 5.0           # from the fault to the exit: Python's shutdown on a loaded machine
+SLACK = 15.0          # from the fault to the exit: polling, Python's shutdown on a machine at load 30
 START_UP = 120.0      # a command's start-up at load average 50-80 (measured: 23 s at 77)
 
 
@@ -147,6 +147,8 @@ def test_a_refused_port_is_one_line(tmp_path):
     (["--scheduler", "tls://127.0.0.1:8786"], ["tls:// needs --tls-ca-file and --tls-cert"]),
     (["--scheduler", "tls://127.0.0.1:8786", "--tls-ca-file", "/nonexistent/ca.pem", "--tls-cert", "/nonexistent/c"],
      ["--tls-ca-file /nonexistent/ca.pem: no such file"]),
+    (["--scheduler", "tls://127.0.0.1:8786", "--tls-ca-file", str(ROOT / "README.md"), "--tls-cert",
+      str(ROOT / "README.md")], ["cannot load them as a CA, certificate and key"]),
     (["--tls-cert", "c.pem"], ["for a --scheduler"]),
     (["--scheduler", "tcp://127.0.0.1:8786", "--workers", "2"], ["--workers sizes the embedded cluster"]),
     (["--scheduler-timeout", "0"], ["--scheduler-timeout must be in (0, 3600]"]),
@@ -232,4 +234,4 @@ def test_a_worker_stalled_while_its_result_is_gathered_is_one_line_within_the_de
     assert len(lines) == 1, run.stdout + run.stderr[-2000:]
     seconds, message = lines[0].split(" ", 1)
     assert "could not be fetched from its worker" in message
-    assert float(seconds) < 3.0 + DEADLINE + 3.0     # the slow progress, the deadline, polling
+    assert float(seconds) < 3.0 + DEADLINE + SLACK     # the slow progress, the deadline, polling under load

@@ -11,7 +11,7 @@ import pytest
 import yaml
 
 from conftest import CONFIG
-from dask_cluster import free_port, intrude, make_certificates, start_scheduler, start_worker, stop
+from dask_cluster import free_port, intrude, listening, make_certificates, start_scheduler, start_worker, stop
 from reactor_sim.core.experiment import experiment_from_dict
 from reactor_sim.tools.dask_engine import Cluster, Connection, InProcess, engine
 from reactor_sim.tools.study import run_study
@@ -52,7 +52,7 @@ def cluster(tls):
     processes = [start_scheduler(port, tls)]
     processes += [start_worker(address, tls) for _ in range(2)]
     try:
-        yield address, processes[1:]
+        yield address, processes
     finally:
         stop(processes)
 
@@ -79,7 +79,7 @@ def test_in_process_gives_exactly_the_embedded_clusters_numbers(embedded):
 
 
 def test_a_tls_scheduler_and_two_workers_give_exactly_the_embedded_numbers(embedded, cluster, tls, tmp_path):
-    address, workers = cluster
+    address, processes = cluster
     experiment = study_experiment()
     with engine(on(address, tls)) as remote:
         remote.client.wait_for_workers(2, timeout=120)
@@ -87,6 +87,8 @@ def test_a_tls_scheduler_and_two_workers_give_exactly_the_embedded_numbers(embed
         ran_on = set(remote.client.has_what())
     assert_same(study, embedded[1])
     assert len(ran_on) == 2
+    addresses = listening(processes)
+    assert len(addresses) >= 6 and all(a.ip == "127.0.0.1" for a in addresses), addresses   # each: comm + HTTP
     for mode in INTRUSIONS:
         marker = tmp_path / f"{mode}.ran"
         assert intrude(address, marker, mode) != "CONNECTED", mode
@@ -94,7 +96,8 @@ def test_a_tls_scheduler_and_two_workers_give_exactly_the_embedded_numbers(embed
 
 
 def test_kill_9_of_a_worker_mid_study_gives_the_same_result(embedded, cluster, tls):
-    address, workers = cluster
+    address, processes = cluster
+    workers = processes[1:]
     experiment = study_experiment()
     killed = {}
 

@@ -118,6 +118,7 @@ def check(connection: Connection) -> None:
         for name, value in tls_files.items():
             if value and not Path(value).is_file():
                 raise UserError(f"{name} {value}: no such file")
+        _security_of(connection)
     else:
         given = [name for name, value in tls_files.items() if value]
         if given:
@@ -289,12 +290,16 @@ def _cluster_client(connection: Connection):
             from distributed.security import Security
 
             security = Security.temporary()
-            with LocalCluster(n_workers=connection.workers or os.cpu_count() or 1, threads_per_worker=1,
-                              processes=True, host="127.0.0.1", protocol="tls://", security=security,
-                              dashboard_address=None, silence_logs=logging.CRITICAL,
-                              scheduler_kwargs={"dashboard": False, "dashboard_address": "127.0.0.1:0"},
-                              env={"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}) \
-                    as cluster, Client(cluster, security=security) as client:
+            try:
+                cluster = LocalCluster(n_workers=connection.workers or os.cpu_count() or 1, threads_per_worker=1,
+                                       processes=True, host="127.0.0.1", protocol="tls://", security=security,
+                                       dashboard_address=None, silence_logs=logging.CRITICAL,
+                                       scheduler_kwargs={"dashboard": False, "dashboard_address": "127.0.0.1:0"},
+                                       env={"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1",
+                                            "MKL_NUM_THREADS": "1"})
+            except Exception as error:      # a worker process that cannot start (memory, a broken install)
+                raise EngineError(f"the embedded Dask cluster did not start: {_short(error)}") from None
+            with cluster, Client(cluster, security=security) as client:
                 yield client, cluster.scheduler_address
             return
         security = _security_of(connection)
@@ -310,15 +315,20 @@ def _cluster_client(connection: Connection):
 
 
 def _security_of(connection: Connection):
-    from distributed.security import Security
-
+    """The client's distributed Security for a tls:// scheduler (None for tcp://), its files loaded: UserError
+    naming them when they are no CA, certificate and key."""
     if not connection.scheduler.startswith("tls://"):
         return None
+    from distributed.security import Security
+
     try:
-        return Security(tls_ca_file=connection.tls_ca_file, tls_client_cert=connection.tls_cert,
-                        tls_client_key=connection.tls_key, require_encryption=True)
-    except (OSError, ValueError) as error:
-        raise UserError(f"--tls-ca-file/--tls-cert/--tls-key: {_short(error)}") from None
+        security = Security(tls_ca_file=connection.tls_ca_file, tls_client_cert=connection.tls_cert,
+                            tls_client_key=connection.tls_key, require_encryption=True)
+        security.get_connection_args("client")
+    except (OSError, ValueError, ssl.SSLError) as error:
+        raise UserError(f"--tls-ca-file {connection.tls_ca_file} --tls-cert {connection.tls_cert} --tls-key "
+                        f"{connection.tls_key}: cannot load them as a CA, certificate and key: {_short(error)}") from None
+    return security
 
 
 def probe(address: str, security, timeout: float, greet: bool = True) -> dict:
