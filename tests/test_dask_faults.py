@@ -116,6 +116,7 @@ def test_a_service_that_greets_otherwise_is_not_a_dask_scheduler(tmp_path):
     greeted = []
 
     def greet():
+        server.settimeout(300)
         connection, _ = server.accept()
         greeted.append(time.monotonic())
         connection.sendall(b"SSH-2.0-OpenSSH_9.2\r\n")
