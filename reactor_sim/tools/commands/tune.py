@@ -147,6 +147,11 @@ def tune(args, log=None) -> dict:
         if args.scenario_seed is not None and not 0 <= args.scenario_seed < 2 ** 63:
             raise UserError(f"--scenario-seed must be in [0, 2**63), got {args.scenario_seed}")
         connection = dask_engine.connection_of(args)
+        for path in args.experiments or realistic_experiment_paths(args.controller):
+            experiment = load_experiment(path)
+            error = initial_temperature_error(experiment, temperature_limit_of(experiment))
+            if error:
+                raise UserError(error)
         with dask_engine.engine(connection) as engine:
             return _tune(args, log, mapper=lambda function, arguments: dask_engine.map_tasks(engine, function,
                                                                                               arguments))
@@ -165,10 +170,6 @@ def _tune(args, log, mapper=None) -> dict:
     if robust:
         if args.scenario_seed is not None:
             experiments = [e.with_changes(realism=replace(e.realism, seed=args.scenario_seed)) for e in experiments]
-        for experiment in experiments:
-            error = initial_temperature_error(experiment, temperature_limit_of(experiment))
-            if error:
-                raise UserError(error)
         objective = ScenarioObjective(experiments, args.controller, scenarios=args.scenarios, risk_measure=args.risk,
                                       effort_weight=effort_weight, tune_sigma=args.tune_sigma, sigma=args.sigma,
                                       tune_filter=not args.no_filter, mapper=mapper, peak_weight=args.peak_weight)
