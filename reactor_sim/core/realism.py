@@ -35,7 +35,6 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.special import ndtr, ndtri
 
 from reactor_sim.core.model import ReactorParameters
 
@@ -74,6 +73,8 @@ class Distribution:
         unit_uniform = np.asarray(unit_uniform, dtype=float)
         if self.kind == "uniform":
             return self.spread * (2.0 * unit_uniform - 1.0)
+        from scipy.special import ndtr, ndtri   # here: only normal draws need it (0.3 s CPU of every start-up)
+
         low = ndtr(-self.truncation)
         return self.spread * ndtri(low + unit_uniform * (1.0 - 2.0 * low))
 
