@@ -183,3 +183,11 @@ def test_robust_tuning_whose_every_candidate_diverges_reports_no_gains(tmp_path)
     assert run.returncode == 1 and run.stdout == "", run.stdout + run.stderr
     assert run.stderr == ("reactor-sim tune: error: no gain set of the 2 × 1 evaluated gave a finite cost (J = inf): "
                           "every one diverged or never settled on some sampled plant; no gains are reported\n")
+
+
+def test_in_process_up_to_2000_plants_or_with_one_worker():
+    from reactor_sim.tools.dask_engine import Connection, InProcess, engine
+
+    for connection, plants in ((Connection(), 2000), (Connection(workers=1), None), (Connection(workers=1), 10 ** 5)):
+        with engine(connection, plants=plants) as where:
+            assert isinstance(where, InProcess), (connection, plants)

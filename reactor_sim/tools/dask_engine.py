@@ -3,7 +3,8 @@
 ``engine(connection, plants)`` gives an engine with ``map(function, arguments, progress, weights)``:
 
 - **in process** (``InProcess``) when no scheduler is given and the work is small (``plants`` <=
-  IN_PROCESS_PLANTS) or ``--workers 1``: the tasks run here one after another, each on numba's threads (the
+  IN_PROCESS_PLANTS, unless ``--workers N`` asks for a cluster) or ``--workers 1``: the tasks run here one
+  after another, each on numba's threads (the
   lanes of a batch are spread over them), with no Dask at all: nothing to spin up, nothing listening;
 - an **embedded cluster**: a LocalCluster of ``workers`` single-threaded worker processes (default: this
   machine's cores) on 127.0.0.1, over TLS with a certificate made for this study alone
@@ -161,7 +162,7 @@ def engine(connection: Connection | None = None, plants: int | None = None, in_p
     check(connection)
     if in_process is None:
         in_process = connection.scheduler is None and (connection.workers == 1 or (
-            plants is not None and plants <= IN_PROCESS_PLANTS))
+            connection.workers is None and plants is not None and plants <= IN_PROCESS_PLANTS))
     if in_process:
         yield InProcess()
         return
