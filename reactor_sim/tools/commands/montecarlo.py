@@ -194,7 +194,7 @@ def plot(directory, report) -> list[str]:
     keys = list(report["summary"]["metrics"])
     fig, axes = plt.subplots(1, len(keys), figsize=(3.2 * len(keys), 3))
     for ax, key in zip(axes, keys):
-        values = study.figures[key][~np.isnan(study.figures[key])]
+        values = study.figures[key][~np.isnan(study.figures[key]) & ~study.figures["diverged"]]
         ax.hist(values, bins=40)
         ax.set_title(LABELS[key])
     fig.suptitle(f"{experiment.name}: {len(study.indices)} sampled plants")
