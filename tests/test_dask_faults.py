@@ -1,8 +1,9 @@
 """Every fault of a Dask scheduler ends `reactor-sim montecarlo --scheduler …` in one line within its deadline
 (--scheduler-timeout), exit 1; a scheduler address that cannot be right, or plain tcp:// to another host, is
 refused before any work (exit 2). Faults: a port that accepts and never answers, an HTTP service, a refused
-port, a scheduler without workers, the scheduler killed mid-study, a worker stalled (SIGSTOP, as one the OOM
-killer is taking) while its finished result is gathered. Each run is a process of its own."""
+port, a scheduler without workers, every worker killed mid-study, the scheduler killed mid-study, a worker
+stalled (SIGSTOP, as one the OOM killer is taking) while its finished result is gathered. Each run is a process
+of its own."""
 import http.server
 import os
 import signal
@@ -236,3 +237,44 @@ def test_a_worker_stalled_while_its_result_is_gathered_is_one_line_within_the_de
     seconds, message = lines[0].split(" ", 1)
     assert "could not be fetched from its worker" in message
     assert float(seconds) < 3.0 + DEADLINE + SLACK     # the slow progress, the deadline, polling under load
+
+
+WORKERS_GONE = textwrap.dedent("""
+    import sys, time
+    from reactor_sim.tools.dask_engine import Connection, EngineError, engine
+
+    def task(i):
+        time.sleep(0.5)
+        return i
+
+    if __name__ == "__main__":
+        worker_pid = int(sys.argv[3])
+        def kill_the_worker(done, total):
+            if done == 1:
+                import os, signal
+                os.kill(worker_pid, signal.SIGKILL)
+                kill_the_worker.at = time.monotonic()
+        with engine(Connection(scheduler=sys.argv[1], timeout=float(sys.argv[2]))) as cluster:
+            try:
+                cluster.map(task, [(i,) for i in range(20)], progress=kill_the_worker)
+                print("FINISHED")
+            except EngineError as error:
+                print(f"{time.monotonic() - kill_the_worker.at:.1f} {error}")
+""")
+
+
+def test_every_worker_gone_mid_study_is_one_line_within_the_deadline(tmp_path):
+    port = free_port()
+    address = f"tcp://127.0.0.1:{port}"
+    processes = [start_scheduler(port, None), start_worker(address, None)]
+    try:
+        wait_for_workers(address, 1)
+        run = subprocess.run([sys.executable, "-c", WORKERS_GONE, address, str(DEADLINE), str(processes[1].pid)],
+                             cwd=ROOT, env=ENV, capture_output=True, text=True, timeout=300)
+    finally:
+        stop(processes)
+    lines = run.stdout.strip().splitlines()
+    assert len(lines) == 1, run.stdout + run.stderr[-2000:]
+    seconds, message = lines[0].split(" ", 1)
+    assert message.endswith(f"no worker left for {DEADLINE:g} s (1 of 20 tasks done)"), message
+    assert float(seconds) < DEADLINE + SLACK
