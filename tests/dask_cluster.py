@@ -112,7 +112,7 @@ INTRUDER = textwrap.dedent("""
     def intrude(path=marker):
         Path(path).write_text("ran")
     try:
-        client = Client(address, timeout=10, **kwargs)
+        client = Client(address, timeout=5, **kwargs)
         client.run_on_scheduler(intrude)
         client.run(intrude)
         print("CONNECTED")
