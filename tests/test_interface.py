@@ -61,15 +61,16 @@ def test_a_refusal_names_the_parameter_and_what_it_accepts(node, name, value, wo
 
 
 def test_descriptor_ranges_are_closed_where_ros_can_say_it_and_the_rest_is_in_words():
-    nmpc_iterations = interface.parameter("nmpc", "max_iterations")
-    assert nmpc_iterations.descriptor_range is None and nmpc_iterations.constraints == "an integer >= 1"
+    cycles = interface.parameter("relay_autotuner", "cycles")
+    assert cycles.descriptor_range is None and cycles.constraints == "an integer >= 1"
+    assert cycles.problem(2 ** 63) == f"cycles={2 ** 63}: expected an integer >= 1"   # beyond a ROS integer
     assert interface.parameter("setpoint", "lookahead").descriptor_range == (0, interface.MAX_LOOKAHEAD)
     safety = interface.parameter("plant", "safety_limit")
     assert safety.descriptor_range == (0.0, math.inf) and safety.constraints == "a number > 0"
     assert interface.parameter("plant", "failsafe_u").constraints == ""
     assert [interface_doc.allowed(interface.parameter(*key)) for key in (
-        ("plant", "safety_limit"), ("plant", "controller_timeout"), ("plant", "delay"), ("controller", "alpha"),
-        ("controller", "initial_output"))] == ["(0, inf]", "[0.001, inf)", "[0, inf)", "[0, 1]", "finite"]
+        ("plant", "safety_limit"), ("plant", "controller_timeout"), ("relay_autotuner", "cycles"),
+        ("controller", "alpha"), ("controller", "initial_output"))] == ["(0, inf]", "[0.001, inf)", "[1, inf)", "[0, 1]", "finite"]
 
 
 def test_every_descriptor_range_is_the_range_enforced():

@@ -125,4 +125,4 @@ def test_optimize_command_bad_input_is_one_line(capsys):
     assert cli_main(["optimize", "no_such.yaml"]) == 2
     assert "experiment file not found" in capsys.readouterr().err
     assert cli_main(["optimize", EXPERIMENT, "--jacket-t-max", "10"]) == 2
-    assert "t_max must be above the initial temperature" in capsys.readouterr().err
+    assert "--jacket-t-max 10: expected a limit above the initial temperature" in capsys.readouterr().err

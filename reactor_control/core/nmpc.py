@@ -26,6 +26,8 @@ from reactor_sim.core.optimal_control import COLLOCATION_DEGREE, collocation_mat
 WARM_START_OPTIONS = {"ipopt.warm_start_init_point": "yes", "ipopt.warm_start_bound_push": 1e-9,
                       "ipopt.warm_start_bound_frac": 1e-9, "ipopt.warm_start_mult_bound_push": 1e-9,
                       "ipopt.mu_init": 1e-5}
+#: IPOPT counts its iterations in a C int
+IPOPT_MAX_ITERATIONS = 2 ** 31 - 1
 #: weight of Σ(Δu)² in the objective: makes the moves past t_f (no effect on C_B) and flat directions unique
 MOVE_REGULARISATION = 1e-8
 
@@ -58,8 +60,9 @@ def nmpc_errors(settings: NMPCSettings) -> list[str]:
         if not (_number(value) and not math.isnan(value) and value > 0):
             errors.append(f"{name}: expected a number > 0 (inf: no limit), got {value!r}")
     if isinstance(settings.max_iterations, bool) or not isinstance(settings.max_iterations, int) \
-            or settings.max_iterations < 1:
-        errors.append(f"max_iterations: expected an integer >= 1, got {settings.max_iterations!r}")
+            or not 1 <= settings.max_iterations <= IPOPT_MAX_ITERATIONS:
+        errors.append(f"max_iterations: expected an integer in [1, {IPOPT_MAX_ITERATIONS}], "
+                      f"got {settings.max_iterations!r}")
     if not (_number(settings.safe_u) and 0.0 <= settings.safe_u <= 1.0):
         errors.append(f"safe_u: expected a number in [0, 1], got {settings.safe_u!r}")
     return errors

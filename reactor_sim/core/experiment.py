@@ -242,6 +242,11 @@ def experiment_from_dict(data, source: str = "<experiment>") -> Experiment:
         realism = realism_from_spec(data.get("realism", {}), reactor, state)
     except RealismError as error:
         raise ExperimentError(f"{source}: {error}") from None
+    _node_values(where, "plant", "realism", {"sensor.noise_std": ("noise_std", realism.noise_std),
+                                             "sensor.quantization": ("quantization", realism.quantization),
+                                             "sensor.delay": ("delay", realism.delay),
+                                             "seed": ("noise_seed", realism.seed), "actuator.lag": ("lag", realism.lag),
+                                             "actuator.rate_limit": ("rate_limit", realism.rate_limit)})
     nmpc = _nmpc(data.get("nmpc"), h, duration, where)
     if cascade is not None and nmpc is not None:
         where.fail("nmpc", "no cascade section beside it (the NMPC replaces the controller, the cascade its setpoint)",
@@ -298,6 +303,10 @@ def _cascade(spec, h: float, where) -> CascadeSettings | None:
             whole_samples(getattr(settings, name), h, name)
     except ValueError as error:
         raise ExperimentError(f"{where.source}: cascade.{error}") from None
+    if whole_samples(settings.analyser_period, h, "analyser_period") < 1:
+        where.fail("cascade.analyser_period", f"at least one sample h = {h}", spec["analyser_period"])
+    _node_values(where, "cascade", "cascade", {name: (name, getattr(settings, name)) for name in spec
+                                               if name != "product_reference"})
     return settings
 
 
@@ -311,7 +320,20 @@ def _nmpc(spec, h: float, duration: float, where) -> NMPCSettings | None:
         whole_samples(settings.period, h, "period")
     except (TypeError, ValueError) as error:
         raise ExperimentError(f"{where.source}: nmpc.{error}") from None
+    if whole_samples(settings.period, h, "period") < 1:
+        where.fail("nmpc.period", f"at least one sample h = {h}", spec["period"])
+    _node_values(where, "nmpc", "nmpc", {name: (name, getattr(settings, name)) for name in spec})
     return settings
+
+
+def _node_values(where, node: str, section: str, values: dict) -> None:
+    """Values the runner passes to a node ({key: (parameter, value)}) checked against the node's entries of the
+    interface table, so that `run` refuses before any node starts what the node would refuse at its start."""
+    for key, (name, value) in values.items():
+        entry = parameter(node, name)
+        given = _as_float(value) if entry.type == "double" else value
+        if entry.problem(given):
+            where.fail(f"{section}.{key}", entry.expectation(), value)
 
 
 def _as_float(value) -> float:

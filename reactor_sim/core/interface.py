@@ -22,7 +22,7 @@ from dataclasses import dataclass, fields
 
 from reactor_control.core.cascade import CascadeSettings
 from reactor_control.core.controllers import ANTI_WINDUP_MODES, CONTROLLER_TYPES, DERIVATIVE_FILTERS, Gains
-from reactor_control.core.nmpc import NMPCSettings
+from reactor_control.core.nmpc import IPOPT_MAX_ITERATIONS, NMPCSettings
 from reactor_control.core.tuning.relay import TYREUS_LUYBEN_RULES
 from reactor_sim.core import node_defaults
 from reactor_sim.core.model import ARRHENIUS_UNITS, U_MAX, U_MIN, ReactorParameters
@@ -51,6 +51,12 @@ LARGEST_DOUBLE = sys.float_info.max
 DIAGNOSTICS_TOPIC = "/diagnostics"
 #: the smallest sample time the nodes accept
 MIN_SAMPLE_TIME_S = 1e-6
+#: a ROS integer parameter is a 64-bit integer: every integer entry accepts nothing beyond (an open end included)
+INTEGER_LOW, INTEGER_HIGH = -2 ** 63, 2 ** 63 - 1
+#: the largest sensor noise σ and resolution, °C: a reading beyond the model's range is no temperature
+MAX_SENSOR_ERROR = 1e3
+#: the longest sensor delay, samples (the plant keeps the delayed readings: 800 kB)
+MAX_SENSOR_DELAY = 100_000
 
 
 def value_type(value) -> str | None:
@@ -66,7 +72,7 @@ def value_type(value) -> str | None:
 
 
 def _bound(value: float) -> str:
-    return f"{value:g}"
+    return str(value) if isinstance(value, int) else f"{value:g}"
 
 
 @dataclass(frozen=True)
@@ -153,6 +159,8 @@ class Parameter:
             return False
         if isinstance(value, float) and math.isnan(value):
             return self.low is not None or self.high is not None or self.finite
+        if self.type == "integer" and not INTEGER_LOW <= value <= INTEGER_HIGH:
+            return True
         if self.finite and math.isinf(value):
             return True
         if self.above and value <= self.low:
@@ -246,10 +254,13 @@ PLANT = (
     Parameter("clock_interval", "integer", CLOCK_INTERVAL, "lockstep: /clock at every clock_interval-th sample, "
               "at a re-published one and at end_time (real time: every sample); keep it at most the profile "
               "nodes' lookahead + 1", low=1, high=MAX_LOOKAHEAD + 1, read_only=True),
-    Parameter("noise_std", "double", 0.0, "sensor noise σ, °C (Gaussian, seeded)", low=0.0, finite=True),
-    Parameter("quantization", "double", 0.0, "sensor resolution, °C (0: none)", low=0.0, finite=True),
-    Parameter("delay", "integer", 0, "sensor delay, samples", low=0, read_only=True),
-    Parameter("noise_seed", "integer", 0, "seed of the sensor noise (realism.seed)", low=0, read_only=True),
+    Parameter("noise_std", "double", 0.0, "sensor noise σ, °C (Gaussian, seeded)", low=0.0,
+              high=MAX_SENSOR_ERROR),
+    Parameter("quantization", "double", 0.0, "sensor resolution, °C (0: none; else at least realism."
+              "MIN_QUANTIZATION)", low=0.0, high=MAX_SENSOR_ERROR),
+    Parameter("delay", "integer", 0, "sensor delay, samples", low=0, high=MAX_SENSOR_DELAY, read_only=True),
+    Parameter("noise_seed", "integer", 0, "seed of the sensor noise (realism.seed)", low=0, high=INTEGER_HIGH,
+              read_only=True),
     Parameter("noise_stream", "integer", 0, "noise stream: 0 = the offline run's, i = sampled plant i", low=0,
               read_only=True),
     Parameter("lag", "double", 0.0, "valve time constant τ, s (0: instantaneous)", low=0.0, finite=True),
@@ -348,7 +359,8 @@ CASCADE = (
     Parameter("analyser_delay", "double", float(CASCADE_DEFAULTS["analyser_delay"]),
               "s from an analyser sample to its reading (a whole number of samples h)", low=0.0, finite=True,
               read_only=True),
-    Parameter("seed", "integer", CASCADE_DEFAULTS["seed"], "seed of the analyser noise", read_only=True),
+    Parameter("seed", "integer", CASCADE_DEFAULTS["seed"], "seed of the analyser noise", low=INTEGER_LOW,
+              high=INTEGER_HIGH, read_only=True),
     Parameter("product_reference", "double_array", None, "planned C_B*(t) as [t0, C_B0, t1, C_B1, ...] "
               "(required)", read_only=True),
 )
@@ -368,7 +380,7 @@ NMPC = (
     Parameter("max_solve_time", "double", NMPC_DEFAULTS.max_solve_time, "IPOPT CPU-time limit of one solve, s",
               low=0.0, above=True, finite=True, read_only=True),
     Parameter("max_iterations", "integer", NMPC_DEFAULTS.max_iterations, "IPOPT iteration limit of one solve",
-              low=1, read_only=True),
+              low=1, high=IPOPT_MAX_ITERATIONS, read_only=True),
     Parameter("safe_u", "double", NMPC_DEFAULTS.safe_u, "u applied when a solve fails and no earlier plan covers "
               "the sample", low=U_MIN, high=U_MAX),
     Parameter("initial_output", "double", 0.0, "u before the first solve (the first move's rate limit is against "

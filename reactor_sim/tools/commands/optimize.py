@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import csv
 import json
+import math
 import sys
 from pathlib import Path
 
@@ -18,6 +19,7 @@ import yaml
 
 from reactor_sim.core.experiment import load_experiment
 from reactor_sim.core.optimal_control import OptimisationError, optimal_jacket, optimal_temperature, simulate_input
+from reactor_sim.tools import arguments
 
 EXIT_FAILED = 1
 #: the outer loop written by --cascade-out: an analyser reading every minute, on time and exact
@@ -96,10 +98,26 @@ def plot(path, free, jacket) -> None:
     plt.close(fig)
 
 
+def check_arguments(args, experiment) -> None:
+    """Every option checked before the first solve (issue 20): one line naming it, exit 2."""
+    if not math.isfinite(args.t_min) or not math.isfinite(args.t_max) or not args.t_min < args.t_max:
+        raise ValueError(f"--t-min {args.t_min:g} --t-max {args.t_max:g}: expected finite bounds with "
+                         f"--t-min below --t-max")
+    if args.jacket_t_max is not None and not args.jacket_t_max > experiment.initial_state[2]:
+        raise ValueError(f"--jacket-t-max {args.jacket_t_max:g}: expected a limit above the initial temperature "
+                         f"T(0) = {experiment.initial_state[2]:g} °C")
+    if args.rate_limit is not None and not args.rate_limit > 0:
+        raise ValueError(f"--rate-limit {args.rate_limit:g}: expected a number > 0 (1/s)")
+    for option in ("setpoint_out", "experiment_out", "cascade_out", "csv"):
+        if getattr(args, option):
+            arguments.output_file(getattr(args, option), "--" + option.replace("_", "-"))
+
+
 def main(args) -> int:
     experiment = load_experiment(args.experiment)
     if args.intervals < 1:
         raise ValueError(f"--intervals must be >= 1, got {args.intervals}")
+    check_arguments(args, experiment)
     c_a0, c_b0, _ = experiment.initial_state
     try:
         jacket = optimal_jacket(experiment.reactor, experiment.duration, experiment.initial_state, args.intervals,

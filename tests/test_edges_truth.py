@@ -1,0 +1,79 @@
+"""Issue 20, "every command says the truth" (round 2), without a ROS graph: each input of the issue that gave a
+wrong figure with exit 0, a traceback after the work, a hang or an unbounded resource, fed as the issue gives it.
+A bad input is one line on stderr naming it and what is allowed, exit 2, before any work (no node started:
+subprocess.Popen spied; no solve: the optimiser spied).
+"""
+from __future__ import annotations
+
+import subprocess
+
+import pytest
+import yaml
+
+from conftest import CONFIG
+from reactor_sim.tools import cli
+
+pytestmark = pytest.mark.core
+
+CASCADE = yaml.safe_load((CONFIG / "cascade_kelvin.yaml").read_text())
+NMPC = yaml.safe_load((CONFIG / "nmpc_kelvin.yaml").read_text())
+PID = yaml.safe_load((CONFIG / "pid_setpoint.yaml").read_text())
+JACKET = "config/exponential_trajectory_kelvin.yaml"
+
+
+def one_line_error(argv, capsys, monkeypatch) -> str:
+    """`reactor-sim ARGV` in this process: exit 2, one line on stderr, nothing on stdout, no node, no solve."""
+    monkeypatch.setattr(subprocess, "Popen", lambda *a, **k: pytest.fail("a node was started"))
+    from reactor_sim.tools.commands import optimize
+    monkeypatch.setattr(optimize, "optimal_jacket", lambda *a, **k: pytest.fail("a solve was started"))
+    code = cli.main([str(a) for a in argv])
+    out, err = capsys.readouterr()
+    assert code == 2, err
+    assert out == "" and err.count("\n") == 1 and "Traceback" not in err, err
+    assert err.startswith(f"reactor-sim {argv[0]}: error: "), err
+    return err.strip()
+
+
+def experiment_file(tmp_path, data, **changes) -> str:
+    """The experiment ``data`` with sections changed: {"cascade": {"seed": 2**70}} merges into cascade."""
+    data = yaml.safe_load(yaml.safe_dump(data))
+    for section, values in changes.items():
+        if isinstance(values, dict) and isinstance(data.get(section), dict):
+            data[section].update(values)
+        else:
+            data[section] = values
+    path = tmp_path / "experiment.yaml"
+    path.write_text(yaml.safe_dump(data, sort_keys=False))
+    return str(path)
+
+
+# --- 15: every value the nodes would refuse is refused by the file check, before any node starts ---------------
+@pytest.mark.parametrize("base, changes, expected", [
+    (CASCADE, {"cascade": {"analyser_period": 1e-300}}, "cascade.analyser_period: expected at least one sample "
+                                                        "h = 0.05, got 1e-300"),
+    (CASCADE, {"cascade": {"seed": 2 ** 70}}, "cascade.seed: expected an integer in [-9223372036854775808, "
+                                              "9223372036854775807], got "
+                                              "1180591620717411303424"),
+    (NMPC, {"nmpc": {"max_iterations": 10 ** 30}}, "nmpc.max_iterations: expected an integer in [1, 2147483647], "
+                                                   "got 1000000000000000000000000000000"),
+    (NMPC, {"nmpc": {"period": 1e-300}}, "nmpc.period: expected at least one sample h = 0.05, got 1e-300"),
+    (PID, {"realism": {"seed": 2 ** 64}}, "realism.seed: expected an integer in [0, 9223372036854775807], "
+                                          "got 18446744073709551616"),
+])
+@pytest.mark.parametrize("command", ["run", "simulate"])
+def test_values_a_node_refuses_are_refused_in_the_file_before_any_node(tmp_path, capsys, monkeypatch, base, changes,
+                                                                       expected, command):
+    path = experiment_file(tmp_path, base, **changes)
+    assert one_line_error([command, path], capsys, monkeypatch).endswith(f"{path}: {expected}")
+
+
+@pytest.mark.parametrize("argv, expected", [
+    (["--t-min", "125", "--t-max", "25"], "--t-min 125 --t-max 25: expected finite bounds with --t-min below --t-max"),
+    (["--t-max", "nan"], "--t-min 24.85 --t-max nan: expected finite bounds with --t-min below --t-max"),
+    (["--jacket-t-max", "20"], "--jacket-t-max 20: expected a limit above the initial temperature T(0) = 25 °C"),
+    (["--rate-limit", "0"], "--rate-limit 0: expected a number > 0 (1/s)"),
+    (["--csv", "/tmp"], "--csv /tmp: is a directory; give a file name"),
+    (["--setpoint-out", "/no/such/dir/s.yaml"], "--setpoint-out /no/such/dir/s.yaml: no such directory /no/such/dir"),
+])
+def test_optimize_refuses_bad_options_before_the_first_solve(capsys, monkeypatch, argv, expected):
+    assert one_line_error(["optimize", JACKET, *argv], capsys, monkeypatch) == f"reactor-sim optimize: error: {expected}"
