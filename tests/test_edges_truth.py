@@ -77,3 +77,46 @@ def test_values_a_node_refuses_are_refused_in_the_file_before_any_node(tmp_path,
 ])
 def test_optimize_refuses_bad_options_before_the_first_solve(capsys, monkeypatch, argv, expected):
     assert one_line_error(["optimize", JACKET, *argv], capsys, monkeypatch) == f"reactor-sim optimize: error: {expected}"
+
+
+# --- 11, 12: sensor settings bounded; a divergence names its own cause -------------------------------------------
+@pytest.mark.parametrize("sensor, expected", [
+    ({"noise_std": 1e200}, "realism.sensor.noise_std: expected a number in [0, 1000], got 1e+200"),
+    ({"quantization": 1e200}, "realism.sensor.quantization: expected a number in [0, 1000], got 1e+200"),
+    ({"quantization": 1e-320}, "realism.sensor.quantization: expected 0 (none) or a resolution of at least 1e-09 °C, "
+                               "got 1e-320"),
+    ({"delay": 1_000_000_000}, "realism.sensor.delay: expected an integer in [0, 100000], got 1000000000"),
+])
+@pytest.mark.parametrize("command", [["simulate"], ["run"], ["montecarlo", "--samples", "2"]])
+def test_sensor_settings_beyond_their_range_are_one_line_in_every_command(tmp_path, capsys, monkeypatch, sensor,
+                                                                          expected, command):
+    path = experiment_file(tmp_path, PID, realism={"sensor": sensor})
+    err = one_line_error([command[0], path, *command[1:]], capsys, monkeypatch)
+    assert err.endswith(f"{path}: {expected}"), err
+
+
+def test_sensor_settings_live_and_the_noise_floor_cannot_overflow():
+    from reactor_sim.core.interface import parameter
+    from reactor_sim.core.realism import Realism, setting_error
+
+    assert parameter("plant", "noise_std").problem(1e308) == "noise_std: 1e+308 out of range [0.0, 1000.0]"
+    assert parameter("plant", "delay").problem(10 ** 9) == "delay: 1000000000 out of range [0, 100000]"
+    assert setting_error("quantization", 1e-320) == "expected 0 (none) or a resolution of at least 1e-09 °C, got 1e-320"
+    assert setting_error("quantization", 0.0) == setting_error("quantization", 1e-9) == ""
+    assert Realism(noise_std=1e200).band_floor == 2e200 and Realism(quantization=1e300).band_floor > 0
+
+
+@pytest.mark.parametrize("disturbance, cause", [
+    (1.7e308, "the step from T = 25 °C with u = 1, d = 1.7e+308 °C/s gave a non-finite state: dx/dt beyond the "
+              "float range"),
+    (-10.0, "the step from T = 0.08312 °C gave a non-finite state: it reached T = -0.02174 °C, where the celsius "
+            "Arrhenius law exp(-E/(R·T)) overflows (T in -7.083…0 °C)"),
+])
+def test_a_divergence_is_blamed_on_the_arrhenius_band_only_when_the_step_reaches_it(tmp_path, capsys, disturbance,
+                                                                                    cause):
+    import json
+
+    path = experiment_file(tmp_path, PID, disturbance={"profile": "constant", "value": disturbance})
+    code = cli.main(["simulate", path, "--json"])
+    report = json.loads(capsys.readouterr().out)
+    assert code == 1 and report["diverged"]["cause"] == cause

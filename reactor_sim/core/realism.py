@@ -49,6 +49,8 @@ STATE_NAMES = ("C_A", "C_B", "T")
 STATE_KEYS = tuple(f"initial_state.{name}" for name in STATE_NAMES)
 UNCERTAIN_KEYS = MODEL_CONSTANTS + STATE_KEYS
 PLANT_STREAM, NOISE_STREAM = 0, 1
+#: the finest resolution, °C, of a quantising sensor (q·round(y/q) overflows for a subnormal q: every reading inf)
+MIN_QUANTIZATION = 1e-9
 
 
 class RealismError(ValueError):
@@ -103,7 +105,7 @@ class Realism:
     def band_floor(self) -> float:
         """The narrowest settling/recovery band (°C) the sensor can verify: 2σ of its reading error, the noise
         σ and the quantisation's q/√12 (metrics module docstring); 0 for an exact sensor (the thesis' band)."""
-        return 2.0 * math.sqrt(self.noise_std ** 2 + self.quantization ** 2 / 12.0)
+        return 2.0 * math.hypot(self.noise_std, self.quantization / math.sqrt(12.0))
 
     def spec(self) -> dict:
         """The settings as an experiment file's `realism` mapping."""
@@ -126,6 +128,15 @@ def _number(value, key, *, nonnegative=True, allow_inf=False) -> float:
     if nonnegative and value < 0:
         raise RealismError(f"{key}: expected a non-negative number, got {value!r}")
     return float(value)
+
+
+def _quantization(value, key) -> float:
+    """A sensor resolution: 0 (none) or at least MIN_QUANTIZATION."""
+    value = _number(value, key)
+    if 0.0 < value < MIN_QUANTIZATION:
+        raise RealismError(f"{key}: expected 0 (none) or a resolution of at least {MIN_QUANTIZATION:g} °C, "
+                           f"got {value!r}")
+    return value
 
 
 def _mapping(value, key, allowed) -> dict:
@@ -182,7 +193,7 @@ def realism_from_spec(spec, reactor: ReactorParameters, initial_state) -> Realis
         raise RealismError(f"realism.seed: expected an integer >= 0, got {seed!r}")
     sensor = _mapping(spec.get("sensor"), "realism.sensor", SENSOR_KEYS)
     noise_std = _number(sensor.get("noise_std", 0.0), "realism.sensor.noise_std")
-    quantization = _number(sensor.get("quantization", 0.0), "realism.sensor.quantization")
+    quantization = _quantization(sensor.get("quantization", 0.0), "realism.sensor.quantization")
     delay = sensor.get("delay", 0)
     if isinstance(delay, bool) or not isinstance(delay, int) or delay < 0:
         raise RealismError(f"realism.sensor.delay: expected a whole number of samples >= 0, got {delay!r}")
@@ -208,6 +219,8 @@ def setting_error(name: str, value) -> str:
         elif name == "rate_limit":
             if not _number(value, name, allow_inf=True) > 0:
                 return "expected a number > 0 (inf: none)"
+        elif name == "quantization":
+            _quantization(value, name)
         else:
             _number(value, name)
     except RealismError as error:

@@ -26,8 +26,8 @@ from reactor_sim.core.instruments import (SENSOR_COLUMNS, SENSOR_DELAY, SENSOR_N
                                           VALVE_COLUMNS, VALVE_INITIAL, VALVE_LAG_COEFFICIENT, VALVE_RATE_STEP,
                                           reading_lane, sensor_row, valve_lane, valve_rows)  # noqa: F401
 from reactor_sim.core.jit import lane_kernels, lanes_one_at_a_time, prange
-from reactor_sim.core.model import (ReactorParameters, arrhenius_singular_band, rk4_lane, rk4_stable_step, rk4_step,
-                                    steady_input)
+from reactor_sim.core.model import (ReactorParameters, arrhenius_singular_band, derivatives, rk4_lane,
+                                    rk4_stable_step, rk4_step, steady_input)
 from reactor_sim.core.realism import noise_stream
 
 DIVERGENCE_LIMIT = 1e7
@@ -263,13 +263,31 @@ def divergence(experiment, result: SimulationResult) -> dict | None:
     x = result.x[k]
     u = result.valve[k] if result.valve is not None else result.u[k]
     following = rk4_step(x, u, result.d[k], experiment.h, experiment.reactor)
+    low, high = arrhenius_singular_band(experiment.reactor)
+    singular = [t for t in stage_temperatures(x, u, result.d[k], experiment.h, experiment.reactor) if low < t <= high]
     if np.all(np.isfinite(following)):
         cause = f"|T| = {abs(following[2]):.3g} °C exceeded {DIVERGENCE_LIMIT:g} °C"
+    elif singular:
+        cause = (f"the step from T = {x[2]:.4g} °C gave a non-finite state: it reached T = {singular[0]:.4g} °C, "
+                 f"where the {experiment.reactor.arrhenius_unit} Arrhenius law exp(-E/(R·T)) overflows "
+                 f"(T in {low:.4g}…{high:.4g} °C)")
     else:
-        low, high = arrhenius_singular_band(experiment.reactor)
-        cause = (f"the step from T = {x[2]:.4g} °C gave a non-finite state: the {experiment.reactor.arrhenius_unit} "
-                 f"Arrhenius law exp(-E/(R·T)) overflows for T in {low:.4g}…{high:.4g} °C")
+        cause = (f"the step from T = {x[2]:.4g} °C with u = {u:.4g}, d = {result.d[k]:.4g} °C/s gave a non-finite "
+                 f"state: dx/dt beyond the float range")
     return {"time": float(result.t[k]), "cause": cause}
+
+
+def stage_temperatures(x, u, d, h: float, params: ReactorParameters) -> list[float]:
+    """The temperatures at which one RK4 step (model.rk4_lane) evaluates the model: x's and its three stages'."""
+    x = np.asarray(x, dtype=float)
+    with np.errstate(all="ignore"):
+        slope = derivatives(x, u, d, params)
+        temperatures = [float(x[2])]
+        for fraction in (0.5, 0.5, 1.0):
+            stage = x + fraction * h * slope
+            temperatures.append(float(stage[2]))
+            slope = derivatives(stage, u, d, params)
+    return temperatures
 
 
 def step_warnings(experiment) -> list[str]:

@@ -88,6 +88,9 @@ class PlantNode(TableNode):
         self.lockstep = value("lockstep")
         self.clock_interval = value("clock_interval")
         self.settings = {entry.name: value(entry.name) for entry in interface.PLANT if not entry.read_only}
+        for name in INSTRUMENT_SETTINGS:
+            if why := setting_error(name, self.settings[name]):
+                raise NodeStartError(f"{name}={self.settings[name]!r}: {why}")
         self.restart_state()
 
         self.clock_msg = Clock()
