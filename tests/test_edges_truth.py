@@ -120,3 +120,49 @@ def test_a_divergence_is_blamed_on_the_arrhenius_band_only_when_the_step_reaches
     code = cli.main(["simulate", path, "--json"])
     report = json.loads(capsys.readouterr().out)
     assert code == 1 and report["diverged"]["cause"] == cause
+
+
+# --- 3: an NMPC whose path limit the batch starts beyond ---------------------------------------------------------
+@pytest.mark.parametrize("command", ["run", "simulate"])
+@pytest.mark.parametrize("t_max", [20.0, 25.0])
+def test_nmpc_t_max_not_above_the_initial_temperature_is_refused(tmp_path, capsys, monkeypatch, command, t_max):
+    path = experiment_file(tmp_path, NMPC, nmpc={"t_max": t_max})
+    assert one_line_error([command, path], capsys, monkeypatch).endswith(
+        f"{path}: nmpc.t_max: expected a limit above the initial temperature T(0) = 25 °C (below it every solve is "
+        f"infeasible), got {t_max}")
+
+
+# --- 1: simulate runs the loop the file describes ------------------------------------------------------------------
+def simulate_json(argv, capsys) -> tuple[int, dict]:
+    import json
+
+    code = cli.main(["simulate", *map(str, argv), "--json"])
+    return code, json.loads(capsys.readouterr().out)
+
+
+@pytest.mark.parametrize("base, loop", [(CASCADE, "cascade"), (NMPC, "nmpc")])
+def test_simulate_runs_the_cascade_or_the_nmpc_of_the_file(tmp_path, capsys, base, loop):
+    from reactor_sim.core.cascade_simulation import run_cascade
+    from reactor_sim.core.experiment import evaluate, load_experiment
+    from reactor_sim.core.nmpc_simulation import run_nmpc
+    from reactor_sim.core.simulate import run_experiment
+
+    path = experiment_file(tmp_path, base, duration=600.0)
+    experiment = load_experiment(path)
+    code, report = simulate_json([path], capsys)
+    expected = run_cascade(experiment) if loop == "cascade" else run_nmpc(experiment)[0]
+    figures = evaluate(experiment, expected.t, expected.ys, expected.y, expected.u, expected.x[:, :2])
+    plain = run_experiment(experiment)
+    plain_figures = evaluate(experiment, plain.t, plain.ys, plain.y, plain.u, plain.x[:, :2])
+    assert code == 0 and report["complete"] and report["faults"] == []
+    assert report["controller"] == ("cascade/tdof_npid" if loop == "cascade" else "nmpc")
+    assert report["metrics"]["IAE"] == figures["IAE"] and report["metrics"]["C_B_final"] == figures["C_B_final"]
+    assert abs(report["metrics"]["IAE"] - plain_figures["IAE"]) > 1.0     # not the plain loop's figure
+
+
+def test_simulate_of_an_nmpc_whose_solves_fail_names_the_fallbacks_and_exits_5(tmp_path, capsys):
+    path = experiment_file(tmp_path, NMPC, duration=120.0, nmpc={"max_iterations": 1})
+    code, report = simulate_json([path], capsys)
+    assert code == 5 and not report["complete"]
+    assert report["faults"] == ["the NMPC fell back 2 time(s) (a solve failed: the last plan's move or safe_u "
+                                "applied): not the NMPC's optimum"]

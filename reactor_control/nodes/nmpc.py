@@ -110,8 +110,9 @@ class NMPCNode(TableNode):
             position[0], position[1] = record.solve_time_s, float(record.iterations)
             if record.fallback:
                 self.diagnostics.count("solver_fallbacks")
-                self.get_logger().warn(f"NMPC solve at t = {k * self.h:g} s failed ({record.status}): "
-                                       f"fallback u = {record.u:g}", throttle_duration_sec=WARN_THROTTLE_S)
+                message = f"NMPC solve at t = {k * self.h:g} s failed ({record.status}): fallback u = {record.u:g}"
+                self.diagnostics.report(Diagnostics.WARN, message)     # at once: the runner reports the count
+                self.get_logger().warn(message, throttle_duration_sec=WARN_THROTTLE_S)
             position[2] = float(self.controller.diagnostics.failures)
         self.sent[k] = self.u
         self.sent.pop(k - 2, None)

@@ -113,6 +113,14 @@ class Experiment:
     def steps(self) -> int:
         return int(round(self.duration / self.h))
 
+    @property
+    def controller_name(self) -> str:
+        """What controls the temperature: 'nmpc', 'cascade/<type>' (the outer loop over the controller) or the
+        controller's type."""
+        if self.nmpc is not None:
+            return "nmpc"
+        return f"cascade/{self.controller_type}" if self.cascade is not None else self.controller_type
+
     def with_changes(self, **changes) -> "Experiment":
         return replace(self, **changes)
 
@@ -247,7 +255,7 @@ def experiment_from_dict(data, source: str = "<experiment>") -> Experiment:
                                              "sensor.delay": ("delay", realism.delay),
                                              "seed": ("noise_seed", realism.seed), "actuator.lag": ("lag", realism.lag),
                                              "actuator.rate_limit": ("rate_limit", realism.rate_limit)})
-    nmpc = _nmpc(data.get("nmpc"), h, duration, where)
+    nmpc = _nmpc(data.get("nmpc"), h, duration, float(state[2]), where)
     if cascade is not None and nmpc is not None:
         where.fail("nmpc", "no cascade section beside it (the NMPC replaces the controller, the cascade its setpoint)",
                    data.get("nmpc"))
@@ -310,7 +318,7 @@ def _cascade(spec, h: float, where) -> CascadeSettings | None:
     return settings
 
 
-def _nmpc(spec, h: float, duration: float, where) -> NMPCSettings | None:
+def _nmpc(spec, h: float, duration: float, initial_temperature: float, where) -> NMPCSettings | None:
     """The optional nmpc section as NMPCSettings (batch_end = the duration); errors name nmpc.<key>."""
     if spec is None:
         return None
@@ -322,6 +330,9 @@ def _nmpc(spec, h: float, duration: float, where) -> NMPCSettings | None:
         raise ExperimentError(f"{where.source}: nmpc.{error}") from None
     if whole_samples(settings.period, h, "period") < 1:
         where.fail("nmpc.period", f"at least one sample h = {h}", spec["period"])
+    if not settings.t_max > initial_temperature:
+        where.fail("nmpc.t_max", f"a limit above the initial temperature T(0) = {initial_temperature:g} °C (below it "
+                   f"every solve is infeasible)", spec["t_max"])
     _node_values(where, "nmpc", "nmpc", {name: (name, getattr(settings, name)) for name in spec})
     return settings
 

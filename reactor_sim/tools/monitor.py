@@ -76,6 +76,7 @@ class Monitor:
         self.recorded_until_ns = -1
         self.alarm = None
         self.failsafe_engaged = 0
+        self.solver_fallbacks = 0
         self.signals_complete_at = None
         #: real time: loop topics a second publisher (a value published by hand) wrote to
         self.overrides: list[str] = []
@@ -177,6 +178,8 @@ class Monitor:
                     self.readers[(node, value.key.split(" ", 1)[1])] = int(value.value)
                 elif value.key == "failsafe_engaged" and node == "plant":
                     self.failsafe_engaged = max(self.failsafe_engaged, int(value.value))
+                elif value.key == "solver_fallbacks" and node == "nmpc":
+                    self.solver_fallbacks = max(self.solver_fallbacks, int(value.value))
             if status.level == status.ERROR and self.alarm is None:
                 self.alarm = f"{status.name}: {status.message}"
 

@@ -17,7 +17,7 @@ METRIC_LABELS = {"Mp": "Mp (%)", "ts": "ts (s)", "M_peak": "M_peak (°C)", "t_rc
 
 def metrics_json(experiment: Experiment, metrics: dict, source: str) -> dict:
     """Machine-readable metrics of one run (None where a metric is undefined, with the reason)."""
-    return {"experiment": experiment.name, "controller": experiment.controller_type, "kind": experiment.metric_kind,
+    return {"experiment": experiment.name, "controller": experiment.controller_name, "kind": experiment.metric_kind,
             "source": source, "metrics": {k: v for k, v in metrics.items() if k not in ("undefined", "steps")},
             "undefined": metrics.get("undefined", {}), **({"steps": metrics["steps"]} if "steps" in metrics else {})}
 
@@ -31,7 +31,7 @@ def format_value(value, reason: str | None = None) -> str:
 def metrics_report(experiment: Experiment, metrics: dict, source: str) -> str:
     """Human-readable metrics of one run, one metric a line."""
     undefined = metrics.get("undefined", {})
-    lines = [f"{experiment.name} ({experiment.controller_type}, {experiment.metric_kind} test, {source})"]
+    lines = [f"{experiment.name} ({experiment.controller_name}, {experiment.metric_kind} test, {source})"]
     for key, value in metrics.items():
         if key == "undefined":
             continue

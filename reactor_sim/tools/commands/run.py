@@ -94,6 +94,9 @@ def main(args) -> int:
     if graph.monitor.failsafe_engaged:
         graph.faults.insert(0, f"the plant applied the fail-safe u {graph.monitor.failsafe_engaged} time(s) (controller "
                                f"silent longer than controller_timeout): not the experiment's controller")
+    if graph.monitor.solver_fallbacks:
+        graph.faults.insert(0, f"the NMPC fell back {graph.monitor.solver_fallbacks} time(s) (a solve failed: the last "
+                               f"plan's move or safe_u applied): not the NMPC's optimum")
     if args.json:
         report = metrics_json(experiment, metrics, source)
         report.update(complete=not graph.faults, faults=graph.faults, overrides=graph.monitor.overrides,

@@ -1,10 +1,17 @@
-"""`reactor-sim simulate EXPERIMENT.yaml [--json] [--csv FILE] [--plot FILE.png]`: the offline closed loop."""
+"""`reactor-sim simulate EXPERIMENT.yaml [--json] [--csv FILE] [--plot FILE.png]`: the offline closed loop.
+
+The loop the experiment describes: the controller over lanes (reactor_sim.core.simulate), the cascade's outer
+loop around it (cascade_simulation.py) or the NMPC in its place (nmpc_simulation.py), as `run` runs the graph. A
+run with NMPC fallbacks prints its metrics and the fault, exit 5 (as `run`).
+"""
 from __future__ import annotations
 
 import json
 import sys
 
+from reactor_sim.core.cascade_simulation import run_cascade
 from reactor_sim.core.experiment import evaluate, load_experiment
+from reactor_sim.core.nmpc_simulation import run_nmpc
 from reactor_sim.core.simulate import divergence, run_experiment, step_warnings
 from reactor_sim.tools import arguments
 from reactor_sim.tools.report import metrics_json, metrics_report, plot_runs, write_csv
@@ -17,6 +24,22 @@ def add_arguments(parser) -> None:
     parser.add_argument("--plot", metavar="FILE.png", help="plot y, ys and u against t")
 
 
+#: the run ended but is not the experiment's controller alone (run.py's code for the same)
+EXIT_INCOMPLETE = 5
+
+
+def offline_run(experiment):
+    """(result, faults) of the experiment's loop: plain, cascade or NMPC; faults name NMPC fallbacks."""
+    if experiment.cascade is not None:
+        return run_cascade(experiment), []
+    if experiment.nmpc is not None:
+        result, controller = run_nmpc(experiment)
+        failures = controller.diagnostics.failures
+        return result, [f"the NMPC fell back {failures} time(s) (a solve failed: the last plan's move or safe_u "
+                        f"applied): not the NMPC's optimum"] if failures else []
+    return run_experiment(experiment), []
+
+
 def main(args) -> int:
     if args.csv:
         arguments.output_file(args.csv, "--csv")
@@ -26,7 +49,7 @@ def main(args) -> int:
     warnings = step_warnings(experiment)
     for warning in warnings:
         print(f"warning: {experiment.name}: {warning}", file=sys.stderr)
-    result = run_experiment(experiment)
+    result, faults = offline_run(experiment)
     diverged = divergence(experiment, result)
     metrics = evaluate(experiment, result.t, result.ys, result.y, result.u, result.x[:, :2])
     if diverged:
@@ -37,11 +60,13 @@ def main(args) -> int:
         metrics = {**dict.fromkeys(names), "undefined": dict.fromkeys(names, reason)}
     if args.json:
         print(json.dumps({**metrics_json(experiment, metrics, "simulate"), "diverged": diverged,
-                          "warnings": warnings}, indent=2))
+                          "warnings": warnings, "complete": not faults, "faults": faults}, indent=2))
     else:
         print(metrics_report(experiment, metrics, "simulate"))
     if args.csv:
         write_csv(args.csv, result)
     if args.plot:
-        plot_runs(args.plot, [(experiment.controller_type, result.t, result.ys, result.y, result.u)], experiment.name)
-    return 1 if diverged else 0
+        plot_runs(args.plot, [(experiment.controller_name, result.t, result.ys, result.y, result.u)], experiment.name)
+    for fault in faults:
+        print(f"reactor-sim simulate: error: {fault}", file=sys.stderr)
+    return 1 if diverged else EXIT_INCOMPLETE if faults else 0

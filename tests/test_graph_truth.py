@@ -1,0 +1,54 @@
+"""Issue 20, "every command says the truth" (round 2), through the real node graph (processes over Fast DDS,
+localhost discovery): a run that is not the experiment's controller alone exits nonzero and names why, and its
+JSON names the loop that ran.
+"""
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+import yaml
+
+from tests.rosgraph import ros_env, run_experiments_through_the_graph
+
+pytestmark = pytest.mark.ros
+
+ROOT = Path(__file__).resolve().parents[1]
+DOMAIN_ID = 67
+RUN_TIMEOUT_S = 600
+
+
+def variant(source: str, out: Path, name: str, duration: float, **sections) -> Path:
+    data = yaml.safe_load((ROOT / "config" / source).read_text())
+    data.update(name=name, duration=duration)
+    for section, values in sections.items():
+        data[section].update(values)
+    path = out / f"{name}.yaml"
+    path.write_text(yaml.safe_dump(data, sort_keys=False))
+    return path
+
+
+@pytest.fixture(scope="module")
+def graph_runs(tmp_path_factory):
+    out = tmp_path_factory.mktemp("truth_runs")
+    paths = [variant("nmpc_kelvin.yaml", out, "nmpc_cut_off", 30.0, nmpc={"period": 6.0, "max_iterations": 1}),
+             variant("cascade_kelvin.yaml", out, "cascade_short", 30.0)]
+    return run_experiments_through_the_graph(paths, out, ros_env(DOMAIN_ID), RUN_TIMEOUT_S)
+
+
+def test_an_nmpc_run_whose_solves_fail_names_the_fallbacks_and_exits_5(graph_runs):
+    """Item 3: every solve cut off after one IPOPT iteration: the run is not the NMPC's optimum."""
+    code, output = graph_runs["nmpc_cut_off"]
+    assert code == 5, output
+    report = json.loads(next(line for line in output.splitlines() if line.startswith("{")))
+    assert report["controller"] == "nmpc" and report["complete"] is False
+    assert any(f.startswith("the NMPC fell back ") and f.endswith("not the NMPC's optimum") for f in report["faults"])
+
+
+def test_the_json_of_a_cascade_run_names_the_cascade(graph_runs):
+    """Item 1: the JSON names the loop that ran (it said the inner controller's type, or 'pid' for the NMPC)."""
+    code, output = graph_runs["cascade_short"]
+    assert code == 0, output
+    report = json.loads(next(line for line in output.splitlines() if line.startswith("{")))
+    assert report["controller"] == "cascade/tdof_npid" and report["complete"] is True
