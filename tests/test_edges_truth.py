@@ -56,7 +56,8 @@ def experiment_file(tmp_path, data, **changes) -> str:
                                               "1180591620717411303424"),
     (NMPC, {"nmpc": {"max_iterations": 10 ** 30}}, "nmpc.max_iterations: expected an integer in [1, 2147483647], "
                                                    "got 1000000000000000000000000000000"),
-    (NMPC, {"nmpc": {"period": 1e-300}}, "nmpc.period: expected at least one sample h = 0.05, got 1e-300"),
+    (NMPC, {"nmpc": {"period": 1e-300}}, "nmpc.period: expected at least batch_end / 1000 = 3.6 s (at most 1000 "
+                                         "moves up to the batch end), got 1e-300"),
     (PID, {"realism": {"seed": 2 ** 64}}, "realism.seed: expected an integer in [0, 9223372036854775807], "
                                           "got 18446744073709551616"),
 ])
@@ -166,3 +167,18 @@ def test_simulate_of_an_nmpc_whose_solves_fail_names_the_fallbacks_and_exits_5(t
     assert code == 5 and not report["complete"]
     assert report["faults"] == ["the NMPC fell back 2 time(s) (a solve failed: the last plan's move or safe_u "
                                 "applied): not the NMPC's optimum"]
+
+
+# --- 18: every problem size bounded -------------------------------------------------------------------------------
+@pytest.mark.parametrize("command", ["run", "simulate"])
+def test_an_nmpc_period_of_h_is_refused_before_the_problem_is_built(tmp_path, capsys, monkeypatch, command):
+    path = experiment_file(tmp_path, NMPC, nmpc={"period": 0.05})
+    assert one_line_error([command, path], capsys, monkeypatch).endswith(
+        f"{path}: nmpc.period: expected at least batch_end / 1000 = 3.6 s (at most 1000 moves up to the batch end), "
+        f"got 0.05")
+
+
+@pytest.mark.parametrize("intervals", [0, 1001, 1_000_000])
+def test_optimize_intervals_are_bounded(capsys, monkeypatch, intervals):
+    assert one_line_error(["optimize", JACKET, "--intervals", intervals], capsys, monkeypatch) == (
+        f"reactor-sim optimize: error: --intervals {intervals}: expected an integer in [1, 1000]")

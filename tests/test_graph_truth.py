@@ -52,3 +52,15 @@ def test_the_json_of_a_cascade_run_names_the_cascade(graph_runs):
     assert code == 0, output
     report = json.loads(next(line for line in output.splitlines() if line.startswith("{")))
     assert report["controller"] == "cascade/tdof_npid" and report["complete"] is True
+
+
+def test_an_nmpc_node_with_a_period_of_h_refuses_to_start_in_one_line():
+    """Item 18: it built its problem for minutes, growing, deaf to SIGINT; now one line and exit 2 at start."""
+    from tests.rosgraph import NodeProcess
+
+    with NodeProcess.start(["nmpc", "--ros-args", "-p", "period:=0.05"], ros_env(DOMAIN_ID + 1)) as node:
+        code = node.wait(timeout=60)
+        output = node.output()
+    assert code == 2, output
+    assert "period: expected at least batch_end / 1000 = 3.6 s (at most 1000 moves up to the batch end), got 0.05" \
+        in output and "Traceback" not in output

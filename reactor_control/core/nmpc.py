@@ -20,7 +20,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from reactor_sim.core.model import ReactorParameters
-from reactor_sim.core.optimal_control import COLLOCATION_DEGREE, collocation_matrices, casadi_derivatives
+from reactor_sim.core.optimal_control import (COLLOCATION_DEGREE, MAX_INTERVALS, casadi_derivatives,
+                                               collocation_matrices)
 
 #: IPOPT starts from the shifted previous primal-dual solution, close to the bounds it was at
 WARM_START_OPTIONS = {"ipopt.warm_start_init_point": "yes", "ipopt.warm_start_bound_push": 1e-9,
@@ -55,6 +56,10 @@ def nmpc_errors(settings: NMPCSettings) -> list[str]:
         value = getattr(settings, name)
         if not (_number(value) and math.isfinite(value) and value > 0):
             errors.append(f"{name}: expected a finite number > 0, got {value!r}")
+    if not errors and settings.batch_end / settings.period > MAX_INTERVALS:
+        shortest = settings.batch_end / MAX_INTERVALS
+        errors.append(f"period: expected at least batch_end / {MAX_INTERVALS} = {shortest:g} s (at most "
+                      f"{MAX_INTERVALS} moves up to the batch end), got {settings.period!r}")
     for name in ("t_max", "rate_limit"):
         value = getattr(settings, name)
         if not (_number(value) and not math.isnan(value) and value > 0):

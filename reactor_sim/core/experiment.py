@@ -328,8 +328,6 @@ def _nmpc(spec, h: float, duration: float, initial_temperature: float, where) ->
         whole_samples(settings.period, h, "period")
     except (TypeError, ValueError) as error:
         raise ExperimentError(f"{where.source}: nmpc.{error}") from None
-    if whole_samples(settings.period, h, "period") < 1:
-        where.fail("nmpc.period", f"at least one sample h = {h}", spec["period"])
     if not settings.t_max > initial_temperature:
         where.fail("nmpc.t_max", f"a limit above the initial temperature T(0) = {initial_temperature:g} °C (below it "
                    f"every solve is infeasible)", spec["t_max"])

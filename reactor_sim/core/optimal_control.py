@@ -22,6 +22,10 @@ import numpy as np
 from reactor_sim.core.model import KELVIN, ZERO_CELSIUS_IN_KELVIN, ReactorParameters, rk4_step
 
 COLLOCATION_DEGREE = 3
+#: the most collocation intervals of one NLP (optimize --intervals, the NMPC's moves up to the batch end): one
+#: of 1000 builds in about 10 s on a loaded 2-core machine and stays under 100 MB; 72 000 (an NMPC period of h)
+#: built for minutes, growing without bound
+MAX_INTERVALS = 1000
 DEFAULT_IPOPT_OPTIONS = {"ipopt.print_level": 0, "ipopt.tol": 1e-10, "ipopt.max_iter": 3000, "print_time": False,
                          "ipopt.sb": "yes"}
 

@@ -18,7 +18,8 @@ from pathlib import Path
 import yaml
 
 from reactor_sim.core.experiment import load_experiment
-from reactor_sim.core.optimal_control import OptimisationError, optimal_jacket, optimal_temperature, simulate_input
+from reactor_sim.core.optimal_control import (MAX_INTERVALS, OptimisationError, optimal_jacket, optimal_temperature,
+                                              simulate_input)
 from reactor_sim.tools import arguments
 
 EXIT_FAILED = 1
@@ -100,6 +101,8 @@ def plot(path, free, jacket) -> None:
 
 def check_arguments(args, experiment) -> None:
     """Every option checked before the first solve (issue 20): one line naming it, exit 2."""
+    if not 1 <= args.intervals <= MAX_INTERVALS:
+        raise ValueError(f"--intervals {args.intervals}: expected an integer in [1, {MAX_INTERVALS}]")
     if not math.isfinite(args.t_min) or not math.isfinite(args.t_max) or not args.t_min < args.t_max:
         raise ValueError(f"--t-min {args.t_min:g} --t-max {args.t_max:g}: expected finite bounds with "
                          f"--t-min below --t-max")
@@ -115,8 +118,6 @@ def check_arguments(args, experiment) -> None:
 
 def main(args) -> int:
     experiment = load_experiment(args.experiment)
-    if args.intervals < 1:
-        raise ValueError(f"--intervals must be >= 1, got {args.intervals}")
     check_arguments(args, experiment)
     c_a0, c_b0, _ = experiment.initial_state
     try:
