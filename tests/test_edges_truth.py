@@ -182,3 +182,84 @@ def test_an_nmpc_period_of_h_is_refused_before_the_problem_is_built(tmp_path, ca
 def test_optimize_intervals_are_bounded(capsys, monkeypatch, intervals):
     assert one_line_error(["optimize", JACKET, "--intervals", intervals], capsys, monkeypatch) == (
         f"reactor-sim optimize: error: --intervals {intervals}: expected an integer in [1, 1000]")
+
+
+# --- 14: output paths checked before any work, written all or nothing; a directory is no experiment ---------------
+@pytest.mark.parametrize("command", ["simulate", "run", "optimize", "montecarlo"])
+def test_a_directory_as_the_experiment_is_one_line(tmp_path, capsys, monkeypatch, command):
+    assert one_line_error([command, tmp_path], capsys, monkeypatch).endswith(
+        f"{tmp_path}: the experiment file is a directory, not a regular file")
+
+
+@pytest.mark.parametrize("argv, expected", [
+    (["montecarlo", "{pid}", "--samples", "2", "--runs", "{dir}"], "--runs {dir}: is a directory; give a file name"),
+    (["montecarlo", "{pid}", "--samples", "2", "--plot-dir", "{dir}/none"], "--plot-dir {dir}/none: no such "
+                                                                            "directory"),
+    (["optimize", JACKET, "--experiment-out", "{dir}"], "--experiment-out {dir}: is a directory; give a file name"),
+    (["optimize", JACKET, "--plot", "{dir}"], "--plot {dir}: is a directory; give a file name ending in .png"),
+    (["optimize", JACKET, "--plot", "name"], "--plot name: expected a file name ending in one of .png, .pdf, .svg, "
+                                             ".jpg, .jpeg, .eps, .ps, .tif, .tiff, .webp"),
+    (["simulate", "{pid}", "--csv", "{dir}"], "--csv {dir}: is a directory; give a file name"),
+])
+def test_bad_output_paths_are_refused_before_any_work(tmp_path, capsys, monkeypatch, argv, expected):
+    """{dir} is a directory named runs.csv (the issue's `--runs DIR.csv`)."""
+    directory = tmp_path / "runs.csv"
+    directory.mkdir()
+    names = {"{pid}": str(CONFIG / "pid_setpoint.yaml"), "{dir}": str(directory)}
+    for key, value in names.items():
+        argv = [str(a).replace(key, value) for a in argv]
+        expected = expected.replace(key, value)
+    err = one_line_error(argv, capsys, monkeypatch)
+    assert err == f"reactor-sim {argv[0]}: error: {expected}"
+    assert not list(tmp_path.glob("*.png")) and not list(directory.iterdir())
+
+
+def test_an_output_in_a_read_only_directory_is_refused_before_the_run(tmp_path):
+    """A read-only bind mount in a mount namespace of the test's own (the check is the kernel's: access(2))."""
+    import shutil
+    import sys
+
+    if not shutil.which("unshare"):
+        pytest.skip("unshare(1) missing")
+    script = (f"mount --bind -o ro {tmp_path} {tmp_path} && exec {sys.executable} -m reactor_sim.tools.cli simulate "
+              f"{CONFIG / 'pid_setpoint.yaml'} --csv {tmp_path / 'x.csv'}")
+    done = subprocess.run(["unshare", "-rm", "sh", "-c", script], capture_output=True, text=True, timeout=120)
+    assert done.returncode == 2 and done.stdout == "", done
+    assert done.stderr == (f"reactor-sim simulate: error: --csv {tmp_path / 'x.csv'}: cannot write in {tmp_path} "
+                           f"(read-only or no permission)\n")
+
+
+def test_a_full_disk_while_writing_leaves_the_old_file_and_is_one_line(tmp_path, capsys, monkeypatch):
+    import errno
+
+    from reactor_sim.tools.commands import simulate
+
+    target = tmp_path / "run.csv"
+    target.write_text("the previous run\n")
+
+    def full_disk(path, result):
+        with open(path, "w") as handle:
+            handle.write("t,C_A\n")
+            handle.flush()
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    monkeypatch.setattr(simulate, "write_csv", full_disk)
+    assert cli.main(["simulate", str(CONFIG / "pid_setpoint.yaml"), "--csv", str(target)]) == 2
+    out, err = capsys.readouterr()
+    assert err.splitlines()[-1] == (f"reactor-sim simulate: error: --csv {target}: cannot write (No space left on "
+                                    f"device); nothing written")
+    assert target.read_text() == "the previous run\n" and sorted(p.name for p in tmp_path.iterdir()) == ["run.csv"]
+
+
+def test_outputs_are_written_whole_with_the_usual_mode(tmp_path, capsys):
+    import os
+    import stat
+
+    csv_path, plot_path = tmp_path / "run.csv", tmp_path / "run.png"
+    assert cli.main(["simulate", str(CONFIG / "pid_setpoint.yaml"), "--csv", str(csv_path), "--plot",
+                     str(plot_path)]) == 0
+    assert len(csv_path.read_text().splitlines()) == 4002 and plot_path.read_bytes()[:4] == b"\x89PNG"
+    umask = os.umask(0)
+    os.umask(umask)
+    assert stat.S_IMODE(csv_path.stat().st_mode) == 0o666 & ~umask
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["run.csv", "run.png"]

@@ -7,6 +7,7 @@ import yaml
 
 from reactor_control.core.controllers import CONTROLLER_TYPES, Gains, gain_errors
 from reactor_sim.core.bounded_yaml import BoundedYAMLError, load_file
+from reactor_sim.tools import arguments
 from reactor_sim.tools.errors import UserError
 
 PARAMETER_ORDER = ("controller_type", "kp", "ki", "kd", "alpha", "beta", "n", "sigma", "tf")
@@ -25,13 +26,18 @@ def check_params_path(path) -> None:
         raise UserError(f"{path}: directory {path.parent} does not exist")
     if path.is_dir():
         raise UserError(f"{path}: is a directory, expected a file name")
+    try:
+        arguments.output_file(path, "--params-out")
+    except ValueError as error:
+        raise UserError(str(error)) from None
 
 
 def write_params(path, controller_type: str, gains: dict, header: str) -> None:
     path = Path(path)
     check_params_path(path)
     text = yaml.safe_dump(params_document(controller_type, gains), sort_keys=False)
-    path.write_text("".join(f"# {line}\n" for line in header.splitlines()) + text)
+    with arguments.written(path, "--params-out") as target:
+        target.write_text("".join(f"# {line}\n" for line in header.splitlines()) + text)
 
 
 def load_controller_params(path) -> tuple[str, Gains]:

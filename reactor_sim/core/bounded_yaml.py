@@ -110,13 +110,14 @@ def read_text(path, what: str = "experiment file", max_bytes: int = MAX_BYTES) -
         raise BoundedYAMLError(f"{path}: {what} not found") from None
     except OSError as error:
         raise BoundedYAMLError(f"{path}: cannot open the {what}: {error.strerror}") from None
+    mode = os.fstat(descriptor).st_mode         # before fdopen, which refuses a directory with a traceback
+    if not stat.S_ISREG(mode):
+        os.close(descriptor)
+        kind = "a directory" if stat.S_ISDIR(mode) else "a FIFO" if stat.S_ISFIFO(mode) else \
+            "a socket" if stat.S_ISSOCK(mode) else "a device" if stat.S_ISCHR(mode) or stat.S_ISBLK(mode) \
+            else "not a regular file"
+        raise BoundedYAMLError(f"{path}: the {what} is {kind}, not a regular file")
     with os.fdopen(descriptor, "rb") as handle:
-        mode = os.fstat(handle.fileno()).st_mode
-        if not stat.S_ISREG(mode):
-            kind = "a directory" if stat.S_ISDIR(mode) else "a FIFO" if stat.S_ISFIFO(mode) else \
-                "a socket" if stat.S_ISSOCK(mode) else "a device" if stat.S_ISCHR(mode) or stat.S_ISBLK(mode) \
-                else "not a regular file"
-            raise BoundedYAMLError(f"{path}: the {what} is {kind}, not a regular file")
         try:
             data = handle.read(max_bytes + 1)
         except OSError as error:

@@ -1,12 +1,16 @@
 """Checks of command-line values shared by the sub-commands, made before any work or node starts (issue 11).
 
 Each raises ValueError with one line naming the option, which `reactor-sim` prints as its error (exit 2):
-an output file that is a directory or whose directory is missing, a plot file whose suffix matplotlib does
-not write, a ROS domain id outside what ROS 2 supports, a namespace that rcl would refuse
-(reactor_sim.core.ros_names).
+an output file that is a directory or whose directory is missing or not writable, a plot file whose suffix
+matplotlib does not write, a ROS domain id outside what ROS 2 supports, a namespace that rcl would refuse
+(reactor_sim.core.ros_names). Output files are written all or nothing (``written``, issue 20): a full disk
+leaves the old file or none, never a truncated one, and is one line too.
 """
 from __future__ import annotations
 
+import contextlib
+import os
+import tempfile
 from pathlib import Path
 
 from reactor_sim.core.ros_names import checked_namespace
@@ -27,7 +31,46 @@ def output_file(path, option: str, suffixes: tuple = ()) -> Path:
         raise ValueError(f"{option} {path}: no such directory {path.parent}")
     if suffixes and path.suffix.lower() not in suffixes:
         raise ValueError(f"{option} {path}: expected a file name ending in one of {', '.join(suffixes)}")
+    _writable(path.parent, f"{option} {path}")
     return path
+
+
+def output_directory(path, option: str) -> Path:
+    """A directory the command will write files into: it exists and can be written."""
+    path = Path(path)
+    if not path.is_dir():
+        raise ValueError(f"{option} {path}: no such directory")
+    _writable(path, f"{option} {path}")
+    return path
+
+
+def _writable(directory: Path, what: str) -> None:
+    if not os.access(directory, os.W_OK | os.X_OK):
+        raise ValueError(f"{what}: cannot write in {directory} (read-only or no permission)")
+
+
+@contextlib.contextmanager
+def written(path, option: str):
+    """Write ``path`` all or nothing: yields a temporary path beside it (same suffix, so matplotlib knows the
+    format), renamed over ``path`` once the body is done; an OSError (a full disk) removes it and becomes one
+    line naming the option. A path that exists and is not a regular file (/dev/null) is written in place."""
+    path = Path(path)
+    if path.exists() and not path.is_file():
+        yield path
+        return
+    descriptor, temporary = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=path.suffix)
+    os.close(descriptor)
+    try:
+        umask = os.umask(0o022)
+        os.umask(umask)
+        os.chmod(temporary, 0o666 & ~umask)
+        yield Path(temporary)
+        os.replace(temporary, path)
+    except OSError as error:
+        raise ValueError(f"{option} {path}: cannot write ({error.strerror or error}); nothing written") from None
+    finally:
+        with contextlib.suppress(FileNotFoundError):
+            os.unlink(temporary)
 
 
 def plot_file(path, option: str = "--plot") -> Path:

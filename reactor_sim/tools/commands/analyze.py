@@ -60,7 +60,8 @@ def main(args) -> int:
     if args.plot:
         curves = [(f"{CONTROLLER_LABELS.get(run.experiment.controller_type, run.experiment.controller_type)}"
                    f" ({run.path.name})", run.t, run.ys, run.y, run.u) for run in runs]
-        plot_runs(args.plot, curves, ", ".join(dict.fromkeys(run.experiment.name for run in runs)))
+        with arguments.written(args.plot, "--plot") as target:
+            plot_runs(target, curves, ", ".join(dict.fromkeys(run.experiment.name for run in runs)))
         if not args.json:
             print(f"written: {args.plot}")
     return 0

@@ -28,6 +28,7 @@ from reactor_control.tools.params_file import load_controller_params
 from reactor_sim.core import montecarlo
 from reactor_sim.core.experiment import load_experiment
 from reactor_sim.core.simulate import DIVERGENCE_LIMIT
+from reactor_sim.tools import arguments
 from reactor_sim.tools.errors import UserError, one_line
 from reactor_sim.tools import dask_engine
 from reactor_sim.tools.dask_engine import EngineError, ProgressBar
@@ -73,6 +74,10 @@ def _check(args) -> dask_engine.Connection:
         raise UserError(f"--runs {args.runs}: expected a .csv or .json file name")
     if args.runs and not Path(args.runs).resolve().parent.is_dir():
         raise UserError(f"--runs {args.runs}: directory {Path(args.runs).parent} does not exist")
+    if args.runs:
+        arguments.output_file(args.runs, "--runs")
+    if args.plot_dir:
+        arguments.output_directory(args.plot_dir, "--plot-dir")
     return dask_engine.connection_of(args)
 
 
@@ -170,9 +175,10 @@ def write_runs(path, reports) -> None:
             rows.append({"experiment": report["experiment"].name, "sample": int(index),
                          **{k: _plain(study.figures[k][j]) for k in keys}})
     if Path(path).suffix == ".json":
-        Path(path).write_text(json.dumps(strict_json(rows, {}), indent=1, allow_nan=False))
+        with arguments.written(path, "--runs") as target:
+            target.write_text(json.dumps(strict_json(rows, {}), indent=1, allow_nan=False))
         return
-    with open(path, "w", newline="") as handle:
+    with arguments.written(path, "--runs") as target, open(target, "w", newline="") as handle:
         writer = csv.DictWriter(handle, fieldnames=list(dict.fromkeys(key for row in rows for key in row)))
         writer.writeheader()
         writer.writerows(rows)
@@ -200,7 +206,8 @@ def plot(directory, report) -> list[str]:
     fig.suptitle(f"{experiment.name}: {len(study.indices)} sampled plants")
     fig.tight_layout()
     histograms = Path(directory) / f"{experiment.name}_histograms.png"
-    fig.savefig(histograms, dpi=110)
+    with arguments.written(histograms, "--plot-dir") as target:
+        fig.savefig(target, dpi=110)
     plt.close(fig)
 
     band = montecarlo.envelope(study)
@@ -217,7 +224,8 @@ def plot(directory, report) -> list[str]:
     ax.legend()
     fig.tight_layout()
     envelope_path = Path(directory) / f"{experiment.name}_envelope.png"
-    fig.savefig(envelope_path, dpi=110)
+    with arguments.written(envelope_path, "--plot-dir") as target:
+        fig.savefig(target, dpi=110)
     plt.close(fig)
     return [str(histograms), str(envelope_path)]
 

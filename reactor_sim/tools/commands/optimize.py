@@ -17,7 +17,7 @@ from pathlib import Path
 
 import yaml
 
-from reactor_sim.core.experiment import load_experiment
+from reactor_sim.core.experiment import load_experiment, read_experiment_text
 from reactor_sim.core.optimal_control import (MAX_INTERVALS, OptimisationError, optimal_jacket, optimal_temperature,
                                               simulate_input)
 from reactor_sim.tools import arguments
@@ -63,7 +63,7 @@ def summary(operation, check=None) -> dict:
 def write_experiment(path, source, operation, intervals, cascade: bool = False) -> None:
     """The source experiment file with its setpoint replaced by the optimal temperature; with ``cascade`` also a
     cascade section whose planned product is the optimal C_B(t) (reactor_control.core.cascade)."""
-    data = yaml.safe_load(Path(source).read_text())
+    data = read_experiment_text(source)[1]
     name = f"{data['name']}_{'cascade' if cascade else 'optimal'}"
     data["name"] = name
     data["description"] = (f"The yield-optimal temperature of `reactor-sim optimize {source} --intervals "
@@ -75,7 +75,8 @@ def write_experiment(path, source, operation, intervals, cascade: bool = False) 
         data["cascade"] = {"product_reference": [[float(t), float(c)] for t, c in zip(operation.t, operation.c_b)],
                            **CASCADE_DEFAULTS}
     data.setdefault("graph", {})["namespace"] = name
-    Path(path).write_text(yaml.safe_dump(data, sort_keys=False, default_flow_style=None, width=120))
+    with arguments.written(path, "--cascade-out" if cascade else "--experiment-out") as target:
+        target.write_text(yaml.safe_dump(data, sort_keys=False, default_flow_style=None, width=120))
 
 
 def plot(path, free, jacket) -> None:
@@ -114,6 +115,8 @@ def check_arguments(args, experiment) -> None:
     for option in ("setpoint_out", "experiment_out", "cascade_out", "csv"):
         if getattr(args, option):
             arguments.output_file(getattr(args, option), "--" + option.replace("_", "-"))
+    if args.plot:
+        arguments.plot_file(args.plot)
 
 
 def main(args) -> int:
@@ -144,19 +147,21 @@ def main(args) -> int:
               f"({jacket.iterations} IPOPT iterations, {jacket.solve_time_s:.2f} s)")
         print(f"    its u through the plant's RK4 (h = {experiment.h:g} s): C_B(t_f) = {check[-1, 1]:.6f}")
     if args.setpoint_out:
-        Path(args.setpoint_out).write_text(yaml.safe_dump(jacket.setpoint_spec(), sort_keys=False,
-                                                          default_flow_style=None, width=120))
+        with arguments.written(args.setpoint_out, "--setpoint-out") as target:
+            target.write_text(yaml.safe_dump(jacket.setpoint_spec(), sort_keys=False, default_flow_style=None,
+                                             width=120))
     if args.experiment_out:
         write_experiment(args.experiment_out, experiment.source, jacket, args.intervals)
     if args.cascade_out:
         write_experiment(args.cascade_out, experiment.source, jacket, args.intervals, cascade=True)
     if args.csv:
-        with open(args.csv, "w", newline="") as handle:
+        with arguments.written(args.csv, "--csv") as target, open(target, "w", newline="") as handle:
             writer = csv.writer(handle)
             writer.writerow(["t", "C_A", "C_B", "T", "u"])
             for k, t in enumerate(jacket.t):
                 u = jacket.control[min(k, len(jacket.control) - 1)]
                 writer.writerow([repr(float(v)) for v in (t, jacket.c_a[k], jacket.c_b[k], jacket.temperature[k], u)])
     if args.plot:
-        plot(args.plot, free, jacket)
+        with arguments.written(args.plot, "--plot") as target:
+            plot(target, free, jacket)
     return 0

@@ -90,7 +90,8 @@ def main(args) -> int:
     source = f"ROS graph, {mode}"
     if args.csv:
         samples.x[:, 2] = samples.y
-        write_csv(args.csv, samples)
+        with arguments.written(args.csv, "--csv") as path:
+            write_csv(path, samples)
     if graph.monitor.failsafe_engaged:
         graph.faults.insert(0, f"the plant applied the fail-safe u {graph.monitor.failsafe_engaged} time(s) (controller "
                                f"silent longer than controller_timeout): not the experiment's controller")

@@ -64,9 +64,11 @@ def main(args) -> int:
     else:
         print(metrics_report(experiment, metrics, "simulate"))
     if args.csv:
-        write_csv(args.csv, result)
+        with arguments.written(args.csv, "--csv") as path:
+            write_csv(path, result)
     if args.plot:
-        plot_runs(args.plot, [(experiment.controller_name, result.t, result.ys, result.y, result.u)], experiment.name)
+        with arguments.written(args.plot, "--plot") as path:
+            plot_runs(path, [(experiment.controller_name, result.t, result.ys, result.y, result.u)], experiment.name)
     for fault in faults:
         print(f"reactor-sim simulate: error: {fault}", file=sys.stderr)
     return 1 if diverged else EXIT_INCOMPLETE if faults else 0

@@ -30,7 +30,7 @@ from reactor_control.tools.params_file import PARAMETER_ORDER, check_params_path
 from reactor_control.core.tuning.robust import DEFAULT_FILTER_BOUNDS, RISKS, ScenarioObjective
 from reactor_sim.core.experiment import load_experiment
 from reactor_sim.core.simulate import run_experiment
-from reactor_sim.tools import dask_engine
+from reactor_sim.tools import arguments, dask_engine
 from reactor_sim.tools.errors import UserError, one_line
 from reactor_sim.tools.study import initial_temperature_error, temperature_limit_of
 from reactor_sim.tools.report import format_value, plot_runs
@@ -232,7 +232,9 @@ def plot_comparison(directory, controller_type: str, gains: dict) -> list[str]:
         result = run_experiment(experiment, gains=Gains(**gains), controller_type=controller_type)
         runs.append((f"{CONTROLLER_LABELS[controller_type]} tuned", result.t, result.ys, result.y, result.u))
         path = Path(directory) / f"tuned_{test}.png"
-        plot_runs(path, runs, f"{test} test: thesis gains and PSO-tuned {CONTROLLER_LABELS[controller_type]}")
+        with arguments.written(path, "--plot-dir") as target:
+            plot_runs(target, runs,
+                      f"{test} test: thesis gains and PSO-tuned {CONTROLLER_LABELS[controller_type]}")
         written.append(str(path))
     return written
 
@@ -305,8 +307,8 @@ def _main(args) -> int:
     if args.apply:
         from reactor_control.tools.apply import check_node_name
         check_node_name(args.apply)
-    if args.plot_dir and not Path(args.plot_dir).is_dir():
-        raise UserError(f"--plot-dir {args.plot_dir}: no such directory")
+    if args.plot_dir:
+        arguments.output_directory(args.plot_dir, "--plot-dir")
     report = tune(args, log)
     if args.plot_dir:
         report["plots"] = plot_comparison(args.plot_dir, report["controller_type"], report["gains"])
