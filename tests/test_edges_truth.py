@@ -263,3 +263,40 @@ def test_outputs_are_written_whole_with_the_usual_mode(tmp_path, capsys):
     os.umask(umask)
     assert stat.S_IMODE(csv_path.stat().st_mode) == 0o666 & ~umask
     assert sorted(p.name for p in tmp_path.iterdir()) == ["run.csv", "run.png"]
+
+
+# --- 7: optimize's figures are the optimum's and the plant's -----------------------------------------------------
+def optimize_json(argv, capsys) -> tuple[int, dict, str]:
+    import json
+
+    code = cli.main(["optimize", *map(str, argv), "--json"])
+    out, err = capsys.readouterr()
+    return code, json.loads(out), err
+
+
+def test_optimize_with_the_celsius_law_moves_from_its_guess_to_the_optimum(capsys):
+    """The celsius law's rates are tiny (C_B ~ 1e-11 at the guess T = 74.85 °C): unscaled, IPOPT returned the
+    guess. The optimum heats as far as allowed: T = t_max, u = 1."""
+    code, report, _ = optimize_json(["config/exponential_trajectory_celsius.yaml", "--intervals", "40"], capsys)
+    free, jacket = report["results"]
+    assert code == 0
+    assert free["max_T"] == pytest.approx(124.85, abs=1e-3) and free["C_B_final"] > 5e-6      # was 1.0e-11
+    assert jacket["C_B_final"] > 3e-8 and jacket["C_B_final_plant_rk4"] == pytest.approx(jacket["C_B_final"],
+                                                                                         rel=2e-2)  # was 1.2e-12
+
+
+def test_optimize_prints_the_plants_max_temperature_and_warns_when_it_exceeds_the_limit(capsys):
+    from reactor_sim.core.experiment import load_experiment
+    from reactor_sim.core.optimal_control import optimal_jacket, simulate_input
+
+    code, report, err = optimize_json([JACKET, "--intervals", "120", "--jacket-t-max", "90"], capsys)
+    jacket = report["results"][1]
+    experiment = load_experiment(JACKET)
+    operation = optimal_jacket(experiment.reactor, experiment.duration, experiment.initial_state, 120, 90.0)
+    peak = simulate_input(experiment.reactor, experiment.initial_state, operation.t, operation.control,
+                          experiment.h)[:, 2].max()
+    assert code == 0 and jacket["max_T"] <= 90.0 + 1e-6 and jacket["max_T_plant_rk4"] == peak > 90.0
+    assert report["warnings"] == [f"the plant's RK4 under the optimal u reaches T = {peak:.6g} °C, above "
+                                  f"--jacket-t-max 90 °C by {peak - 90:.3g} °C (the limit holds at the 120 intervals' "
+                                  f"collocation points; more --intervals or a lower limit keep it)"]
+    assert err == f"reactor-sim optimize: warning: {report['warnings'][0]}\n"

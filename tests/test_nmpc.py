@@ -36,7 +36,7 @@ H = 0.05
 @pytest.mark.parametrize("change, message", [
     ({"period": 0.0}, "period: expected a finite number > 0"),
     ({"t_max": math.nan}, "t_max: expected a number > 0"),
-    ({"max_iterations": 0}, "max_iterations: expected an integer >= 1"),
+    ({"max_iterations": 0}, "max_iterations: expected an integer in \\[1, 2147483647\\]"),
     ({"safe_u": 1.5}, "safe_u: expected a number in \\[0, 1\\]"),
 ])
 def test_bad_settings_are_refused_naming_the_field(change, message):
@@ -48,7 +48,7 @@ def test_experiment_nmpc_section_is_checked():
     base = {"name": "n", "h": H, "duration": 60.0}
     assert experiment_from_dict({**base, "nmpc": {"period": 5.0}}).nmpc.batch_end == 60.0
     for nmpc, message in [({"perod": 5.0}, "nmpc.perod: unknown key"),
-                          ({"period": 0.01}, "nmpc.period: expected a whole number of samples"),
+                          ({"period": 0.07}, "nmpc.period: expected a whole number of samples"),
                           ({"safe_u": -1}, "nmpc.safe_u: expected a number in")]:
         with pytest.raises(ExperimentError, match=message):
             experiment_from_dict({**base, "nmpc": nmpc})

@@ -14,20 +14,23 @@ reactor_sim.core.model.derivatives (tests/test_optimal_control.py checks it).
 """
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass, field
 
 import numpy as np
 
-from reactor_sim.core.model import KELVIN, ZERO_CELSIUS_IN_KELVIN, ReactorParameters, rk4_step
+from reactor_sim.core.model import (KELVIN, ZERO_CELSIUS_IN_KELVIN, ReactorParameters, arrhenius_singular_band,
+                                    rate_constants, rk4_step)
 
 COLLOCATION_DEGREE = 3
 #: the most collocation intervals of one NLP (optimize --intervals, the NMPC's moves up to the batch end): one
 #: of 1000 builds in about 10 s on a loaded 2-core machine and stays under 100 MB; 72 000 (an NMPC period of h)
 #: built for minutes, growing without bound
 MAX_INTERVALS = 1000
+#: show_eval_warnings off: CasADi prints an iterate's Inf on stdout (it broke --json); IPOPT retries a shorter step
 DEFAULT_IPOPT_OPTIONS = {"ipopt.print_level": 0, "ipopt.tol": 1e-10, "ipopt.max_iter": 3000, "print_time": False,
-                         "ipopt.sb": "yes"}
+                         "ipopt.sb": "yes", "show_eval_warnings": False}
 
 
 class OptimisationError(RuntimeError):
@@ -153,6 +156,30 @@ def _collocate(nlp: _Transcription, dynamics, x_start, control, dt, size, guess,
     return sum(end[r] * states[r] for r in range(COLLOCATION_DEGREE + 1))
 
 
+def objective_scaling(product_guess: float) -> dict:
+    """IPOPT's scaling of −C_B(t_f) to order one at the initial guess. Unscaled, a product of 1e-11 (the celsius
+    Arrhenius law's: its rates are tiny) has gradients below IPOPT's tolerance, and the guess came back as the
+    optimum."""
+    return {"ipopt.obj_scaling_factor": 1.0 / product_guess} if math.isfinite(product_guess) and product_guess > 0 \
+        else {}
+
+
+def _product_at(params, c_a0, c_b0, temperature, duration, steps=1000) -> float:
+    """C_B(t_f) at a constant temperature (RK4 of the two concentration states): the free problem's guess."""
+    k1, k2 = (float(k) for k in rate_constants(temperature, params))
+    h, x = duration / steps, np.array([c_a0, c_b0], dtype=float)
+
+    def slope(c):
+        return np.array([-k1 * c[0] ** 2, k1 * c[0] ** 2 - k2 * c[1]])
+    for _ in range(steps):
+        s1 = slope(x)
+        s2 = slope(x + 0.5 * h * s1)
+        s3 = slope(x + 0.5 * h * s2)
+        s4 = slope(x + h * s3)
+        x = x + h / 6.0 * (s1 + 2 * s2 + 2 * s3 + s4)
+    return float(x[1])
+
+
 def _state_guess(params, x0, u, duration, intervals):
     """States at the interval boundaries for a constant u (a feasible start for IPOPT)."""
     steps_per_interval = 20
@@ -183,6 +210,7 @@ def optimal_temperature(params: ReactorParameters, duration: float, c_a0: float 
     dt = duration / intervals
     x = nlp.variable("x0", 2, [c_a0, c_b0], [c_a0, c_b0], [c_a0, c_b0])
     boundaries, controls = [x], []
+    scaling = objective_scaling(_product_at(params, c_a0, c_b0, 0.5 * (t_min + t_max), duration))
     for k in range(intervals):
         temperature = nlp.variable(f"T{k}", 1, t_min, t_max, 0.5 * (t_min + t_max))
         x_end = _collocate(nlp, dynamics, x, temperature, dt, 2, [c_a0, c_b0], 0.0, c_a0 + c_b0, f"xc{k}")
@@ -190,7 +218,7 @@ def optimal_temperature(params: ReactorParameters, duration: float, c_a0: float 
         nlp.constrain(x_end - x, 0.0, 0.0)
         boundaries.append(x)
         controls.append(temperature)
-    values, stats, elapsed = nlp.solve(-x[1], options or {})
+    values, stats, elapsed = nlp.solve(-x[1], {**scaling, **(options or {})})
     pick = ca.Function("pick", [ca.vertcat(*nlp.w)], [ca.horzcat(*boundaries), ca.vertcat(*controls)])
     states, temperatures = (np.asarray(v) for v in pick(values))
     temperatures = temperatures.ravel()
@@ -224,7 +252,10 @@ def optimal_jacket(params: ReactorParameters, duration: float, initial_state, in
 
     guess = _state_guess(params, initial_state, 0.5, duration, intervals)
     c_total = initial_state[0] + initial_state[1]
-    lower, upper = [0.0, 0.0, -50.0], [c_total, c_total, 400.0]
+    band_low, band_high = arrhenius_singular_band(params)
+    # T stays above the Arrhenius law's singular band the plant starts above (celsius: 0 °C)
+    lowest = max(-50.0, band_high + 1e-3) if initial_state[2] > band_high else -50.0
+    lower, upper = [0.0, 0.0, lowest], [c_total, c_total, 400.0]
     nlp = _Transcription()
     dt = duration / intervals
     x = nlp.variable("x0", 3, initial_state, initial_state, initial_state)
@@ -238,7 +269,7 @@ def optimal_jacket(params: ReactorParameters, duration: float, initial_state, in
         nlp.constrain(x_end - x, 0.0, 0.0)
         boundaries.append(x)
         controls.append(u)
-    values, stats, elapsed = nlp.solve(-x[1], options or {})
+    values, stats, elapsed = nlp.solve(-x[1], {**objective_scaling(float(guess[-1][1])), **(options or {})})
     pick = ca.Function("pick", [ca.vertcat(*nlp.w)], [ca.horzcat(*boundaries), ca.vertcat(*controls)])
     states, u_values = (np.asarray(v) for v in pick(values))
     return OptimalOperation(problem="jacket", t=np.linspace(0.0, duration, intervals + 1), c_a=states[0],

@@ -57,7 +57,18 @@ def summary(operation, check=None) -> dict:
               "constraints": operation.constraints}
     if check is not None:
         result["C_B_final_plant_rk4"] = float(check[-1, 1])
+        result["max_T_plant_rk4"] = float(check[:, 2].max())
     return result
+
+
+def limit_warnings(jacket, check, t_max) -> list[str]:
+    """The jacket's T limit holds at the collocation points only: the plant's RK4 between them may exceed it."""
+    peak = float(check[:, 2].max())
+    if t_max is None or peak <= t_max:
+        return []
+    return [f"the plant's RK4 under the optimal u reaches T = {peak:.6g} °C, above --jacket-t-max {t_max:g} °C by "
+            f"{peak - t_max:.3g} °C (the limit holds at the {len(jacket.control)} intervals' collocation points; more "
+            f"--intervals or a lower limit keep it)"]
 
 
 def write_experiment(path, source, operation, intervals, cascade: bool = False) -> None:
@@ -133,19 +144,23 @@ def main(args) -> int:
         return EXIT_FAILED
     check = simulate_input(experiment.reactor, experiment.initial_state, jacket.t, jacket.control, experiment.h)
     results = [summary(free), summary(jacket, check)]
+    warnings = limit_warnings(jacket, check, args.jacket_t_max)
+    for warning in warnings:
+        print(f"reactor-sim optimize: warning: {warning}", file=sys.stderr)
     if args.json:
-        print(json.dumps({"experiment": experiment.name, "results": results}, indent=2))
+        print(json.dumps({"experiment": experiment.name, "results": results, "warnings": warnings}, indent=2))
     else:
         print(f"{experiment.name}: max C_B(t_f), {experiment.duration:g} s, {experiment.reactor.arrhenius_unit} "
               f"Arrhenius, C_A(0) = {c_a0:g}, {args.intervals} intervals")
-        print(f"  free temperature ({args.t_min:g} <= T <= {args.t_max:g} °C): C_B(t_f) = {free.c_b_final:.6f}, "
+        print(f"  free temperature ({args.t_min:g} <= T <= {args.t_max:g} °C): C_B(t_f) = {free.c_b_final:.6g}, "
               f"C_A = {free.c_a[-1]:.4f}, T from {free.control[0]:.2f} to {free.control[-1]:.2f} °C "
               f"({free.iterations} IPOPT iterations, {free.solve_time_s:.2f} s)")
         limits = ", ".join(f"{k} = {v:g}" for k, v in jacket.constraints.items() if v is not None) or "no path limits"
         print(f"  jacket (u in [0, 1], T(0) = {experiment.initial_state[2]:g} °C, {limits}): "
-              f"C_B(t_f) = {jacket.c_b_final:.6f}, C_A = {jacket.c_a[-1]:.4f}, max T = {jacket.temperature.max():.2f} °C "
-              f"({jacket.iterations} IPOPT iterations, {jacket.solve_time_s:.2f} s)")
-        print(f"    its u through the plant's RK4 (h = {experiment.h:g} s): C_B(t_f) = {check[-1, 1]:.6f}")
+              f"C_B(t_f) = {jacket.c_b_final:.6g}, C_A = {jacket.c_a[-1]:.4f}, max T = {jacket.temperature.max():.2f} °C "
+              f"at the collocation points ({jacket.iterations} IPOPT iterations, {jacket.solve_time_s:.2f} s)")
+        print(f"    its u through the plant's RK4 (h = {experiment.h:g} s): C_B(t_f) = {check[-1, 1]:.6g}, "
+              f"max T = {check[:, 2].max():.6g} °C")
     if args.setpoint_out:
         with arguments.written(args.setpoint_out, "--setpoint-out") as target:
             target.write_text(yaml.safe_dump(jacket.setpoint_spec(), sort_keys=False, default_flow_style=None,
