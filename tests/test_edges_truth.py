@@ -7,6 +7,8 @@ from __future__ import annotations
 
 import subprocess
 
+import numpy as np
+
 import pytest
 import yaml
 
@@ -300,3 +302,41 @@ def test_optimize_prints_the_plants_max_temperature_and_warns_when_it_exceeds_th
                                   f"--jacket-t-max 90 °C by {peak - 90:.3g} °C (the limit holds at the 120 intervals' "
                                   f"collocation points; more --intervals or a lower limit keep it)"]
     assert err == f"reactor-sim optimize: warning: {report['warnings'][0]}\n"
+
+
+# --- 10: a bad value cannot poison the law's state -------------------------------------------------------------
+@pytest.mark.parametrize("name", ["pid_setpoint", "npid_setpoint", "tdof_npid_setpoint"])
+@pytest.mark.parametrize("bad", [[(50.0, float("inf"))], [(50.0, float("nan"))], [(50.0, 1e308), (50.0, -1e308)],
+                                 [(float("inf"), 30.0)], [(1e308, 30.0), (-1e308, 30.0)], [(50.0, 1.0000001e7)]])
+def test_bad_samples_leave_the_law_as_if_they_never_came(name, bad):
+    """One update(50, inf) left u NaN for ever, a ±1e308 pair stuck u at 1; now each such sample answers the
+    previous u and the state stays, so the following samples equal a run without them, bit for bit."""
+    from reactor_control.core.controllers import Controller
+    from reactor_sim.core.experiment import load_experiment
+
+    experiment = load_experiment(CONFIG / f"{name}.yaml")
+    clean, poisoned = (Controller(experiment.controller_type, experiment.gains, experiment.h,
+                                  derivative_filter=experiment.derivative_filter,
+                                  anti_windup=experiment.anti_windup) for _ in range(2))
+    readings = [(50.0, 25.0 + 0.3 * k) for k in range(40)]
+    for controller in (clean, poisoned):
+        controller.reset(50.0, 25.0)
+    before = [clean.update(*r) for r in readings[:20]]
+    assert [poisoned.update(*r) for r in readings[:20]] == before
+    held = [poisoned.update(*sample) for sample in bad]
+    assert all(out.u == before[-1].u and out.u_raw == before[-1].u_raw and out.integral == before[-1].integral
+               for out in held)
+    assert [poisoned.update(*r) for r in readings[20:]] == [clean.update(*r) for r in readings[20:]]
+
+
+def test_the_offline_loop_holds_the_law_over_a_schedule_to_1e308(tmp_path):
+    from reactor_sim.core.experiment import load_experiment
+    from reactor_sim.core.simulate import run_experiment
+
+    data = dict(PID, duration=60.0, setpoint={"profile": "schedule", "initial": 50.0,
+                                              "steps": [[20.0, 1e308], [20.05, 50.0]]})
+    path = experiment_file(tmp_path, data)
+    spiked = run_experiment(load_experiment(path))
+    k = int(round(20.0 / 0.05))
+    assert spiked.u[k] == spiked.u[k - 1] and np.all(np.isfinite(spiked.u)) and np.all((0 <= spiked.u) & (spiked.u <= 1))
+    assert not bool(spiked.diverged) and np.all(np.isfinite(spiked.x))

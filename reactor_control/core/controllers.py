@@ -58,6 +58,10 @@ LAW_COLUMNS = 10
 STATE_COLUMNS = 4
 #: Columns of an output row, in ControllerOutput's order (error, P, I, D, u_raw, u).
 OUTPUT_COLUMNS = 6
+#: °C: a setpoint or reading beyond it, or not finite, is no temperature (the offline loop's divergence limit,
+#: reactor_sim.core.simulate.DIVERGENCE_LIMIT): the law holds its state and answers its previous output, so one
+#: bad value (inf, a ±1e308 pair) cannot poison the integral or the derivative for the rest of the run
+SIGNAL_LIMIT = 1e7
 
 
 @dataclass(frozen=True)
@@ -126,9 +130,15 @@ def nonlinear_gain(error, sigma) -> float:
 def law_update(law, integral, derivative, previous_ys, previous_y, ys, y):
     """One sample of the law (module docstring) from the state (I, D, ys_{k−1}, y_{k−1}) at (ys_k, y_k).
 
-    Returns (e, P, I, D, u_raw, u, y_f); the new state is (I, D, ys, y_f), y_f the filtered reading (y itself
-    without the measurement filter).
+    Returns (e, P, I, D, u_raw, u, y_f, ys); the new state is (I, D, ys, y_f), y_f the filtered reading (y itself
+    without the measurement filter). A ys or y beyond SIGNAL_LIMIT (or NaN) leaves the state as it was: the
+    previous sample's output again, and its (ys, y_f) returned as the state's.
     """
+    if not (abs(ys) <= SIGNAL_LIMIT and abs(y) <= SIGNAL_LIMIT):
+        held = law[LAW_KP] * ((1.0 - law[LAW_ALPHA]) * previous_ys - previous_y)
+        u_raw = held + integral + derivative
+        u = min(max(u_raw, U_MIN), U_MAX)
+        return previous_ys - previous_y, held, integral, derivative, u_raw, u, previous_y, previous_ys
     h = law[LAW_H]
     measurement_filter = law[LAW_MEASUREMENT_FILTER]
     if measurement_filter > 0.0:
@@ -150,17 +160,17 @@ def law_update(law, integral, derivative, previous_ys, previous_y, ys, y):
         u = U_MIN
     elif u > U_MAX:
         u = U_MAX
-    return error, proportional, new_integral, derivative, u_raw, u, y
+    return error, proportional, new_integral, derivative, u_raw, u, y, ys
 
 
 @jit
 def law_step(law, state, ys, y, output):
     """law_update on a state row, in place; the six outputs into ``output``; returns u."""
-    error, proportional, integral, derivative, u_raw, u, filtered = law_update(
+    error, proportional, integral, derivative, u_raw, u, filtered, kept_ys = law_update(
         law, state[STATE_INTEGRAL], state[STATE_DERIVATIVE], state[STATE_PREVIOUS_YS], state[STATE_PREVIOUS_Y], ys, y)
     state[STATE_INTEGRAL] = integral
     state[STATE_DERIVATIVE] = derivative
-    state[STATE_PREVIOUS_YS] = ys
+    state[STATE_PREVIOUS_YS] = kept_ys
     state[STATE_PREVIOUS_Y] = filtered
     output[0], output[1], output[2], output[3], output[4], output[5] = (error, proportional, integral, derivative,
                                                                         u_raw, u)
