@@ -340,3 +340,17 @@ def test_the_offline_loop_holds_the_law_over_a_schedule_to_1e308(tmp_path):
     k = int(round(20.0 / 0.05))
     assert spiked.u[k] == spiked.u[k - 1] and np.all(np.isfinite(spiked.u)) and np.all((0 <= spiked.u) & (spiked.u <= 1))
     assert not bool(spiked.diverged) and np.all(np.isfinite(spiked.x))
+
+
+# --- 4: a profile's table is bounded ------------------------------------------------------------------------------
+def test_a_table_or_schedule_beyond_10000_pairs_is_refused_in_one_line():
+    from reactor_sim.core.profiles import SETPOINT_PROFILES, ProfileError, profile_from_spec
+
+    pairs = [[float(k), 25.0] for k in range(10_001)]
+    for profile, key in (("table", "points"), ("schedule", "steps")):
+        with pytest.raises(ProfileError) as refused:
+            profile_from_spec({"profile": profile, key: pairs}, SETPOINT_PROFILES, "setpoint")
+        assert str(refused.value) == f"setpoint.{key}: expected at most 10000 [time, value] pairs, got 10001"
+    table = profile_from_spec({"profile": "table", "points": pairs[:10_000]}, SETPOINT_PROFILES, "setpoint")
+    assert table(np.array([0.5, 9998.5, 1e9])).tolist() == [25.0, 25.0, 25.0]
+

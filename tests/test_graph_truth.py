@@ -64,3 +64,28 @@ def test_an_nmpc_node_with_a_period_of_h_refuses_to_start_in_one_line():
     assert code == 2, output
     assert "period: expected at least batch_end / 1000 = 3.6 s (at most 1000 moves up to the batch end), got 0.05" \
         in output and "Traceback" not in output
+
+
+def test_live_values_that_would_poison_a_run_are_refused_with_a_short_reason():
+    """Item 4: a 1 M-pair points table set live (the node sent 6 of 60 samples per 3 s, the run ended complete);
+    item 10/11: the plant's noise_std 1e308 (the controller's u was NaN for the rest of the run) and quantization
+    1e-320 (every reading inf). Each is refused with the reason, in a reason of bounded length; the node keeps its
+    value."""
+    from tests.ros_cli import Cli
+    from tests.rosgraph import NodeProcess, ros_context
+
+    env = ros_env(DOMAIN_ID + 2)
+    with NodeProcess.start(["setpoint"], env) as setpoint, \
+            NodeProcess.start(["plant", "--ros-args", "-p", "running:=false"], env) as plant, \
+            ros_context(DOMAIN_ID + 2) as context:
+        cli = Cli(context)
+        table = [float(v) for k in range(1_000_000) for v in (k, 25.0)]
+        (points,) = cli.param_set("/setpoint", points=table)
+        assert not points.successful and len(points.reason) < 200, points.reason[:300]
+        assert points.reason.endswith("(2000000 values): setpoint.points: expected at most 10000 [time, value] "
+                                      "pairs, got 1000000"), points.reason
+        noise, quantization = cli.param_set("/plant", noise_std=1e308, quantization=1e-320)
+        assert not noise.successful and noise.reason == "noise_std: 1e+308 out of range [0.0, 1000.0]"
+        assert not quantization.successful and quantization.reason == (
+            "quantization=1e-320: expected 0 (none) or a resolution of at least 1e-09 °C, got 1e-320")
+        assert setpoint.alive() and plant.alive()

@@ -45,12 +45,13 @@ class Schedule:
     def __post_init__(self):
         steps = tuple((float(time), float(value)) for time, value in self.steps)
         if any(b[0] <= a[0] for a, b in zip(steps, steps[1:])):
-            raise ProfileError(f"schedule times must increase strictly, got {[s[0] for s in steps]}")
+            raise ProfileError("schedule times must increase strictly")
         object.__setattr__(self, "steps", steps)
+        object.__setattr__(self, "_arrays", (np.array([s[0] for s in steps]),        # built once
+                                             np.array([self.initial] + [s[1] for s in steps], dtype=float)))
 
     def __call__(self, t):
-        times = np.array([s[0] for s in self.steps])
-        values = np.array([self.initial] + [s[1] for s in self.steps])
+        times, values = self._arrays
         return _scalar_or_array(values[np.searchsorted(times, np.asarray(t), side="right")], t)
 
 
@@ -79,12 +80,12 @@ class Table:
         if not points:
             raise ProfileError("table needs at least one [time, value] point")
         if any(b[0] <= a[0] for a, b in zip(points, points[1:])):
-            raise ProfileError(f"table times must increase strictly, got {[p[0] for p in points]}")
+            raise ProfileError("table times must increase strictly")
         object.__setattr__(self, "points", points)
+        object.__setattr__(self, "_arrays", np.array(points).T)   # built once, not at every sample
 
     def __call__(self, t):
-        times = np.array([p[0] for p in self.points])
-        values = np.array([p[1] for p in self.points])
+        times, values = self._arrays
         return _scalar_or_array(np.interp(np.asarray(t, dtype=float), times, values), t)
 
 
@@ -169,6 +170,9 @@ DISTURBANCE_PROFILES = {"constant": Constant, "step": Step, "schedule": Schedule
                         "ramp": Ramp, "sine": Sine, "noise": Noise}
 #: the fields that hold [time, value] pairs (flattened to [t0, v0, t1, v1, ...] as ROS parameters)
 PAIR_FIELDS = ("steps", "points")
+#: the most pairs a schedule or table holds (a profile node evaluates it for every sample it sends; 1 M pairs
+#: sent 6 of 60 samples in 3 s); optimize writes at most 1001
+MAX_PAIRS = 10_000
 
 
 def _scalar_or_array(values, t):
@@ -208,6 +212,8 @@ def _float(value) -> float:
 def _coerce(value, spec_field, where):
     default = spec_field.default
     if spec_field.name in PAIR_FIELDS:
+        if isinstance(value, (list, tuple)) and len(value) > MAX_PAIRS:
+            raise ProfileError(f"{where}: expected at most {MAX_PAIRS} [time, value] pairs, got {len(value)}")
         if not isinstance(value, (list, tuple)) or not all(
                 isinstance(s, (list, tuple)) and len(s) == 2 and all(_is_number(v) for v in s) for s in value):
             raise ProfileError(f"{where}: expected a list of [time, value] pairs, got {value!r}")

@@ -71,5 +71,9 @@ class TableNode(Node):
 
 
 def rejected(name: str, value, why: str) -> SetParametersResult:
-    """A node's own refusal of a value (beyond its table entry's rule): '<name>=<value>: <why>'."""
-    return SetParametersResult(successful=False, reason=f"{name}={value!r}: {why}")
+    """A node's own refusal of a value (beyond its table entry's rule): '<name>=<value>: <why>' (a long value cut
+    to its first characters and its length)."""
+    text = repr(value)
+    if len(text) > 80:
+        text = f"{text[:60]}... ({len(value)} values)" if hasattr(value, "__len__") else f"{text[:60]}..."
+    return SetParametersResult(successful=False, reason=f"{name}={text}: {why}")

@@ -8,7 +8,7 @@ from dataclasses import fields as dataclass_fields
 from rosgraph_msgs.msg import Clock
 
 from reactor_sim.core import interface
-from reactor_sim.core.profiles import PAIR_FIELDS, ProfileError, profile_from_spec
+from reactor_sim.core.profiles import MAX_PAIRS, PAIR_FIELDS, ProfileError, profile_from_spec
 from reactor_sim.ros.diagnostics import Diagnostics
 from reactor_sim.ros.node_runtime import NodeStartError
 from reactor_sim.ros.parameters import ACCEPTED, RCLPY_PARAMETERS, TableNode, declare, rejected
@@ -82,6 +82,9 @@ class ProfileNode(TableNode):
         cls = self.KINDS.get(name)
         for f in dataclass_fields(cls) if cls else ():
             value = values[f.name]
+            if f.name in PAIR_FIELDS and len(value) > 2 * MAX_PAIRS:
+                raise ProfileError(f"{self.TOPIC}.{f.name}: expected at most {MAX_PAIRS} [time, value] pairs, got "
+                                   f"{len(value) // 2}")
             if not all(math.isfinite(v) for v in (value if f.name in PAIR_FIELDS else [value])):
                 raise ProfileError(f"{self.TOPIC}.{f.name}: expected finite numbers, got {value!r}")
             if f.name in PAIR_FIELDS:
