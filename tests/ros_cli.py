@@ -70,6 +70,34 @@ class Cli:
         """The YAML `ros2 param dump NODE` prints."""
         return yaml.dump({node: {"ros__parameters": self.param_values(node)}}, default_flow_style=False)
 
+    def param_load(self, node: str, text: str) -> list:
+        """`ros2 param load NODE FILE` of a dump's text: ros2param sends each value as it reads str(value) back as
+        YAML (so a dumped .inf arrives as the string 'inf'), one SetParameters call with every parameter."""
+        from rcl_interfaces.msg import ParameterType, ParameterValue
+        from rcl_interfaces.srv import SetParameters
+        from rclpy.parameter import Parameter
+
+        def guessed(value) -> ParameterValue:
+            parsed = yaml.safe_load(str(value))
+            kinds = {bool: ("BOOL", "bool_value"), int: ("INTEGER", "integer_value"), float: ("DOUBLE", "double_value"),
+                     str: ("STRING", "string_value")}
+            if type(parsed) in kinds:
+                kind, field = kinds[type(parsed)]
+                return ParameterValue(type=getattr(ParameterType, f"PARAMETER_{kind}"), **{field: parsed})
+            if isinstance(parsed, list) and parsed and len({type(v) for v in parsed}) == 1 and type(parsed[0]) in kinds:
+                kind, field = kinds[type(parsed[0])]
+                return ParameterValue(type=getattr(ParameterType, f"PARAMETER_{kind}_ARRAY"),
+                                      **{field.replace("_value", "_array_value"): parsed})
+            return ParameterValue(type=ParameterType.PARAMETER_STRING, string_value=str(value))
+
+        values = yaml.safe_load(text)[node]["ros__parameters"]
+        request = SetParameters.Request(parameters=[Parameter(name).to_parameter_msg() for name in values])
+        for message, value in zip(request.parameters, values.values()):
+            message.value = guessed(value)
+        client = self.node.create_client(SetParameters, f"{node}/set_parameters")
+        assert wait_until(client.service_is_ready, 60, spin=self.spin), f"{node}/set_parameters not available"
+        return self.wait(client.call_async(request)).results
+
     def describe(self, node: str, name: str):
         client = self.parameters(node)
         return self.wait(client.describe_parameters([name])).descriptors[0]

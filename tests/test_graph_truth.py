@@ -89,3 +89,50 @@ def test_live_values_that_would_poison_a_run_are_refused_with_a_short_reason():
         assert not quantization.successful and quantization.reason == (
             "quantization=1e-320: expected 0 (none) or a resolution of at least 1e-09 °C, got 1e-320")
         assert setpoint.alive() and plant.alive()
+
+
+def test_ros2_param_load_of_a_nodes_own_dump_is_accepted_and_an_unknown_name_is_named():
+    """Item 16: every .inf of the dump (sigma, end_time, rate_limit) was refused ('Wrong parameter type': ros2param
+    sends it as the string 'inf'); an unknown name was refused as 'undeclared parameter(s): []'."""
+    import math
+
+    from tests.ros_cli import Cli
+    from tests.rosgraph import NodeProcess, ros_context
+
+    env = ros_env(DOMAIN_ID + 3)
+    with NodeProcess.start(["controller"], env) as controller, \
+            NodeProcess.start(["plant", "--ros-args", "-p", "running:=false", "-p", "end_time:=.inf"], env), \
+            ros_context(DOMAIN_ID + 3) as context:
+        cli = Cli(context)
+        for node, infinite in (("/controller", "sigma"), ("/plant", "end_time"), ("/plant", "rate_limit")):
+            dump = cli.param_dump(node)
+            assert f"{infinite}: .inf" in dump
+            results = cli.param_load(node, dump)
+            refused = [r.reason for r in results if not r.successful and "read-only" not in r.reason
+                       and "cannot be changed" not in r.reason]
+            assert refused == [], refused
+            assert math.isinf(cli.param_values(node)[infinite])
+        (unknown,) = cli.param_set("/controller", kpp=1.0)
+        assert not unknown.successful and unknown.reason.startswith(
+            "Invalid access to undeclared parameter(s): ['kpp'] (no parameter of node controller; expected one of ["), \
+            unknown.reason
+        assert controller.alive()
+
+
+def test_run_without_the_ament_prefix_finds_the_venvs_nodes(tmp_path):
+    """Item 16: `reactor-sim run` without `. tools/env.sh` ended in OSError: Environment variable
+    'AMENT_PREFIX_PATH' is not set; the venv's prefix holds the index (and the nodes)."""
+    import os
+    import sys
+
+    from tests.rosgraph import NodeProcess
+
+    path = variant("pid_setpoint.yaml", tmp_path, "no_ament_prefix", 5.0)
+    env = {k: v for k, v in ros_env(DOMAIN_ID + 4).items() if k != "AMENT_PREFIX_PATH"}
+    env["PATH"] = os.pathsep.join(p for p in env["PATH"].split(os.pathsep) if not p.startswith(sys.prefix))
+    with NodeProcess.start([sys.executable, "-m", "reactor_sim.tools.cli", "run", str(path), "--json"], env) as run:
+        code = run.wait(timeout=RUN_TIMEOUT_S)
+        output = run.output()
+    assert code == 0 and "Traceback" not in output, output
+    assert json.loads(next(line for line in output.splitlines() if line.startswith("{")))["complete"] is True
+

@@ -95,8 +95,8 @@ def closed_loop_lanes(plant, law, x0, integral0, ys, d, sensor, noise, valve, h,
             y = reading_lane(x_out[lane, taken, 2], z[taken], noise_std, quantization)
             y_out[lane, k] = y
             setpoint = ys_row[k]
-            _, _, integral, derivative, u_raw, u, filtered, previous_ys = law_update(c, integral, derivative,
-                                                                                     previous_ys, previous_y, setpoint, y)
+            _, _, integral, derivative, u_raw, u, filtered, previous_ys = law_update(
+                c, integral, derivative, previous_ys, previous_y, setpoint, y)
             previous_y = filtered
             u_out[lane, k] = u
             u_raw_out[lane, k] = u_raw

@@ -9,7 +9,11 @@ finiteness) is refused there too.
 """
 from __future__ import annotations
 
+import math
+
+import yaml
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult
+from rclpy.exceptions import ParameterNotDeclaredException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
@@ -19,6 +23,27 @@ ACCEPTED = SetParametersResult(successful=True)
 
 #: parameters rclpy declares on every node and the node lets change at run time
 RCLPY_PARAMETERS = ("use_sim_time",)
+#: a non-finite double as `ros2 param set` and `ros2 param load` send it: they read str(value) back as YAML,
+#: where 'inf' is no number, so a dumped .inf arrives as the string 'inf'
+NON_FINITE_WORDS = {"inf": math.inf, "+inf": math.inf, "-inf": -math.inf, ".inf": math.inf, "-.inf": -math.inf,
+                    "nan": math.nan, ".nan": math.nan}
+
+
+def number_from_words(kind: str, text: str):
+    """The double (or list of doubles, ``kind`` 'double_array') a string of the ros2 CLI stands for, with inf and
+    nan as words; None when it stands for none."""
+    def number(value):
+        if isinstance(value, str):
+            return NON_FINITE_WORDS.get(value.strip().lower())
+        return float(value) if isinstance(value, (int, float)) and not isinstance(value, bool) else None
+    if kind == "double":
+        return NON_FINITE_WORDS.get(text.strip().lower())
+    try:
+        values = yaml.safe_load(text)
+    except yaml.YAMLError:
+        return None
+    numbers = [number(v) for v in values] if isinstance(values, list) and values else [None]
+    return None if None in numbers else numbers
 
 
 def descriptor(entry) -> ParameterDescriptor:
@@ -59,6 +84,32 @@ class TableNode(Node):
     """
 
     parameter_entries: dict = {}
+
+    def _call_pre_set_parameters_callback(self, parameter_list):
+        """After the pre-set callbacks (rclpy concatenates their lists: one more callback would double the
+        request), a double given as the string 'inf' (what `ros2 param load` makes of the node's own dump) as the
+        number."""
+        modified = super()._call_pre_set_parameters_callback(parameter_list)
+        return self._numbers_from_words(parameter_list if modified is None else modified)
+
+    def _numbers_from_words(self, parameters: list) -> list:
+        result = []
+        for parameter in parameters:
+            entry = self.parameter_entries.get(parameter.name)
+            if entry is not None and entry.type in ("double", "double_array") \
+                    and parameter.type_ == Parameter.Type.STRING:
+                number = number_from_words(entry.type, parameter.value)
+                parameter = parameter if number is None else Parameter(parameter.name, value=number)
+            result.append(parameter)
+        return result
+
+    def _check_undeclared_parameters(self, parameter_list):
+        """rclpy's check, naming the unknown names (rclpy's own message lists none: '... parameter(s): []')."""
+        unknown = [parameter.name for parameter in parameter_list if parameter.name not in self._parameters]
+        if unknown:
+            raise ParameterNotDeclaredException(f"{unknown} (no parameter of node {self.get_name()}; expected one of "
+                                                f"{sorted(self._parameters)})")
+        super()._check_undeclared_parameters(parameter_list)
 
     def _apply_descriptor(self, parameter, descriptor=None, check_read_only=True):
         result = super()._apply_descriptor(parameter, descriptor, check_read_only)

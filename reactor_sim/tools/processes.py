@@ -24,13 +24,18 @@ STOP_GRACE_S = 5.0
 KILL_GRACE_S = 2.0
 
 
-def package_prefixes() -> list[Path]:
-    """The ament prefixes (AMENT_PREFIX_PATH) whose resource index holds reactor_sim: a colcon install
-    (install/reactor_sim) or an apt install (/opt/ros/jazzy), where ament_python puts the node executables
-    in <prefix>/lib/reactor_sim."""
-    from ament_index_python import get_search_paths
+def search_prefixes() -> list[str]:
+    """AMENT_PREFIX_PATH's prefixes and this Python's (a venv of the ROS wheels holds an ament index too, so a
+    runner started without `. tools/env.sh` finds its nodes; ament_index_python raised OSError)."""
+    prefixes = [p for p in os.environ.get("AMENT_PREFIX_PATH", "").split(os.pathsep) if p]
+    return prefixes + ([sys.prefix] if sys.prefix not in prefixes else [])
 
-    return [Path(prefix) for prefix in get_search_paths()
+
+def package_prefixes() -> list[Path]:
+    """The ament prefixes (search_prefixes) whose resource index holds reactor_sim: a colcon install
+    (install/reactor_sim), an apt install (/opt/ros/jazzy), where ament_python puts the node executables
+    in <prefix>/lib/reactor_sim, or the venv."""
+    return [Path(prefix) for prefix in search_prefixes()
             if (Path(prefix) / "share" / "ament_index" / "resource_index" / "packages" / "reactor_sim").is_file()]
 
 
