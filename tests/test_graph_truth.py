@@ -136,3 +136,46 @@ def test_run_without_the_ament_prefix_finds_the_venvs_nodes(tmp_path):
     assert code == 0 and "Traceback" not in output, output
     assert json.loads(next(line for line in output.splitlines() if line.startswith("{")))["complete"] is True
 
+
+def test_a_finished_lockstep_loop_goes_on_when_end_time_is_raised_and_refuses_a_second_plant():
+    """Item 9 on a hand-started loop that reached end_time: `~/start` answered "successful" and did nothing, so did
+    raising end_time; a second plant in the namespace made the first exit 3 on controller_timeout (its controller
+    answered the newcomer) and the new one ran with the old nodes. Now ~/start says why not, a raised end_time
+    resumes the integration, and both plants stop with the two-publisher error while the first stays up."""
+    from sensor_msgs.msg import Temperature
+    from std_srvs.srv import Trigger
+
+    from reactor_sim.ros.qos import SAMPLE_QOS
+    from reactor_sim.ros.stamps import stamp_ns
+    from tests.ros_cli import Cli
+    from tests.rosgraph import NodeProcess, ros_context, wait_until
+
+    env = ros_env(DOMAIN_ID + 5)
+    remap = ["--ros-args", "-r", "__ns:=/ns_end"]
+    nodes = [NodeProcess.start([name, *remap], env) for name in ("controller", "setpoint", "disturbance")]
+    plant = NodeProcess.start(["plant", *remap, "-p", "end_time:=1.0", "-p", "controller_timeout:=1.0"], env)
+    second = None
+    try:
+        with ros_context(DOMAIN_ID + 5) as context:
+            cli = Cli(context)
+            stamps = []
+            cli.node.create_subscription(Temperature, "/ns_end/temperature",
+                                         lambda msg: stamps.append(stamp_ns(msg.header.stamp)), SAMPLE_QOS)
+            assert wait_until(lambda: stamps and max(stamps) == 1_000_000_000, 120, spin=cli.spin), stamps[-3:]
+            start = cli.service_call("/ns_end/plant/start", Trigger)
+            assert not start.success and start.message == ("end_time 1 s reached: nothing to start (raise end_time "
+                                                           "to go on, or ~/reset to run again)")
+            (raised,) = cli.param_set("/ns_end/plant", end_time=2.0)
+            assert raised.successful
+            assert wait_until(lambda: max(stamps) == 2_000_000_000, 60, spin=cli.spin), max(stamps)
+            cli.spin(2.0)          # the controller_timeout of 1 s passes: a finished loop does not time out
+            assert plant.alive(), plant.output()[-2000:]
+            second = NodeProcess.start(["plant", *remap, "-p", "end_time:=1.0"], env)
+            clash = "2 publishers on /ns_end/temperature: another plant runs in this namespace; integration stopped"
+            assert wait_until(lambda: clash in plant.output() and clash in second.output(), 60, spin=cli.spin), (
+                plant.output()[-2000:], second.output()[-2000:])
+            cli.spin(2.0)
+            assert plant.alive() and second.alive() and "no control_input" not in plant.output()
+    finally:
+        for process in nodes + [plant] + ([second] if second else []):
+            process.kill_group()

@@ -139,6 +139,7 @@ class PlantNode(TableNode):
         self.failsafe = False
         self.stepped = False
         self.finished = False
+        self.final_answered = False
         self.published_at = 0.0
         self.sample_since = 0.0
         self.last_u_wall = time.monotonic()
@@ -159,6 +160,11 @@ class PlantNode(TableNode):
             self.diagnostics.report(Diagnostics.OK, message)
 
     def on_start(self, request, response):
+        if self.finished:
+            response.success, response.message = False, (
+                f"end_time {self.settings['end_time']:g} s reached: nothing to start (raise end_time to go on, or "
+                f"~/reset to run again)")
+            return response
         if self.settings["running"] and self.stopped:
             self.rearm()
             self.start()
@@ -202,7 +208,19 @@ class PlantNode(TableNode):
         if self.settings["running"] and not was_running:
             self.rearm()
             self.start()
+        elif "end_time" in changes and self.finished and self.k < self.last_k:
+            self.resume_after_the_end()
         return ACCEPTED
+
+    def resume_after_the_end(self) -> None:
+        """end_time raised after it was reached: the integration goes on from the last sample (its answer held)."""
+        self.finished = self.final_answered = False
+        message = (f"end_time raised to {self.settings['end_time']:g} s: integration resumes at "
+                   f"t = {self.k * self.h:g} s")
+        self.get_logger().info(message)
+        self.diagnostics.report(Diagnostics.OK, message)
+        if self.settings["running"] and not self.stopped:
+            self.start()
 
     @property
     def last_k(self) -> int:
@@ -288,6 +306,8 @@ class PlantNode(TableNode):
         self.u = u
         self.u_stamp = stamp_ns(msg.header.stamp)
         self.last_u_wall = time.monotonic()
+        if self.k >= self.last_k and self.u_stamp == self.stamp:
+            self.final_answered = True     # the loop is done: nothing to time out on from here
         if self.failsafe:
             self.failsafe = False
             self.get_logger().info("control_input is back: fail-safe ended")
@@ -407,7 +427,7 @@ class PlantNode(TableNode):
             return
         missing = [name for name, here in (("control_input", self.u_stamp == self.stamp),
                                            ("disturbance", self.stamp in self.disturbances)) if not here]
-        if not missing or (self.k >= self.last_k and "control_input" not in missing):
+        if not missing or (self.k >= self.last_k and ("control_input" not in missing or self.final_answered)):
             return
         now = time.monotonic()
         if not self.stepped and now - self.sample_since > self.settings["controller_timeout"] \

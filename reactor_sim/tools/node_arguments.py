@@ -53,7 +53,11 @@ def profile_parameters(profile) -> dict:
 
 
 def node_parameters(experiment: Experiment, mode: str) -> dict[str, dict]:
-    """Each node's ROS parameters for the experiment (the plant starts with running = false)."""
+    """Each node's ROS parameters for the experiment (the plant starts with running = false); a mode other than
+    lockstep or realtime is a ValueError (`ros2 launch ... mode:=fast` ran real time)."""
+    mode_entry = next(entry for entry in interface.GRAPH if entry.name == "mode")
+    if mode_entry.problem(mode):
+        raise ValueError(f"mode {mode!r}: expected {mode_entry.expectation()}")
     lockstep = mode == "lockstep"
     reactor = experiment.reactor
     plant = {"h": experiment.h, "initial_state": list(experiment.initial_state),
