@@ -354,3 +354,17 @@ def test_a_table_or_schedule_beyond_10000_pairs_is_refused_in_one_line():
     table = profile_from_spec({"profile": "table", "points": pairs[:10_000]}, SETPOINT_PROFILES, "setpoint")
     assert table(np.array([0.5, 9998.5, 1e9])).tolist() == [25.0, 25.0, 25.0]
 
+
+
+# --- 9: a mode the graph has not ---------------------------------------------------------------------------------
+def test_an_unknown_mode_is_refused_where_the_runner_and_the_launch_file_build_the_nodes_parameters():
+    """`ros2 launch reactor_sim experiment.launch.py mode:=fast` ran real time (launch/experiment.launch.py)."""
+    from reactor_sim.core.experiment import load_experiment
+    from reactor_sim.tools.node_arguments import node_parameters
+
+    experiment = load_experiment(CONFIG / "pid_setpoint.yaml")
+    with pytest.raises(ValueError) as refused:
+        node_parameters(experiment, "fast")
+    assert str(refused.value) == "mode 'fast': expected one of ['lockstep', 'realtime']"
+    assert node_parameters(experiment, "realtime")["plant"]["lockstep"] is False
+    assert node_parameters(experiment, "lockstep")["plant"]["lockstep"] is True
