@@ -13,7 +13,6 @@ import csv
 import json
 import math
 import sys
-from pathlib import Path
 
 import yaml
 
