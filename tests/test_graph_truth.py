@@ -153,14 +153,18 @@ def test_a_finished_lockstep_loop_goes_on_when_end_time_is_raised_and_refuses_a_
     env = ros_env(DOMAIN_ID + 5)
     remap = ["--ros-args", "-r", "__ns:=/ns_end"]
     nodes = [NodeProcess.start([name, *remap], env) for name in ("controller", "setpoint", "disturbance")]
-    plant = NodeProcess.start(["plant", *remap, "-p", "end_time:=1.0", "-p", "controller_timeout:=1.0"], env)
+    plant = NodeProcess.start(["plant", *remap, "-p", "end_time:=1.0", "-p", "controller_timeout:=1.0", "-p",
+                               "running:=false"], env)
     second = None
     try:
         with ros_context(DOMAIN_ID + 5) as context:
             cli = Cli(context)
             stamps = []
-            cli.node.create_subscription(Temperature, "/ns_end/temperature",
-                                         lambda msg: stamps.append(stamp_ns(msg.header.stamp)), SAMPLE_QOS)
+            probe = cli.node.create_subscription(Temperature, "/ns_end/temperature",
+                                                 lambda msg: stamps.append(stamp_ns(msg.header.stamp)), SAMPLE_QOS)
+            # the loop runs its second in a moment: started once the probe reads the plant
+            assert wait_until(lambda: probe.get_publisher_count() == 1, 120, spin=cli.spin)
+            assert cli.param_set("/ns_end/plant", running=True)[0].successful
             assert wait_until(lambda: stamps and max(stamps) == 1_000_000_000, 120, spin=cli.spin), stamps[-3:]
             start = cli.service_call("/ns_end/plant/start", Trigger)
             assert not start.success and start.message == ("end_time 1 s reached: nothing to start (raise end_time "
