@@ -183,3 +183,14 @@ def test_a_finished_lockstep_loop_goes_on_when_end_time_is_raised_and_refuses_a_
     finally:
         for process in nodes + [plant] + ([second] if second else []):
             process.kill_group()
+
+
+def test_a_plant_node_with_a_sensor_delay_of_1e9_samples_refuses_to_start_in_one_line():
+    """Item 12: the plant grew to 3 GiB for its delay line and was killed; now exit 2 at start, one line."""
+    from tests.rosgraph import NodeProcess
+
+    with NodeProcess.start(["plant", "--ros-args", "-p", "delay:=1000000000"], ros_env(DOMAIN_ID + 6)) as node:
+        code = node.wait(timeout=60)
+        output = node.output()
+    assert code == 2, output
+    assert output.strip().splitlines()[-1] == "plant: error: delay: 1000000000 out of range [0, 100000]", output
