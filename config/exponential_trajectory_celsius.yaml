@@ -1,5 +1,6 @@
 name: exponential_trajectory_celsius
 description: "One batch hour following the yield-optimal trajectory T_d(t) = 54 + 71 exp(-0.025 t) (eq. 3.20) from C_A = 1, C_B = 0, T = 25 degC (eq. 5.2), TDOF-NPID with the Table 5.3 gains and clamping anti-windup; Arrhenius in celsius."
+protocol: thesis
 h: 0.05
 duration: 3600.0
 plant:

@@ -1,5 +1,6 @@
 name: npid_setpoint
 description: "Thesis setpoint test (Table 5.4): NPID, sigma = 25 degC, the size of the setpoint step (section 4.1.2)."
+protocol: thesis
 h: 0.05
 duration: 200.0
 plant:

@@ -1,6 +1,7 @@
 name: optimal_trajectory_kelvin
 description: 'The yield-optimal temperature of `reactor-sim optimize config/exponential_trajectory_kelvin.yaml --intervals
   120` (jacket: u in [0, 1], T(0) = 25 degC; C_B(t_f) = 0.608454) as the setpoint of the controller of config/exponential_trajectory_kelvin.yaml.'
+protocol: thesis
 h: 0.05
 duration: 3600.0
 plant:

@@ -1,5 +1,6 @@
 name: pid_disturbance
 description: "Thesis disturbance test (Table 5.5): PID-TL held at 50 degC, d = 1 from t = 0, integral preset to u0(50)."
+protocol: thesis
 h: 0.05
 duration: 200.0
 plant:

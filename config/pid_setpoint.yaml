@@ -1,5 +1,6 @@
 name: pid_setpoint
 description: "Thesis setpoint test (Table 5.4): PID-TL, 25 -> 50 degC at t = 0, integral preset to u = 0."
+protocol: thesis
 h: 0.05
 duration: 200.0
 plant:

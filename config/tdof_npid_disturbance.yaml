@@ -1,5 +1,6 @@
 name: tdof_npid_disturbance
 description: "Thesis disturbance test (Table 5.5): TDOF-NPID, sigma = 2 d = 2 as appendix B passes it."
+protocol: thesis
 h: 0.05
 duration: 200.0
 plant:

@@ -1,5 +1,6 @@
 name: tdof_npid_setpoint
 description: "Thesis setpoint test (Table 5.4): TDOF-NPID; appendix B passes sigma = d = 0 here, which reproduces the thesis only as no Gaussian gain (sigma = inf)."
+protocol: thesis
 h: 0.05
 duration: 200.0
 plant:

@@ -1,5 +1,6 @@
 name: tuned_tdof_npid_setpoint
 description: "Thesis setpoint test with the PSO-tuned TDOF-NPID gains of config/tuned_tdof_npid.params.yaml (seed 1, Ki bound widened to 20, sigma tuned); reference = the thesis TDOF-NPID row."
+protocol: thesis
 h: 0.05
 duration: 200.0
 plant:

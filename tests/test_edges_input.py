@@ -55,7 +55,7 @@ def test_alias_bomb_experiment_is_refused_by_every_command(tmp_path, capsys, mon
             for a in argv]
     err = one_line_error(argv, capsys, monkeypatch)
     assert err.endswith(f"{path}: not valid YAML: alias *a0 refused (aliases are not allowed in experiment "
-                        f"files) (line 19, column 10)"), err
+                        f"files) (line 20, column 10)"), err
     assert not (tmp_path / "new").exists()
 
 
@@ -153,7 +153,7 @@ TRACEBACK_CASES = {
                         "graph.safety_limit: expected a positive number, got -1"),
     "real_time_factor_1e9": (BASE.replace(GRAPH, "graph: {real_time_factor: 1e9}"),
                              "graph.real_time_factor: expected a number in [0.001, 1000], got 1000000000.0"),
-    "duplicate_keys": (BASE + "h: 0.1\n", "not valid YAML: duplicate key 'h' (line 19, column 1)"),
+    "duplicate_keys": (BASE + "h: 0.1\n", "not valid YAML: duplicate key 'h' (line 20, column 1)"),
 }
 
 

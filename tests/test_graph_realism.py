@@ -23,7 +23,7 @@ from reactor_sim.ros.stamps import stamp_ns
 from tests.rosgraph import NodeProcess, read_csv, ros_context, ros_env, wait_until
 
 pytestmark = pytest.mark.ros
-LOCKSTEP_DOMAIN, LIVE_DOMAIN = 140, 141
+LOCKSTEP_DOMAIN, LIVE_DOMAIN, BUMPLESS_DOMAIN = 140, 141, 38
 REALISM = {"seed": 5, "sensor": {"noise_std": 0.05, "quantization": 0.01, "delay": 2},
            "actuator": {"lag": 0.5, "rate_limit": 2.0}}
 
@@ -47,6 +47,30 @@ def test_seeded_noise_in_lockstep_equals_the_offline_run_bit_for_bit(tmp_path):
     assert np.array_equal(graph["u"], offline.u)
     assert np.std(offline.y_measured - offline.y) > 0.03   # the controller did read noise
     assert not np.array_equal(offline.valve, offline.u)    # and the valve lagged
+
+
+def test_a_bumpless_start_with_the_gap_path_and_a_deadband_valve_in_lockstep_equals_the_offline_run(tmp_path):
+    """protocol: bumpless (the controller node tracks u_s at the setpoint before the test, the plant's valve starts
+    there), the law's gap path, and a valve with lag, rate limit and positioner deadband: the graph's run is the
+    offline one bit for bit, and its first u is the plant's steady input."""
+    data = yaml.safe_load((CONFIG / "realistic_tdof_npid_disturbance.yaml").read_text())
+    data.update(duration=20.0, realism={"seed": 3, "sensor": {"noise_std": 0.05},
+                                        "actuator": {"lag": 0.5, "rate_limit": 0.5, "deadband": 0.01}})
+    data["controller"]["gains"].update(tf=2.0, gap=0.1, gap_filter=0.1, gap_kp=2.0, gap_ki=1.0)
+    path = tmp_path / "bumpless.yaml"
+    path.write_text(yaml.safe_dump(data))
+    out = tmp_path / "graph.csv"
+    command = [sys.executable, "-m", "reactor_sim.tools.cli", "run", str(path), "--mode", "lockstep",
+               "--namespace", "bumpless_lockstep", "--csv", str(out)]
+    with NodeProcess.start(command, ros_env(BUMPLESS_DOMAIN), cwd=ROOT) as process:
+        code = process.wait(timeout=240)
+        assert code == 0, process.output()
+    graph = read_csv(out)
+    experiment = load_experiment(path)
+    offline = run_experiment(experiment)
+    assert len(graph["T"]) == len(offline.t) == 401
+    assert np.array_equal(graph["T"], offline.y) and np.array_equal(graph["u"], offline.u)
+    assert abs(offline.u[0] - experiment.initial_output) < 0.01 and experiment.protocol == "bumpless"
 
 
 class Probe:

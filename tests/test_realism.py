@@ -13,8 +13,9 @@ from conftest import CONFIG, ROOT
 from reactor_control.core.controllers import Controller, Gains
 from reactor_sim.core import montecarlo
 from reactor_sim.core.experiment import ExperimentError, experiment_from_dict, load_experiment
-from reactor_sim.core.instruments import DelayLine, lag_coefficient, reading_lane, valve_lane
-from reactor_sim.core.model import ReactorParameters, rk4_step
+from reactor_sim.core.instruments import (DelayLine, plant_step_lane, positioner_lane, reading_lane,
+                                          valve_position_lane)
+from reactor_sim.core.model import ReactorParameters, derivatives_lane, rk4_step, steady_input
 from reactor_sim.core.realism import (UNCERTAIN_KEYS, Realism, noise_stream, realism_from_spec, scenario_draws,
                                       setting_error)
 from reactor_sim.core.simulate import run_experiment
@@ -39,6 +40,21 @@ def with_realism(realism, base=SETPOINT, **changes):
     ({"actuator": {"lag": -0.5}}, "realism.actuator.lag: expected a non-negative number, got -0.5"),
     ({"actuator": {"rate_limit": 0}}, "realism.actuator.rate_limit: expected a number > 0"),
     ({"actuator": {"tau": 0.5}}, "realism.actuator.tau: unknown key"),
+    ({"actuator": {"deadband": 1.0}}, "realism.actuator.deadband: expected a fraction of the valve's range below 1"),
+    ({"groups": {"ua": {"constants": ["alpha3"], "distribution": "uniform", "fraction": 0.1}}},
+     "realism.groups.ua.constants: 'alpha3' is not a model constant"),
+    ({"groups": {"ua": {"constants": ["alpha1"], "distribution": "uniform", "fraction": 1.0}}},
+     "realism.groups.ua: the factor 1 + δ can reach 0, zero or the other sign (non-physical)"),
+    ({"groups": {"ua": {"constants": ["alpha1"], "distribution": "uniform", "fraction": 0.1}},
+      "uncertainty": {"alpha1": {"distribution": "uniform", "fraction": 0.1}}},
+     "realism.groups.ua.constants: alpha1 is uncertain in realism.uncertainty already"),
+    ({"groups": {"ua": {"constants": ["alpha1"], "distribution": "uniform", "fraction": 0.1},
+                 "heat": {"constants": ["beta1"], "distribution": "uniform", "fraction": 0.1}},
+      "correlations": [["ua", "heat", 1.0]]}, "realism.correlations: expected |rho| < 1"),
+    ({"groups": {"ua": {"constants": ["alpha1"], "distribution": "uniform", "fraction": 0.1}},
+      "correlations": [["ua", "kinetics", 0.5]]}, "realism.correlations: expected [group, group, rho] of two groups"),
+    ({"uncertainty": {"disturbance.final": {"distribution": "uniform", "half_width": 0.3}}},
+     "realism.uncertainty.disturbance.final: needs a step disturbance profile"),
     ({"colour": 1}, "realism.colour: unknown key; expected one of"),
     ({"seed": -1}, "realism.seed: expected an integer >= 0"),
     ({"sensor": [0.05]}, "realism.sensor: expected a mapping"),
@@ -110,7 +126,7 @@ def test_draws_depend_only_on_seed_and_sample_index():
     assert np.all(np.abs(again.initial_state[:, 2] - 25.0) <= 1.5) and len(set(again.initial_state[:, 2])) == 10
     other_seed = scenario_draws(Realism(seed=8, uncertainty=realism.uncertainty), nominal, (0, 0, 25), [3])
     assert other_seed.constant("a10")[0] != whole.constant("a10")[3]
-    assert len(UNCERTAIN_KEYS) == 14
+    assert len(UNCERTAIN_KEYS) == 16
 
 
 def test_noise_stream_is_the_same_drawn_at_once_or_sample_by_sample():
@@ -126,13 +142,57 @@ def test_sensor_and_valve_stages_by_hand():
     assert reading_lane(50.013, 0.0, 0.0, 0.02) == pytest.approx(50.02) and reading_lane(50.0, 1.0, 0.0, 0.0) == 50.0
     line = DelayLine(2, 1.0)
     assert [line.push(v) for v in (1.0, 2.0, 3.0, 4.0, 5.0)] == [1.0, 1.0, 1.0, 2.0, 3.0]
-    a = lag_coefficient(0.05, 0.5)
-    assert a == 1.0 - math.exp(-0.1) and lag_coefficient(0.05, 0.0) == 1.0
-    v1 = valve_lane(0.0, 1.0, a, math.inf)
-    assert v1 == a and valve_lane(v1, 1.0, a, math.inf) == v1 + a * (1.0 - v1)
-    assert valve_lane(0.2, 1.0, 1.0, 2.0 * 0.05) == 0.2 + 0.1                     # 2/s·0.05 s
-    assert valve_lane(0.2, 0.0, 1.0, 0.1) == 0.2 - 0.1
-    assert valve_lane(0.2, 0.25, 1.0, 0.1) == 0.25 and valve_lane(0.3, 0.9123, 1.0, math.inf) == 0.9123
+    assert positioner_lane(0.3, 0.31, 0.04) == 0.3 and positioner_lane(0.3, 0.35, 0.04) == 0.35 - 0.02
+    assert positioner_lane(0.3, 0.25, 0.04) == 0.25 + 0.02 and positioner_lane(0.3, 0.9, 0.0) == 0.9
+    assert valve_position_lane(0.2, 1.0, 0.5, math.inf, 0.05) == 1.0 - 0.8 * math.exp(-0.1)   # lag τ = 0.5 s
+    assert valve_position_lane(0.2, 1.0, 0.0, 2.0, 0.05) == 0.2 + 0.1                       # ramp at 2/s
+    assert valve_position_lane(0.2, 0.25, 0.0, 2.0, 0.05) == 0.25 and valve_position_lane(0.3, 0.9, 0.0, math.inf, 0.0) == 0.9
+    ramp = (0.8 - 0.5 * 0.5) / 0.5                                # ramp at 0.5/s until |c − v| = ρτ, then the lag
+    assert valve_position_lane(0.2, 1.0, 0.5, 0.5, ramp) == pytest.approx(0.2 + 0.5 * ramp, abs=1e-15)
+    assert valve_position_lane(0.2, 1.0, 0.5, 0.5, ramp + 0.3) == pytest.approx(1.0 - 0.25 * math.exp(-0.6), abs=1e-15)
+
+
+def continuous_valve_step(plant, x, v, target, lag, rate_limit, d, h, substeps):
+    """The reference: RK4 of [C_A, C_B, T, v] with dv/dt = clip((c − v)/τ, −ρ, ρ), h/substeps at a time."""
+    def f(s):
+        slope = (target - s[3]) / lag if lag > 0 else 0.0
+        return np.array([*derivatives_lane(plant, s[0], s[1], s[2], s[3], d), min(max(slope, -rate_limit), rate_limit)])
+    s, dt = np.array([*x, v]), h / substeps
+    for _ in range(substeps):
+        k1 = f(s)
+        k2 = f(s + 0.5 * dt * k1)
+        k3 = f(s + 0.5 * dt * k2)
+        s = s + dt / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + f(s + dt * k3))
+    return s[:3], s[3]
+
+
+@pytest.mark.parametrize("lag,rate_limit,deadband", [(0.5, math.inf, 0.0), (0.5, 0.5, 0.0), (0.2, 2.0, 0.02)])
+def test_the_valve_step_is_the_continuous_valve_within_1e_6(lag, rate_limit, deadband):
+    """plant_step_lane (exact valve path, RK4 read at its stage times, split at the end of a ramp) against the plant
+    with the valve as a fourth state sub-stepped 100 times finer: within 1e-6 °C over 200 steps of h = 0.05 s with
+    commands that jump every sample; the old stage (the step's end position held over the whole step) is 1e-3 off."""
+    plant, h = ReactorParameters().row, 0.05
+    rng = np.random.default_rng(18)
+    x, v, target = np.array([0.0, 0.0, 50.0]), 0.29, 0.29
+    reference, reference_v, old, old_v = x.copy(), v, x.copy(), v
+    worst = worst_old = 0.0
+    for k in range(200):
+        u = float(np.clip(0.29 + 0.3 * math.sin(0.05 * k) + 0.2 * rng.standard_normal(), 0.0, 1.0))
+        target = positioner_lane(target, u, deadband)
+        *x, v = plant_step_lane(plant, *x, v, target, lag, rate_limit, 0.5, h)
+        reference, reference_v = continuous_valve_step(plant, reference, reference_v, target, lag, rate_limit, 0.5, h,
+                                                       100)
+        old_v = valve_position_lane(old_v, target, lag, rate_limit, h)
+        old = np.array(rk4_step(old, old_v, 0.5, h, ReactorParameters()))
+        worst, worst_old = max(worst, abs(x[2] - reference[2])), max(worst_old, abs(old[2] - reference[2]))
+    assert worst <= 1e-6 and abs(v - reference_v) <= 1e-8
+    assert worst_old > 1e-3
+
+
+def test_an_ideal_valve_step_is_the_exact_model_bit_for_bit():
+    plant = ReactorParameters().row
+    step = plant_step_lane(plant, 0.0, 0.0, 25.0, 0.0, 0.7, 0.0, math.inf, 0.3, 0.05)
+    assert step[:3] == tuple(rk4_step([0.0, 0.0, 25.0], 0.7, 0.3, 0.05, ReactorParameters())) and step[3] == 0.7
 
 
 def test_measurement_filter_by_hand():
@@ -154,7 +214,7 @@ def test_measurement_filter_by_hand():
 
 def test_closed_loop_with_sensor_and_valve_by_hand():
     experiment = with_realism({"seed": 4, "sensor": {"noise_std": 0.05, "delay": 1}, "actuator": {"lag": 0.5}},
-                              duration=0.2)
+                              duration=0.2)      # protocol thesis (the file's): the integral preset to 0
     result = run_experiment(experiment)
     z = noise_stream(4, 0, 5)
     reactor, h, gains = experiment.reactor, experiment.h, experiment.gains
@@ -162,7 +222,7 @@ def test_closed_loop_with_sensor_and_valve_by_hand():
     x = np.array(experiment.initial_state)
     r = [x[2] + 0.05 * z[0]]
     controller.reset(50.0, r[0], integral=0.0)
-    valve, a = 0.0, 1.0 - math.exp(-h / 0.5)
+    valve = 0.0
     for k in range(4):
         assert result.x[k, 2] == x[2]
         if k:
@@ -170,10 +230,9 @@ def test_closed_loop_with_sensor_and_valve_by_hand():
         y = r[max(k - 1, 0)]
         assert result.y_measured[k] == y
         u = controller.update(50.0, y).u
-        assert result.u[k] == u
-        valve = valve + a * (u - valve)
-        assert result.valve[k] == valve
-        x = rk4_step(x, valve, 0.0, h, reactor)
+        assert result.u[k] == u and result.valve[k] == valve
+        *x, valve = plant_step_lane(reactor.row, *x, valve, u, 0.5, math.inf, 0.0, h)
+        x = np.array(x)
 
 
 def test_without_realism_the_loop_is_bit_for_bit_the_exact_one():
@@ -249,11 +308,11 @@ def test_bands_under_noise_are_at_least_the_sensor_noise_floor():
 
 
 def test_an_unholdable_plant_is_lost_to_physics_whatever_the_controller():
-    """On the plants of the held-fixed set whose valve range cannot hold 50 °C against d = 1 (u0 < 0), every
+    """On the plants of the independent stress set whose valve range cannot hold 50 °C against d = 1 (u0 < 0), every
     controller's M_peak and IAE are at least those of the plant with the valve held at u = 0 (the comparison
     bound of montecarlo.physical_bound), and the thesis' and the robust gains both come within 1e-9 °C of it at p50."""
     from reactor_control.tools.params_file import load_controller_params
-    experiment = load_experiment(CONFIG / "realistic_tdof_npid_disturbance.yaml")
+    experiment = load_experiment(CONFIG / "stress_independent_tdof_npid_disturbance.yaml")
     robust = load_controller_params(CONFIG / "robust_tdof_npid.params.yaml")
     for controller_type, gains in ((experiment.controller_type, experiment.gains), robust):
         figures = montecarlo.run_chunk(experiment, gains, controller_type, np.arange(60)).figures
@@ -266,7 +325,7 @@ def test_an_unholdable_plant_is_lost_to_physics_whatever_the_controller():
 
 def test_the_cascade_loop_on_a_sampled_plant_is_the_monte_carlo_lane_bit_for_bit():
     """run_cascade(sample=i) steps plant i of the realism (constants, noise stream, valve) as lane i of
-    montecarlo.simulate_scenarios does: with the outer gain 0 the two loops are the same, bit for bit."""
+    montecarlo.simulate_scenarios does: with the outer gain 0 the two loops are the same, bit for bit in T and u."""
     from reactor_sim.core.cascade_simulation import run_cascade
     spec = yaml.safe_load((CONFIG / "cascade_kelvin.yaml").read_text())
     spec["cascade"]["gain"] = 0.0
@@ -276,5 +335,90 @@ def test_the_cascade_loop_on_a_sampled_plant_is_the_monte_carlo_lane_bit_for_bit
     for lane, sample in enumerate((3, 7)):
         run = run_cascade(experiment, sample)
         assert np.array_equal(run.x, lanes.x[lane]) and np.array_equal(run.u, lanes.u[lane])
-        assert np.array_equal(run.y_measured, lanes.y_measured[lane]) and np.array_equal(run.valve, lanes.valve[lane])
+        assert np.array_equal(run.y_measured, lanes.y_measured[lane])
+        assert np.allclose(run.valve, lanes.valve[lane], rtol=0.0, atol=1e-15)   # the valve's path in the kernel
+        # may round its last bit otherwise (the compiler's choice); the state it drives is the same bit for bit
     assert not np.array_equal(lanes.x[0], lanes.x[1])
+
+
+def test_a_bumpless_start_gives_u0_the_steady_input_of_each_plant():
+    """protocol: bumpless (the default): at t = 0 every plant's u is its own steady input at the setpoint and
+    disturbance before the test, whatever the gains (no free feedforward); the thesis' start presets the integral
+    instead, so its u(0) carries −Kp·α·ys."""
+    base = yaml.safe_load((CONFIG / "realistic_tdof_npid_disturbance.yaml").read_text())
+    base["realism"].pop("sensor")
+    experiment = experiment_from_dict(base, source="e.yaml")
+    assert experiment.protocol == "bumpless" and experiment.gains.alpha > 0
+    result = montecarlo.simulate_scenarios(experiment, experiment.gains, "tdof_npid", np.arange(8))
+    plants = scenario_draws(experiment.realism, experiment.reactor, experiment.initial_state, np.arange(8))
+    steady = np.array([steady_input(50.0, ReactorParameters(**dict(zip(ReactorParameters.field_names()[:-1], row))))
+                       for row in plants.plant[:, :11]])
+    assert np.allclose(result.u[:, 0], steady, rtol=0.0, atol=1e-12) and len(set(result.u[:, 0])) == 8
+    assert np.allclose(result.valve[:, 0], steady, rtol=0.0, atol=1e-12)
+    single = run_experiment(experiment)
+    assert abs(single.u[0] - steady_input(50.0, experiment.reactor)) <= 1e-12
+    thesis = experiment_from_dict(dict(base, protocol="thesis", controller=dict(base["controller"],
+                                                                                 initial_output="steady")))
+    kp, alpha = experiment.gains.kp, experiment.gains.alpha
+    assert run_experiment(thesis).u[0] == pytest.approx(steady_input(50.0, experiment.reactor) - kp * alpha * 50.0,
+                                                        abs=1e-12)
+
+
+def test_a_bumpless_setpoint_step_meets_the_full_setpoint_response():
+    """Before the setpoint step the loop held 25 °C at its steady input, clipped onto the valve (25 °C needs
+    u0 < 0: u = 0); the controller's state is that loop's, so the step at t = 0 gives P = Kp·(1 − α)·25 + the
+    derivative kick of the step, and the preset is refused under this protocol."""
+    base = yaml.safe_load((CONFIG / "realistic_tdof_npid_setpoint.yaml").read_text())
+    experiment = experiment_from_dict(dict(base, realism={}), source="e.yaml")
+    assert experiment.setpoint_before == 25.0 and experiment.initial_output == 0.0
+    result = run_experiment(experiment)
+    g = experiment.gains
+    derivative = g.kd * (1.0 - g.beta) * 25.0 / (1.0 / g.n + experiment.h)
+    u_raw = g.kp * (1.0 - g.alpha) * 25.0 + derivative + g.ki * experiment.h * 25.0
+    assert result.u_raw[0] == pytest.approx(u_raw, rel=1e-12)
+    with pytest.raises(ExperimentError, match="controller.initial_output: expected no preset with protocol: bumpless"):
+        experiment_from_dict(dict(base, controller=dict(base["controller"], initial_output=0.0)), source="e.yaml")
+
+
+def test_shared_factor_draws_keep_the_coolant_temperature_fixed():
+    """A group scales its constants by one factor: −α1/α2 (the jacket's coolant temperature) is the nominal one on
+    every plant, while the independent form spreads it over 32–48 °C; correlated groups follow their ρ."""
+    nominal = ReactorParameters()
+    grouped = realism_from_spec({"groups": {"heat_transfer": {"constants": ["alpha1", "alpha2"],
+                                                              "distribution": "uniform", "fraction": 0.1},
+                                            "heating": {"constants": ["beta1", "beta2"], "distribution": "normal",
+                                                        "fraction": 0.05, "truncation": 3}},
+                                 "correlations": [["heat_transfer", "heating", 0.8]]}, nominal, (0.0, 0.0, 50.0))
+    plants = scenario_draws(grouped, nominal, (0.0, 0.0, 50.0), np.arange(4000))
+    coolant = -plants.constant("alpha1") / plants.constant("alpha2")
+    assert np.allclose(coolant, nominal.alpha1 / -nominal.alpha2, rtol=1e-14, atol=0.0)
+    ua = plants.constant("alpha1") / nominal.alpha1
+    assert np.all(np.abs(ua - 1.0) <= 0.1) and np.std(ua) > 0.05
+    assert np.allclose(plants.constant("beta2") / nominal.beta2, plants.constant("beta1") / nominal.beta1, rtol=1e-14)
+    assert 0.7 < np.corrcoef(ua, plants.constant("beta1"))[0, 1] < 0.9
+    independent = realism_from_spec({"uncertainty": {k: {"distribution": "uniform", "fraction": 0.1}
+                                                     for k in ("alpha1", "alpha2")}}, nominal, (0.0, 0.0, 50.0))
+    spread = scenario_draws(independent, nominal, (0.0, 0.0, 50.0), np.arange(4000))
+    coolant = -spread.constant("alpha1") / spread.constant("alpha2")
+    assert coolant.min() < 33.0 and coolant.max() > 47.0
+
+
+def test_the_holdable_share_is_its_closed_form():
+    """P(0 <= u0 <= 1) from the sum-of-uniforms CDF: 66.22 % for the independent ±10 % set against d = 1 (33.78 %
+    cannot hold 50 °C), 100 % with UA shared; and against 40 000 sampled plants of mixed groups, constants and a
+    drawn disturbance magnitude, within 3 standard errors."""
+    base = yaml.safe_load((CONFIG / "realistic_tdof_npid_disturbance.yaml").read_text())
+    stress = load_experiment(CONFIG / "stress_independent_tdof_npid_disturbance.yaml")
+    assert montecarlo.holdable_share(stress) == pytest.approx(0.662184, abs=1e-6)
+    assert montecarlo.holdable_share(load_experiment(CONFIG / "realistic_tdof_npid_disturbance.yaml")) == 1.0
+    mixed = experiment_from_dict(dict(base, realism={
+        "groups": {"ua": {"constants": ["alpha1", "alpha2"], "distribution": "uniform", "fraction": 0.3}},
+        "uncertainty": {"beta1": {"distribution": "uniform", "fraction": 0.5},
+                        "beta2": {"distribution": "uniform", "fraction": 0.5},
+                        "disturbance.final": {"distribution": "uniform", "half_width": 0.5}}}), source="e.yaml")
+    share = montecarlo.holdable_share(mixed)
+    plants = scenario_draws(mixed.realism, mixed.reactor, mixed.initial_state, np.arange(40000))
+    u0 = montecarlo.steady_input_rows(50.0, plants.plant, plants.profile_finals["disturbance.final"])
+    sampled = np.mean((u0 >= 0.0) & (u0 <= 1.0))
+    assert 0.5 < share < 0.9 and abs(sampled - share) <= 3.0 * math.sqrt(share * (1.0 - share) / 40000)
+    assert montecarlo.uniform_sum_cdf(0.0, [1.0, 1.0], 1.0) == 0.5 and montecarlo.uniform_sum_cdf(0.0, [-2.0], -1.0) == 0.5

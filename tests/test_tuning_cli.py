@@ -25,7 +25,8 @@ def test_tune_writes_a_params_file_and_reports_both_thesis_tests(tmp_path, capsy
     assert report["bounds"] == {"lower": [0, 0, 0, 0, 0, 0.1], "upper": [5, 20, 2, 1, 1, 10]}
     document = yaml.safe_load(params.read_text())
     values = document["/**"]["ros__parameters"]
-    assert list(values) == ["controller_type", "kp", "ki", "kd", "alpha", "beta", "n", "sigma", "tf"]
+    assert list(values) == ["controller_type", "kp", "ki", "kd", "alpha", "beta", "n", "sigma", "tf", "gap",
+                            "gap_filter", "gap_kp", "gap_ki"]
     assert values["controller_type"] == "tdof_npid"
     assert {k: values[k] for k in report["gains"]} == report["gains"]
     assert params.read_text().startswith("# controller node parameters from PSO tuning")

@@ -66,10 +66,46 @@ def test_tune_scenarios_writes_the_filter_and_the_robust_options_to_the_params_f
         paths[-1].write_text(yaml.safe_dump(data))
     params = tmp_path / "robust.yaml"
     assert main(["tune", "--scenarios", "2", "--swarm", "2", "--iterations", "1", "--workers", "1", "--quiet",
-                 "--json", "--experiments", *map(str, paths), "--params-out", str(params)]) == 0
+                 "--json", "--experiments", *map(str, paths), "--params-out", str(params), "--gap-path",
+                 "--holdout-samples", "3"]) == 0
     report = __import__("json").loads(capsys.readouterr().out)
     assert report["scenarios"] == 2 and report["risk"] == "cvar" and report["effort_weight"] == 0.01
-    assert report["tuned"] == ["kp", "ki", "kd", "alpha", "beta", "sigma", "tf"] and 0.0 <= report["gains"]["tf"] <= 5.0
+    assert report["tuned"] == ["kp", "ki", "kd", "alpha", "beta", "sigma", "tf", "n", "gap", "gap_filter", "gap_kp",
+                               "gap_ki"] and 0.0 <= report["gains"]["tf"] <= 5.0
     values = yaml.safe_load(params.read_text())["/**"]["ros__parameters"]
-    assert values["tf"] == report["gains"]["tf"]
-    assert "--scenarios 2 --risk cvar --scenario-seed 0 --peak-weight 0 --filter-bounds 0 5" in params.read_text()
+    assert values["tf"] == report["gains"]["tf"] and values["gap_ki"] == report["gains"]["gap_ki"]
+    assert ("--scenarios 2 --risk cvar --scenario-seed 1 --peak-weight 0 --filter-bounds 0 5 --gap-path "
+            "--reversal-limit 10 --holdout-seed 0 --effort-weight 0.01") in params.read_text()
+    # tuned on seed 1 (the files' realism.seed + 1), judged on 3 plants of seed 0 with p50/p95 and their SE
+    holdout = report["holdout"]
+    assert holdout["seed"] == 0 and report["scenario_seed"] == 1 and holdout["samples"] == 3
+    disturbance = holdout["tests"]["realistic_tdof_npid_disturbance"]
+    assert set(disturbance) == {"file", "tuned"} and {"p50", "p50_se", "p95", "p95_se"} <= set(
+        disturbance["tuned"]["M_peak"]) and "reversals" in disturbance["tuned"]
+
+
+@pytest.mark.parametrize("seeds", [["--scenario-seed", "4", "--holdout-seed", "4"], ["--scenario-seed", "0"]])
+def test_tune_refuses_to_judge_on_the_plants_it_tuned_on(capsys, seeds):
+    """The held-out seed must differ from the tuning seed (the files' realism.seed 0 is the default held-out seed):
+    exit 2 with one line, before any simulation."""
+    from reactor_sim.tools.cli import main
+
+    assert main(["tune", "--scenarios", "2", "--swarm", "2", "--iterations", "1", "--workers", "1", *seeds]) == 2
+    out, err = capsys.readouterr()
+    seed = seeds[1]
+    assert out == "" and err.strip() == (f"reactor-sim tune: error: --holdout-seed {seed} is the tuning seed "
+                                         f"(--scenario-seed {seed}): held-out figures need plants the swarm was not "
+                                         "tuned on")
+
+
+def test_the_chatter_constraint_prices_reversals_above_the_limit():
+    """R(θ) adds CHATTER_PENALTY per reversal (per 200 s, p50 over the plants) above the limit in each test: the
+    noisy thesis loop (thousands) pays for them, a limit of inf prices none."""
+    experiments = [short("disturbance")]
+    thesis = experiments[0].gains
+    position = [[thesis.kp, thesis.ki, thesis.kd, thesis.alpha, thesis.beta, 0.0]]
+    limited = ScenarioObjective(experiments, scenarios=4, risk_measure="mean")
+    free = ScenarioObjective(experiments, scenarios=4, risk_measure="mean", reversal_limit=float("inf"))
+    cost, reversals = limited.costs_and_reversals(position)
+    assert reversals[0, 0] > 1000          # per 200 s: the thesis' gains under 0.05 °C noise
+    assert limited(position)[0] == pytest.approx(free(position)[0] + (reversals[0, 0] - 10.0), rel=1e-12)

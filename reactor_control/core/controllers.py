@@ -19,6 +19,17 @@ place of y in every term: y_f,k = (Tm·y_f,k−1 + h·y_k)/(Tm + h) (backward Eu
 state's previous y is y_f. It keeps a noisy reading from reaching the valve through Kp and Kd, and is tuned with
 the gains (reactor_control.core.tuning.robust).
 
+An optional gap path (gap action; off while ``gap_kp`` = ``gap_ki`` = 0) watches the reading through a light
+filter of its own (time constant Tg = ``gap_filter``, y_g,k = (Tg·y_g,k−1 + h·y_k)/(Tg + h)) and acts on the error
+beyond a gap g = ``gap`` only, e_g = (ys − y_g) − clip(ys − y_g, −g, g):
+
+    P_k += Kg·e_g,k     I_k += Kgi·h·e_g,k
+
+so a loop at rest, the error inside ±g, passes no sensor noise through it, while a disturbance that takes the
+error beyond the gap meets its gains at once (the heavily filtered main path alone would see it late); what the
+gap integral gathered stays when the error is back inside. The PSO tunes g, Tg, Kg, Kgi with the gains
+(reactor_control.core.tuning.robust): the measurement filter and the gap path are how a noisy sensor is met.
+
 PID is the law with k(e) = 1 and α = β = 0; NPID adds the Gaussian integral gain; TDOF-NPID adds the
 setpoint weights α (proportional) and β (derivative). σ = inf makes k(e) = 1.
 
@@ -49,13 +60,14 @@ ANTI_WINDUP_MODES = (ANTI_WINDUP_NONE, ANTI_WINDUP_CLAMPING)
 #: parameters of the chosen member of the family. α = β = 0 for pid and npid, σ = inf for pid;
 #: LAW_FILTER_TIME is Tf (1/N, or Kd/(Kp·N) with the time_constant form, 0 when Kp = 0);
 #: LAW_CLAMPING is 1.0 for clamping anti-windup, 0.0 for none; LAW_H the sample time h; LAW_MEASUREMENT_FILTER
-#: the measurement filter's time constant Tm (Gains.tf; 0: no filter).
+#: the measurement filter's time constant Tm (Gains.tf; 0: no filter); LAW_GAP, LAW_GAP_FILTER, LAW_GAP_KP,
+#: LAW_GAP_KI the gap path's g, Tg, Kg, Kgi (Gains.gap, gap_filter, gap_kp, gap_ki).
 (LAW_KP, LAW_KI, LAW_KD, LAW_ALPHA, LAW_BETA, LAW_FILTER_TIME, LAW_SIGMA, LAW_CLAMPING, LAW_H,
- LAW_MEASUREMENT_FILTER) = range(10)
-LAW_COLUMNS = 10
-#: Columns of a state row: integral and derivative actions, the previous sample's ys and y.
-(STATE_INTEGRAL, STATE_DERIVATIVE, STATE_PREVIOUS_YS, STATE_PREVIOUS_Y) = range(4)
-STATE_COLUMNS = 4
+ LAW_MEASUREMENT_FILTER, LAW_GAP, LAW_GAP_FILTER, LAW_GAP_KP, LAW_GAP_KI) = range(14)
+LAW_COLUMNS = 14
+#: Columns of a state row: integral and derivative actions, the previous sample's ys, y (y_f) and y_g.
+(STATE_INTEGRAL, STATE_DERIVATIVE, STATE_PREVIOUS_YS, STATE_PREVIOUS_Y, STATE_PREVIOUS_GAP_Y) = range(5)
+STATE_COLUMNS = 5
 #: Columns of an output row, in ControllerOutput's order (error, P, I, D, u_raw, u).
 OUTPUT_COLUMNS = 6
 #: °C: a setpoint or reading beyond it, or not finite, is no temperature (the offline loop's divergence limit,
@@ -76,6 +88,10 @@ class Gains:
     n: float = 10.0
     sigma: float = np.inf
     tf: float = 0.0
+    gap: float = 0.0
+    gap_filter: float = 0.0
+    gap_kp: float = 0.0
+    gap_ki: float = 0.0
 
     @classmethod
     def field_names(cls) -> tuple[str, ...]:
@@ -107,6 +123,10 @@ def gain_errors(gains: Gains) -> list[str]:
     tf = np.asarray(gains.tf, dtype=float)
     if not np.all(np.isfinite(tf)) or np.any(tf < 0.0):
         errors.append(f"tf must be finite and >= 0 (0: no measurement filter), got {tf.tolist()}")
+    for name in ("gap", "gap_filter", "gap_kp", "gap_ki"):
+        value = np.asarray(getattr(gains, name), dtype=float)
+        if not np.all(np.isfinite(value)) or np.any(value < 0.0):
+            errors.append(f"{name} must be finite and >= 0, got {value.tolist()}")
     return errors
 
 
@@ -127,30 +147,62 @@ def nonlinear_gain(error, sigma) -> float:
 
 
 @jit
-def law_update(law, integral, derivative, previous_ys, previous_y, ys, y):
-    """One sample of the law (module docstring) from the state (I, D, ys_{k−1}, y_{k−1}) at (ys_k, y_k).
+def gap_error_lane(error, gap):
+    """e_g = e − clip(e, −g, g): the error beyond the gap (module docstring)."""
+    if error > gap:
+        return error - gap
+    if error < -gap:
+        return error + gap
+    return 0.0
 
-    Returns (e, P, I, D, u_raw, u, y_f, ys); the new state is (I, D, ys, y_f), y_f the filtered reading (y itself
-    without the measurement filter). A ys or y beyond SIGNAL_LIMIT (or NaN) leaves the state as it was: the
-    previous sample's output again, and its (ys, y_f) returned as the state's.
+
+@jit
+def gap_reading_lane(law, previous_gap_y, y):
+    """y_g: the gap path's filtered reading (the reading itself for Tg = 0)."""
+    gap_filter = law[LAW_GAP_FILTER]
+    if gap_filter > 0.0:
+        return (gap_filter * previous_gap_y + law[LAW_H] * y) / (gap_filter + law[LAW_H])
+    return y
+
+
+@jit
+def proportional_lane(law, ys, y, gap_y):
+    """P = Kp·((1 − α)·ys − y), eq. 4.10, with the gap path's Kg·e_g when it is on."""
+    proportional = law[LAW_KP] * ((1.0 - law[LAW_ALPHA]) * ys - y)
+    if law[LAW_GAP_KP] > 0.0:
+        proportional += law[LAW_GAP_KP] * gap_error_lane(ys - gap_y, law[LAW_GAP])
+    return proportional
+
+
+@jit
+def law_update(law, integral, derivative, previous_ys, previous_y, previous_gap_y, ys, y):
+    """One sample of the law (module docstring) from the state (I, D, ys_{k−1}, y_{k−1}, y_g,k−1) at (ys_k, y_k).
+
+    Returns (e, P, I, D, u_raw, u, y_f, ys, y_g); the new state is (I, D, ys, y_f, y_g), y_f the filtered reading
+    (y itself without the measurement filter), y_g the gap path's. A ys or y beyond SIGNAL_LIMIT (or NaN) leaves the
+    state as it was: the previous sample's output again, and its (ys, y_f, y_g) returned as the state's.
     """
     if not (abs(ys) <= SIGNAL_LIMIT and abs(y) <= SIGNAL_LIMIT):
-        held = law[LAW_KP] * ((1.0 - law[LAW_ALPHA]) * previous_ys - previous_y)
+        held = proportional_lane(law, previous_ys, previous_y, previous_gap_y)
         u_raw = held + integral + derivative
         u = min(max(u_raw, U_MIN), U_MAX)
-        return previous_ys - previous_y, held, integral, derivative, u_raw, u, previous_y, previous_ys
+        return previous_ys - previous_y, held, integral, derivative, u_raw, u, previous_y, previous_ys, previous_gap_y
     h = law[LAW_H]
+    gap_on = law[LAW_GAP_KP] > 0.0 or law[LAW_GAP_KI] > 0.0
+    gap_y = gap_reading_lane(law, previous_gap_y, y) if gap_on else y
     measurement_filter = law[LAW_MEASUREMENT_FILTER]
     if measurement_filter > 0.0:
         y = (measurement_filter * previous_y + h * y) / (measurement_filter + h)
     error = ys - y
-    proportional = law[LAW_KP] * ((1.0 - law[LAW_ALPHA]) * ys - y)
+    proportional = proportional_lane(law, ys, y, gap_y)
     derivative_error = (1.0 - law[LAW_BETA]) * ys - y
     previous_derivative_error = (1.0 - law[LAW_BETA]) * previous_ys - previous_y
     filter_time = law[LAW_FILTER_TIME]
     derivative = (filter_time * derivative + law[LAW_KD] * (derivative_error - previous_derivative_error)) \
         / (filter_time + h)
     new_integral = integral + law[LAW_KI] * h * nonlinear_gain_lane(error, law[LAW_SIGMA]) * error
+    if law[LAW_GAP_KI] > 0.0:
+        new_integral += law[LAW_GAP_KI] * h * gap_error_lane(ys - gap_y, law[LAW_GAP])
     u_raw = proportional + new_integral + derivative
     if law[LAW_CLAMPING] != 0.0 and ((u_raw > U_MAX and error > 0.0) or (u_raw < U_MIN and error < 0.0)):
         new_integral = integral
@@ -160,18 +212,20 @@ def law_update(law, integral, derivative, previous_ys, previous_y, ys, y):
         u = U_MIN
     elif u > U_MAX:
         u = U_MAX
-    return error, proportional, new_integral, derivative, u_raw, u, y, ys
+    return error, proportional, new_integral, derivative, u_raw, u, y, ys, gap_y
 
 
 @jit
 def law_step(law, state, ys, y, output):
     """law_update on a state row, in place; the six outputs into ``output``; returns u."""
-    error, proportional, integral, derivative, u_raw, u, filtered, kept_ys = law_update(
-        law, state[STATE_INTEGRAL], state[STATE_DERIVATIVE], state[STATE_PREVIOUS_YS], state[STATE_PREVIOUS_Y], ys, y)
+    error, proportional, integral, derivative, u_raw, u, filtered, kept_ys, gap_y = law_update(
+        law, state[STATE_INTEGRAL], state[STATE_DERIVATIVE], state[STATE_PREVIOUS_YS], state[STATE_PREVIOUS_Y],
+        state[STATE_PREVIOUS_GAP_Y], ys, y)
     state[STATE_INTEGRAL] = integral
     state[STATE_DERIVATIVE] = derivative
     state[STATE_PREVIOUS_YS] = kept_ys
     state[STATE_PREVIOUS_Y] = filtered
+    state[STATE_PREVIOUS_GAP_Y] = gap_y
     output[0], output[1], output[2], output[3], output[4], output[5] = (error, proportional, integral, derivative,
                                                                         u_raw, u)
     return u
@@ -184,12 +238,19 @@ def law_reset(state, ys, y, integral):
     state[STATE_DERIVATIVE] = 0.0
     state[STATE_PREVIOUS_YS] = ys
     state[STATE_PREVIOUS_Y] = y
+    state[STATE_PREVIOUS_GAP_Y] = y
+
+
+@jit
+def law_start_integral(law, u, ys, y):
+    """The integral that makes the raw output at (ys, y) equal u with D = 0: u − P(ys, y) (a bumpless start)."""
+    return u - proportional_lane(law, ys, y, y)
 
 
 @jit
 def law_track(law, state, u, ys, y):
     """Bumpless start: reset so that the raw output at (ys, y) equals u (P + I = u, D = 0)."""
-    law_reset(state, ys, y, u - law[LAW_KP] * ((1.0 - law[LAW_ALPHA]) * ys - y))
+    law_reset(state, ys, y, law_start_integral(law, u, ys, y))
 
 
 @jit
@@ -198,8 +259,8 @@ def law_configure(old_law, new_law, state, last_u_raw):
     old_kd = old_law[LAW_KD]
     scale = new_law[LAW_KD] / old_kd if old_kd > 0.0 else 0.0
     derivative = state[STATE_DERIVATIVE] * scale
-    proportional = new_law[LAW_KP] * ((1.0 - new_law[LAW_ALPHA]) * state[STATE_PREVIOUS_YS]
-                                      - state[STATE_PREVIOUS_Y])
+    proportional = proportional_lane(new_law, state[STATE_PREVIOUS_YS], state[STATE_PREVIOUS_Y],
+                                     state[STATE_PREVIOUS_GAP_Y])
     state[STATE_INTEGRAL] = last_u_raw - proportional - derivative
     state[STATE_DERIVATIVE] = derivative
 
@@ -228,6 +289,8 @@ def law_rows(controller_type: str, gains: Gains, h: float, derivative_filter: st
     rows[:, LAW_CLAMPING] = 1.0 if anti_windup == ANTI_WINDUP_CLAMPING else 0.0
     rows[:, LAW_H] = h
     rows[:, LAW_MEASUREMENT_FILTER] = column(gains.tf)
+    rows[:, LAW_GAP], rows[:, LAW_GAP_FILTER] = column(gains.gap), column(gains.gap_filter)
+    rows[:, LAW_GAP_KP], rows[:, LAW_GAP_KI] = column(gains.gap_kp), column(gains.gap_ki)
     return rows
 
 
@@ -322,7 +385,8 @@ class Controller:
 
 def load_compiled() -> None:
     """Compile the law now, or load it from the cache (a node calls this at start, not at its first sample)."""
-    controller = Controller("tdof_npid", Gains(kd=1.0, sigma=1.0), 0.05)
+    controller = Controller("tdof_npid", Gains(kd=1.0, sigma=1.0, gap=0.1, gap_filter=0.1, gap_kp=1.0, gap_ki=1.0),
+                            0.05)
     controller.track(0.5, 50.0, 49.0)
     controller.update(50.0, 49.0)
     controller.configure(gains=Gains(kd=2.0))

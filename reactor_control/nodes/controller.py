@@ -14,6 +14,7 @@ afresh from initial_output, as the first sample after start does; so does a jump
 from __future__ import annotations
 
 import gc
+import math
 
 from sensor_msgs.msg import JointState, Temperature
 from std_srvs.srv import Trigger
@@ -111,7 +112,8 @@ class ControllerNode(SamplePairing, TableNode):
     def compute_u(self, ys: float, y: float) -> float:
         """Controller.update for (ys, y), its terms kept for controller_state; the first sample starts it."""
         if self.controller.last is None and self.get_parameter("track_output").value:
-            self.controller.track(self.initial_output, ys, y)
+            before = self.get_parameter("initial_setpoint").value
+            self.controller.track(self.initial_output, ys if math.isnan(before) else before, y)
         elif self.controller.last is None:
             self.controller.reset(ys, y, integral=self.initial_output)
         out = self.controller.update(ys, y)

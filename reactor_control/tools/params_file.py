@@ -10,7 +10,8 @@ from reactor_sim.core.bounded_yaml import BoundedYAMLError, load_file
 from reactor_sim.tools import arguments
 from reactor_sim.tools.errors import UserError
 
-PARAMETER_ORDER = ("controller_type", "kp", "ki", "kd", "alpha", "beta", "n", "sigma", "tf")
+PARAMETER_ORDER = ("controller_type", "kp", "ki", "kd", "alpha", "beta", "n", "sigma", "tf", "gap", "gap_filter", "gap_kp",
+                   "gap_ki")
 
 
 def params_document(controller_type: str, gains: dict) -> dict:

@@ -10,6 +10,7 @@ import numpy as np
 from reactor_control.core.cascade import ProductTrim
 from reactor_control.core.controllers import Controller
 from reactor_sim.core.model import steady_input
+from reactor_sim.core.protocol import START_SETPOINT
 from reactor_sim.core.sampled_plant import SampledPlant
 from reactor_sim.core.simulate import SimulationResult, sample_times
 
@@ -34,12 +35,14 @@ def run_cascade(experiment, sample: int | None = None) -> SimulationResult:
         xs[k] = plant.x
         readings[k] = plant.reading()
         ys[k] = feedforward[k] + outer.update(k, float(plant.x[1]))
-        if k == 0:
+        if k == 0 and experiment.bumpless:
+            controller.track(plant.initial_output, plant.start[START_SETPOINT], readings[0])
+        elif k == 0:
             controller.reset(ys[0], readings[0], integral=plant.initial_output)
         out = controller.update(ys[k], readings[k])
         us[k], u_raws[k] = out.u, out.u_raw
-        plant.step(float(out.u), float(d[k]))
         valve[k] = plant.valve
+        plant.step(float(out.u), float(d[k]))
     realism = experiment.realism
     return SimulationResult(t=t, x=xs, ys=ys, d=d, u=us, u_raw=u_raws, u0=float(steady_input(ys[-1], experiment.reactor)),
                             diverged=np.array(False), y_measured=readings if realism.has_sensor else None,

@@ -4,6 +4,7 @@
 name: pid_setpoint                 # required, a short identifier
 description: free text
 h: 0.05                            # sample time / RK4 step, s
+protocol: bumpless                 # how the test starts (reactor_sim.core.protocol): bumpless | thesis
 duration: 200.0                    # s; samples t = 0, h, ..., duration
 plant:
   initial_state: [0.0, 0.0, 25.0]  # C_A, C_B, T (°C)
@@ -14,7 +15,7 @@ controller:
   gains: {kp: 1.7684, ki: 3.2153, kd: 0.0702, alpha: 0, beta: 0, n: 10, sigma: .inf}
   derivative_filter: coefficient   # or time_constant
   anti_windup: none                # or clamping
-  initial_output: 0.0              # preset of the integral action, or "steady" for u0(ys(0))
+  initial_output: 0.0              # protocol thesis: preset of the integral action, or "steady" for u0(ys(0))
 setpoint: {profile: step, initial: 25, final: 50, time: 0}
 disturbance: {profile: constant, value: 0}
 metrics: {kind: setpoint, band: 0.02, settling_base: final_value, w: 0.0}   # or disturbance | tracking
@@ -53,13 +54,14 @@ from reactor_control.core.controllers import Gains, gain_errors
 from reactor_sim.core import bounded_yaml, metrics
 from reactor_sim.core.interface import GRAPH, MIN_SAMPLE_TIME_S, parameter
 from reactor_sim.core.model import ReactorParameters, singular_start, steady_input
-from reactor_sim.core.profiles import DISTURBANCE_PROFILES, SETPOINT_PROFILES, ProfileError, profile_from_spec
+from reactor_sim.core.profiles import DISTURBANCE_PROFILES, SETPOINT_PROFILES, ProfileError, Step, profile_from_spec
+from reactor_sim.core.protocol import PROTOCOL_BUMPLESS, PROTOCOL_THESIS, PROTOCOLS, before_test, steady_start_output
 from reactor_sim.core.realism import Realism, RealismError, realism_from_spec
 from reactor_sim.core.ros_names import namespace_error
 
 METRIC_KINDS = ("setpoint", "disturbance", "tracking")
 TOP_KEYS = {"name", "description", "h", "duration", "plant", "controller", "setpoint", "disturbance", "metrics",
-            "graph", "reference", "cascade", "realism", "nmpc"}
+            "graph", "reference", "cascade", "realism", "nmpc", "protocol"}
 PLANT_KEYS = {"initial_state", "arrhenius_unit", "parameters"}
 CONTROLLER_KEYS = {"type", "gains", "derivative_filter", "anti_windup", "initial_output"}
 METRICS_KEYS = {"kind", "band", "settling_base", "w"}
@@ -92,7 +94,7 @@ class Experiment:
     disturbance_spec: dict
     derivative_filter: str = "coefficient"
     anti_windup: str = "none"
-    initial_output: float = 0.0
+    initial_output: float = 0.0         # thesis: the integral preset; bumpless: u_s of the nominal plant
     metric_kind: str = "setpoint"
     band: float = 0.02
     settling_base: str = metrics.SETTLING_BASE_FINAL
@@ -108,6 +110,16 @@ class Experiment:
     realism: Realism = field(default_factory=Realism)
     steady_start: bool = False          # initial_output: steady (u0 of the plant at ys(0))
     nmpc: NMPCSettings | None = None
+    protocol: str = PROTOCOL_BUMPLESS
+
+    @property
+    def bumpless(self) -> bool:
+        return self.protocol == PROTOCOL_BUMPLESS
+
+    @property
+    def setpoint_before(self) -> float:
+        """ys at the sample before the test (protocol.before_test): where a bumpless start holds the loop."""
+        return before_test(self.setpoint, self.h)
 
     @property
     def steps(self) -> int:
@@ -202,8 +214,17 @@ def experiment_from_dict(data, source: str = "<experiment>") -> Experiment:
     except ProfileError as error:
         raise ExperimentError(f"{source}: {error}") from None
 
+    protocol = data.get("protocol", PROTOCOL_BUMPLESS)
+    if protocol not in PROTOCOLS:
+        where.fail("protocol", f"one of {list(PROTOCOLS)}", protocol)
     initial_output = control.get("initial_output", 0.0)
-    if initial_output == "steady":
+    if protocol == PROTOCOL_BUMPLESS:
+        if "initial_output" in control and initial_output != "steady":
+            where.fail("controller.initial_output", "no preset with protocol: bumpless (the start is the plant's "
+                       "steady input; a preset is the thesis' start, protocol: thesis)", initial_output)
+        initial_output = float(steady_start_output(reactor.row, before_test(setpoint, h),
+                                                   before_test(disturbance, h))[0])
+    elif initial_output == "steady":
         initial_output = float(steady_input(setpoint(0.0), reactor))
     elif not _is_finite_number(initial_output):
         where.fail("controller.initial_output", "a finite number or 'steady'", initial_output)
@@ -247,7 +268,10 @@ def experiment_from_dict(data, source: str = "<experiment>") -> Experiment:
     description = data.get("description", "")
     cascade = _cascade(data.get("cascade"), h, where)
     try:
-        realism = realism_from_spec(data.get("realism", {}), reactor, state)
+        steps = {f"{which}.final": profile.final for which, profile in (("setpoint", setpoint),
+                                                                          ("disturbance", disturbance))
+                 if isinstance(profile, Step)}
+        realism = realism_from_spec(data.get("realism", {}), reactor, state, steps)
     except RealismError as error:
         raise ExperimentError(f"{source}: {error}") from None
     _node_values(where, "plant", "realism", {"sensor.noise_std": ("noise_std", realism.noise_std),
@@ -268,7 +292,8 @@ def experiment_from_dict(data, source: str = "<experiment>") -> Experiment:
                       mode=mode, real_time_factor=real_time_factor, namespace=namespace.strip("/"),
                       graph=dict(graph), reference=dict(reference), description=str(description), source=source,
                       cascade=cascade, realism=realism, nmpc=nmpc,
-                      steady_start=control.get("initial_output") == "steady")
+                      steady_start=protocol == PROTOCOL_THESIS and control.get("initial_output") == "steady",
+                      protocol=protocol)
 
 
 def evaluate(experiment: Experiment, t, ys, y, u, concentrations=None) -> dict:

@@ -5,15 +5,22 @@ Sensor, at sample k (true temperature T_k, standard normal draw z_k of the plant
     r_k = Q(T_k + σ·z_k),   Q(y) = q·rint(y/q) (q = 0: Q(y) = y)         the reading taken at t_k
     y_k = r_max(k−D, 0)                                                   what the controller sees (delay D)
 
-Valve, position v applied to the plant over [t_k, t_k+1] for the command u_k (v_−1 = the initial output):
+Valve, for the command u_k held over [t_k, t_k+1] (c_−1 = v(t_0) = the initial position):
 
-    w_k = v_k−1 + a·(u_k − v_k−1),  a = 1 − exp(−h/τ)    first-order lag τ, exact for u held over a sample
-                                                          (τ = 0: a = 1 and w_k = u_k exactly)
-    v_k = w_k, limited to v_k−1 ± ρ·h                     rate limit ρ (1/s; inf: none)
+    c_k = c_k−1 unless |u_k − c_k−1| > b/2, then u_k ∓ b/2      positioner deadband b (hysteresis, ISA-75.25
+                                                                  backlash: a reversal moves nothing within b)
+    dv/dt = clip((c_k − v)/τ, −ρ, ρ)                              first-order lag τ, rate limit ρ (1/s)
 
-``reading_lane`` and ``valve_lane`` are compiled scalar functions: the closed loop over lanes
-(reactor_sim.core.simulate) and the plant node call the same code. With σ = q = 0, τ = 0 and ρ = inf they
-return T_k and u_k themselves, bit for bit.
+integrated exactly over the step: v(t) is the ramp at ±ρ while |c − v| > ρ·τ, then c − (c − v)·exp(−t/τ)
+(``valve_position_lane``); τ = 0 and ρ = inf: v = c at once. The plant's RK4 step reads v at its stage
+times t_k, t_k + h/2, t_k+1 (model.rk4_inputs_lane), and a step in which the ramp ends (a kink of v) is split
+there into two RK4 steps, so every RK4 step sees a smooth v (``plant_step_lane``: the one step of the plant
+with its valve, for the closed loop over lanes, the sampled plant and the plant node). With τ = 0, ρ = inf and
+b = 0 the step is rk4_lane with u_k, bit for bit the exact model; against a finely sub-stepped continuous valve
+(v a fourth state) the step is within 1e-9 °C at h = 0.05 s (tests/test_realism.py).
+
+``reading_lane``, ``positioner_lane`` and ``plant_step_lane`` are compiled scalar functions: the closed loop
+over lanes (reactor_sim.core.simulate) and the plant node call the same code.
 """
 from __future__ import annotations
 
@@ -22,13 +29,14 @@ import math
 import numpy as np
 
 from reactor_sim.core.jit import jit
+from reactor_sim.core.model import ReactorParameters, rk4_inputs_lane
 
 #: Columns of a sensor row: noise σ (°C), quantisation q (°C), delay D (samples, a whole number).
 (SENSOR_NOISE_STD, SENSOR_QUANTIZATION, SENSOR_DELAY) = range(3)
 SENSOR_COLUMNS = 3
-#: Columns of a valve row: lag coefficient a, largest step ρ·h per sample, initial position v_−1.
-(VALVE_LAG_COEFFICIENT, VALVE_RATE_STEP, VALVE_INITIAL) = range(3)
-VALVE_COLUMNS = 3
+#: Columns of a valve row: lag τ (s), rate limit ρ (1/s, inf: none), positioner deadband b, initial position.
+(VALVE_LAG, VALVE_RATE_LIMIT, VALVE_DEADBAND, VALVE_INITIAL) = range(4)
+VALVE_COLUMNS = 4
 
 
 @jit
@@ -41,20 +49,69 @@ def reading_lane(temperature, z, noise_std, quantization):
 
 
 @jit
-def valve_lane(previous, command, lag_coefficient, rate_step):
-    """v_k from v_k−1 and the command u_k (module docstring)."""
-    target = command if lag_coefficient == 1.0 else previous + lag_coefficient * (command - previous)
-    step = target - previous
-    if step > rate_step:
-        return previous + rate_step
-    if step < -rate_step:
-        return previous - rate_step
+def positioner_lane(target, command, deadband):
+    """c_k from c_k−1 and the command u_k: the deadband b (module docstring); b = 0: u_k itself."""
+    if deadband <= 0.0:
+        return command
+    half = 0.5 * deadband
+    if command > target + half:
+        return command - half
+    if command < target - half:
+        return command + half
     return target
 
 
-def lag_coefficient(h: float, lag: float) -> float:
-    """1 − exp(−h/τ), the fraction of the gap the valve closes in one sample (1 for τ = 0)."""
-    return 1.0 - math.exp(-h / lag) if lag > 0.0 else 1.0
+@jit
+def ramp_time_lane(position, target, lag, rate_limit):
+    """How long the valve moves at its rate limit towards the target from ``position`` (0: not at all)."""
+    if rate_limit == math.inf:
+        return 0.0
+    excess = abs(target - position) - rate_limit * lag
+    return excess / rate_limit if excess > 0.0 else 0.0
+
+
+@jit
+def valve_position_lane(position, target, lag, rate_limit, t):
+    """v(t) after t seconds at a constant target c from v(0) = position: dv/dt = clip((c − v)/τ, −ρ, ρ)
+    (v(0) is the position itself unless the valve is instantaneous, τ = 0 and ρ = inf: then the target)."""
+    if t == 0.0 and (lag > 0.0 or rate_limit < math.inf):
+        return position
+    gap = target - position
+    ramp = ramp_time_lane(position, target, lag, rate_limit)
+    if ramp > 0.0:
+        if t <= ramp:
+            return position + math.copysign(rate_limit * t, gap)
+        if lag == 0.0:
+            return target
+        return target - math.copysign(rate_limit * lag, gap) * math.exp(-(t - ramp) / lag)
+    if lag == 0.0:
+        return target
+    return target - gap * math.exp(-t / lag)
+
+
+@jit
+def valve_rk4_lane(plant, c_a, c_b, temperature, position, target, lag, rate_limit, d, h):
+    """One RK4 step of length h with the valve moving from ``position`` towards ``target`` (v smooth over it)."""
+    return rk4_inputs_lane(plant, c_a, c_b, temperature,
+                           valve_position_lane(position, target, lag, rate_limit, 0.0),
+                           valve_position_lane(position, target, lag, rate_limit, 0.5 * h),
+                           valve_position_lane(position, target, lag, rate_limit, h), d, h)
+
+
+@jit
+def plant_step_lane(plant, c_a, c_b, temperature, position, target, lag, rate_limit, d, h):
+    """The plant with its valve over one sample: RK4 with the exact valve path, split where the ramp ends.
+
+    ``target`` is c_k (positioner_lane of the command); returns (C_A, C_B, T, v) at t_k+1.
+    """
+    ramp = ramp_time_lane(position, target, lag, rate_limit)
+    if 0.0 < ramp < h:
+        c_a, c_b, temperature = valve_rk4_lane(plant, c_a, c_b, temperature, position, target, lag, rate_limit,
+                                               d, ramp)
+        position = valve_position_lane(position, target, lag, rate_limit, ramp)
+        h = h - ramp
+    next_a, next_b, next_t = valve_rk4_lane(plant, c_a, c_b, temperature, position, target, lag, rate_limit, d, h)
+    return next_a, next_b, next_t, valve_position_lane(position, target, lag, rate_limit, h)
 
 
 def sensor_row(realism) -> np.ndarray:
@@ -65,12 +122,13 @@ def sensor_row(realism) -> np.ndarray:
     return row
 
 
-def valve_rows(realism, h: float, initial) -> np.ndarray:
+def valve_rows(realism, initial) -> np.ndarray:
     """A Realism's valve as valve rows, one per initial position (shape (n, VALVE_COLUMNS))."""
     initial = np.clip(np.atleast_1d(np.asarray(initial, dtype=float)), 0.0, 1.0)
     rows = np.empty((len(initial), VALVE_COLUMNS))
-    rows[:, VALVE_LAG_COEFFICIENT] = lag_coefficient(h, realism.lag)
-    rows[:, VALVE_RATE_STEP] = realism.rate_limit * h
+    rows[:, VALVE_LAG] = realism.lag
+    rows[:, VALVE_RATE_LIMIT] = realism.rate_limit
+    rows[:, VALVE_DEADBAND] = realism.deadband
     rows[:, VALVE_INITIAL] = initial
     return rows
 
@@ -95,4 +153,5 @@ class DelayLine:
 def load_compiled() -> None:
     """Compile the stages now, or load them from the cache (the plant node calls this at start)."""
     reading_lane(50.0, 0.1, 0.05, 0.01)
-    valve_lane(0.0, 1.0, 0.1, math.inf)
+    positioner_lane(0.0, 1.0, 0.01)
+    plant_step_lane(ReactorParameters().row, 0.0, 0.0, 50.0, 0.0, 1.0, 0.5, 1.0, 0.0, 0.05)

@@ -265,6 +265,8 @@ PLANT = (
               read_only=True),
     Parameter("lag", "double", 0.0, "valve time constant τ, s (0: instantaneous)", low=0.0, finite=True),
     Parameter("rate_limit", "double", math.inf, "valve rate limit, 1/s (inf: none)", low=0.0, above=True),
+    Parameter("deadband", "double", 0.0, "valve positioner deadband (hysteresis), fraction of the range (0: none)",
+              low=0.0, high=1.0, finite=True),
     Parameter("initial_valve", "double", 0.0, "valve position before the first sample", low=U_MIN, high=U_MAX,
               read_only=True),
 )
@@ -278,6 +280,10 @@ GAIN_DESCRIPTIONS = {
     "n": ("derivative filter N", None),
     "sigma": ("NPID width σ of k(e) = exp(-e²/(2σ²)) (eq. 4.6; inf: linear)", None),
     "tf": ("time constant of the first-order measurement filter on y, s (0: off)", None),
+    "gap": ("gap g of the gap path, °C: it acts on the error beyond ±g only", None),
+    "gap_filter": ("time constant Tg of the gap path's own filter on y, s (0: the reading)", None),
+    "gap_kp": ("proportional gain Kg of the gap path (0 with gap_ki 0: no gap path)", None),
+    "gap_ki": ("integral gain Kgi of the gap path", None),
 }
 #: gains whose zero the law refuses (reactor_control.core.controllers.gain_errors)
 POSITIVE_GAINS = ("n", "sigma")
@@ -300,6 +306,9 @@ CONTROLLER = (
     Parameter("track_output", "bool", False, "start from u = initial_output at the first sample's (ys, y) "
               "(Controller.track: a restarted node picks up without a bump) instead of presetting the integral to "
               "it", read_only=True),
+    Parameter("initial_setpoint", "double", math.nan, "with track_output: the setpoint the loop held before the "
+              "first sample (a bumpless start before a setpoint step, reactor_sim.core.protocol; nan: the first "
+              "sample's)", read_only=True),
     Parameter("min_readers", "integer_array", [0, 0], "[control_input, controller_state]: answer no sample before "
               "the publishers have matched this many readers (a restarted node: so that the runner's monitor and "
               "the recorder miss none)", read_only=True),

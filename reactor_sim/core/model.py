@@ -101,16 +101,23 @@ def derivatives_lane(plant, c_a, c_b, temperature, u, d):
 
 
 @jit
-def rk4_lane(plant, c_a, c_b, temperature, u, d, h):
-    """One classical Runge-Kutta step of length h with u and d held over the step (appendix B ``RK4``)."""
+def rk4_inputs_lane(plant, c_a, c_b, temperature, u_start, u_middle, u_end, d, h):
+    """One classical Runge-Kutta step of length h with the input given at the stage times t, t + h/2, t + h
+    (a valve moving over the step, reactor_sim.core.instruments) and d held; equal inputs: ``rk4_lane``."""
     half = 0.5 * h
-    a1, b1, t1 = derivatives_lane(plant, c_a, c_b, temperature, u, d)
-    a2, b2, t2 = derivatives_lane(plant, c_a + half * a1, c_b + half * b1, temperature + half * t1, u, d)
-    a3, b3, t3 = derivatives_lane(plant, c_a + half * a2, c_b + half * b2, temperature + half * t2, u, d)
-    a4, b4, t4 = derivatives_lane(plant, c_a + h * a3, c_b + h * b3, temperature + h * t3, u, d)
+    a1, b1, t1 = derivatives_lane(plant, c_a, c_b, temperature, u_start, d)
+    a2, b2, t2 = derivatives_lane(plant, c_a + half * a1, c_b + half * b1, temperature + half * t1, u_middle, d)
+    a3, b3, t3 = derivatives_lane(plant, c_a + half * a2, c_b + half * b2, temperature + half * t2, u_middle, d)
+    a4, b4, t4 = derivatives_lane(plant, c_a + h * a3, c_b + h * b3, temperature + h * t3, u_end, d)
     sixth = h / 6.0
     return (c_a + sixth * (a1 + 2.0 * a2 + 2.0 * a3 + a4), c_b + sixth * (b1 + 2.0 * b2 + 2.0 * b3 + b4),
             temperature + sixth * (t1 + 2.0 * t2 + 2.0 * t3 + t4))
+
+
+@jit
+def rk4_lane(plant, c_a, c_b, temperature, u, d, h):
+    """One classical Runge-Kutta step of length h with u and d held over the step (appendix B ``RK4``)."""
+    return rk4_inputs_lane(plant, c_a, c_b, temperature, u, u, u, d, h)
 
 
 def rate_constants(temperature, params: ReactorParameters):

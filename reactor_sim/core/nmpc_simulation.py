@@ -34,8 +34,8 @@ def run_nmpc(experiment, controller: YieldNMPC | None = None,
         if k % period == 0:
             u = controller.move(float(t[k]), [plant.x[0], plant.x[1], readings[k]], u)
         us[k] = u
-        plant.step(u, float(d[k]))
         valve[k] = plant.valve
+        plant.step(u, float(d[k]))
     ys = np.asarray(experiment.setpoint(t), dtype=float)
     realism = experiment.realism
     result = SimulationResult(t=t, x=xs, ys=ys, d=d, u=us, u_raw=us.copy(),

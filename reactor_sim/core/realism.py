@@ -13,16 +13,27 @@ realism:
   actuator:
     lag: 0.5                       # s, first-order valve time constant τ (0: instantaneous)
     rate_limit: .inf               # 1/s, largest |dv/dt| of the valve position v
+    deadband: 0.0                  # positioner deadband b (hysteresis, fraction of the valve's range; < 1)
   uncertainty:                     # per model constant (ReactorParameters fields) and initial-state entry
     a10: {distribution: uniform, fraction: 0.1}               # nominal·(1 ± 0.1), uniform
     gamma1: {distribution: normal, fraction: 0.05, truncation: 3}   # σ = 5 % of nominal, cut at ±3σ
     initial_state.T: {distribution: uniform, half_width: 1.0}       # absolute spread, °C
+    disturbance.final: {distribution: uniform, half_width: 0.375}   # a step profile's final value drawn too
+  groups:                          # named factors shared by model constants: c = nominal·(1 + δ), one δ a plant
+    heat_transfer: {constants: [alpha1, alpha2], distribution: uniform, fraction: 0.1}   # UA: −α1/α2 fixed
+    heating: {constants: [beta1, beta2], distribution: uniform, fraction: 0.1}
+  correlations: [[heat_transfer, heating, 0.5]]   # between groups (a Gaussian copula), |ρ| < 1
 ```
 
 A spread is relative (``fraction`` of the nominal value) or absolute (``half_width`` for uniform, ``std`` for
 normal); a normal needs a finite ``truncation`` (in σ), so every distribution is bounded. A distribution whose
 support reaches a value of the other sign than the nominal (or zero) would make a model constant non-physical
 and is refused; concentrations must stay >= 0.
+
+A group is what a process engineer makes uncertain: the jacket's heat-transfer coefficient UA scales α1 and α2
+alike (the coolant temperature −α1/α2 is a design value, not uncertain), the steam supply scales β1 and β2, the
+kinetics a10 and a20. The independent form (one uniform per constant) stays as a stress test: ±10 % on α1, α2
+alone moves −α1/α2 over 32–48 °C and leaves a third of the plants unable to hold 50 °C against d = 1.
 
 Draws depend only on (seed, sample index): plant i of a Monte Carlo study is the same plant whichever worker
 draws it and however the study is split (``scenario_draws``). Sensor noise of plant i is the standard normal
@@ -38,17 +49,20 @@ import numpy as np
 
 from reactor_sim.core.model import ReactorParameters
 
-REALISM_KEYS = {"seed", "sensor", "actuator", "uncertainty"}
+REALISM_KEYS = {"seed", "sensor", "actuator", "uncertainty", "groups", "correlations"}
 SENSOR_KEYS = {"noise_std", "quantization", "delay"}
-ACTUATOR_KEYS = {"lag", "rate_limit"}
+ACTUATOR_KEYS = {"lag", "rate_limit", "deadband"}
 DISTRIBUTIONS = ("uniform", "normal")
 DISTRIBUTION_KEYS = {"uniform": {"distribution", "fraction", "half_width"},
                      "normal": {"distribution", "fraction", "std", "truncation"}}
 MODEL_CONSTANTS = tuple(name for name in ReactorParameters.field_names() if name != "arrhenius_unit")
 STATE_NAMES = ("C_A", "C_B", "T")
 STATE_KEYS = tuple(f"initial_state.{name}" for name in STATE_NAMES)
-UNCERTAIN_KEYS = MODEL_CONSTANTS + STATE_KEYS
-PLANT_STREAM, NOISE_STREAM = 0, 1
+#: a step profile's final value (the setpoint step's size, the disturbance's magnitude), drawn per plant
+PROFILE_KEYS = ("setpoint.final", "disturbance.final")
+UNCERTAIN_KEYS = MODEL_CONSTANTS + STATE_KEYS + PROFILE_KEYS
+GROUP_KEYS = {"constants", "distribution", "fraction", "truncation"}
+PLANT_STREAM, NOISE_STREAM, GROUP_STREAM = 0, 1, 2
 #: the finest resolution, °C, of a quantising sensor (q·round(y/q) overflows for a subnormal q: every reading inf)
 MIN_QUANTIZATION = 1e-9
 
@@ -91,7 +105,16 @@ class Realism:
     delay: int = 0
     lag: float = 0.0
     rate_limit: float = math.inf
+    deadband: float = 0.0
     uncertainty: dict = field(default_factory=dict)   # key of UNCERTAIN_KEYS -> Distribution
+    groups: dict = field(default_factory=dict)        # name -> (constants, Distribution of the relative δ)
+    correlation: tuple = ()                           # the groups' correlation matrix (sorted names), rows
+    profile_nominal: dict = field(default_factory=dict)   # drawn PROFILE_KEYS entry -> the file's final value
+
+    @property
+    def group_names(self) -> tuple:
+        """The groups in the order of their draws (sorted by name)."""
+        return tuple(sorted(self.groups))
 
     @property
     def has_sensor(self) -> bool:
@@ -99,7 +122,7 @@ class Realism:
 
     @property
     def has_actuator(self) -> bool:
-        return self.lag > 0.0 or math.isfinite(self.rate_limit)
+        return self.lag > 0.0 or math.isfinite(self.rate_limit) or self.deadband > 0.0
 
     @property
     def band_floor(self) -> float:
@@ -115,9 +138,16 @@ class Realism:
             if dist.kind == "normal":
                 entry["truncation"] = dist.truncation
             uncertainty[key] = entry
+        groups = {name: {"constants": list(constants), "distribution": dist.kind, "fraction": dist.spread}
+                  | ({"truncation": dist.truncation} if dist.kind == "normal" else {})
+                  for name, (constants, dist) in self.groups.items()}
+        names = self.group_names
+        correlations = [[names[i], names[j], self.correlation[i][j]] for i in range(len(names))
+                        for j in range(i + 1, len(names)) if self.correlation[i][j] != 0.0]
         return {"seed": self.seed, "sensor": {"noise_std": self.noise_std, "quantization": self.quantization,
                                               "delay": self.delay},
-                "actuator": {"lag": self.lag, "rate_limit": self.rate_limit}, "uncertainty": uncertainty}
+                "actuator": {"lag": self.lag, "rate_limit": self.rate_limit, "deadband": self.deadband},
+                "uncertainty": uncertainty, "groups": groups, "correlations": correlations}
 
 
 def _number(value, key, *, nonnegative=True, allow_inf=False) -> float:
@@ -185,8 +215,78 @@ def _distribution(spec, name: str, nominal: float) -> Distribution:
     return dist
 
 
-def realism_from_spec(spec, reactor: ReactorParameters, initial_state) -> Realism:
-    """Validate an experiment's `realism` mapping; a RealismError names the bad key (prefix "realism.")."""
+def _distribution_of(spec, key: str) -> tuple[str, float, float]:
+    """kind, fraction and truncation of a group's factor (relative only)."""
+    kind = spec.get("distribution")
+    if kind not in DISTRIBUTIONS:
+        raise RealismError(f"{key}.distribution: expected one of {list(DISTRIBUTIONS)}, got {kind!r}")
+    if "fraction" not in spec:
+        raise RealismError(f"{key}.fraction: expected the relative spread of the shared factor (required)")
+    fraction = _number(spec["fraction"], f"{key}.fraction")
+    truncation = _number(spec.get("truncation", 3.0), f"{key}.truncation", allow_inf=True)
+    if kind == "uniform" and "truncation" in spec:
+        raise RealismError(f"{key}.truncation: only a normal factor is truncated")
+    if not (math.isfinite(truncation) and truncation > 0):
+        raise RealismError(f"{key}.truncation: expected a finite number of σ > 0, got {truncation!r}")
+    return kind, fraction, truncation
+
+
+def _groups(spec, uncertainty: dict) -> dict:
+    """The `groups` mapping: name -> (constants, Distribution of δ); every constant in one place only."""
+    spec = _mapping(spec, "realism.groups", spec or ())
+    groups, owner = {}, {}
+    for name, entry in spec.items():
+        key = f"realism.groups.{name}"
+        entry = _mapping(entry, key, GROUP_KEYS)
+        constants = entry.get("constants")
+        if not (isinstance(constants, list) and constants and all(isinstance(c, str) for c in constants)):
+            raise RealismError(f"{key}.constants: expected a list of model constants, got {constants!r}")
+        for constant in constants:
+            if constant not in MODEL_CONSTANTS:
+                raise RealismError(f"{key}.constants: {constant!r} is not a model constant; expected some of "
+                                   f"{list(MODEL_CONSTANTS)}")
+            if constant in uncertainty or constant in owner:
+                where = "realism.uncertainty" if constant in uncertainty else f"realism.groups.{owner[constant]}"
+                raise RealismError(f"{key}.constants: {constant} is uncertain in {where} already")
+            owner[constant] = name
+        kind, fraction, truncation = _distribution_of(entry, key)
+        dist = Distribution(kind, fraction, truncation)
+        if dist.bound >= 1.0:
+            raise RealismError(f"{key}: the factor 1 + δ can reach {1.0 - dist.bound:g}, zero or the other sign "
+                               f"(non-physical): the largest |δ| {dist.bound:g} must stay below 1")
+        groups[name] = (tuple(constants), dist)
+    return groups
+
+
+def _correlation(spec, groups: dict) -> tuple:
+    """The correlation matrix of the groups (sorted by name) from [[group, group, ρ], ...]; positive definite."""
+    names = sorted(groups)
+    matrix = np.eye(len(names))
+    if spec is None:
+        return tuple(map(tuple, matrix))
+    if not isinstance(spec, list):
+        raise RealismError(f"realism.correlations: expected a list of [group, group, rho], got {spec!r}")
+    for entry in spec:
+        if not (isinstance(entry, list) and len(entry) == 3 and entry[0] in groups and entry[1] in groups
+                and entry[0] != entry[1]):
+            raise RealismError(f"realism.correlations: expected [group, group, rho] of two groups of "
+                               f"{names}, got {entry!r}")
+        rho = _number(entry[2], "realism.correlations", nonnegative=False)
+        if not abs(rho) < 1.0:
+            raise RealismError(f"realism.correlations: expected |rho| < 1, got {entry!r}")
+        i, j = names.index(entry[0]), names.index(entry[1])
+        matrix[i, j] = matrix[j, i] = rho
+    if len(names) and np.min(np.linalg.eigvalsh(matrix)) <= 0.0:
+        raise RealismError(f"realism.correlations: the groups' correlation matrix {matrix.tolist()} is not "
+                           "positive definite")
+    return tuple(map(tuple, matrix))
+
+
+def realism_from_spec(spec, reactor: ReactorParameters, initial_state, profile_values=None) -> Realism:
+    """Validate an experiment's `realism` mapping; a RealismError names the bad key (prefix "realism.").
+
+    ``profile_values``: the nominal final value of each PROFILE_KEYS entry whose profile is a step (the others
+    cannot be drawn)."""
     spec = _mapping(spec, "realism", REALISM_KEYS)
     seed = spec.get("seed", 0)
     if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
@@ -202,12 +302,24 @@ def realism_from_spec(spec, reactor: ReactorParameters, initial_state) -> Realis
     rate_limit = _number(actuator.get("rate_limit", math.inf), "realism.actuator.rate_limit", allow_inf=True)
     if not rate_limit > 0:
         raise RealismError(f"realism.actuator.rate_limit: expected a number > 0 (.inf: none), got {rate_limit!r}")
+    deadband = _number(actuator.get("deadband", 0.0), "realism.actuator.deadband")
+    if not deadband < 1.0:
+        raise RealismError(f"realism.actuator.deadband: expected a fraction of the valve's range below 1, "
+                           f"got {deadband!r}")
     uncertainty_spec = _mapping(spec.get("uncertainty"), "realism.uncertainty", UNCERTAIN_KEYS)
-    nominal = reactor.as_dict() | dict(zip(STATE_KEYS, initial_state))
+    nominal = reactor.as_dict() | dict(zip(STATE_KEYS, initial_state)) | dict(profile_values or {})
+    for key in PROFILE_KEYS:
+        if key in uncertainty_spec and key not in nominal:
+            raise RealismError(f"realism.uncertainty.{key}: needs a step {key.split('.')[0]} profile (its final "
+                               "value is what is drawn)")
     uncertainty = {key: _distribution(uncertainty_spec[key], key, float(nominal[key]))
                    for key in UNCERTAIN_KEYS if key in uncertainty_spec}
+    groups = _groups(spec.get("groups"), uncertainty)
+    correlation = _correlation(spec.get("correlations"), groups)
     return Realism(seed=seed, noise_std=noise_std, quantization=quantization, delay=delay, lag=lag,
-                   rate_limit=rate_limit, uncertainty=uncertainty)
+                   rate_limit=rate_limit, deadband=deadband, uncertainty=uncertainty, groups=groups,
+                   correlation=correlation,
+                   profile_nominal={key: float(nominal[key]) for key in PROFILE_KEYS if key in uncertainty})
 
 
 def setting_error(name: str, value) -> str:
@@ -221,6 +333,9 @@ def setting_error(name: str, value) -> str:
                 return "expected a number > 0 (inf: none)"
         elif name == "quantization":
             _quantization(value, name)
+        elif name == "deadband":
+            if not _number(value, name) < 1.0:
+                return "expected a fraction of the valve's range below 1"
         else:
             _number(value, name)
     except RealismError as error:
@@ -235,6 +350,7 @@ class ScenarioBatch:
     indices: np.ndarray
     plant: np.ndarray                   # (n, PLANT_COLUMNS) plant rows (reactor_sim.core.model)
     initial_state: np.ndarray           # (n, 3)
+    profile_finals: dict = field(default_factory=dict)   # drawn PROFILE_KEYS entry -> (n,) final values
 
     def constant(self, name: str) -> np.ndarray:
         """One model constant of every plant, shape (n,)."""
@@ -259,7 +375,29 @@ def scenario_draws(realism: Realism, reactor: ReactorParameters, initial_state, 
     for j, key in enumerate(STATE_KEYS):
         if key in realism.uncertainty:
             state[:, j] = state[:, j] + realism.uncertainty[key].deviation(units[:, len(MODEL_CONSTANTS) + j])
-    return ScenarioBatch(indices=indices, plant=plant, initial_state=state)
+    finals = {}
+    for j, key in enumerate(PROFILE_KEYS):
+        if key in realism.uncertainty:
+            column = len(MODEL_CONSTANTS) + len(STATE_KEYS) + j
+            finals[key] = realism.profile_nominal[key] + realism.uncertainty[key].deviation(units[:, column])
+    if realism.groups:
+        deviations = group_deviations(realism, indices)
+        for g, name in enumerate(realism.group_names):
+            for constant in realism.groups[name][0]:
+                column = MODEL_CONSTANTS.index(constant)
+                plant[:, column] = plant[:, column] * (1.0 + deviations[:, g])
+    return ScenarioBatch(indices=indices, plant=plant, initial_state=state, profile_finals=finals)
+
+
+def group_deviations(realism: Realism, indices) -> np.ndarray:
+    """δ of every group (columns in sorted-name order) for the plants ``indices``: correlated standard normals
+    from the generator of (seed, 2, index), Φ to uniforms, each group's inverse CDF (a Gaussian copula)."""
+    names = realism.group_names
+    normals = np.array([np.random.default_rng([realism.seed, GROUP_STREAM, int(i)]).standard_normal(len(names))
+                        for i in indices]).reshape(len(indices), len(names))
+    correlated = normals @ np.linalg.cholesky(np.array(realism.correlation)).T
+    return np.column_stack([realism.groups[name][1].deviation(ndtr(correlated[:, g]))
+                            for g, name in enumerate(names)]) if names else np.empty((len(indices), 0))
 
 
 def noise_stream(seed: int, index: int, samples: int) -> np.ndarray:

@@ -4,18 +4,20 @@ counterpart of the closed loop over lanes (reactor_sim.core.simulate) for the lo
 
 ``sample=None`` is the experiment's own plant (nominal constants, noise stream 0: what `simulate`, `run` and
 the graph's plant use); ``sample=i`` is plant i of a Monte Carlo study (its constants and initial state from
-realism.scenario_draws, its noise stream i, a steady start at its own u0), the same plant a lane of
-montecarlo.simulate_scenarios runs.
-At sample k: ``reading()`` (its k-th call) is y_k = r_max(k−D, 0) with r_j = Q(T_j + σ·z_j) (instruments.py), ``step(u, d)``
-moves the valve with the command u_k and takes one RK4 step with the valve position and d_k held. Without
-realism the reading is T_k and the valve position is u_k, bit for bit.
+realism.scenario_draws, its noise stream i, its start by the protocol: protocol.start_rows), the same plant a
+lane of montecarlo.simulate_scenarios runs. ``start`` is its start row (the controller starts from it).
+At sample k: ``reading()`` (its k-th call) is y_k = r_max(k−D, 0) with r_j = Q(T_j + σ·z_j) (instruments.py),
+``step(u, d)`` sets the positioner's target for the command u_k and takes the plant's step with the exact valve
+path (instruments.plant_step_lane) and d_k held. Without realism the reading is T_k and the valve position is
+u_k, bit for bit.
 """
 from __future__ import annotations
 
 import numpy as np
 
-from reactor_sim.core.instruments import DelayLine, lag_coefficient, reading_lane, valve_lane
-from reactor_sim.core.model import ReactorParameters, rk4_lane, steady_input_rows
+from reactor_sim.core.instruments import DelayLine, plant_step_lane, positioner_lane, reading_lane
+from reactor_sim.core.model import ReactorParameters
+from reactor_sim.core.protocol import START_OUTPUT, start_rows
 from reactor_sim.core.realism import noise_stream, scenario_draws
 
 
@@ -34,13 +36,13 @@ class SampledPlant:
         self.x = np.array(x0, dtype=float)
         self.z = noise_stream(realism.seed, stream, samples) if realism.noise_std > 0.0 else np.zeros(samples)
         self.noise_std, self.quantization, self.delay = realism.noise_std, realism.quantization, realism.delay
-        self.lag_coefficient = lag_coefficient(self.h, realism.lag)
-        self.rate_step = realism.rate_limit * self.h
-        start = experiment.initial_output if initial_output is None else initial_output
-        if experiment.steady_start and sample is not None and initial_output is None:
-            start = float(steady_input_rows(float(experiment.setpoint(0.0)), self.row)[0])
-        self.initial_output = float(start)
-        self.valve = float(np.clip(start, 0.0, 1.0))
+        self.lag, self.rate_limit, self.deadband = realism.lag, realism.rate_limit, realism.deadband
+        self.start = start_rows(experiment, self.row)[0]
+        if initial_output is not None:
+            self.start[START_OUTPUT] = initial_output
+        self.initial_output = float(self.start[START_OUTPUT])
+        self.valve = float(np.clip(self.initial_output, 0.0, 1.0))
+        self.target = self.valve
         self.k = 0
         self.delay_line = DelayLine(self.delay, self.sensor_reading())
 
@@ -62,8 +64,10 @@ class SampledPlant:
         return value
 
     def step(self, u: float, d: float) -> np.ndarray:
-        """The valve stage for command u, then one RK4 step with the valve position and d; the new true state."""
-        self.valve = float(valve_lane(self.valve, float(u), self.lag_coefficient, self.rate_step))
-        self.x = np.array(rk4_lane(self.row, float(self.x[0]), float(self.x[1]), float(self.x[2]), self.valve,
-                                   float(d), self.h))
+        """The positioner's target for command u, then the plant's step with the valve path and d; the new state."""
+        self.target = float(positioner_lane(self.target, float(u), self.deadband))
+        c_a, c_b, temperature, self.valve = plant_step_lane(self.row, float(self.x[0]), float(self.x[1]),
+                                                            float(self.x[2]), self.valve, self.target, self.lag,
+                                                            self.rate_limit, float(d), self.h)
+        self.x = np.array([c_a, c_b, temperature])
         return self.x

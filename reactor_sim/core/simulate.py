@@ -21,19 +21,22 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from reactor_control.core.controllers import Gains, law_rows, law_update
+from reactor_control.core.controllers import Gains, law_rows, law_start_integral, law_update
 from reactor_sim.core.instruments import (SENSOR_COLUMNS, SENSOR_DELAY, SENSOR_NOISE_STD, SENSOR_QUANTIZATION,
-                                          VALVE_COLUMNS, VALVE_INITIAL, VALVE_LAG_COEFFICIENT, VALVE_RATE_STEP,
-                                          reading_lane, sensor_row, valve_lane, valve_rows)  # noqa: F401
+                                          VALVE_COLUMNS, VALVE_DEADBAND, VALVE_INITIAL, VALVE_LAG, VALVE_RATE_LIMIT,
+                                          plant_step_lane, positioner_lane, reading_lane, sensor_row,
+                                          valve_position_lane, valve_rows)
 from reactor_sim.core.jit import lane_kernels, lanes_one_at_a_time, prange
-from reactor_sim.core.model import (ReactorParameters, arrhenius_singular_band, derivatives, rk4_lane,
-                                    rk4_stable_step, rk4_step, steady_input)
+from reactor_sim.core.model import (ReactorParameters, arrhenius_singular_band, derivatives, rk4_stable_step,
+                                    rk4_step, steady_input)
+from reactor_sim.core.protocol import (START_BUMPLESS, START_COLUMNS, START_OUTPUT, START_SETPOINT, start_rows,
+                                       thesis_start_rows)
 from reactor_sim.core.realism import noise_stream
 
 DIVERGENCE_LIMIT = 1e7
 
 
-def closed_loop_lanes(plant, law, x0, integral0, ys, d, sensor, noise, valve, h, divergence_limit, x_out, u_out,
+def closed_loop_lanes(plant, law, x0, start, ys, d, sensor, noise, valve, h, divergence_limit, x_out, u_out,
                       u_raw_out, frozen_out, y_out, v_out):
     """Simulate L lanes of K samples each, in parallel over lanes (numba prange; inner loop scalar).
 
@@ -43,12 +46,13 @@ def closed_loop_lanes(plant, law, x0, integral0, ys, d, sensor, noise, valve, h,
     plant      (L|1, PLANT_COLUMNS)  model constants, columns PLANT_* (reactor_sim.core.model; ReactorParameters.row)
     law        (L|1, LAW_COLUMNS)    control law, columns LAW_* (reactor_control.core.controllers.law_rows)
     x0         (L|1, 3)          initial state [C_A, C_B, T]
-    integral0  (L|1,)            integral preset of the controller (the u it starts from)
+    start      (L|1, START_COLUMNS)  the controller's start: u before the test, ys before it, bumpless (1) or
+                                 the thesis' preset (0) (protocol.start_rows)
     ys         (L|1, K)          setpoint samples ys_k (°C), the profile sampled at t_k beforehand
     d          (L|1, K)          disturbance samples d_k (°C/s, added to dT/dt)
     sensor     (L|1, SENSOR_COLUMNS)  σ, q, delay D (reactor_sim.core.instruments)
     noise      (L|1, K)          the sensor's standard normal draws z_k (a lane's noise stream)
-    valve      (L|1, VALVE_COLUMNS)   lag coefficient, rate step ρ·h, initial position (instruments)
+    valve      (L|1, VALVE_COLUMNS)   lag τ, rate limit ρ, deadband b, initial position (instruments)
     h          float             RK4 step (the law's own h is its column LAW_H)
     divergence_limit float       |T| beyond it (or a non-finite state) freezes the lane and flags it
     ========== ================ ==========================================================================
@@ -56,11 +60,13 @@ def closed_loop_lanes(plant, law, x0, integral0, ys, d, sensor, noise, valve, h,
     Outputs (preallocated, written in place): x_out (L, K, 3) states x_k; u_out (L, K) saturated u_k;
     u_raw_out (L, K) raw u_k; frozen_out (L,) int64 the sample k whose step diverged (the lane keeps x_k from
     there on), −1 if none; y_out (L, K) the reading y_k the controller saw;
-    v_out (L, K) the valve position v_k the plant integrated with.
+    v_out (L, K) the valve position v(t_k+) at the start of step k (u_k for an instantaneous valve).
 
-    Sample k: y_k = reading_lane(T_j, z_j) with j = max(k − D, 0); u_k from the law at (ys_k, y_k); v_k =
-    valve_lane(v_k−1, u_k); one RK4 step with v_k and d_k (instruments.py). With σ = q = D = 0, no lag and no
-    rate limit, y_k = T_k and v_k = u_k exactly.
+    Start: bumpless, the law's state at (ys before, y_0) with the integral that gives u before the test
+    (law_start_integral, as Controller.track); the thesis', the integral preset to it at (ys_0, y_0).
+    Sample k: y_k = reading_lane(T_j, z_j) with j = max(k − D, 0); u_k from the law at (ys_k, y_k); the
+    positioner's target c_k = positioner_lane(c_k−1, u_k); plant_step_lane moves the valve exactly and takes the
+    RK4 step with d_k (instruments.py). With σ = q = D = 0 and an ideal valve, y_k = T_k and v = u_k exactly.
 
     To extend the loop (sensor, actuator, filter models): a new per-lane parameter is a column of a new
     (L|1, C) row array with its column constants beside the model's or the law's; a new per-sample signal
@@ -73,19 +79,26 @@ def closed_loop_lanes(plant, law, x0, integral0, ys, d, sensor, noise, valve, h,
         lane = np.int64(parallel_lane)
         p = plant[lane if plant.shape[0] > 1 else 0]
         c = law[lane if law.shape[0] > 1 else 0]
-        start = x0[lane if x0.shape[0] > 1 else 0]
+        initial = x0[lane if x0.shape[0] > 1 else 0]
         ys_row = ys[lane if ys.shape[0] > 1 else 0]
         d_row = d[lane if d.shape[0] > 1 else 0]
         s = sensor[lane if sensor.shape[0] > 1 else 0]
         z = noise[lane if noise.shape[0] > 1 else 0]
         w = valve[lane if valve.shape[0] > 1 else 0]
         noise_std, quantization, delay = s[SENSOR_NOISE_STD], s[SENSOR_QUANTIZATION], np.int64(s[SENSOR_DELAY])
-        lag_coefficient, rate_step = w[VALVE_LAG_COEFFICIENT], w[VALVE_RATE_STEP]
+        lag, rate_limit, deadband = w[VALVE_LAG], w[VALVE_RATE_LIMIT], w[VALVE_DEADBAND]
         position = w[VALVE_INITIAL]
-        c_a, c_b, temperature = start[0], start[1], start[2]
-        integral = integral0[lane if integral0.shape[0] > 1 else 0]
+        target = position
+        c_a, c_b, temperature = initial[0], initial[1], initial[2]
+        begin = start[lane if start.shape[0] > 1 else 0]
+        previous_y = reading_lane(temperature, z[0], noise_std, quantization)
+        if begin[START_BUMPLESS] != 0.0:
+            previous_ys = begin[START_SETPOINT]
+            integral = law_start_integral(c, begin[START_OUTPUT], previous_ys, previous_y)
+        else:
+            previous_ys, integral = ys_row[0], begin[START_OUTPUT]
         derivative = 0.0
-        previous_ys, previous_y = ys_row[0], reading_lane(temperature, z[0], noise_std, quantization)
+        previous_gap_y = previous_y
         frozen = -1
         for k in range(samples):
             x_out[lane, k, 0] = c_a
@@ -95,17 +108,18 @@ def closed_loop_lanes(plant, law, x0, integral0, ys, d, sensor, noise, valve, h,
             y = reading_lane(x_out[lane, taken, 2], z[taken], noise_std, quantization)
             y_out[lane, k] = y
             setpoint = ys_row[k]
-            _, _, integral, derivative, u_raw, u, filtered, previous_ys = law_update(
-                c, integral, derivative, previous_ys, previous_y, setpoint, y)
-            previous_y = filtered
+            _, _, integral, derivative, u_raw, u, filtered, previous_ys, gap_y = law_update(
+                c, integral, derivative, previous_ys, previous_y, previous_gap_y, setpoint, y)
+            previous_y, previous_gap_y = filtered, gap_y
             u_out[lane, k] = u
             u_raw_out[lane, k] = u_raw
-            position = valve_lane(position, u, lag_coefficient, rate_step)
-            v_out[lane, k] = position
+            target = positioner_lane(target, u, deadband)
+            v_out[lane, k] = valve_position_lane(position, target, lag, rate_limit, 0.0)
             if k + 1 < samples and frozen < 0:
-                next_a, next_b, next_t = rk4_lane(p, c_a, c_b, temperature, position, d_row[k], h)
+                next_a, next_b, next_t, next_v = plant_step_lane(p, c_a, c_b, temperature, position, target, lag,
+                                                                 rate_limit, d_row[k], h)
                 if abs(next_t) <= divergence_limit and math.isfinite(next_a) and math.isfinite(next_b):
-                    c_a, c_b, temperature = next_a, next_b, next_t
+                    c_a, c_b, temperature, position = next_a, next_b, next_t, next_v
                 else:
                     frozen = k
         frozen_out[lane] = frozen
@@ -151,7 +165,7 @@ def _rows(value, columns=None) -> np.ndarray:
 
 
 NO_SENSOR = np.zeros(SENSOR_COLUMNS)
-NO_VALVE = np.array([1.0, np.inf, 0.0])
+NO_VALVE = np.array([0.0, np.inf, 0.0, 0.0])
 NO_NOISE = np.zeros(1)
 
 
@@ -161,39 +175,42 @@ def lane_outputs(lanes: int, samples: int) -> tuple:
             np.empty(lanes, dtype=np.int64), np.empty((lanes, samples)), np.empty((lanes, samples)))
 
 
-def run_lanes(plant, law, x0, integral0, ys, d, h: float, divergence_limit: float = DIVERGENCE_LIMIT,
+def run_lanes(plant, law, x0, start, ys, d, h: float, divergence_limit: float = DIVERGENCE_LIMIT,
               sensor=NO_SENSOR, noise=None, valve=NO_VALVE, instruments: bool = False, outputs=None):
     """closed_loop_lanes on arrays shaped as its docstring says (a 1-D plant/law/x0/ys/d row = shared).
 
     Returns (x (L, K, 3), u (L, K), u_raw (L, K), diverged (L,)), and with ``instruments`` also (y (L, K),
     v (L, K), frozen (L,): the sample whose step diverged, −1 if none); L is the largest lane count given.
-    ``noise`` defaults to zeros (no draws). ``outputs`` (lane_outputs(L, K)) are written into and returned
+    ``start``: start rows (protocol.start_rows), or a number / one per lane: the thesis' integral preset
+    (protocol.thesis_start_rows). ``noise`` defaults to zeros (no draws). ``outputs`` (lane_outputs(L, K)) are written into and returned
     instead of new arrays: a caller that runs batch after batch (the tuner) reuses them rather than have ~9 MB
     per 40 lanes allocated and page-faulted each time. One lane runs the serial compilation of the kernel, more
     lanes the parallel one, its lanes handed to the threads one at a time (jit.lanes_one_at_a_time).
     """
     plant, law, x0 = _rows(plant, True), _rows(law, True), _rows(x0, True)
-    integral0, ys, d = _rows(integral0), _rows(ys, True), _rows(d, True)
+    start = _rows(start if np.ndim(start) == 2 else thesis_start_rows(start), True)
+    ys, d = _rows(ys, True), _rows(d, True)
     sensor, valve = _rows(sensor, True), _rows(valve, True)
     samples = ys.shape[1]
     noise = _rows(np.zeros(samples) if noise is None else noise, True)
-    lanes = max(a.shape[0] for a in (plant, law, x0, integral0, ys, d, sensor, noise, valve))
-    for name, array in (("plant", plant), ("law", law), ("x0", x0), ("integral0", integral0), ("ys", ys), ("d", d),
+    lanes = max(a.shape[0] for a in (plant, law, x0, start, ys, d, sensor, noise, valve))
+    for name, array in (("plant", plant), ("law", law), ("x0", x0), ("start", start), ("ys", ys), ("d", d),
                         ("sensor", sensor), ("noise", noise), ("valve", valve)):
         if array.shape[0] not in (1, lanes):
             raise ValueError(f"{name} has {array.shape[0]} lanes, expected 1 or {lanes}")
     for name, array in (("d", d), ("noise", noise)):
         if array.shape[1] != samples:
             raise ValueError(f"{name} has {array.shape[1]} samples, ys {samples}")
-    if sensor.shape[1] != SENSOR_COLUMNS or valve.shape[1] != VALVE_COLUMNS:
-        raise ValueError(f"sensor rows need {SENSOR_COLUMNS} columns and valve rows {VALVE_COLUMNS}")
+    if sensor.shape[1] != SENSOR_COLUMNS or valve.shape[1] != VALVE_COLUMNS or start.shape[1] != START_COLUMNS:
+        raise ValueError(f"sensor rows need {SENSOR_COLUMNS} columns, valve rows {VALVE_COLUMNS} and start rows "
+                         f"{START_COLUMNS}")
     if outputs is None:
         outputs = lane_outputs(lanes, samples)
     elif [a.shape for a in outputs] != [(lanes, samples, 3), (lanes, samples), (lanes, samples), (lanes,),
                                         (lanes, samples), (lanes, samples)]:
         raise ValueError(f"outputs must be lane_outputs({lanes}, {samples})")
     x, u, u_raw, frozen, y, v = outputs
-    arrays = (plant, law, x0, integral0, ys, d, sensor, noise, valve, float(h), float(divergence_limit),
+    arrays = (plant, law, x0, start, ys, d, sensor, noise, valve, float(h), float(divergence_limit),
               x, u, u_raw, frozen, y, v)
     if lanes > 1:
         with lanes_one_at_a_time():
@@ -206,14 +223,14 @@ def run_lanes(plant, law, x0, integral0, ys, d, h: float, divergence_limit: floa
 
 @dataclass(frozen=True)
 class ExperimentSamples:
-    """An experiment's inputs to the kernel, sampled once: times, ys_k, d_k, plant row, x0, integral preset."""
+    """An experiment's inputs to the kernel, sampled once: times, ys_k, d_k, plant row, x0, start row."""
 
     t: np.ndarray
     ys: np.ndarray
     d: np.ndarray
     plant: np.ndarray
     x0: np.ndarray
-    initial_output: float
+    start: np.ndarray          # (1, START_COLUMNS) of the nominal plant (protocol.start_rows)
 
 
 def experiment_samples(experiment) -> ExperimentSamples:
@@ -223,7 +240,7 @@ def experiment_samples(experiment) -> ExperimentSamples:
     d = np.array(np.broadcast_to(np.asarray(experiment.disturbance(t), dtype=float), t.shape))  # takes them as they are
     return ExperimentSamples(t=t, ys=ys, d=d, plant=experiment.reactor.row,
                              x0=np.asarray(experiment.initial_state, dtype=float),
-                             initial_output=float(experiment.initial_output))
+                             start=start_rows(experiment, experiment.reactor.row))
 
 
 def run_experiment(experiment, gains: Gains | None = None, controller_type: str | None = None,
@@ -242,9 +259,9 @@ def run_experiment(experiment, gains: Gains | None = None, controller_type: str 
     s = samples or experiment_samples(experiment)
     realism = experiment.realism
     noise = noise_stream(realism.seed, 0, len(s.t)) if realism.noise_std > 0.0 else None
-    x, u, u_raw, diverged, y, v, frozen = run_lanes(s.plant, law, s.x0, s.initial_output, s.ys, s.d, experiment.h,
+    x, u, u_raw, diverged, y, v, frozen = run_lanes(s.plant, law, s.x0, s.start, s.ys, s.d, experiment.h,
                                                     sensor=sensor_row(realism), noise=noise,
-                                                    valve=valve_rows(realism, experiment.h, s.initial_output),
+                                                    valve=valve_rows(realism, s.start[:, START_OUTPUT]),
                                                     instruments=True, outputs=outputs)
     diverged_at = np.where(frozen >= 0, s.t[np.maximum(frozen, 0)], np.nan)
     if not batched:
@@ -308,5 +325,6 @@ def step_warnings(experiment) -> list[str]:
 def load_compiled() -> None:
     """Compile the closed loop now (serial: one lane, parallel: two), or load it from the cache."""
     for lanes in (1, 2):
-        run_lanes(ReactorParameters().row, law_rows("pid", Gains(kp=np.ones(lanes)), 0.05), [0.0, 0.0, 25.0], 0.0,
-                  [50.0, 50.0], [0.0, 0.0], 0.05, sensor=[0.05, 0.01, 1.0], noise=[0.1, -0.1], valve=[0.1, 1.0, 0.0])
+        run_lanes(ReactorParameters().row, law_rows("pid", Gains(kp=np.ones(lanes)), 0.05), [0.0, 0.0, 25.0],
+                  [[0.0, 25.0, 1.0]], [50.0, 50.0], [0.0, 0.0], 0.05, sensor=[0.05, 0.01, 1.0], noise=[0.1, -0.1],
+                  valve=[0.5, 1.0, 0.01, 0.0])

@@ -9,8 +9,9 @@ controller_timeout is replaced by failsafe_u until it answers again.
 
 Realism (reactor_sim.core.instruments, the same stages as the offline loop): a sensor stage publishes on
 `temperature` what a sensor reads (noise σ·z_k from the seeded stream (noise_seed, noise_stream), quantisation,
-delay in samples) and the truth on `true_temperature`; an actuator stage moves the valve towards the received
-u with lag τ and rate limit before each RK4 step. noise_std, quantization, lag and rate_limit change live
+delay in samples) and the truth on `true_temperature`; the valve (positioner deadband, lag τ, rate limit) moves
+towards the received u over each step exactly (instruments.plant_step_lane, the offline loop's step).
+noise_std, quantization, lag, rate_limit and deadband change live
 (`ros2 param set`), from the next sample on; with the defaults the plant is the exact model and both topics
 carry the same value.
 
@@ -42,8 +43,8 @@ from sensor_msgs.msg import JointState, Temperature
 from std_srvs.srv import Trigger
 
 from reactor_sim.core import instruments, interface
-from reactor_sim.core.instruments import DelayLine, lag_coefficient, reading_lane, valve_lane
-from reactor_sim.core.model import U_MAX, U_MIN, ReactorParameters, load_compiled, rk4_lane, singular_start
+from reactor_sim.core.instruments import DelayLine, plant_step_lane, positioner_lane, reading_lane
+from reactor_sim.core.model import U_MAX, U_MIN, ReactorParameters, load_compiled, singular_start
 from reactor_sim.core.realism import NOISE_STREAM, setting_error
 from reactor_sim.ros.diagnostics import WARN_THROTTLE_S, Diagnostics
 from reactor_sim.ros.node_runtime import NodeStartError, run_node
@@ -57,7 +58,7 @@ SINGLE_PLANT_CHECK_S = 0.5
 #: header.frame_id of the plant's samples: the reactor vessel they are measured in
 FRAME_ID = "reactor"
 MODEL_CONSTANTS = tuple(name for name in ReactorParameters.field_names() if name != "arrhenius_unit")
-INSTRUMENT_SETTINGS = ("noise_std", "quantization", "lag", "rate_limit")
+INSTRUMENT_SETTINGS = ("noise_std", "quantization", "lag", "rate_limit", "deadband")
 
 
 class PlantNode(TableNode):
@@ -129,6 +130,7 @@ class PlantNode(TableNode):
         self.measured = DelayLine(value("delay"), first_reading)
         self.measured_temperature = self.measured.push(first_reading)
         self.valve = float(value("initial_valve"))
+        self.target = self.valve
         self.k = 0
         self.stamp = 0
         self.u = None
@@ -351,13 +353,14 @@ class PlantNode(TableNode):
         return reading_lane(float(self.x[2]), z, self.settings["noise_std"], self.settings["quantization"])
 
     def advance(self, u: float, d: float) -> None:
-        """The valve stage, one RK4 step with the valve position and d held (thesis appendix B), the safety
-        check, the sensor stage, then the next sample."""
+        """The positioner's target for u, the plant's step with the exact valve path and d held (thesis appendix
+        B's RK4), the safety check, the sensor stage, then the next sample."""
         settings = self.settings
-        valve = valve_lane(self.valve, float(u), lag_coefficient(self.h, settings["lag"]),
-                           settings["rate_limit"] * self.h)
-        x = rk4_lane(self.params.row, self.x[0], self.x[1], self.x[2], valve, float(d), self.h)
-        temperature = x[2]
+        target = positioner_lane(self.target, float(u), settings["deadband"])
+        c_a, c_b, temperature, valve = plant_step_lane(self.params.row, self.x[0], self.x[1], self.x[2], self.valve,
+                                                       target, settings["lag"], settings["rate_limit"], float(d),
+                                                       self.h)
+        x = (c_a, c_b, temperature)
         if not abs(temperature) <= self.settings["safety_limit"]:
             self.stopped = True
             reason = (f"temperature {temperature} °C at t = {(self.k + 1) * self.h:g} s beyond safety_limit "
@@ -365,7 +368,7 @@ class PlantNode(TableNode):
             self.get_logger().error(reason)
             self.diagnostics.report(Diagnostics.ERROR, reason)
             return                 # nothing applied: a re-armed plant takes this step again
-        self.valve = valve
+        self.valve, self.target = valve, target
         self.x = x
         self.k += 1
         self.measured_temperature = self.measured.push(self.sensor_reading())

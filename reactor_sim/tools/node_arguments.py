@@ -71,10 +71,13 @@ def node_parameters(experiment: Experiment, mode: str) -> dict[str, dict]:
     realism = experiment.realism
     plant.update({"noise_std": realism.noise_std, "quantization": realism.quantization, "delay": realism.delay,
                   "noise_seed": realism.seed, "lag": realism.lag, "rate_limit": realism.rate_limit,
+                  "deadband": realism.deadband,
                   "initial_valve": min(max(float(experiment.initial_output), 0.0), 1.0)})
     controller = {"controller_type": experiment.controller_type, "h": experiment.h, "lockstep": lockstep,
                   "derivative_filter": experiment.derivative_filter, "anti_windup": experiment.anti_windup,
                   "initial_output": experiment.initial_output}
+    if experiment.bumpless:
+        controller.update({"track_output": True, "initial_setpoint": experiment.setpoint_before})
     controller.update({name: float(value) for name, value in experiment.gains.as_dict().items()})
     setpoint = {"h": experiment.h, "lockstep": lockstep, **profile_parameters(experiment.setpoint)}
     disturbance = {"h": experiment.h, "lockstep": lockstep, **profile_parameters(experiment.disturbance)}

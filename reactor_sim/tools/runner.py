@@ -93,7 +93,7 @@ class Graph:
         answered = np.flatnonzero(~np.isnan(self.samples.u))
         u = float(self.samples.u[answered[-1]]) if answered.size else self.experiment.initial_output
         readers = self.monitor.expected_readers()
-        values = dict(self.parameters["controller"], initial_output=u, track_output=True,
+        values = dict(self.parameters["controller"], initial_output=u, track_output=True, initial_setpoint=math.nan,
                       min_readers=[readers[("controller", self.monitor.loop_topic("control_input"))],
                                    readers[("controller", self.monitor.loop_topic("controller_state"))]])
         return [find_executable("controller"), *ros_arguments("controller", values, self.namespace)], \

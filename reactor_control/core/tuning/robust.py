@@ -6,6 +6,13 @@ noise depend on (seed, s) only) and experiments e:
     J_s(θ) = Σ_e [IAE_e,s(θ) / IAE_e,s(θ_e) + peak_weight · peak_e,s(θ) / peak_e,s(θ_e)]
              + effort_weight · Σ_e TV_e,s(θ)                 TV = Σ_k |u_k+1 − u_k|, peak = Mp or M_peak
     R(θ)   = mean_s J_s  |  p95_s J_s  |  CVaR_0.9 J_s (the mean of the worst 10 %)
+             + CHATTER_PENALTY · Σ_e max(0, p50_s reversals_e,s(θ) − limit_e)      the chatter constraint
+
+reversals are the README's measure (metrics.chatter_count: sign reversals of the significant |Δu| > 0.001), and
+limit_e = reversal_limit (default 10, "no chattering") per 200 s of the test; a candidate over it pays more than
+any gain in J is worth, so the swarm keeps to quiet valves. Besides the measurement filter tf the swarm may tune
+the gap path (``tune_gap``: the derivative filter N, the gap g, its filter Tg and its gains Kg, Kgi;
+reactor_control.core.controllers): what a control engineer gives a loop on a noisy sensor.
 
 IAE on the true temperature; IAE_e,s(θ_e) is the experiment file's own controller (for the thesis files: the
 thesis' gains) on the same plant with the same noise, so J_s = m + effort means "as good as the thesis on this
@@ -21,14 +28,19 @@ from __future__ import annotations
 import numpy as np
 
 from reactor_control.core.controllers import Gains
-from reactor_control.core.tuning.objective import (DEFAULT_SIGMA_BOUNDS, TUNED_PARAMETERS, default_bounds,
-                                                   tuning_experiments)
+from reactor_control.core.tuning.objective import (CHATTER_LIMIT, DEFAULT_SIGMA_BOUNDS, TUNED_PARAMETERS,
+                                                   default_bounds, tuning_experiments)
 from reactor_sim.core.montecarlo import run_chunk
 from reactor_sim.core.simulate import DIVERGENCE_LIMIT
 
 RISKS = ("mean", "p95", "cvar")
 CVAR_LEVEL = 0.9
 DEFAULT_FILTER_BOUNDS = (0.0, 5.0)
+#: the gap path's search box: derivative filter N, gap g (°C), its filter Tg (s), Kg, Kgi
+GAP_PARAMETERS = ("n", "gap", "gap_filter", "gap_kp", "gap_ki")
+DEFAULT_GAP_BOUNDS = ((0.1, 0.05, 0.0, 0.0, 0.0), (2.0, 0.25, 0.3, 10.0, 3.0))
+CHATTER_PENALTY = 1.0
+REVERSALS_PER = 200.0
 LANES_PER_TASK = 256
 PEAK = {"setpoint": "Mp", "disturbance": "M_peak"}
 
@@ -57,7 +69,8 @@ class ScenarioObjective:
     def __init__(self, experiments, controller_type: str = "tdof_npid", scenarios: int = 32,
                  risk_measure: str = "cvar", effort_weight: float = 0.01, tune_sigma: bool = False,
                  sigma: float = np.inf, tune_filter: bool = True, mapper=serial_mapper,
-                 temperature_limit: float = DIVERGENCE_LIMIT, peak_weight: float = 0.0):
+                 temperature_limit: float = DIVERGENCE_LIMIT, peak_weight: float = 0.0, tune_gap: bool = False,
+                 reversal_limit: float = CHATTER_LIMIT):
         if controller_type not in TUNED_PARAMETERS:
             raise ValueError(f"PSO tunes one of {sorted(TUNED_PARAMETERS)}, got {controller_type!r}")
         if risk_measure not in RISKS:
@@ -67,7 +80,11 @@ class ScenarioObjective:
         for name, value in (("effort weight", effort_weight), ("peak weight", peak_weight)):
             if not (np.isfinite(value) and value >= 0.0):
                 raise ValueError(f"{name} must be finite and >= 0, got {value!r}")
+        if not reversal_limit >= 0.0:
+            raise ValueError(f"reversal limit must be >= 0 (inf: none), got {reversal_limit!r}")
         self.peak_weight = float(peak_weight)
+        self.tune_gap = tune_gap
+        self.reversal_limit = float(reversal_limit)
         self.experiments = tuning_experiments(experiments)
         self.controller_type = controller_type
         self.scenarios = int(scenarios)
@@ -77,7 +94,7 @@ class ScenarioObjective:
         self.mapper = mapper
         self.temperature_limit = temperature_limit
         self.names = TUNED_PARAMETERS[controller_type] + (("sigma",) if tune_sigma else ()) \
-            + (("tf",) if tune_filter else ())
+            + (("tf",) if tune_filter else ()) + (GAP_PARAMETERS if tune_gap else ())
         self.fixed = self.experiments[0].gains.as_dict() | {"sigma": float(sigma)}
         if controller_type == "npid":
             self.fixed |= {"alpha": 0.0, "beta": 0.0}
@@ -102,6 +119,8 @@ class ScenarioObjective:
         lower, upper = default_bounds(self.controller_type, self.tune_sigma, sigma_bounds)
         if self.tune_filter:
             lower, upper = np.append(lower, filter_bounds[0]), np.append(upper, filter_bounds[1])
+        if self.tune_gap:
+            lower, upper = np.append(lower, DEFAULT_GAP_BOUNDS[0]), np.append(upper, DEFAULT_GAP_BOUNDS[1])
         return lower, upper
 
     def gains(self, positions) -> Gains:
@@ -116,6 +135,10 @@ class ScenarioObjective:
 
     def scenario_costs(self, positions) -> np.ndarray:
         """J_s of every row of ``positions`` on every plant: shape (particles, scenarios)."""
+        return self.costs_and_reversals(positions)[0]
+
+    def costs_and_reversals(self, positions) -> tuple[np.ndarray, np.ndarray]:
+        """J_s (particles, scenarios) and each experiment's p50 of reversals per 200 s (experiments, particles)."""
         positions = np.atleast_2d(np.asarray(positions, dtype=float))
         particles = positions.shape[0]
         plants = np.arange(self.scenarios)
@@ -129,6 +152,7 @@ class ScenarioObjective:
                               self.temperature_limit))
                 owners.append((e, rows))
         cost = np.zeros((particles, self.scenarios))
+        reversals = np.zeros((len(self.experiments), particles))
         for (e, rows), chunk in zip(owners, self.mapper(run_chunk, tasks)):
             figures = chunk.figures
             experiment = self.experiments[e]
@@ -139,7 +163,12 @@ class ScenarioObjective:
                     / np.tile(self.reference_peak[e], len(rows))
             lane_cost = np.where(figures["unsafe"] | ~np.isfinite(lane_cost), np.inf, lane_cost)
             cost[rows] += lane_cost.reshape(len(rows), self.scenarios)
-        return cost
+            per_200_s = figures["reversals"].reshape(len(rows), self.scenarios) * REVERSALS_PER / experiment.duration
+            reversals[e, rows] = np.percentile(per_200_s, 50, axis=1, method="inverted_cdf")
+        return cost, reversals
 
     def __call__(self, positions) -> np.ndarray:
-        return risk(self.scenario_costs(positions), self.risk_measure)
+        cost, reversals = self.costs_and_reversals(positions)
+        excess = np.sum(np.maximum(reversals - self.reversal_limit, 0.0), axis=0) if np.isfinite(self.reversal_limit) \
+            else 0.0
+        return risk(cost, self.risk_measure) + CHATTER_PENALTY * excess

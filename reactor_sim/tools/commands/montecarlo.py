@@ -127,7 +127,7 @@ def format_summary(report: dict) -> str:
     lines = [f"{experiment.name} ({report['controller_type']}, {experiment.metric_kind} test): {summary['runs']} "
              f"plants, seed {realism.seed}, noise σ = {realism.noise_std:g} °C, valve lag {realism.lag:g} s, "
              f"{len(realism.uncertainty)} uncertain entries ({report['wall_time_s']:.1f} s)",
-             f"  {'':<16}{'p5':>11}{'p50':>11}{'p95':>11}{'worst':>11}"]
+             f"  {'':<16}{'p5':>11}{'p50':>11}{'± SE':>9}{'p95':>11}{'± SE':>9}{'worst':>11}"]
     lines += _rows(summary["metrics"])
     if summary["band_floor"] > 0:
         lines.append(f"  settling/recovery band at least {summary['band_floor']:g} °C (2σ of the sensor's reading "
@@ -139,6 +139,10 @@ def format_summary(report: dict) -> str:
     unsettled = "undefined" if summary["unsettled_share"] is None else f"{summary['unsettled_share']:.1%}"
     lines.append(f"  unsafe (|T| > {report['temperature_limit']:g} °C or diverged): {summary['unsafe_share']:.1%};"
                  f"  never settle: {unsettled}")
+    closed = summary.get("unholdable_share_closed_form")
+    if closed is not None:
+        lines.append(f"  cannot hold the setpoint with u in [0, 1] (physics): {closed:.2%} of all such plants "
+                     f"(closed form; {summary['unholdable_share']:.2%} of these {summary['runs']})")
     if summary["unholdable_share"] > 0:
         lines.append(f"  {summary['unholdable_share']:.1%} of the plants cannot hold the setpoint with u in [0, 1] "
                      "(physics); over the others:")
@@ -152,9 +156,13 @@ def format_summary(report: dict) -> str:
 
 
 def _rows(metrics: dict) -> list[str]:
-    return [f"  {LABELS.get(key, key):<16}" + "".join(
-        f"{'undefined' if values[q] is None else format(values[q], '.4g'):>11}" for q in ("p5", "p50", "p95", "worst"))
-        for key, values in metrics.items()]
+    """One line per metric: p5, p50 ± its bootstrap SE, p95 ± SE, worst."""
+    def cell(values, q, width):
+        value = values.get(q)
+        return f"{'undefined' if value is None else format(value, '.4g'):>{width}}"
+    return [f"  {LABELS.get(key, key):<16}" + "".join(cell(values, q, 9 if q.endswith("_se") else 11)
+                                                      for q in ("p5", "p50", "p50_se", "p95", "p95_se", "worst"))
+            for key, values in metrics.items()]
 
 
 def summary_json(report: dict) -> dict:

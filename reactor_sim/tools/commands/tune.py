@@ -9,8 +9,13 @@ SetParametersAtomically: all of them or none).
 Robust tuning (``--scenarios N``): the cost is a risk measure (``--risk`` mean | p95 | cvar) of J over N sampled
 plants with the experiments' realism (noise, valve, model uncertainty; default experiments
 config/realistic_tdof_npid_{setpoint,disturbance}.yaml), with the valve travel in J and the measurement filter
-tf tuned with the gains (reactor_control.core.tuning.robust); the swarm's simulations run as tasks on a Dask
-engine (embedded by default, ``--scheduler`` for a cluster).
+tf tuned with the gains (and with ``--gap-path`` the law's gap path), reversals held to ``--reversal-limit`` per
+200 s at p50 (reactor_control.core.tuning.robust); the swarm's simulations run as tasks on a Dask engine (embedded
+by default, ``--scheduler`` for a cluster). The swarm tunes on the plants of ``--scenario-seed`` (default: the
+files' realism.seed + 1) and the result is judged on ``--holdout-samples`` plants of ``--holdout-seed`` (default:
+the files' realism.seed, what `reactor-sim montecarlo` studies): p50 and p95 with their bootstrap standard errors,
+the tuned gains beside the files' own. The two seeds must differ (exit 2): figures on the plants a swarm was tuned
+on say how well it fitted them, not how it does on a plant.
 """
 from __future__ import annotations
 
@@ -27,12 +32,13 @@ from reactor_control.core.tuning.objective import (CHATTER_LIMIT, DEFAULT_SIGMA_
                                               Penalties, assess, bang_bang_bound, default_bounds)
 from reactor_control.core.tuning.pso import PSOSettings, minimize
 from reactor_control.tools.params_file import PARAMETER_ORDER, check_params_path, write_params
-from reactor_control.core.tuning.robust import DEFAULT_FILTER_BOUNDS, RISKS, ScenarioObjective
+from reactor_control.core.tuning.robust import (DEFAULT_FILTER_BOUNDS, DEFAULT_GAP_BOUNDS as GAP_BOUNDS, RISKS,
+                                               ScenarioObjective)
 from reactor_sim.core.experiment import load_experiment
 from reactor_sim.core.simulate import run_experiment
 from reactor_sim.tools import arguments, dask_engine
 from reactor_sim.tools.errors import UserError, one_line
-from reactor_sim.tools.study import initial_temperature_error, temperature_limit_of
+from reactor_sim.tools.study import initial_temperature_error, run_study, temperature_limit_of
 from reactor_sim.tools.report import format_value, plot_runs
 from reactor_sim.tools.thesis import (CONTROLLER_LABELS, CONTROLLERS, TESTS, config_dir, thesis_experiment_path,
                                      thesis_experiment_paths)
@@ -97,12 +103,21 @@ def add_arguments(parser) -> None:
     robust.add_argument("--risk", choices=RISKS, default="cvar",
                         help="risk measure of J over the plants (default cvar: mean of the worst 10 %%)")
     robust.add_argument("--scenario-seed", type=int, metavar="S",
-                        help="seed of the sampled plants (default: the experiments' realism.seed)")
+                        help="seed of the plants tuned on (default: the experiments' realism.seed + 1)")
     robust.add_argument("--peak-weight", type=float, default=0.0,
                         help="weight of Mp / M_peak relative to the file's controller on the same plant (default 0)")
     robust.add_argument("--no-filter", action="store_true", help="do not tune the measurement filter tf")
     robust.add_argument("--filter-bounds", type=float, nargs=2, metavar=("LOW", "HIGH"),
                         default=DEFAULT_FILTER_BOUNDS, help=f"search range of tf, s (default {DEFAULT_FILTER_BOUNDS})")
+    robust.add_argument("--gap-path", action="store_true",
+                        help="tune the law's gap path too (derivative filter N, gap, gap filter, Kg, Kgi)")
+    robust.add_argument("--reversal-limit", type=float, default=CHATTER_LIMIT, metavar="N",
+                        help=f"reversals of u per 200 s allowed at p50 in each test (default {CHATTER_LIMIT}; inf: none)")
+    robust.add_argument("--holdout-seed", type=int, metavar="S",
+                        help="seed of the held-out plants the result is judged on (default: the files' realism.seed; "
+                             "must differ from the tuning seed)")
+    robust.add_argument("--holdout-samples", type=int, default=1000, metavar="N",
+                        help="held-out plants per test (default 1000; 0: no held-out evaluation)")
     dask_engine.add_arguments(robust)
 
 
@@ -152,12 +167,54 @@ def tune(args, log=None) -> dict:
             error = initial_temperature_error(experiment, temperature_limit_of(experiment))
             if error:
                 raise UserError(error)
+        check_seeds(args)
         with dask_engine.engine(connection) as engine:
-            return _tune(args, log, mapper=lambda function, arguments: dask_engine.map_tasks(engine, function,
-                                                                                              arguments))
+            report = _tune(args, log, mapper=lambda function, arguments: dask_engine.map_tasks(engine, function,
+                                                                                                arguments))
+            if args.holdout_samples:
+                report["holdout"] = holdout_evaluation(engine, args, report)
+            return report
     if args.scheduler or args.workers or args.tls_ca_file or args.tls_cert or args.tls_key:
         raise UserError("--scheduler, --workers and --tls-* are for robust tuning (--scenarios N)")
     return _tune(args, log)
+
+
+def check_seeds(args) -> None:
+    """Resolve the tuning and held-out seeds (defaults: the files' realism.seed + 1 and realism.seed) and refuse
+    them equal, before any work."""
+    for option, value in (("--scenario-seed", args.scenario_seed), ("--holdout-seed", args.holdout_seed)):
+        if value is not None and value < 0:
+            raise UserError(f"{option} must be >= 0, got {value}")
+    if args.holdout_samples < 0:
+        raise UserError(f"--holdout-samples must be >= 0, got {args.holdout_samples}")
+    if not args.reversal_limit >= 0:
+        raise UserError(f"--reversal-limit must be >= 0 (inf: none), got {args.reversal_limit}")
+    paths = args.experiments or realistic_experiment_paths(args.controller)
+    seed = load_experiment(paths[0]).realism.seed
+    args.scenario_seed = seed + 1 if args.scenario_seed is None else args.scenario_seed
+    args.holdout_seed = seed if args.holdout_seed is None else args.holdout_seed
+    if args.holdout_seed == args.scenario_seed:
+        raise UserError(f"--holdout-seed {args.holdout_seed} is the tuning seed (--scenario-seed "
+                        f"{args.scenario_seed}): held-out figures need plants the swarm was not tuned on")
+
+
+def holdout_evaluation(engine, args, report: dict) -> dict:
+    """The tuned gains and each file's own on ``--holdout-samples`` plants of ``--holdout-seed``: per test, every
+    metric's percentile summary (p50, p95 and their bootstrap SE)."""
+    from reactor_sim.core.montecarlo import summarize
+
+    evaluation = {}
+    for path in report["experiments"]:
+        experiment = load_experiment(path)
+        experiment = experiment.with_changes(realism=replace(experiment.realism, seed=args.holdout_seed))
+        limit = temperature_limit_of(experiment)
+        entry = {}
+        for label, controller_type, gains in (("file", experiment.controller_type, experiment.gains),
+                                              ("tuned", report["controller_type"], Gains(**report["gains"]))):
+            study = run_study(engine, experiment, gains, controller_type, args.holdout_samples, temperature_limit=limit)
+            entry[label] = summarize(experiment, study)["metrics"]
+        evaluation[experiment.name] = entry
+    return {"seed": args.holdout_seed, "samples": args.holdout_samples, "tests": evaluation}
 
 
 def _tune(args, log, mapper=None) -> dict:
@@ -172,11 +229,14 @@ def _tune(args, log, mapper=None) -> dict:
             experiments = [e.with_changes(realism=replace(e.realism, seed=args.scenario_seed)) for e in experiments]
         objective = ScenarioObjective(experiments, args.controller, scenarios=args.scenarios, risk_measure=args.risk,
                                       effort_weight=effort_weight, tune_sigma=args.tune_sigma, sigma=args.sigma,
-                                      tune_filter=not args.no_filter, mapper=mapper, peak_weight=args.peak_weight)
+                                      tune_filter=not args.no_filter, mapper=mapper, peak_weight=args.peak_weight,
+                                      tune_gap=args.gap_path, reversal_limit=args.reversal_limit)
         if not args.no_filter:
             lower, upper = np.append(lower, args.filter_bounds[0]), np.append(upper, args.filter_bounds[1])
             if not (0.0 <= lower[-1] < upper[-1] and np.isfinite(upper[-1])):
                 raise UserError(f"--filter-bounds must be finite with 0 <= LOW < HIGH, got {args.filter_bounds}")
+        if args.gap_path:
+            lower, upper = np.append(lower, GAP_BOUNDS[0]), np.append(upper, GAP_BOUNDS[1])
     else:
         penalties = Penalties(overshoot_limit=args.overshoot_limit, overshoot_weight=args.overshoot_weight,
                               effort_weight=effort_weight, chatter_weight=args.chatter_weight)
@@ -258,7 +318,24 @@ def format_report(report: dict) -> str:
             lines.append(f"  {'bang-bang bound':<16}" + "".join(f"{format_value(bound[k]):>12}" for k in keys)
                          + f"    (tuned IAE {100.0 * (ours['IAE'] / bound['IAE'] - 1.0):+.2f} % of the bound)")
     lines.append(f"chatter: reversals of significant Δu (|Δu| > 0.001); no chattering means ≤ {CHATTER_LIMIT}")
+    if "holdout" in report:
+        holdout = report["holdout"]
+        lines.append(f"held out: {holdout['samples']} plants of seed {holdout['seed']} per test (tuned on seed "
+                     f"{report['scenario_seed']}), p50 / p95 ± bootstrap SE:")
+        for name, entry in holdout["tests"].items():
+            lines.append(f"  {name}:")
+            for label, metrics in entry.items():
+                cells = [f"{key} {_cell(v, 'p50')} / {_cell(v, 'p95')}" for key, v in metrics.items()]
+                lines.append(f"    {'file gains' if label == 'file' else 'tuned':<11}" + "   ".join(cells))
     return "\n".join(lines)
+
+
+def _cell(values: dict, q: str) -> str:
+    """p50 or p95 with its standard error, 'undefined' where more than that share never settle."""
+    value, error = values.get(q), values.get(f"{q}_se")
+    if value is None:
+        return "undefined"
+    return f"{value:.4g}" + ("" if error is None else f" ± {error:.2g}")
 
 
 def command_line(args, report: dict) -> str:
@@ -284,6 +361,10 @@ def command_line(args, report: dict) -> str:
         words += ["--scenarios", str(args.scenarios), "--risk", args.risk, "--scenario-seed",
                   str(report["scenario_seed"]), "--peak-weight", f"{args.peak_weight:g}"]
         words += ["--no-filter"] if args.no_filter else ["--filter-bounds", *(f"{v:g}" for v in args.filter_bounds)]
+        words += (["--gap-path"] if args.gap_path else []) + ["--reversal-limit", f"{args.reversal_limit:g}",
+                                                              "--holdout-seed", str(args.holdout_seed)]
+        if args.effort_weight is None:
+            words += ["--effort-weight", f"{report['effort_weight']:g}"]
     return " ".join(words + ["--params-out", str(args.params_out)])
 
 
