@@ -109,3 +109,16 @@ def test_the_chatter_constraint_prices_reversals_above_the_limit():
     cost, reversals = limited.costs_and_reversals(position)
     assert reversals[0, 0] > 1000          # per 200 s: the thesis' gains under 0.05 °C noise
     assert limited(position)[0] == pytest.approx(free(position)[0] + (reversals[0, 0] - 10.0), rel=1e-12)
+
+
+def test_montecarlo_refuses_a_study_on_the_seed_the_gains_were_tuned_on(capsys):
+    """config/robust_tdof_npid.params.yaml was tuned on seed 1: a study of seed 1 with it is refused (exit 2)."""
+    from reactor_sim.tools.cli import main
+
+    params = CONFIG / "robust_tdof_npid.params.yaml"
+    assert main(["montecarlo", str(CONFIG / "realistic_tdof_npid_disturbance.yaml"), "--samples", "2", "--seed", "1",
+                 "--params", str(params), "--quiet"]) == 2
+    out, err = capsys.readouterr()
+    assert out == "" and err.strip() == (f"reactor-sim montecarlo: error: {params}: tuned on the plants of seed 1 "
+                                         "(its header), the seed of this study: figures on them measure the fit, not "
+                                         "the gains; use another --seed")

@@ -1,6 +1,7 @@
 """The controller node's ROS params file (/**: {ros__parameters: ...}): written from tuned gains, read back."""
 from __future__ import annotations
 
+import re
 from pathlib import Path
 
 import yaml
@@ -65,3 +66,15 @@ def load_controller_params(path) -> tuple[str, Gains]:
     if errors:
         raise UserError(f"{path}: {'; '.join(errors)}")
     return controller_type, gains
+
+
+def tuning_seed(path) -> int | None:
+    """The seed of the plants a params file's gains were tuned on (``--scenario-seed S`` in its regenerate header),
+    or None for gains not tuned on sampled plants."""
+    for line in Path(path).read_text().splitlines():
+        if not line.startswith("#"):
+            break
+        found = re.search(r"--scenario-seed (\d+)", line)
+        if found:
+            return int(found.group(1))
+    return None

@@ -24,7 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
-from reactor_control.tools.params_file import load_controller_params
+from reactor_control.tools.params_file import load_controller_params, tuning_seed
 from reactor_sim.core import montecarlo
 from reactor_sim.core.experiment import load_experiment
 from reactor_sim.core.simulate import DIVERGENCE_LIMIT
@@ -92,6 +92,9 @@ def study_experiments(args):
                             f"{experiment.metric_kind!r}")
         if args.seed is not None:
             experiment = experiment.with_changes(realism=replace(experiment.realism, seed=args.seed))
+        if controller and tuning_seed(args.params) == experiment.realism.seed:
+            raise UserError(f"{args.params}: tuned on the plants of seed {experiment.realism.seed} (its header), the "
+                            f"seed of this study: figures on them measure the fit, not the gains; use another --seed")
         controller_type, gains = controller or (experiment.controller_type, experiment.gains)
         studied.append((experiment, controller_type, gains))
     return studied
