@@ -162,7 +162,8 @@ def _rows(metrics: dict) -> list[str]:
     """One line per metric: p5, p50 ± its bootstrap SE, p95 ± SE, worst."""
     def cell(values, q, width):
         value = values.get(q)
-        return f"{'undefined' if value is None else format(value, '.4g'):>{width}}"
+        blank = "" if q.endswith("_se") else "undefined"      # an undefined percentile has no SE to print
+        return f"{blank if value is None else format(value, '.4g'):>{width}}"
     return [f"  {LABELS.get(key, key):<16}" + "".join(cell(values, q, 9 if q.endswith("_se") else 11)
                                                       for q in ("p5", "p50", "p50_se", "p95", "p95_se", "worst"))
             for key, values in metrics.items()]
