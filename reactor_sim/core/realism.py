@@ -392,6 +392,8 @@ def scenario_draws(realism: Realism, reactor: ReactorParameters, initial_state, 
 def group_deviations(realism: Realism, indices) -> np.ndarray:
     """δ of every group (columns in sorted-name order) for the plants ``indices``: correlated standard normals
     from the generator of (seed, 2, index), Φ to uniforms, each group's inverse CDF (a Gaussian copula)."""
+    from scipy.special import ndtr   # here: only grouped draws need it (0.3 s CPU of every start-up)
+
     names = realism.group_names
     normals = np.array([np.random.default_rng([realism.seed, GROUP_STREAM, int(i)]).standard_normal(len(names))
                         for i in indices]).reshape(len(indices), len(names))
