@@ -11,6 +11,7 @@ The command line around it is reactor_sim.tools.commands.run.
 from __future__ import annotations
 
 import math
+import os
 import signal
 import sys
 import time
@@ -22,6 +23,7 @@ from reactor_sim.core import interface
 from reactor_sim.core.experiment import Experiment
 from reactor_sim.ros.discovery import localhost_by_default
 from reactor_sim.ros.stamps import sample_stamp_ns
+from reactor_sim.tools.discovery_server import LoopDiscovery, run_loop
 from reactor_sim.tools.monitor import Monitor, Samples
 from reactor_sim.tools.node_arguments import node_parameters, ros_arguments
 from reactor_sim.tools.processes import find_executable, graph_environment
@@ -46,13 +48,18 @@ class Graph:
     MONITOR = Monitor
 
     def __init__(self, experiment: Experiment, mode: str, namespace: str, domain_id: int | None,
-                 bag: str | None = None, full_record: bool = False, respawn: bool = False):
+                 bag: str | None = None, full_record: bool = False, respawn: bool = False,
+                 discovery: LoopDiscovery | None = None, external: tuple = ()):
         self.experiment = experiment
         self.mode = mode
         self.namespace = namespace.strip("/")
         self.domain_id = domain_id
         self.bag = bag
         self.respawn = respawn
+        #: simple discovery or a discovery server (discovery_server.run_loop chooses)
+        self.discovery = discovery or LoopDiscovery.from_environment()
+        #: nodes another host runs (external_nodes): not started, not watched, expected in the graph all the same
+        self.external = tuple(external)
         self.supervisor = Supervisor(respawn, self.restart_command)
         self.monitor = self.MONITOR(experiment, mode, self.namespace, bool(bag), full_record)
         self.samples: Samples = self.monitor.samples
@@ -75,12 +82,14 @@ class Graph:
             parameters["plant"]["controller_timeout"] = RESPAWN_CONTROLLER_TIMEOUT_S
         self.parameters = parameters
         commands = {name: [find_executable(name), *ros_arguments(name, values, self.namespace)]
-                    for name, values in parameters.items()}
+                    for name, values in parameters.items() if name not in self.external}
         if self.bag:
             commands["recorder"] = [find_executable("recorder"), *ros_arguments("recorder", {
                 "bag_dir": str(self.bag), "topics": list(interface.RECORDED_TOPICS),
                 "experiment_file": str(Path(self.experiment.source).resolve())}, self.namespace)]
-        self.supervisor.start(commands, graph_environment(self.domain_id))
+        env = graph_environment(self.domain_id)
+        self.discovery.apply(env)
+        self.supervisor.start(commands, env)
 
     def restart_command(self, name: str) -> tuple[list, str]:
         """A respawned node's command; a controller starts from the last u on control_input (Controller.track at
@@ -110,6 +119,7 @@ class Graph:
         from rclpy.signals import SignalHandlerOptions
 
         localhost_by_default()
+        self.discovery.apply(os.environ, super_client=True)
         context = rclpy.Context()
         init = {"domain_id": self.domain_id} if self.domain_id is not None else {}
         rclpy.init(context=context, signal_handler_options=SignalHandlerOptions.NO, **init)
@@ -149,11 +159,14 @@ class Graph:
         from rcl_interfaces.msg import ParameterType, ParameterValue
         from rcl_interfaces.srv import SetParameters
 
-        deadline = time.monotonic() + READY_TIMEOUT_S
+        started = time.monotonic()
+        domain = self.domain_id if self.domain_id is not None else int(os.environ.get("ROS_DOMAIN_ID") or 0)
         while not self.monitor.connected():
             self.poll(executor)
-            if time.monotonic() > deadline:
-                raise RunError(f"the graph did not connect within {READY_TIMEOUT_S:g} s")
+            self.discovery.check(domain, [os.getpid(), *(child.pid for child in self.children)], node)
+            if time.monotonic() > self.discovery.connect_deadline(started, READY_TIMEOUT_S):
+                raise RunError(f"the graph did not connect within {READY_TIMEOUT_S:g} s of its processes' start")
+        deadline = time.monotonic() + READY_TIMEOUT_S
         client = node.create_client(SetParameters, "plant/set_parameters")
         while not client.service_is_ready():
             self.poll(executor)
@@ -165,6 +178,8 @@ class Graph:
         future = client.call_async(start)
         while not future.done():
             self.poll(executor)
+            if self.monitor.received["temperature"] >= 2:
+                return      # the plant runs: its answer went to a reader it had not matched yet (volatile: lost)
         if not future.result().results[0].successful:
             raise RunError(f"the plant refused to start: {future.result().results[0].reason}")
 
@@ -230,5 +245,6 @@ class Graph:
 
 def run_in_graph(experiment: Experiment, mode: str = "lockstep", domain_id: int | None = None):
     """Run one experiment through the node graph: (t, ys, y, u) on the sample grid, as simulate gives them."""
-    samples = Graph(experiment, mode, experiment.namespace or experiment.name, domain_id).run()
+    _, samples = run_loop(lambda discovery: Graph(experiment, mode, experiment.namespace or experiment.name,
+                                                  domain_id, discovery=discovery))
     return samples.t, samples.ys, samples.y, samples.u

@@ -6,7 +6,9 @@ started, the samples collected, every node stopped; also on Ctrl-C and SIGTERM) 
 as `simulate`. A child that dies, or a plant alarm (diagnostics ERROR), ends the run with exit 1 and the
 node's name and reason; a foreign publisher in a lockstep loop with exit 4; a run whose data are not the
 experiment's alone (fail-safe episodes, lost samples, an incomplete bag) prints its metrics and its faults
-and exits 5.
+and exits 5. Discovery: simple, or a Fast DDS discovery server (reactor_sim.tools.discovery_server.run_loop);
+`--external NODE` leaves a node to another host, `--node-command NODE` prints its command line there
+(reactor_sim.tools.external_nodes).
 """
 from __future__ import annotations
 
@@ -19,7 +21,7 @@ import numpy as np
 
 from reactor_sim.core import interface
 from reactor_sim.core.experiment import evaluate, load_experiment
-from reactor_sim.tools import arguments
+from reactor_sim.tools import arguments, discovery_server, external_nodes
 from reactor_sim.tools.monitor import Samples
 from reactor_sim.tools.runner import Graph
 from reactor_sim.tools.supervision import RunError
@@ -44,6 +46,16 @@ def add_arguments(parser) -> None:
                         help="restart a controller, setpoint or disturbance node that dies (as launch's respawn); "
                              "the restarted controller starts bumplessly from the last u and the plant's current "
                              "sample (default: graph.respawn)")
+    parser.add_argument("--discovery-server", choices=discovery_server.CHOICES, default="auto",
+                        help="auto: the environment's ROS_DISCOVERY_SERVER if set, else simple discovery, and a loop "
+                             "that hits its participant limit runs once more through a discovery server of its own; "
+                             "always: a discovery server of the run's own (fastdds discovery on 127.0.0.1); never: "
+                             "the participant limit is an error (default: auto)")
+    parser.add_argument("--external", action="append", default=[], choices=external_nodes.EXTERNAL_NODES,
+                        metavar="NODE", help="a node another host runs (started there with the command "
+                                             "--node-command NODE prints): not started here, waited for (repeatable)")
+    parser.add_argument("--node-command", choices=external_nodes.EXTERNAL_NODES, metavar="NODE",
+                        help="print the command line that starts NODE elsewhere with this run's parameters, and exit")
 
 
 def filled(values: np.ndarray) -> np.ndarray:
@@ -65,13 +77,18 @@ def main(args) -> int:
     experiment = load_experiment(args.experiment)
     mode = args.mode or experiment.mode
     namespace = args.namespace if args.namespace is not None else (experiment.namespace or experiment.name)
+    external_nodes.checked_nodes(experiment, mode, args.external, "--external")
+    if args.node_command:
+        print(external_nodes.command_text(external_nodes.node_command(experiment, mode, namespace, args.node_command)))
+        return 0
     from reactor_sim.tools.report import metrics_json, metrics_report, write_csv
 
     respawn = experiment.graph.get("respawn", False)
-    graph = Graph(experiment, mode, namespace, args.domain_id, bag=args.bag, full_record=bool(args.csv),
-                  respawn=args.respawn or respawn)
+    def make_graph(discovery):
+        return Graph(experiment, mode, namespace, args.domain_id, bag=args.bag, full_record=bool(args.csv),
+                     respawn=args.respawn or respawn, discovery=discovery, external=args.external)
     try:
-        samples = graph.run()
+        graph, samples = discovery_server.run_loop(make_graph, args.discovery_server)
     except RunError as error:
         print(f"reactor-sim run: error: {error}", file=sys.stderr)
         return error.exit_code
