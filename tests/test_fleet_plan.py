@@ -5,14 +5,12 @@ from __future__ import annotations
 
 import os
 import socket
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
 
 from reactor_sim.core.experiment import load_experiment
-from reactor_sim.tools import discovery_server, fleet
+from reactor_sim.tools import cli, discovery_server, fleet
 from reactor_sim.tools.external_nodes import node_command
 
 pytestmark = pytest.mark.core
@@ -83,12 +81,10 @@ def test_node_command_for_another_host_is_the_runner_s_parameters():
         node_command(load_experiment(PID), "lockstep", "pid_setpoint", "nmpc")
 
 
-def test_run_external_node_not_of_the_experiment_is_refused_before_any_node():
-    result = subprocess.run([sys.executable, "-m", "reactor_sim.tools.cli", "run", str(PID), "--external", "cascade"],
-                            capture_output=True, text=True, timeout=120)
-    assert result.returncode == 2
-    assert result.stderr.strip() == ("reactor-sim run: error: --external cascade: this experiment runs the nodes "
-                                     "plant, controller, setpoint, disturbance")
+def test_run_external_node_not_of_the_experiment_is_refused_before_any_node(capsys):
+    assert cli.main(["run", str(PID), "--external", "cascade"]) == 2
+    assert capsys.readouterr().err.strip() == ("reactor-sim run: error: --external cascade: this experiment runs the "
+                                               "nodes plant, controller, setpoint, disturbance")
 
 
 @pytest.mark.parametrize("arguments, message", [
@@ -98,9 +94,10 @@ def test_run_external_node_not_of_the_experiment_is_refused_before_any_node():
     ([str(PID)], "both run in namespace /pid_setpoint"),
     (["missing.yaml"], "missing.yaml"),
 ])
-def test_bad_fleet_input_is_refused_in_one_line_before_any_node(arguments, message):
-    result = subprocess.run([sys.executable, "-m", "reactor_sim.tools.cli", "fleet", str(PID), *arguments],
-                            capture_output=True, text=True, timeout=120)
-    assert result.returncode == 2, result.stderr
-    lines = result.stderr.strip().splitlines()
-    assert len(lines) == 1 and message in lines[0], result.stderr
+def test_bad_fleet_input_is_refused_in_one_line_before_any_node(arguments, message, capsys, monkeypatch):
+    started = []
+    monkeypatch.setattr(fleet, "run_fleet", lambda *a, **k: started.append(a))
+    assert cli.main(["fleet", str(PID), *arguments]) == 2
+    lines = capsys.readouterr().err.strip().splitlines()
+    assert len(lines) == 1 and message in lines[0], lines
+    assert not started
