@@ -55,13 +55,22 @@ def test_fleet_plan_namespaces():
         fleet.plan([(PID, pid), (PID, pid)])
 
 
-def test_a_fleet_of_six_loops_passes_the_simple_discovery_limit():
-    """6 participants a loop: five loops fit in ids 0..31, six do not (present participants counted too)."""
-    loops = fleet.plan([(PID, load_experiment(PID))], copies=6)
+def test_a_fleet_of_seven_loops_passes_the_simple_discovery_limit():
+    """5 participants a loop (four nodes, the runner): six loops fit in ids 0..31, seven do not; participants
+    already on the domain count too."""
+    loops = fleet.plan([(PID, load_experiment(PID))], copies=7)
     domain = 46
-    assert discovery_server.LOOP_PARTICIPANTS * 5 <= discovery_server.SIMPLE_LOCALHOST_SLOTS
+    assert discovery_server.LOOP_PARTICIPANTS == 5
     assert fleet.needs_server(loops, domain)
-    assert not fleet.needs_server(loops[:5], domain)
+    assert not fleet.needs_server(loops[:6], domain)
+    held = [socket.socket(socket.AF_INET, socket.SOCK_DGRAM) for _ in range(3)]
+    try:
+        for i, one in enumerate(held):
+            one.bind(("127.0.0.1", 7400 + 250 * domain + 10 + 2 * i))
+        assert fleet.needs_server(loops[:6], domain)       # 3 + 30 participants: ids up to 32
+    finally:
+        for one in held:
+            one.close()
 
 
 def test_fleet_command_passes_each_loop_its_namespace_domain_and_csv(tmp_path):

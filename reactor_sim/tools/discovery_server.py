@@ -2,7 +2,7 @@
 
 Simple discovery on LOCALHOST (rmw_fastrtps, Jazzy) announces a participant to the first
 SIMPLE_LOCALHOST_SLOTS participant ids of this host only (UDP maxInitialPeersRange 32): two participants that
-both have an id of 32 or more never meet. Each loop is six participants (five nodes and the runner's monitor),
+both have an id of 32 or more never meet. Each loop is five participants (four nodes and the runner's monitor),
 so loops started together on one host and domain can cross that limit. A discovery server (`fastdds discovery`,
 in the ROS wheels and in ROS installs) has no such limit: every participant that has ROS_DISCOVERY_SERVER
 announces itself to it alone.
@@ -31,8 +31,9 @@ SIMPLE_LOCALHOST_SLOTS = 32
 PORT_BASE, DOMAIN_GAIN, METATRAFFIC_UNICAST_OFFSET, PARTICIPANT_GAIN = 7400, 250, 10, 2
 #: participant ids one domain has ports for (the ids of the next domain start beyond)
 MAX_PARTICIPANTS = (DOMAIN_GAIN - METATRAFFIC_UNICAST_OFFSET) // PARTICIPANT_GAIN
-#: participants of one loop: plant, controller, setpoint, disturbance and the runner's monitor (+ a recorder)
-LOOP_PARTICIPANTS = 6
+#: participants of one loop: plant, controller, setpoint, disturbance and the runner's monitor (with --bag a
+#: recorder more; a fleet records no bag)
+LOOP_PARTICIPANTS = 5
 DEFAULT_SERVER_PORT = 11811
 LOOPBACK_HOSTS = ("127.0.0.1", "localhost", "::1")
 SERVER_START_S = 15.0
@@ -189,8 +190,7 @@ class DiscoveryServer:
 
 class LoopDiscovery:
     """How one run's participants discover each other: through ``server`` (a ROS_DISCOVERY_SERVER value: the
-    user's or the run's own), or by simple discovery (server None); ``limit_is_error``: the participant limit
-    ends the run (else the caller retries with a server of its own)."""
+    user's, or with ``own`` the run's own), or by simple discovery (server None)."""
 
     def __init__(self, server: str | None = None, own: bool = False):
         self.server = server
