@@ -1,8 +1,9 @@
 """Fleets and discovery (issue 19), with real processes:
 
 - simple discovery's participant limit on LOCALHOST (participant ids 0..31 held, so the loop's get 32 and more):
-  `--discovery-server never` names it in one line within seconds (not a 60 s stall), `auto` runs the loop again
-  through a server of its own and equals the offline run;
+  `--discovery-server never` names it in one line within seconds (not a 60 s stall), `auto` runs the loop
+  through a server of its own and equals the offline run (loops that start at once and hit the limit all the
+  same start again through one: bench/bench_fleet.py --independent);
 - ROS_DISCOVERY_SERVER naming a port where no server listens: one line, within seconds;
 - `reactor-sim fleet` of two experiments through its discovery server: each loop equals its offline run;
 - a node started by hand with ROS_DISCOVERY_SERVER (as `ros2 run` would): a client that shares none of its topics
@@ -78,7 +79,8 @@ def test_participant_limit_named_in_one_line_and_auto_runs_through_an_own_server
         assert wall < 40, wall            # named as soon as two of the loop's participants have ids >= 32
         code, output, _ = run(["run", str(PID), "--json", "--csv", str(tmp_path / "auto.csv")], ros_env(domain))
     assert code == 0, output
-    assert "starting the loop again through a discovery server of its own" in output
+    assert "32 participants on domain 42 on this host already: the loop runs through a discovery server of its " \
+           "own" in output
     assert next(json.loads(line) for line in output.splitlines() if line.startswith("{"))["complete"]
     assert equals_offline(tmp_path / "auto.csv", PID)
 

@@ -21,6 +21,7 @@ import sys
 import time
 from pathlib import Path
 
+from reactor_sim.ros.discovery import localhost_by_default
 from reactor_sim.tools.processes import NodeProcess, stop_processes
 from reactor_sim.tools.supervision import RunError
 
@@ -284,12 +285,20 @@ def discovery_variables_kept():
                 os.environ[name] = value
 
 
-def run_loop(make_graph, choice: str = "auto"):
+def run_loop(make_graph, choice: str = "auto", domain_id: int | None = None):
     """Run the graph ``make_graph(discovery)`` builds with the discovery ``choice`` (CHOICES); auto: a loop that
-    hits the participant limit of simple discovery is run once more through a discovery server of its own
-    (nothing was lost: the plant had not started; a bag directory its recorder had opened is removed).
-    Returns (graph, samples); raises RunError."""
+    would not fit in the participant ids simple discovery announces to (those in use on the domain counted) runs
+    through a discovery server of its own from the start, and one that hits the limit all the same (loops
+    starting at once) once more through one (nothing was lost: the plant had not started; a bag directory its
+    recorder had opened is removed). Returns (graph, samples); raises RunError."""
     user = LoopDiscovery.from_environment()
+    if choice == "auto" and user.server is None and localhost_by_default(dict(os.environ)) == "LOCALHOST":
+        domain = domain_id if domain_id is not None else int(os.environ.get("ROS_DOMAIN_ID") or 0)
+        present = len(participant_ids(domain))
+        if present + LOOP_PARTICIPANTS > SIMPLE_LOCALHOST_SLOTS:
+            print(f"reactor-sim run: {present} participants on domain {domain} on this host already: the loop runs "
+                  f"through a discovery server of its own", file=sys.stderr, flush=True)
+            choice = "always"
     if choice != "always":
         graph = make_graph(user)
         try:

@@ -246,5 +246,5 @@ class Graph:
 def run_in_graph(experiment: Experiment, mode: str = "lockstep", domain_id: int | None = None):
     """Run one experiment through the node graph: (t, ys, y, u) on the sample grid, as simulate gives them."""
     _, samples = run_loop(lambda discovery: Graph(experiment, mode, experiment.namespace or experiment.name,
-                                                  domain_id, discovery=discovery))
+                                                  domain_id, discovery=discovery), domain_id=domain_id)
     return samples.t, samples.ys, samples.y, samples.u

@@ -88,7 +88,7 @@ def main(args) -> int:
         return Graph(experiment, mode, namespace, args.domain_id, bag=args.bag, full_record=bool(args.csv),
                      respawn=args.respawn or respawn, discovery=discovery, external=args.external)
     try:
-        graph, samples = discovery_server.run_loop(make_graph, args.discovery_server)
+        graph, samples = discovery_server.run_loop(make_graph, args.discovery_server, args.domain_id)
     except RunError as error:
         print(f"reactor-sim run: error: {error}", file=sys.stderr)
         return error.exit_code
