@@ -199,6 +199,9 @@ class LoopDiscovery:
         self.user_super_client = os.environ.get("ROS_SUPER_CLIENT")
         self.checked_at = 0.0
         self.all_present_at = None
+        #: what the monitor has discovered (nodes, topics) and when that last grew
+        self.seen = (0, 0)
+        self.grew_at = None
 
     @classmethod
     def from_environment(cls, environ=None) -> "LoopDiscovery":
@@ -221,12 +224,13 @@ class LoopDiscovery:
 
     def connect_deadline(self, started_at: float, timeout: float) -> float:
         """When a graph that has not connected has failed: ``timeout`` after every process of the loop has its
-        participant (on a loaded machine dozens of processes starting at once take longer than any fixed time
-        to import and start), at most START_LIMIT_FACTOR timeouts after ``started_at``."""
+        participant and after the monitor last discovered a node or topic more (on a loaded machine dozens of
+        processes starting at once take longer than any fixed time to import, start and be discovered: slow
+        is not gone), at most START_LIMIT_FACTOR timeouts after ``started_at``."""
         limit = started_at + START_LIMIT_FACTOR * timeout
         if self.all_present_at is None:
             return limit
-        return min(limit, max(started_at, self.all_present_at) + timeout)
+        return min(limit, max(started_at, self.all_present_at, self.grew_at or 0.0) + timeout)
 
     def describe(self) -> str:
         if self.server is None:
@@ -245,6 +249,9 @@ class LoopDiscovery:
         self.checked_at = now
         if self.all_present_at is None and all(participant_ids(domain_id, [pid]) for pid in pids):
             self.all_present_at = now
+        seen = (len(monitor_node.get_node_names()), len(monitor_node.get_topic_names_and_types()))
+        if any(now_seen > before for now_seen, before in zip(seen, self.seen)):
+            self.seen, self.grew_at = tuple(map(max, seen, self.seen)), now
         if self.server is None:
             if os.environ.get("ROS_AUTOMATIC_DISCOVERY_RANGE") != "LOCALHOST" or os.environ.get("ROS_STATIC_PEERS"):
                 return
