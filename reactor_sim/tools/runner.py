@@ -165,7 +165,8 @@ class Graph:
             self.poll(executor)
             self.discovery.check(domain, [os.getpid(), *(child.pid for child in self.children)], node)
             if time.monotonic() > self.discovery.connect_deadline(started, READY_TIMEOUT_S):
-                raise RunError(f"the graph did not connect within {READY_TIMEOUT_S:g} s of its processes' start")
+                raise RunError(f"the graph did not connect: nothing more discovered for {READY_TIMEOUT_S:g} s after "
+                               f"its processes had started")
         deadline = time.monotonic() + READY_TIMEOUT_S
         client = node.create_client(SetParameters, "plant/set_parameters")
         while not client.service_is_ready():

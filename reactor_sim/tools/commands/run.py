@@ -47,10 +47,11 @@ def add_arguments(parser) -> None:
                              "the restarted controller starts bumplessly from the last u and the plant's current "
                              "sample (default: graph.respawn)")
     parser.add_argument("--discovery-server", choices=discovery_server.CHOICES, default="auto",
-                        help="auto: the environment's ROS_DISCOVERY_SERVER if set, else simple discovery, and a loop "
-                             "that hits its participant limit runs once more through a discovery server of its own; "
-                             "always: a discovery server of the run's own (fastdds discovery on 127.0.0.1); never: "
-                             "the participant limit is an error (default: auto)")
+                        help="auto: the environment's ROS_DISCOVERY_SERVER if set, else simple discovery if the loop "
+                             "fits in its participant limit (a discovery server of its own if not), and a loop that "
+                             "hits the limit all the same runs once more through one; always: a discovery server of "
+                             "the run's own (fastdds discovery on 127.0.0.1); never: the participant limit is an "
+                             "error (default: auto)")
     parser.add_argument("--external", action="append", default=[], choices=external_nodes.EXTERNAL_NODES,
                         metavar="NODE", help="a node another host runs (started there with the command "
                                              "--node-command NODE prints): not started here, waited for (repeatable)")
