@@ -17,7 +17,7 @@ from pathlib import Path
 
 from reactor_sim.core.experiment import Experiment
 from reactor_sim.core.ros_names import namespace_error
-from reactor_sim.tools import discovery_server
+from reactor_sim.tools import arguments, discovery_server
 from reactor_sim.tools.processes import NodeProcess, graph_environment, stop_processes
 
 #: a loop's `reactor-sim run` gets this long to stop on SIGINT (it stops its nodes first)
@@ -138,7 +138,8 @@ def run_fleet(loops: list[Loop], mode: str | None = None, domain_id: int | None 
             code = EXIT_INTERRUPTED if stop_requested and code < 0 else code
             report = report_of(output)
             if out is not None and report is not None:
-                (Path(out) / f"{loop.namespace}.json").write_text(json.dumps(report) + "\n")
+                with arguments.written(Path(out) / f"{loop.namespace}.json", "--out") as path:
+                    Path(path).write_text(json.dumps(report) + "\n")
             results.append(LoopResult(loop, code if code >= 0 else 128 - code, report, output))
         return results
     finally:
