@@ -39,9 +39,10 @@ def _stamped(msgtype, ns, **fields):
 
 
 def write_simulated_bag(path, experiment_path=EXPERIMENT, store_experiment=True, flush_every=None, truth=False,
-                        namespace=NAMESPACE):
+                        namespace=NAMESPACE, kept=lambda topic, k: True):
     """A bag of the offline simulation of an experiment, as the graph would publish it (stamps t_k = k·h):
-    temperature is what the controller read (the sensor's reading), with ``truth`` also true_temperature."""
+    temperature is what the controller read (the sensor's reading), with ``truth`` also true_temperature;
+    sample k of a topic only where kept(topic name, k)."""
     experiment = load_experiment(experiment_path)
     result = run_experiment(experiment)
     measured = result.y if result.y_measured is None else result.y_measured
@@ -54,17 +55,19 @@ def write_simulated_bag(path, experiment_path=EXPERIMENT, store_experiment=True,
     empty = np.array([], dtype=float)
     for k in range(len(result.t)):
         ns = round(k * experiment.h * 1e9)
-        writer.write(f"{namespace}/clock", ns, _stamped("rosgraph_msgs/msg/Clock", ns))
-        writer.write(f"{namespace}/temperature", ns, _stamped("sensor_msgs/msg/Temperature", ns,
-                                                              temperature=float(measured[k]), variance=0.0))
-        if truth:
-            writer.write(f"{namespace}/true_temperature", ns, _stamped("sensor_msgs/msg/Temperature", ns,
-                                                                       temperature=float(result.y[k]), variance=0.0))
-        writer.write(f"{namespace}/setpoint", ns, _stamped("sensor_msgs/msg/Temperature", ns,
-                                                           temperature=float(result.ys[k]), variance=0.0))
-        writer.write(f"{namespace}/control_input", ns, _stamped(
-            "sensor_msgs/msg/JointState", ns, name=["u"], position=np.array([float(result.u[k])]),
-            velocity=empty, effort=empty))
+        messages = {"clock": lambda: _stamped("rosgraph_msgs/msg/Clock", ns),
+                    "temperature": lambda: _stamped("sensor_msgs/msg/Temperature", ns,
+                                                    temperature=float(measured[k]), variance=0.0),
+                    "true_temperature": lambda: _stamped("sensor_msgs/msg/Temperature", ns,
+                                                         temperature=float(result.y[k]), variance=0.0),
+                    "setpoint": lambda: _stamped("sensor_msgs/msg/Temperature", ns,
+                                                 temperature=float(result.ys[k]), variance=0.0),
+                    "control_input": lambda: _stamped("sensor_msgs/msg/JointState", ns, name=["u"],
+                                                      position=np.array([float(result.u[k])]), velocity=empty,
+                                                      effort=empty)}
+        for name in topics:
+            if kept(name, k):
+                writer.write(f"{namespace}/{name}", ns, messages[name]())
         if flush_every and k % flush_every == flush_every - 1:
             writer.flush()
     writer.close()
@@ -193,6 +196,35 @@ def test_replay_namespace_renaming():
     assert renamed("/pid_setpoint/clock", "/pid_setpoint", "") == "/clock"
     assert renamed("/pid_setpoint_2/temperature", "/pid_setpoint", "/other") == "/pid_setpoint_2/temperature"
     assert renamed("/rosout", "/pid_setpoint", "/other") == "/rosout"
+    # a bag of a loop in the root namespace (issue 20, item 8: `replay --namespace /rp` renamed nothing)
+    assert renamed("/temperature", "", "/rp") == "/rp/temperature"
+    assert renamed("/clock", "", "/rp") == "/rp/clock"
+    assert renamed("/diagnostics", "", "/rp") == "/diagnostics"
+    assert renamed("/diagnostics", "/pid_setpoint", "/rp") == "/diagnostics"
+
+
+def test_analyze_of_a_bag_lacking_samples_names_them_and_exits_5(tmp_path, capsys):
+    """Issue 20, item 8: a recorder started by hand missed the setpoint of 0-10 s and stopped recording at
+    195.6 s; analyze printed Mp 94.72 % (the true 70.96 %) with a note and exit 0. Now: the metrics, then one
+    line naming what the bag lacks, exit 5; --json says complete: false with the same faults."""
+    bag = tmp_path / "partial"
+    write_simulated_bag(bag, namespace="", kept=lambda name, k: k * 0.05 < 195.6 and (name != "setpoint" or k >= 200))
+    code, out, err = run_cli(["analyze", str(bag)], capsys)
+    assert code == 5, err
+    assert "Mp (%)" in out
+    (line,) = [line for line in err.splitlines() if "error" in line]
+    assert line == (f"reactor-sim analyze: error: {bag}: incomplete bag, the metrics are not the experiment's: "
+                    "temperature: 89 of 4001 samples missing (t = 195.6 .. 200 s); setpoint: 289 of 4001 samples "
+                    "missing (t = 0 .. 9.95 s, 195.6 .. 200 s); control_input: 89 of 4001 samples missing "
+                    "(t = 195.6 .. 200 s)")
+    code, out, _ = run_cli(["analyze", str(bag), "--json"], capsys)
+    report = json.loads(out)
+    assert code == 5 and report["complete"] is False and len(report["faults"]) == 3
+    whole = tmp_path / "whole"
+    write_simulated_bag(whole, namespace="")
+    code, out, _ = run_cli(["analyze", str(whole), "--json"], capsys)
+    assert code == 0 and json.loads(out)["complete"] is True and json.loads(out)["metrics"]["Mp"] == \
+        pytest.approx(70.96, abs=0.01)
 
 
 def _bad_bag_error(argv, capsys):

@@ -134,6 +134,8 @@ class BagRun:
     y: np.ndarray
     u: np.ndarray
     notes: list = field(default_factory=list)
+    #: what the bag lacks of the experiment's samples, one line a signal (empty: every sample is there)
+    gaps: list = field(default_factory=list)
 
 
 def check_bag_files(path: Path) -> None:
@@ -278,7 +280,7 @@ def read_run(path, experiment: Experiment | None = None, namespace: str | None =
     stamps = np.array(sorted(set(y) & set(ys) & set(u)), dtype=np.int64)
     if len(stamps) < 2:
         raise BagError(f"{path}: fewer than two samples with temperature, setpoint and control_input stamped alike")
-    notes = []
+    notes, gaps = [], []
     expected = experiment.steps + 1
     if len(stamps) != expected:
         notes.append(f"{path}: {len(stamps)} complete samples of the experiment's {expected}; "
@@ -287,10 +289,33 @@ def read_run(path, experiment: Experiment | None = None, namespace: str | None =
     k = np.rint(stamps / step_ns).astype(np.int64)
     if np.all(np.abs(stamps - k * step_ns) <= GRID_TOLERANCE_NS):
         t = k * experiment.h
+        gaps = [gap for name, signal in (("temperature", y), ("setpoint", ys), ("control_input", u))
+                if (gap := grid_gap(name, signal, experiment))]
     else:
         t = stamps / 1e9
     return BagRun(path=path, experiment=experiment, t=t, ys=np.array([ys[s] for s in stamps]),
-                  y=np.array([y[s] for s in stamps]), u=np.array([u[s] for s in stamps]), notes=notes)
+                  y=np.array([y[s] for s in stamps]), u=np.array([u[s] for s in stamps]), notes=notes, gaps=gaps)
+
+
+def grid_gap(name: str, signal: dict, experiment: Experiment) -> str:
+    """What the samples of one signal ({stamp ns: value}) lack of the experiment's grid t_k = k·h, k = 0 ..
+    steps, in one line ('' if nothing): how many, and the first stretches of missing sample times."""
+    step_ns = experiment.h * 1e9
+    present = np.zeros(experiment.steps + 1, dtype=bool)
+    for stamp in signal:
+        k = int(round(stamp / step_ns))
+        if 0 <= k <= experiment.steps and abs(stamp - k * step_ns) <= GRID_TOLERANCE_NS:
+            present[k] = True
+    missing = np.flatnonzero(~present)
+    if not missing.size:
+        return ""
+    breaks = np.flatnonzero(np.diff(missing) > 1)
+    starts, ends = missing[np.r_[0, breaks + 1]], missing[np.r_[breaks, missing.size - 1]]
+    stretches = [f"{a * experiment.h:g} s" if a == b else f"{a * experiment.h:g} .. {b * experiment.h:g} s"
+                 for a, b in zip(starts[:3], ends[:3])]
+    more = f" and {len(starts) - 3} more stretches" if len(starts) > 3 else ""
+    return (f"{name}: {missing.size} of {experiment.steps + 1} samples missing (t = {', '.join(stretches)}"
+            f"{more})")
 
 
 def _one_line(error) -> str:

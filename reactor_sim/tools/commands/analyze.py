@@ -2,7 +2,8 @@
 
 Each bag's temperature y, setpoint ys and control_input u are matched by header stamp on the sim-time axis
 (reactor_sim.tools.bag.read_run) and evaluated with reactor_sim.core.experiment.evaluate, as `simulate` does, and
-printed through the same formatting. Several bags of one kind of test also give the thesis' comparison
+printed through the same formatting. A bag that lacks samples of its experiment's grid (t_k = k·h, k = 0 ..
+steps) is named with what it lacks, exit 5. Several bags of one kind of test also give the thesis' comparison
 table (Table 5.4 / 5.5); the plot shows y, ys and u against sim time, one curve per bag (Figures 5.7/5.8).
 """
 from __future__ import annotations
@@ -16,6 +17,10 @@ from reactor_sim.tools.errors import UserError
 from reactor_sim.core.experiment import evaluate, load_experiment
 from reactor_sim.tools.report import format_table, metrics_json, metrics_report, plot_runs
 from reactor_sim.tools.thesis import CONTROLLER_LABELS, TESTS
+
+#: a bag that lacks samples of its experiment (a recorder started late, stopped early, or starved): the metrics
+#: are printed, and why they cannot be trusted (the same code as `run`'s incomplete run)
+EXIT_INCOMPLETE = 5
 
 
 def add_arguments(parser) -> None:
@@ -46,7 +51,8 @@ def main(args) -> int:
             print(f"note: {note}", file=sys.stderr)
         results.append((run, evaluate(run.experiment, run.t, run.ys, run.y, run.u)))
     if args.json:
-        report = [metrics_json(run.experiment, metrics, f"bag {run.path}") for run, metrics in results]
+        report = [dict(metrics_json(run.experiment, metrics, f"bag {run.path}"), complete=not run.gaps,
+                       faults=run.gaps) for run, metrics in results]
         print(json.dumps(report[0] if len(report) == 1 else report, indent=2))
     else:
         print("\n".join(metrics_report(run.experiment, metrics, f"bag {run.path}") for run, metrics in results))
@@ -64,4 +70,8 @@ def main(args) -> int:
             plot_runs(target, curves, ", ".join(dict.fromkeys(run.experiment.name for run in runs)))
         if not args.json:
             print(f"written: {args.plot}")
-    return 0
+    incomplete = [run for run in runs if run.gaps]
+    for run in incomplete:
+        print(f"reactor-sim analyze: error: {run.path}: incomplete bag, the metrics are not the experiment's: "
+              f"{'; '.join(run.gaps)}", file=sys.stderr)
+    return EXIT_INCOMPLETE if incomplete else 0

@@ -19,6 +19,7 @@ from reactor_sim.core.experiment import ExperimentError, experiment_from_text
 CLOCK_TYPE = "rosgraph_msgs/msg/Clock"
 ACK_TIMEOUT_S = 10.0
 SETTLE_S = 0.5
+GRAPH_WIDE_TOPICS = (DIAGNOSTICS_TOPIC, "/rosout", "/parameter_events")
 
 
 def add_arguments(parser) -> None:
@@ -47,7 +48,13 @@ def recorded_namespace(reader) -> str:
 
 
 def renamed(topic: str, old: str, new: str) -> str:
-    if old and (topic == old or topic.startswith(old + "/")):
+    """topic of the recorded namespace old ('' for the root one) in namespace new; the graph-wide topics
+    (/diagnostics, shared by every loop, /rosout, /parameter_events) stay."""
+    if topic in GRAPH_WIDE_TOPICS:
+        return topic
+    if not old:
+        return new + topic
+    if topic == old or topic.startswith(old + "/"):
         return new + topic[len(old):]
     return topic
 
