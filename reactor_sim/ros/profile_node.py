@@ -29,8 +29,9 @@ class ProfileNode(TableNode):
     later switch, so a new profile is set up field by field first and switched to last, and what is
     published is always what the parameters show. Lockstep: on each /clock tick t_k the values up to
     t_(k+lookahead), each stamped with its sample time (docs/architecture.md, lockstep protocol step 2);
-    /clock going back (the plant reset) starts the stream afresh. Real time: every h wall seconds the
-    value at the newest /clock time (wall time since start without a /clock).
+    /clock going back (the plant reset) starts the stream afresh. Real time: on each /clock tick the value at
+    its time, stamped with it (so every sample the plant publishes has its setpoint; a timer of its own lost
+    samples to its phase under load, sample 0 among them); every h wall seconds while no tick comes.
     Published with SAMPLE_QOS (volatile): a late joiner receives the next sample, not a backlog.
     """
 
@@ -56,6 +57,8 @@ class ProfileNode(TableNode):
         except ProfileError as error:
             raise NodeStartError(str(error)) from None
         self.clock_ns = None
+        self.clock_wall = 0.0
+        self.published_ns = None
         self.started = time.monotonic_ns()
         self.msg = self.make_message()
         self.diagnostics = Diagnostics(self)
@@ -125,6 +128,9 @@ class ProfileNode(TableNode):
         (the plant re-publishes a sample whose inputs were lost) send the same values again."""
         self.clock_ns = stamp_ns(msg.clock)
         if not self.lockstep:
+            self.clock_wall = time.monotonic()
+            if self.clock_ns != self.published_ns:
+                self.publish(self.clock_ns)
             return
         k = round(self.clock_ns / (self.h * NANOSECONDS))
         if sample_stamp_ns(k, self.h) != self.clock_ns:
@@ -144,7 +150,12 @@ class ProfileNode(TableNode):
                 del self.sent[j]
 
     def on_timer(self) -> None:
-        self.publish(self.clock_ns if self.clock_ns is not None else time.monotonic_ns() - self.started)
+        """Real time without /clock for 2 h (none yet, a paused plant, a real plant that sends none): the value
+        at the newest /clock time, or at the wall time since start."""
+        if self.clock_ns is None:
+            self.publish(time.monotonic_ns() - self.started)
+        elif time.monotonic() - self.clock_wall > 2 * self.h:
+            self.publish(self.clock_ns)
 
     def publish(self, ns: int, value: float | None = None) -> float:
         """The profile's value at the sim time of stamp ns (or the given value), stamped ns; returns it."""
@@ -153,4 +164,5 @@ class ProfileNode(TableNode):
         self.set_value(value)
         set_stamp(self.msg.header.stamp, ns)
         self.publisher.publish(self.msg)
+        self.published_ns = ns
         return value
