@@ -1,7 +1,7 @@
 """Issue 5, faults of the running graph: real node processes over Fast DDS, killed, stopped and doubled.
 
 - real time, controller silent: the plant applies the fail-safe u, reports it on `diagnostics`, resumes;
-- lockstep, controller stuck (SIGSTOP): the plant stops the experiment, the runner exits 1 with the reason;
+- lockstep, controller stuck (SIGSTOP): waited for (a slow node), named; killed while stopped: exit 1 at once;
 - kill -9 of the controller or of the plant: the runner exits 1 naming the node;
 - temperature beyond safety_limit: diagnostics ERROR alarm, the runner exits 1 with the reason;
 - SIGKILL of the recorder: the bag's messages up to its last flush stay readable (mcap reader).
@@ -138,17 +138,23 @@ def test_kill_9_of_the_plant_ends_the_run_naming_it(tmp_path):
     assert seconds < 15.0
 
 
-def test_lockstep_stuck_controller_stops_the_run_with_the_reason_instead_of_hanging(tmp_path):
-    """SIGSTOP freezes the controller (alive, silent): after controller_timeout the plant stops the experiment
-    and the runner says why."""
-    code, output, seconds = run_and_fault(tmp_path, "stuck_controller", kill_child("controller", signal.SIGSTOP),
-                                          controller_timeout=3.0)
+def test_lockstep_stuck_controller_is_waited_for_and_its_death_reported_at_once(tmp_path):
+    """SIGSTOP freezes the controller (alive, silent, its endpoints matched): lockstep waits for it past its
+    controller_timeout, the runner names it as stopped; SIGKILL of the stopped controller (a peer now gone) ends
+    the run at once with exit 1 naming it."""
+    def fault(runner_pid):
+        pid = child_pid(runner_pid, "controller")
+        os.kill(pid, signal.SIGSTOP)
+        time.sleep(8.0)                  # > 5 s of stall report, > controller_timeout 3 s
+        os.kill(pid, signal.SIGKILL)
+
+    code, output, seconds = run_and_fault(tmp_path, "stuck_controller", fault, controller_timeout=3.0)
     assert code == 1, output
-    assert f"reactor-sim run: error: alarm from /{unique('stuck_controller')}/plant: lockstep: no control_input " \
-           "for sample t = " in output
-    assert "within controller_timeout 3.0 s: experiment stopped" in output
-    assert "controller did not stop on SIGINT" not in output
-    assert seconds < 10.0
+    assert "has not advanced for 5 s (lockstep waits for a slow node; a gone one ends the run); stopped " \
+           "process(es): controller" in output
+    assert "reactor-sim run: error: node 'controller' exited with code -9 during the experiment" in output
+    assert "alarm from" not in output
+    assert seconds < 15.0         # from the kill
 
 
 def test_temperature_beyond_safety_limit_raises_an_error_alarm_and_fails_the_run(tmp_path):

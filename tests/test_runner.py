@@ -112,7 +112,9 @@ def test_killed_node_fails_the_run_naming_it():
             os.killpg(pid, signal.SIGKILL)
 
 
-def test_lockstep_stops_with_a_reason_when_the_controller_is_stuck(tmp_path):
+def test_lockstep_waits_for_a_stuck_controller_and_ctrl_c_stops_every_node(tmp_path):
+    """A stopped (SIGSTOP) controller is a slow node in lockstep, not a gone one: past three times its
+    controller_timeout the run still waits and names it; SIGTERM then stops every node (the frozen one too)."""
     namespace = "stuck_controller"
     path = experiment_file(tmp_path, controller_timeout=1.0)
     data = yaml.safe_load(path.read_text())
@@ -122,9 +124,13 @@ def test_lockstep_stops_with_a_reason_when_the_controller_is_stuck(tmp_path):
     try:
         time.sleep(0.5)
         os.kill(pids["controller"], signal.SIGSTOP)
+        assert wait_until(lambda: "stopped process(es): controller" in runner.output() or not runner.alive(), 60)
+        time.sleep(3.0)
+        assert runner.alive(), runner.output()
+        runner.signal(signal.SIGTERM)
         code = exit_code(runner, 60)
-        assert code == 1
-        assert "no control_input for sample" in runner.output() and "controller_timeout 1" in runner.output()
+        assert code == 130, runner.output()
+        assert "controller did not stop on SIGINT" not in runner.output()
         assert wait_until(lambda: not processes_with(f"__ns:=/{namespace}"), timeout=2)
     finally:
         runner.kill_group()

@@ -245,8 +245,9 @@ PLANT = (
               "is connected; false -> true after an alarm re-arms the plant"),
     Parameter("safety_limit", "double", 1e7, "|T| above this (°C) raises an alarm and stops the integration "
               "(inf: none)", low=0.0, above=True),
-    Parameter("controller_timeout", "double", 2.0, "s without control_input before fail-safe (real time) or stop "
-              "(lockstep)", low=1e-3, finite=True),
+    Parameter("controller_timeout", "double", 2.0, "s without control_input before fail-safe (real time); "
+              "lockstep: s an input may lack a matched publisher before stop (a slow node is waited for)",
+              low=1e-3, finite=True),
     Parameter("failsafe_u", "double", 0.0, "u applied while the controller is silent (0: full cooling)",
               low=U_MIN, high=U_MAX),
     Parameter("retry_interval", "double", 0.2, "lockstep: re-publish the sample after this many s without an "

@@ -22,7 +22,9 @@ JointState whose name is not [u] (or [d]) is refused; each rejection is counted 
 about (throttled). |T| beyond safety_limit (or non-finite) raises an ERROR alarm and stops the integration;
 so does a second publisher on `temperature` or on the plant's /clock (another loop in the same namespace
 or on the same clock). Lockstep: a plant that has not stepped yet waits for its inputs (re-publishing sample 0);
-the controller_timeout counts once the loop has run.
+once the loop has run, an input missing for controller_timeout stops it only if its publisher is gone (no
+matched publisher for controller_timeout): a slow or stopped node is waited for (WARN), as sim time does not
+depend on wall time.
 
 Start, stop, reset and re-arm without restarting the process (std_srvs/Trigger services, or the `running`
 parameter): `~/start` (running := true; after an alarm: re-armed, integration resumes from the last state
@@ -107,8 +109,12 @@ class PlantNode(TableNode):
         self.temperature_pub = self.diagnostics.create_publisher(Temperature, "temperature", SAMPLE_QOS)
         self.true_temperature_pub = self.diagnostics.create_publisher(Temperature, "true_temperature", SAMPLE_QOS)
         self.concentrations_pub = self.diagnostics.create_publisher(JointState, "concentrations", SAMPLE_QOS)
-        self.create_subscription(JointState, "control_input", self.on_control_input, SAMPLE_QOS)
-        self.create_subscription(JointState, "disturbance", self.on_disturbance, SAMPLE_QOS)
+        #: the lockstep inputs by name, and since when (wall) each has had no matched publisher
+        self.inputs = {"control_input": self.create_subscription(JointState, "control_input", self.on_control_input,
+                                                                 SAMPLE_QOS),
+                       "disturbance": self.create_subscription(JointState, "disturbance", self.on_disturbance,
+                                                               SAMPLE_QOS)}
+        self.unmatched_since: dict[str, float] = {}
         self.add_on_set_parameters_callback(self.on_set_parameters)
         self.step_timer = None
         self.watchdog = wall_timer(self, min(0.05, self.settings["retry_interval"]), self.on_watchdog)
@@ -372,8 +378,9 @@ class PlantNode(TableNode):
         self.x = x
         self.k += 1
         self.measured_temperature = self.measured.push(self.sensor_reading())
-        if not self.stepped and self.diagnostics.level == Diagnostics.WARN:
-            self.diagnostics.report(Diagnostics.OK, "the loop runs")
+        if self.diagnostics.level == Diagnostics.WARN and (self.lockstep or not self.stepped):
+            self.diagnostics.report(Diagnostics.OK, "the loop runs" if not self.stepped else
+                                    f"the loop runs again at t = {self.k * self.h:g} s")
         self.stepped = True
         self.publish_sample()
         if self.k >= self.last_k:
@@ -424,7 +431,12 @@ class PlantNode(TableNode):
                 self.diagnostics.report(Diagnostics.ERROR, reason)
 
     def on_watchdog(self) -> None:
-        """Lockstep: re-publish an unanswered sample; stop with an error when an input stays silent."""
+        """Lockstep: re-publish an unanswered sample; stop with an error only when an input's node is gone.
+
+        A sample unanswered for controller_timeout is a stall; it ends the experiment only when the missing
+        input has had no matched publisher for controller_timeout (its node exited, or left the graph when its
+        DDS lease ran out). A publisher still matched is a slow node (a loaded machine, a stopped process): the
+        plant reports WARN and waits, since sim time does not depend on wall time."""
         self.publish_true_temperatures()
         if not self.lockstep or not self.settings["running"] or self.stopped or self.exit_code is not None:
             return
@@ -433,19 +445,35 @@ class PlantNode(TableNode):
         if not missing or (self.k >= self.last_k and ("control_input" not in missing or self.final_answered)):
             return
         now = time.monotonic()
-        if not self.stepped and now - self.sample_since > self.settings["controller_timeout"] \
-                and self.diagnostics.level == Diagnostics.OK:
-            self.diagnostics.report(Diagnostics.WARN, f"waiting for {' and '.join(missing)} of sample t = "
-                                                      f"{self.k * self.h:g} s")
-        if self.stepped and now - self.sample_since > self.settings["controller_timeout"]:
-            reason = (f"lockstep: no {' and no '.join(missing)} for sample t = {self.k * self.h:g} s within "
-                      f"controller_timeout {self.settings['controller_timeout']} s: experiment stopped")
+        timeout = self.settings["controller_timeout"]
+        waited = now - self.sample_since
+        gone = self.gone_inputs(missing, now) if self.stepped else []
+        if gone:
+            reason = (f"lockstep: no {' and no '.join(gone)} for sample t = {self.k * self.h:g} s, and no "
+                      f"publisher of it matched for controller_timeout {timeout} s (its node is gone): "
+                      f"experiment stopped")
             self.get_logger().error(reason)
             self.diagnostics.report(Diagnostics.ERROR, reason)
             self.exit_code = EXIT_CONTROLLER_SILENT
-        elif now - self.published_at > self.settings["retry_interval"]:
+            return
+        if waited > timeout and self.diagnostics.level == Diagnostics.OK:
+            self.diagnostics.report(Diagnostics.WARN, f"waiting for {' and '.join(missing)} of sample t = "
+                                                      f"{self.k * self.h:g} s" + (
+                f" for {waited:.3g} s: its publisher is matched (a slow node, not a gone one)" if self.stepped
+                else ""))
+        if now - self.published_at > self.settings["retry_interval"]:
             self.diagnostics.count("republished_samples")
             self.publish_sample()
+
+    def gone_inputs(self, missing: list[str], now: float) -> list[str]:
+        """The missing inputs whose subscription has had no matched publisher for controller_timeout."""
+        gone = []
+        for name in missing:
+            if self.inputs[name].get_publisher_count():
+                self.unmatched_since.pop(name, None)
+            elif now - self.unmatched_since.setdefault(name, now) > self.settings["controller_timeout"]:
+                gone.append(name)
+        return gone
 
 def main(args=None) -> int:
     return run_node(PlantNode, args)

@@ -296,12 +296,12 @@ def discovery_variables_kept():
                 os.environ[name] = value
 
 
-def run_loop(make_graph, choice: str = "auto", domain_id: int | None = None):
+def run_loop(make_graph, choice: str = "auto", domain_id: int | None = None, on_collected=None):
     """Run the graph ``make_graph(discovery)`` builds with the discovery ``choice`` (CHOICES); auto: a loop that
     would not fit in the participant ids simple discovery announces to (those in use on the domain counted) runs
     through a discovery server of its own from the start, and one that hits the limit all the same (loops
     starting at once) once more through one (nothing was lost: the plant had not started; a bag directory its
-    recorder had opened is removed). Returns (graph, samples); raises RunError."""
+    recorder had opened is removed). on_collected: Graph.run's. Returns (graph, samples); raises RunError."""
     user = LoopDiscovery.from_environment()
     if choice == "auto" and user.server is None and localhost_by_default(dict(os.environ)) == "LOCALHOST":
         domain = domain_id if domain_id is not None else int(os.environ.get("ROS_DOMAIN_ID") or 0)
@@ -314,7 +314,7 @@ def run_loop(make_graph, choice: str = "auto", domain_id: int | None = None):
         graph = make_graph(user)
         try:
             with discovery_variables_kept():
-                return graph, graph.run()
+                return graph, graph.run(on_collected)
         except ParticipantLimitError as error:
             if choice == "never" or user.server is not None:
                 raise
@@ -324,4 +324,4 @@ def run_loop(make_graph, choice: str = "auto", domain_id: int | None = None):
                 shutil.rmtree(graph.bag)
     with DiscoveryServer() as server, discovery_variables_kept():
         graph = make_graph(LoopDiscovery(server.address, own=True))
-        return graph, graph.run()
+        return graph, graph.run(on_collected)

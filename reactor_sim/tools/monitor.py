@@ -21,8 +21,6 @@ from reactor_sim.tools.supervision import ForeignPublisherError
 
 SIGNAL_TOPICS = ("temperature", "setpoint", "control_input")
 AUXILIARY_TOPICS = ("concentrations", "disturbance", "controller_state")
-#: lockstep with --csv: how long the auxiliary topics are waited for once the signals are complete
-AUXILIARY_WAIT_S = 3.0
 #: how many values a well-formed message of each monitored JointState topic has
 JOINT_COUNTS = {"control_input": 1, "disturbance": 1, "controller_state": 6, "concentrations": 2}
 #: the controller's controller_state [e, p, i, d, u_raw, u]: where u_raw is (the other topics: their last value)
@@ -77,12 +75,13 @@ class Monitor:
         self.alarm = None
         self.failsafe_engaged = 0
         self.solver_fallbacks = 0
-        self.signals_complete_at = None
         #: real time: loop topics a second publisher (a value published by hand) wrote to
         self.overrides: list[str] = []
         self.stale_publishers: dict[str, tuple] = {}  # topic -> (allowed until, two publishers seen)
         self.node = None
         self.callbacks_run = 0
+        #: the monitor's subscription of each collected topic (by the key of ``received``)
+        self.sample_subscriptions: dict = {}
 
     def create_node(self, context):
         """The monitor's rclpy node (no parameter services, no rosout: nothing beyond what it reads)."""
@@ -147,16 +146,22 @@ class Monitor:
                     received["concentrations"] += 1
                 samples.x[k, 0], samples.x[k, 1] = msg.position[0], msg.position[1]
 
-        node.create_subscription(Temperature, "true_temperature",
-                                 on_temperature_sample if self.mode == "lockstep" else on_temperature, SAMPLE_QOS)
-        node.create_subscription(Temperature, "setpoint", store(samples.ys, "setpoint"), SAMPLE_QOS)
-        node.create_subscription(JointState, "control_input", store(samples.u, "control_input"), SAMPLE_QOS)
+        subscribe = self.sample_subscriptions
+        subscribe["temperature"] = node.create_subscription(
+            Temperature, "true_temperature", on_temperature_sample if self.mode == "lockstep" else on_temperature,
+            SAMPLE_QOS)
+        subscribe["setpoint"] = node.create_subscription(Temperature, "setpoint", store(samples.ys, "setpoint"),
+                                                         SAMPLE_QOS)
+        subscribe["control_input"] = node.create_subscription(JointState, "control_input",
+                                                              store(samples.u, "control_input"), SAMPLE_QOS)
         node.create_subscription(DiagnosticArray, DIAGNOSTICS_TOPIC, self.on_diagnostics, DIAGNOSTICS_QOS)
         if self.full_record:
-            node.create_subscription(JointState, "concentrations", on_concentrations, SAMPLE_QOS)
-            node.create_subscription(JointState, "disturbance", store(samples.d, "disturbance"), SAMPLE_QOS)
-            node.create_subscription(JointState, "controller_state", store(samples.u_raw, "controller_state"),
-                                     SAMPLE_QOS)
+            subscribe["concentrations"] = node.create_subscription(JointState, "concentrations", on_concentrations,
+                                                                   SAMPLE_QOS)
+            subscribe["disturbance"] = node.create_subscription(JointState, "disturbance",
+                                                                store(samples.d, "disturbance"), SAMPLE_QOS)
+            subscribe["controller_state"] = node.create_subscription(
+                JointState, "controller_state", store(samples.u_raw, "controller_state"), SAMPLE_QOS)
         self.node = node
         return node
 
@@ -207,22 +212,27 @@ class Monitor:
             return False
         return all(self.readers.get(key, 0) >= count for key, count in self.expected_readers().items())
 
-    def complete(self, respawns: dict) -> bool:
-        """Lockstep: every sample of temperature, setpoint and control_input is here (and, for --csv, of the
-        other topics, or AUXILIARY_WAIT_S have passed: a controller killed between its control_input and its
-        controller_state leaves that one sample NaN). Real time: the last sample and its answer are here."""
+    def missing(self, respawns: dict) -> dict[str, int]:
+        """Lockstep: topic -> how many of its samples have not arrived (a controller killed between its
+        control_input and its controller_state, or whose last control_input reached the plant only, takes one
+        of each along: not counted)."""
         n = len(self.samples.t)
+        lost = respawns.get("controller", 0)
+        allowed = {"control_input": lost, "controller_state": lost}
+        return {topic: n - allowed.get(topic, 0) - count for topic, count in self.received.items()
+                if count < n - allowed.get(topic, 0)}
+
+    def complete(self, respawns: dict) -> bool:
+        """Lockstep: every sample of every collected topic is here (--csv: the auxiliary ones too; nothing is
+        given up on a clock: a slow publisher is waited for, a gone one ends the run, see unmatched).
+        Real time: the last sample and its answer are here."""
         if self.mode != "lockstep":
             return not math.isnan(self.samples.y[-1]) and not math.isnan(self.samples.u[-1])
-        # the control_input a controller published as it was killed may have reached the plant only
-        lost = {"control_input": respawns.get("controller", 0)}
-        if any(self.received[topic] < n - lost.get(topic, 0) for topic in SIGNAL_TOPICS):
-            return False
-        if all(count >= n for count in self.received.values()):
-            return True
-        if self.signals_complete_at is None:
-            self.signals_complete_at = time.monotonic()
-        return time.monotonic() - self.signals_complete_at > AUXILIARY_WAIT_S
+        return not self.missing(respawns)
+
+    def unmatched(self, topics) -> list[str]:
+        """Of ``topics`` (keys of ``received``), those whose subscription has no matched publisher now."""
+        return [topic for topic in topics if not self.sample_subscriptions[topic].get_publisher_count()]
 
     def take_ready(self, executor, most_s: float = 0.05) -> None:
         """Run the monitor's callbacks that are ready, for at most most_s (spin_once runs one callback and

@@ -14,6 +14,7 @@ import math
 import os
 import signal
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -31,9 +32,17 @@ from reactor_sim.tools.shm_cleanup import reclaim_dead_segments
 from reactor_sim.tools.supervision import RunError, Supervisor
 
 READY_TIMEOUT_S = 60.0
-DRAIN_TIMEOUT_S = 30.0
-#: how long the runner waits, after the last sample, for the recorder to have written every sample topic
+#: real time: how long the runner waits, after the last sample, for the recorder to have written every sample
+#: topic (lockstep waits as long as the recorder lives)
 RECORDER_CATCH_UP_S = 60.0
+#: wall seconds the runner's own node may take to tear down (after the results are out)
+TEARDOWN_S = 15.0
+#: lockstep: a recorder without progress, awake and using less than IDLE_CPU_SHARE of a core for RECORDER_IDLE_S,
+#: receives nothing (a slow one works, a stopped one is waited for): the bag ends there (a fault, exit 5)
+RECORDER_IDLE_S = 20.0
+IDLE_CPU_SHARE = 0.02
+#: lockstep: wall seconds without progress before the runner says that it waits, and for what
+STALL_REPORT_S = 5.0
 PUBLISHER_CHECK_S = 0.25
 LOCKSTEP_POLL_S = 0.01
 #: the plant's lockstep controller_timeout while respawn is on (unless the experiment sets one): long enough
@@ -67,7 +76,11 @@ class Graph:
         self.executor = None
         self.stop_requested = None
         self.started_at = self.finished_at = None
+        #: the runner's own ROS teardown passed TEARDOWN_S and was left behind (the process must end itself)
+        self.teardown_abandoned = False
         self.publishers_checked_at = 0.0
+        self.unmatched_since: dict[str, float] = {}
+        self.progress, self.progress_since, self.stall_reported = None, time.monotonic(), None
         #: what makes the run's data other than the experiment's (reported, exit 5)
         self.faults: list[str] = []
 
@@ -112,8 +125,10 @@ class Graph:
     def complete(self) -> bool:
         return self.monitor.complete(self.supervisor.respawns)
 
-    def run(self) -> Samples:
-        """Start, connect, run to the end, stop; raises RunError, or returns the samples."""
+    def run(self, on_collected=None) -> Samples:
+        """Start, connect, run to the end, stop the children; raises RunError, or returns the samples.
+        on_collected(graph), if given, writes the results once the children are stopped and the bag checked,
+        before the runner's own node is torn down (which Fast DDS may never finish: see tear_down)."""
         import rclpy
         from rclpy.experimental import EventsExecutor
         from rclpy.signals import SignalHandlerOptions
@@ -127,31 +142,56 @@ class Graph:
         executor = self.executor = EventsExecutor(context=context)
         node = None
         try:
-            node = self.monitor.create_node(context)
-            executor.add_node(node)
-            self.start_children()
-            self.connect_and_start_the_plant(node, executor)
-            print(f"reactor-sim run: {self.experiment.name}: graph connected in /{self.namespace}, {self.mode} run "
-                  f"started", file=sys.stderr, flush=True)
-            self.wait_until_complete(executor)
-            self.finished_at = time.monotonic()
-            if self.bag:
-                self.wait_for_recorder(executor)
+            try:
+                node = self.monitor.create_node(context)
+                executor.add_node(node)
+                self.start_children()
+                self.connect_and_start_the_plant(node, executor)
+                print(f"reactor-sim run: {self.experiment.name}: graph connected in /{self.namespace}, {self.mode} "
+                      f"run started", file=sys.stderr, flush=True)
+                self.wait_until_complete(executor)
+                self.finished_at = time.monotonic()
+                if self.bag:
+                    self.wait_for_recorder(executor)
+            finally:
+                forced = self.supervisor.stop()
+                self.monitor.node = None
+                if self.bag and self.finished_at is not None:
+                    self.check_the_bag()
+                if forced:
+                    print(f"reactor-sim run: warning: {', '.join(forced)} did not stop on SIGINT (killed)",
+                          file=sys.stderr)
+            if on_collected is not None:
+                on_collected(self)
             return self.samples
         finally:
-            forced = self.supervisor.stop()
-            self.monitor.node = None
-            if self.bag and self.finished_at is not None:
-                self.check_the_bag()
-            if forced:
-                print(f"reactor-sim run: warning: {', '.join(forced)} did not stop on SIGINT", file=sys.stderr)
+            self.tear_down(executor, node, context)
+            for sig, handler in previous.items():
+                signal.signal(sig, handler)
+            reclaim_dead_segments(orphan_ports=True)
+            if not self.teardown_abandoned:   # else the reaper cleans up once this process has ended
+                self.supervisor.release_reaper()
+
+    def tear_down(self, executor, node, context) -> None:
+        """The runner's own executor, node and context, in a thread given TEARDOWN_S: node.destroy_node() can
+        block for ever in Fast DDS (eProsima/Fast-DDS issue 6502; seen at load 20-75). Past the deadline the
+        thread is abandoned (``teardown_abandoned``): the command ends its process without waiting for it."""
+        import rclpy
+
+        def tear() -> None:
             executor.shutdown()
             if node is not None:
                 node.destroy_node()
             rclpy.try_shutdown(context=context)
-            for sig, handler in previous.items():
-                signal.signal(sig, handler)
-            reclaim_dead_segments(orphan_ports=True)
+
+        thread = threading.Thread(target=tear, name="runner teardown", daemon=True)
+        thread.start()
+        thread.join(TEARDOWN_S)
+        if thread.is_alive():
+            self.teardown_abandoned = True
+            print(f"reactor-sim run: warning: the runner's own ROS node did not tear down within {TEARDOWN_S:g} s "
+                  f"(Fast DDS can block in destroy_node): left behind; every node process is stopped",
+                  file=sys.stderr, flush=True)
 
     def connect_and_start_the_plant(self, node, executor) -> None:
         """Protocol step 0: once every writer has matched its readers, running := true on the plant."""
@@ -185,35 +225,100 @@ class Graph:
             raise RunError(f"the plant refused to start: {future.result().results[0].reason}")
 
     def wait_until_complete(self, executor) -> None:
-        """Collect until the run is complete; an alarm, a real-time run past its end or samples that never
-        arrive end it with RunError."""
+        """Collect until the run is complete; an alarm, a real-time run past its end, or (lockstep) a topic whose
+        publisher is gone end it with RunError. Lockstep waits for a slow node however long (sim time does not
+        depend on wall time), saying so when the loop stalls."""
         wall_limit = None if self.mode == "lockstep" else \
             time.monotonic() + self.experiment.duration / self.experiment.real_time_factor + 30.0
-        last_seen = None
         while not self.complete():
             self.poll(executor)
             if self.monitor.alarm:
                 raise RunError(f"alarm from {self.monitor.alarm}")
             if wall_limit is not None and time.monotonic() > wall_limit:
                 raise RunError("real-time run did not reach its end time")
-            if last_seen is None and not math.isnan(self.samples.y[-1]):
-                last_seen = time.monotonic()
-            if last_seen is not None and time.monotonic() - last_seen > DRAIN_TIMEOUT_S:
-                missing = {topic: len(self.samples.t) - count for topic, count in self.monitor.received.items()
-                           if count < len(self.samples.t)}
-                raise RunError(f"the plant reached the end time but samples never arrived: {missing}")
+            if self.mode == "lockstep":
+                self.check_publishers_present()
+                self.report_a_stall(self.stalled_at(sum(self.monitor.received.values())))
+
+    def gone_after_s(self) -> float:
+        """How long a collected topic may have no matched publisher before its node counts as gone: the plant's
+        controller_timeout (the same rule as the plant's for its inputs)."""
+        return float(self.parameters.get("plant", {}).get(
+            "controller_timeout", interface.parameter("plant", "controller_timeout").default))
+
+    def check_publishers_present(self) -> None:
+        """Lockstep: a topic still missing samples whose publisher has been unmatched for gone_after_s (its node
+        left the graph; a dead process is the supervisor's) ends the run, naming it and where it stopped."""
+        now = time.monotonic()
+        unmatched = set(self.monitor.unmatched(self.monitor.missing(self.supervisor.respawns)))
+        for topic in list(self.unmatched_since):
+            if topic not in unmatched:
+                del self.unmatched_since[topic]
+        for topic in unmatched:
+            if now - self.unmatched_since.setdefault(topic, now) > self.gone_after_s():
+                have = self.monitor.received[topic]
+                raise RunError(f"samples of {topic} stopped after {have} of {len(self.samples.t)}: no publisher of "
+                               f"{self.monitor.loop_topic(topic)} matched for {self.gone_after_s():g} s (its node "
+                               f"left the graph)")
+
+    def stalled_at(self, progress) -> float | None:
+        """Since when (monotonic) ``progress`` has not changed, or None while it moves."""
+        now = time.monotonic()
+        if progress != self.progress:
+            self.progress, self.progress_since = progress, now
+            return None
+        return self.progress_since
+
+    def report_a_stall(self, since: float | None, waiting_for: str = "the loop") -> None:
+        """Lockstep: say once per stall (no progress for STALL_REPORT_S) that the run waits, naming the stopped
+        node processes (SIGSTOP, a debugger); and when it moves again."""
+        if since is None:
+            if self.stall_reported is not None:
+                print(f"reactor-sim run: {waiting_for} advances again after "
+                      f"{time.monotonic() - self.stall_reported:.3g} s", file=sys.stderr, flush=True)
+                self.stall_reported = None
+            return
+        if self.stall_reported is None and time.monotonic() - since > STALL_REPORT_S:
+            self.stall_reported = since
+            stopped = self.supervisor.stopped()
+            print(f"reactor-sim run: warning: {waiting_for} has not advanced for {STALL_REPORT_S:g} s "
+                  f"(lockstep waits for a slow node; a gone one ends the run)"
+                  + (f"; stopped process(es): {', '.join(stopped)}" if stopped else ""), file=sys.stderr, flush=True)
 
     def wait_for_recorder(self, executor) -> None:
-        """Let a recorder that lags behind the graph write every sample topic up to the last sample."""
+        """Let a recorder that lags behind the graph write every sample topic up to the last sample. Lockstep:
+        as long as the recorder lives (a stopped one is named); real time: at most RECORDER_CATCH_UP_S."""
         last_stamp = sample_stamp_ns(self.experiment.steps, self.experiment.h)
         deadline = time.monotonic() + RECORDER_CATCH_UP_S
+        idle = None
         while self.monitor.recorded_until_ns < last_stamp:
             self.poll(executor)
-            if time.monotonic() > deadline:
+            if self.mode == "lockstep":
+                since = self.stalled_at(self.monitor.recorded_until_ns)
+                self.report_a_stall(since, "the recorder")
+                idle = self.recorder_idle_since(since, idle)
+                if idle is not None and time.monotonic() - idle[0] > RECORDER_IDLE_S:
+                    self.faults.append(f"the recorder had the samples up to "
+                                       f"{max(self.monitor.recorded_until_ns, 0) * 1e-9:g} s and then received "
+                                       f"nothing for {RECORDER_IDLE_S:g} s while awake and idle (its input was "
+                                       f"lost in delivery, e.g. after it was stopped): the bag ends there")
+                    return
+            elif time.monotonic() > deadline:
                 self.faults.append(f"the recorder had the samples up to "
                                    f"{max(self.monitor.recorded_until_ns, 0) * 1e-9:g} s only after "
                                    f"{RECORDER_CATCH_UP_S:g} s (stalled?): the bag ends there")
                 return
+
+    def recorder_idle_since(self, stalled_since, idle):
+        """(since when, CPU seconds then) the stalled recorder has been awake and idle (it used less than
+        IDLE_CPU_SHARE of a core), or None: a slow recorder uses CPU, a stopped one is waited for."""
+        cpu = self.supervisor.cpu_seconds("recorder")
+        now = time.monotonic()
+        if stalled_since is None or cpu is None or self.supervisor.stopped().count("recorder"):
+            return None
+        if idle is None or cpu - idle[1] > IDLE_CPU_SHARE * (now - idle[0]):
+            return (now, cpu)
+        return idle
 
     def check_the_bag(self) -> None:
         """A recorder that failed, or a bag without metadata, is a fault of the run."""

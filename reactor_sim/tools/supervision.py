@@ -1,10 +1,13 @@
 """The run's node processes: started tied to the runner, watched for exits (respawned where allowed), stopped."""
 from __future__ import annotations
 
+import contextlib
+import os
 import sys
+from pathlib import Path
 
 from reactor_sim.tools.processes import STOP_GRACE_S, NodeProcess, stop_processes
-from reactor_sim.tools.shm_cleanup import reclaim_dead_segments
+from reactor_sim.tools.shm_cleanup import reclaim_dead_segments, start_reaper
 
 EXIT_FAILED = 1
 #: a node outside the run publishes into the lockstep loop (issue 11, case 6)
@@ -13,6 +16,17 @@ EXIT_FOREIGN_PUBLISHER = 4
 RESPAWNABLE = ("controller", "setpoint", "disturbance")
 MAX_RESPAWNS = 5
 RECORDER_DRAIN_S = 4.0
+
+
+CLOCK_TICKS = os.sysconf("SC_CLK_TCK")
+
+
+def process_stat(pid: int) -> list[str]:
+    """The fields of /proc/PID/stat after the command name (state first), [] if there is none."""
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    except (OSError, IndexError):
+        return []
 
 
 class RunError(Exception):
@@ -38,10 +52,22 @@ class Supervisor:
         self.commands: dict[str, list] = {}
         self.children: list[NodeProcess] = []
         self.respawns: dict[str, int] = {}
+        self.reaper = None
 
     def start(self, commands: dict[str, list], env: dict) -> None:
         self.commands, self.env = commands, env
-        self.children = [NodeProcess.start(command, env, name=name, tied=True) for name, command in commands.items()]
+        self.reaper = start_reaper()
+        self.children = [self.started(NodeProcess.start(command, env, name=name, tied=True))
+                         for name, command in commands.items()]
+
+    def started(self, child: NodeProcess) -> NodeProcess:
+        """Tell the reaper (reactor_sim.tools.shm_cleanup) of a new child; it cleans up if this process dies."""
+        try:
+            self.reaper.stdin.write(f"{child.pid}\n".encode())
+            self.reaper.stdin.flush()
+        except OSError:
+            pass  # the reaper is gone: the runner's own reclaims remain
+        return child
 
     def check(self) -> None:
         """Respawn a child that exited (if allowed), else raise RunError naming it with its last output; a dead
@@ -57,11 +83,28 @@ class Supervisor:
                 print(f"reactor-sim run: warning: node {child.name!r} exited with code {code}; respawned "
                       f"({self.respawns[child.name]}/{MAX_RESPAWNS}{note})", file=sys.stderr)
                 child.log.close()
-                self.children[index] = NodeProcess.start(command, self.env, name=child.name, tied=True)
+                self.children[index] = self.started(NodeProcess.start(command, self.env, name=child.name,
+                                                                      tied=True))
             else:
                 tail = child.tail()
                 raise RunError(f"node {child.name!r} exited with code {code} during the experiment"
                                + (f":\n{tail}" if tail else ""))
+
+    def release_reaper(self) -> None:
+        """The run ended and cleaned up itself: the reaper may reap (the stopped children) and exit."""
+        if self.reaper is not None:
+            with contextlib.suppress(OSError):
+                self.reaper.stdin.close()
+
+    def stopped(self) -> list[str]:
+        """The children that are stopped (SIGSTOP, a debugger): state T or t in /proc/PID/stat (Linux)."""
+        return [child.name for child in self.children if process_stat(child.pid)[:1] in (["T"], ["t"])]
+
+    def cpu_seconds(self, name: str) -> float | None:
+        """CPU time (user + system) the child has used so far, None if it is gone."""
+        child = next((c for c in self.children if c.name == name), None)
+        fields = process_stat(child.pid) if child is not None else []
+        return (int(fields[11]) + int(fields[12])) / CLOCK_TICKS if len(fields) > 12 else None
 
     def returncode(self, name: str) -> int | None:
         return next((child.popen.returncode for child in self.children if child.name == name), None)

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import sys
 from pathlib import Path
 
@@ -85,44 +86,78 @@ def main(args) -> int:
     from reactor_sim.tools.report import metrics_json, metrics_report, write_csv
 
     respawn = experiment.graph.get("respawn", False)
+    graphs, exit_code = [], []
+
     def make_graph(discovery):
-        return Graph(experiment, mode, namespace, args.domain_id, bag=args.bag, full_record=bool(args.csv),
-                     respawn=args.respawn or respawn, discovery=discovery, external=args.external)
+        graphs.append(Graph(experiment, mode, namespace, args.domain_id, bag=args.bag, full_record=bool(args.csv),
+                            respawn=args.respawn or respawn, discovery=discovery, external=args.external))
+        return graphs[-1]
+
+    def write_results(graph) -> None:
+        """Metrics, --csv and --json from what the monitor collected, before the runner's own teardown."""
+        samples = graph.samples
+        lost = np.flatnonzero(np.isnan(samples.u))
+        if mode == "lockstep" and lost.size and graph.supervisor.respawns.get("controller"):
+            print(f"reactor-sim run: warning: control_input of t = {', '.join(f'{t:g}' for t in samples.t[lost])} "
+                  f"s lost with the killed controller: the previous u is held there", file=sys.stderr)
+            samples.u, samples.u_raw = filled(samples.u), filled(samples.u_raw)
+        if mode == "realtime":
+            x = samples.x.copy()
+            x[:, 0], x[:, 1] = filled(x[:, 0]), filled(x[:, 1])
+            samples = Samples(t=samples.t, y=filled(samples.y), ys=filled(samples.ys), u=filled(samples.u),
+                              d=filled(samples.d), u_raw=filled(samples.u_raw), x=x)
+        graph.faults.extend(missing_samples(samples, bool(args.csv)))
+        metrics = evaluate(experiment, samples.t, samples.ys, samples.y, samples.u)
+        source = f"ROS graph, {mode}"
+        if args.csv:
+            samples.x[:, 2] = samples.y
+            with arguments.written(args.csv, "--csv") as path:
+                write_csv(path, samples)
+        if graph.monitor.failsafe_engaged:
+            graph.faults.insert(0, f"the plant applied the fail-safe u {graph.monitor.failsafe_engaged} time(s) "
+                                   f"(controller silent longer than controller_timeout): not the experiment's "
+                                   f"controller")
+        if graph.monitor.solver_fallbacks:
+            graph.faults.insert(0, f"the NMPC fell back {graph.monitor.solver_fallbacks} time(s) (a solve failed: "
+                                   f"the last plan's move or safe_u applied): not the NMPC's optimum")
+        if args.json:
+            report = metrics_json(experiment, metrics, source)
+            report.update(complete=not graph.faults, faults=graph.faults, overrides=graph.monitor.overrides,
+                          malformed_messages=graph.monitor.malformed)
+            print(json.dumps(report), flush=True)
+        else:
+            print(metrics_report(experiment, metrics, source), flush=True)
+        for fault in graph.faults:
+            print(f"reactor-sim run: error: {fault}", file=sys.stderr, flush=True)
+        exit_code.append(EXIT_INCOMPLETE if graph.faults else 0)
+
     try:
-        graph, samples = discovery_server.run_loop(make_graph, args.discovery_server, args.domain_id)
+        discovery_server.run_loop(make_graph, args.discovery_server, args.domain_id, on_collected=write_results)
+        code = exit_code[0]
     except RunError as error:
         print(f"reactor-sim run: error: {error}", file=sys.stderr)
-        return error.exit_code
+        code = error.exit_code
     except KeyboardInterrupt:
         print("reactor-sim run: interrupted: every node stopped", file=sys.stderr)
-        return EXIT_INTERRUPTED
-    lost = np.flatnonzero(np.isnan(samples.u))
-    if mode == "lockstep" and lost.size:
-        print(f"reactor-sim run: warning: control_input of t = {', '.join(f'{t:g}' for t in samples.t[lost])} s "
-              f"lost with the killed controller: the previous u is held there", file=sys.stderr)
-        samples.u = filled(samples.u)
-    if mode == "realtime":
-        samples = Samples(t=samples.t, y=filled(samples.y), ys=filled(samples.ys), u=filled(samples.u),
-                          d=filled(samples.d), u_raw=filled(samples.u_raw), x=samples.x)
-    metrics = evaluate(experiment, samples.t, samples.ys, samples.y, samples.u)
-    source = f"ROS graph, {mode}"
-    if args.csv:
-        samples.x[:, 2] = samples.y
-        with arguments.written(args.csv, "--csv") as path:
-            write_csv(path, samples)
-    if graph.monitor.failsafe_engaged:
-        graph.faults.insert(0, f"the plant applied the fail-safe u {graph.monitor.failsafe_engaged} time(s) (controller "
-                               f"silent longer than controller_timeout): not the experiment's controller")
-    if graph.monitor.solver_fallbacks:
-        graph.faults.insert(0, f"the NMPC fell back {graph.monitor.solver_fallbacks} time(s) (a solve failed: the last "
-                               f"plan's move or safe_u applied): not the NMPC's optimum")
-    if args.json:
-        report = metrics_json(experiment, metrics, source)
-        report.update(complete=not graph.faults, faults=graph.faults, overrides=graph.monitor.overrides,
-                      malformed_messages=graph.monitor.malformed)
-        print(json.dumps(report))
-    else:
-        print(metrics_report(experiment, metrics, source))
-    for fault in graph.faults:
-        print(f"reactor-sim run: error: {fault}", file=sys.stderr)
-    return EXIT_INCOMPLETE if graph.faults else 0
+        code = EXIT_INTERRUPTED
+    if graphs and graphs[-1].teardown_abandoned:   # a thread blocked in Fast DDS would hold the interpreter's exit
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(code)
+    return code
+
+
+def missing_samples(samples: Samples, full_record: bool) -> list[str]:
+    """A fault for each collected signal with samples that never arrived (NaN after the gap filling): the
+    metrics or the CSV would hold them as NaN."""
+    columns = {"true_temperature": samples.y, "setpoint": samples.ys, "control_input": samples.u}
+    if full_record:
+        columns.update(disturbance=samples.d, controller_state=samples.u_raw, concentrations=samples.x[:, 0])
+    faults = []
+    for topic, values in columns.items():
+        gaps = np.flatnonzero(np.isnan(values))
+        if gaps.size:
+            faults.append(f"{gaps.size} sample(s) of {topic} never arrived (t = {samples.t[gaps[0]]:g} s"
+                          + (f" ... {samples.t[gaps[-1]]:g} s" if gaps.size > 1 else "") + "): the runner's "
+                          f"monitor missed them")
+    return faults
