@@ -78,7 +78,7 @@ class Graph:
         self.started_at = self.finished_at = None
         #: the runner's own ROS teardown passed TEARDOWN_S and was left behind (the process must end itself)
         self.teardown_abandoned = False
-        self.publishers_checked_at = 0.0
+        self.publishers_checked_at = self.liveness_checked_at = 0.0
         self.unmatched_since: dict[str, float] = {}
         self.progress, self.progress_since, self.stall_reported = None, time.monotonic(), None
         #: what makes the run's data other than the experiment's (reported, exit 5)
@@ -236,7 +236,8 @@ class Graph:
                 raise RunError(f"alarm from {self.monitor.alarm}")
             if wall_limit is not None and time.monotonic() > wall_limit:
                 raise RunError("real-time run did not reach its end time")
-            if self.mode == "lockstep":
+            if self.mode == "lockstep" and time.monotonic() - self.liveness_checked_at >= PUBLISHER_CHECK_S:
+                self.liveness_checked_at = time.monotonic()   # (every poll would cost the CPU-bound graph)
                 self.check_publishers_present()
                 self.report_a_stall(self.stalled_at(sum(self.monitor.received.values())))
 
