@@ -8,7 +8,8 @@ real node processes over Fast DDS:
   JSON complete;
 - kill -9 of a running `reactor-sim run` leaves no shared-memory file of a dead process in /dev/shm;
 - real time: the setpoint node answers every /clock tick with its sample (sample 0 went missing: IAE NaN);
-- a collected signal with a sample that never arrived is a fault (exit 5), never NaN with exit 0.
+- a collected signal with a sample that never arrived is a fault (exit 5), never NaN with exit 0;
+- a stopping node delivers what it queued for a lagging recorder (started by hand) before it exits.
 """
 from __future__ import annotations
 
@@ -263,6 +264,51 @@ def test_setpoint_node_in_real_time_answers_every_clock_tick():
             f"{sum(s in received for s in stamps)} of 200 ticks answered"
         node.destroy_node()
     assert [received[s] for s in stamps] == [50.0] * 200   # the thesis step 25 -> 50 °C at t = 0
+
+
+@pytest.mark.ros
+def test_a_stopping_node_delivers_its_queued_samples_to_a_lagging_recorder(tmp_path):
+    """Issue 20, item 8: `reactor-sim record` started by hand lagged behind a lockstep run on a loaded machine;
+    the runner stopped the nodes and the samples still queued in their writers were lost (the bag ended at
+    195.6 s of 200 s). A stopping node now lets its readers acknowledge what it published (at most 3 s,
+    node_runtime.deliver_pending): 2 050 disturbance samples sent while the recorder was stopped (SIGSTOP) all
+    reach the bag although the node got SIGINT before the recorder went on."""
+    import rclpy
+    from rosgraph_msgs.msg import Clock
+
+    from reactor_sim.ros.qos import CLOCK_QOS
+    from reactor_sim.tools.bag import read_topics
+
+    namespace = unique("deliver")
+    env = ros_env(NODES_DOMAIN_ID)
+    bag = tmp_path / "bag"
+    ticks = list(range(0, 2050, 41))                  # lookahead 40: samples 0 .. 2049, each once
+    with ros_context(NODES_DOMAIN_ID) as context, NodeProcess.start(
+            ["disturbance", "--ros-args", "-r", f"__ns:=/{namespace}", "-r", f"/clock:=/{namespace}/clock"],
+            env) as disturbance, NodeProcess.start(
+            [sys.executable, "-m", "reactor_sim.tools.cli", "record", str(bag), "--topics", "disturbance",
+             "--namespace", namespace], env) as recorder:
+        node = rclpy.create_node("ticker", namespace=f"/{namespace}", context=context)
+        clock = node.create_publisher(Clock, "clock", CLOCK_QOS)
+        assert wait_until(lambda: "recording" in recorder.output() and clock.get_subscription_count() >= 1, 60), \
+            recorder.output()
+        os.kill(recorder.pid, signal.SIGSTOP)
+        for k in ticks:
+            tick = Clock()
+            tick.clock.sec, tick.clock.nanosec = divmod(round(k * 0.05 * 1e9), 10**9)
+            clock.publish(tick)
+            time.sleep(0.01)
+        time.sleep(2.0)                                # the node has published them all by now
+        disturbance.signal(signal.SIGINT)
+        time.sleep(0.3)
+        os.kill(recorder.pid, signal.SIGCONT)
+        assert disturbance.wait(30) == 0, disturbance.output()
+        recorder.signal(signal.SIGINT)
+        assert recorder.wait(30) == 0, recorder.output()
+        node.destroy_node()
+    samples, _ = read_topics(bag, lambda topic, msgtype: topic.endswith("/disturbance"))
+    stamps = {m.header.stamp.sec * 10**9 + m.header.stamp.nanosec for m in samples[f"/{namespace}/disturbance"].messages}
+    assert stamps == {round(k * 0.05 * 1e9) for k in range(2050)}, f"{len(stamps)} of 2050 samples in the bag"
 
 
 @pytest.mark.core

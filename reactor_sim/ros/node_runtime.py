@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import signal
 import sys
+import time
 
 import rclpy
 from rclpy.exceptions import ParameterException
@@ -33,6 +34,9 @@ class NodeStartError(Exception):
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
 #: how often the spin loop of a node looks at the stop flag set by SIGINT/SIGTERM (s)
 STOP_POLL_S = 0.1
+#: how long a stopping node waits, in all, for its readers to acknowledge its samples (under the runner's
+#: STOP_GRACE_S, so that it exits by itself before a SIGTERM)
+DELIVER_S = 3.0
 
 
 def ignore_stop_signals() -> None:
@@ -57,6 +61,23 @@ def namespaced_clock(args) -> list[str]:
             source.rsplit(":", 1)[-1] in ("/clock", "clock") for source, _ in rules):
         return args
     return [*args, "--ros-args", "-r", f"/clock:=/{namespaces[-1].strip('/')}/clock"]
+
+
+def deliver_pending(node) -> None:
+    """Before a stopping node's writers go: let their matched reliable readers acknowledge what was published,
+    DELIVER_S at most in all. A reader that lags (a recorder on a loaded machine, started by hand, issue 20
+    item 8) would lose every sample still queued in a writer destroyed under it."""
+    from rclpy.duration import Duration
+
+    deadline = time.monotonic() + DELIVER_S
+    for publisher in list(node.publishers):
+        left = deadline - time.monotonic()
+        if left <= 0:
+            return
+        try:
+            publisher.wait_for_all_acked(Duration(seconds=left))
+        except (RCLError, RuntimeError):
+            continue
 
 
 def run_node(node_class, args=None) -> int:
@@ -112,6 +133,8 @@ def run_node(node_class, args=None) -> int:
         pass
     finally:
         ignore_stop_signals()
+        if node is not None:
+            deliver_pending(node)
         executor.shutdown()
         if node is not None:
             node.destroy_node()
