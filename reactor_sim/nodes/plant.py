@@ -475,5 +475,6 @@ class PlantNode(TableNode):
                 gone.append(name)
         return gone
 
+
 def main(args=None) -> int:
     return run_node(PlantNode, args)
