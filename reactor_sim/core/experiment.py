@@ -30,6 +30,8 @@ cascade:                           # optional: outer loop on C_B trimming the se
   analyser_noise: 0.0              # std of the C_B reading
   seed: 0
 realism: {seed: 0, sensor: {noise_std: 0.05}, actuator: {lag: 0.5}, uncertainty: {}}   # see realism.py
+tclab: {hardware: false, speedup: 1.0, ambient: 23.0, seed: 0, port: ""}   # optional: the Temperature Control
+                                   # Lab in the plant's place (reactor_sim.core.tclab_plant; the tclab node)
 nmpc:                              # optional: the yield NMPC in the controller's place (reactor_control.core.nmpc)
   period: 60.0                     # s between solves, a whole number of samples
   t_max: .inf                      # path limit T <= t_max, °C
@@ -58,10 +60,11 @@ from reactor_sim.core.profiles import DISTURBANCE_PROFILES, SETPOINT_PROFILES, P
 from reactor_sim.core.protocol import PROTOCOL_BUMPLESS, PROTOCOL_THESIS, PROTOCOLS, before_test, steady_start_output
 from reactor_sim.core.realism import Realism, RealismError, realism_from_spec
 from reactor_sim.core.ros_names import namespace_error
+from reactor_sim.core.tclab_plant import LabSettings
 
 METRIC_KINDS = ("setpoint", "disturbance", "tracking")
 TOP_KEYS = {"name", "description", "h", "duration", "plant", "controller", "setpoint", "disturbance", "metrics",
-            "graph", "reference", "cascade", "realism", "nmpc", "protocol"}
+            "graph", "reference", "cascade", "realism", "nmpc", "protocol", "tclab"}
 PLANT_KEYS = {"initial_state", "arrhenius_unit", "parameters"}
 CONTROLLER_KEYS = {"type", "gains", "derivative_filter", "anti_windup", "initial_output"}
 METRICS_KEYS = {"kind", "band", "settling_base", "w"}
@@ -111,6 +114,7 @@ class Experiment:
     steady_start: bool = False          # initial_output: steady (u0 of the plant at ys(0))
     nmpc: NMPCSettings | None = None
     protocol: str = PROTOCOL_BUMPLESS
+    tclab: LabSettings | None = None    # the Temperature Control Lab in the plant's place
 
     @property
     def bumpless(self) -> bool:
@@ -120,6 +124,11 @@ class Experiment:
     def setpoint_before(self) -> float:
         """ys at the sample before the test (protocol.before_test): where a bumpless start holds the loop."""
         return before_test(self.setpoint, self.h)
+
+    @property
+    def plant_node(self) -> str:
+        """The node in the plant's place: the Temperature Control Lab (tclab) or the reactor (plant)."""
+        return "plant" if self.tclab is None else "tclab"
 
     @property
     def steps(self) -> int:
@@ -293,7 +302,8 @@ def experiment_from_dict(data, source: str = "<experiment>") -> Experiment:
                       graph=dict(graph), reference=dict(reference), description=str(description), source=source,
                       cascade=cascade, realism=realism, nmpc=nmpc,
                       steady_start=protocol == PROTOCOL_THESIS and control.get("initial_output") == "steady",
-                      protocol=protocol)
+                      protocol=protocol,
+                      tclab=_tclab(data.get("tclab"), cascade is not None or nmpc is not None, mode, where))
 
 
 def evaluate(experiment: Experiment, t, ys, y, u, concentrations=None) -> dict:
@@ -368,6 +378,27 @@ def _node_values(where, node: str, section: str, values: dict) -> None:
         given = _as_float(value) if entry.type == "double" else value
         if entry.problem(given):
             where.fail(f"{section}.{key}", entry.expectation(), value)
+
+
+def _tclab(spec, yield_loop: bool, mode: str, where) -> LabSettings | None:
+    """The optional tclab section as LabSettings, each key checked by the tclab node's table entry."""
+    if spec is None:
+        return None
+    names = set(LabSettings.__dataclass_fields__)
+    where.mapping(spec, "tclab", names)
+    spec = {name: float(value) if parameter("tclab", name).type == "double" and type(value) is int else value
+            for name, value in spec.items()}
+    for name in sorted(spec):
+        problem = parameter("tclab", name).problem(spec[name])
+        if problem:
+            raise ExperimentError(f"{where.source}: tclab.{problem}")
+    if yield_loop:
+        where.fail("tclab", "no cascade or nmpc section beside it (the lab has no concentrations)", spec)
+    settings = LabSettings(**spec)
+    problem = settings.problem(mode == "lockstep")
+    if problem:
+        raise ExperimentError(f"{where.source}: tclab.{problem} (graph.mode: {mode})")
+    return settings
 
 
 def _as_float(value) -> float:

@@ -316,6 +316,34 @@ CONTROLLER = (
     lockstep(PAIRED_LOCKSTEP),
 )
 
+#: the tclab node: the Temperature Control Lab in the plant's place (reactor_sim.core.tclab_plant); T1 on
+#: temperature, heater 1 = 100·u from control_input, heater 2 = 100·d from disturbance
+TCLAB = (
+    sample_time(1.0),
+    Parameter("hardware", "bool", False, "the lab board on a serial port (real time only); false: the tclab "
+              "package's emulator", read_only=True),
+    Parameter("port", "string", "", "serial port of the board ('': the first one found)", read_only=True),
+    Parameter("speedup", "double", 1.0, "emulator in real time: lab seconds per wall second (tclab.setup's "
+              "speedup; the hardware: 1)", low=1e-3, high=1e3, read_only=True),
+    Parameter("ambient", "double", 23.0, "emulator: room temperature, where heaters and sensors start, °C",
+              low=-20.0, high=60.0, read_only=True),
+    Parameter("seed", "integer", 0, "emulator: seed of its sensor noise", low=0, read_only=True),
+    lockstep("emulator: run to the next sample only when the controller answered it (else: real time)"),
+    Parameter("end_time", "double", math.inf, "lab time of the last sample, s (inf: none)", low=0.0),
+    Parameter("running", "bool", True, "sampling and heating; false: both heaters off"),
+    Parameter("safety_limit", "double", 80.0, "T1 above this (°C) turns both heaters off and raises an alarm",
+              low=0.0, above=True, finite=True),
+    Parameter("controller_timeout", "double", 2.0, "s without control_input before fail-safe (real time) or stop "
+              "(lockstep)", low=1e-3, finite=True),
+    Parameter("failsafe_u", "double", 0.0, "heater 1 (u) while the controller is silent (0: off)", low=U_MIN,
+              high=U_MAX),
+    Parameter("retry_interval", "double", 0.2, "lockstep: re-publish the sample after this many s without an "
+              "answer", low=1e-3, finite=True),
+    Parameter("clock_interval", "integer", CLOCK_INTERVAL, "lockstep: /clock at every clock_interval-th sample, "
+              "at a re-published one and at end_time (real time: every sample)", low=1, high=MAX_LOOKAHEAD + 1,
+              read_only=True),
+)
+
 RELAY_AUTOTUNER = (
     sample_time(),
     lockstep(PAIRED_LOCKSTEP),
@@ -401,27 +429,30 @@ NMPC = (
 )
 
 TOPICS = (
-    Topic("temperature", "sensor_msgs/msg/Temperature", "sample", True, ("plant",),
+    Topic("temperature", "sensor_msgs/msg/Temperature", "sample", True, ("plant", "tclab"),
           ("controller", "relay_autotuner", "nmpc"), "y in °C, `header.stamp` = sim time t_k = k·h"),
-    Topic("true_temperature", "sensor_msgs/msg/Temperature", "sample", True, ("plant",), (),
-          "the true T in °C (`temperature` is what the sensor stage reads); the runner and analyze measure on it; "
+    Topic("true_temperature", "sensor_msgs/msg/Temperature", "sample", True, ("plant", "tclab"), (),
+          "the true T in °C (`temperature` is what the sensor stage reads; tclab: T1 as read, the lab has no other); "
+          "the runner and analyze measure on it; "
           "lockstep: the samples since the last /clock tick are sent with it"),
     Topic("concentrations", "sensor_msgs/msg/JointState", "sample", True, ("plant",), ("cascade", "nmpc"),
           "name [C_A, C_B], position = values (built only when it has a reader)"),
     Topic("setpoint", "sensor_msgs/msg/Temperature", "sample", True, ("setpoint", "cascade"),
           ("controller", "relay_autotuner"), "ys in °C for the stamp"),
-    Topic("disturbance", "sensor_msgs/msg/JointState", "sample", True, ("disturbance",), ("plant",),
-          "name [d], added to dT/dt (°C/s)"),
+    Topic("disturbance", "sensor_msgs/msg/JointState", "sample", True, ("disturbance",), ("plant", "tclab"),
+          "name [d], added to dT/dt (°C/s); tclab: heater 2 = 100·d %"),
     Topic("control_input", "sensor_msgs/msg/JointState", "sample", True, ("controller", "relay_autotuner", "nmpc"),
-          ("plant",), "name [u], saturated u ∈ [0, 1], stamp of the sample it answers"),
+          ("plant", "tclab"), "name [u], saturated u ∈ [0, 1], stamp of the sample it answers (tclab: heater 1 = "
+          "100·u %)"),
     Topic("controller_state", "sensor_msgs/msg/JointState", "sample", True, ("controller", "nmpc"), (),
           "name [e, p, i, d, u_raw, u] (nmpc: [solve_time, iterations, fallbacks, u]); controller: built only "
           "when it has a reader"),
-    Topic("/clock", "rosgraph_msgs/msg/Clock", "clock", True, ("plant",), ("setpoint", "disturbance", "cascade"),
+    Topic("/clock", "rosgraph_msgs/msg/Clock", "clock", True, ("plant", "tclab"), ("setpoint", "disturbance", "cascade"),
           "sim time: real time every sample, lockstep every clock_interval-th (the plant's parameter, 20); every "
           "node with use_sim_time reads it"),
     Topic(DIAGNOSTICS_TOPIC, "diagnostic_msgs/msg/DiagnosticArray", "diagnostics", False,
-          ("plant", "controller", "setpoint", "disturbance", "relay_autotuner", "cascade", "nmpc", "recorder"), (),
+          ("plant", "controller", "setpoint", "disturbance", "relay_autotuner", "cascade", "nmpc", "recorder",
+           "tclab"), (),
           "one status per node (name: its fully qualified name /NS/NODE, hardware_id: reactor_sim:/NS): rejected "
           "inputs and parameter changes (counted), fail-safe, alarms (ERROR), matched readers"),
 )
@@ -455,7 +486,7 @@ RECORDER = (
 )
 
 NODES = {"plant": PLANT, "controller": CONTROLLER, "setpoint": SETPOINT, "disturbance": DISTURBANCE,
-         "relay_autotuner": RELAY_AUTOTUNER, "cascade": CASCADE, "nmpc": NMPC, "recorder": RECORDER}
+         "relay_autotuner": RELAY_AUTOTUNER, "cascade": CASCADE, "nmpc": NMPC, "recorder": RECORDER, "tclab": TCLAB}
 
 MODES = ("lockstep", "realtime")
 #: the experiment file's graph section: the runner's own keys and the plant parameters it passes on

@@ -23,6 +23,8 @@ SUBCOMMANDS = {
     "analyze": ("reactor_sim.tools.commands.analyze", "metrics and comparison plot of recorded bags"),
     "tune": ("reactor_sim.tools.commands.tune", "tune NPID / TDOF-NPID gains by PSO on the model"),
     "autotune": ("reactor_sim.tools.commands.autotune", "relay test on the model, PID gains by Tyreus-Luyben"),
+    "lab-tune": ("reactor_sim.tools.commands.lab_tune", "relay or PSO tuning on the Temperature Control Lab's "
+                 "emulator (an experiment with a tclab section)"),
     "optimize": ("reactor_sim.tools.commands.optimize", "yield-optimal temperature and u of the batch (CasADi, IPOPT)"),
     "montecarlo": ("reactor_sim.tools.commands.montecarlo", "an experiment over N sampled plants (noise, valve, "
                    "model uncertainty) on Dask: percentiles, every run, plots"),

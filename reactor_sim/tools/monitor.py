@@ -181,7 +181,7 @@ class Monitor:
             for value in status.values:
                 if value.key.startswith("subscribers "):
                     self.readers[(node, value.key.split(" ", 1)[1])] = int(value.value)
-                elif value.key == "failsafe_engaged" and node == "plant":
+                elif value.key == "failsafe_engaged" and node == self.experiment.plant_node:
                     self.failsafe_engaged = max(self.failsafe_engaged, int(value.value))
                 elif value.key == "solver_fallbacks" and node == "nmpc":
                     self.solver_fallbacks = max(self.solver_fallbacks, int(value.value))
@@ -197,12 +197,15 @@ class Monitor:
         prefix = f"/{self.namespace}/" if self.namespace else "/"
         cascade = self.experiment.cascade is not None
         controller = "nmpc" if self.experiment.nmpc is not None else "controller"
-        readers = {("plant", "temperature"): 1 + recorder, ("plant", "true_temperature"): 1 + recorder,
-                   ("plant", clock): 2 + recorder,
+        plant = self.experiment.plant_node
+        readers = {(plant, "temperature"): 1 + recorder, (plant, "true_temperature"): 1 + recorder,
+                   (plant, clock): 2 + recorder,
                    ("plant", "concentrations"): recorder + full + cascade + (controller == "nmpc"),
                    (controller, "control_input"): 2 + recorder, (controller, "controller_state"): recorder + full,
                    ("cascade" if cascade else "setpoint", "setpoint"): 1 + recorder + (controller == "controller"),
                    ("disturbance", "disturbance"): 1 + recorder + full}
+        if plant == "tclab":        # the lab has no concentrations
+            del readers[("plant", "concentrations")]
         return {(node, topic if topic.startswith("/") else prefix + topic): count
                 for (node, topic), count in readers.items()}
 
@@ -277,7 +280,8 @@ class Monitor:
             count = self.node.count_publishers(topic)
             if name == "clock" and count > 1:
                 names = [i.node_name for i in self.node.get_publishers_info_by_topic(topic)]
-                count = min(1, names.count("plant")) + sum(n != "plant" for n in names)
+                plant = self.experiment.plant_node
+                count = min(1, names.count(plant)) + sum(n != plant for n in names)
             stale = self.stale_publishers.get(topic)
             if stale is not None and (stale[1] and count <= 1 or time.monotonic() > stale[0]):
                 del self.stale_publishers[topic]  # the dead node's endpoint is gone (or its lease is over)

@@ -80,6 +80,8 @@ def node_parameters(experiment: Experiment, mode: str) -> dict[str, dict]:
         controller.update({"track_output": True, "initial_setpoint": experiment.setpoint_before})
     controller.update({name: float(value) for name, value in experiment.gains.as_dict().items()})
     setpoint = {"h": experiment.h, "lockstep": lockstep, **profile_parameters(experiment.setpoint)}
+    if experiment.tclab is not None:
+        plant = tclab_parameters(experiment, lockstep)
     disturbance = {"h": experiment.h, "lockstep": lockstep, **profile_parameters(experiment.disturbance)}
     if experiment.cascade is not None:
         return {"plant": plant, "controller": controller, "cascade": {**setpoint, **cascade_parameters(experiment)},
@@ -87,7 +89,17 @@ def node_parameters(experiment: Experiment, mode: str) -> dict[str, dict]:
     if experiment.nmpc is not None:
         return {"plant": plant, "nmpc": nmpc_parameters(experiment, lockstep), "setpoint": setpoint,
                 "disturbance": disturbance}
-    return {"plant": plant, "controller": controller, "setpoint": setpoint, "disturbance": disturbance}
+    return {experiment.plant_node: plant, "controller": controller, "setpoint": setpoint,
+            "disturbance": disturbance}
+
+
+def tclab_parameters(experiment: Experiment, lockstep: bool) -> dict:
+    """The tclab node's parameters (the lab in the plant's place; it starts with running = false)."""
+    values = {"h": experiment.h, "lockstep": lockstep, "end_time": experiment.duration, "running": False,
+              **vars(experiment.tclab)}
+    values.update({key: float(experiment.graph[key]) for key in ("safety_limit", "controller_timeout")
+                   if key in experiment.graph})
+    return values
 
 
 def nmpc_parameters(experiment: Experiment, lockstep: bool) -> dict:

@@ -92,7 +92,7 @@ class Graph:
     def start_children(self) -> None:
         parameters = node_parameters(self.experiment, self.mode)
         if self.respawn and self.mode == "lockstep" and "controller_timeout" not in self.experiment.graph:
-            parameters["plant"]["controller_timeout"] = RESPAWN_CONTROLLER_TIMEOUT_S
+            parameters[self.experiment.plant_node]["controller_timeout"] = RESPAWN_CONTROLLER_TIMEOUT_S
         self.parameters = parameters
         commands = {name: [find_executable(name), *ros_arguments(name, values, self.namespace)]
                     for name, values in parameters.items() if name not in self.external}
@@ -208,7 +208,7 @@ class Graph:
                 raise RunError(f"the graph did not connect: nothing more discovered for {READY_TIMEOUT_S:g} s after "
                                f"its processes had started")
         deadline = time.monotonic() + READY_TIMEOUT_S
-        client = node.create_client(SetParameters, "plant/set_parameters")
+        client = node.create_client(SetParameters, f"{self.experiment.plant_node}/set_parameters")
         while not client.service_is_ready():
             self.poll(executor)
             if time.monotonic() > deadline:

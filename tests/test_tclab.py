@@ -1,0 +1,136 @@
+"""The Temperature Control Lab as the plant (issue 21): the tclab package's emulator under the project's
+controller with relay-tuned gains meets the step bars, relay autotuning and PSO run on it, the graph gives the
+offline loop's samples bit for bit, and bad lab settings are refused in one line."""
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from conftest import ROOT
+
+pytest.importorskip("tclab", reason="the tclab package is not installed (tools/install.sh installs it)")
+
+from reactor_control.core.controllers import Gains  # noqa: E402
+from reactor_control.core.tuning.lab import closed_loop, pso_tune, relay_test  # noqa: E402
+from reactor_control.core.tuning.pso import PSOSettings  # noqa: E402
+from reactor_control.core.tuning.relay import tyreus_luyben  # noqa: E402
+from reactor_sim.core.experiment import ExperimentError, experiment_from_dict, load_experiment  # noqa: E402
+from reactor_sim.core.metrics import iae  # noqa: E402
+from reactor_sim.core.tclab_plant import LabSettings  # noqa: E402
+
+EXPERIMENT = ROOT / "config" / "tclab_step.yaml"
+DOMAIN_ID = 77
+#: the relay test of config/tclab_step.yaml's gains (reactor-sim lab-tune ... relay: its defaults)
+RELAY = {"amplitude": 0.3, "hysteresis": 0.3, "bias": 0.3}
+
+
+def step_figures(t, y, final=40.0, band=0.5):
+    """(overshoot above final, °C; the time from which |y - final| <= band stays, s)."""
+    outside = np.flatnonzero(np.abs(y - final) > band)
+    return float(np.max(y) - final), float(t[outside[-1] + 1]) if outside.size else 0.0
+
+
+@pytest.mark.core
+def test_relay_tuned_gains_settle_the_23_to_40_step_within_ten_lab_minutes_with_overshoot_below_1_degc():
+    experiment = load_experiment(EXPERIMENT)
+    lab = experiment.tclab
+    result = relay_test(lab, 40.0, RELAY["amplitude"], RELAY["hysteresis"], RELAY["bias"], experiment.h, 3600.0)
+    assert 0.3 < result.ku < 0.7 and 40.0 < result.pu < 80.0, (result.ku, result.pu)   # a plant mode, not 2h
+    gains = tyreus_luyben(result.ku, result.pu, "thesis")
+    assert {name: getattr(experiment.gains, name) for name in gains} == gains    # the file holds these gains
+    run = closed_loop(experiment, lab)
+    overshoot, settled = step_figures(run.t, run.y)
+    assert run.y[0] == pytest.approx(23.0, abs=0.5) and overshoot <= 1.0 and settled <= 600.0, (overshoot, settled)
+
+
+@pytest.mark.core
+def test_pso_on_the_emulator_finds_gains_with_a_lower_iae_than_the_relay_ones_and_repeats_with_its_seed():
+    experiment = load_experiment(EXPERIMENT)
+    relay_run = closed_loop(experiment, experiment.tclab)
+    settings = PSOSettings(swarm_size=6, iterations=4)
+    gains, cost = pso_tune(experiment, experiment.tclab, (0.01, 1e-4, 0.0), (1.0, 0.02, 10.0), settings, seed=3)
+    again, cost_again = pso_tune(experiment, experiment.tclab, (0.01, 1e-4, 0.0), (1.0, 0.02, 10.0), settings, seed=3)
+    assert (gains, cost) == (again, cost_again)
+    run = closed_loop(experiment, experiment.tclab, gains)
+    assert cost == float(iae(run.t, run.ys, run.y)) < float(iae(relay_run.t, relay_run.ys, relay_run.y))
+
+
+@pytest.mark.core
+def test_the_emulator_loop_repeats_with_its_seed_and_heater_2_heats_t1():
+    experiment = load_experiment(EXPERIMENT)
+    first, second = closed_loop(experiment, experiment.tclab), closed_loop(experiment, experiment.tclab)
+    assert np.array_equal(first.y, second.y) and np.array_equal(first.u, second.u)
+    other_seed = closed_loop(experiment, LabSettings(seed=1))
+    assert not np.array_equal(first.y, other_seed.y)
+    heated = experiment.with_changes(disturbance=lambda t: np.full_like(t, 1.0),
+                                     gains=Gains(kp=1e-9, ki=0.0), setpoint=lambda t: np.full_like(t, 23.0))
+    cold = closed_loop(heated.with_changes(disturbance=lambda t: np.zeros_like(t)), experiment.tclab)
+    warm = closed_loop(heated, experiment.tclab)
+    assert warm.y[-1] > cold.y[-1] + 2.0          # heater 2 (d = 1) warms T1 through the board
+
+
+@pytest.mark.core
+@pytest.mark.parametrize("section, words", [
+    ({"hardware": True}, "tclab.hardware=true: the real heater does not wait for the controller"),
+    ({"speedup": 0.0}, "tclab.speedup: 0.0 out of range [0.001, 1000.0]"),
+    ({"ambient": "warm"}, "tclab.ambient: expected a double, got 'warm'"),
+    ({"port": 3}, "tclab.port: expected a string, got 3"),
+    ({"fan": True}, "tclab.fan: unknown key; expected one of ['ambient', 'hardware', 'port', 'seed', 'speedup']"),
+])
+def test_a_bad_tclab_section_is_refused_in_one_line_naming_the_key(section, words):
+    with pytest.raises(ExperimentError) as error:
+        experiment_from_dict({"name": "lab", "h": 1.0, "duration": 10.0, "tclab": section}, "lab.yaml")
+    assert words in str(error.value) and "\n" not in str(error.value)
+
+
+@pytest.mark.core
+def test_lab_tune_relay_prints_the_gains_of_the_experiment_file_as_pure_json(tmp_path):
+    out = subprocess.run([sys.executable, "-m", "reactor_sim.tools.cli", "lab-tune", str(EXPERIMENT), "relay",
+                          "--json", "--params-out", str(tmp_path / "lab.yaml")], capture_output=True, text=True,
+                         timeout=300)
+    assert out.returncode == 0, out.stderr
+    report = json.loads(out.stdout)
+    experiment = load_experiment(EXPERIMENT)
+    assert report["gains"] == {name: getattr(experiment.gains, name) for name in ("kp", "ki", "kd")}
+    assert report["step"]["overshoot"] <= 1.0 and report["step"]["settling_time"] <= 600.0
+    assert "kp: 0.148" in (tmp_path / "lab.yaml").read_text()
+
+
+@pytest.mark.ros
+def test_the_graph_with_the_tclab_node_gives_the_offline_loop_bit_for_bit_and_meets_the_step_bars(tmp_path):
+    from tests.rosgraph import read_csv, ros_env
+
+    csv = tmp_path / "lab.csv"
+    out = subprocess.run([sys.executable, "-m", "reactor_sim.tools.cli", "run", str(EXPERIMENT), "--json", "--csv",
+                          str(csv), "--namespace", "lab_graph"], env=ros_env(DOMAIN_ID), capture_output=True,
+                         text=True, timeout=600)
+    assert out.returncode == 0, out.stderr
+    report = json.loads(out.stdout)
+    assert report["complete"] and report["source"] == "ROS graph, lockstep"
+    samples = read_csv(csv)
+    experiment = load_experiment(EXPERIMENT)
+    offline = closed_loop(experiment, experiment.tclab)
+    assert np.array_equal(samples["T"], offline.y) and np.array_equal(samples["u"], offline.u)
+    overshoot, settled = step_figures(samples["t"], samples["T"])
+    assert overshoot <= 1.0 and settled <= 600.0
+    assert report["metrics"]["ts"] == settled
+
+
+@pytest.mark.ros
+def test_the_tclab_node_without_a_board_stops_in_one_line_with_exit_2():
+    from tests.rosgraph import ros_env
+
+    executable = Path(sys.prefix) / "bin" / "tclab"
+    out = subprocess.run([str(executable), "--ros-args", "-p", "hardware:=true", "-p", "lockstep:=false",
+                          "-p", "port:=/dev/no_such_tclab"], env=ros_env(DOMAIN_ID + 1), capture_output=True,
+                         text=True, timeout=120)
+    assert out.returncode == 2
+    assert "tclab: error: no TCLab board on /dev/no_such_tclab" in out.stderr.splitlines()[-1]
+    lockstep = subprocess.run([str(executable), "--ros-args", "-p", "hardware:=true"], env=ros_env(DOMAIN_ID + 1),
+                              capture_output=True, text=True, timeout=120)
+    assert lockstep.returncode == 2 and "real time (lockstep:=false)" in lockstep.stderr
