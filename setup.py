@@ -33,6 +33,7 @@ setup(
             "cascade = reactor_control.nodes.cascade:main",
             "nmpc = reactor_control.nodes.nmpc:main",
             "tclab = reactor_sim.nodes.tclab:main",
+            "foxglove = reactor_sim.tools.live_view:main",
             "reactor-sim = reactor_sim.tools.cli:main",
         ],
     },

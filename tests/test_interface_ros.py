@@ -20,8 +20,9 @@ ROS_PARAMETERS = {"use_sim_time", "start_type_description_service"}
 ROS_TOPICS = {"/rosout", "/parameter_events"}
 ROS_SERVICES = ("describe_parameters", "get_parameter_types", "get_parameters", "list_parameters",
                 "set_parameters", "set_parameters_atomically", "get_type_description")
-#: what a node needs to start (the cascade its reference), and a plant that does not step
-START_ARGUMENTS = {"cascade": ["-p", "product_reference:=[0.0,0.0,30.0,0.02]"], "plant": ["-p", "running:=false"]}
+#: what a node needs to start (the cascade its reference), a plant that does not step, a live view on any free port
+START_ARGUMENTS = {"cascade": ["-p", "product_reference:=[0.0,0.0,30.0,0.02]"], "plant": ["-p", "running:=false"],
+                   "foxglove": ["-p", "port:=0"]}
 #: nodes with parameter services (the recorder starts none: each costs every message a wait-set entry)
 SERVED = [name for name in interface.NODES if name != "recorder"]
 

@@ -452,10 +452,13 @@ TOPICS = (
           "node with use_sim_time reads it"),
     Topic(DIAGNOSTICS_TOPIC, "diagnostic_msgs/msg/DiagnosticArray", "diagnostics", False,
           ("plant", "controller", "setpoint", "disturbance", "relay_autotuner", "cascade", "nmpc", "recorder",
-           "tclab"), (),
+           "tclab", "foxglove"), (),
           "one status per node (name: its fully qualified name /NS/NODE, hardware_id: reactor_sim:/NS): rejected "
           "inputs and parameter changes (counted), fail-safe, alarms (ERROR), matched readers"),
 )
+#: the foxglove node (the live view) reads every topic
+TOPICS = tuple(Topic(topic.name, topic.type, topic.qos, topic.stamped, topic.publishers,
+                     (*topic.subscribers, "foxglove"), topic.content) for topic in TOPICS)
 #: the message type of each topic by its last name component
 TOPIC_TYPES = {topic.base: topic.type for topic in TOPICS}
 #: topics whose stamp is the sim time of their sample (header.stamp, Clock.clock)
@@ -485,8 +488,20 @@ RECORDER = (
               above=True, read_only=True),
 )
 
+#: the foxglove node (reactor_sim.tools.live_view): the loop's topics and its nodes' parameters on a Foxglove
+#: WebSocket server (foxglove-sdk)
+FOXGLOVE = (
+    Parameter("host", "string", "127.0.0.1", "address the WebSocket server listens on", read_only=True),
+    Parameter("port", "integer", 8765, "its TCP port (0: any free one, logged)", low=0, high=65535, read_only=True),
+    Parameter("topics", "string_array", list(RECORDED_TOPICS), "topics streamed, relative to the namespace",
+              read_only=True),
+    Parameter("nodes", "string_array", ["plant", "controller", "setpoint", "disturbance"], "nodes whose "
+              "parameters a client gets and sets (as /NS/NODE.NAME), relative to the namespace", read_only=True),
+)
+
 NODES = {"plant": PLANT, "controller": CONTROLLER, "setpoint": SETPOINT, "disturbance": DISTURBANCE,
-         "relay_autotuner": RELAY_AUTOTUNER, "cascade": CASCADE, "nmpc": NMPC, "recorder": RECORDER, "tclab": TCLAB}
+         "relay_autotuner": RELAY_AUTOTUNER, "cascade": CASCADE, "nmpc": NMPC, "recorder": RECORDER, "tclab": TCLAB,
+         "foxglove": FOXGLOVE}
 
 MODES = ("lockstep", "realtime")
 #: the experiment file's graph section: the runner's own keys and the plant parameters it passes on

@@ -83,5 +83,13 @@ def domain_id(value, option: str = "--domain-id") -> int | None:
     return value
 
 
+def host_port(value, option: str) -> tuple[str, int]:
+    """'HOST:PORT' (an address to listen on, a TCP port in [0, 65535]) as (host, port)."""
+    host, _, port = str(value).rpartition(":")
+    if not host or not port.isdigit() or not 0 <= int(port) <= 65535:
+        raise ValueError(f"{option} {value}: expected HOST:PORT, a TCP port in [0, 65535] (e.g. 127.0.0.1:8765)")
+    return host, int(port)
+
+
 def namespace(value, option: str = "--namespace") -> str | None:
     return None if value is None else checked_namespace(value, option)

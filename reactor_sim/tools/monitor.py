@@ -82,6 +82,9 @@ class Monitor:
         self.callbacks_run = 0
         #: the monitor's subscription of each collected topic (by the key of ``received``)
         self.sample_subscriptions: dict = {}
+        #: a foxglove node (the live view) reads the loop too; the channels its clients subscribed to
+        self.live_view = False
+        self.live_view_channels: set[str] = set()
 
     def create_node(self, context):
         """The monitor's rclpy node (no parameter services, no rosout: nothing beyond what it reads)."""
@@ -181,6 +184,8 @@ class Monitor:
             for value in status.values:
                 if value.key.startswith("subscribers "):
                     self.readers[(node, value.key.split(" ", 1)[1])] = int(value.value)
+                elif value.key.startswith("client_subscribed ") and node == "foxglove":
+                    self.live_view_channels.add(value.key.split(" ", 1)[1])
                 elif value.key == "failsafe_engaged" and node == self.experiment.plant_node:
                     self.failsafe_engaged = max(self.failsafe_engaged, int(value.value))
                 elif value.key == "solver_fallbacks" and node == "nmpc":
@@ -206,6 +211,8 @@ class Monitor:
                    ("disturbance", "disturbance"): 1 + recorder + full}
         if plant == "tclab":        # the lab has no concentrations
             del readers[("plant", "concentrations")]
+        if self.live_view:          # the foxglove node reads every topic
+            readers = {key: count + 1 for key, count in readers.items()}
         return {(node, topic if topic.startswith("/") else prefix + topic): count
                 for (node, topic), count in readers.items()}
 
@@ -214,6 +221,12 @@ class Monitor:
         if self.bag and not self.recorder_ready:
             return False
         return all(self.readers.get(key, 0) >= count for key, count in self.expected_readers().items())
+
+    def live_view_watched(self) -> bool:
+        """Without a live view, or in real time: at once; lockstep with one: once a client of the foxglove node
+        has subscribed to temperature (a lockstep run is over in seconds: it waits for its viewer)."""
+        return (not self.live_view or self.mode != "lockstep"
+                or self.loop_topic("temperature") in self.live_view_channels)
 
     def missing(self, respawns: dict) -> dict[str, int]:
         """Lockstep: topic -> how many of its samples have not arrived (a controller killed between its

@@ -32,6 +32,8 @@ from reactor_sim.tools.shm_cleanup import reclaim_dead_segments
 from reactor_sim.tools.supervision import RunError, Supervisor
 
 READY_TIMEOUT_S = 60.0
+#: lockstep with a live view: how long the runner waits for a Foxglove client to subscribe to temperature
+LIVE_VIEW_TIMEOUT_S = 600.0
 #: real time: how long the runner waits, after the last sample, for the recorder to have written every sample
 #: topic (lockstep waits as long as the recorder lives)
 RECORDER_CATCH_UP_S = 60.0
@@ -58,7 +60,8 @@ class Graph:
 
     def __init__(self, experiment: Experiment, mode: str, namespace: str, domain_id: int | None,
                  bag: str | None = None, full_record: bool = False, respawn: bool = False,
-                 discovery: LoopDiscovery | None = None, external: tuple = ()):
+                 discovery: LoopDiscovery | None = None, external: tuple = (),
+                 live_view: tuple[str, int] | None = None):
         self.experiment = experiment
         self.mode = mode
         self.namespace = namespace.strip("/")
@@ -71,6 +74,8 @@ class Graph:
         self.external = tuple(external)
         self.supervisor = Supervisor(respawn, self.restart_command)
         self.monitor = self.MONITOR(experiment, mode, self.namespace, bool(bag), full_record)
+        self.live_view = live_view            # (host, port) of the foxglove node's server, or None
+        self.monitor.live_view = live_view is not None
         self.samples: Samples = self.monitor.samples
         self.parameters: dict[str, dict] = {}
         self.executor = None
@@ -100,6 +105,13 @@ class Graph:
             commands["recorder"] = [find_executable("recorder"), *ros_arguments("recorder", {
                 "bag_dir": str(self.bag), "topics": list(interface.RECORDED_TOPICS),
                 "experiment_file": str(Path(self.experiment.source).resolve())}, self.namespace)]
+        if self.live_view:
+            host, port = self.live_view
+            commands["foxglove"] = [find_executable("foxglove"), *ros_arguments("foxglove", {
+                "host": host, "port": port, "nodes": list(parameters)}, self.namespace)]
+            print(f"reactor-sim run: live view on ws://{host}:{port}"
+                  + (" (the lockstep run starts once a Foxglove client subscribes to temperature)"
+                     if self.mode == "lockstep" else ""), file=sys.stderr, flush=True)
         env = graph_environment(self.domain_id)
         self.discovery.apply(env)
         self.supervisor.start(commands, env)
@@ -207,6 +219,11 @@ class Graph:
             if time.monotonic() > self.discovery.connect_deadline(started, READY_TIMEOUT_S):
                 raise RunError(f"the graph did not connect: nothing more discovered for {READY_TIMEOUT_S:g} s after "
                                f"its processes had started")
+        deadline = time.monotonic() + LIVE_VIEW_TIMEOUT_S
+        while not self.monitor.live_view_watched():
+            self.poll(executor)
+            if time.monotonic() > deadline:
+                raise RunError(f"no Foxglove client subscribed to temperature within {LIVE_VIEW_TIMEOUT_S:g} s")
         deadline = time.monotonic() + READY_TIMEOUT_S
         client = node.create_client(SetParameters, f"{self.experiment.plant_node}/set_parameters")
         while not client.service_is_ready():

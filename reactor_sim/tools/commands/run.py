@@ -43,6 +43,10 @@ def add_arguments(parser) -> None:
     parser.add_argument("--domain-id", type=int, metavar="N", help="ROS_DOMAIN_ID of the graph (default: the "
                                                                    "environment's)")
     parser.add_argument("--csv", metavar="FILE", help="write the collected samples (the columns of simulate --csv)")
+    parser.add_argument("--foxglove", nargs="?", const="127.0.0.1:8765", metavar="HOST:PORT",
+                        help="live view: the foxglove node's WebSocket server on HOST:PORT (default 127.0.0.1:8765) "
+                             "with every topic and the nodes' parameters; a lockstep run starts once a Foxglove "
+                             "client subscribes to temperature (needs foxglove-sdk)")
     parser.add_argument("--respawn", action="store_true",
                         help="restart a controller, setpoint or disturbance node that dies (as launch's respawn); "
                              "the restarted controller starts bumplessly from the last u and the plant's current "
@@ -74,6 +78,7 @@ def main(args) -> int:
     arguments.namespace(args.namespace)
     if args.csv:
         arguments.output_file(args.csv, "--csv")
+    live_view = None if args.foxglove is None else arguments.host_port(args.foxglove, "--foxglove")
     if args.bag and Path(args.bag).exists():
         raise ValueError(f"--bag {args.bag}: exists already; not overwriting it (choose a new bag directory)")
     experiment = load_experiment(args.experiment)
@@ -90,7 +95,8 @@ def main(args) -> int:
 
     def make_graph(discovery):
         graphs.append(Graph(experiment, mode, namespace, args.domain_id, bag=args.bag, full_record=bool(args.csv),
-                            respawn=args.respawn or respawn, discovery=discovery, external=args.external))
+                            respawn=args.respawn or respawn, discovery=discovery, external=args.external,
+                            live_view=live_view))
         return graphs[-1]
 
     def write_results(graph) -> None:
