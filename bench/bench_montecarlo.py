@@ -27,7 +27,7 @@ sys.path.insert(0, str(ROOT))
 
 from reactor_sim.core import montecarlo  # noqa: E402
 from reactor_sim.core.experiment import load_experiment  # noqa: E402
-from reactor_sim.tools.dask_engine import Connection, engine  # noqa: E402
+from reactor_sim.tools.dask_engine import Connection, ProgressBar, engine  # noqa: E402
 from reactor_sim.tools.study import run_study  # noqa: E402
 
 EXPERIMENT = ROOT / "config" / "realistic_tdof_npid_setpoint.yaml"
@@ -76,7 +76,8 @@ def main() -> int:
         with engine(Connection(workers=workers), in_process=False) as cluster:
             cluster.client.run(lambda: montecarlo.run_chunk(experiment, gains, kind, np.arange(4)) and None)
             started = time.perf_counter()
-            study = run_study(cluster, experiment, gains, kind, args.samples, args.chunk)
+            study = run_study(cluster, experiment, gains, kind, args.samples, args.chunk,
+                              progress=ProgressBar(f"Dask, {workers} worker(s)", "plants"))
             rates[f"Dask, {workers} worker{'s' if workers > 1 else ''}"] = steps / (time.perf_counter() - started)
         assert all(np.array_equal(study.figures[k], serial.figures[k], equal_nan=True) for k in serial.figures)
     print(f"{args.samples} plants × {experiment.steps + 1} samples, chunks of {args.chunk} "

@@ -48,6 +48,7 @@ from reactor_sim.core import jit, metrics, simulate  # noqa: E402
 from reactor_sim.core.experiment import load_experiment  # noqa: E402
 from reactor_sim.core.model import steady_input  # noqa: E402
 from reactor_sim.core.simulate import load_compiled  # noqa: E402
+from reactor_sim.tools.progress import Progress  # noqa: E402
 
 REGENERATE = ["reactor-sim", "tune", "--controller", "tdof_npid", "--tune-sigma", "--upper", "5", "20", "2", "1",
               "1", "--seed", "1", "--params-out", "config/tuned_tdof_npid.params.yaml"]
@@ -134,6 +135,7 @@ def main() -> int:
         runs.append(("plain Python floats, one particle at a time", "python", 1))
     timings = {label: [] for label, _, _ in runs}
     results = {}
+    repetitions = Progress("bench_pso", args.repeat, "repetitions")
     for repetition in range(args.repeat):
         for label, run, threads in runs:
             if repetition and run not in REPEATED:
@@ -142,6 +144,8 @@ def main() -> int:
             result, elapsed, cpu, lane_steps = timed_pso(experiment, settings, args.seed, run)
             timings[label].append((elapsed, cpu))
             results[label] = result
+        repetitions.update(repetition + 1)
+    repetitions.finish()
     measured = {}
     for label, times in timings.items():
         elapsed, cpu = (float(np.median(column)) for column in zip(*times))

@@ -23,14 +23,17 @@ from reactor_control.core.controllers import Gains  # noqa: E402
 from reactor_sim.core import jit  # noqa: E402
 from reactor_sim.core.experiment import load_experiment  # noqa: E402
 from reactor_sim.core.simulate import load_compiled, run_experiment  # noqa: E402
+from reactor_sim.tools.progress import Progress  # noqa: E402
 
 
 def best_time(function, repeat: int):
     times, result = [], None
-    for _ in range(repeat):
-        started = time.perf_counter()
-        result = function()
-        times.append(time.perf_counter() - started)
+    with Progress("bench_simulator", repeat, "runs") as runs:
+        for _ in range(repeat):
+            started = time.perf_counter()
+            result = function()
+            times.append(time.perf_counter() - started)
+            runs.update(len(times))
     return min(times), result
 
 

@@ -107,11 +107,12 @@ def test_the_graph_with_the_tclab_node_gives_the_offline_loop_bit_for_bit_and_me
 
     csv = tmp_path / "lab.csv"
     out = subprocess.run([sys.executable, "-m", "reactor_sim.tools.cli", "run", str(EXPERIMENT), "--json", "--csv",
-                          str(csv), "--namespace", "lab_graph"], env=ros_env(DOMAIN_ID), capture_output=True,
-                         text=True, timeout=600)
+                          str(csv), "--namespace", "lab_graph"], env=ros_env(DOMAIN_ID, REACTOR_SIM_PROGRESS=1),
+                         capture_output=True, text=True, timeout=600)
     assert out.returncode == 0, out.stderr
-    report = json.loads(out.stdout)
+    report = json.loads(out.stdout)          # stdout is the JSON alone; the progress is on stderr
     assert report["complete"] and report["source"] == "ROS graph, lockstep"
+    assert "run tclab_step  901/901 samples" in out.stderr
     samples = read_csv(csv)
     experiment = load_experiment(EXPERIMENT)
     offline = closed_loop(experiment, experiment.tclab)
@@ -134,3 +135,15 @@ def test_the_tclab_node_without_a_board_stops_in_one_line_with_exit_2():
     lockstep = subprocess.run([str(executable), "--ros-args", "-p", "hardware:=true"], env=ros_env(DOMAIN_ID + 1),
                               capture_output=True, text=True, timeout=120)
     assert lockstep.returncode == 2 and "real time (lockstep:=false)" in lockstep.stderr
+
+
+@pytest.mark.core
+def test_the_hardware_experiment_is_real_time_and_simulate_refuses_a_lab_experiment():
+    hardware = load_experiment(ROOT / "config" / "tclab_hardware.yaml")
+    assert hardware.tclab.hardware and hardware.mode == "realtime" and hardware.gains == load_experiment(EXPERIMENT).gains
+    out = subprocess.run([sys.executable, "-m", "reactor_sim.tools.cli", "simulate", str(EXPERIMENT)],
+                         capture_output=True, text=True, timeout=120)
+    assert out.returncode == 2 and out.stdout == ""
+    assert out.stderr.strip().endswith("the plant is the Temperature Control Lab (tclab section), not the reactor "
+                                       "model: run it with `reactor-sim run` or tune on its emulator with "
+                                       "`reactor-sim lab-tune`")

@@ -37,7 +37,6 @@ import os
 import socket
 import ssl
 import struct
-import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -45,6 +44,7 @@ from typing import Callable, Iterable
 from urllib.parse import urlsplit
 
 from reactor_sim.tools.errors import UserError
+from reactor_sim.tools.progress import Progress
 
 ALLOWED_FAILURES = 5
 DEFAULT_TIMEOUT = 30.0
@@ -455,24 +455,15 @@ def on_one_thread(function: Callable, *args):
 
 
 class ProgressBar:
-    """A one-line progress bar on stderr (redrawn in place on a terminal, a line per 10 % otherwise)."""
+    """A study's progress on stderr (reactor_sim.tools.progress: plants done, rate, ETA), as map_tasks reports it."""
 
-    def __init__(self, label: str, unit: str, stream=None, width: int = 30):
-        self.label, self.unit, self.width = label, unit, width
-        self.stream = stream or sys.stderr
-        self.started = time.perf_counter()
-        self.tty = self.stream.isatty()
-        self.last_decile = -1
+    def __init__(self, label: str, unit: str, stream=None):
+        self.label, self.unit, self.stream = label, unit, stream
+        self.progress = None
 
     def __call__(self, done: int, total: int) -> None:
-        fraction = done / total if total else 1.0
-        decile = int(fraction * 10)
-        if not self.tty and decile == self.last_decile and done < total:
-            return
-        self.last_decile = decile
-        filled = int(round(fraction * self.width))
-        elapsed = time.perf_counter() - self.started
-        line = (f"{self.label} [{'#' * filled}{'.' * (self.width - filled)}] {done}/{total} {self.unit} "
-                f"{elapsed:.1f} s")
-        end = "\n" if not self.tty or done >= total else ""
-        print(("\r" if self.tty else "") + line, end=end, file=self.stream, flush=True)
+        if self.progress is None:
+            self.progress = Progress(self.label, total, self.unit, self.stream)
+        self.progress.update(done)
+        if done >= total:
+            self.progress.finish()

@@ -13,6 +13,8 @@ double) and so through the node's own parameter callback. A refused value keeps 
 refusal is sent to the client as an error status in the node's words ("/NS/NODE.NAME: <reason>").
 
 Diagnostics: OK once a client subscribes (value `client_subscribed <topic>` for each channel), WARN before;
+`forwarded_until_ns`: the sample time every sample topic heard from has reached on the server (the runner stops a
+run's nodes only once it is the last sample's, as for the recorder, so that a lagging view misses no sample);
 `reactor-sim run --foxglove` starts a lockstep loop once a client has subscribed to `temperature`.
 
 foxglove-sdk is imported only here and only when the node starts (`pip install foxglove-sdk`).
@@ -87,6 +89,7 @@ class LiveViewNode(TableNode):
         self.diagnostics = Diagnostics(self)
         self.lock = threading.Lock()
         self.channels = {}
+        self.latest_stamp: dict[str, int] = {}     # sample topic -> the newest stamp forwarded
         for name in self.get_parameter("topics").value:
             topic = self.resolve_topic_name(name)
             msgtype = topic_type(topic)
@@ -116,10 +119,15 @@ class LiveViewNode(TableNode):
         self.diagnostics.report(Diagnostics.WARN, f"no client subscribed yet on {self.url}")
 
     def forwarder(self, channel, name: str):
-        stamped = base_name(name) in interface.SAMPLE_TOPICS
+        if base_name(name) not in interface.SAMPLE_TOPICS:
+            return lambda data: channel.log(data)
 
         def forward(data: bytes) -> None:
-            channel.log(data, log_time=cdr_stamp_ns(data) if stamped and len(data) >= 12 else None)
+            stamp = cdr_stamp_ns(data) if len(data) >= 12 else None
+            channel.log(data, log_time=stamp)
+            if stamp is not None and stamp > self.latest_stamp.get(name, -1):
+                self.latest_stamp[name] = stamp
+                self.diagnostics.counts["forwarded_until_ns"] = min(self.latest_stamp.values())
         return forward
 
     # the SDK's server listener (called on the server's threads) -------------------------------------------

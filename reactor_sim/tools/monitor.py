@@ -85,6 +85,7 @@ class Monitor:
         #: a foxglove node (the live view) reads the loop too; the channels its clients subscribed to
         self.live_view = False
         self.live_view_channels: set[str] = set()
+        self.live_view_until_ns = -1
 
     def create_node(self, context):
         """The monitor's rclpy node (no parameter services, no rosout: nothing beyond what it reads)."""
@@ -186,6 +187,8 @@ class Monitor:
                     self.readers[(node, value.key.split(" ", 1)[1])] = int(value.value)
                 elif value.key.startswith("client_subscribed ") and node == "foxglove":
                     self.live_view_channels.add(value.key.split(" ", 1)[1])
+                elif value.key == "forwarded_until_ns" and node == "foxglove":
+                    self.live_view_until_ns = max(self.live_view_until_ns, int(value.value))
                 elif value.key == "failsafe_engaged" and node == self.experiment.plant_node:
                     self.failsafe_engaged = max(self.failsafe_engaged, int(value.value))
                 elif value.key == "solver_fallbacks" and node == "nmpc":

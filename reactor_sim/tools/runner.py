@@ -28,6 +28,7 @@ from reactor_sim.tools.discovery_server import LoopDiscovery, run_loop
 from reactor_sim.tools.monitor import Monitor, Samples
 from reactor_sim.tools.node_arguments import node_parameters, ros_arguments
 from reactor_sim.tools.processes import find_executable, graph_environment
+from reactor_sim.tools.progress import Progress
 from reactor_sim.tools.shm_cleanup import reclaim_dead_segments
 from reactor_sim.tools.supervision import RunError, Supervisor
 
@@ -161,10 +162,14 @@ class Graph:
                 self.connect_and_start_the_plant(node, executor)
                 print(f"reactor-sim run: {self.experiment.name}: graph connected in /{self.namespace}, {self.mode} "
                       f"run started", file=sys.stderr, flush=True)
-                self.wait_until_complete(executor)
+                with Progress(f"run {self.experiment.name}", len(self.samples.t), "samples",
+                              enabled=None if self.mode == "lockstep" else False) as progress:
+                    self.wait_until_complete(executor, progress)
                 self.finished_at = time.monotonic()
                 if self.bag:
                     self.wait_for_recorder(executor)
+                if self.live_view:
+                    self.wait_for_live_view(executor)
             finally:
                 forced = self.supervisor.stop()
                 self.monitor.node = None
@@ -241,14 +246,16 @@ class Graph:
         if not future.result().results[0].successful:
             raise RunError(f"the plant refused to start: {future.result().results[0].reason}")
 
-    def wait_until_complete(self, executor) -> None:
-        """Collect until the run is complete; an alarm, a real-time run past its end, or (lockstep) a topic whose
-        publisher is gone end it with RunError. Lockstep waits for a slow node however long (sim time does not
+    def wait_until_complete(self, executor, progress=None) -> None:
+        """Collect until the run is complete (the temperature samples in, on ``progress``); an alarm, a real-time
+        run past its end, or (lockstep) a topic whose publisher is gone end it with RunError. Lockstep waits for a slow node however long (sim time does not
         depend on wall time), saying so when the loop stalls."""
         wall_limit = None if self.mode == "lockstep" else \
             time.monotonic() + self.experiment.duration / self.experiment.real_time_factor + 30.0
         while not self.complete():
             self.poll(executor)
+            if progress is not None:
+                progress.update(self.monitor.received["temperature"])
             if self.monitor.alarm:
                 raise RunError(f"alarm from {self.monitor.alarm}")
             if wall_limit is not None and time.monotonic() > wall_limit:
@@ -261,7 +268,7 @@ class Graph:
     def gone_after_s(self) -> float:
         """How long a collected topic may have no matched publisher before its node counts as gone: the plant's
         controller_timeout (the same rule as the plant's for its inputs)."""
-        return float(self.parameters.get("plant", {}).get(
+        return float(self.parameters.get(self.experiment.plant_node, {}).get(
             "controller_timeout", interface.parameter("plant", "controller_timeout").default))
 
     def check_publishers_present(self) -> None:
@@ -337,6 +344,18 @@ class Graph:
         if idle is None or cpu - idle[1] > IDLE_CPU_SHARE * (now - idle[0]):
             return (now, cpu)
         return idle
+
+    def wait_for_live_view(self, executor) -> None:
+        """Let the foxglove node forward every sample topic up to the last sample before the nodes stop."""
+        last_stamp = sample_stamp_ns(self.experiment.steps, self.experiment.h)
+        deadline = time.monotonic() + RECORDER_CATCH_UP_S
+        while self.monitor.live_view_until_ns < last_stamp:
+            self.poll(executor)
+            if time.monotonic() > deadline:
+                print(f"reactor-sim run: warning: the live view had the samples up to "
+                      f"{max(self.monitor.live_view_until_ns, 0) * 1e-9:g} s only after {RECORDER_CATCH_UP_S:g} s",
+                      file=sys.stderr)
+                return
 
     def check_the_bag(self) -> None:
         """A recorder that failed, or a bag without metadata, is a fault of the run."""

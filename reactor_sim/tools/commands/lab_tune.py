@@ -23,6 +23,7 @@ from reactor_sim.core import metrics
 from reactor_sim.core.experiment import load_experiment
 from reactor_sim.core.tclab_plant import LabSettings
 from reactor_sim.tools.errors import UserError
+from reactor_sim.tools.progress import Progress
 
 #: the PSO box of [kp, ki, kd] (u per °C, per °C·s, per °C/s): around the relay-tuned gains, a decade each way
 PSO_LOWER = (0.01, 1e-4, 0.0)
@@ -83,8 +84,10 @@ def main(args) -> int:
                   f"d = {args.amplitude}, hysteresis {args.hysteresis} degC: Ku = {result.ku:.5g}, Pu = "
                   f"{result.pu:.5g} s) and the Tyreus-Luyben rule '{args.rule}': {rule_description(args.rule)}")
     else:
-        gains, cost = pso_tune(experiment, lab, PSO_LOWER, PSO_UPPER,
-                               PSOSettings(swarm_size=args.swarm, iterations=args.iterations), seed=args.seed)
+        with Progress("lab-tune pso", args.iterations, "iterations") as iterations:
+            gains, cost = pso_tune(experiment, lab, PSO_LOWER, PSO_UPPER,
+                                   PSOSettings(swarm_size=args.swarm, iterations=args.iterations), seed=args.seed,
+                                   progress=lambda iteration, cost, position: iterations.update(iteration))
         report = {"method": "pso", "iae": cost, "swarm": args.swarm, "iterations": args.iterations,
                   "bounds": {"lower": PSO_LOWER, "upper": PSO_UPPER}}
         header = (f"PID gains by PSO on the TCLab emulator: IAE {cost:.5g} degC·s of {args.experiment} "

@@ -20,6 +20,7 @@ from reactor_sim.core.experiment import load_experiment, read_experiment_text
 from reactor_sim.core.optimal_control import (MAX_INTERVALS, OptimisationError, optimal_jacket, optimal_temperature,
                                               simulate_input)
 from reactor_sim.tools import arguments
+from reactor_sim.tools.progress import Progress
 
 EXIT_FAILED = 1
 #: the outer loop written by --cascade-out: an analyser reading every minute, on time and exact
@@ -134,10 +135,13 @@ def main(args) -> int:
     check_arguments(args, experiment)
     c_a0, c_b0, _ = experiment.initial_state
     try:
-        jacket = optimal_jacket(experiment.reactor, experiment.duration, experiment.initial_state, args.intervals,
-                                args.jacket_t_max, args.rate_limit)
-        free = optimal_temperature(experiment.reactor, experiment.duration, c_a0, c_b0, args.t_min, args.t_max,
-                                   args.intervals)
+        with Progress(f"optimize {experiment.name}", 2, "IPOPT solves") as solves:
+            jacket = optimal_jacket(experiment.reactor, experiment.duration, experiment.initial_state,
+                                    args.intervals, args.jacket_t_max, args.rate_limit)
+            solves.update(1)
+            free = optimal_temperature(experiment.reactor, experiment.duration, c_a0, c_b0, args.t_min, args.t_max,
+                                       args.intervals)
+            solves.update(2)
     except OptimisationError as error:
         print(f"reactor-sim optimize: error: {error}", file=sys.stderr)
         return EXIT_FAILED

@@ -46,6 +46,9 @@ def main(args) -> int:
     if args.plot:
         arguments.plot_file(args.plot)
     experiment = load_experiment(args.experiment)
+    if experiment.tclab is not None:
+        raise ValueError(f"{args.experiment}: the plant is the Temperature Control Lab (tclab section), not the "
+                         f"reactor model: run it with `reactor-sim run` or tune on its emulator with `reactor-sim lab-tune`")
     warnings = step_warnings(experiment)
     for warning in warnings:
         print(f"warning: {experiment.name}: {warning}", file=sys.stderr)

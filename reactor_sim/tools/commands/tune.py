@@ -38,6 +38,7 @@ from reactor_sim.core.experiment import load_experiment
 from reactor_sim.core.simulate import run_experiment
 from reactor_sim.tools import arguments, dask_engine
 from reactor_sim.tools.errors import UserError, one_line
+from reactor_sim.tools.progress import Progress
 from reactor_sim.tools.study import initial_temperature_error, run_study, temperature_limit_of
 from reactor_sim.tools.report import format_value, plot_runs
 from reactor_sim.tools.thesis import (CONTROLLER_LABELS, CONTROLLERS, TESTS, config_dir, thesis_experiment_path,
@@ -243,12 +244,14 @@ def _tune(args, log, mapper=None) -> dict:
         objective = Objective(experiments, args.controller, w=args.w, tune_sigma=args.tune_sigma, sigma=args.sigma,
                               penalties=penalties)
     started = time.perf_counter()
+    iterations = Progress("tune", settings.iterations, "iterations", enabled=False)   # the lines' rate and ETA
 
     def progress(iteration, best_cost, best_position):
+        iterations.update(iteration)
         if log:
             gains = " ".join(f"{n}={v:.4g}" for n, v in zip(objective.names, best_position))
             log(f"iteration {iteration:3d}/{settings.iterations}  best J = {best_cost:.6g}  {gains}  "
-                f"({time.perf_counter() - started:.1f} s)")
+                f"{iterations.rate_and_eta()}")
 
     result = minimize(objective, lower, upper, settings, seed=args.seed, progress=progress)
     if not np.isfinite(result.best_cost):
