@@ -147,3 +147,54 @@ def test_the_hardware_experiment_is_real_time_and_simulate_refuses_a_lab_experim
     assert out.stderr.strip().endswith("the plant is the Temperature Control Lab (tclab section), not the reactor "
                                        "model: run it with `reactor-sim run` or tune on its emulator with "
                                        "`reactor-sim lab-tune`")
+
+
+@pytest.mark.ros
+def test_the_relay_autotuner_node_on_the_tclab_node_measures_what_the_offline_relay_test_measures():
+    """The hardware's relay command (README "A real plant") on the lockstep emulator: the relay_autotuner node in
+    the controller's place finds the Ku, Pu of the offline relay test cut at its handover, to the bit."""
+    import re
+    import time
+
+    import rclpy
+    from diagnostic_msgs.msg import DiagnosticArray
+
+    from reactor_control.core.tuning.relay import START_UP_SWITCHES, measure_limit_cycle, upward_switches
+    from reactor_sim.ros.qos import DIAGNOSTICS_QOS
+    from tests.rosgraph import NodeProcess, ros_context, ros_env, wait_until
+
+    namespace, cycles = "lab_relay", 10
+    remaps = ["-r", f"__ns:=/{namespace}", "-r", f"/clock:=/{namespace}/clock"]
+    commands = [["tclab", "--ros-args", *remaps],
+                ["setpoint", "--ros-args", *remaps, "-p", "h:=1.0", "-p", "profile:=constant", "-p", "value:=40.0"],
+                ["disturbance", "--ros-args", *remaps, "-p", "h:=1.0"],
+                ["relay_autotuner", "--ros-args", *remaps, "-p", "h:=1.0", "-p", f"bias:={RELAY['bias']}",
+                 "-p", f"amplitude:={RELAY['amplitude']}", "-p", f"hysteresis:={RELAY['hysteresis']}",
+                 "-p", f"cycles:={cycles}"]]
+    messages = []
+    env = ros_env(DOMAIN_ID + 2)
+    with ros_context(DOMAIN_ID + 2) as context:
+        node = rclpy.create_node("lab_relay_probe", context=context)
+        executor = rclpy.executors.SingleThreadedExecutor(context=context)
+        executor.add_node(node)
+        node.create_subscription(DiagnosticArray, "/diagnostics", lambda msg: messages.extend(
+            s.message for s in msg.status if s.name == f"/{namespace}/relay_autotuner"), DIAGNOSTICS_QOS)
+        processes = [NodeProcess.start(command, env) for command in commands]
+        try:
+            tuned = wait_until(lambda: any(m.startswith("tuned:") for m in messages), 300.0,
+                               spin=lambda seconds: executor.spin_once(timeout_sec=seconds))
+            assert tuned, (messages[-3:], "\n".join(p.output()[-2000:] for p in processes))
+            time.sleep(0.1)
+        finally:
+            for process in processes:
+                process.kill_group()
+            executor.shutdown()
+            node.destroy_node()
+    fields = dict(re.findall(r"(\w+)=([^\s;]+)", next(m for m in messages if m.startswith("tuned:"))))
+    offline = relay_test(LabSettings(), 40.0, RELAY["amplitude"], RELAY["hysteresis"], RELAY["bias"], 1.0, 3600.0)
+    handover = next(n for n in range(len(offline.u))
+                    if len(upward_switches(offline.u[:n])) >= START_UP_SWITCHES + cycles + 1)
+    ku, pu, a, _ = measure_limit_cycle(offline.t[:handover], offline.y[:handover], offline.u[:handover],
+                                       RELAY["amplitude"])
+    assert (float(fields["Ku"]), float(fields["Pu"]), float(fields["a"])) == (ku, pu, a)
+    assert abs(ku - offline.ku) < 0.05 * offline.ku and abs(pu - offline.pu) < 0.05 * offline.pu
