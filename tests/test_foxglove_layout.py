@@ -23,7 +23,8 @@ def test_every_plot_path_is_a_field_of_a_table_topic_in_the_namespace():
     layout = json.loads(foxglove_layout.text("r1"))
     state = next(t for t in interface.TOPICS if t.base == "controller_state")
     assert f"name [{', '.join(foxglove_layout.CONTROLLER_STATE)}]" in state.content
-    paths = [p["value"] for key, panel in layout["configById"].items() if key.startswith("Plot!") for p in panel["paths"]]
+    paths = [path["value"] for key, panel in layout["configById"].items() if key.startswith("Plot!")
+             for path in panel["paths"]]
     fields = {"Temperature": "temperature", "JointState": "position"}
     for path in paths:
         topic, field = path.split(".", 1)

@@ -12,7 +12,6 @@ import shutil
 import socket
 import subprocess
 import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -116,7 +115,7 @@ def test_a_bad_gain_is_refused_in_the_nodes_words_and_changes_nothing(live_run):
 
 def test_the_client_libraries_default_subprotocol_is_refused_with_http_400():
     port = free_port()
-    node = NodeProcess.start([str(Path(sys.prefix) / "bin" / "foxglove"), "--ros-args", "-p", f"port:={port}",
+    node = NodeProcess.start(["foxglove", "--ros-args", "-p", f"port:={port}",
                               "-r", f"__ns:=/{NAMESPACE}_alone"], ros_env(DOMAIN_ID + 1))
     try:
         refused = client(port, "foxglove.websocket.v1", 1, timeout=120)

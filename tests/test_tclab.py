@@ -6,7 +6,6 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -124,9 +123,10 @@ def test_the_graph_with_the_tclab_node_gives_the_offline_loop_bit_for_bit_and_me
 
 @pytest.mark.ros
 def test_the_tclab_node_without_a_board_stops_in_one_line_with_exit_2():
+    from reactor_sim.tools.processes import find_executable
     from tests.rosgraph import ros_env
 
-    executable = Path(sys.prefix) / "bin" / "tclab"
+    executable = find_executable("tclab")
     out = subprocess.run([str(executable), "--ros-args", "-p", "hardware:=true", "-p", "lockstep:=false",
                           "-p", "port:=/dev/no_such_tclab"], env=ros_env(DOMAIN_ID + 1), capture_output=True,
                          text=True, timeout=120)
@@ -140,7 +140,8 @@ def test_the_tclab_node_without_a_board_stops_in_one_line_with_exit_2():
 @pytest.mark.core
 def test_the_hardware_experiment_is_real_time_and_simulate_refuses_a_lab_experiment():
     hardware = load_experiment(ROOT / "config" / "tclab_hardware.yaml")
-    assert hardware.tclab.hardware and hardware.mode == "realtime" and hardware.gains == load_experiment(EXPERIMENT).gains
+    assert hardware.tclab.hardware and hardware.mode == "realtime"
+    assert hardware.gains == load_experiment(EXPERIMENT).gains
     out = subprocess.run([sys.executable, "-m", "reactor_sim.tools.cli", "simulate", str(EXPERIMENT)],
                          capture_output=True, text=True, timeout=120)
     assert out.returncode == 2 and out.stdout == ""

@@ -18,7 +18,8 @@ fi
 # The live view's test client (tests/test_live_view.py): the npm packages pinned by tests/live_client/package-lock.json,
 # into its node_modules (gitignored). Without npm the live-view test is skipped, with its reason.
 if command -v npm >/dev/null 2>&1; then
-  if [ ! -d tests/live_client/node_modules ] || [ tests/live_client/package-lock.json -nt tests/live_client/node_modules ]; then
+  lock=tests/live_client/package-lock.json modules=tests/live_client/node_modules
+  if [ ! -d "$modules" ] || [ "$lock" -nt "$modules" ]; then
     (cd tests/live_client && npm ci --no-audit --no-fund --loglevel=error && touch node_modules) \
       || echo "tools/install.sh: warning: npm ci in tests/live_client failed: the live-view test will be skipped" >&2
   fi

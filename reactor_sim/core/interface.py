@@ -447,7 +447,8 @@ TOPICS = (
     Topic("controller_state", "sensor_msgs/msg/JointState", "sample", True, ("controller", "nmpc"), (),
           "name [e, p, i, d, u_raw, u] (nmpc: [solve_time, iterations, fallbacks, u]); controller: built only "
           "when it has a reader"),
-    Topic("/clock", "rosgraph_msgs/msg/Clock", "clock", True, ("plant", "tclab"), ("setpoint", "disturbance", "cascade"),
+    Topic("/clock", "rosgraph_msgs/msg/Clock", "clock", True, ("plant", "tclab"),
+          ("setpoint", "disturbance", "cascade"),
           "sim time: real time every sample, lockstep every clock_interval-th (the plant's parameter, 20); every "
           "node with use_sim_time reads it"),
     Topic(DIAGNOSTICS_TOPIC, "diagnostic_msgs/msg/DiagnosticArray", "diagnostics", False,

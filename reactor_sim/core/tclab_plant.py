@@ -16,7 +16,8 @@ a run repeats). Its ambient temperature is 21 °C in the package; ``ambient`` se
 temperatures (the board at rest in a room at that temperature).
 
 The package prints its version (and the board's port) on stdout when a lab opens and closes: the hardware's
-lines go to stderr here, the emulator's nowhere, so a command's stdout (``--json``) stays its own. ``tclab`` is imported only when a lab opens: nothing else needs it.
+lines go to stderr here, the emulator's nowhere, so a command's stdout (``--json``) stays its own. ``tclab`` is
+imported only when a lab opens: nothing else needs it.
 """
 from __future__ import annotations
 

@@ -211,7 +211,8 @@ class LiveViewNode(TableNode):
         if result is None:
             return []
         types = self.foxglove.ParameterType
-        hints = {ParameterType.PARAMETER_DOUBLE: types.Float64, ParameterType.PARAMETER_DOUBLE_ARRAY: types.Float64Array}
+        hints = {ParameterType.PARAMETER_DOUBLE: types.Float64,
+                 ParameterType.PARAMETER_DOUBLE_ARRAY: types.Float64Array}
         parameters = []
         for name, value in zip(names, result.values):
             if value.type == ParameterType.PARAMETER_NOT_SET:

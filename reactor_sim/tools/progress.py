@@ -2,7 +2,8 @@
 ``run pid_setpoint  1840/4001 samples  412/s  ETA 5.2 s``.
 
 On when stderr is a terminal (one line redrawn in place, at most every REDRAW_S), off otherwise unless asked:
-REACTOR_SIM_PROGRESS=1 turns it on anywhere (then a line at the start and one per tenth of the work), REACTOR_SIM_PROGRESS=0 off.
+REACTOR_SIM_PROGRESS=1 turns it on anywhere (then a line at the start and one per tenth of the work),
+REACTOR_SIM_PROGRESS=0 off.
 Never on stdout, so the --json of a command stays pure JSON. Used by `run` (lockstep), `tune`, `montecarlo`,
 `optimize`, `lab-tune` and the benches.
 """

@@ -48,7 +48,8 @@ def main(args) -> int:
     experiment = load_experiment(args.experiment)
     if experiment.tclab is not None:
         raise ValueError(f"{args.experiment}: the plant is the Temperature Control Lab (tclab section), not the "
-                         f"reactor model: run it with `reactor-sim run` or tune on its emulator with `reactor-sim lab-tune`")
+                         "reactor model: run it with `reactor-sim run` or tune on its emulator with "
+                         "`reactor-sim lab-tune`")
     warnings = step_warnings(experiment)
     for warning in warnings:
         print(f"warning: {experiment.name}: {warning}", file=sys.stderr)
