@@ -131,3 +131,18 @@ def test_a_bad_foxglove_address_stops_the_run_before_any_node_with_exit_2(value)
     assert out.returncode == 2
     assert out.stderr.strip() == (f"reactor-sim run: error: --foxglove {value}: expected HOST:PORT, a TCP port in "
                                   f"[0, 65535] (e.g. 127.0.0.1:8765)")
+
+
+def test_a_port_in_use_stops_the_foxglove_node_in_one_line_with_exit_2():
+    with socket.socket() as taken:
+        taken.bind(("127.0.0.1", 0))
+        taken.listen()
+        port = taken.getsockname()[1]
+        node = NodeProcess.start(["foxglove", "--ros-args", "-p", f"port:={port}"], ros_env(DOMAIN_ID + 3))
+        try:
+            code = node.wait(timeout=120)
+        finally:
+            node.kill_group()
+    assert code == 2
+    assert node.output().strip().splitlines()[-1].startswith(
+        f"foxglove: error: port={port}: the WebSocket server cannot listen on 127.0.0.1:{port}: ")
