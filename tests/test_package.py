@@ -34,13 +34,14 @@ def test_ament_index_marker_and_manifest(install):
 
 
 def test_executables_under_lib(install):
-    for name in ("plant", "controller", "setpoint", "disturbance", "recorder", "reactor-sim"):
+    for name in ("plant", "controller", "setpoint", "disturbance", "recorder", "tclab", "foxglove", "reactor-sim"):
         executable = install / "lib/reactor_sim" / name
         assert executable.is_file() and os.access(executable, os.X_OK), name
 
 
 def test_config_installed_and_found_through_the_ament_index(install, tmp_path):
     assert (install / "share/reactor_sim/config/pid_setpoint.yaml").is_file()
+    assert (install / "share/reactor_sim/config/foxglove_layout.json").is_file()
     assert (install / "share/reactor_sim/launch/experiment.launch.py").is_file()
     for node in ("plant", "controller", "setpoint", "disturbance"):
         assert (install / f"share/reactor_sim/config/{node}.params.yaml").is_file()
