@@ -330,7 +330,8 @@ TCLAB = (
     Parameter("seed", "integer", 0, "emulator: seed of its sensor noise", low=0, read_only=True),
     lockstep("emulator: run to the next sample only when the controller answered it (else: real time)"),
     Parameter("end_time", "double", math.inf, "lab time of the last sample, s (inf: none)", low=0.0),
-    Parameter("running", "bool", True, "sampling and heating; false: both heaters off"),
+    Parameter("running", "bool", True, "sampling and heating; false: both heaters off; false -> true re-arms "
+              "after an alarm"),
     Parameter("safety_limit", "double", 80.0, "T1 above this (°C) turns both heaters off and raises an alarm",
               low=0.0, above=True, finite=True),
     Parameter("controller_timeout", "double", 2.0, "s without control_input before fail-safe (real time) or stop "

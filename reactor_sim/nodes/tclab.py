@@ -9,8 +9,8 @@ stopped (ERROR, exit 3) when control_input stays missing for controller_timeout.
 the emulator at `speedup`): every h/speedup wall seconds the heaters take the latest u and d and T1 is read
 and published; a controller silent for controller_timeout gets failsafe_u.
 
-Safety: T1 above safety_limit turns both heaters off and raises an ERROR alarm; `running := false` turns them
-off too, and so does the node's end. Bad inputs are refused as the plant refuses them (a misnamed or non-finite
+Safety: T1 above safety_limit turns both heaters off and raises an ERROR alarm (`running` false, then true,
+re-arms it); `running := false` turns them off too, and so do end_time and the node's end. Bad inputs are refused as the plant refuses them (a misnamed or non-finite
 JointState is counted and ignored, u outside [0, 1] clamped).
 """
 from __future__ import annotations
@@ -103,6 +103,9 @@ class TCLabNode(TableNode):
         if not self.settings["running"]:
             self.lab.heat(0.0, 0.0)
         elif not was_running:
+            if self.stopped:                 # re-armed after an alarm: the next reading is checked again
+                self.stopped = False
+                self.diagnostics.report(Diagnostics.OK, "re-armed")
             self.start()
         return ACCEPTED
 
@@ -192,7 +195,7 @@ class TCLabNode(TableNode):
 
     def on_tick(self) -> None:
         """Real time: the heaters at the latest u (fail-safe u if the controller is silent) and d, then T1."""
-        if not self.settings["running"] or self.stopped or self.k > self.last_k:
+        if not self.settings["running"] or self.stopped or (self.published_at and self.k >= self.last_k):
             return
         silent = time.monotonic() - self.last_u_wall > self.settings["controller_timeout"]
         if silent and not self.failsafe:
@@ -223,7 +226,8 @@ class TCLabNode(TableNode):
             self.diagnostics.report(Diagnostics.ERROR, reason)
         self.publish_sample()
         if self.k == self.last_k:
-            self.diagnostics.report(Diagnostics.OK, f"end_time {self.settings['end_time']:g} s reached")
+            self.lab.heat(0.0, 0.0)
+            self.diagnostics.report(Diagnostics.OK, f"end_time {self.settings['end_time']:g} s reached: heaters off")
 
     def on_watchdog(self) -> None:
         """Lockstep: re-publish an unanswered sample; stop with an error when control_input stays silent."""

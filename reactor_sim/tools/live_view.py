@@ -27,9 +27,11 @@ import time
 from rcl_interfaces.msg import Parameter as ParameterMsg
 from rcl_interfaces.msg import ParameterType, ParameterValue
 from rcl_interfaces.srv import GetParameters, ListParameters, SetParameters
+from rclpy.parameter import Parameter as RclpyParameter
 from rclpy.parameter import parameter_value_to_python
 
 from reactor_sim.core import interface
+from reactor_sim.core.interface import value_type
 from reactor_sim.ros.diagnostics import Diagnostics
 from reactor_sim.ros.node_runtime import NodeStartError, run_node
 from reactor_sim.ros.parameters import TableNode, declare
@@ -59,7 +61,10 @@ def ros2msg_schema(msgtype: str):
 
 
 def ros_value(kind: int, value) -> ParameterValue:
-    """A client's value as the ParameterValue of the node's type (an int for a double becomes a double)."""
+    """A client's value as the ParameterValue of the node's type (an int for a double becomes a double); for a
+    name the node does not have, of the value's own type (the node's refusal then says so)."""
+    if kind == ParameterType.PARAMETER_NOT_SET:
+        return RclpyParameter("value", value=value).get_parameter_value() if value_type(value) else None
     if kind == ParameterType.PARAMETER_DOUBLE and isinstance(value, int) and not isinstance(value, bool):
         value = float(value)
     if kind == ParameterType.PARAMETER_DOUBLE_ARRAY and isinstance(value, list):
