@@ -199,3 +199,18 @@ def test_the_relay_autotuner_node_on_the_tclab_node_measures_what_the_offline_re
                                        RELAY["amplitude"])
     assert (float(fields["Ku"]), float(fields["Pu"]), float(fields["a"])) == (ku, pu, a)
     assert abs(ku - offline.ku) < 0.05 * offline.ku and abs(pu - offline.pu) < 0.05 * offline.pu
+
+
+@pytest.mark.ros
+def test_t1_above_the_safety_limit_turns_the_heaters_off_and_ends_the_run_with_the_alarm(tmp_path):
+    from tests.rosgraph import ros_env
+
+    hot = tmp_path / "hot.yaml"
+    hot.write_text(EXPERIMENT.read_text().replace("graph: {mode: lockstep, namespace: tclab_step}",
+                                                  "graph: {mode: lockstep, namespace: lab_hot, safety_limit: 30.0}"))
+    out = subprocess.run([sys.executable, "-m", "reactor_sim.tools.cli", "run", str(hot)], env=ros_env(DOMAIN_ID + 3),
+                         capture_output=True, text=True, timeout=300)
+    assert out.returncode == 1, out.stderr
+    last = out.stderr.strip().splitlines()[-1]
+    assert last.startswith("reactor-sim run: error: alarm from /lab_hot/tclab: T1 = 30.") and last.endswith(
+        "beyond safety_limit 30.0 °C: heaters off"), last
