@@ -15,7 +15,7 @@ from conftest import ROOT
 pytest.importorskip("tclab", reason="the tclab package is not installed (tools/install.sh installs it)")
 
 from reactor_control.core.controllers import Gains  # noqa: E402
-from reactor_control.core.tuning.lab import closed_loop, pso_tune, relay_test  # noqa: E402
+from reactor_control.core.tuning.lab import closed_loop, fit_lag_model, pso_tune, relay_test  # noqa: E402
 from reactor_control.core.tuning.pso import PSOSettings  # noqa: E402
 from reactor_control.core.tuning.relay import tyreus_luyben  # noqa: E402
 from reactor_sim.core.experiment import ExperimentError, experiment_from_dict, load_experiment  # noqa: E402
@@ -214,3 +214,26 @@ def test_t1_above_the_safety_limit_turns_the_heaters_off_and_ends_the_run_with_t
     last = out.stderr.strip().splitlines()[-1]
     assert last.startswith("reactor-sim run: error: alarm from /lab_hot/tclab: T1 = 30.") and last.endswith(
         "beyond safety_limit 30.0 °C: heaters off"), last
+
+
+@pytest.mark.core
+def test_a_model_fitted_to_a_recorded_run_finds_the_emulators_lags_and_pso_on_it_tunes_the_emulator(tmp_path):
+    """The hardware's PSO path: fit the two-lag model to a run (here the emulator's, as `run --csv` writes it),
+    tune on the model, check the gains on the emulator."""
+    experiment = load_experiment(EXPERIMENT)
+    recorded = closed_loop(experiment, experiment.tclab)
+    model, rms = fit_lag_model(recorded.t, recorded.u, recorded.y)
+    assert rms < 0.2 and abs(model.tau_sensor - 140.0) < 7.0 and model.ambient == recorded.y[0]   # tclab's 140 s
+    gains, cost = pso_tune(experiment, experiment.tclab, (0.01, 1e-4, 0.0), (1.0, 0.02, 10.0),
+                           PSOSettings(swarm_size=8, iterations=6), seed=0, model=model)
+    on_model = closed_loop(experiment, experiment.tclab, gains, model=model)
+    assert cost == float(iae(on_model.t, on_model.ys, on_model.y))
+    on_emulator = closed_loop(experiment, experiment.tclab, gains)
+    overshoot, settled = step_figures(on_emulator.t, on_emulator.y)
+    assert overshoot <= 1.0 and settled <= 600.0, (gains, overshoot, settled)
+    bad = tmp_path / "bad.csv"
+    bad.write_text("time,value\n0,1\n")
+    out = subprocess.run([sys.executable, "-m", "reactor_sim.tools.cli", "lab-tune", str(EXPERIMENT), "pso", "--fit",
+                          str(bad)], capture_output=True, text=True, timeout=120)
+    assert out.returncode == 2 and out.stderr.startswith(f"reactor-sim lab-tune: error: --fit {bad}: not the CSV of a "
+                                                         f"run (columns t, u, T)")
