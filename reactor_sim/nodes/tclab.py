@@ -10,8 +10,9 @@ the emulator at `speedup`): every h/speedup wall seconds the heaters take the la
 and published; a controller silent for controller_timeout gets failsafe_u.
 
 Safety: T1 above safety_limit turns both heaters off and raises an ERROR alarm (`running` false, then true,
-re-arms it); `running := false` turns them off too, and so do end_time and the node's end. Bad inputs are refused as the plant refuses them (a misnamed or non-finite
-JointState is counted and ignored, u outside [0, 1] clamped).
+re-arms it); `running := false` turns them off too, and so do end_time and the node's end. Bad inputs are
+refused as the plant refuses them (a misnamed or non-finite JointState is counted and ignored, u outside [0, 1]
+clamped).
 """
 from __future__ import annotations
 

@@ -16,6 +16,8 @@ const { parse } = rosmsg;
 const { MessageReader } = serialization;
 const COLORS = ["#4e79a7", "#e15759", "#59a14f", "#f28e2b", "#b07aa1", "#76b7b2"];
 const LEVELS = ["OK", "WARN", "ERROR", "STALE"];
+// the parameters the page lists (all of them are counted)
+const SHOWN_PARAMETERS = /controller\.(controller_type|kp|ki|kd|alpha|beta|anti_windup)$|plant\.(h|end_time|lockstep)$/;
 
 const url = new URLSearchParams(location.search).get("url") ?? "ws://127.0.0.1:8765";
 const series = new Map();        // path -> [[t, value], ...]
@@ -103,7 +105,10 @@ function drawPlot(canvas, config) {
   context.fillStyle = "#555";
   for (let i = 0; i <= 4; i += 1) {
     const v = y0 + ((y1 - y0) * i) / 4;
-    context.beginPath(); context.moveTo(margin.left, y(v)); context.lineTo(width - margin.right, y(v)); context.stroke();
+    context.beginPath();
+    context.moveTo(margin.left, y(v));
+    context.lineTo(width - margin.right, y(v));
+    context.stroke();
     context.fillText(v.toPrecision(3), 4, y(v) + 4);
     const t = t0 + ((t1 - t0) * i) / 4;
     context.fillText(`${t.toFixed(0)} s`, x(t) - 12, height - 8);
@@ -126,7 +131,7 @@ function render() {
     .map((s) => `<tr class="level${s.level}"><td>${LEVELS[s.level] ?? s.level}</td><td>${s.name}</td>` +
       `<td>${s.message}</td></tr>`).join("");
   document.getElementById("parameters").innerHTML = parameters
-    .filter((p) => /controller\.(controller_type|kp|ki|kd|alpha|beta|anti_windup)$|plant\.(h|end_time|lockstep)$/.test(p.name))
+    .filter((p) => SHOWN_PARAMETERS.test(p.name))
     .map((p) => `<tr><td>${p.name}</td><td>${JSON.stringify(p.value)}</td></tr>`).join("") +
     `<tr><td colspan="2">${parameters.length} parameters of the loop's nodes in all</td></tr>`;
   document.getElementById("status").textContent =

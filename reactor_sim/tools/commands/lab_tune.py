@@ -139,7 +139,8 @@ def main(args) -> int:
     step = report["step"]
     settled = "not settled" if step["settling_time"] is None else f"settles (±{step['band']:.3g} degC) at " \
                                                                    f"{step['settling_time']:g} s"
-    print(f"step of {args.experiment} on {'the emulator' if model is None else 'the fitted model'}: overshoot {step['overshoot']:.3f} degC, {settled}, "
+    plant = "the emulator" if model is None else "the fitted model"
+    print(f"step of {args.experiment} on {plant}: overshoot {step['overshoot']:.3f} degC, {settled}, "
           f"IAE {step['iae']:.5g} degC·s")
     if args.params_out:
         print(f"written: {args.params_out}")
