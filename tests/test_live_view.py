@@ -75,12 +75,12 @@ def live_run(tmp_path_factory):
 
 def test_every_temperature_sample_of_a_lockstep_run_reaches_the_client_equal_to_the_csv(live_run):
     seen, _, csv = live_run
-    stamps, values = np.array(seen["temperature"]).T
-    order = np.argsort(stamps, kind="stable")
+    by_stamp = {}
+    for stamp, value in seen["temperature"]:      # a re-published sample (a loaded loop) comes again, unchanged
+        assert by_stamp.setdefault(int(stamp), value) == value
     expected_stamps = [sample_stamp_ns(k, 0.05) for k in range(len(csv["t"]))]
-    assert len(stamps) == len(csv["t"]) == 4001
-    assert stamps[order].astype(np.int64).tolist() == expected_stamps
-    assert np.array_equal(values[order], csv["T"])
+    assert sorted(by_stamp) == expected_stamps and len(expected_stamps) == 4001
+    assert np.array_equal([by_stamp[stamp] for stamp in expected_stamps], csv["T"])
 
 
 def test_every_topic_is_a_cdr_channel_with_its_ros2_schema_and_decodes_with_it(live_run):

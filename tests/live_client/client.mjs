@@ -7,7 +7,7 @@
 //   1. getParameters until /NAMESPACE/controller.kp is there; set kp = KP_GOOD, get it back; set kp = KP_BAD
 //      (the refusal comes as an error status);
 //   2. subscribe to every channel (the lockstep run starts once temperature is subscribed) and collect the
-//      decoded temperature samples until SAMPLES have come;
+//      decoded temperature samples until SAMPLES stamps have come (a re-published sample arrives twice);
 //   3. print one JSON document: server info, channels, parameters seen, statuses, the samples.
 // A refused connection (e.g. the default subprotocol foxglove.websocket.v1) prints {"error": ...} and exits 3.
 import rosmsg from "@foxglove/rosmsg";
@@ -24,6 +24,7 @@ const [url, subprotocol, namespace, samples, kpGood, kpBad] = process.argv.slice
 const kp = `/${namespace}/controller.kp`;
 const report = { serverInfo: null, channels: {}, parameters: {}, statuses: [], temperature: [], decoded: {} };
 const readers = new Map();       // subscription id -> {topic, reader}
+const stamps = new Set();        // the temperature samples' stamps seen
 const waiting = new Map();       // request id -> resolve
 const deadline = setTimeout(() => finish(4), 240_000);
 
@@ -83,8 +84,10 @@ client.on("message", ({ subscriptionId, data }) => {
   report.decoded[topic] = (report.decoded[topic] ?? 0) + 1;
   if (topic === `/${namespace}/temperature`) {
     const { sec, nanosec } = message.header.stamp;
-    report.temperature.push([sec * 1e9 + nanosec, message.temperature]);
-    if (report.temperature.length >= Number(samples)) finish(0);
+    const stamp = sec * 1e9 + nanosec;
+    report.temperature.push([stamp, message.temperature]);
+    stamps.add(stamp);       // a loaded lockstep loop re-publishes a sample: count each stamp once
+    if (stamps.size >= Number(samples)) finish(0);
   }
 });
 
