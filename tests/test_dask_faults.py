@@ -181,9 +181,10 @@ def test_the_scheduler_killed_mid_study_is_one_line_within_the_deadline(tmp_path
         wait_for_workers(address, 1)
         command = subprocess.Popen([sys.executable, "-m", "reactor_sim.tools.cli", "montecarlo",
                                     str(study_file(tmp_path, duration=20000.0)), "--samples", "40", "--chunk", "1",
-                                    "--scheduler", address, "--scheduler-timeout", str(DEADLINE)], cwd=ROOT, env=ENV,
+                                    "--scheduler", address, "--scheduler-timeout", str(DEADLINE)], cwd=ROOT,
+                                   env={**ENV, "REACTOR_SIM_PROGRESS": "1"},      # progress on a pipe: asked for
                                    stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-        first = command.stderr.readline()          # the progress bar's first line: 4 of 40 plants done
+        first = command.stderr.readline()          # the progress's first line: 1 of 40 plants done
         assert "/40 plants" in first, first
         os.killpg(processes[0].pid, signal.SIGKILL)
         killed = time.monotonic()
