@@ -1,6 +1,7 @@
 name: tclab_hardware
 description: "Temperature Control Lab, the board on its USB port (real time, 15 lab-minutes): T1 23 -> 40 degC at t = 0 with the emulator's relay-tuned PID (config/tclab_step.yaml); re-tune on the board with the relay_autotuner node (README, A real plant). Start with the board at room temperature; set the setpoint's initial value to it."
 h: 1.0
+protocol: thesis                 # the lab starts from rest, the integral preset to initial_output
 duration: 900.0
 tclab: {hardware: true, port: ""}
 controller:

@@ -1,6 +1,7 @@
 name: tclab_step
 description: "Temperature Control Lab (tclab emulator, lockstep): T1 23 -> 40 degC at t = 0, PID with the gains of the relay test at 40 degC (reactor-sim lab-tune config/tclab_step.yaml relay), clamping anti-windup; heater 2 off."
 h: 1.0
+protocol: thesis                 # the lab starts from rest, the integral preset to initial_output
 duration: 900.0
 tclab: {hardware: false, ambient: 23.0, seed: 0}
 controller:

@@ -83,8 +83,18 @@ def test_the_emulator_loop_repeats_with_its_seed_and_heater_2_heats_t1():
 ])
 def test_a_bad_tclab_section_is_refused_in_one_line_naming_the_key(section, words):
     with pytest.raises(ExperimentError) as error:
-        experiment_from_dict({"name": "lab", "h": 1.0, "duration": 10.0, "tclab": section}, "lab.yaml")
+        experiment_from_dict({"name": "lab", "h": 1.0, "duration": 10.0, "protocol": "thesis", "tclab": section},
+                             "lab.yaml")
     assert words in str(error.value) and "\n" not in str(error.value)
+
+
+@pytest.mark.core
+def test_a_lab_experiment_starts_by_the_thesis_protocol_not_from_the_reactors_steady_input():
+    with pytest.raises(ExperimentError) as error:
+        experiment_from_dict({"name": "lab", "h": 1.0, "duration": 10.0, "tclab": {}}, "lab.yaml")
+    assert str(error.value) == ("lab.yaml: protocol: expected thesis with a tclab section (a bumpless start holds "
+                                "the reactor model's steady input; the lab starts from rest, the integral preset to "
+                                "controller.initial_output), got 'bumpless'")
 
 
 @pytest.mark.core

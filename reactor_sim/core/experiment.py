@@ -226,6 +226,9 @@ def experiment_from_dict(data, source: str = "<experiment>") -> Experiment:
     protocol = data.get("protocol", PROTOCOL_BUMPLESS)
     if protocol not in PROTOCOLS:
         where.fail("protocol", f"one of {list(PROTOCOLS)}", protocol)
+    if "tclab" in data and protocol != PROTOCOL_THESIS:
+        where.fail("protocol", "thesis with a tclab section (a bumpless start holds the reactor model's steady input; "
+                   "the lab starts from rest, the integral preset to controller.initial_output)", protocol)
     initial_output = control.get("initial_output", 0.0)
     if protocol == PROTOCOL_BUMPLESS:
         if "initial_output" in control and initial_output != "steady":
