@@ -67,7 +67,9 @@ class Monitor:
         self.samples = Samples(t=np.arange(n) * experiment.h, y=np.full(n, np.nan), ys=np.full(n, np.nan),
                                u=np.full(n, np.nan), d=np.full(n, np.nan), u_raw=np.full(n, np.nan),
                                x=np.full((n, 3), np.nan), arrival=np.full(n, np.nan))
-        self.received = dict.fromkeys(SIGNAL_TOPICS + (AUXILIARY_TOPICS if full_record else ()), 0)
+        #: what is collected (the lab has no concentrations)
+        auxiliary = tuple(t for t in AUXILIARY_TOPICS if t != "concentrations" or experiment.tclab is None)
+        self.received = dict.fromkeys(SIGNAL_TOPICS + (auxiliary if full_record else ()), 0)
         self.malformed: dict[str, int] = {}
         self.readers: dict[tuple, int] = {}
         self.recorder_ready = False
@@ -159,9 +161,10 @@ class Monitor:
         subscribe["control_input"] = node.create_subscription(JointState, "control_input",
                                                               store(samples.u, "control_input"), SAMPLE_QOS)
         node.create_subscription(DiagnosticArray, DIAGNOSTICS_TOPIC, self.on_diagnostics, DIAGNOSTICS_QOS)
-        if self.full_record:
+        if "concentrations" in received:
             subscribe["concentrations"] = node.create_subscription(JointState, "concentrations", on_concentrations,
                                                                    SAMPLE_QOS)
+        if self.full_record:
             subscribe["disturbance"] = node.create_subscription(JointState, "disturbance",
                                                                 store(samples.d, "disturbance"), SAMPLE_QOS)
             subscribe["controller_state"] = node.create_subscription(

@@ -112,7 +112,7 @@ def main(args) -> int:
             x[:, 0], x[:, 1] = filled(x[:, 0]), filled(x[:, 1])
             samples = Samples(t=samples.t, y=filled(samples.y), ys=filled(samples.ys), u=filled(samples.u),
                               d=filled(samples.d), u_raw=filled(samples.u_raw), x=x)
-        graph.faults.extend(missing_samples(samples, bool(args.csv)))
+        graph.faults.extend(missing_samples(samples, bool(args.csv), lab=experiment.tclab is not None))
         metrics = evaluate(experiment, samples.t, samples.ys, samples.y, samples.u)
         source = f"ROS graph, {mode}"
         if args.csv:
@@ -153,12 +153,14 @@ def main(args) -> int:
     return code
 
 
-def missing_samples(samples: Samples, full_record: bool) -> list[str]:
+def missing_samples(samples: Samples, full_record: bool, lab: bool = False) -> list[str]:
     """A fault for each collected signal with samples that never arrived (NaN after the gap filling): the
-    metrics or the CSV would hold them as NaN."""
+    metrics or the CSV would hold them as NaN (the lab, ``lab``, has no concentrations)."""
     columns = {"true_temperature": samples.y, "setpoint": samples.ys, "control_input": samples.u}
     if full_record:
-        columns.update(disturbance=samples.d, controller_state=samples.u_raw, concentrations=samples.x[:, 0])
+        columns.update(disturbance=samples.d, controller_state=samples.u_raw)
+    if full_record and not lab:
+        columns.update(concentrations=samples.x[:, 0])
     faults = []
     for topic, values in columns.items():
         gaps = np.flatnonzero(np.isnan(values))
