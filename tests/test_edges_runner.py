@@ -168,4 +168,5 @@ def test_shared_memory_of_a_killed_and_respawned_controller_is_reclaimed(tmp_pat
         output = runner.output()
     assert code == 0, output
     assert "respawned (1/5" in output
-    assert fastdds_files() - before == set()
+    # the dead nodes' files are reclaimed by the runner's reaper as the nodes stop: at most a few seconds later
+    assert wait_until(lambda: fastdds_files() - before == set(), 10), fastdds_files() - before
