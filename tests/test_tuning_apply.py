@@ -18,7 +18,7 @@ NODE = f"{NAMESPACE}/controller"
 NAMES = ["controller_type", "kp", "ki", "kd", "alpha", "beta", "n", "sigma", "tf"]
 
 
-def node_parameters(context) -> dict:
+def node_parameters(context, names=NAMES) -> dict:
     import rclpy
     from rcl_interfaces.msg import ParameterType
     from rcl_interfaces.srv import GetParameters
@@ -29,11 +29,11 @@ def node_parameters(context) -> dict:
     try:
         client = node.create_client(GetParameters, f"{NODE}/get_parameters")
         assert client.wait_for_service(timeout_sec=20.0), "controller node did not come up"
-        future = client.call_async(GetParameters.Request(names=NAMES))
+        future = client.call_async(GetParameters.Request(names=names))
         executor.spin_until_future_complete(future, timeout_sec=10.0)
         values = future.result().values
         return {name: (v.string_value if v.type == ParameterType.PARAMETER_STRING else v.double_value)
-                for name, v in zip(NAMES, values)}
+                for name, v in zip(names, values)}
     finally:
         executor.shutdown()
         node.destroy_node()
@@ -62,7 +62,7 @@ def test_tune_apply_sets_the_gains_on_the_running_node(controller):
     report = json.loads(done.stdout)
     assert report["applied"] == "ok"
     with ros_context(DOMAIN_ID) as context:
-        values = node_parameters(context)
+        values = node_parameters(context, ["controller_type", *report["gains"]])
     assert values == {"controller_type": "tdof_npid"} | report["gains"]
     assert controller.alive(), controller.output()
 

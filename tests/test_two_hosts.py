@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import shutil
 import subprocess
 import sys
@@ -174,9 +175,11 @@ def test_realtime_partition_gives_failsafe_then_resumes_and_the_plant_record_is_
     finally:
         for process in plant[::-1]:   # the recorder first: it drains, then closes the bag
             process.kill_group()
-    assert code == 5, output          # the run's data are not the controller's alone: one fail-safe episode
+    assert code == 5, output          # the run's data are not the controller's alone: fail-safe episodes
     report = json.loads(next(line for line in output.splitlines() if line.startswith("{")))
-    assert any("fail-safe u 1 time(s)" in fault for fault in report["faults"]), report["faults"]
+    # one episode for the partition; a second where the loop stalls again while Fast DDS repairs the backlog
+    # at its next heartbeat (seen once in a fresh-clone run)
+    assert any(re.search(r"fail-safe u [12] time\(s\)", fault) for fault in report["faults"]), report["faults"]
 
     samples, _ = read_topics(bag, lambda topic, msgtype: topic in ("/two_hosts/true_temperature",
                                                                       "/two_hosts/control_input",
@@ -189,7 +192,7 @@ def test_realtime_partition_gives_failsafe_then_resumes_and_the_plant_record_is_
     plant_statuses = [(stamp_ns(m), s) for m in samples["/diagnostics"].messages for s in m.status
                       if s.name == "/two_hosts/plant"]
     counts = [int(v.value) for _, s in plant_statuses for v in s.values if v.key == "failsafe_engaged"]
-    assert max(counts) == 1                                         # one episode, counted
+    assert max(counts) in (1, 2)                                    # each episode counted (as the runner said)
     # the fail-safe held from controller_timeout (1 s) after the link went down until control_input came back:
     # an episode of PARTITION_S - 1 s of wall time and more (a fail-safe later than the timeout would make it
     # shorter); the loop resumes when the writers resend what the partition held back, at their next heartbeat

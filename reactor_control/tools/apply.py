@@ -25,8 +25,9 @@ def apply_gains(node_name: str, controller_type: str, gains: dict, timeout: floa
 
     check_node_name(node_name)
     service = node_name.rstrip("/") + "/set_parameters_atomically"
-    names = ["controller_type"] + [name for name in ("kp", "ki", "kd", "alpha", "beta", "n", "sigma", "tf")
-                                   if name in gains]
+    from reactor_control.core.controllers import Gains
+
+    names = ["controller_type"] + [name for name in Gains.field_names() if name in gains]
     request = SetParametersAtomically.Request()
     for name in names:
         if name == "controller_type":
