@@ -267,7 +267,7 @@ def test_setpoint_node_in_real_time_answers_every_clock_tick():
 
 
 @pytest.mark.ros
-@pytest.mark.xfail(strict=False, reason="known flaky (1 of 3 fresh-clone runs on an idle machine: an empty bag): the recorder, woken and then given SIGINT, may close before its reader's queue is drained; open")
+@pytest.mark.xfail(strict=False, reason="an empty bag once (1 of 3 runs, with two other suites on the same domain; 3 of 3 alone): kept non-blocking until shown stable under load")
 def test_a_stopping_node_delivers_its_queued_samples_to_a_lagging_recorder(tmp_path):
     """Issue 20, item 8: `reactor-sim record` started by hand lagged behind a lockstep run on a loaded machine;
     the runner stopped the nodes and the samples still queued in their writers were lost (the bag ended at

@@ -1,9 +1,9 @@
 """The suite, one pytest process per test file, and its totals in one closing line.
 
 Each file gets a process of its own so that what one file leaves in its process (rclpy contexts, Fast DDS
-participants, a teardown thread that never returns, environment variables) cannot reach the next one: in a
-single process such leftovers made later files' probes fail to discover their nodes. Arguments are passed to
-every pytest run; test files among them (tests/test_*.py, with or without ::node ids) choose the files.
+participants, a teardown thread that never returns, environment variables) cannot reach the next one.
+Arguments are passed to every pytest run; test files among them (tests/test_*.py, with or without ::node ids)
+choose the files.
 """
 from __future__ import annotations
 
