@@ -57,7 +57,9 @@ def test_lockstep_waits_for_a_stopped_controller_and_completes_as_the_offline_ru
     from reactor_sim.core.experiment import load_experiment
     from reactor_sim.core.simulate import run_experiment
 
-    path = experiment_file(tmp_path, "pid_setpoint", unique("slow_controller"), 300.0, controller_timeout=2.0)
+    # 2 000 s (40 000 samples): long enough in wall time on an idle machine (~2 000 samples/s) for the stop to
+    # come while the loop runs (300 s ended before it in a fresh-clone run)
+    path = experiment_file(tmp_path, "pid_setpoint", unique("slow_controller"), 2000.0, controller_timeout=2.0)
     csv = tmp_path / "run.csv"
     with start_runner(path, "--json", "--csv", str(csv)) as runner:
         wait_started(runner)
