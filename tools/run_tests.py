@@ -1,4 +1,4 @@
-"""The suite, one pytest process per test file, and its totals in one closing line.
+"""The suite, one pytest process per test file, and its totals in two closing lines (plain, then as pytest).
 
 Each file gets a process of its own so that what one file leaves in its process (rclpy contexts, Fast DDS
 participants, a teardown thread that never returns, environment variables) cannot reach the next one.
@@ -33,6 +33,15 @@ def counts_of(closing_line: str) -> dict:
     return found
 
 
+def pytest_closing_line(passed: int, failed: int, skipped: int, seconds: float) -> str:
+    """The totals in the form of pytest's own last line, which CI reads to count the tests that ran."""
+    parts = [f"{failed} failed"] if failed else []
+    parts.append(f"{passed} passed")
+    if skipped:
+        parts.append(f"{skipped} skipped")
+    return f"{'=' * 20} {', '.join(parts)} in {seconds:.2f}s {'=' * 20}"
+
+
 def main(arguments: list[str]) -> int:
     files, options = chosen_files(arguments)
     totals = {name: 0 for name in COUNTS}
@@ -56,8 +65,10 @@ def main(arguments: list[str]) -> int:
     elapsed = time.monotonic() - start
     if broken:
         print(f"files with failures: {' '.join(broken)}")
+    failed = totals["failed"] + totals["errors"]
     print(f"{len(files)} files in {elapsed:.0f} s")
-    print(f"suite: {totals['passed']} passed, {totals['failed'] + totals['errors']} failed, {totals['skipped']} skipped")
+    print(f"suite: {totals['passed']} passed, {failed} failed, {totals['skipped']} skipped")
+    print(pytest_closing_line(totals["passed"], failed, totals["skipped"], elapsed))
     return 1 if broken else 0
 
 
