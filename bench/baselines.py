@@ -18,7 +18,7 @@ import math
 
 import numpy as np
 
-from reactor_sim.core.jit import jit
+from reactor_sim.jit import jit
 from reactor_sim.core.simulate import DIVERGENCE_LIMIT, sample_times
 
 ZERO_CELSIUS_IN_KELVIN = 273.15

@@ -44,7 +44,8 @@ sys.path.insert(0, str(ROOT))
 from bench.baselines import compiled_float_run, numpy_batch_run, python_float_run  # noqa: E402
 from reactor_control.core.tuning.objective import Objective  # noqa: E402
 from reactor_control.core.tuning.pso import PSOSettings, minimize  # noqa: E402
-from reactor_sim.core import jit, metrics, simulate  # noqa: E402
+from reactor_sim import jit  # noqa: E402
+from reactor_sim.core import metrics, simulate  # noqa: E402
 from reactor_sim.core.experiment import load_experiment  # noqa: E402
 from reactor_sim.core.model import steady_input  # noqa: E402
 from reactor_sim.core.simulate import load_compiled  # noqa: E402

@@ -20,7 +20,7 @@ sys.path.insert(0, str(ROOT))
 
 from bench.baselines import numpy_batch_run, python_float_run  # noqa: E402
 from reactor_control.core.controllers import Gains  # noqa: E402
-from reactor_sim.core import jit  # noqa: E402
+from reactor_sim import jit  # noqa: E402
 from reactor_sim.core.experiment import load_experiment  # noqa: E402
 from reactor_sim.core.simulate import load_compiled, run_experiment  # noqa: E402
 from reactor_sim.tools.progress import Progress  # noqa: E402

@@ -120,7 +120,7 @@ def test_numba_cache_goes_to_the_user_cache_directory(tmp_path):
     assert list((tmp_path / "reactor_sim" / "numba").rglob("*.nbi"))      # numba's cache index, written there
     readonly = tmp_path / "readonly"
     readonly.mkdir(mode=0o500)
-    out = subprocess.run([sys.executable, "-c", "import reactor_sim.core.jit as j; print(j.CACHE_DIR)"],
+    out = subprocess.run([sys.executable, "-c", "import reactor_sim.jit as j; print(j.CACHE_DIR)"],
                          env={**env, "XDG_CACHE_HOME": str(readonly / "cache")}, cwd=ROOT, capture_output=True,
                          text=True, check=True).stdout.split()[-1]
     if os.geteuid() != 0:      # root writes anywhere

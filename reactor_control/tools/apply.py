@@ -6,7 +6,7 @@ Controller.configure, or none of it; a rejection comes back with the node's reas
 """
 from __future__ import annotations
 
-from reactor_sim.tools.errors import UserError
+from reactor_sim.errors import UserError
 
 SERVICE_TIMEOUT_S = 10.0
 

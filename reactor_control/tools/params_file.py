@@ -7,9 +7,9 @@ from pathlib import Path
 import yaml
 
 from reactor_control.core.controllers import CONTROLLER_TYPES, Gains, gain_errors
-from reactor_sim.core.bounded_yaml import BoundedYAMLError, load_file
+from reactor_sim.bounded_yaml import BoundedYAMLError, load_file
 from reactor_sim.tools import arguments
-from reactor_sim.tools.errors import UserError
+from reactor_sim.errors import UserError
 
 PARAMETER_ORDER = ("controller_type", "kp", "ki", "kd", "alpha", "beta", "n", "sigma", "tf", "gap", "gap_filter", "gap_kp",
                    "gap_ki")
@@ -44,7 +44,7 @@ def write_params(path, controller_type: str, gains: dict, header: str) -> None:
 
 def load_controller_params(path) -> tuple[str, Gains]:
     """(controller_type, Gains) of a params file; gains it does not name keep their defaults. Read as an
-    experiment file is (reactor_sim.core.bounded_yaml: a regular file of at most 1 MiB, no aliases, bounded
+    experiment file is (reactor_sim.bounded_yaml: a regular file of at most 1 MiB, no aliases, bounded
     depth, unique keys)."""
     path = Path(path)
     try:

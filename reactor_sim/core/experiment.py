@@ -53,7 +53,8 @@ from pathlib import Path
 from reactor_control.core.cascade import CascadeSettings, whole_samples
 from reactor_control.core.nmpc import NMPCSettings
 from reactor_control.core.controllers import Gains, gain_errors
-from reactor_sim.core import bounded_yaml, metrics
+from reactor_sim import bounded_yaml
+from reactor_sim.core import metrics
 from reactor_sim.core.interface import GRAPH, MIN_SAMPLE_TIME_S, parameter
 from reactor_sim.core.model import ReactorParameters, singular_start, steady_input
 from reactor_sim.core.profiles import DISTURBANCE_PROFILES, SETPOINT_PROFILES, ProfileError, Step, profile_from_spec
@@ -153,7 +154,7 @@ def load_experiment(path) -> Experiment:
 
 
 def read_experiment_text(path) -> tuple[str, object]:
-    """(text, parsed YAML) of an experiment file, read by reactor_sim.core.bounded_yaml (size, file type,
+    """(text, parsed YAML) of an experiment file, read by reactor_sim.bounded_yaml (size, file type,
     UTF-8, aliases, depth, duplicate keys); ExperimentError naming the file otherwise."""
     try:
         text = bounded_yaml.read_text(path)

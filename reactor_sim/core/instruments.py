@@ -28,7 +28,7 @@ import math
 
 import numpy as np
 
-from reactor_sim.core.jit import jit
+from reactor_sim.jit import jit
 from reactor_sim.core.model import ReactorParameters, rk4_inputs_lane
 
 #: Columns of a sensor row: noise σ (°C), quantisation q (°C), delay D (samples, a whole number).

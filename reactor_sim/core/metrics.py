@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from reactor_sim.core.jit import jit
+from reactor_sim.jit import jit
 
 SETTLING_BASE_FINAL = "final_value"
 SETTLING_BASE_STEP = "step"

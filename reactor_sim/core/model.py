@@ -15,7 +15,7 @@ from functools import cached_property
 
 import numpy as np
 
-from reactor_sim.core.jit import jit
+from reactor_sim.jit import jit
 
 CELSIUS = "celsius"
 KELVIN = "kelvin"

@@ -9,7 +9,7 @@ Arrhenius law's overflow band, see ``divergence_cause``), are frozen and flagged
 A *lane* is one closed loop. Lanes may differ in everything: gains and law (one law row each), model
 constants (one plant row each), initial state, integral preset and profile samples. ``closed_loop_lanes``
 is the kernel; every array it takes is listed there, with its shape, in one place. It is compiled twice from
-that one source (reactor_sim.core.jit.lane_kernels): in parallel for batches, serially
+that one source (reactor_sim.jit.lane_kernels): in parallel for batches, serially
 (``closed_loop_lanes_serial``) for a single lane, so one-lane runs (``reactor-sim simulate``, ``reproduce``)
 never compile the parallel kernel. ``run_lanes`` calls the one that fits from numpy arrays, ``run_experiment``
 from an Experiment with one gain set or a batch of them.
@@ -26,7 +26,7 @@ from reactor_sim.core.instruments import (SENSOR_COLUMNS, SENSOR_DELAY, SENSOR_N
                                           VALVE_COLUMNS, VALVE_DEADBAND, VALVE_INITIAL, VALVE_LAG, VALVE_RATE_LIMIT,
                                           plant_step_lane, positioner_lane, reading_lane, sensor_row,
                                           valve_position_lane, valve_rows)
-from reactor_sim.core.jit import lane_kernels, lanes_one_at_a_time, prange
+from reactor_sim.jit import lane_kernels, lanes_one_at_a_time, prange
 from reactor_sim.core.model import (ReactorParameters, arrhenius_singular_band, derivatives, rk4_stable_step,
                                     rk4_step, steady_input)
 from reactor_sim.core.protocol import (START_BUMPLESS, START_COLUMNS, START_OUTPUT, START_SETPOINT, start_rows,

@@ -24,8 +24,8 @@ from rosbags.rosbag2 import Reader, ReaderError, StoragePlugin, Writer
 from rosbags.serde import SerdeError
 from rosbags.typesys import Stores, TypesysError, get_typestore
 
-from reactor_sim.tools.errors import UserError
-from reactor_sim.core import bounded_yaml
+from reactor_sim.errors import UserError
+from reactor_sim import bounded_yaml
 from reactor_sim.core.experiment import Experiment, ExperimentError, experiment_from_text
 from reactor_sim.core.interface import TOPIC_TYPES
 
@@ -35,7 +35,7 @@ GRID_TOLERANCE_NS = 1000
 #: what reading a damaged bag raises inside rosbags (TypeError: an MCAP file that ends right after its magic).
 READ_ERRORS = (ReaderError, SerdeError, OSError, EOFError, ValueError, KeyError, IndexError, AssertionError,
                struct.error, TypeError)
-#: metadata.yaml is read by the bounded reader first (reactor_sim.core.bounded_yaml; it holds the stored experiment)
+#: metadata.yaml is read by the bounded reader first (reactor_sim.bounded_yaml; it holds the stored experiment)
 MAX_METADATA_BYTES = 16 << 20
 
 TYPESTORE = get_typestore(Stores.ROS2_JAZZY)

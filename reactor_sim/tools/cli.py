@@ -10,7 +10,7 @@ import argparse
 import importlib
 import sys
 
-from reactor_sim.tools.errors import UserError, one_line
+from reactor_sim.errors import UserError, one_line
 
 SUBCOMMANDS = {
     "simulate": ("reactor_sim.tools.commands.simulate", "simulate an experiment file offline"),

@@ -43,7 +43,7 @@ from pathlib import Path
 from typing import Callable, Iterable
 from urllib.parse import urlsplit
 
-from reactor_sim.tools.errors import UserError
+from reactor_sim.errors import UserError
 from reactor_sim.tools.progress import Progress
 
 ALLOWED_FAILURES = 5
@@ -448,7 +448,7 @@ def on_one_thread(function: Callable, *args):
     __main__ first, and where that imports numba (a script, a bench) numba has read its thread count before
     the worker's environment is set; a kernel compiled later (a cold cache) then re-read the variable and
     failed ("Cannot set NUMBA_NUM_THREADS to a different value once the threads have been launched")."""
-    from reactor_sim.core.jit import set_threads
+    from reactor_sim.jit import set_threads
 
     set_threads(1)
     return function(*args)

@@ -13,7 +13,7 @@ import sys
 
 from reactor_sim.tools import arguments
 from reactor_sim.tools.bag import read_run
-from reactor_sim.tools.errors import UserError
+from reactor_sim.errors import UserError
 from reactor_sim.core.experiment import evaluate, load_experiment
 from reactor_sim.tools.report import format_table, metrics_json, metrics_report, plot_runs
 from reactor_sim.tools.thesis import CONTROLLER_LABELS, TESTS

@@ -14,7 +14,7 @@ from reactor_control.core.tuning.relay import TYREUS_LUYBEN_RULES, RelayError, R
     tyreus_luyben
 from reactor_control.tools.params_file import check_params_path, write_params
 from reactor_sim.core.experiment import load_experiment
-from reactor_sim.tools.errors import UserError
+from reactor_sim.errors import UserError
 from reactor_sim.tools.report import format_value
 from reactor_sim.tools.thesis import TESTS, thesis_experiment_paths
 

@@ -24,7 +24,7 @@ from reactor_control.tools.params_file import check_params_path, write_params
 from reactor_sim.core import metrics
 from reactor_sim.core.experiment import load_experiment
 from reactor_sim.core.tclab_plant import LabSettings
-from reactor_sim.tools.errors import UserError
+from reactor_sim.errors import UserError
 from reactor_sim.tools.progress import Progress
 
 #: the PSO box of [kp, ki, kd] (u per °C, per °C·s, per °C/s): around the relay-tuned gains, a decade each way

@@ -29,7 +29,7 @@ from reactor_sim.core import montecarlo
 from reactor_sim.core.experiment import load_experiment
 from reactor_sim.core.simulate import DIVERGENCE_LIMIT
 from reactor_sim.tools import arguments
-from reactor_sim.tools.errors import UserError, one_line
+from reactor_sim.errors import UserError, one_line
 from reactor_sim.tools import dask_engine
 from reactor_sim.tools.dask_engine import EngineError, ProgressBar
 from reactor_sim.tools.study import (DEFAULT_CHUNK, MAX_SAMPLES, check_temperature_limit, initial_temperature_error,

@@ -37,7 +37,7 @@ from reactor_control.core.tuning.robust import (DEFAULT_FILTER_BOUNDS, DEFAULT_G
 from reactor_sim.core.experiment import load_experiment
 from reactor_sim.core.simulate import run_experiment
 from reactor_sim.tools import arguments, dask_engine
-from reactor_sim.tools.errors import UserError, one_line
+from reactor_sim.errors import UserError, one_line
 from reactor_sim.tools.progress import Progress
 from reactor_sim.tools.study import initial_temperature_error, run_study, temperature_limit_of
 from reactor_sim.tools.report import format_value, plot_runs
