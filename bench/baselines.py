@@ -1,7 +1,7 @@
 """Baselines of the benchmarks, NOT the package's code: the loops the compiled closed loop is measured against.
 
 1. ``numpy_batch_run``: a faithful copy of the numpy-broadcast batch path the package had before the
-   compiled core (main at commit 7c2e3ff: reactor_sim/core/model.py rk4_step/derivatives,
+   compiled core (main at commit 7c2e3ff: reactor_sim/plant/model.py rk4_step/derivatives,
    reactor_control/core/controllers.py Controller.update/reset, reactor_sim/core/simulate.py
    closed_loop), every gain an array over the batch, one numpy operation per term and sample.
 2. ``python_float_run``: the same loop for one gain set in plain Python floats with math.exp, the

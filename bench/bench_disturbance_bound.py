@@ -17,9 +17,9 @@ from pathlib import Path
 import numpy as np
 
 from reactor_sim.core.experiment import load_experiment
-from reactor_sim.core.instruments import plant_step_lane
+from reactor_sim.plant.instruments import plant_step_lane
 from reactor_sim.core.protocol import steady_start_output
-from reactor_sim.core.realism import scenario_draws
+from reactor_sim.plant.realism import scenario_draws
 
 CONFIG = Path(__file__).resolve().parent.parent / "config" / "realistic_tdof_npid_disturbance.yaml"
 SHUT_TIMES = (0.0, 0.05, 0.1, 0.15, 0.2, 0.25, 0.3)

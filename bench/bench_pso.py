@@ -45,9 +45,10 @@ from bench.baselines import compiled_float_run, numpy_batch_run, python_float_ru
 from reactor_control.core.tuning.objective import Objective  # noqa: E402
 from reactor_control.core.tuning.pso import PSOSettings, minimize  # noqa: E402
 from reactor_sim import jit  # noqa: E402
-from reactor_sim.core import metrics, simulate  # noqa: E402
+from reactor_sim.plant import metrics  # noqa: E402
+from reactor_sim.core import simulate  # noqa: E402
 from reactor_sim.core.experiment import load_experiment  # noqa: E402
-from reactor_sim.core.model import steady_input  # noqa: E402
+from reactor_sim.plant.model import steady_input  # noqa: E402
 from reactor_sim.core.simulate import load_compiled  # noqa: E402
 from reactor_sim.tools.progress import Progress  # noqa: E402
 

@@ -33,8 +33,8 @@ from reactor_sim.core import montecarlo
 from reactor_sim.core.cascade_simulation import run_cascade
 from reactor_sim.core.experiment import load_experiment
 from reactor_sim.core.nmpc_simulation import run_nmpc
-from reactor_sim.core.optimal_control import optimal_jacket
-from reactor_sim.core.realism import realism_from_spec
+from reactor_sim.plant.optimal_control import optimal_jacket
+from reactor_sim.plant.realism import realism_from_spec
 from reactor_sim.core.sampled_plant import SampledPlant
 from reactor_sim.core.simulate import SimulationResult, run_experiment
 

@@ -21,8 +21,8 @@ import pytest
 from reactor_control.core.controllers import Controller, Gains
 from reactor_sim.core.experiment import load_experiment
 from reactor_sim.core.interface import LOOKAHEAD
-from reactor_sim.core.model import ReactorParameters, rk4_step
-from reactor_sim.core.profiles import Exponential, Step
+from reactor_sim.plant.model import ReactorParameters, rk4_step
+from reactor_sim.plant.profiles import Exponential, Step
 from reactor_sim.core.simulate import run_experiment
 from tests.ros_cli import Cli
 from tests.rosgraph import NodeProcess, ros_context, ros_env, wait_until

@@ -12,7 +12,7 @@ import pytest
 
 from conftest import CONFIG
 from reactor_sim.core.experiment import ExperimentError, experiment_from_text
-from reactor_sim.core.model import (RK4_REAL_STABILITY_LIMIT, ReactorParameters, arrhenius_singular_band,
+from reactor_sim.plant.model import (RK4_REAL_STABILITY_LIMIT, ReactorParameters, arrhenius_singular_band,
                                     rate_constants, rk4_amplification, rk4_stable_step, rk4_step,
                                     singular_start)
 from reactor_sim.core.simulate import run_experiment

@@ -15,7 +15,7 @@ import pytest
 
 from conftest import CONFIG
 from reactor_sim import bounded_yaml
-from reactor_sim.core import metrics
+from reactor_sim.plant import metrics
 from reactor_sim.core.experiment import ExperimentError, experiment_from_text, load_experiment
 from reactor_sim.tools import cli
 from reactor_sim.tools.bag import EXPERIMENT_KEY, BagWriter

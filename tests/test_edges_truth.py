@@ -100,7 +100,7 @@ def test_sensor_settings_beyond_their_range_are_one_line_in_every_command(tmp_pa
 
 def test_sensor_settings_live_and_the_noise_floor_cannot_overflow():
     from reactor_sim.core.interface import parameter
-    from reactor_sim.core.realism import Realism, setting_error
+    from reactor_sim.plant.realism import Realism, setting_error
 
     assert parameter("plant", "noise_std").problem(1e308) == "noise_std: 1e+308 out of range [0.0, 1000.0]"
     assert parameter("plant", "delay").problem(10 ** 9) == "delay: 1000000000 out of range [0, 100000]"
@@ -289,7 +289,7 @@ def test_optimize_with_the_celsius_law_moves_from_its_guess_to_the_optimum(capsy
 
 def test_optimize_prints_the_plants_max_temperature_and_warns_when_it_exceeds_the_limit(capsys):
     from reactor_sim.core.experiment import load_experiment
-    from reactor_sim.core.optimal_control import optimal_jacket, simulate_input
+    from reactor_sim.plant.optimal_control import optimal_jacket, simulate_input
 
     code, report, err = optimize_json([JACKET, "--intervals", "120", "--jacket-t-max", "90"], capsys)
     jacket = report["results"][1]
@@ -344,7 +344,7 @@ def test_the_offline_loop_holds_the_law_over_a_schedule_to_1e308(tmp_path):
 
 # --- 4: a profile's table is bounded ------------------------------------------------------------------------------
 def test_a_table_or_schedule_beyond_10000_pairs_is_refused_in_one_line():
-    from reactor_sim.core.profiles import SETPOINT_PROFILES, ProfileError, profile_from_spec
+    from reactor_sim.plant.profiles import SETPOINT_PROFILES, ProfileError, profile_from_spec
 
     pairs = [[float(k), 25.0] for k in range(10_001)]
     for profile, key in (("table", "points"), ("schedule", "steps")):

@@ -6,7 +6,7 @@ DDS to real node processes.
 The test process plays the other nodes: it answers the plant's samples (lockstep protocol,
 docs/architecture.md) with fuzzed control_input and disturbance, and feeds the controller fuzzed temperature
 and setpoint samples. Proof that no bad value is ever integrated or computed with: the plant's temperature
-trajectory equals, to the last bit, an offline RK4 run (reactor_sim.core.model) with the clamped / held inputs,
+trajectory equals, to the last bit, an offline RK4 run (reactor_sim.plant.model) with the clamped / held inputs,
 and the controller's u equals the core Controller fed with the held values. Every rejection is counted on
 `diagnostics`, and the counts equal what was sent.
 """
@@ -21,7 +21,7 @@ import numpy as np
 import pytest
 
 from reactor_control.core.controllers import Controller, Gains
-from reactor_sim.core.model import ReactorParameters, rk4_step
+from reactor_sim.plant.model import ReactorParameters, rk4_step
 from reactor_sim.core.ros_names import status_node
 from tests import fuzz_inputs as fuzz
 from tests.rosgraph import NodeProcess, ros_context, ros_env, spin_for, wait_until

@@ -14,7 +14,7 @@ import pytest
 
 from reactor_control.core.controllers import Controller, Gains, law_rows
 from reactor_sim.core.experiment import load_experiment
-from reactor_sim.core.model import ReactorParameters, rk4_step
+from reactor_sim.plant.model import ReactorParameters, rk4_step
 from reactor_sim.core.simulate import lane_outputs, run_experiment, run_lanes
 
 pytestmark = pytest.mark.core

@@ -3,7 +3,7 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from reactor_sim.core.model import ReactorParameters, derivatives, rate_constants, rk4_step, steady_input
+from reactor_sim.plant.model import ReactorParameters, derivatives, rate_constants, rk4_step, steady_input
 
 pytestmark = pytest.mark.core
 

@@ -1,4 +1,4 @@
-"""The yield-optimal batch (reactor_sim.core.optimal_control, `reactor-sim optimize`): the published benchmark,
+"""The yield-optimal batch (reactor_sim.plant.optimal_control, `reactor-sim optimize`): the published benchmark,
 the thesis' constants (free temperature and the jacket as it is), path limits, the setpoint it writes.
 
 Coarse grids here (the command's default is 360 intervals); each solve takes well under a second.
@@ -9,10 +9,10 @@ import numpy as np
 import pytest
 
 from reactor_sim.core.experiment import load_experiment
-from reactor_sim.core.model import ReactorParameters, derivatives
-from reactor_sim.core.optimal_control import (casadi_derivatives, optimal_jacket, optimal_temperature,
+from reactor_sim.plant.model import ReactorParameters, derivatives
+from reactor_sim.plant.optimal_control import (casadi_derivatives, optimal_jacket, optimal_temperature,
                                                simulate_input)
-from reactor_sim.core.profiles import SETPOINT_PROFILES, ProfileError, Table, profile_from_spec, spec_of
+from reactor_sim.plant.profiles import SETPOINT_PROFILES, ProfileError, Table, profile_from_spec, spec_of
 from reactor_sim.tools.cli import main as cli_main
 
 pytestmark = pytest.mark.core

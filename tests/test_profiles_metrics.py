@@ -4,8 +4,8 @@ import math
 import numpy as np
 import pytest
 
-from reactor_sim.core import metrics
-from reactor_sim.core.profiles import (DISTURBANCE_PROFILES, SETPOINT_PROFILES, Exponential, Noise, ProfileError,
+from reactor_sim.plant import metrics
+from reactor_sim.plant.profiles import (DISTURBANCE_PROFILES, SETPOINT_PROFILES, Exponential, Noise, ProfileError,
                                   profile_from_spec, spec_of)
 
 pytestmark = pytest.mark.core

@@ -13,10 +13,10 @@ from conftest import CONFIG, ROOT
 from reactor_control.core.controllers import Controller, Gains
 from reactor_sim.core import montecarlo
 from reactor_sim.core.experiment import ExperimentError, experiment_from_dict, load_experiment
-from reactor_sim.core.instruments import (DelayLine, plant_step_lane, positioner_lane, reading_lane,
+from reactor_sim.plant.instruments import (DelayLine, plant_step_lane, positioner_lane, reading_lane,
                                           valve_position_lane)
-from reactor_sim.core.model import ReactorParameters, derivatives_lane, rk4_step, steady_input
-from reactor_sim.core.realism import (UNCERTAIN_KEYS, Realism, noise_stream, realism_from_spec, scenario_draws,
+from reactor_sim.plant.model import ReactorParameters, derivatives_lane, rk4_step, steady_input
+from reactor_sim.plant.realism import (UNCERTAIN_KEYS, Realism, noise_stream, realism_from_spec, scenario_draws,
                                       setting_error)
 from reactor_sim.core.simulate import run_experiment
 
@@ -247,7 +247,7 @@ def test_noise_reaches_the_controller_metrics_use_the_true_temperature():
     result = run_experiment(experiment)
     assert np.std(result.y_measured - result.y) == pytest.approx(0.05, rel=0.05)
     chunk = montecarlo.run_chunk(experiment, experiment.gains, "tdof_npid", [0])
-    from reactor_sim.core import metrics
+    from reactor_sim.plant import metrics
     assert chunk.figures["IAE"][0] == metrics.iae(result.t, result.ys, result.y)   # sample 0: stream 0
     assert chunk.figures["travel"][0] == metrics.total_variation(result.u) > 100   # the noisy thesis loop
 
@@ -283,7 +283,7 @@ def test_percentiles_count_an_unsettled_run_as_the_worst():
 def test_bands_under_noise_are_at_least_the_sensor_noise_floor():
     """Without noise the thesis' band (2 % of M_peak) is unchanged; with σ the band is at least 2σ of the
     reading error, on the true temperature, in evaluate (simulate, run) and in the Monte Carlo figures alike."""
-    from reactor_sim.core import metrics
+    from reactor_sim.plant import metrics
     from reactor_sim.core.experiment import evaluate
     assert Realism().band_floor == 0.0
     assert Realism(noise_std=0.05).band_floor == pytest.approx(0.1)

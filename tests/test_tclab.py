@@ -19,8 +19,8 @@ from reactor_control.core.tuning.lab import closed_loop, fit_lag_model, pso_tune
 from reactor_control.core.tuning.pso import PSOSettings  # noqa: E402
 from reactor_control.core.tuning.relay import tyreus_luyben  # noqa: E402
 from reactor_sim.core.experiment import ExperimentError, experiment_from_dict, load_experiment  # noqa: E402
-from reactor_sim.core.metrics import iae  # noqa: E402
-from reactor_sim.core.tclab_plant import LabSettings  # noqa: E402
+from reactor_sim.plant.metrics import iae  # noqa: E402
+from reactor_sim.plant.tclab_plant import LabSettings  # noqa: E402
 
 EXPERIMENT = ROOT / "config" / "tclab_step.yaml"
 DOMAIN_ID = 77

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from reactor_control.core.tuning.relay import RelayError, RelaySettings, relay_test, rule_description, tyreus_luyben
-from reactor_sim.core.model import ReactorParameters, steady_input
+from reactor_sim.plant.model import ReactorParameters, steady_input
 
 pytestmark = pytest.mark.core
 

@@ -7,12 +7,12 @@ if [ ! -x .venv/bin/python ]; then
   "$PYTHON" -m venv .venv
 fi
 . .venv/bin/activate
-if ! python -c "import rclpy, rosbags, scipy, matplotlib, reactor_sim.core.model" >/dev/null 2>&1 \
+if ! python -c "import rclpy, rosbags, scipy, matplotlib, reactor_sim.plant.model" >/dev/null 2>&1 \
    || [ requirements.txt -nt .venv/.installed ] || [ setup.py -nt .venv/.installed ]; then
   python -m pip install -q --upgrade pip 2>&1 | grep -v '^WARNING: Location' || true
   python -m pip install -q -r requirements.txt 2>&1 | grep -v '^WARNING: Location' || true
   python -m pip install -q -e . 2>&1 | grep -v '^WARNING: Location' | grep -iE 'error' || true
-  python -c "import rclpy, rosbags, scipy, matplotlib, reactor_sim.core.model"
+  python -c "import rclpy, rosbags, scipy, matplotlib, reactor_sim.plant.model"
   touch .venv/.installed
 fi
 # The live view's test client (tests/test_live_view.py): the npm packages pinned by tests/live_client/package-lock.json,

@@ -46,7 +46,7 @@ from typing import NamedTuple
 import numpy as np
 
 from reactor_sim.jit import jit
-from reactor_sim.core.model import U_MAX, U_MIN
+from reactor_sim.plant.model import U_MAX, U_MIN
 
 CONTROLLER_TYPES = ("pid", "npid", "tdof_npid")
 FILTER_COEFFICIENT = "coefficient"

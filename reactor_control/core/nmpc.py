@@ -1,7 +1,7 @@
 """Economic NMPC of the batch (the literature baseline): maximise C_B(t_f) over the rest of the batch.
 
 Every ``period`` s the controller measures x = [C_A, C_B, T], solves the yield problem of
-reactor_sim.core.optimal_control from x to the end of the batch (shrinking horizon: one control move per
+reactor_sim.plant.optimal_control from x to the end of the batch (shrinking horizon: one control move per
 period up to t_f, Radau collocation, u ∈ [0, 1], optional T ≤ T_max and |du/dt| ≤ rate on the moves,
 the first move against the u applied now) and applies the first move until the next solve.
 
@@ -19,8 +19,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from reactor_sim.core.model import ReactorParameters
-from reactor_sim.core.optimal_control import (COLLOCATION_DEGREE, MAX_INTERVALS, casadi_derivatives,
+from reactor_sim.plant.model import ReactorParameters
+from reactor_sim.plant.optimal_control import (COLLOCATION_DEGREE, MAX_INTERVALS, casadi_derivatives,
                                                collocation_matrices)
 
 #: IPOPT starts from the shifted previous primal-dual solution, close to the bounds it was at

@@ -21,7 +21,7 @@ from sensor_msgs.msg import JointState, Temperature
 from reactor_control.core.cascade import CascadeSettings, ProductTrim
 from reactor_sim.core import interface
 from reactor_sim.core.node_defaults import SETPOINT_FIELDS
-from reactor_sim.core.profiles import SETPOINT_PROFILES
+from reactor_sim.plant.profiles import SETPOINT_PROFILES
 from reactor_sim.ros.diagnostics import WARN_THROTTLE_S
 from reactor_sim.ros.node_runtime import NodeStartError, run_node
 from reactor_sim.ros.parameters import ACCEPTED, rejected

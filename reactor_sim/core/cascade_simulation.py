@@ -9,7 +9,7 @@ import numpy as np
 
 from reactor_control.core.cascade import ProductTrim
 from reactor_control.core.controllers import Controller
-from reactor_sim.core.model import steady_input
+from reactor_sim.plant.model import steady_input
 from reactor_sim.core.protocol import START_SETPOINT
 from reactor_sim.core.sampled_plant import SampledPlant
 from reactor_sim.core.simulate import SimulationResult, sample_times

@@ -31,7 +31,7 @@ cascade:                           # optional: outer loop on C_B trimming the se
   seed: 0
 realism: {seed: 0, sensor: {noise_std: 0.05}, actuator: {lag: 0.5}, uncertainty: {}}   # see realism.py
 tclab: {hardware: false, speedup: 1.0, ambient: 23.0, seed: 0, port: ""}   # optional: the Temperature Control
-                                   # Lab in the plant's place (reactor_sim.core.tclab_plant; the tclab node)
+                                   # Lab in the plant's place (reactor_sim.plant.tclab_plant; the tclab node)
 nmpc:                              # optional: the yield NMPC in the controller's place (reactor_control.core.nmpc)
   period: 60.0                     # s between solves, a whole number of samples
   t_max: .inf                      # path limit T <= t_max, °C
@@ -54,14 +54,14 @@ from reactor_control.core.cascade import CascadeSettings, whole_samples
 from reactor_control.core.nmpc import NMPCSettings
 from reactor_control.core.controllers import Gains, gain_errors
 from reactor_sim import bounded_yaml
-from reactor_sim.core import metrics
+from reactor_sim.plant import metrics
 from reactor_sim.core.interface import GRAPH, MIN_SAMPLE_TIME_S, parameter
-from reactor_sim.core.model import ReactorParameters, singular_start, steady_input
-from reactor_sim.core.profiles import DISTURBANCE_PROFILES, SETPOINT_PROFILES, ProfileError, Step, profile_from_spec
+from reactor_sim.plant.model import ReactorParameters, singular_start, steady_input
+from reactor_sim.plant.profiles import DISTURBANCE_PROFILES, SETPOINT_PROFILES, ProfileError, Step, profile_from_spec
 from reactor_sim.core.protocol import PROTOCOL_BUMPLESS, PROTOCOL_THESIS, PROTOCOLS, before_test, steady_start_output
-from reactor_sim.core.realism import Realism, RealismError, realism_from_spec
+from reactor_sim.plant.realism import Realism, RealismError, realism_from_spec
 from reactor_sim.core.ros_names import namespace_error
-from reactor_sim.core.tclab_plant import LabSettings
+from reactor_sim.plant.tclab_plant import LabSettings
 
 METRIC_KINDS = ("setpoint", "disturbance", "tracking")
 TOP_KEYS = {"name", "description", "h", "duration", "plant", "controller", "setpoint", "disturbance", "metrics",

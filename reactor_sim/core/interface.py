@@ -25,9 +25,9 @@ from reactor_control.core.controllers import ANTI_WINDUP_MODES, CONTROLLER_TYPES
 from reactor_control.core.nmpc import IPOPT_MAX_ITERATIONS, NMPCSettings
 from reactor_control.core.tuning.relay import TYREUS_LUYBEN_RULES
 from reactor_sim.core import node_defaults
-from reactor_sim.core.model import ARRHENIUS_UNITS, U_MAX, U_MIN, ReactorParameters
+from reactor_sim.plant.model import ARRHENIUS_UNITS, U_MAX, U_MIN, ReactorParameters
 from reactor_sim.core.node_defaults import H
-from reactor_sim.core.profiles import DISTURBANCE_PROFILES, PAIR_FIELDS, SETPOINT_PROFILES
+from reactor_sim.plant.profiles import DISTURBANCE_PROFILES, PAIR_FIELDS, SETPOINT_PROFILES
 
 #: parameter types, named as rclpy's Parameter.Type members (lower case)
 TYPES = ("bool", "integer", "double", "string", "bool_array", "integer_array", "double_array", "string_array")
@@ -223,7 +223,7 @@ PAIRED_LOCKSTEP = "answer each sample once both temperature and setpoint of its 
 
 
 def model_constants(text: str) -> tuple[Parameter, ...]:
-    """The model's constants (reactor_sim.core.model.ReactorParameters, thesis Table 5.1), read-only."""
+    """The model's constants (reactor_sim.plant.model.ReactorParameters, thesis Table 5.1), read-only."""
     defaults = ReactorParameters()
     return (Parameter("arrhenius_unit", "string", defaults.arrhenius_unit, "temperature unit inside the Arrhenius "
                       "terms", choices=ARRHENIUS_UNITS, read_only=True),
@@ -316,7 +316,7 @@ CONTROLLER = (
     lockstep(PAIRED_LOCKSTEP),
 )
 
-#: the tclab node: the Temperature Control Lab in the plant's place (reactor_sim.core.tclab_plant); T1 on
+#: the tclab node: the Temperature Control Lab in the plant's place (reactor_sim.plant.tclab_plant); T1 on
 #: temperature, heater 1 = 100·u from control_input, heater 2 = 100·d from disturbance
 TCLAB = (
     sample_time(1.0),

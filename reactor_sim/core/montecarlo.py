@@ -27,11 +27,11 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from reactor_control.core.controllers import Gains, law_rows
-from reactor_sim.core import metrics
-from reactor_sim.core.instruments import sensor_row, valve_rows
-from reactor_sim.core.model import steady_input, steady_input_rows
+from reactor_sim.plant import metrics
+from reactor_sim.plant.instruments import sensor_row, valve_rows
+from reactor_sim.plant.model import steady_input, steady_input_rows
 from reactor_sim.core.protocol import START_OUTPUT, before_test, start_rows
-from reactor_sim.core.realism import Realism, noise_matrix, scenario_draws
+from reactor_sim.plant.realism import Realism, noise_matrix, scenario_draws
 from reactor_sim.core.simulate import (DIVERGENCE_LIMIT, SimulationResult, experiment_samples, lane_outputs,
                                        run_experiment, run_lanes, sample_times)
 

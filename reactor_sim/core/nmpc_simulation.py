@@ -8,7 +8,7 @@ import numpy as np
 
 from reactor_control.core.cascade import whole_samples
 from reactor_control.core.nmpc import YieldNMPC
-from reactor_sim.core.model import steady_input
+from reactor_sim.plant.model import steady_input
 from reactor_sim.core.sampled_plant import SampledPlant
 from reactor_sim.core.simulate import SimulationResult, sample_times
 

@@ -13,7 +13,7 @@ from __future__ import annotations
 import math
 from dataclasses import MISSING, fields
 
-from reactor_sim.core.profiles import DISTURBANCE_PROFILES, PAIR_FIELDS, SETPOINT_PROFILES
+from reactor_sim.plant.profiles import DISTURBANCE_PROFILES, PAIR_FIELDS, SETPOINT_PROFILES
 
 H = 0.05
 PLANT = {"h": H, "initial_state": [0.0, 0.0, 25.0], "end_time": 200.0}

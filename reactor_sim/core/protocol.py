@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from reactor_sim.core.model import U_MAX, U_MIN, steady_input_rows
+from reactor_sim.plant.model import U_MAX, U_MIN, steady_input_rows
 
 PROTOCOL_BUMPLESS = "bumpless"
 PROTOCOL_THESIS = "thesis"

@@ -15,10 +15,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from reactor_sim.core.instruments import DelayLine, plant_step_lane, positioner_lane, reading_lane
-from reactor_sim.core.model import ReactorParameters
+from reactor_sim.plant.instruments import DelayLine, plant_step_lane, positioner_lane, reading_lane
+from reactor_sim.plant.model import ReactorParameters
 from reactor_sim.core.protocol import START_OUTPUT, start_rows
-from reactor_sim.core.realism import noise_stream, scenario_draws
+from reactor_sim.plant.realism import noise_stream, scenario_draws
 
 
 class SampledPlant:

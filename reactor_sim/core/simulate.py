@@ -22,16 +22,16 @@ from dataclasses import dataclass
 import numpy as np
 
 from reactor_control.core.controllers import Gains, law_rows, law_start_integral, law_update
-from reactor_sim.core.instruments import (SENSOR_COLUMNS, SENSOR_DELAY, SENSOR_NOISE_STD, SENSOR_QUANTIZATION,
+from reactor_sim.plant.instruments import (SENSOR_COLUMNS, SENSOR_DELAY, SENSOR_NOISE_STD, SENSOR_QUANTIZATION,
                                           VALVE_COLUMNS, VALVE_DEADBAND, VALVE_INITIAL, VALVE_LAG, VALVE_RATE_LIMIT,
                                           plant_step_lane, positioner_lane, reading_lane, sensor_row,
                                           valve_position_lane, valve_rows)
 from reactor_sim.jit import lane_kernels, lanes_one_at_a_time, prange
-from reactor_sim.core.model import (ReactorParameters, arrhenius_singular_band, derivatives, rk4_stable_step,
+from reactor_sim.plant.model import (ReactorParameters, arrhenius_singular_band, derivatives, rk4_stable_step,
                                     rk4_step, steady_input)
 from reactor_sim.core.protocol import (START_BUMPLESS, START_COLUMNS, START_OUTPUT, START_SETPOINT, start_rows,
                                        thesis_start_rows)
-from reactor_sim.core.realism import noise_stream
+from reactor_sim.plant.realism import noise_stream
 
 DIVERGENCE_LIMIT = 1e7
 
@@ -43,14 +43,14 @@ def closed_loop_lanes(plant, law, x0, start, ys, d, sensor, noise, valve, h, div
     Inputs (float64, C-contiguous). Every per-lane array has L rows, or 1 row shared by all lanes:
 
     ========== ================ ==========================================================================
-    plant      (L|1, PLANT_COLUMNS)  model constants, columns PLANT_* (reactor_sim.core.model; ReactorParameters.row)
+    plant      (L|1, PLANT_COLUMNS)  model constants, columns PLANT_* (reactor_sim.plant.model; ReactorParameters.row)
     law        (L|1, LAW_COLUMNS)    control law, columns LAW_* (reactor_control.core.controllers.law_rows)
     x0         (L|1, 3)          initial state [C_A, C_B, T]
     start      (L|1, START_COLUMNS)  the controller's start: u before the test, ys before it, bumpless (1) or
                                  the thesis' preset (0) (protocol.start_rows)
     ys         (L|1, K)          setpoint samples ys_k (°C), the profile sampled at t_k beforehand
     d          (L|1, K)          disturbance samples d_k (°C/s, added to dT/dt)
-    sensor     (L|1, SENSOR_COLUMNS)  σ, q, delay D (reactor_sim.core.instruments)
+    sensor     (L|1, SENSOR_COLUMNS)  σ, q, delay D (reactor_sim.plant.instruments)
     noise      (L|1, K)          the sensor's standard normal draws z_k (a lane's noise stream)
     valve      (L|1, VALVE_COLUMNS)   lag τ, rate limit ρ, deadband b, initial position (instruments)
     h          float             RK4 step (the law's own h is its column LAW_H)

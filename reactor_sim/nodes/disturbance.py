@@ -1,6 +1,6 @@
 """disturbance node: d(t) added to dT/dt (°C/s) on `disturbance` (sensor_msgs/JointState, name [d]).
 
-Profiles: constant, step, schedule, pulse, ramp, sine, seeded noise from reactor_sim.core.profiles; every
+Profiles: constant, step, schedule, pulse, ramp, sine, seeded noise from reactor_sim.plant.profiles; every
 field is a ROS parameter changeable at run time (see reactor_sim.ros.profile_node.ProfileNode).
 """
 from __future__ import annotations
@@ -8,7 +8,7 @@ from __future__ import annotations
 from sensor_msgs.msg import JointState
 
 from reactor_sim.core.node_defaults import DISTURBANCE_FIELDS
-from reactor_sim.core.profiles import DISTURBANCE_PROFILES
+from reactor_sim.plant.profiles import DISTURBANCE_PROFILES
 from reactor_sim.ros.node_runtime import run_node
 from reactor_sim.ros.profile_node import ProfileNode
 

@@ -1,4 +1,4 @@
-"""plant node: the reactor model (thesis eq. 3.25) integrated by the compiled reactor_sim.core.model.rk4_lane.
+"""plant node: the reactor model (thesis eq. 3.25) integrated by the compiled reactor_sim.plant.model.rk4_lane.
 
 Publishes `temperature`, `concentrations` and `/clock` (sim time); subscribes `control_input` and
 `disturbance`. Lockstep (docs/architecture.md): sample k is published, and the plant takes the RK4 step
@@ -7,7 +7,7 @@ k → k+1 only with the control_input and disturbance stamped t_k; /clock ticks 
 h / real_time_factor wall seconds with the latest inputs; a controller silent for longer than
 controller_timeout is replaced by failsafe_u until it answers again.
 
-Realism (reactor_sim.core.instruments, the same stages as the offline loop): a sensor stage publishes on
+Realism (reactor_sim.plant.instruments, the same stages as the offline loop): a sensor stage publishes on
 `temperature` what a sensor reads (noise σ·z_k from the seeded stream (noise_seed, noise_stream), quantisation,
 delay in samples) and the truth on `true_temperature`; the valve (positioner deadband, lag τ, rate limit) moves
 towards the received u over each step exactly (instruments.plant_step_lane, the offline loop's step).
@@ -44,10 +44,12 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState, Temperature
 from std_srvs.srv import Trigger
 
-from reactor_sim.core import instruments, interface
-from reactor_sim.core.instruments import DelayLine, plant_step_lane, positioner_lane, reading_lane
-from reactor_sim.core.model import U_MAX, U_MIN, ReactorParameters, load_compiled, singular_start
-from reactor_sim.core.realism import NOISE_STREAM, setting_error
+from reactor_sim.plant import instruments
+
+from reactor_sim.core import interface
+from reactor_sim.plant.instruments import DelayLine, plant_step_lane, positioner_lane, reading_lane
+from reactor_sim.plant.model import U_MAX, U_MIN, ReactorParameters, load_compiled, singular_start
+from reactor_sim.plant.realism import NOISE_STREAM, setting_error
 from reactor_sim.ros.diagnostics import WARN_THROTTLE_S, Diagnostics
 from reactor_sim.ros.node_runtime import NodeStartError, run_node
 from reactor_sim.ros.parameters import ACCEPTED, RCLPY_PARAMETERS, TableNode, declare, rejected

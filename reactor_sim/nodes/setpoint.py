@@ -1,4 +1,4 @@
-"""setpoint node: the setpoint ys(t) on `setpoint` (sensor_msgs/Temperature, °C), from reactor_sim.core.profiles.
+"""setpoint node: the setpoint ys(t) on `setpoint` (sensor_msgs/Temperature, °C), from reactor_sim.plant.profiles.
 
 Profiles: constant, step, schedule of steps, the exponential trajectory of eq. 3.20; every field is a
 ROS parameter changeable at run time (see reactor_sim.ros.profile_node.ProfileNode).
@@ -8,7 +8,7 @@ from __future__ import annotations
 from sensor_msgs.msg import Temperature
 
 from reactor_sim.core.node_defaults import SETPOINT_FIELDS
-from reactor_sim.core.profiles import SETPOINT_PROFILES
+from reactor_sim.plant.profiles import SETPOINT_PROFILES
 from reactor_sim.ros.node_runtime import run_node
 from reactor_sim.ros.profile_node import ProfileNode
 

@@ -1,6 +1,6 @@
 """tclab node: the Temperature Control Lab (hardware or its emulator) in the plant's place.
 
-A thin wrapper of reactor_sim.core.tclab_plant.Lab with the plant's topics: publishes T1 on `temperature`
+A thin wrapper of reactor_sim.plant.tclab_plant.Lab with the plant's topics: publishes T1 on `temperature`
 (and on `true_temperature`: the lab has no other truth than its reading) and `/clock` (lab time); takes
 heater 1 = 100·u from `control_input` and heater 2 = 100·d from `disturbance`. Lockstep (the emulator only):
 the protocol of docs/architecture.md, as the plant node runs it: sample k is published, and the lab runs to
@@ -23,8 +23,8 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState, Temperature
 
 from reactor_sim.core import interface
-from reactor_sim.core.model import U_MAX, U_MIN
-from reactor_sim.core.tclab_plant import Lab, LabError, LabSettings
+from reactor_sim.plant.model import U_MAX, U_MIN
+from reactor_sim.plant.tclab_plant import Lab, LabError, LabSettings
 from reactor_sim.ros.diagnostics import WARN_THROTTLE_S, Diagnostics
 from reactor_sim.ros.node_runtime import NodeStartError, run_node
 from reactor_sim.ros.parameters import ACCEPTED, RCLPY_PARAMETERS, TableNode, declare, rejected

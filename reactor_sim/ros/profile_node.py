@@ -8,7 +8,7 @@ from dataclasses import fields as dataclass_fields
 from rosgraph_msgs.msg import Clock
 
 from reactor_sim.core import interface
-from reactor_sim.core.profiles import MAX_PAIRS, PAIR_FIELDS, ProfileError, profile_from_spec
+from reactor_sim.plant.profiles import MAX_PAIRS, PAIR_FIELDS, ProfileError, profile_from_spec
 from reactor_sim.ros.diagnostics import Diagnostics
 from reactor_sim.ros.node_runtime import NodeStartError
 from reactor_sim.ros.parameters import ACCEPTED, RCLPY_PARAMETERS, TableNode, declare, rejected
@@ -18,7 +18,7 @@ from reactor_sim.ros.stamps import NANOSECONDS, sample_stamp_ns, sample_time, se
 
 
 class ProfileNode(TableNode):
-    """Base of the setpoint and disturbance nodes: a reactor_sim.core.profiles profile as ROS parameters.
+    """Base of the setpoint and disturbance nodes: a reactor_sim.plant.profiles profile as ROS parameters.
 
     Parameters (reactor_sim.core.interface.NODES[NODE_NAME]): ``profile`` (its name) and every field of every
     profile in ``KINDS``, each with a value

@@ -10,8 +10,8 @@ import math
 
 from reactor_sim.core import interface
 from reactor_sim.core.experiment import Experiment
-from reactor_sim.core.model import ReactorParameters
-from reactor_sim.core.profiles import PAIR_FIELDS, spec_of
+from reactor_sim.plant.model import ReactorParameters
+from reactor_sim.plant.profiles import PAIR_FIELDS, spec_of
 
 
 def format_parameter(value) -> str:

@@ -5,7 +5,7 @@ from __future__ import annotations
 import math
 
 from reactor_sim.core import montecarlo
-from reactor_sim.core.model import arrhenius_singular_band
+from reactor_sim.plant.model import arrhenius_singular_band
 from reactor_sim.core.simulate import DIVERGENCE_LIMIT
 from reactor_sim.tools.dask_engine import map_tasks
 

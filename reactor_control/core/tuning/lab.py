@@ -1,4 +1,4 @@
-"""Tuning on the Temperature Control Lab (reactor_sim.core.tclab_plant): its closed loop, the relay test, PSO.
+"""Tuning on the Temperature Control Lab (reactor_sim.plant.tclab_plant): its closed loop, the relay test, PSO.
 
 The loop is the graph's, sample by sample, with the project's one law (Controller): at t_k = k·h the lab reads
 y_k = T1, the controller answers u_k from (ys_k, y_k) (its first sample starts it with the integral preset to
@@ -30,9 +30,9 @@ from scipy.optimize import least_squares
 from reactor_control.core.controllers import Controller, Gains
 from reactor_control.core.tuning.pso import PSOSettings, minimize
 from reactor_control.core.tuning.relay import Relay, RelayError, RelayResult, measure_limit_cycle
-from reactor_sim.core import metrics
+from reactor_sim.plant import metrics
 from reactor_sim.core.simulate import sample_times
-from reactor_sim.core.tclab_plant import Lab, LabSettings
+from reactor_sim.plant.tclab_plant import Lab, LabSettings
 
 
 @dataclass

@@ -26,10 +26,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from reactor_control.core.controllers import Gains
-from reactor_sim.core import metrics
-from reactor_sim.core.metrics import chatter_count, total_variation
+from reactor_sim.plant import metrics
+from reactor_sim.plant.metrics import chatter_count, total_variation
 from reactor_sim.core.experiment import evaluate
-from reactor_sim.core.model import steady_input
+from reactor_sim.plant.model import steady_input
 from reactor_sim.core.simulate import experiment_samples, lane_outputs, run_experiment
 
 TUNED_PARAMETERS = {"npid": ("kp", "ki", "kd"), "tdof_npid": ("kp", "ki", "kd", "alpha", "beta")}
@@ -183,7 +183,7 @@ def bang_bang_bound(experiment, secant_iterations: int = 6) -> dict:
     y on ys and holds it), found per step by the secant method on one RK4 step of the model (y_k+1 is
     affine in u up to the reaction terms). 25 → 50 °C on the thesis model: IAE 81.56, no overshoot.
     """
-    from reactor_sim.core.model import rk4_step
+    from reactor_sim.plant.model import rk4_step
     from reactor_sim.core.simulate import sample_times
 
     t = sample_times(experiment.h, experiment.duration)

@@ -28,7 +28,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from reactor_sim.core.model import ReactorParameters, rk4_step, steady_input
+from reactor_sim.plant.model import ReactorParameters, rk4_step, steady_input
 from reactor_sim.core.simulate import sample_times
 
 TYREUS_LUYBEN_RULES = {

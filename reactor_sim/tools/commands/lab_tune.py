@@ -21,9 +21,9 @@ from reactor_control.core.tuning.lab import closed_loop, fit_lag_model, pso_tune
 from reactor_control.core.tuning.pso import PSOSettings
 from reactor_control.core.tuning.relay import TYREUS_LUYBEN_RULES, RelayError, rule_description, tyreus_luyben
 from reactor_control.tools.params_file import check_params_path, write_params
-from reactor_sim.core import metrics
+from reactor_sim.plant import metrics
 from reactor_sim.core.experiment import load_experiment
-from reactor_sim.core.tclab_plant import LabSettings
+from reactor_sim.plant.tclab_plant import LabSettings
 from reactor_sim.errors import UserError
 from reactor_sim.tools.progress import Progress
 

@@ -1,4 +1,4 @@
-"""`reactor-sim optimize EXPERIMENT.yaml`: the yield-optimal batch (CasADi + IPOPT, reactor_sim.core.optimal_control).
+"""`reactor-sim optimize EXPERIMENT.yaml`: the yield-optimal batch (CasADi + IPOPT, reactor_sim.plant.optimal_control).
 
 Takes the reactor, the initial state and the duration from the experiment file and prints two optima of
 C_B(t_f): the free-temperature problem (T the control, --t-min..--t-max) and the jacket as it is (u ∈ [0, 1],
@@ -17,7 +17,7 @@ import sys
 import yaml
 
 from reactor_sim.core.experiment import load_experiment, read_experiment_text
-from reactor_sim.core.optimal_control import (MAX_INTERVALS, OptimisationError, optimal_jacket, optimal_temperature,
+from reactor_sim.plant.optimal_control import (MAX_INTERVALS, OptimisationError, optimal_jacket, optimal_temperature,
                                               simulate_input)
 from reactor_sim.tools import arguments
 from reactor_sim.tools.progress import Progress

@@ -29,7 +29,7 @@ import math
 import numpy as np
 
 from reactor_sim.jit import jit
-from reactor_sim.core.model import ReactorParameters, rk4_inputs_lane
+from reactor_sim.plant.model import ReactorParameters, rk4_inputs_lane
 
 #: Columns of a sensor row: noise σ (°C), quantisation q (°C), delay D (samples, a whole number).
 (SENSOR_NOISE_STD, SENSOR_QUANTIZATION, SENSOR_DELAY) = range(3)

@@ -47,7 +47,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from reactor_sim.core.model import ReactorParameters
+from reactor_sim.plant.model import ReactorParameters
 
 REALISM_KEYS = {"seed", "sensor", "actuator", "uncertainty", "groups", "correlations"}
 SENSOR_KEYS = {"noise_std", "quantization", "delay"}
@@ -348,7 +348,7 @@ class ScenarioBatch:
     """The sampled plants of some sample indices: per-lane model constants and initial states."""
 
     indices: np.ndarray
-    plant: np.ndarray                   # (n, PLANT_COLUMNS) plant rows (reactor_sim.core.model)
+    plant: np.ndarray                   # (n, PLANT_COLUMNS) plant rows (reactor_sim.plant.model)
     initial_state: np.ndarray           # (n, 3)
     profile_finals: dict = field(default_factory=dict)   # drawn PROFILE_KEYS entry -> (n,) final values
 

@@ -10,7 +10,7 @@ The batch A → B → C (eq. 3.25) exists to make B: maximise C_B(t_f) over one 
 
 Both are transcribed by Radau collocation (degree 3 on each of N equal intervals, control piecewise
 constant per interval) and solved by IPOPT. The CasADi model is ``casadi_derivatives``; it equals
-reactor_sim.core.model.derivatives (tests/test_optimal_control.py checks it).
+reactor_sim.plant.model.derivatives (tests/test_optimal_control.py checks it).
 """
 from __future__ import annotations
 
@@ -20,7 +20,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from reactor_sim.core.model import (KELVIN, ZERO_CELSIUS_IN_KELVIN, ReactorParameters, arrhenius_singular_band,
+from reactor_sim.plant.model import (KELVIN, ZERO_CELSIUS_IN_KELVIN, ReactorParameters, arrhenius_singular_band,
                                     rate_constants, rk4_step)
 
 COLLOCATION_DEGREE = 3
@@ -61,7 +61,7 @@ class OptimalOperation:
         return float(self.c_b[-1])
 
     def setpoint_spec(self) -> dict:
-        """The optimal temperature as a setpoint profile (piecewise-linear table, reactor_sim.core.profiles)."""
+        """The optimal temperature as a setpoint profile (piecewise-linear table, reactor_sim.plant.profiles)."""
         return {"profile": "table", "points": [[float(t), float(v)] for t, v in zip(self.t, self.temperature)]}
 
 
