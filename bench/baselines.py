@@ -2,7 +2,7 @@
 
 1. ``numpy_batch_run``: a faithful copy of the numpy-broadcast batch path the package had before the
    compiled core (main at commit 7c2e3ff: reactor_sim/plant/model.py rk4_step/derivatives,
-   reactor_control/core/controllers.py Controller.update/reset, reactor_sim/core/simulate.py
+   reactor_control/laws/controllers.py Controller.update/reset, reactor_sim/core/simulate.py
    closed_loop), every gain an array over the batch, one numpy operation per term and sample.
 2. ``python_float_run``: the same loop for one gain set in plain Python floats with math.exp, the
    strongest loop without a compiler (``float_loop``);

@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from reactor_control.core.nmpc import YieldNMPC
+from reactor_control.laws.nmpc import YieldNMPC
 from reactor_sim.core.experiment import load_experiment
 from reactor_sim.core.nmpc_simulation import run_nmpc
 

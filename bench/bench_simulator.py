@@ -19,7 +19,7 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 from bench.baselines import numpy_batch_run, python_float_run  # noqa: E402
-from reactor_control.core.controllers import Gains  # noqa: E402
+from reactor_control.laws.controllers import Gains  # noqa: E402
 from reactor_sim import jit  # noqa: E402
 from reactor_sim.core.experiment import load_experiment  # noqa: E402
 from reactor_sim.core.simulate import load_compiled, run_experiment  # noqa: E402

@@ -26,8 +26,8 @@ from pathlib import Path
 
 import numpy as np
 
-from reactor_control.core.cascade import ProductTrim
-from reactor_control.core.controllers import Controller
+from reactor_control.laws.cascade import ProductTrim
+from reactor_control.laws.controllers import Controller
 from reactor_control.tools.params_file import load_controller_params
 from reactor_sim.core import montecarlo
 from reactor_sim.core.cascade_simulation import run_cascade

@@ -1,5 +1,5 @@
 name: nmpc_kelvin
-description: 'The yield NMPC (reactor_control.core.nmpc: shrinking horizon to the batch end, one move of u per 60 s, Radau
+description: 'The yield NMPC (reactor_control.laws.nmpc: shrinking horizon to the batch end, one move of u per 60 s, Radau
   collocation, IPOPT) in the controller''s place, C_A = 1, T = 25 degC, Kelvin Arrhenius; the setpoint (not used by the NMPC)
   is the jacket optimum''s temperature of config/optimal_trajectory_kelvin.yaml, for comparison.'
 protocol: thesis

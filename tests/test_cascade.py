@@ -1,4 +1,4 @@
-"""The outer loop of the cascade (reactor_control.core.cascade): analyser timing, delay, noise, the law, its
+"""The outer loop of the cascade (reactor_control.laws.cascade): analyser timing, delay, noise, the law, its
 validation and the experiment file's cascade section; the cascade node alone over Fast DDS: its setpoint
 answers concentrations with the law's value, live parameters are validated with a reason."""
 from __future__ import annotations
@@ -15,7 +15,7 @@ from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState, Temperature
 
-from reactor_control.core.cascade import CascadeSettings, ProductTrim
+from reactor_control.laws.cascade import CascadeSettings, ProductTrim
 from reactor_sim.core.experiment import ExperimentError, experiment_from_dict
 from reactor_sim.ros.qos import SAMPLE_QOS
 from reactor_sim.ros.stamps import sample_stamp_ns, set_stamp, stamp_ns

@@ -18,7 +18,7 @@ import time
 import numpy as np
 import pytest
 
-from reactor_control.core.controllers import Controller, Gains
+from reactor_control.laws.controllers import Controller, Gains
 from reactor_sim.core.experiment import load_experiment
 from reactor_sim.core.interface import LOOKAHEAD
 from reactor_sim.plant.model import ReactorParameters, rk4_step

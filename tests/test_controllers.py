@@ -5,7 +5,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from reactor_control.core.controllers import Controller, Gains, gain_errors, nonlinear_gain
+from reactor_control.laws.controllers import Controller, Gains, gain_errors, nonlinear_gain
 
 pytestmark = pytest.mark.core
 

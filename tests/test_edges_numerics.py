@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from conftest import CONFIG
-from reactor_control.core.controllers import Controller, nonlinear_gain
+from reactor_control.laws.controllers import Controller, nonlinear_gain
 from reactor_sim.core.experiment import load_experiment
 
 pytestmark = pytest.mark.core

@@ -20,7 +20,7 @@ import time
 import numpy as np
 import pytest
 
-from reactor_control.core.controllers import Controller, Gains
+from reactor_control.laws.controllers import Controller, Gains
 from reactor_sim.plant.model import ReactorParameters, rk4_step
 from reactor_sim.core.ros_names import status_node
 from tests import fuzz_inputs as fuzz

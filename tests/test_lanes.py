@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from reactor_control.core.controllers import Controller, Gains, law_rows
+from reactor_control.laws.controllers import Controller, Gains, law_rows
 from reactor_sim.core.experiment import load_experiment
 from reactor_sim.plant.model import ReactorParameters, rk4_step
 from reactor_sim.core.simulate import lane_outputs, run_experiment, run_lanes
@@ -112,7 +112,7 @@ def test_divergence_freezes_the_lane_and_flags_it():
 
 def test_numba_cache_goes_to_the_user_cache_directory(tmp_path):
     env = {k: v for k, v in os.environ.items() if k != "NUMBA_CACHE_DIR"}
-    code = ("import numba; from reactor_control.core.controllers import nonlinear_gain; nonlinear_gain(1.0, 2.0); "
+    code = ("import numba; from reactor_control.laws.controllers import nonlinear_gain; nonlinear_gain(1.0, 2.0); "
             "print(numba.config.CACHE_DIR)")
     out = subprocess.run([sys.executable, "-c", code], env={**env, "XDG_CACHE_HOME": str(tmp_path)}, cwd=ROOT,
                          capture_output=True, text=True, check=True).stdout.split()[-1]

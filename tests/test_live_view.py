@@ -29,7 +29,7 @@ if not (CLIENT.parent / "node_modules" / "@foxglove" / "ws-protocol").is_dir():
     pytest.skip("tests/live_client/node_modules is missing (tools/install.sh runs npm ci there)",
                 allow_module_level=True)
 
-from reactor_control.core.controllers import Gains  # noqa: E402
+from reactor_control.laws.controllers import Gains  # noqa: E402
 from reactor_sim.core import interface  # noqa: E402
 from reactor_sim.core.experiment import load_experiment  # noqa: E402
 from reactor_sim.core.simulate import run_experiment  # noqa: E402

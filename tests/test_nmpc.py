@@ -1,4 +1,4 @@
-"""The yield NMPC (reactor_control.core.nmpc): settings checks, closed loop near the jacket optimum on a short
+"""The yield NMPC (reactor_control.laws.nmpc): settings checks, closed loop near the jacket optimum on a short
 batch, a forced solver failure falls back to a safe u and is counted (core and node), never a crash; the nmpc
 node alone over Fast DDS answers temperature + concentrations with the core's move."""
 from __future__ import annotations
@@ -16,7 +16,7 @@ from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState, Temperature
 
-from reactor_control.core.nmpc import NMPCSettings, YieldNMPC
+from reactor_control.laws.nmpc import NMPCSettings, YieldNMPC
 from reactor_sim.core.experiment import ExperimentError, experiment_from_dict, load_experiment
 from reactor_sim.plant.model import ReactorParameters
 from reactor_sim.core.nmpc_simulation import run_nmpc

@@ -10,7 +10,7 @@ import pytest
 import yaml
 
 from conftest import CONFIG, ROOT
-from reactor_control.core.controllers import Controller, Gains
+from reactor_control.laws.controllers import Controller, Gains
 from reactor_sim.core import montecarlo
 from reactor_sim.core.experiment import ExperimentError, experiment_from_dict, load_experiment
 from reactor_sim.plant.instruments import (DelayLine, plant_step_lane, positioner_lane, reading_lane,

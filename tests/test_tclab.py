@@ -14,10 +14,10 @@ from conftest import ROOT
 
 pytest.importorskip("tclab", reason="the tclab package is not installed (tools/install.sh installs it)")
 
-from reactor_control.core.controllers import Gains  # noqa: E402
+from reactor_control.laws.controllers import Gains  # noqa: E402
 from reactor_control.core.tuning.lab import closed_loop, fit_lag_model, pso_tune, relay_test  # noqa: E402
 from reactor_control.core.tuning.pso import PSOSettings  # noqa: E402
-from reactor_control.core.tuning.relay import tyreus_luyben  # noqa: E402
+from reactor_control.laws.relay import tyreus_luyben  # noqa: E402
 from reactor_sim.core.experiment import ExperimentError, experiment_from_dict, load_experiment  # noqa: E402
 from reactor_sim.plant.metrics import iae  # noqa: E402
 from reactor_sim.plant.tclab_plant import LabSettings  # noqa: E402
@@ -170,7 +170,7 @@ def test_the_relay_autotuner_node_on_the_tclab_node_measures_what_the_offline_re
     import rclpy
     from diagnostic_msgs.msg import DiagnosticArray
 
-    from reactor_control.core.tuning.relay import START_UP_SWITCHES, measure_limit_cycle, upward_switches
+    from reactor_control.laws.relay import START_UP_SWITCHES, measure_limit_cycle, upward_switches
     from reactor_sim.ros.qos import DIAGNOSTICS_QOS
     from tests.rosgraph import NodeProcess, ros_context, ros_env, wait_until
 

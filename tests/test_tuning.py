@@ -5,7 +5,7 @@ import pytest
 import yaml
 
 from conftest import CONFIG
-from reactor_control.core.controllers import Gains
+from reactor_control.laws.controllers import Gains
 from reactor_control.core.tuning.objective import (CHATTER_LIMIT, Objective, Penalties, assess, bang_bang_bound,
                                               chatter_count, total_variation)
 from reactor_control.core.tuning.pso import PSOSettings, minimize

@@ -5,7 +5,7 @@ import pytest
 import yaml
 
 from conftest import CONFIG
-from reactor_control.core.controllers import Gains
+from reactor_control.laws.controllers import Gains
 from reactor_control.core.tuning.objective import assess
 from reactor_sim.tools.cli import main
 from reactor_sim.core.experiment import load_experiment

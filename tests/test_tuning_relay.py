@@ -3,7 +3,8 @@ relay, the hysteresis dependence, and the Tyreus-Luyben rules with their factors
 import numpy as np
 import pytest
 
-from reactor_control.core.tuning.relay import RelayError, RelaySettings, relay_test, rule_description, tyreus_luyben
+from reactor_control.laws.relay import RelayError, rule_description, tyreus_luyben
+from reactor_control.core.tuning.relay import RelaySettings, relay_test
 from reactor_sim.plant.model import ReactorParameters, steady_input
 
 pytestmark = pytest.mark.core

@@ -1,4 +1,4 @@
-"""cascade node: the outer loop on the product (reactor_control.core.cascade) in the setpoint node's place.
+"""cascade node: the outer loop on the product (reactor_control.laws.cascade) in the setpoint node's place.
 
 Subscribes `concentrations` (from the plant, [C_A, C_B]); the analyser takes C_B every `analyser_period` s,
 its reading (with `analyser_noise`, seeded) arrives `analyser_delay` s later; publishes on `setpoint` the
@@ -18,7 +18,7 @@ import math
 
 from sensor_msgs.msg import JointState, Temperature
 
-from reactor_control.core.cascade import CascadeSettings, ProductTrim
+from reactor_control.laws.cascade import CascadeSettings, ProductTrim
 from reactor_sim.core import interface
 from reactor_sim.core.node_defaults import SETPOINT_FIELDS
 from reactor_sim.plant.profiles import SETPOINT_PROFILES

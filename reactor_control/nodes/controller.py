@@ -1,4 +1,4 @@
-"""controller node: ROS parameters around one reactor_control.core.controllers.Controller (thesis ch. 4).
+"""controller node: ROS parameters around one reactor_control.laws.controllers.Controller (thesis ch. 4).
 
 Subscribes `temperature` and `setpoint`; publishes the saturated u on `control_input` and
 [e, p, i, d, u_raw, u] on `controller_state`, both stamped with the temperature sample they answer.
@@ -19,7 +19,7 @@ import math
 from sensor_msgs.msg import JointState, Temperature
 from std_srvs.srv import Trigger
 
-from reactor_control.core.controllers import Controller, Gains, gain_errors, load_compiled
+from reactor_control.laws.controllers import Controller, Gains, gain_errors, load_compiled
 from reactor_control.nodes.sample_pairing import SamplePairing
 from reactor_sim.core import interface
 from reactor_sim.ros.diagnostics import Diagnostics

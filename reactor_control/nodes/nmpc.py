@@ -1,4 +1,4 @@
-"""nmpc node: the yield NMPC (reactor_control.core.nmpc.YieldNMPC) in the controller's place.
+"""nmpc node: the yield NMPC (reactor_control.laws.nmpc.YieldNMPC) in the controller's place.
 
 Subscribes `temperature` and `concentrations` (the full state [C_A, C_B, T] of the plant); for each sample
 stamp with both, publishes u on `control_input` and [solve_time, iterations, fallbacks, u] on
@@ -18,8 +18,8 @@ import math
 
 from sensor_msgs.msg import JointState, Temperature
 
-from reactor_control.core.cascade import whole_samples
-from reactor_control.core.nmpc import NMPCSettings, YieldNMPC
+from reactor_control.laws.cascade import whole_samples
+from reactor_control.laws.nmpc import NMPCSettings, YieldNMPC
 from reactor_sim.core import interface
 from reactor_sim.plant.model import ReactorParameters
 from reactor_sim.ros.diagnostics import WARN_THROTTLE_S, Diagnostics

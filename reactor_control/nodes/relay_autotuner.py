@@ -2,10 +2,10 @@
 
 Started in the controller's place (same topics: subscribes `temperature` and `setpoint`, publishes the
 saturated u on `control_input`, samples paired by sample_pairing.SamplePairing as in the controller node),
-it drives the loop with the relay of reactor_control.core.tuning.relay (u = bias ± amplitude with hysteresis),
+it drives the loop with the relay of reactor_control.laws.relay (u = bias ± amplitude with hysteresis),
 records the limit cycle, and once `cycles` cycles after the start-up switches are in, measures Ku = 4d/(πa) and Pu
 (measure_limit_cycle), computes PID gains by the Tyreus-Luyben `rule` (tyreus_luyben) and hands the loop
-to a reactor_control.core.controllers.Controller with those gains, started by Controller.track from the last
+to a reactor_control.laws.controllers.Controller with those gains, started by Controller.track from the last
 relay output, so u continues without a jump. The result is on `diagnostics` (message "tuned: Ku=… Pu=…
 rule=… kp=… ki=… kd=…") and in the log. relay.py documents what Ku and Pu mean on this delay-free plant.
 """
@@ -16,10 +16,10 @@ import math
 
 from sensor_msgs.msg import JointState, Temperature
 
-from reactor_control.core.controllers import Controller, Gains, load_compiled
+from reactor_control.laws.controllers import Controller, Gains, load_compiled
 from reactor_control.nodes.sample_pairing import SamplePairing
-from reactor_control.core.tuning.relay import (START_UP_SWITCHES, Relay, RelayError, measure_limit_cycle,
-                                               tyreus_luyben, upward_switches)
+from reactor_control.laws.relay import (START_UP_SWITCHES, Relay, RelayError, measure_limit_cycle, tyreus_luyben,
+                                        upward_switches)
 from reactor_sim.core import interface
 from reactor_sim.plant.model import ReactorParameters, steady_input
 from reactor_sim.ros.diagnostics import Diagnostics

@@ -25,7 +25,7 @@ def apply_gains(node_name: str, controller_type: str, gains: dict, timeout: floa
 
     check_node_name(node_name)
     service = node_name.rstrip("/") + "/set_parameters_atomically"
-    from reactor_control.core.controllers import Gains
+    from reactor_control.laws.controllers import Gains
 
     names = ["controller_type"] + [name for name in Gains.field_names() if name in gains]
     request = SetParametersAtomically.Request()

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import yaml
 
-from reactor_control.core.controllers import CONTROLLER_TYPES, Gains, gain_errors
+from reactor_control.laws.controllers import CONTROLLER_TYPES, Gains, gain_errors
 from reactor_sim.bounded_yaml import BoundedYAMLError, load_file
 from reactor_sim.tools import arguments
 from reactor_sim.errors import UserError

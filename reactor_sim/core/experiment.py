@@ -21,7 +21,7 @@ disturbance: {profile: constant, value: 0}
 metrics: {kind: setpoint, band: 0.02, settling_base: final_value, w: 0.0}   # or disturbance | tracking
 graph: {mode: lockstep, real_time_factor: 1.0, namespace: pid_setpoint}
 reference: {Mp: 70.96, ts: 44.10, IAE: 293.73}  # figures to print beside ours (the thesis' rows)
-cascade:                           # optional: outer loop on C_B trimming the setpoint (reactor_control.core.cascade)
+cascade:                           # optional: outer loop on C_B trimming the setpoint (reactor_control.laws.cascade)
   product_reference: [[0, 0.0], [30, 0.02]]   # planned C_B*(t), [t, C_B] points (reactor-sim optimize --cascade-out)
   gain: 50.0                       # °C per unit of C_B deficit
   max_trim: 10.0                   # |ΔT| limit, °C
@@ -32,7 +32,7 @@ cascade:                           # optional: outer loop on C_B trimming the se
 realism: {seed: 0, sensor: {noise_std: 0.05}, actuator: {lag: 0.5}, uncertainty: {}}   # see realism.py
 tclab: {hardware: false, speedup: 1.0, ambient: 23.0, seed: 0, port: ""}   # optional: the Temperature Control
                                    # Lab in the plant's place (reactor_sim.plant.tclab_plant; the tclab node)
-nmpc:                              # optional: the yield NMPC in the controller's place (reactor_control.core.nmpc)
+nmpc:                              # optional: the yield NMPC in the controller's place (reactor_control.laws.nmpc)
   period: 60.0                     # s between solves, a whole number of samples
   t_max: .inf                      # path limit T <= t_max, °C
   rate_limit: .inf                 # path limit |du/dt|, 1/s
@@ -50,9 +50,9 @@ import math
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
-from reactor_control.core.cascade import CascadeSettings, whole_samples
-from reactor_control.core.nmpc import NMPCSettings
-from reactor_control.core.controllers import Gains, gain_errors
+from reactor_control.laws.cascade import CascadeSettings, whole_samples
+from reactor_control.laws.nmpc import NMPCSettings
+from reactor_control.laws.controllers import Gains, gain_errors
 from reactor_sim import bounded_yaml
 from reactor_sim.plant import metrics
 from reactor_sim.core.interface import GRAPH, MIN_SAMPLE_TIME_S, parameter

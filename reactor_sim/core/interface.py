@@ -20,10 +20,10 @@ import math
 import sys
 from dataclasses import dataclass, fields
 
-from reactor_control.core.cascade import CascadeSettings
-from reactor_control.core.controllers import ANTI_WINDUP_MODES, CONTROLLER_TYPES, DERIVATIVE_FILTERS, Gains
-from reactor_control.core.nmpc import IPOPT_MAX_ITERATIONS, NMPCSettings
-from reactor_control.core.tuning.relay import TYREUS_LUYBEN_RULES
+from reactor_control.laws.cascade import CascadeSettings
+from reactor_control.laws.controllers import ANTI_WINDUP_MODES, CONTROLLER_TYPES, DERIVATIVE_FILTERS, Gains
+from reactor_control.laws.nmpc import IPOPT_MAX_ITERATIONS, NMPCSettings
+from reactor_control.laws.relay import TYREUS_LUYBEN_RULES
 from reactor_sim.core import node_defaults
 from reactor_sim.plant.model import ARRHENIUS_UNITS, U_MAX, U_MIN, ReactorParameters
 from reactor_sim.core.node_defaults import H
@@ -286,7 +286,7 @@ GAIN_DESCRIPTIONS = {
     "gap_kp": ("proportional gain Kg of the gap path (0 with gap_ki 0: no gap path)", None),
     "gap_ki": ("integral gain Kgi of the gap path", None),
 }
-#: gains whose zero the law refuses (reactor_control.core.controllers.gain_errors)
+#: gains whose zero the law refuses (reactor_control.laws.controllers.gain_errors)
 POSITIVE_GAINS = ("n", "sigma")
 
 CONTROLLER = (
@@ -383,7 +383,7 @@ DISTURBANCE = profile_parameters("disturbance", DISTURBANCE_PROFILES, node_defau
                                  node_defaults.DISTURBANCE["profile"])
 
 CASCADE_DEFAULTS = {f.name: f.default for f in fields(CascadeSettings)}
-#: the cascade node: the setpoint node's parameters and the outer loop's (reactor_control.core.cascade)
+#: the cascade node: the setpoint node's parameters and the outer loop's (reactor_control.laws.cascade)
 CASCADE = (
     *SETPOINT,
     Parameter("gain", "double", float(CASCADE_DEFAULTS["gain"]), "°C of setpoint per unit of C_B deficit (K_c)",
@@ -405,7 +405,7 @@ CASCADE = (
 )
 
 NMPC_DEFAULTS = NMPCSettings()
-#: the nmpc node: the yield NMPC (reactor_control.core.nmpc) in the controller's place; the limits of
+#: the nmpc node: the yield NMPC (reactor_control.laws.nmpc) in the controller's place; the limits of
 #: NMPCSettings (nmpc_errors), the model's constants as the plant's
 NMPC = (
     Parameter("period", "double", NMPC_DEFAULTS.period, "s of sim time between solves (a whole number of samples "

@@ -26,7 +26,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from reactor_control.core.controllers import Gains, law_rows
+from reactor_control.laws.controllers import Gains, law_rows
 from reactor_sim.plant import metrics
 from reactor_sim.plant.instruments import sensor_row, valve_rows
 from reactor_sim.plant.model import steady_input, steady_input_rows

@@ -1,4 +1,4 @@
-"""Offline NMPC loop: reactor_control.core.nmpc.YieldNMPC on the plant's RK4, sample by sample as the
+"""Offline NMPC loop: reactor_control.laws.nmpc.YieldNMPC on the plant's RK4, sample by sample as the
 graph runs it: at t_k = k·h with k a multiple of the NMPC period the controller measures x_k (T through the
 sensor) and solves, between solves u is held; the plant (its valve, sampled_plant.py) steps with u_k and d_k.
 """
@@ -6,8 +6,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from reactor_control.core.cascade import whole_samples
-from reactor_control.core.nmpc import YieldNMPC
+from reactor_control.laws.cascade import whole_samples
+from reactor_control.laws.nmpc import YieldNMPC
 from reactor_sim.plant.model import steady_input
 from reactor_sim.core.sampled_plant import SampledPlant
 from reactor_sim.core.simulate import SimulationResult, sample_times

@@ -21,7 +21,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from reactor_control.core.controllers import Gains, law_rows, law_start_integral, law_update
+from reactor_control.laws.controllers import Gains, law_rows, law_start_integral, law_update
 from reactor_sim.plant.instruments import (SENSOR_COLUMNS, SENSOR_DELAY, SENSOR_NOISE_STD, SENSOR_QUANTIZATION,
                                           VALVE_COLUMNS, VALVE_DEADBAND, VALVE_INITIAL, VALVE_LAG, VALVE_RATE_LIMIT,
                                           plant_step_lane, positioner_lane, reading_lane, sensor_row,
@@ -44,7 +44,7 @@ def closed_loop_lanes(plant, law, x0, start, ys, d, sensor, noise, valve, h, div
 
     ========== ================ ==========================================================================
     plant      (L|1, PLANT_COLUMNS)  model constants, columns PLANT_* (reactor_sim.plant.model; ReactorParameters.row)
-    law        (L|1, LAW_COLUMNS)    control law, columns LAW_* (reactor_control.core.controllers.law_rows)
+    law        (L|1, LAW_COLUMNS)    control law, columns LAW_* (reactor_control.laws.controllers.law_rows)
     x0         (L|1, 3)          initial state [C_A, C_B, T]
     start      (L|1, START_COLUMNS)  the controller's start: u before the test, ys before it, bumpless (1) or
                                  the thesis' preset (0) (protocol.start_rows)

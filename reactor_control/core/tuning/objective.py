@@ -25,7 +25,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from reactor_control.core.controllers import Gains
+from reactor_control.laws.controllers import Gains
 from reactor_sim.plant import metrics
 from reactor_sim.plant.metrics import chatter_count, total_variation
 from reactor_sim.core.experiment import evaluate

@@ -12,7 +12,7 @@ reversals are the README's measure (metrics.chatter_count: sign reversals of the
 limit_e = reversal_limit (default 10, "no chattering") per 200 s of the test; a candidate over it pays more than
 any gain in J is worth, so the swarm keeps to quiet valves. Besides the measurement filter tf the swarm may tune
 the gap path (``tune_gap``: the derivative filter N, the gap g, its filter Tg and its gains Kg, Kgi;
-reactor_control.core.controllers): what a control engineer gives a loop on a noisy sensor.
+reactor_control.laws.controllers): what a control engineer gives a loop on a noisy sensor.
 
 IAE on the true temperature; IAE_e,s(θ_e) is the experiment file's own controller (for the thesis files: the
 thesis' gains) on the same plant with the same noise, so J_s = m + effort means "as good as the thesis on this
@@ -27,7 +27,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from reactor_control.core.controllers import Gains
+from reactor_control.laws.controllers import Gains
 from reactor_control.core.tuning.objective import (CHATTER_LIMIT, DEFAULT_SIGMA_BOUNDS, TUNED_PARAMETERS,
                                                    default_bounds, tuning_experiments)
 from reactor_sim.core.montecarlo import run_chunk

@@ -8,10 +8,10 @@ from __future__ import annotations
 
 import json
 
-from reactor_control.core.controllers import Gains
+from reactor_control.laws.controllers import Gains
 from reactor_control.core.tuning.objective import assess
-from reactor_control.core.tuning.relay import TYREUS_LUYBEN_RULES, RelayError, RelaySettings, relay_test, rule_description, \
-    tyreus_luyben
+from reactor_control.laws.relay import TYREUS_LUYBEN_RULES, RelayError, rule_description, tyreus_luyben
+from reactor_control.core.tuning.relay import RelaySettings, relay_test
 from reactor_control.tools.params_file import check_params_path, write_params
 from reactor_sim.core.experiment import load_experiment
 from reactor_sim.errors import UserError

@@ -16,10 +16,10 @@ import sys
 
 import numpy as np
 
-from reactor_control.core.controllers import Gains
+from reactor_control.laws.controllers import Gains
 from reactor_control.core.tuning.lab import closed_loop, fit_lag_model, pso_tune, relay_test
 from reactor_control.core.tuning.pso import PSOSettings
-from reactor_control.core.tuning.relay import TYREUS_LUYBEN_RULES, RelayError, rule_description, tyreus_luyben
+from reactor_control.laws.relay import TYREUS_LUYBEN_RULES, RelayError, rule_description, tyreus_luyben
 from reactor_control.tools.params_file import check_params_path, write_params
 from reactor_sim.plant import metrics
 from reactor_sim.core.experiment import load_experiment

@@ -73,7 +73,7 @@ def limit_warnings(jacket, check, t_max) -> list[str]:
 
 def write_experiment(path, source, operation, intervals, cascade: bool = False) -> None:
     """The source experiment file with its setpoint replaced by the optimal temperature; with ``cascade`` also a
-    cascade section whose planned product is the optimal C_B(t) (reactor_control.core.cascade)."""
+    cascade section whose planned product is the optimal C_B(t) (reactor_control.laws.cascade)."""
     data = read_experiment_text(source)[1]
     name = f"{data['name']}_{'cascade' if cascade else 'optimal'}"
     data["name"] = name

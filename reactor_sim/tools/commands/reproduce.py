@@ -9,7 +9,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from reactor_control.core.controllers import DERIVATIVE_FILTERS
+from reactor_control.laws.controllers import DERIVATIVE_FILTERS
 from reactor_sim.core.experiment import evaluate, load_experiment
 from reactor_sim.core.simulate import run_experiment
 from reactor_sim.tools.report import format_table, plot_runs

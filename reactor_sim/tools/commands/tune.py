@@ -27,7 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
-from reactor_control.core.controllers import Gains
+from reactor_control.laws.controllers import Gains
 from reactor_control.core.tuning.objective import (CHATTER_LIMIT, DEFAULT_SIGMA_BOUNDS, TUNED_PARAMETERS, Objective,
                                               Penalties, assess, bang_bang_bound, default_bounds)
 from reactor_control.core.tuning.pso import PSOSettings, minimize
