@@ -5,10 +5,10 @@ from __future__ import annotations
 import pytest
 
 from conftest import CONFIG
-from reactor_sim.core.cascade_simulation import run_cascade
-from reactor_sim.core.experiment import load_experiment
-from reactor_sim.core.nmpc_simulation import run_nmpc
-from reactor_sim.core.simulate import run_experiment
+from reactor_sim.loop.cascade_simulation import run_cascade
+from reactor_sim.loop.experiment import load_experiment
+from reactor_sim.loop.nmpc_simulation import run_nmpc
+from reactor_sim.loop.simulate import run_experiment
 
 pytestmark = pytest.mark.core
 

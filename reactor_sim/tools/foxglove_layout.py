@@ -12,7 +12,7 @@ from __future__ import annotations
 import json
 import sys
 
-from reactor_sim.core.interface import DIAGNOSTICS_TOPIC
+from reactor_sim.loop.interface import DIAGNOSTICS_TOPIC
 
 #: the namespace of config/foxglove_layout.json
 SHIPPED_NAMESPACE = "pid_setpoint"

@@ -22,7 +22,7 @@ from reactor_control.core.tuning.pso import PSOSettings
 from reactor_control.laws.relay import TYREUS_LUYBEN_RULES, RelayError, rule_description, tyreus_luyben
 from reactor_control.tools.params_file import check_params_path, write_params
 from reactor_sim.plant import metrics
-from reactor_sim.core.experiment import load_experiment
+from reactor_sim.loop.experiment import load_experiment
 from reactor_sim.plant.tclab_plant import LabSettings
 from reactor_sim.errors import UserError
 from reactor_sim.tools.progress import Progress

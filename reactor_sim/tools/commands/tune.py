@@ -34,8 +34,8 @@ from reactor_control.core.tuning.pso import PSOSettings, minimize
 from reactor_control.tools.params_file import PARAMETER_ORDER, check_params_path, write_params
 from reactor_control.core.tuning.robust import (DEFAULT_FILTER_BOUNDS, DEFAULT_GAP_BOUNDS as GAP_BOUNDS, RISKS,
                                                ScenarioObjective)
-from reactor_sim.core.experiment import load_experiment
-from reactor_sim.core.simulate import run_experiment
+from reactor_sim.loop.experiment import load_experiment
+from reactor_sim.loop.simulate import run_experiment
 from reactor_sim.tools import arguments, dask_engine
 from reactor_sim.errors import UserError, one_line
 from reactor_sim.tools.progress import Progress
@@ -202,7 +202,7 @@ def check_seeds(args) -> None:
 def holdout_evaluation(engine, args, report: dict) -> dict:
     """The tuned gains and each file's own on ``--holdout-samples`` plants of ``--holdout-seed``: per test, every
     metric's percentile summary (p50, p95 and their bootstrap SE)."""
-    from reactor_sim.core.montecarlo import summarize
+    from reactor_sim.loop.montecarlo import summarize
 
     evaluation = {}
     for path in report["experiments"]:
