@@ -42,8 +42,8 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 from bench.baselines import compiled_float_run, numpy_batch_run, python_float_run  # noqa: E402
-from reactor_control.core.tuning.objective import Objective  # noqa: E402
-from reactor_control.core.tuning.pso import PSOSettings, minimize  # noqa: E402
+from reactor_control.tuning.objective import Objective  # noqa: E402
+from reactor_control.tuning.pso import PSOSettings, minimize  # noqa: E402
 from reactor_sim import jit  # noqa: E402
 from reactor_sim.plant import metrics  # noqa: E402
 from reactor_sim.loop import simulate  # noqa: E402

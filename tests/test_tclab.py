@@ -15,8 +15,8 @@ from conftest import ROOT
 pytest.importorskip("tclab", reason="the tclab package is not installed (tools/install.sh installs it)")
 
 from reactor_control.laws.controllers import Gains  # noqa: E402
-from reactor_control.core.tuning.lab import closed_loop, fit_lag_model, pso_tune, relay_test  # noqa: E402
-from reactor_control.core.tuning.pso import PSOSettings  # noqa: E402
+from reactor_control.tuning.lab import closed_loop, fit_lag_model, pso_tune, relay_test  # noqa: E402
+from reactor_control.tuning.pso import PSOSettings  # noqa: E402
 from reactor_control.laws.relay import tyreus_luyben  # noqa: E402
 from reactor_sim.loop.experiment import ExperimentError, experiment_from_dict, load_experiment  # noqa: E402
 from reactor_sim.plant.metrics import iae  # noqa: E402

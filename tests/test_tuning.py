@@ -6,9 +6,9 @@ import yaml
 
 from conftest import CONFIG
 from reactor_control.laws.controllers import Gains
-from reactor_control.core.tuning.objective import (CHATTER_LIMIT, Objective, Penalties, assess, bang_bang_bound,
+from reactor_control.tuning.objective import (CHATTER_LIMIT, Objective, Penalties, assess, bang_bang_bound,
                                               chatter_count, total_variation)
-from reactor_control.core.tuning.pso import PSOSettings, minimize
+from reactor_control.tuning.pso import PSOSettings, minimize
 from reactor_sim.loop.experiment import load_experiment
 from reactor_sim.loop.simulate import run_experiment
 

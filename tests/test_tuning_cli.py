@@ -6,7 +6,7 @@ import yaml
 
 from conftest import CONFIG
 from reactor_control.laws.controllers import Gains
-from reactor_control.core.tuning.objective import assess
+from reactor_control.tuning.objective import assess
 from reactor_sim.tools.cli import main
 from reactor_sim.loop.experiment import load_experiment
 

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from reactor_control.laws.relay import RelayError, rule_description, tyreus_luyben
-from reactor_control.core.tuning.relay import RelaySettings, relay_test
+from reactor_control.tuning.relay import RelaySettings, relay_test
 from reactor_sim.plant.model import ReactorParameters, steady_input
 
 pytestmark = pytest.mark.core

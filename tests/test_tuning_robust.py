@@ -5,7 +5,7 @@ import pytest
 import yaml
 
 from conftest import CONFIG
-from reactor_control.core.tuning.robust import ScenarioObjective, risk
+from reactor_control.tuning.robust import ScenarioObjective, risk
 from reactor_sim.loop import montecarlo
 from reactor_sim.loop.experiment import experiment_from_dict
 

@@ -17,7 +17,7 @@ The law, with e = ys − y, sampled every h seconds (eq. 4.4–4.10):
 An optional first-order measurement filter (time constant Tm = ``tf``, 0: off) puts the filtered reading in
 place of y in every term: y_f,k = (Tm·y_f,k−1 + h·y_k)/(Tm + h) (backward Euler), y_f = y at the start, and the
 state's previous y is y_f. It keeps a noisy reading from reaching the valve through Kp and Kd, and is tuned with
-the gains (reactor_control.core.tuning.robust).
+the gains (reactor_control.tuning.robust).
 
 An optional gap path (gap action; off while ``gap_kp`` = ``gap_ki`` = 0) watches the reading through a light
 filter of its own (time constant Tg = ``gap_filter``, y_g,k = (Tg·y_g,k−1 + h·y_k)/(Tg + h)) and acts on the error
@@ -28,7 +28,7 @@ beyond a gap g = ``gap`` only, e_g = (ys − y_g) − clip(ys − y_g, −g, g):
 so a loop at rest, the error inside ±g, passes no sensor noise through it, while a disturbance that takes the
 error beyond the gap meets its gains at once (the heavily filtered main path alone would see it late); what the
 gap integral gathered stays when the error is back inside. The PSO tunes g, Tg, Kg, Kgi with the gains
-(reactor_control.core.tuning.robust): the measurement filter and the gap path are how a noisy sensor is met.
+(reactor_control.tuning.robust): the measurement filter and the gap path are how a noisy sensor is met.
 
 PID is the law with k(e) = 1 and α = β = 0; NPID adds the Gaussian integral gain; TDOF-NPID adds the
 setpoint weights α (proportional) and β (derivative). σ = inf makes k(e) = 1.

@@ -2,11 +2,11 @@
 
 The experiment names the lab (its `tclab:` section) and the loop; `relay` runs the relay test on the lockstep
 emulator at the experiment's final setpoint (Ku, Pu) and gives PID gains by a Tyreus-Luyben rule; `pso`
-minimises the experiment's IAE over [kp, ki, kd] (reactor_control.core.tuning.lab). Both print the gains' step
+minimises the experiment's IAE over [kp, ki, kd] (reactor_control.tuning.lab). Both print the gains' step
 figures on the emulator (overshoot, settling within ±band of the final setpoint) and can write a controller
 params file. On the hardware the relay test runs on the live loop (the relay_autotuner node in the controller's
 place, README "A real plant"); PSO needs a model: the emulator, or (`--fit RUN.csv`) a two-lag model fitted to a
-run recorded on the board (reactor_control.core.tuning.lab.fit_lag_model).
+run recorded on the board (reactor_control.tuning.lab.fit_lag_model).
 """
 from __future__ import annotations
 
@@ -17,8 +17,8 @@ import sys
 import numpy as np
 
 from reactor_control.laws.controllers import Gains
-from reactor_control.core.tuning.lab import closed_loop, fit_lag_model, pso_tune, relay_test
-from reactor_control.core.tuning.pso import PSOSettings
+from reactor_control.tuning.lab import closed_loop, fit_lag_model, pso_tune, relay_test
+from reactor_control.tuning.pso import PSOSettings
 from reactor_control.laws.relay import TYREUS_LUYBEN_RULES, RelayError, rule_description, tyreus_luyben
 from reactor_control.tools.params_file import check_params_path, write_params
 from reactor_sim.plant import metrics

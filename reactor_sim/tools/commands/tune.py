@@ -10,7 +10,7 @@ Robust tuning (``--scenarios N``): the cost is a risk measure (``--risk`` mean |
 plants with the experiments' realism (noise, valve, model uncertainty; default experiments
 config/realistic_tdof_npid_{setpoint,disturbance}.yaml), with the valve travel in J and the measurement filter
 tf tuned with the gains (and with ``--gap-path`` the law's gap path), reversals held to ``--reversal-limit`` per
-200 s at p50 (reactor_control.core.tuning.robust); the swarm's simulations run as tasks on a Dask engine (embedded
+200 s at p50 (reactor_control.tuning.robust); the swarm's simulations run as tasks on a Dask engine (embedded
 by default, ``--scheduler`` for a cluster). The swarm tunes on the plants of ``--scenario-seed`` (default: the
 files' realism.seed + 1) and the result is judged on ``--holdout-samples`` plants of ``--holdout-seed`` (default:
 the files' realism.seed, what `reactor-sim montecarlo` studies): p50 and p95 with their bootstrap standard errors,
@@ -28,11 +28,11 @@ from pathlib import Path
 import numpy as np
 
 from reactor_control.laws.controllers import Gains
-from reactor_control.core.tuning.objective import (CHATTER_LIMIT, DEFAULT_SIGMA_BOUNDS, TUNED_PARAMETERS, Objective,
+from reactor_control.tuning.objective import (CHATTER_LIMIT, DEFAULT_SIGMA_BOUNDS, TUNED_PARAMETERS, Objective,
                                               Penalties, assess, bang_bang_bound, default_bounds)
-from reactor_control.core.tuning.pso import PSOSettings, minimize
+from reactor_control.tuning.pso import PSOSettings, minimize
 from reactor_control.tools.params_file import PARAMETER_ORDER, check_params_path, write_params
-from reactor_control.core.tuning.robust import (DEFAULT_FILTER_BOUNDS, DEFAULT_GAP_BOUNDS as GAP_BOUNDS, RISKS,
+from reactor_control.tuning.robust import (DEFAULT_FILTER_BOUNDS, DEFAULT_GAP_BOUNDS as GAP_BOUNDS, RISKS,
                                                ScenarioObjective)
 from reactor_sim.loop.experiment import load_experiment
 from reactor_sim.loop.simulate import run_experiment

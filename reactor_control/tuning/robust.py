@@ -28,7 +28,7 @@ from __future__ import annotations
 import numpy as np
 
 from reactor_control.laws.controllers import Gains
-from reactor_control.core.tuning.objective import (CHATTER_LIMIT, DEFAULT_SIGMA_BOUNDS, TUNED_PARAMETERS,
+from reactor_control.tuning.objective import (CHATTER_LIMIT, DEFAULT_SIGMA_BOUNDS, TUNED_PARAMETERS,
                                                    default_bounds, tuning_experiments)
 from reactor_sim.loop.montecarlo import run_chunk
 from reactor_sim.loop.simulate import DIVERGENCE_LIMIT
