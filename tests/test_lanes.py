@@ -80,7 +80,7 @@ def test_shared_rows_broadcast_over_lanes():
 
 
 def test_one_lane_runs_the_serial_kernel_and_never_touches_the_parallel_one():
-    code = ("from reactor_sim.core import simulate; from reactor_sim.loop.experiment import load_experiment; "
+    code = ("from reactor_sim.loop import simulate; from reactor_sim.loop.experiment import load_experiment; "
             "simulate.run_experiment(load_experiment('config/pid_setpoint.yaml')); "
             "print(len(simulate.closed_loop_lanes_serial.signatures), len(simulate.closed_loop_lanes.signatures))")
     out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, check=True)

@@ -7,7 +7,7 @@ of u, and the shares of runs beyond the temperature limit (unsafe) and never set
 cannot hold the setpoint at all, the same over the others and the excess of the rest over their physical
 bound (reactor_sim.loop.montecarlo). Bands are at least the sensor's noise floor. ``--runs`` writes
 every run (CSV or JSON), ``--plot-dir`` histograms and the p5–p95 envelope of T beside the nominal run.
-A run that diverged has no figures: it is counted apart (core.montecarlo.summarize). ``--json`` is strict
+A run that diverged has no figures: it is counted apart (loop.montecarlo.summarize). ``--json`` is strict
 JSON: a non-finite number is null, named under ``non_finite``. Small studies run in process, larger ones on
 an embedded TLS Dask cluster or a cluster by address (tools/dask_engine.py); a fault of the cluster is one
 line, exit 1.
