@@ -2,14 +2,14 @@
 
 1. ``numpy_batch_run``: a faithful copy of the numpy-broadcast batch path the package had before the
    compiled core (main at commit 7c2e3ff: reactor_sim/plant/model.py rk4_step/derivatives,
-   reactor_control/laws/controllers.py Controller.update/reset, reactor_sim/loop/simulate.py
+   reactor_control/laws/controllers.py Controller.update/reset, reactor_control/loop/simulate.py
    closed_loop), every gain an array over the batch, one numpy operation per term and sample.
 2. ``python_float_run``: the same loop for one gain set in plain Python floats with math.exp, the
    strongest loop without a compiler (``float_loop``);
 3. ``compiled_float_run``: that very loop compiled by numba (``compiled_float_loop``), one gain set per call:
    the compiled limit, what a hand-written scalar loop reaches without lanes, rows or instruments.
 
-All return (y (…, K), u (…, K), diverged) for an Experiment and gains (reactor_sim.loop.experiment), so a
+All return (y (…, K), u (…, K), diverged) for an Experiment and gains (reactor_control.loop.experiment), so a
 benchmark feeds them to the same cost as the compiled path and checks the figures agree.
 """
 from __future__ import annotations
@@ -19,7 +19,7 @@ import math
 import numpy as np
 
 from reactor_sim.jit import jit
-from reactor_sim.loop.simulate import DIVERGENCE_LIMIT, sample_times
+from reactor_control.loop.simulate import DIVERGENCE_LIMIT, sample_times
 
 ZERO_CELSIUS_IN_KELVIN = 273.15
 

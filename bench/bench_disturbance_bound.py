@@ -16,9 +16,9 @@ from pathlib import Path
 
 import numpy as np
 
-from reactor_sim.loop.experiment import load_experiment
+from reactor_control.loop.experiment import load_experiment
 from reactor_sim.plant.instruments import plant_step_lane
-from reactor_sim.loop.protocol import steady_start_output
+from reactor_control.loop.protocol import steady_start_output
 from reactor_sim.plant.realism import scenario_draws
 
 CONFIG = Path(__file__).resolve().parent.parent / "config" / "realistic_tdof_npid_disturbance.yaml"

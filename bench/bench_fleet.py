@@ -24,8 +24,8 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from reactor_sim.loop.experiment import load_experiment  # noqa: E402
-from reactor_sim.loop.simulate import run_experiment  # noqa: E402
+from reactor_control.loop.experiment import load_experiment  # noqa: E402
+from reactor_control.loop.simulate import run_experiment  # noqa: E402
 from reactor_sim.tools.child_process import launcher  # noqa: E402
 from tests.rosgraph import read_csv  # noqa: E402
 

@@ -147,7 +147,7 @@ def deliveries(node, namespace: str) -> dict:
 def print_deliveries(found: dict, cpu: dict, steps: int, message_cpu_s: float) -> None:
     """The step's deliveries and, per process, messages out/in per step against its CPU per step (/clock
     ticks every CLOCK_INTERVAL samples: that share of a message per step)."""
-    from reactor_sim.loop.interface import CLOCK_INTERVAL
+    from reactor_control.loop.interface import CLOCK_INTERVAL
 
     print("deliveries per lockstep step (topic: publisher -> readers):")
     sent, taken = {}, {}
@@ -216,9 +216,9 @@ def main() -> int:
         pong(args.pong, args.executor)
         return 0
 
-    from reactor_sim.loop.experiment import load_experiment
+    from reactor_control.loop.experiment import load_experiment
     from reactor_sim.tools.processes import graph_environment
-    from reactor_sim.loop.simulate import run_experiment
+    from reactor_control.loop.simulate import run_experiment
 
     env = graph_environment(args.domain_id)
     os.environ.update(ROS_DOMAIN_ID=env["ROS_DOMAIN_ID"], AMENT_PREFIX_PATH=env["AMENT_PREFIX_PATH"],

@@ -24,10 +24,10 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from reactor_sim.loop.cascade_simulation import run_cascade  # noqa: E402
-from reactor_sim.loop.experiment import load_experiment  # noqa: E402
-from reactor_sim.loop.nmpc_simulation import run_nmpc  # noqa: E402
-from reactor_sim.loop.simulate import run_experiment  # noqa: E402
+from reactor_control.loop.cascade_simulation import run_cascade  # noqa: E402
+from reactor_control.loop.experiment import load_experiment  # noqa: E402
+from reactor_control.loop.nmpc_simulation import run_nmpc  # noqa: E402
+from reactor_control.loop.simulate import run_experiment  # noqa: E402
 
 JACKET_OPTIMUM = 0.608454
 RUNS = {"optimal_trajectory_kelvin": (run_experiment, 0.605),

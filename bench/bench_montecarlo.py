@@ -25,8 +25,8 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from reactor_sim.loop import montecarlo  # noqa: E402
-from reactor_sim.loop.experiment import load_experiment  # noqa: E402
+from reactor_control.loop import montecarlo  # noqa: E402
+from reactor_control.loop.experiment import load_experiment  # noqa: E402
 from reactor_sim.tools.dask_engine import Connection, ProgressBar, engine  # noqa: E402
 from reactor_sim.tools.study import run_study  # noqa: E402
 

@@ -16,8 +16,8 @@ from pathlib import Path
 import numpy as np
 
 from reactor_control.laws.nmpc import YieldNMPC
-from reactor_sim.loop.experiment import load_experiment
-from reactor_sim.loop.nmpc_simulation import run_nmpc
+from reactor_control.loop.experiment import load_experiment
+from reactor_control.loop.nmpc_simulation import run_nmpc
 
 CONFIG = Path(__file__).resolve().parent.parent / "config"
 

@@ -83,8 +83,8 @@ def main() -> int:
     parser.add_argument("--domain-id", type=int, default=DEFAULT_DOMAIN_ID)
     args = parser.parse_args()
 
-    from reactor_sim.loop.experiment import load_experiment
-    from reactor_sim.loop.nmpc_simulation import run_nmpc
+    from reactor_control.loop.experiment import load_experiment
+    from reactor_control.loop.nmpc_simulation import run_nmpc
     from reactor_sim.tools.processes import graph_environment
 
     env = graph_environment(args.domain_id)

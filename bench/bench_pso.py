@@ -6,7 +6,7 @@ file's own gains once (its scale). Every variant runs the whole PSO (same seed) 
 Objective's construction to the result, overheads included (profile sampling, law rows, metrics, the PSO
 itself); the figure is wall time per particle-step (one controller update and one RK4 step of one lane):
 
-1. compiled (reactor_sim.loop.simulate.closed_loop_lanes) with numba on 1 thread, then on 2 threads;
+1. compiled (reactor_control.loop.simulate.closed_loop_lanes) with numba on 1 thread, then on 2 threads;
 2. the compiled limit: a plain scalar loop (bench/baselines.py float_loop) compiled by numba, one particle per
    call, 1 thread: what the kernel's lanes, rows and instruments cost against it is the code's own overhead,
    measured under the same machine load;
@@ -46,10 +46,10 @@ from reactor_control.tuning.objective import Objective  # noqa: E402
 from reactor_control.tuning.pso import PSOSettings, minimize  # noqa: E402
 from reactor_sim import jit  # noqa: E402
 from reactor_sim.plant import metrics  # noqa: E402
-from reactor_sim.loop import simulate  # noqa: E402
-from reactor_sim.loop.experiment import load_experiment  # noqa: E402
+from reactor_control.loop import simulate  # noqa: E402
+from reactor_control.loop.experiment import load_experiment  # noqa: E402
 from reactor_sim.plant.model import steady_input  # noqa: E402
-from reactor_sim.loop.simulate import load_compiled  # noqa: E402
+from reactor_control.loop.simulate import load_compiled  # noqa: E402
 from reactor_sim.tools.progress import Progress  # noqa: E402
 
 REGENERATE = ["reactor-sim", "tune", "--controller", "tdof_npid", "--tune-sigma", "--upper", "5", "20", "2", "1",

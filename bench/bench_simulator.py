@@ -3,7 +3,7 @@
     python bench/bench_simulator.py [--batch 40] [--steps 4000] [--repeat 5]
 
 The batch is the tuning case: 40 TDOF-NPID gain sets x 4000 steps of the thesis setpoint test, through
-reactor_sim.loop.simulate.run_experiment (compiled; best of --repeat runs, overheads included), against
+reactor_control.loop.simulate.run_experiment (compiled; best of --repeat runs, overheads included), against
 the numpy batch loop the package had before and a plain-Python float loop over the gain sets
 (bench/baselines.py, each run once). Every trajectory must equal the compiled one (exit code 1 otherwise).
 """
@@ -21,8 +21,8 @@ sys.path.insert(0, str(ROOT))
 from bench.baselines import numpy_batch_run, python_float_run  # noqa: E402
 from reactor_control.laws.controllers import Gains  # noqa: E402
 from reactor_sim import jit  # noqa: E402
-from reactor_sim.loop.experiment import load_experiment  # noqa: E402
-from reactor_sim.loop.simulate import load_compiled, run_experiment  # noqa: E402
+from reactor_control.loop.experiment import load_experiment  # noqa: E402
+from reactor_control.loop.simulate import load_compiled, run_experiment  # noqa: E402
 from reactor_sim.tools.progress import Progress  # noqa: E402
 
 

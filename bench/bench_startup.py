@@ -29,7 +29,7 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 NODE_MAIN = "import sys; from {module} import main; sys.exit(main())"
-NODE_MODULES = {"plant": "reactor_sim.nodes.plant", "controller": "reactor_control.nodes.controller"}
+NODE_MODULES = {"plant": "reactor_sim.nodes.plant", "controller": "reactor_sim.nodes.controller"}
 TIMEOUT_S = 120.0
 
 

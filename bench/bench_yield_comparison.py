@@ -14,7 +14,7 @@ the longest solve).
 
 ``--plants N``: plants 0..N-1 of issue 12's held-fixed realism (±10 % uniform on a10, a20, γ1, γ2, α1, α2, β1,
 β2; sensor noise σ = 0.05 °C; valve lag 0.5 s; seed 0) added to each file, the same plant i (constants, noise
-stream, valve) for every strategy (reactor_sim.loop.sampled_plant); the controllers keep the nominal model and
+stream, valve) for every strategy (reactor_control.loop.sampled_plant); the controllers keep the nominal model and
 plan. Each plant's own jacket optimum (optimal_jacket on its true constants, 120 intervals) is what a
 controller knowing the plant could make; the table gives p5/p50/p95 over the plants of C_B(t_f), of its
 shortfall against that plant's optimum, C_A(t_f), max T and valve travel; the NMPC's solve times over all
@@ -28,15 +28,15 @@ import numpy as np
 
 from reactor_control.laws.cascade import ProductTrim
 from reactor_control.laws.controllers import Controller
-from reactor_control.tools.params_file import load_controller_params
-from reactor_sim.loop import montecarlo
-from reactor_sim.loop.cascade_simulation import run_cascade
-from reactor_sim.loop.experiment import load_experiment
-from reactor_sim.loop.nmpc_simulation import run_nmpc
+from reactor_sim.tools.params_file import load_controller_params
+from reactor_control.loop import montecarlo
+from reactor_control.loop.cascade_simulation import run_cascade
+from reactor_control.loop.experiment import load_experiment
+from reactor_control.loop.nmpc_simulation import run_nmpc
 from reactor_sim.plant.optimal_control import optimal_jacket
 from reactor_sim.plant.realism import realism_from_spec
-from reactor_sim.loop.sampled_plant import SampledPlant
-from reactor_sim.loop.simulate import SimulationResult, run_experiment
+from reactor_control.loop.sampled_plant import SampledPlant
+from reactor_control.loop.simulate import SimulationResult, run_experiment
 
 CONFIG = Path(__file__).resolve().parent.parent / "config"
 JACKET_OPTIMUM = 0.608454

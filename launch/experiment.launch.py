@@ -22,7 +22,7 @@ from launch.actions import DeclareLaunchArgument, OpaqueFunction
 from launch.substitutions import LaunchConfiguration
 from launch_ros.actions import Node
 
-from reactor_sim.loop.experiment import load_experiment
+from reactor_control.loop.experiment import load_experiment
 from reactor_sim.tools.child_process import launcher
 from reactor_sim.tools.node_arguments import node_parameters
 

@@ -1,1 +1,1 @@
-"""reactor_control: the controller side (PID, NPID, TDOF-NPID, PSO and relay tuning)."""
+"""reactor_control: the controller side: the laws (PID, NPID, TDOF-NPID, cascade, NMPC), the closed loops, tuning."""

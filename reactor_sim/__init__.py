@@ -1,5 +1,6 @@
 """reactor_sim: the plant side of the batch-reactor temperature-control system.
 
-ROS-free core: :mod:`reactor_sim.plant` (model, profiles, metrics), :mod:`reactor_sim.loop` (simulate, experiment).
-ROS wrappers: :mod:`reactor_sim.nodes`, :mod:`reactor_sim.tools.runner`.
+ROS-free: :mod:`reactor_sim.plant` (model, instruments, profiles, metrics). Over the controller side
+(:mod:`reactor_control`): the rclpy helpers :mod:`reactor_sim.ros`, every node :mod:`reactor_sim.nodes`, the
+runner and the commands :mod:`reactor_sim.tools`.
 """

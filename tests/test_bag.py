@@ -16,8 +16,8 @@ from mcap_ros2.decoder import DecoderFactory
 from conftest import CONFIG
 from reactor_sim.tools import cli
 from reactor_sim.tools.bag import EXPERIMENT_KEY, TYPESTORE, BagError, BagWriter
-from reactor_sim.loop.experiment import load_experiment
-from reactor_sim.loop.simulate import run_experiment
+from reactor_control.loop.experiment import load_experiment
+from reactor_control.loop.simulate import run_experiment
 
 pytestmark = pytest.mark.core
 

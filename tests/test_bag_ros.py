@@ -12,7 +12,7 @@ from mcap.records import Channel, Message
 from mcap.stream_reader import StreamReader
 
 from conftest import CONFIG
-from reactor_sim.loop.interface import CLOCK_INTERVAL
+from reactor_control.loop.interface import CLOCK_INTERVAL
 from reactor_sim.tools import cli
 from rosgraph import NodeProcess, ros_context, ros_env, spin_for, wait_until
 from test_bag import EXPERIMENT, NAMESPACE, mcap_messages, write_simulated_bag

@@ -16,7 +16,7 @@ from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState, Temperature
 
 from reactor_control.laws.cascade import CascadeSettings, ProductTrim
-from reactor_sim.loop.experiment import ExperimentError, experiment_from_dict
+from reactor_control.loop.experiment import ExperimentError, experiment_from_dict
 from reactor_sim.ros.qos import SAMPLE_QOS
 from reactor_sim.ros.stamps import sample_stamp_ns, set_stamp, stamp_ns
 from tests.rosgraph import NodeProcess, ros_context, ros_env, wait_until

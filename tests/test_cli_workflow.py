@@ -19,11 +19,11 @@ import numpy as np
 import pytest
 
 from reactor_control.laws.controllers import Controller, Gains
-from reactor_sim.loop.experiment import load_experiment
-from reactor_sim.loop.interface import LOOKAHEAD
+from reactor_control.loop.experiment import load_experiment
+from reactor_control.loop.interface import LOOKAHEAD
 from reactor_sim.plant.model import ReactorParameters, rk4_step
 from reactor_sim.plant.profiles import Exponential, Step
-from reactor_sim.loop.simulate import run_experiment
+from reactor_control.loop.simulate import run_experiment
 from tests.ros_cli import Cli
 from tests.rosgraph import NodeProcess, ros_context, ros_env, wait_until
 from conftest import CONFIG
@@ -44,7 +44,7 @@ class Watch:
         from diagnostic_msgs.msg import DiagnosticArray
         from sensor_msgs.msg import JointState, Temperature
 
-        from reactor_sim.loop.ros_names import status_node
+        from reactor_control.loop.ros_names import status_node
         from reactor_sim.ros.qos import DIAGNOSTICS_QOS, SAMPLE_QOS
         from reactor_sim.ros.stamps import stamp_ns
 

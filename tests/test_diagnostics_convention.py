@@ -8,7 +8,7 @@ import os
 
 import pytest
 
-from reactor_sim.loop.ros_names import hardware_id, status_node
+from reactor_control.loop.ros_names import hardware_id, status_node
 from tests.rosgraph import NodeProcess, ros_context, ros_env, wait_until
 
 pytestmark = pytest.mark.ros

@@ -16,7 +16,7 @@ import pytest
 from conftest import CONFIG
 from reactor_sim import bounded_yaml
 from reactor_sim.plant import metrics
-from reactor_sim.loop.experiment import ExperimentError, experiment_from_text, load_experiment
+from reactor_control.loop.experiment import ExperimentError, experiment_from_text, load_experiment
 from reactor_sim.tools import cli
 from reactor_sim.tools.bag import EXPERIMENT_KEY, BagWriter
 
@@ -254,8 +254,8 @@ def test_schedule_is_measured_step_by_step(tmp_path):
     down = write(tmp_path, "down.yaml", BASE.replace("initial_state: [0.0, 0.0, 25.0]", "initial_state: [0.0, 0.0, 50.0]")
                  .replace("initial: 25.0, final: 50.0", "initial: 50.0, final: 40.0")
                  .replace("initial_output: 0.0", "initial_output: steady"))
-    from reactor_sim.loop.experiment import evaluate
-    from reactor_sim.loop.simulate import run_experiment
+    from reactor_control.loop.experiment import evaluate
+    from reactor_control.loop.simulate import run_experiment
 
     def measured(path):
         experiment = load_experiment(path)

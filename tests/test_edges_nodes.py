@@ -148,7 +148,7 @@ def test_unique_future_stamps_keep_controller_and_plant_memory_bounded():
     import rclpy
     from sensor_msgs.msg import JointState, Temperature
 
-    from reactor_control.nodes.controller import ControllerNode
+    from reactor_sim.nodes.controller import ControllerNode
     from reactor_sim.nodes.plant import PlantNode
     from reactor_sim.ros.stamps import MAX_LOOKAHEAD
 

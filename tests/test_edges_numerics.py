@@ -10,7 +10,7 @@ import pytest
 
 from conftest import CONFIG
 from reactor_control.laws.controllers import Controller, nonlinear_gain
-from reactor_sim.loop.experiment import load_experiment
+from reactor_control.loop.experiment import load_experiment
 
 pytestmark = pytest.mark.core
 

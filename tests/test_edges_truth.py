@@ -99,7 +99,7 @@ def test_sensor_settings_beyond_their_range_are_one_line_in_every_command(tmp_pa
 
 
 def test_sensor_settings_live_and_the_noise_floor_cannot_overflow():
-    from reactor_sim.loop.interface import parameter
+    from reactor_control.loop.interface import parameter
     from reactor_sim.plant.realism import Realism, setting_error
 
     assert parameter("plant", "noise_std").problem(1e308) == "noise_std: 1e+308 out of range [0.0, 1000.0]"
@@ -145,10 +145,10 @@ def simulate_json(argv, capsys) -> tuple[int, dict]:
 
 @pytest.mark.parametrize("base, loop", [(CASCADE, "cascade"), (NMPC, "nmpc")])
 def test_simulate_runs_the_cascade_or_the_nmpc_of_the_file(tmp_path, capsys, base, loop):
-    from reactor_sim.loop.cascade_simulation import run_cascade
-    from reactor_sim.loop.experiment import evaluate, load_experiment
-    from reactor_sim.loop.nmpc_simulation import run_nmpc
-    from reactor_sim.loop.simulate import run_experiment
+    from reactor_control.loop.cascade_simulation import run_cascade
+    from reactor_control.loop.experiment import evaluate, load_experiment
+    from reactor_control.loop.nmpc_simulation import run_nmpc
+    from reactor_control.loop.simulate import run_experiment
 
     path = experiment_file(tmp_path, base, duration=600.0)
     experiment = load_experiment(path)
@@ -288,7 +288,7 @@ def test_optimize_with_the_celsius_law_moves_from_its_guess_to_the_optimum(capsy
 
 
 def test_optimize_prints_the_plants_max_temperature_and_warns_when_it_exceeds_the_limit(capsys):
-    from reactor_sim.loop.experiment import load_experiment
+    from reactor_control.loop.experiment import load_experiment
     from reactor_sim.plant.optimal_control import optimal_jacket, simulate_input
 
     code, report, err = optimize_json([JACKET, "--intervals", "120", "--jacket-t-max", "90"], capsys)
@@ -312,7 +312,7 @@ def test_bad_samples_leave_the_law_as_if_they_never_came(name, bad):
     """One update(50, inf) left u NaN for ever, a ±1e308 pair stuck u at 1; now each such sample answers the
     previous u and the state stays, so the following samples equal a run without them, bit for bit."""
     from reactor_control.laws.controllers import Controller
-    from reactor_sim.loop.experiment import load_experiment
+    from reactor_control.loop.experiment import load_experiment
 
     experiment = load_experiment(CONFIG / f"{name}.yaml")
     clean, poisoned = (Controller(experiment.controller_type, experiment.gains, experiment.h,
@@ -330,8 +330,8 @@ def test_bad_samples_leave_the_law_as_if_they_never_came(name, bad):
 
 
 def test_the_offline_loop_holds_the_law_over_a_schedule_to_1e308(tmp_path):
-    from reactor_sim.loop.experiment import load_experiment
-    from reactor_sim.loop.simulate import run_experiment
+    from reactor_control.loop.experiment import load_experiment
+    from reactor_control.loop.simulate import run_experiment
 
     data = dict(PID, duration=60.0, setpoint={"profile": "schedule", "initial": 50.0,
                                               "steps": [[20.0, 1e308], [20.05, 50.0]]})
@@ -359,7 +359,7 @@ def test_a_table_or_schedule_beyond_10000_pairs_is_refused_in_one_line():
 # --- 9: a mode the graph has not ---------------------------------------------------------------------------------
 def test_an_unknown_mode_is_refused_where_the_runner_and_the_launch_file_build_the_nodes_parameters():
     """`ros2 launch reactor_sim experiment.launch.py mode:=fast` ran real time (launch/experiment.launch.py)."""
-    from reactor_sim.loop.experiment import load_experiment
+    from reactor_control.loop.experiment import load_experiment
     from reactor_sim.tools.node_arguments import node_parameters
 
     experiment = load_experiment(CONFIG / "pid_setpoint.yaml")

@@ -6,7 +6,7 @@ import sys
 import pytest
 
 from conftest import CONFIG, ROOT
-from reactor_sim.loop.experiment import ExperimentError, load_experiment
+from reactor_control.loop.experiment import ExperimentError, load_experiment
 
 pytestmark = pytest.mark.core
 

@@ -22,7 +22,7 @@ import pytest
 
 from reactor_control.laws.controllers import Controller, Gains
 from reactor_sim.plant.model import ReactorParameters, rk4_step
-from reactor_sim.loop.ros_names import status_node
+from reactor_control.loop.ros_names import status_node
 from tests import fuzz_inputs as fuzz
 from tests.rosgraph import NodeProcess, ros_context, ros_env, spin_for, wait_until
 

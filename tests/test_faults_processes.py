@@ -70,7 +70,7 @@ class Probe:
         from rclpy.executors import SingleThreadedExecutor
         from sensor_msgs.msg import Temperature
 
-        from reactor_sim.loop.ros_names import status_node
+        from reactor_control.loop.ros_names import status_node
         from reactor_sim.ros.qos import DIAGNOSTICS_QOS, SAMPLE_QOS
 
         self.node = rclpy.create_node("probe", namespace=namespace, context=context)
@@ -163,8 +163,8 @@ def test_temperature_beyond_safety_limit_raises_an_error_alarm_and_fails_the_run
     is the diagnostics reader that sees it: it reports an alarm only for a DiagnosticStatus of level ERROR, as
     "alarm from <status.name>: <status.message>" (a probe of the test's own may not have discovered the
     plant's diagnostics publisher yet when an unloaded lockstep run trips, some 30 ms after the start)."""
-    from reactor_sim.loop.experiment import load_experiment
-    from reactor_sim.loop.simulate import run_experiment
+    from reactor_control.loop.experiment import load_experiment
+    from reactor_control.loop.simulate import run_experiment
 
     name = unique("safety")
     path = experiment_file(tmp_path, "pid_setpoint", name, 20.0, safety_limit=60.0)
@@ -307,8 +307,8 @@ def test_respawned_controller_picks_up_without_a_bump(tmp_path):
     trajectory is the offline one; at the first sample of the new controller u moves from the last applied u
     by at most one integral step Ki·h·|e| (no proportional or derivative kick from the plant's current state),
     and the temperature stays within 0.01 °C of the uninterrupted offline run."""
-    from reactor_sim.loop.experiment import load_experiment
-    from reactor_sim.loop.simulate import run_experiment
+    from reactor_control.loop.experiment import load_experiment
+    from reactor_control.loop.simulate import run_experiment
     from tests.rosgraph import read_csv
 
     csv = tmp_path / "respawn.csv"

@@ -24,8 +24,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from reactor_sim.loop.experiment import load_experiment
-from reactor_sim.loop.simulate import run_experiment
+from reactor_control.loop.experiment import load_experiment
+from reactor_control.loop.simulate import run_experiment
 from reactor_sim.tools import discovery_server
 from reactor_sim.tools.discovery_server import DiscoveryServer, free_udp_port
 from tests.rosgraph import NodeProcess, read_csv, ros_env, wait_until

@@ -9,7 +9,7 @@ from pathlib import Path
 
 import pytest
 
-from reactor_sim.loop.experiment import load_experiment
+from reactor_control.loop.experiment import load_experiment
 from reactor_sim.tools import cli, discovery_server, fleet
 from reactor_sim.tools.external_nodes import node_command
 

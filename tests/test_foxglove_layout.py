@@ -7,7 +7,7 @@ import json
 import pytest
 
 from conftest import ROOT
-from reactor_sim.loop import interface
+from reactor_control.loop import interface
 from reactor_sim.tools import foxglove_layout
 
 pytestmark = pytest.mark.core

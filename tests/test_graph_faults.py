@@ -14,8 +14,8 @@ from rclpy.executors import SingleThreadedExecutor
 from sensor_msgs.msg import JointState, Temperature
 
 from conftest import CONFIG
-from reactor_sim.loop.experiment import load_experiment
-from reactor_sim.loop.ros_names import status_node
+from reactor_control.loop.experiment import load_experiment
+from reactor_control.loop.ros_names import status_node
 from reactor_sim.ros.qos import DIAGNOSTICS_QOS, SAMPLE_QOS
 from reactor_sim.tools.node_arguments import format_parameter, node_parameters
 from tests.rosgraph import NodeProcess, ros_context, ros_env, wait_until

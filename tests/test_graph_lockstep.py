@@ -13,8 +13,8 @@ import numpy as np
 import pytest
 
 from reactor_sim.tools.report import metrics_json
-from reactor_sim.loop.experiment import evaluate, load_experiment
-from reactor_sim.loop.simulate import run_experiment
+from reactor_control.loop.experiment import evaluate, load_experiment
+from reactor_control.loop.simulate import run_experiment
 from tests.rosgraph import read_csv, ros_env, run_experiments_through_the_graph
 
 pytestmark = pytest.mark.ros

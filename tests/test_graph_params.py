@@ -19,8 +19,8 @@ from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState, Temperature
 
-from reactor_sim.loop.experiment import load_experiment
-from reactor_sim.loop.interface import LOOKAHEAD
+from reactor_control.loop.experiment import load_experiment
+from reactor_control.loop.interface import LOOKAHEAD
 from reactor_sim.ros.qos import SAMPLE_QOS
 from reactor_sim.ros.stamps import stamp_ns
 from reactor_sim.tools.node_arguments import format_parameter, node_parameters

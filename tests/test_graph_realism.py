@@ -16,8 +16,8 @@ from rclpy.parameter import Parameter
 from sensor_msgs.msg import Temperature
 
 from conftest import CONFIG, ROOT
-from reactor_sim.loop.experiment import load_experiment
-from reactor_sim.loop.simulate import run_experiment
+from reactor_control.loop.experiment import load_experiment
+from reactor_control.loop.simulate import run_experiment
 from reactor_sim.ros.qos import SAMPLE_QOS
 from reactor_sim.ros.stamps import stamp_ns
 from tests.rosgraph import NodeProcess, read_csv, ros_context, ros_env, wait_until

@@ -18,10 +18,10 @@ import yaml
 import numpy as np
 import pytest
 
-from reactor_sim.loop.experiment import load_experiment
-from reactor_sim.loop.cascade_simulation import run_cascade
-from reactor_sim.loop.nmpc_simulation import run_nmpc
-from reactor_sim.loop.simulate import run_experiment
+from reactor_control.loop.experiment import load_experiment
+from reactor_control.loop.cascade_simulation import run_cascade
+from reactor_control.loop.nmpc_simulation import run_nmpc
+from reactor_control.loop.simulate import run_experiment
 from tests.rosgraph import read_csv, ros_env, run_experiments_through_the_graph
 
 pytestmark = pytest.mark.ros

@@ -1,4 +1,4 @@
-"""The interface table (reactor_sim.loop.interface) and what follows from it, without ROS: the README's
+"""The interface table (reactor_control.loop.interface) and what follows from it, without ROS: the README's
 tables, the rule and wording of each refusal, the experiment file's graph section, the topic lists."""
 from __future__ import annotations
 
@@ -9,8 +9,8 @@ import sys
 import pytest
 
 from conftest import ROOT
-from reactor_sim.loop import interface
-from reactor_sim.loop.experiment import ExperimentError, experiment_from_dict
+from reactor_control.loop import interface
+from reactor_control.loop.experiment import ExperimentError, experiment_from_dict
 from reactor_sim.tools import interface_doc
 
 pytestmark = pytest.mark.core

@@ -8,7 +8,7 @@ import os
 
 import pytest
 
-from reactor_sim.loop import interface
+from reactor_control.loop import interface
 from tests.rosgraph import NodeProcess, ros_context, ros_env, wait_until
 
 pytestmark = pytest.mark.ros

@@ -1,4 +1,4 @@
-"""The compiled closed loop over lanes (reactor_sim.loop.simulate.closed_loop_lanes) against the one-loop API.
+"""The compiled closed loop over lanes (reactor_control.loop.simulate.closed_loop_lanes) against the one-loop API.
 
 Lanes that differ in gains, law options, model constants, initial state, integral preset and profile
 samples each give, to the bit, what the Controller object and rk4_step give stepped one sample at a
@@ -13,9 +13,9 @@ import numpy as np
 import pytest
 
 from reactor_control.laws.controllers import Controller, Gains, law_rows
-from reactor_sim.loop.experiment import load_experiment
+from reactor_control.loop.experiment import load_experiment
 from reactor_sim.plant.model import ReactorParameters, rk4_step
-from reactor_sim.loop.simulate import lane_outputs, run_experiment, run_lanes
+from reactor_control.loop.simulate import lane_outputs, run_experiment, run_lanes
 
 pytestmark = pytest.mark.core
 
@@ -80,7 +80,7 @@ def test_shared_rows_broadcast_over_lanes():
 
 
 def test_one_lane_runs_the_serial_kernel_and_never_touches_the_parallel_one():
-    code = ("from reactor_sim.loop import simulate; from reactor_sim.loop.experiment import load_experiment; "
+    code = ("from reactor_control.loop import simulate; from reactor_control.loop.experiment import load_experiment; "
             "simulate.run_experiment(load_experiment('config/pid_setpoint.yaml')); "
             "print(len(simulate.closed_loop_lanes_serial.signatures), len(simulate.closed_loop_lanes.signatures))")
     out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, check=True)

@@ -20,15 +20,15 @@ pytestmark = pytest.mark.core
 PACKAGES = ("reactor_sim", "reactor_control")
 #: the folders of each floor, the ground first (docs/architecture.md draws them)
 FLOORS = (
-    ("reactor_sim",),                                  # 0 jit, bounded_yaml, errors: import nothing of ours
-    ("reactor_sim.plant",),                            # 1 the model, its instruments, profiles, metrics
-    ("reactor_control.laws",),                         # 2 the control laws
-    ("reactor_sim.loop",),                             # 3 the closed loops, the experiment, the interface table
-    ("reactor_control.tuning",),                       # 4 the tuners
-    ("reactor_sim.ros",),                              # 5 rclpy helpers
-    ("reactor_sim.nodes", "reactor_control.nodes"),    # 6 the nodes
-    ("reactor_sim.tools", "reactor_control.tools"),    # 7 runner, bags, recorder, reports, gains out
-    ("reactor_sim.tools.commands",),                   # 8 the `reactor-sim` sub-commands
+    ("reactor_sim",),                   # 0 jit, bounded_yaml, errors: import nothing of ours
+    ("reactor_sim.plant",),             # 1 the model, its instruments, profiles, metrics
+    ("reactor_control.laws",),          # 2 the control laws
+    ("reactor_control.loop",),          # 3 the closed loops, the experiment, the interface table
+    ("reactor_control.tuning",),        # 4 the tuners
+    ("reactor_sim.ros",),               # 5 rclpy helpers
+    ("reactor_sim.nodes",),             # 6 the nodes, plant side and controller side
+    ("reactor_sim.tools",),             # 7 runner, bags, recorder, reports, gains out
+    ("reactor_sim.tools.commands",),    # 8 the `reactor-sim` sub-commands
 )
 LAYERS = {folder: floor for floor, folders in enumerate(FLOORS) for folder in folders}
 #: the highest floor without ROS
@@ -138,23 +138,28 @@ def test_no_two_folders_import_each_other():
 
 
 def test_an_upward_import_and_a_circle_of_folders_are_caught():
-    """The checks above on a made-up house: the plant importing the loop, two tools folders importing each other."""
-    folder = {"reactor_sim.plant.model": "reactor_sim.plant", "reactor_sim.loop.simulate": "reactor_sim.loop",
-              "reactor_sim.tools.bag": "reactor_sim.tools", "reactor_control.tools.apply": "reactor_control.tools"}
+    """The checks above on a made-up house: the plant importing the loop, which imports the plant."""
+    folder = {"reactor_sim.plant.model": "reactor_sim.plant", "reactor_control.loop.simulate": "reactor_control.loop"}
     imports = {
-        "reactor_sim.plant.model": imports_of("import math\n\ndef f():\n    from ..loop import simulate\n",
-                                              "reactor_sim.plant"),
-        "reactor_sim.loop.simulate": imports_of("from reactor_sim.plant.model import rk4_step\n", "reactor_sim.loop"),
-        "reactor_sim.tools.bag": imports_of("from reactor_control.tools import apply\n", "reactor_sim.tools"),
-        "reactor_control.tools.apply": imports_of("from reactor_sim.tools.bag import read_run\n",
-                                                  "reactor_control.tools"),
+        "reactor_sim.plant.model": imports_of(
+            "import math\n\ndef f():\n    from reactor_control.loop import simulate\n", "reactor_sim.plant"),
+        "reactor_control.loop.simulate": imports_of("from reactor_sim.plant.model import rk4_step\n",
+                                                    "reactor_control.loop"),
     }
     assert upward_imports(imports, folder) == [
-        "reactor_sim.plant.model:4: floor 1 imports floor 3 reactor_sim.loop.simulate"]
-    assert folder_circles(imports, folder) == [
-        ["reactor_control.tools", "reactor_sim.tools"], ["reactor_sim.loop", "reactor_sim.plant"]]
-    del imports["reactor_sim.plant.model"], imports["reactor_control.tools.apply"]
+        "reactor_sim.plant.model:4: floor 1 imports floor 3 reactor_control.loop.simulate"]
+    assert folder_circles(imports, folder) == [["reactor_control.loop", "reactor_sim.plant"]]
+    del imports["reactor_sim.plant.model"]
     assert upward_imports(imports, folder) == [] and folder_circles(imports, folder) == []
+
+
+def test_the_controller_side_is_one_band_of_floors():
+    """reactor_control's floors (laws, loop, tuning) follow each other with no floor of reactor_sim between them,
+    so each package is drawn as one block: the plant side's ground and plant below, its ROS floors above."""
+    control = sorted(LAYERS[folder] for folder in LAYERS if folder.startswith("reactor_control."))
+    between = [folder for folder in LAYERS if folder.split(".")[0] == "reactor_sim"
+               and control[0] <= LAYERS[folder] <= control[-1]]
+    assert control == list(range(control[0], control[-1] + 1)) and not between, (control, between)
 
 
 def test_no_sub_command_module_imports_another():
@@ -194,6 +199,6 @@ def test_core_tests_import_nothing_of_ros():
 
 def test_the_walk_sees_imports_inside_functions_and_relative_ones():
     source = "import math\n\ndef f():\n    from reactor_sim.tools import runner\n    from ..ros.qos import SAMPLE_QOS\n"
-    assert imports_of(source, "reactor_sim.loop") == [
+    assert imports_of(source, "reactor_sim.nodes") == [
         (1, "math"), (4, "reactor_sim.tools"), (4, "reactor_sim.tools.runner"), (5, "reactor_sim.ros.qos"),
         (5, "reactor_sim.ros.qos.SAMPLE_QOS")]

@@ -30,9 +30,9 @@ if not (CLIENT.parent / "node_modules" / "@foxglove" / "ws-protocol").is_dir():
                 allow_module_level=True)
 
 from reactor_control.laws.controllers import Gains  # noqa: E402
-from reactor_sim.loop import interface  # noqa: E402
-from reactor_sim.loop.experiment import load_experiment  # noqa: E402
-from reactor_sim.loop.simulate import run_experiment  # noqa: E402
+from reactor_control.loop import interface  # noqa: E402
+from reactor_control.loop.experiment import load_experiment  # noqa: E402
+from reactor_control.loop.simulate import run_experiment  # noqa: E402
 from reactor_sim.ros.stamps import sample_stamp_ns  # noqa: E402
 from tests.rosgraph import NodeProcess, read_csv, ros_env  # noqa: E402
 

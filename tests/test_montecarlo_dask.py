@@ -12,7 +12,7 @@ import yaml
 
 from conftest import CONFIG
 from dask_cluster import free_port, intrude, listening, make_certificates, start_scheduler, start_worker, stop
-from reactor_sim.loop.experiment import experiment_from_dict
+from reactor_control.loop.experiment import experiment_from_dict
 from reactor_sim.tools.dask_engine import Cluster, Connection, InProcess, engine
 from reactor_sim.tools.study import run_study
 

@@ -16,8 +16,8 @@ import yaml
 
 from conftest import CONFIG, ROOT
 from test_edges_input import ALIAS_BOMB
-from reactor_sim.loop import montecarlo
-from reactor_sim.loop.experiment import experiment_from_dict
+from reactor_control.loop import montecarlo
+from reactor_control.loop.experiment import experiment_from_dict
 from reactor_sim.tools import cli
 
 pytestmark = pytest.mark.core

@@ -17,9 +17,9 @@ from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState, Temperature
 
 from reactor_control.laws.nmpc import NMPCSettings, YieldNMPC
-from reactor_sim.loop.experiment import ExperimentError, experiment_from_dict, load_experiment
+from reactor_control.loop.experiment import ExperimentError, experiment_from_dict, load_experiment
 from reactor_sim.plant.model import ReactorParameters
-from reactor_sim.loop.nmpc_simulation import run_nmpc
+from reactor_control.loop.nmpc_simulation import run_nmpc
 from reactor_sim.plant.optimal_control import optimal_jacket
 from reactor_sim.ros.qos import DIAGNOSTICS_QOS, SAMPLE_QOS
 from reactor_sim.ros.stamps import sample_stamp_ns, set_stamp, stamp_ns

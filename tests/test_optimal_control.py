@@ -8,7 +8,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from reactor_sim.loop.experiment import load_experiment
+from reactor_control.loop.experiment import load_experiment
 from reactor_sim.plant.model import ReactorParameters, derivatives
 from reactor_sim.plant.optimal_control import (casadi_derivatives, optimal_jacket, optimal_temperature,
                                                simulate_input)

@@ -73,8 +73,8 @@ def test_runner_from_the_colcon_install_starts_the_install_trees_nodes(install, 
         runner.kill_group()
     import json
 
-    from reactor_sim.loop.experiment import evaluate, load_experiment
-    from reactor_sim.loop.simulate import run_experiment
+    from reactor_control.loop.experiment import evaluate, load_experiment
+    from reactor_control.loop.simulate import run_experiment
 
     experiment = load_experiment(ROOT / "config" / "pid_setpoint.yaml")
     offline = run_experiment(experiment)

@@ -11,14 +11,14 @@ import yaml
 
 from conftest import CONFIG, ROOT
 from reactor_control.laws.controllers import Controller, Gains
-from reactor_sim.loop import montecarlo
-from reactor_sim.loop.experiment import ExperimentError, experiment_from_dict, load_experiment
+from reactor_control.loop import montecarlo
+from reactor_control.loop.experiment import ExperimentError, experiment_from_dict, load_experiment
 from reactor_sim.plant.instruments import (DelayLine, plant_step_lane, positioner_lane, reading_lane,
                                           valve_position_lane)
 from reactor_sim.plant.model import ReactorParameters, derivatives_lane, rk4_step, steady_input
 from reactor_sim.plant.realism import (UNCERTAIN_KEYS, Realism, noise_stream, realism_from_spec, scenario_draws,
                                       setting_error)
-from reactor_sim.loop.simulate import run_experiment
+from reactor_control.loop.simulate import run_experiment
 
 pytestmark = pytest.mark.core
 
@@ -284,7 +284,7 @@ def test_bands_under_noise_are_at_least_the_sensor_noise_floor():
     """Without noise the thesis' band (2 % of M_peak) is unchanged; with σ the band is at least 2σ of the
     reading error, on the true temperature, in evaluate (simulate, run) and in the Monte Carlo figures alike."""
     from reactor_sim.plant import metrics
-    from reactor_sim.loop.experiment import evaluate
+    from reactor_control.loop.experiment import evaluate
     assert Realism().band_floor == 0.0
     assert Realism(noise_std=0.05).band_floor == pytest.approx(0.1)
     assert Realism(noise_std=0.03, quantization=0.12).band_floor == pytest.approx(2 * math.sqrt(0.03 ** 2 + 0.0012))
@@ -311,7 +311,7 @@ def test_an_unholdable_plant_is_lost_to_physics_whatever_the_controller():
     """On the plants of the independent stress set whose valve range cannot hold 50 °C against d = 1 (u0 < 0), every
     controller's M_peak and IAE are at least those of the plant with the valve held at u = 0 (the comparison
     bound of montecarlo.physical_bound), and the thesis' and the robust gains both come within 1e-8 °C of it at p50."""
-    from reactor_control.tools.params_file import load_controller_params
+    from reactor_sim.tools.params_file import load_controller_params
     experiment = load_experiment(CONFIG / "stress_independent_tdof_npid_disturbance.yaml")
     robust = load_controller_params(CONFIG / "robust_tdof_npid.params.yaml")
     for controller_type, gains in ((experiment.controller_type, experiment.gains), robust):
@@ -327,7 +327,7 @@ def test_an_unholdable_plant_is_lost_to_physics_whatever_the_controller():
 def test_the_cascade_loop_on_a_sampled_plant_is_the_monte_carlo_lane_bit_for_bit():
     """run_cascade(sample=i) steps plant i of the realism (constants, noise stream, valve) as lane i of
     montecarlo.simulate_scenarios does: with the outer gain 0 the two loops are the same, bit for bit in T and u."""
-    from reactor_sim.loop.cascade_simulation import run_cascade
+    from reactor_control.loop.cascade_simulation import run_cascade
     spec = yaml.safe_load((CONFIG / "cascade_kelvin.yaml").read_text())
     spec["cascade"]["gain"] = 0.0
     realism = yaml.safe_load((CONFIG / "realistic_tdof_npid_setpoint.yaml").read_text())["realism"]

@@ -64,8 +64,8 @@ def test_figures_written(report):
 
 
 def test_exponential_trajectory_yield_needs_kelvin():
-    from reactor_sim.loop.experiment import evaluate, load_experiment
-    from reactor_sim.loop.simulate import run_experiment
+    from reactor_control.loop.experiment import evaluate, load_experiment
+    from reactor_control.loop.simulate import run_experiment
     from conftest import CONFIG
     figures = {}
     for unit in ("kelvin", "celsius"):
@@ -82,8 +82,8 @@ def test_exponential_trajectory_yield_needs_kelvin():
 def test_eq_4_1b_filter_time_makes_npid_chatter():
     """With Tf = Td/N (below h for the thesis gains) the NPID disturbance loop never settles; with 1/N it does."""
     import numpy as np
-    from reactor_sim.loop.experiment import evaluate, load_experiment
-    from reactor_sim.loop.simulate import run_experiment
+    from reactor_control.loop.experiment import evaluate, load_experiment
+    from reactor_control.loop.simulate import run_experiment
     from conftest import CONFIG
     experiment = load_experiment(CONFIG / "npid_disturbance.yaml")
     assert experiment.gains.kd / experiment.gains.kp / experiment.gains.n < experiment.h

@@ -31,7 +31,7 @@ def test_plant_and_profile_nodes_follow_clock_with_one_endpoint_each():
     import rclpy.executors
     from diagnostic_msgs.msg import DiagnosticArray
 
-    from reactor_sim.loop.ros_names import status_node
+    from reactor_control.loop.ros_names import status_node
     from reactor_sim.ros.qos import DIAGNOSTICS_QOS
 
     env = ros_env(DOMAIN)

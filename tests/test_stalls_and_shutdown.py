@@ -54,8 +54,8 @@ def test_lockstep_waits_for_a_stopped_controller_and_completes_as_the_offline_ru
     plant waits (its control_input publisher stays matched: a slow node, not a gone one), the runner names the
     stopped process, and the run completes, exit 0, its trajectory the offline one bit for bit (issue 19: the
     NMPC run at load 29, the cascade at load 11 stopped on controller_timeout)."""
-    from reactor_sim.loop.experiment import load_experiment
-    from reactor_sim.loop.simulate import run_experiment
+    from reactor_control.loop.experiment import load_experiment
+    from reactor_control.loop.simulate import run_experiment
 
     # 2 000 s (40 000 samples): long enough in wall time on an idle machine (~2 000 samples/s) for the stop to
     # come while the loop runs (300 s ended before it in a fresh-clone run)

@@ -11,8 +11,8 @@ import time
 import numpy as np
 import pytest
 
-from reactor_sim.loop.experiment import load_experiment
-from reactor_sim.loop.simulate import run_experiment
+from reactor_control.loop.experiment import load_experiment
+from reactor_control.loop.simulate import run_experiment
 from tests.rosgraph import NodeProcess, ros_context, ros_env, wait_until
 from conftest import CONFIG
 

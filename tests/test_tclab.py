@@ -18,7 +18,7 @@ from reactor_control.laws.controllers import Gains  # noqa: E402
 from reactor_control.tuning.lab import closed_loop, fit_lag_model, pso_tune, relay_test  # noqa: E402
 from reactor_control.tuning.pso import PSOSettings  # noqa: E402
 from reactor_control.laws.relay import tyreus_luyben  # noqa: E402
-from reactor_sim.loop.experiment import ExperimentError, experiment_from_dict, load_experiment  # noqa: E402
+from reactor_control.loop.experiment import ExperimentError, experiment_from_dict, load_experiment  # noqa: E402
 from reactor_sim.plant.metrics import iae  # noqa: E402
 from reactor_sim.plant.tclab_plant import LabSettings  # noqa: E402
 

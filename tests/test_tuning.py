@@ -9,8 +9,8 @@ from reactor_control.laws.controllers import Gains
 from reactor_control.tuning.objective import (CHATTER_LIMIT, Objective, Penalties, assess, bang_bang_bound,
                                               chatter_count, total_variation)
 from reactor_control.tuning.pso import PSOSettings, minimize
-from reactor_sim.loop.experiment import load_experiment
-from reactor_sim.loop.simulate import run_experiment
+from reactor_control.loop.experiment import load_experiment
+from reactor_control.loop.simulate import run_experiment
 
 pytestmark = pytest.mark.core
 

@@ -68,7 +68,7 @@ def test_tune_apply_sets_the_gains_on_the_running_node(controller):
 
 
 def test_rejected_gain_and_missing_node_are_reported(controller, monkeypatch):
-    from reactor_control.tools.apply import apply_gains
+    from reactor_sim.tools.apply import apply_gains
     from reactor_sim.errors import UserError
 
     monkeypatch.setenv("ROS_DOMAIN_ID", str(DOMAIN_ID))

@@ -8,7 +8,7 @@ from conftest import CONFIG
 from reactor_control.laws.controllers import Gains
 from reactor_control.tuning.objective import assess
 from reactor_sim.tools.cli import main
-from reactor_sim.loop.experiment import load_experiment
+from reactor_control.loop.experiment import load_experiment
 
 pytestmark = pytest.mark.core
 

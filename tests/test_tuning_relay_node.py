@@ -10,7 +10,7 @@ import pytest
 from reactor_control.laws.controllers import Controller, Gains
 from reactor_control.laws.relay import measure_limit_cycle, tyreus_luyben
 from reactor_control.tuning.relay import RelaySettings, relay_test
-from reactor_sim.loop.experiment import experiment_from_dict
+from reactor_control.loop.experiment import experiment_from_dict
 from reactor_sim.tools.node_arguments import format_parameter, node_parameters
 from rosgraph import NodeProcess, ros_context, ros_env, wait_until
 

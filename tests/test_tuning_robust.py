@@ -6,8 +6,8 @@ import yaml
 
 from conftest import CONFIG
 from reactor_control.tuning.robust import ScenarioObjective, risk
-from reactor_sim.loop import montecarlo
-from reactor_sim.loop.experiment import experiment_from_dict
+from reactor_control.loop import montecarlo
+from reactor_control.loop.experiment import experiment_from_dict
 
 pytestmark = pytest.mark.core
 

@@ -5,10 +5,10 @@ from __future__ import annotations
 import pytest
 
 from conftest import CONFIG
-from reactor_sim.loop.cascade_simulation import run_cascade
-from reactor_sim.loop.experiment import load_experiment
-from reactor_sim.loop.nmpc_simulation import run_nmpc
-from reactor_sim.loop.simulate import run_experiment
+from reactor_control.loop.cascade_simulation import run_cascade
+from reactor_control.loop.experiment import load_experiment
+from reactor_control.loop.nmpc_simulation import run_nmpc
+from reactor_control.loop.simulate import run_experiment
 
 pytestmark = pytest.mark.core
 

@@ -2,7 +2,7 @@
 
 One control law serves every user: ``law_update`` below, compiled with numba, is what the controller
 node (through ``Controller``, the stateful object), the offline closed loop over lanes
-(reactor_sim.loop.simulate, one lane per gain set) and the tuners run. Its parameters are a *law row*
+(reactor_control.loop.simulate, one lane per gain set) and the tuners run. Its parameters are a *law row*
 (float64, columns LAW_*, built by ``law_rows`` from the controller type, the Gains and the options), its
 state a *state row* (columns STATE_*); ``law_step``, ``law_reset``, ``law_track`` and ``law_configure``
 act on those rows in place.
@@ -71,7 +71,7 @@ STATE_COLUMNS = 5
 #: Columns of an output row, in ControllerOutput's order (error, P, I, D, u_raw, u).
 OUTPUT_COLUMNS = 6
 #: °C: a setpoint or reading beyond it, or not finite, is no temperature (the offline loop's divergence limit,
-#: reactor_sim.loop.simulate.DIVERGENCE_LIMIT): the law holds its state and answers its previous output, so one
+#: reactor_control.loop.simulate.DIVERGENCE_LIMIT): the law holds its state and answers its previous output, so one
 #: bad value (inf, a ±1e308 pair) cannot poison the integral or the derivative for the rest of the run
 SIGNAL_LIMIT = 1e7
 
@@ -308,7 +308,7 @@ class ControllerOutput(NamedTuple):
 class Controller:
     """One loop of the law above with its state: the object the nodes and the tests use (compiled step inside).
 
-    Many loops at once (gain sets, plants) run through the closed loop over lanes, reactor_sim.loop.simulate.
+    Many loops at once (gain sets, plants) run through the closed loop over lanes, reactor_control.loop.simulate.
     """
 
     def __init__(self, controller_type: str, gains: Gains, h: float, *,
@@ -338,7 +338,7 @@ class Controller:
             raise ValueError("; ".join(errors))
         if any(np.ndim(value) for value in gains.as_dict().values()):
             raise ValueError("Controller runs one loop: gains must be numbers (run gain batches through "
-                             "reactor_sim.loop.simulate.run_experiment)")
+                             "reactor_control.loop.simulate.run_experiment)")
         return law_rows(controller_type, gains, self.h, self.derivative_filter, self.anti_windup)[0]
 
     def reset(self, ys, y, integral=0.0):

@@ -32,7 +32,7 @@ from reactor_control.tuning.pso import PSOSettings, minimize
 from reactor_control.laws.relay import Relay, RelayError, measure_limit_cycle
 from reactor_control.tuning.relay import RelayResult
 from reactor_sim.plant import metrics
-from reactor_sim.loop.simulate import sample_times
+from reactor_control.loop.simulate import sample_times
 from reactor_sim.plant.tclab_plant import Lab, LabSettings
 
 

@@ -28,9 +28,9 @@ import numpy as np
 from reactor_control.laws.controllers import Gains
 from reactor_sim.plant import metrics
 from reactor_sim.plant.metrics import chatter_count, total_variation
-from reactor_sim.loop.experiment import evaluate
+from reactor_control.loop.experiment import evaluate
 from reactor_sim.plant.model import steady_input
-from reactor_sim.loop.simulate import experiment_samples, lane_outputs, run_experiment
+from reactor_control.loop.simulate import experiment_samples, lane_outputs, run_experiment
 
 TUNED_PARAMETERS = {"npid": ("kp", "ki", "kd"), "tdof_npid": ("kp", "ki", "kd", "alpha", "beta")}
 DEFAULT_BOUNDS = {  # thesis Table 5.2
@@ -184,7 +184,7 @@ def bang_bang_bound(experiment, secant_iterations: int = 6) -> dict:
     affine in u up to the reaction terms). 25 → 50 °C on the thesis model: IAE 81.56, no overshoot.
     """
     from reactor_sim.plant.model import rk4_step
-    from reactor_sim.loop.simulate import sample_times
+    from reactor_control.loop.simulate import sample_times
 
     t = sample_times(experiment.h, experiment.duration)
     ys = np.asarray(experiment.setpoint(t), dtype=float)

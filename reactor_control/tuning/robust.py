@@ -30,8 +30,8 @@ import numpy as np
 from reactor_control.laws.controllers import Gains
 from reactor_control.tuning.objective import (CHATTER_LIMIT, DEFAULT_SIGMA_BOUNDS, TUNED_PARAMETERS,
                                                    default_bounds, tuning_experiments)
-from reactor_sim.loop.montecarlo import run_chunk
-from reactor_sim.loop.simulate import DIVERGENCE_LIMIT
+from reactor_control.loop.montecarlo import run_chunk
+from reactor_control.loop.simulate import DIVERGENCE_LIMIT
 
 RISKS = ("mean", "p95", "cvar")
 CVAR_LEVEL = 0.9

@@ -46,7 +46,7 @@ from std_srvs.srv import Trigger
 
 from reactor_sim.plant import instruments
 
-from reactor_sim.loop import interface
+from reactor_control.loop import interface
 from reactor_sim.plant.instruments import DelayLine, plant_step_lane, positioner_lane, reading_lane
 from reactor_sim.plant.model import U_MAX, U_MIN, ReactorParameters, load_compiled, singular_start
 from reactor_sim.plant.realism import NOISE_STREAM, setting_error

@@ -7,7 +7,7 @@ from __future__ import annotations
 
 from sensor_msgs.msg import Temperature
 
-from reactor_sim.loop.node_defaults import SETPOINT_FIELDS
+from reactor_control.loop.node_defaults import SETPOINT_FIELDS
 from reactor_sim.plant.profiles import SETPOINT_PROFILES
 from reactor_sim.ros.node_runtime import run_node
 from reactor_sim.ros.profile_node import ProfileNode

@@ -22,7 +22,7 @@ import time
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState, Temperature
 
-from reactor_sim.loop import interface
+from reactor_control.loop import interface
 from reactor_sim.plant.model import U_MAX, U_MIN
 from reactor_sim.plant.tclab_plant import Lab, LabError, LabSettings
 from reactor_sim.ros.diagnostics import WARN_THROTTLE_S, Diagnostics

@@ -20,7 +20,7 @@ b = 0 the step is rk4_lane with u_k, bit for bit the exact model; against a fine
 (v a fourth state) the step is within 1e-9 °C at h = 0.05 s (tests/test_realism.py).
 
 ``reading_lane``, ``positioner_lane`` and ``plant_step_lane`` are compiled scalar functions: the closed loop
-over lanes (reactor_sim.loop.simulate) and the plant node call the same code.
+over lanes (reactor_control.loop.simulate) and the plant node call the same code.
 """
 from __future__ import annotations
 

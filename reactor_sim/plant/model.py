@@ -3,7 +3,7 @@
 States x = [C_A, C_B, T] (T in °C), input u in [0, 1] (already saturated), disturbance d added to
 dT/dt. The model is written once, as compiled scalar functions of a *plant row* (the constants as a
 float64 array, columns PLANT_*; ``ReactorParameters.row``): ``rk4_lane`` is what the plant node, the
-offline closed loop over lanes (reactor_sim.loop.simulate) and the tuners step. ``derivatives``,
+offline closed loop over lanes (reactor_control.loop.simulate) and the tuners step. ``derivatives``,
 ``rate_constants`` and ``rk4_step`` are the same functions for one state, called from Python.
 """
 from __future__ import annotations

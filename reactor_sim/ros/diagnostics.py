@@ -2,14 +2,14 @@
 convention: every node of every loop publishes on the one absolute topic the ROS tools listen on
 (diagnostic_aggregator, rqt_robot_monitor), each status named by the node's fully qualified name
 (``/pid_setpoint/plant``) with the loop as its hardware_id (``reactor_sim:/pid_setpoint``); a reader of one
-loop takes the statuses named in its namespace (reactor_sim.loop.ros_names.status_node)."""
+loop takes the statuses named in its namespace (reactor_control.loop.ros_names.status_node)."""
 from __future__ import annotations
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.event_handler import PublisherEventCallbacks
 
-from reactor_sim.loop.interface import DIAGNOSTICS_TOPIC
-from reactor_sim.loop.ros_names import hardware_id
+from reactor_control.loop.interface import DIAGNOSTICS_TOPIC
+from reactor_control.loop.ros_names import hardware_id
 from reactor_sim.ros.qos import DIAGNOSTICS_QOS
 from reactor_sim.ros.sim_time import wall_timer
 

@@ -1,6 +1,6 @@
 """A node's parameters from the interface table: declarations with descriptors, start checks, run-time answers.
 
-One rule per parameter (reactor_sim.loop.interface.Parameter), in the same words at start and at run time:
+One rule per parameter (reactor_control.loop.interface.Parameter), in the same words at start and at run time:
 at start, a value given with ``-p`` or a params file is checked against its entry before it is declared
 (run_node prints the refusal in one line naming the file, exit 2); at run time a TableNode checks every
 change against its entry where rclpy checks the descriptor (read-only, type, range), before the node's

@@ -7,7 +7,7 @@ from dataclasses import fields as dataclass_fields
 
 from rosgraph_msgs.msg import Clock
 
-from reactor_sim.loop import interface
+from reactor_control.loop import interface
 from reactor_sim.plant.profiles import MAX_PAIRS, PAIR_FIELDS, ProfileError, profile_from_spec
 from reactor_sim.ros.diagnostics import Diagnostics
 from reactor_sim.ros.node_runtime import NodeStartError
@@ -20,9 +20,9 @@ from reactor_sim.ros.stamps import NANOSECONDS, sample_stamp_ns, sample_time, se
 class ProfileNode(TableNode):
     """Base of the setpoint and disturbance nodes: a reactor_sim.plant.profiles profile as ROS parameters.
 
-    Parameters (reactor_sim.loop.interface.NODES[NODE_NAME]): ``profile`` (its name) and every field of every
+    Parameters (reactor_control.loop.interface.NODES[NODE_NAME]): ``profile`` (its name) and every field of every
     profile in ``KINDS``, each with a value
-    (``FIELDS``, reactor_sim.loop.node_defaults: the thesis experiment's, else the profile's default; a
+    (``FIELDS``, reactor_control.loop.node_defaults: the thesis experiment's, else the profile's default; a
     schedule's ``steps``, a table's ``points`` flattened to [t0, v0, t1, v1, ...]). The profile is built with profile_from_spec
     from ``profile`` and the values of its fields, so a value it rejects is rejected here with the same
     reason. A field may be set whatever the current profile: one the profile does not use is kept for a

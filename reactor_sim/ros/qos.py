@@ -3,7 +3,7 @@ from __future__ import annotations
 
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-from reactor_sim.loop.interface import TOPICS
+from reactor_control.loop.interface import TOPICS
 
 #: Samples a reader may fall behind a writer without losing one. Lockstep does not wait for the runner's
 #: monitor or the recorder, which on a loaded machine can lag by thousands of samples; Fast DDS allocates

@@ -5,7 +5,7 @@ compared as integer nanoseconds so that a lockstep run pairs samples exactly.
 """
 from __future__ import annotations
 
-from reactor_sim.loop.interface import MAX_LOOKAHEAD
+from reactor_control.loop.interface import MAX_LOOKAHEAD
 
 NANOSECONDS = 1_000_000_000
 

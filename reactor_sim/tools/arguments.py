@@ -3,7 +3,7 @@
 Each raises ValueError with one line naming the option, which `reactor-sim` prints as its error (exit 2):
 an output file that is a directory or whose directory is missing or not writable, a plot file whose suffix
 matplotlib does not write, a ROS domain id outside what ROS 2 supports, a namespace that rcl would refuse
-(reactor_sim.loop.ros_names). Output files are written all or nothing (``written``, issue 20): a full disk
+(reactor_control.loop.ros_names). Output files are written all or nothing (``written``, issue 20): a full disk
 leaves the old file or none, never a truncated one, and is one line too.
 """
 from __future__ import annotations
@@ -13,7 +13,7 @@ import os
 import tempfile
 from pathlib import Path
 
-from reactor_sim.loop.ros_names import checked_namespace
+from reactor_control.loop.ros_names import checked_namespace
 
 #: ROS 2 domain ids: 0..232 (Fast DDS derives its ports from the id; beyond 232 they leave the port range).
 MAX_DOMAIN_ID = 232

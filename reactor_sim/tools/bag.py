@@ -26,8 +26,8 @@ from rosbags.typesys import Stores, TypesysError, get_typestore
 
 from reactor_sim.errors import UserError
 from reactor_sim import bounded_yaml
-from reactor_sim.loop.experiment import Experiment, ExperimentError, experiment_from_text
-from reactor_sim.loop.interface import TOPIC_TYPES
+from reactor_control.loop.experiment import Experiment, ExperimentError, experiment_from_text
+from reactor_control.loop.interface import TOPIC_TYPES
 
 EXPERIMENT_KEY = "reactor_sim.experiment"
 EXPERIMENT_FILE_KEY = "reactor_sim.experiment_file"

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import shlex
 
-from reactor_sim.loop.experiment import Experiment
+from reactor_control.loop.experiment import Experiment
 from reactor_sim.tools.node_arguments import node_parameters, ros_arguments
 
 #: the nodes another host may run (a recorder beside them is started by hand too: `reactor-sim record`)

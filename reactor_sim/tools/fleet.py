@@ -15,8 +15,8 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-from reactor_sim.loop.experiment import Experiment
-from reactor_sim.loop.ros_names import namespace_error
+from reactor_control.loop.experiment import Experiment
+from reactor_control.loop.ros_names import namespace_error
 from reactor_sim.tools import arguments, discovery_server
 from reactor_sim.tools.processes import NodeProcess, graph_environment, stop_processes
 

@@ -12,11 +12,11 @@ from __future__ import annotations
 import json
 import sys
 
-from reactor_sim.loop.interface import DIAGNOSTICS_TOPIC
+from reactor_control.loop.interface import DIAGNOSTICS_TOPIC
 
 #: the namespace of config/foxglove_layout.json
 SHIPPED_NAMESPACE = "pid_setpoint"
-#: controller_state's position columns (reactor_control.nodes.controller.STATE_NAMES)
+#: controller_state's position columns (reactor_sim.nodes.controller.STATE_NAMES)
 CONTROLLER_STATE = ("e", "p", "i", "d", "u_raw", "u")
 
 

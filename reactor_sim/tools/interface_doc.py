@@ -1,6 +1,6 @@
 """`python -m reactor_sim.tools.interface_doc [--check]`: the README's interface tables from the interface table.
 
-Writes the topic, service and parameter tables of reactor_sim.loop.interface between their markers in
+Writes the topic, service and parameter tables of reactor_control.loop.interface between their markers in
 README.md (``<!-- interface:topics -->`` ... ``<!-- /interface:topics -->``, the same for ``services`` and
 ``parameters``); ``--check`` changes nothing and exits 1 when the README's tables differ from the table's.
 """
@@ -11,7 +11,7 @@ import math
 import sys
 from pathlib import Path
 
-from reactor_sim.loop.interface import NODES, SERVICES, TOPICS
+from reactor_control.loop.interface import NODES, SERVICES, TOPICS
 
 README = Path(__file__).resolve().parents[2] / "README.md"
 
@@ -100,7 +100,7 @@ def main(argv=None) -> int:
     new = generated(text)
     if args.check:
         if new != text:
-            print(f"{README}: interface tables differ from reactor_sim.loop.interface; run "
+            print(f"{README}: interface tables differ from reactor_control.loop.interface; run "
                   f"python -m reactor_sim.tools.interface_doc", file=sys.stderr)
             return 1
         return 0

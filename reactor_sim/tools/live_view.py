@@ -30,8 +30,8 @@ from rcl_interfaces.srv import GetParameters, ListParameters, SetParameters
 from rclpy.parameter import Parameter as RclpyParameter
 from rclpy.parameter import parameter_value_to_python
 
-from reactor_sim.loop import interface
-from reactor_sim.loop.interface import value_type
+from reactor_control.loop import interface
+from reactor_control.loop.interface import value_type
 from reactor_sim.ros.diagnostics import Diagnostics
 from reactor_sim.ros.node_runtime import NodeStartError, run_node
 from reactor_sim.ros.parameters import TableNode, declare

@@ -14,9 +14,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from reactor_sim.loop.experiment import Experiment
-from reactor_sim.loop.interface import DIAGNOSTICS_TOPIC
-from reactor_sim.loop.ros_names import status_node
+from reactor_control.loop.experiment import Experiment
+from reactor_control.loop.interface import DIAGNOSTICS_TOPIC
+from reactor_control.loop.ros_names import status_node
 from reactor_sim.tools.supervision import ForeignPublisherError
 
 SIGNAL_TOPICS = ("temperature", "setpoint", "control_input")

@@ -1,15 +1,15 @@
 """Experiment → node parameters: each node's ROS parameters for a run, as a `--ros-args` command line.
 
 The values come from the experiment; their names and types from the interface table
-(reactor_sim.loop.interface), so a parameter no node declares is a KeyError here, not a silent no-op.
+(reactor_control.loop.interface), so a parameter no node declares is a KeyError here, not a silent no-op.
 """
 from __future__ import annotations
 
 import json
 import math
 
-from reactor_sim.loop import interface
-from reactor_sim.loop.experiment import Experiment
+from reactor_control.loop import interface
+from reactor_control.loop.experiment import Experiment
 from reactor_sim.plant.model import ReactorParameters
 from reactor_sim.plant.profiles import PAIR_FIELDS, spec_of
 

@@ -1,16 +1,18 @@
 """recorder node: writes the experiment's topics to a rosbag2 bag (reactor_sim.tools.bag), as published.
 
-ROS parameters (reactor_sim.loop.interface.RECORDER):
+ROS parameters (reactor_control.loop.interface.RECORDER):
 - ``bag_dir`` (string, required): the new bag directory; an existing one is never overwritten;
-- ``topics`` (string array): names relative to the node's namespace (default reactor_sim.loop.interface.RECORDED_TOPICS;
-  ``/clock`` follows the runner's remapping to ``<ns>/clock``; ``/diagnostics`` is every loop's, as published);
+- ``topics`` (string array): names relative to the node's namespace (default
+  reactor_control.loop.interface.RECORDED_TOPICS; ``/clock`` follows the runner's remapping to ``<ns>/clock``;
+  ``/diagnostics`` is every loop's, as published);
 - ``experiment_file`` (string, optional): the experiment file, stored in the bag for `reactor-sim analyze`;
 - ``flush_period`` (double, s of wall time, default 1.0): how often the pending chunk goes to disk.
 
 Subscriptions are raw (the CDR bytes as published) and KEEP_ALL, with the reliability and durability the
 publishers offer (those already in the graph, else the graph's own QoS of our topics, reactor_sim.ros.qos.TOPIC_QOS), so no sample
 is dropped and a latched value published before the recorder joined is kept. Types of our topics are known
-(reactor_sim.loop.interface.TOPIC_TYPES); other topics are subscribed once a publisher shows their type in the graph.
+(reactor_control.loop.interface.TOPIC_TYPES); other topics are subscribed once a publisher shows their type in the
+graph.
 No parameter services and no QoS event handlers: each adds to the wait set every message costs.
 Log times follow reactor_sim.tools.bag: a sample's stamp, else the latest sample time seen (one sim-time axis).
 On ``/diagnostics`` the recorder reports WARN "waiting for publishers on ..." until every topic has a matched
@@ -36,10 +38,10 @@ from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
 
-from reactor_sim.loop import interface
-from reactor_sim.loop.experiment import ExperimentError, experiment_from_dict, read_experiment_text
-from reactor_sim.loop.interface import DIAGNOSTICS_TOPIC, SAMPLE_TOPICS
-from reactor_sim.loop.ros_names import hardware_id
+from reactor_control.loop import interface
+from reactor_control.loop.experiment import ExperimentError, experiment_from_dict, read_experiment_text
+from reactor_control.loop.interface import DIAGNOSTICS_TOPIC, SAMPLE_TOPICS
+from reactor_control.loop.ros_names import hardware_id
 from reactor_sim.ros.discovery import localhost_by_default
 from reactor_sim.ros.node_runtime import NodeStartError
 from reactor_sim.ros.parameters import TableNode, declare

@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import csv
 
-from reactor_sim.loop.experiment import Experiment
+from reactor_control.loop.experiment import Experiment
 from reactor_sim.tools.thesis import CONTROLLER_LABELS
 
 METRIC_LABELS = {"Mp": "Mp (%)", "ts": "ts (s)", "M_peak": "M_peak (°C)", "t_rcy": "t_rcy (s)", "IAE": "IAE",

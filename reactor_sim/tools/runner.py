@@ -20,8 +20,8 @@ from pathlib import Path
 
 import numpy as np
 
-from reactor_sim.loop import interface
-from reactor_sim.loop.experiment import Experiment
+from reactor_control.loop import interface
+from reactor_control.loop.experiment import Experiment
 from reactor_sim.ros.discovery import localhost_by_default
 from reactor_sim.ros.stamps import sample_stamp_ns
 from reactor_sim.tools.discovery_server import LoopDiscovery, run_loop

@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import math
 
-from reactor_sim.loop import montecarlo
+from reactor_control.loop import montecarlo
 from reactor_sim.plant.model import arrhenius_singular_band
-from reactor_sim.loop.simulate import DIVERGENCE_LIMIT
+from reactor_control.loop.simulate import DIVERGENCE_LIMIT
 from reactor_sim.tools.dask_engine import map_tasks
 
 DEFAULT_CHUNK = 50

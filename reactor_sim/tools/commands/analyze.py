@@ -1,7 +1,7 @@
 """`reactor-sim analyze DIR... [--json] [--plot FILE.png]`: the experiment's metrics from recorded bags.
 
 Each bag's temperature y, setpoint ys and control_input u are matched by header stamp on the sim-time axis
-(reactor_sim.tools.bag.read_run) and evaluated with reactor_sim.loop.experiment.evaluate, as `simulate` does, and
+(reactor_sim.tools.bag.read_run) and evaluated with reactor_control.loop.experiment.evaluate, as `simulate` does, and
 printed through the same formatting. A bag that lacks samples of its experiment's grid (t_k = k·h, k = 0 ..
 steps) is named with what it lacks, exit 5. Several bags of one kind of test also give the thesis' comparison
 table (Table 5.4 / 5.5); the plot shows y, ys and u against sim time, one curve per bag (Figures 5.7/5.8).
@@ -14,7 +14,7 @@ import sys
 from reactor_sim.tools import arguments
 from reactor_sim.tools.bag import read_run
 from reactor_sim.errors import UserError
-from reactor_sim.loop.experiment import evaluate, load_experiment
+from reactor_control.loop.experiment import evaluate, load_experiment
 from reactor_sim.tools.report import format_table, metrics_json, metrics_report, plot_runs
 from reactor_sim.tools.thesis import CONTROLLER_LABELS, TESTS
 

@@ -12,8 +12,8 @@ from reactor_control.laws.controllers import Gains
 from reactor_control.tuning.objective import assess
 from reactor_control.laws.relay import TYREUS_LUYBEN_RULES, RelayError, rule_description, tyreus_luyben
 from reactor_control.tuning.relay import RelaySettings, relay_test
-from reactor_control.tools.params_file import check_params_path, write_params
-from reactor_sim.loop.experiment import load_experiment
+from reactor_sim.tools.params_file import check_params_path, write_params
+from reactor_control.loop.experiment import load_experiment
 from reactor_sim.errors import UserError
 from reactor_sim.tools.report import format_value
 from reactor_sim.tools.thesis import TESTS, thesis_experiment_paths

@@ -14,8 +14,8 @@ import json
 import sys
 from pathlib import Path
 
-from reactor_sim.loop import interface
-from reactor_sim.loop.experiment import load_experiment
+from reactor_control.loop import interface
+from reactor_control.loop.experiment import load_experiment
 from reactor_sim.tools import arguments, discovery_server, fleet
 
 

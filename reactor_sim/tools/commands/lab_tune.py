@@ -20,9 +20,9 @@ from reactor_control.laws.controllers import Gains
 from reactor_control.tuning.lab import closed_loop, fit_lag_model, pso_tune, relay_test
 from reactor_control.tuning.pso import PSOSettings
 from reactor_control.laws.relay import TYREUS_LUYBEN_RULES, RelayError, rule_description, tyreus_luyben
-from reactor_control.tools.params_file import check_params_path, write_params
+from reactor_sim.tools.params_file import check_params_path, write_params
 from reactor_sim.plant import metrics
-from reactor_sim.loop.experiment import load_experiment
+from reactor_control.loop.experiment import load_experiment
 from reactor_sim.plant.tclab_plant import LabSettings
 from reactor_sim.errors import UserError
 from reactor_sim.tools.progress import Progress

@@ -5,7 +5,7 @@ plant i draws from (seed, i) alone. Prints, per experiment, p5/p50/p95/worst of 
 Mp, ts, IAE; disturbance: M_peak, t_rcy, IAE) on the true temperature, the valve travel Σ|Δu| and reversals
 of u, and the shares of runs beyond the temperature limit (unsafe) and never settling; where some plants
 cannot hold the setpoint at all, the same over the others and the excess of the rest over their physical
-bound (reactor_sim.loop.montecarlo). Bands are at least the sensor's noise floor. ``--runs`` writes
+bound (reactor_control.loop.montecarlo). Bands are at least the sensor's noise floor. ``--runs`` writes
 every run (CSV or JSON), ``--plot-dir`` histograms and the p5–p95 envelope of T beside the nominal run.
 A run that diverged has no figures: it is counted apart (loop.montecarlo.summarize). ``--json`` is strict
 JSON: a non-finite number is null, named under ``non_finite``. Small studies run in process, larger ones on
@@ -24,10 +24,10 @@ from pathlib import Path
 
 import numpy as np
 
-from reactor_control.tools.params_file import load_controller_params, tuning_seed
-from reactor_sim.loop import montecarlo
-from reactor_sim.loop.experiment import load_experiment
-from reactor_sim.loop.simulate import DIVERGENCE_LIMIT
+from reactor_sim.tools.params_file import load_controller_params, tuning_seed
+from reactor_control.loop import montecarlo
+from reactor_control.loop.experiment import load_experiment
+from reactor_control.loop.simulate import DIVERGENCE_LIMIT
 from reactor_sim.tools import arguments
 from reactor_sim.errors import UserError, one_line
 from reactor_sim.tools import dask_engine

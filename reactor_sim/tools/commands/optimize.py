@@ -16,7 +16,7 @@ import sys
 
 import yaml
 
-from reactor_sim.loop.experiment import load_experiment, read_experiment_text
+from reactor_control.loop.experiment import load_experiment, read_experiment_text
 from reactor_sim.plant.optimal_control import (MAX_INTERVALS, OptimisationError, optimal_jacket, optimal_temperature,
                                               simulate_input)
 from reactor_sim.tools import arguments

@@ -4,9 +4,9 @@ Records until Ctrl-C or SIGTERM, then closes the bag (reactor_sim.tools.recorder
 """
 from __future__ import annotations
 
-from reactor_sim.loop.experiment import load_experiment
+from reactor_control.loop.experiment import load_experiment
 from reactor_sim.tools import arguments
-from reactor_sim.loop.interface import RECORDED_TOPICS
+from reactor_control.loop.interface import RECORDED_TOPICS
 
 
 def add_arguments(parser) -> None:

@@ -11,10 +11,10 @@ from __future__ import annotations
 import sys
 import time
 
-from reactor_sim.loop.interface import DIAGNOSTICS_TOPIC
+from reactor_control.loop.interface import DIAGNOSTICS_TOPIC
 from reactor_sim.tools import arguments
 from reactor_sim.tools.bag import EXPERIMENT_KEY, READ_ERRORS, BagError, base_name, custom_data, open_reader
-from reactor_sim.loop.experiment import ExperimentError, experiment_from_text
+from reactor_control.loop.experiment import ExperimentError, experiment_from_text
 
 CLOCK_TYPE = "rosgraph_msgs/msg/Clock"
 ACK_TIMEOUT_S = 10.0

@@ -10,8 +10,8 @@ import json
 from pathlib import Path
 
 from reactor_control.laws.controllers import DERIVATIVE_FILTERS
-from reactor_sim.loop.experiment import evaluate, load_experiment
-from reactor_sim.loop.simulate import run_experiment
+from reactor_control.loop.experiment import evaluate, load_experiment
+from reactor_control.loop.simulate import run_experiment
 from reactor_sim.tools.report import format_table, plot_runs
 from reactor_sim.tools.thesis import CONTROLLER_LABELS, CONTROLLERS, TESTS, thesis_experiment_path
 

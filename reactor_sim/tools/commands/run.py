@@ -20,8 +20,8 @@ from pathlib import Path
 
 import numpy as np
 
-from reactor_sim.loop import interface
-from reactor_sim.loop.experiment import evaluate, load_experiment
+from reactor_control.loop import interface
+from reactor_control.loop.experiment import evaluate, load_experiment
 from reactor_sim.tools import arguments, discovery_server, external_nodes
 from reactor_sim.tools.monitor import Samples
 from reactor_sim.tools.runner import Graph

@@ -1,6 +1,6 @@
 """`reactor-sim simulate EXPERIMENT.yaml [--json] [--csv FILE] [--plot FILE.png]`: the offline closed loop.
 
-The loop the experiment describes: the controller over lanes (reactor_sim.loop.simulate), the cascade's outer
+The loop the experiment describes: the controller over lanes (reactor_control.loop.simulate), the cascade's outer
 loop around it (cascade_simulation.py) or the NMPC in its place (nmpc_simulation.py), as `run` runs the graph. A
 run with NMPC fallbacks prints its metrics and the fault, exit 5 (as `run`).
 """
@@ -9,10 +9,10 @@ from __future__ import annotations
 import json
 import sys
 
-from reactor_sim.loop.cascade_simulation import run_cascade
-from reactor_sim.loop.experiment import evaluate, load_experiment
-from reactor_sim.loop.nmpc_simulation import run_nmpc
-from reactor_sim.loop.simulate import divergence, run_experiment, step_warnings
+from reactor_control.loop.cascade_simulation import run_cascade
+from reactor_control.loop.experiment import evaluate, load_experiment
+from reactor_control.loop.nmpc_simulation import run_nmpc
+from reactor_control.loop.simulate import divergence, run_experiment, step_warnings
 from reactor_sim.tools import arguments
 from reactor_sim.tools.report import metrics_json, metrics_report, plot_runs, write_csv
 

@@ -31,11 +31,11 @@ from reactor_control.laws.controllers import Gains
 from reactor_control.tuning.objective import (CHATTER_LIMIT, DEFAULT_SIGMA_BOUNDS, TUNED_PARAMETERS, Objective,
                                               Penalties, assess, bang_bang_bound, default_bounds)
 from reactor_control.tuning.pso import PSOSettings, minimize
-from reactor_control.tools.params_file import PARAMETER_ORDER, check_params_path, write_params
+from reactor_sim.tools.params_file import PARAMETER_ORDER, check_params_path, write_params
 from reactor_control.tuning.robust import (DEFAULT_FILTER_BOUNDS, DEFAULT_GAP_BOUNDS as GAP_BOUNDS, RISKS,
                                                ScenarioObjective)
-from reactor_sim.loop.experiment import load_experiment
-from reactor_sim.loop.simulate import run_experiment
+from reactor_control.loop.experiment import load_experiment
+from reactor_control.loop.simulate import run_experiment
 from reactor_sim.tools import arguments, dask_engine
 from reactor_sim.errors import UserError, one_line
 from reactor_sim.tools.progress import Progress
@@ -202,7 +202,7 @@ def check_seeds(args) -> None:
 def holdout_evaluation(engine, args, report: dict) -> dict:
     """The tuned gains and each file's own on ``--holdout-samples`` plants of ``--holdout-seed``: per test, every
     metric's percentile summary (p50, p95 and their bootstrap SE)."""
-    from reactor_sim.loop.montecarlo import summarize
+    from reactor_control.loop.montecarlo import summarize
 
     evaluation = {}
     for path in report["experiments"]:
@@ -389,7 +389,7 @@ def _main(args) -> int:
     if args.params_out:
         check_params_path(args.params_out)
     if args.apply:
-        from reactor_control.tools.apply import check_node_name
+        from reactor_sim.tools.apply import check_node_name
         check_node_name(args.apply)
     if args.plot_dir:
         arguments.output_directory(args.plot_dir, "--plot-dir")
@@ -403,7 +403,7 @@ def _main(args) -> int:
                      f"regenerate: {command}")
         report["params_file"] = args.params_out
     if args.apply:
-        from reactor_control.tools.apply import apply_gains
+        from reactor_sim.tools.apply import apply_gains
         report["applied"] = apply_gains(args.apply, report["controller_type"], report["gains"], args.apply_timeout)
     if args.json:
         print(json.dumps(report, indent=2))

@@ -20,7 +20,7 @@ from sensor_msgs.msg import JointState, Temperature
 
 from reactor_control.laws.cascade import whole_samples
 from reactor_control.laws.nmpc import NMPCSettings, YieldNMPC
-from reactor_sim.loop import interface
+from reactor_control.loop import interface
 from reactor_sim.plant.model import ReactorParameters
 from reactor_sim.ros.diagnostics import WARN_THROTTLE_S, Diagnostics
 from reactor_sim.ros.node_runtime import NodeStartError, run_node

@@ -20,8 +20,8 @@ from sensor_msgs.msg import JointState, Temperature
 from std_srvs.srv import Trigger
 
 from reactor_control.laws.controllers import Controller, Gains, gain_errors, load_compiled
-from reactor_control.nodes.sample_pairing import SamplePairing
-from reactor_sim.loop import interface
+from reactor_sim.nodes.sample_pairing import SamplePairing
+from reactor_control.loop import interface
 from reactor_sim.ros.diagnostics import Diagnostics
 from reactor_sim.ros.node_runtime import NodeStartError, run_node
 from reactor_sim.ros.parameters import ACCEPTED, RCLPY_PARAMETERS, TableNode, declare, rejected

@@ -1,5 +1,5 @@
 """One plant of an experiment's realism stepped sample by sample, as the plant node steps it: the scalar
-counterpart of the closed loop over lanes (reactor_sim.loop.simulate) for the loops that are not a law row
+counterpart of the closed loop over lanes (reactor_control.loop.simulate) for the loops that are not a law row
 (the cascade's outer law, the NMPC).
 
 ``sample=None`` is the experiment's own plant (nominal constants, noise stream 0: what `simulate`, `run` and
@@ -17,7 +17,7 @@ import numpy as np
 
 from reactor_sim.plant.instruments import DelayLine, plant_step_lane, positioner_lane, reading_lane
 from reactor_sim.plant.model import ReactorParameters
-from reactor_sim.loop.protocol import START_OUTPUT, start_rows
+from reactor_control.loop.protocol import START_OUTPUT, start_rows
 from reactor_sim.plant.realism import noise_stream, scenario_draws
 
 

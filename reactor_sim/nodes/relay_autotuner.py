@@ -17,10 +17,10 @@ import math
 from sensor_msgs.msg import JointState, Temperature
 
 from reactor_control.laws.controllers import Controller, Gains, load_compiled
-from reactor_control.nodes.sample_pairing import SamplePairing
+from reactor_sim.nodes.sample_pairing import SamplePairing
 from reactor_control.laws.relay import (START_UP_SWITCHES, Relay, RelayError, measure_limit_cycle, tyreus_luyben,
                                         upward_switches)
-from reactor_sim.loop import interface
+from reactor_control.loop import interface
 from reactor_sim.plant.model import ReactorParameters, steady_input
 from reactor_sim.ros.diagnostics import Diagnostics
 from reactor_sim.ros.node_runtime import run_node

@@ -4,7 +4,7 @@
 name: pid_setpoint                 # required, a short identifier
 description: free text
 h: 0.05                            # sample time / RK4 step, s
-protocol: bumpless                 # how the test starts (reactor_sim.loop.protocol): bumpless | thesis
+protocol: bumpless                 # how the test starts (reactor_control.loop.protocol): bumpless | thesis
 duration: 200.0                    # s; samples t = 0, h, ..., duration
 plant:
   initial_state: [0.0, 0.0, 25.0]  # C_A, C_B, T (°C)
@@ -55,12 +55,13 @@ from reactor_control.laws.nmpc import NMPCSettings
 from reactor_control.laws.controllers import Gains, gain_errors
 from reactor_sim import bounded_yaml
 from reactor_sim.plant import metrics
-from reactor_sim.loop.interface import GRAPH, MIN_SAMPLE_TIME_S, parameter
+from reactor_control.loop.interface import GRAPH, MIN_SAMPLE_TIME_S, parameter
 from reactor_sim.plant.model import ReactorParameters, singular_start, steady_input
 from reactor_sim.plant.profiles import DISTURBANCE_PROFILES, SETPOINT_PROFILES, ProfileError, Step, profile_from_spec
-from reactor_sim.loop.protocol import PROTOCOL_BUMPLESS, PROTOCOL_THESIS, PROTOCOLS, before_test, steady_start_output
+from reactor_control.loop.protocol import (PROTOCOL_BUMPLESS, PROTOCOL_THESIS, PROTOCOLS, before_test,
+                                          steady_start_output)
 from reactor_sim.plant.realism import Realism, RealismError, realism_from_spec
-from reactor_sim.loop.ros_names import namespace_error
+from reactor_control.loop.ros_names import namespace_error
 from reactor_sim.plant.tclab_plant import LabSettings
 
 METRIC_KINDS = ("setpoint", "disturbance", "tracking")
@@ -69,7 +70,7 @@ TOP_KEYS = {"name", "description", "h", "duration", "plant", "controller", "setp
 PLANT_KEYS = {"initial_state", "arrhenius_unit", "parameters"}
 CONTROLLER_KEYS = {"type", "gains", "derivative_filter", "anti_windup", "initial_output"}
 METRICS_KEYS = {"kind", "band", "settling_base", "w"}
-#: the graph section (reactor_sim.loop.interface.GRAPH): the runner's keys and the plant parameters it passes on,
+#: the graph section (reactor_control.loop.interface.GRAPH): the runner's keys and the plant parameters it passes on,
 #: checked here against the plant's table entries so that a value the plant would refuse stops `reactor-sim run`
 #: with exit 2 before any node starts
 GRAPH_KEYS = {entry.name for entry in GRAPH}

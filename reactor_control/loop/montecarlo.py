@@ -30,9 +30,9 @@ from reactor_control.laws.controllers import Gains, law_rows
 from reactor_sim.plant import metrics
 from reactor_sim.plant.instruments import sensor_row, valve_rows
 from reactor_sim.plant.model import steady_input, steady_input_rows
-from reactor_sim.loop.protocol import START_OUTPUT, before_test, start_rows
+from reactor_control.loop.protocol import START_OUTPUT, before_test, start_rows
 from reactor_sim.plant.realism import Realism, noise_matrix, scenario_draws
-from reactor_sim.loop.simulate import (DIVERGENCE_LIMIT, SimulationResult, experiment_samples, lane_outputs,
+from reactor_control.loop.simulate import (DIVERGENCE_LIMIT, SimulationResult, experiment_samples, lane_outputs,
                                        run_experiment, run_lanes, sample_times)
 
 THESIS_METRICS = {"setpoint": ("Mp", "ts", "IAE"), "disturbance": ("M_peak", "t_rcy", "IAE")}

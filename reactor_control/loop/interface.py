@@ -4,7 +4,7 @@ Pure data (no ROS), in the spirit of control_toolbox's ``*_parameters.yaml``. Wh
 nodes declare their parameters from it (reactor_sim.ros.parameters.declare: a ParameterDescriptor per
 entry, each start value checked against the entry before it is declared; a run-time change is checked by
 its entry before the node's callback, TableNode); the experiment file's ``graph`` section and the choices of its plant and
-controller are checked against it (reactor_sim.loop.experiment); the runner types its node arguments by it;
+controller are checked against it (reactor_control.loop.experiment); the runner types its node arguments by it;
 the recorder's, replay's, bag's and runner's topic lists and QoS follow from TOPICS; the README's interface
 tables are generated from it (``python -m reactor_sim.tools.interface_doc``). Adding a parameter is one entry.
 
@@ -12,7 +12,7 @@ A range is what the node enforces, closed or open: ``low``/``high`` are the boun
 says that ``low`` itself is refused, ``finite`` that an infinity is. A double's descriptor carries the closed
 range [low, high] (rclpy checks it); an integer's carries an IntegerRange only when both bounds exist (ROS
 has no open integer range); what the descriptor cannot say stands in its ``additional_constraints``, and the
-table's own check (start and run time) enforces it. Start values follow reactor_sim.loop.node_defaults.
+table's own check (start and run time) enforces it. Start values follow reactor_control.loop.node_defaults.
 """
 from __future__ import annotations
 
@@ -24,9 +24,9 @@ from reactor_control.laws.cascade import CascadeSettings
 from reactor_control.laws.controllers import ANTI_WINDUP_MODES, CONTROLLER_TYPES, DERIVATIVE_FILTERS, Gains
 from reactor_control.laws.nmpc import IPOPT_MAX_ITERATIONS, NMPCSettings
 from reactor_control.laws.relay import TYREUS_LUYBEN_RULES
-from reactor_sim.loop import node_defaults
+from reactor_control.loop import node_defaults
 from reactor_sim.plant.model import ARRHENIUS_UNITS, U_MAX, U_MIN, ReactorParameters
-from reactor_sim.loop.node_defaults import H
+from reactor_control.loop.node_defaults import H
 from reactor_sim.plant.profiles import DISTURBANCE_PROFILES, PAIR_FIELDS, SETPOINT_PROFILES
 
 #: parameter types, named as rclpy's Parameter.Type members (lower case)
@@ -308,7 +308,7 @@ CONTROLLER = (
               "(Controller.track: a restarted node picks up without a bump) instead of presetting the integral to "
               "it", read_only=True),
     Parameter("initial_setpoint", "double", math.nan, "with track_output: the setpoint the loop held before the "
-              "first sample (a bumpless start before a setpoint step, reactor_sim.loop.protocol; nan: the first "
+              "first sample (a bumpless start before a setpoint step, reactor_control.loop.protocol; nan: the first "
               "sample's)", read_only=True),
     Parameter("min_readers", "integer_array", [0, 0], "[control_input, controller_state]: answer no sample before "
               "the publishers have matched this many readers (a restarted node: so that the runner's monitor and "
@@ -360,7 +360,7 @@ RELAY_AUTOTUNER = (
 
 def profile_parameters(topic: str, kinds: dict, values: dict, start_profile: str) -> tuple[Parameter, ...]:
     """The setpoint or disturbance node's parameters: ``profile`` and every field of its profiles, each with
-    its start value (``values``: reactor_sim.loop.node_defaults; steps and points flattened to [t0, v0, ...])."""
+    its start value (``values``: reactor_control.loop.node_defaults; steps and points flattened to [t0, v0, ...])."""
     users = {name: sorted(kind for kind, cls in kinds.items() if name in {f.name for f in fields(cls)})
              for name in values}
     return (

@@ -1,5 +1,5 @@
 """Offline cascade loop: the outer product law (reactor_control.laws.cascade) around the inner loop of
-reactor_sim.loop.simulate, with the same Controller and the plant's RK4, sample by sample as the graph
+reactor_control.loop.simulate, with the same Controller and the plant's RK4, sample by sample as the graph
 runs it: at t_k the analyser sees C_B(t_k), the outer law gives T_sp(t_k) = T*(t_k) + ΔT_k, the controller
 reads (T_sp(t_k), y_k) and answers u_k, the plant (its sensor and valve, sampled_plant.py) steps with u_k and d_k.
 """
@@ -10,9 +10,9 @@ import numpy as np
 from reactor_control.laws.cascade import ProductTrim
 from reactor_control.laws.controllers import Controller
 from reactor_sim.plant.model import steady_input
-from reactor_sim.loop.protocol import START_SETPOINT
-from reactor_sim.loop.sampled_plant import SampledPlant
-from reactor_sim.loop.simulate import SimulationResult, sample_times
+from reactor_control.loop.protocol import START_SETPOINT
+from reactor_control.loop.sampled_plant import SampledPlant
+from reactor_control.loop.simulate import SimulationResult, sample_times
 
 
 def run_cascade(experiment, sample: int | None = None) -> SimulationResult:

@@ -19,8 +19,8 @@ import math
 from sensor_msgs.msg import JointState, Temperature
 
 from reactor_control.laws.cascade import CascadeSettings, ProductTrim
-from reactor_sim.loop import interface
-from reactor_sim.loop.node_defaults import SETPOINT_FIELDS
+from reactor_control.loop import interface
+from reactor_control.loop.node_defaults import SETPOINT_FIELDS
 from reactor_sim.plant.profiles import SETPOINT_PROFILES
 from reactor_sim.ros.diagnostics import WARN_THROTTLE_S
 from reactor_sim.ros.node_runtime import NodeStartError, run_node
