@@ -168,7 +168,8 @@ def float_loop(ys, ds, c_a, c_b, temperature, integral, h, plant, law, y_out, u_
             a4, b4_, t4 = f(c_a + h * a3, c_b + h * b3_, temperature + h * t3, u, d)
             next_t = temperature + sixth * (t1 + 2.0 * t2 + 2.0 * t3 + t4)
             if abs(next_t) <= DIVERGENCE_LIMIT:
-                c_a, c_b = c_a + sixth * (a1 + 2.0 * a2 + 2.0 * a3 + a4), c_b + sixth * (b1_ + 2.0 * b2_ + 2.0 * b3_ + b4_)
+                c_a, c_b = (c_a + sixth * (a1 + 2.0 * a2 + 2.0 * a3 + a4),
+                            c_b + sixth * (b1_ + 2.0 * b2_ + 2.0 * b3_ + b4_))
                 temperature = next_t
             else:
                 diverged = True

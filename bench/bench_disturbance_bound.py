@@ -44,7 +44,8 @@ def main() -> None:
     experiment = load_experiment(CONFIG)
     plants = scenario_draws(experiment.realism, experiment.reactor, experiment.initial_state, np.arange(args.samples))
     start = steady_start_output(plants.plant, 50.0, 0.0)
-    print(f"{args.samples} plants of {CONFIG.name} (seed {experiment.realism.seed}), valve lag {experiment.realism.lag} s")
+    print(f"{args.samples} plants of {CONFIG.name} (seed {experiment.realism.seed}), "
+          f"valve lag {experiment.realism.lag} s")
     for d in (0.5, 1.0):
         for shut_at in SHUT_TIMES:
             peaks = [peak_after_shutting(plants.plant[i], float(start[i]), shut_at, d, experiment.realism.lag,

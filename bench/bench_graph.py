@@ -166,8 +166,9 @@ def print_deliveries(found: dict, cpu: dict, steps: int, message_cpu_s: float) -
         node = names.get(process, process)
         messages = sent.get(node, 0) + taken.get(node, 0)
         per_step = seconds / steps
-        print(f"  {process:17s} sends {sent.get(node, 0):g}, takes {taken.get(node, 0):g}: CPU {per_step * 1e6:4.0f} us per "
-              f"step, {per_step / max(messages, 1) * 1e6:3.0f} us per message (the ping-pong: "
+        print(f"  {process:17s} sends {sent.get(node, 0):g}, takes {taken.get(node, 0):g}: "
+              f"CPU {per_step * 1e6:4.0f} us per step, {per_step / max(messages, 1) * 1e6:3.0f} us per message "
+              f"(the ping-pong: "
               f"{message_cpu_s * 1e6:.0f} us)")
 
 
@@ -255,7 +256,7 @@ def main() -> int:
           f"{min(ratios):.2f}-{max(ratios):.2f}); vs single_threaded {rate / ceilings['single_threaded'][0]:.2f}")
     cpu = {name: float(np.median([c[name] for c in cpus])) for name in cpus[0]}
     print("CPU time per lockstep step (median): " + ", ".join(f"{name} {value / steps * 1e6:.0f} us"
-                                                            for name, value in cpu.items())
+                                                              for name, value in cpu.items())
           + f"; total {sum(cpu.values()) / steps * 1e6:.0f} us over {len(cpu)} processes on {os.cpu_count()} cores")
     print_deliveries(graph.found, cpu, steps, float(np.median(message_cpu)))
 

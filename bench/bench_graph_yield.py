@@ -69,7 +69,8 @@ def main() -> int:
             graph = read_csv(out / f"{name}.csv")
             c_b = graph["C_B"][-1]
             print(f"{name}: {len(graph['T'])} samples, done after {wall:.0f} s wall; max |ΔT| "
-                  f"{np.max(np.abs(graph['T'] - offline.y)):.2e} °C, max |Δu| {np.max(np.abs(graph['u'] - offline.u)):.2e};"
+                  f"{np.max(np.abs(graph['T'] - offline.y)):.2e} °C, "
+                  f"max |Δu| {np.max(np.abs(graph['u'] - offline.u)):.2e};"
                   f" C_B(t_f) {c_b:.6f} (offline {offline.x[-1, 1]:.6f}; bar {bar:.6f}: "
                   f"{'met' if c_b >= bar else 'NOT met'})")
             failed |= not c_b >= bar

@@ -34,7 +34,8 @@ def report(label, result, controller, period):
     times = controller.diagnostics.solve_times()
     iterations = np.array([r.iterations for r in controller.diagnostics.solves])
     p50, p99 = np.percentile(times, [50, 99])
-    print(f"{label}: {len(times)} solves, C_B(t_f) = {result.x[-1, 1]:.6f}, fallbacks {controller.diagnostics.failures}")
+    print(f"{label}: {len(times)} solves, C_B(t_f) = {result.x[-1, 1]:.6f}, "
+          f"fallbacks {controller.diagnostics.failures}")
     print(f"  solve time p50 {p50 * 1e3:.1f} ms, p99 {p99 * 1e3:.1f} ms, max {times.max() * 1e3:.1f} ms; "
           f"IPOPT iterations p50 {np.median(iterations):.0f}, max {iterations.max()}")
     print(f"  deadline {period:g} s (the NMPC period) at real_time_factor 1: "

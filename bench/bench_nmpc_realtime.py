@@ -117,11 +117,13 @@ def main() -> int:
 
     offline, _ = run_nmpc(experiment.with_changes(mode="lockstep"))
     c_b_graph = samples.x[~np.isnan(samples.x[:, 1]), 1][-1]
-    print(f"{len(solve_samples)} solves: solve time (node, CPU-bounded IPOPT) p50 {np.nanpercentile(solve_times, 50) * 1e3:.0f} ms, "
+    print(f"{len(solve_samples)} solves: solve time (node, CPU-bounded IPOPT) "
+          f"p50 {np.nanpercentile(solve_times, 50) * 1e3:.0f} ms, "
           f"p99 {np.nanpercentile(solve_times, 99) * 1e3:.0f} ms, max {np.nanmax(solve_times) * 1e3:.0f} ms; "
           f"solver fallbacks {fallbacks}")
     print(f"move latency (reading at the monitor -> answer at the monitor) p50 "
-          f"{np.nanpercentile(solve_latency, 50) * 1e3:.0f} ms, p99 {np.nanpercentile(solve_latency, 99) * 1e3:.0f} ms, "
+          f"{np.nanpercentile(solve_latency, 50) * 1e3:.0f} ms, "
+          f"p99 {np.nanpercentile(solve_latency, 99) * 1e3:.0f} ms, "
           f"max {np.nanmax(solve_latency) * 1e3:.0f} ms wall")
     print(f"NMPC deadline (move out within the period, {period / factor * 1e3:.0f} ms wall): missed {missed_solve} "
           f"of {len(solve_samples)}")
@@ -129,7 +131,8 @@ def main() -> int:
           f"{int(np.sum(late_samples > 1))} of {len(solve_samples)} (the move lands p50 "
           f"{np.percentile(late_samples, 50) * h:g} s, max {late_samples.max() * h:g} s of sim time late); "
           f"between solves missed {missed_between} of {len(between)} (latency p50 "
-          f"{np.percentile(latency[between], 50) * 1e3:.2f} ms, p99 {np.percentile(latency[between], 99) * 1e3:.2f} ms)")
+          f"{np.percentile(latency[between], 50) * 1e3:.2f} ms, "
+          f"p99 {np.percentile(latency[between], 99) * 1e3:.2f} ms)")
     print(f"samples never answered: {int(np.sum(~answered))} of {len(samples.t)}; plant fail-safe episodes: "
           f"{graph.monitor.failsafe_engaged}; faults: {graph.faults or 'none'}")
     print(f"C_B(t_f): real-time graph {c_b_graph:.6f}, offline (no latency) {offline.x[-1, 1]:.6f} "

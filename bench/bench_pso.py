@@ -14,8 +14,9 @@ itself); the figure is wall time per particle-step (one controller update and on
 4. plain Python floats: float_loop itself, for one particle at a time in Python floats.
 
 The compiled variants (under a second each) run the whole PSO ``--repeat`` times, interleaved, and print
-the median and the range; the baselines run once. Each line also prints the process CPU time of the run: on a machine shared with other work, wall time above
-CPU time (or, for 2 threads, CPU time below twice the wall time) is time the run waited for a core. Last, 1-thread
+the median and the range; the baselines run once. Each line also prints the process CPU time of the run: on a machine
+shared with other work, wall time above CPU time (or, for 2 threads, CPU time below twice the wall time) is time the run
+waited for a core. Last, 1-thread
 runs time the kernel calls apart (CPU time, the median of ``--repeat`` runs): their share bounds the two-core
 speed-up (Amdahl) whatever the load.
 

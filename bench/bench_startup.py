@@ -54,7 +54,8 @@ def with_cpu(measure):
 
 def simulate_time(env: dict, source: Path) -> float:
     started = time.perf_counter()
-    subprocess.run([sys.executable, "-m", "reactor_sim.tools.cli", "simulate", str(source / "config" / "pid_setpoint.yaml")],
+    subprocess.run([sys.executable, "-m", "reactor_sim.tools.cli", "simulate",
+                    str(source / "config" / "pid_setpoint.yaml")],
                    env=env, cwd=source, check=True, stdout=subprocess.DEVNULL)
     return time.perf_counter() - started
 

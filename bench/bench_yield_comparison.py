@@ -126,7 +126,8 @@ def nominal(args) -> None:
             compute = f"{figures['compute'] * 1e6:.2f} µs"
         rows.append((label, figures["C_B"], figures["C_A"], figures["max_T"], figures["travel"], compute))
         runs.append((label, figures["trajectory"]))
-    print("| strategy | C_B(t_f) | vs jacket optimum | C_A(t_f) | max T °C | valve travel Σ|Δu| | computation per sample |")
+    print("| strategy | C_B(t_f) | vs jacket optimum | C_A(t_f) | max T °C | valve travel Σ|Δu| "
+          "| computation per sample |")
     print("|---|---|---|---|---|---|---|")
     for label, c_b, c_a, t_max, travel, compute in rows:
         print(f"| {label} | {c_b:.4f} | {100 * (c_b / JACKET_OPTIMUM - 1):+.2f} % | {c_a:.4f} | {t_max:.1f} | "
@@ -171,8 +172,8 @@ def uncertain(args) -> None:
     wall = time.perf_counter() - started
     print(f"{args.plants} plants of issue 12's realism (seed 0), {wall:.0f} s wall; each plant's own jacket "
           f"optimum C_B p5/p50/p95 {' / '.join(f'{v:.4f}' for v in np.percentile(optima, (5, 50, 95)))}")
-    print("| strategy | C_B(t_f) p5 / p50 / p95 | shortfall vs the plant's own optimum p50 / p95 / worst | C_A(t_f) p50 "
-          "| max T °C p50 / p95 / worst | valve travel p50 / p95 | computation per sample |")
+    print("| strategy | C_B(t_f) p5 / p50 / p95 | shortfall vs the plant's own optimum p50 / p95 / worst "
+          "| C_A(t_f) p50 | max T °C p50 / p95 / worst | valve travel p50 / p95 | computation per sample |")
     print("|---|---|---|---|---|---|---|")
     by_strategy = {}
     for s, (label, _) in enumerate(STRATEGIES):

@@ -2,7 +2,8 @@
 when it is absent, and the one that collects the metrics and records bags):
 
     ros2 launch reactor_sim experiment.launch.py                                   # the thesis PID setpoint test
-    ros2 launch reactor_sim experiment.launch.py experiment:=$(ros2 pkg prefix --share reactor_sim)/config/tdof_npid_disturbance.yaml
+    share=$(ros2 pkg prefix --share reactor_sim)
+    ros2 launch reactor_sim experiment.launch.py experiment:=$share/config/tdof_npid_disturbance.yaml
     ros2 launch reactor_sim experiment.launch.py experiment:=my.yaml mode:=realtime namespace:=r1
 
 Starts plant, controller, setpoint and disturbance with the experiment's parameters (the ones `reactor-sim run`

@@ -8,7 +8,7 @@ import math
 
 import numpy as np
 import pytest
-rclpy = pytest.importorskip("rclpy")  # the ros layer; `-m core` collects this module without rclpy
+import rclpy
 from rcl_interfaces.msg import Parameter as ParameterMsg
 from rcl_interfaces.srv import SetParameters
 from rclpy.executors import SingleThreadedExecutor

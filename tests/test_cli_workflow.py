@@ -57,9 +57,12 @@ class Watch:
             return callback
 
         node = cli.node
-        node.create_subscription(Temperature, f"/{namespace}/temperature", keep(self.y, lambda m: m.temperature), SAMPLE_QOS)
-        node.create_subscription(Temperature, f"/{namespace}/setpoint", keep(self.ys, lambda m: m.temperature), SAMPLE_QOS)
-        node.create_subscription(JointState, f"/{namespace}/control_input", keep(self.u, lambda m: m.position[0]), SAMPLE_QOS)
+        node.create_subscription(Temperature, f"/{namespace}/temperature", keep(self.y, lambda m: m.temperature),
+                                 SAMPLE_QOS)
+        node.create_subscription(Temperature, f"/{namespace}/setpoint", keep(self.ys, lambda m: m.temperature),
+                                 SAMPLE_QOS)
+        node.create_subscription(JointState, f"/{namespace}/control_input", keep(self.u, lambda m: m.position[0]),
+                                 SAMPLE_QOS)
         node.create_subscription(JointState, f"/{namespace}/controller_state",
                                  keep(self.state, lambda m: dict(zip(m.name, m.position))), SAMPLE_QOS)
         node.create_subscription(DiagnosticArray, "/diagnostics", lambda m: self.statuses.extend(
@@ -79,7 +82,6 @@ class Watch:
             deadline = time.monotonic() + seconds
             while time.monotonic() < deadline:
                 self.cli.spin(0.05)
-
 
     def every_sample(self, last: int) -> None:
         """Spin until y, u and ys hold every sample 0..last. A sample that a reliable reader got late (its
@@ -284,7 +286,7 @@ def test_realtime_nan_and_misnamed_control_input_keep_the_failsafe_and_cli_distu
     namespace = f"failsafe_{os.getpid()}"
     env = ros_env(DOMAIN_ID)
     plant = start(started, ["plant", "--ros-args", "-r", f"__ns:=/{namespace}", "-p", "lockstep:=false",
-                               "-p", "controller_timeout:=0.5", "-p", "end_time:=.inf"], env)
+                            "-p", "controller_timeout:=0.5", "-p", "end_time:=.inf"], env)
     with ros_context(DOMAIN_ID) as context:
         cli = Cli(context)
         try:

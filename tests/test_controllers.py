@@ -21,7 +21,8 @@ def test_pid_hand_computed_steps():
     c.reset(ys=1.0, y=0.0)
     out = c.update(1.0, 0.0)
     # e = 1: P = 2, I = 1·0.1·1 = 0.1, D = 0 (no kick at the first sample), u_raw = 2.1 -> u = 1
-    assert (out.proportional, out.integral, out.derivative, out.u_raw, out.u) == pytest.approx((2.0, 0.1, 0.0, 2.1, 1.0))
+    assert ((out.proportional, out.integral, out.derivative, out.u_raw, out.u)
+            == pytest.approx((2.0, 0.1, 0.0, 2.1, 1.0)))
     out = c.update(1.0, 0.5)
     # e = 0.5: P = 1, I = 0.15, D = (Tf·0 + Kd·(0.5 − 1))/(Tf + h) with Tf = 1/N = 0.1 -> −1.25
     assert (out.proportional, out.integral, out.derivative) == pytest.approx((1.0, 0.15, -1.25))

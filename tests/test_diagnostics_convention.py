@@ -46,7 +46,8 @@ def test_every_node_publishes_on_slash_diagnostics_named_by_its_fully_qualified_
             probe.create_subscription(DiagnosticArray, "/diagnostics", lambda m: statuses.update(
                 {s.name: s.hardware_id for s in m.status}), DIAGNOSTICS_QOS)
             expected = {f"{namespace}/{name}" for namespace in loops for name in ("plant", "controller", "setpoint")}
-            assert wait_until(lambda: expected <= set(statuses), 60, spin=lambda t: executor.spin_once(timeout_sec=t)), \
+            assert wait_until(lambda: expected <= set(statuses), 60,
+                              spin=lambda t: executor.spin_once(timeout_sec=t)), \
                 (sorted(statuses), [p.output() for p in processes])
             assert probe.count_publishers("/diagnostics") == 6
             assert all(probe.count_publishers(f"{namespace}/diagnostics") == 0 for namespace in loops)

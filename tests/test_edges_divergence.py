@@ -47,7 +47,8 @@ def test_the_singular_band_is_where_exp_overflows():
     assert not np.all(np.isfinite(inside)) and not np.all(np.isfinite(rate_constants(0.99 * low, ReactorParameters())))
     assert np.all(np.isfinite(rate_constants(1.01 * low, ReactorParameters())))  # finite (if absurd) below the band
     assert singular_start(-5.0, ReactorParameters()) and singular_start(0.0, ReactorParameters())
-    assert singular_start(0.01, ReactorParameters()) is None and singular_start(-5.0, ReactorParameters(arrhenius_unit="kelvin")) is None
+    assert singular_start(0.01, ReactorParameters()) is None
+    assert singular_start(-5.0, ReactorParameters(arrhenius_unit="kelvin")) is None
 
 
 def test_an_initial_temperature_in_the_band_is_refused_in_one_line(tmp_path, capsys):

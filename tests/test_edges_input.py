@@ -66,7 +66,7 @@ def simulated_bag(path, experiment_text: str):
     writer.add_topic("/pid_setpoint/temperature", "sensor_msgs/msg/Temperature")
     from test_bag import _stamped
     writer.write("/pid_setpoint/temperature", 0, _stamped("sensor_msgs/msg/Temperature", 0, temperature=25.0,
-                                                           variance=0.0))
+                                                          variance=0.0))
     writer.close()
     return path
 
@@ -161,7 +161,7 @@ TRACEBACK_CASES = {
 @pytest.mark.parametrize("case", sorted(TRACEBACK_CASES))
 @pytest.mark.parametrize("command", ["run", "simulate"])
 def test_experiment_that_gave_a_traceback_is_one_line_before_any_node(tmp_path, capsys, monkeypatch, case,
-                                                                       command):
+                                                                      command):
     text, expected = TRACEBACK_CASES[case]
     path = write(tmp_path, f"{case}.yaml", text)
     err = one_line_error([command, str(path)], capsys, monkeypatch)
@@ -177,7 +177,7 @@ def test_non_utf8_experiment_names_the_file_and_the_byte(tmp_path, capsys, monke
 
 def test_yaml_1_2_float_in_an_experiment_is_a_number(tmp_path):
     path = write(tmp_path, "floats.yaml", BASE.replace("h: 0.05", "h: 5.0e-2").replace("duration: 200.0",
-                                                                                     "duration: 2.0e2"))
+                                                                                       "duration: 2.0e2"))
     experiment = load_experiment(path)
     assert experiment.h == 0.05 and experiment.duration == 200.0 and experiment.steps == 4000
 
@@ -251,7 +251,8 @@ def test_schedule_is_measured_step_by_step(tmp_path):
     schedule = write(tmp_path, "schedule.yaml", BASE.replace(
         "setpoint: {profile: step, initial: 25.0, final: 50.0, time: 0.0}",
         "setpoint: {profile: schedule, initial: 25.0, steps: [[0.0, 50.0], [100.0, 40.0]]}"))
-    down = write(tmp_path, "down.yaml", BASE.replace("initial_state: [0.0, 0.0, 25.0]", "initial_state: [0.0, 0.0, 50.0]")
+    down = write(tmp_path, "down.yaml", BASE
+                 .replace("initial_state: [0.0, 0.0, 25.0]", "initial_state: [0.0, 0.0, 50.0]")
                  .replace("initial: 25.0, final: 50.0", "initial: 50.0, final: 40.0")
                  .replace("initial_output: 0.0", "initial_output: steady"))
     from reactor_control.loop.experiment import evaluate

@@ -256,9 +256,10 @@ def test_a_node_started_through_the_launcher_dies_with_its_parent(tmp_path):
     from tests.rosgraph import processes_with
 
     namespace = f"{NAMESPACE}_orphan"
+    command = [executable('plant'), '--ros-args', '-r', f'__ns:={namespace}', '-p', 'running:=false']
     script = ("import subprocess, sys, time\n"
               "from reactor_sim.tools.child_process import launcher\n"
-              f"child = subprocess.Popen(launcher({[executable('plant'), '--ros-args', '-r', f'__ns:={namespace}', '-p', 'running:=false']!r}))\n"
+              f"child = subprocess.Popen(launcher({command!r}))\n"
               "print(child.pid, flush=True)\n"
               "time.sleep(600)\n")
     parent = subprocess.Popen([sys.executable, "-c", script], env=ros_env(126), stdout=subprocess.PIPE, text=True,

@@ -79,7 +79,8 @@ def test_values_a_node_refuses_are_refused_in_the_file_before_any_node(tmp_path,
     (["--setpoint-out", "/no/such/dir/s.yaml"], "--setpoint-out /no/such/dir/s.yaml: no such directory /no/such/dir"),
 ])
 def test_optimize_refuses_bad_options_before_the_first_solve(capsys, monkeypatch, argv, expected):
-    assert one_line_error(["optimize", JACKET, *argv], capsys, monkeypatch) == f"reactor-sim optimize: error: {expected}"
+    assert (one_line_error(["optimize", JACKET, *argv], capsys, monkeypatch)
+            == f"reactor-sim optimize: error: {expected}")
 
 
 # --- 11, 12: sensor settings bounded; a divergence names its own cause -------------------------------------------
@@ -338,7 +339,8 @@ def test_the_offline_loop_holds_the_law_over_a_schedule_to_1e308(tmp_path):
     path = experiment_file(tmp_path, data)
     spiked = run_experiment(load_experiment(path))
     k = int(round(20.0 / 0.05))
-    assert spiked.u[k] == spiked.u[k - 1] and np.all(np.isfinite(spiked.u)) and np.all((0 <= spiked.u) & (spiked.u <= 1))
+    assert spiked.u[k] == spiked.u[k - 1]
+    assert np.all(np.isfinite(spiked.u)) and np.all((0 <= spiked.u) & (spiked.u <= 1))
     assert not bool(spiked.diverged) and np.all(np.isfinite(spiked.x))
 
 
@@ -353,7 +355,6 @@ def test_a_table_or_schedule_beyond_10000_pairs_is_refused_in_one_line():
         assert str(refused.value) == f"setpoint.{key}: expected at most 10000 [time, value] pairs, got 10001"
     table = profile_from_spec({"profile": "table", "points": pairs[:10_000]}, SETPOINT_PROFILES, "setpoint")
     assert table(np.array([0.5, 9998.5, 1e9])).tolist() == [25.0, 25.0, 25.0]
-
 
 
 # --- 9: a mode the graph has not ---------------------------------------------------------------------------------

@@ -60,8 +60,9 @@ def test_cli_reports_one_line_error(tmp_path):
 
 def test_simulate_json_csv_and_plot(tmp_path):
     csv_path, png = tmp_path / "run.csv", tmp_path / "run.png"
-    result = subprocess.run([sys.executable, "-m", "reactor_sim.tools.cli", "simulate", str(CONFIG / "pid_setpoint.yaml"),
-                             "--json", "--csv", str(csv_path), "--plot", str(png)], cwd=ROOT,
+    result = subprocess.run([sys.executable, "-m", "reactor_sim.tools.cli", "simulate",
+                             str(CONFIG / "pid_setpoint.yaml"), "--json", "--csv", str(csv_path), "--plot", str(png)],
+                            cwd=ROOT,
                             capture_output=True, text=True, check=True)
     report = json.loads(result.stdout)
     assert report["metrics"]["Mp"] == pytest.approx(70.96, abs=0.01)

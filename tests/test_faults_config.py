@@ -84,7 +84,8 @@ PARAMS_CASES = {
     "syntax_error": ("/**:\n  ros__parameters:\n    kp: [1.0, 2.0\n", "not valid YAML"),
     "unknown_key": ("/**:\n  ros__parameters:\n    kpp: 1.0\n", "kpp: unknown parameter of node controller"),
     "wrong_type": ("/**:\n  ros__parameters:\n    kp: fast\n", "kp: expected a double, got 'fast'"),
-    "out_of_range": ("/**:\n  ros__parameters:\n    kp: -1.0\n", "kp: -1.0 out of range [0.0, 1.7976931348623157e+308]"),
+    "out_of_range": ("/**:\n  ros__parameters:\n    kp: -1.0\n",
+                     "kp: -1.0 out of range [0.0, 1.7976931348623157e+308]"),
     "bad_value": ("/**:\n  ros__parameters:\n    controller_type: pidd\n",
                   "controller_type='pidd': expected one of ['pid', 'npid', 'tdof_npid']"),  # the run-time wording
 }

@@ -286,12 +286,14 @@ def test_fuzzed_parameters_are_rejected_with_a_reason_and_change_nothing(graph_n
 
         counted = {}
         node.create_subscription(DiagnosticArray, "/diagnostics",
-                                 lambda m: counted.update(diagnostics_counts(m, f"fz{SESSION}_{process}")), DIAGNOSTICS_QOS)
+                                 lambda m: counted.update(diagnostics_counts(m, f"fz{SESSION}_{process}")),
+                                 DIAGNOSTICS_QOS)
         prefix = f"/fz{SESSION}_{process}/{name}"
         clients = {service: node.create_client(kind, f"{prefix}/{service}") for service, kind in
                    (("list_parameters", ListParameters), ("set_parameters", SetParameters),
                     ("get_parameters", GetParameters))}
         names = sorted(call("list_parameters", ListParameters.Request()).result.names)
+
         def current() -> dict:
             """Each parameter's value (one call each: the service answers nothing for a list holding an unset one)."""
             out = {}

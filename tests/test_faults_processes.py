@@ -43,7 +43,8 @@ def experiment_file(tmp_path, base: str, name: str, duration: float, **graph) ->
 
 
 def start_runner(path: Path, *extra) -> NodeProcess:
-    return NodeProcess.start([sys.executable, "-m", "reactor_sim.tools.cli", "run", str(path), *extra], ros_env(DOMAIN_ID))
+    return NodeProcess.start([sys.executable, "-m", "reactor_sim.tools.cli", "run", str(path), *extra],
+                             ros_env(DOMAIN_ID))
 
 
 def child_pid(parent: int, executable: str) -> int | None:

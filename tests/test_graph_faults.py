@@ -8,7 +8,7 @@ import os
 import signal
 
 import pytest
-rclpy = pytest.importorskip("rclpy")  # the ros layer; `-m core` collects this module without rclpy
+import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from rclpy.executors import SingleThreadedExecutor
 from sensor_msgs.msg import JointState, Temperature
@@ -110,5 +110,5 @@ def test_silent_controller_gives_failsafe_and_recovers(realtime_graph):
     falling = watch.temperatures[start:]
     assert falling[-1] < falling[0], "full cooling (u = 0) lowers T"
     os.kill(processes["controller"].pid, signal.SIGCONT)
-    assert wait_until(lambda: watch.status["plant"][0] == DiagnosticStatus.OK and "back" in watch.status["plant"][1], 10,
-                      spin=watch.spin), watch.status["plant"]
+    assert wait_until(lambda: watch.status["plant"][0] == DiagnosticStatus.OK and "back" in watch.status["plant"][1],
+                      10, spin=watch.spin), watch.status["plant"]

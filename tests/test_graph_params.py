@@ -12,7 +12,7 @@ import math
 import time
 
 import pytest
-rclpy = pytest.importorskip("rclpy")  # the ros layer; `-m core` collects this module without rclpy
+import rclpy
 from rcl_interfaces.msg import Parameter as ParameterMsg
 from rcl_interfaces.srv import GetParameters, SetParameters, SetParametersAtomically
 from rclpy.executors import SingleThreadedExecutor
@@ -73,7 +73,8 @@ class Probe:
 
     def set(self, node, **values):
         """SetParameters, one parameter a call as `ros2 param set` does: the list of results."""
-        request = SetParameters.Request(parameters=[Parameter(k, value=v).to_parameter_msg() for k, v in values.items()])
+        request = SetParameters.Request(parameters=[Parameter(k, value=v).to_parameter_msg()
+                                                    for k, v in values.items()])
         return self.call(node, SetParameters, "set_parameters", request).results
 
     def set_atomically(self, node, **values):

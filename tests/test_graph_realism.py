@@ -98,7 +98,8 @@ class Probe:
         return future.result()
 
     def set(self, **values):
-        request = SetParameters.Request(parameters=[Parameter(k, value=v).to_parameter_msg() for k, v in values.items()])
+        request = SetParameters.Request(parameters=[Parameter(k, value=v).to_parameter_msg()
+                                                    for k, v in values.items()])
         return self.call(self.set_client, request).results[0]
 
     def get(self, name):
@@ -114,8 +115,8 @@ class Probe:
 
 
 def test_noise_and_lag_change_live_and_a_bad_value_is_refused_with_its_reason():
-    command = ["plant", "--ros-args", "-r", "__ns:=/live", "-p", "lockstep:=false", "-p", "initial_state:=[0.0,0.0,50.0]",
-               "-p", "failsafe_u:=0.29", "-p", "noise_seed:=3"]
+    command = ["plant", "--ros-args", "-r", "__ns:=/live", "-p", "lockstep:=false",
+               "-p", "initial_state:=[0.0,0.0,50.0]", "-p", "failsafe_u:=0.29", "-p", "noise_seed:=3"]
     with NodeProcess.start(command, ros_env(LIVE_DOMAIN)) as plant, ros_context(LIVE_DOMAIN) as context:
         probe = Probe(context)
         assert np.all(probe.deviations() == 0.0)                       # no noise: the sensor reads the truth
@@ -125,6 +126,7 @@ def test_noise_and_lag_change_live_and_a_bad_value_is_refused_with_its_reason():
         noisy = probe.deviations(40)
         assert 0.2 < np.std(noisy) < 1.0 and np.all(noisy > 0)
         assert probe.set(quantization=0.25).successful
+
         def quantized(stamp):
             return probe.measured[stamp] / 0.25 == round(probe.measured[stamp] / 0.25)
 

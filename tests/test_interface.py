@@ -70,7 +70,8 @@ def test_descriptor_ranges_are_closed_where_ros_can_say_it_and_the_rest_is_in_wo
     assert interface.parameter("plant", "failsafe_u").constraints == ""
     assert [interface_doc.allowed(interface.parameter(*key)) for key in (
         ("plant", "safety_limit"), ("plant", "controller_timeout"), ("relay_autotuner", "cycles"),
-        ("controller", "alpha"), ("controller", "initial_output"))] == ["(0, inf]", "[0.001, inf)", "[1, inf)", "[0, 1]", "finite"]
+        ("controller", "alpha"), ("controller", "initial_output"))] == [
+            "(0, inf]", "[0.001, inf)", "[1, inf)", "[0, 1]", "finite"]
 
 
 def test_every_descriptor_range_is_the_range_enforced():

@@ -81,7 +81,8 @@ def test_declared_parameters_are_exactly_the_table(graph, name):
 
     node, executor, _ = graph
     prefix = f"{NAMESPACE}/{name}"
-    listed = set(call(node, executor, ListParameters, f"{prefix}/list_parameters", ListParameters.Request()).result.names)
+    listed = set(call(node, executor, ListParameters, f"{prefix}/list_parameters",
+                      ListParameters.Request()).result.names)
     entries = {entry.name: entry for entry in interface.NODES[name]}
     assert listed - ROS_PARAMETERS == set(entries)
     names = sorted(entries)
@@ -110,8 +111,8 @@ def refused_values(entry) -> list:
     if entry.choices:
         return ["no_such_choice"]
     if entry.type == "integer":
-        return [v for v in (None if entry.low is None else entry.low - 1, None if entry.high is None else entry.high + 1)
-                if v is not None]
+        return [v for v in (None if entry.low is None else entry.low - 1,
+                            None if entry.high is None else entry.high + 1) if v is not None]
     if entry.type != "double":
         return []
     values = []

@@ -94,7 +94,7 @@ def test_diverged_runs_have_no_figures_and_are_counted_apart():
     """Half the runs of a real study flagged diverged with flawless figures (Mp 0, IAE 0): the summary is that of
     the other half exactly, and says how many diverged."""
     experiment = experiment_from_dict(study_data(uncertainty={k: {"distribution": "uniform", "fraction": 0.1}
-                                                             for k in EIGHT}), source="study.yaml")
+                                                              for k in EIGHT}), source="study.yaml")
     study = montecarlo.run_chunk(experiment, experiment.gains, "tdof_npid", np.arange(8))
     others = montecarlo.ChunkResult(study.indices[4:], {k: v[4:] for k, v in study.figures.items()},
                                     study.envelope_t, study.envelope_y[4:])

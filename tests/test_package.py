@@ -10,7 +10,8 @@ from conftest import ROOT
 
 pytestmark = pytest.mark.ros
 
-PACKAGE_FILES = ["package.xml", "setup.py", "setup.cfg", "resource", "config", "launch", "reactor_sim", "reactor_control"]
+PACKAGE_FILES = ["package.xml", "setup.py", "setup.cfg", "resource", "config", "launch", "reactor_sim",
+                 "reactor_control"]
 
 
 @pytest.fixture(scope="module")
@@ -65,7 +66,8 @@ def test_runner_from_the_colcon_install_starts_the_install_trees_nodes(install, 
     env = ros_env(167, PYTHONPATH=str(site), AMENT_PREFIX_PATH=f"{install}{os.pathsep}{sys.prefix}")
     plant = str(install / "lib/reactor_sim/plant")
     runner = NodeProcess.start([str(install / "lib/reactor_sim/reactor-sim"), "run",
-                                str(install / "share/reactor_sim/config/pid_setpoint.yaml"), "--json"], env, cwd=tmp_path)
+                                str(install / "share/reactor_sim/config/pid_setpoint.yaml"), "--json"],
+                               env, cwd=tmp_path)
     try:
         assert wait_until(lambda: processes_with(plant) or not runner.alive(), 120), runner.output()
         assert runner.wait(timeout=300) == 0, runner.output()

@@ -64,4 +64,4 @@ def test_a_json_command_keeps_stdout_pure_json_with_progress_on_stderr():
     assert out.returncode == 0, out.stderr
     assert json.loads(out.stdout)["method"] == "pso"
     assert [line.split("  ")[1] for line in out.stderr.splitlines()] == ["1/3 iterations", "2/3 iterations",
-                                                                          "3/3 iterations"]
+                                                                         "3/3 iterations"]

@@ -146,7 +146,8 @@ def test_sensor_and_valve_stages_by_hand():
     assert positioner_lane(0.3, 0.25, 0.04) == 0.25 + 0.02 and positioner_lane(0.3, 0.9, 0.0) == 0.9
     assert valve_position_lane(0.2, 1.0, 0.5, math.inf, 0.05) == 1.0 - 0.8 * math.exp(-0.1)   # lag τ = 0.5 s
     assert valve_position_lane(0.2, 1.0, 0.0, 2.0, 0.05) == 0.2 + 0.1                       # ramp at 2/s
-    assert valve_position_lane(0.2, 0.25, 0.0, 2.0, 0.05) == 0.25 and valve_position_lane(0.3, 0.9, 0.0, math.inf, 0.0) == 0.9
+    assert valve_position_lane(0.2, 0.25, 0.0, 2.0, 0.05) == 0.25
+    assert valve_position_lane(0.3, 0.9, 0.0, math.inf, 0.0) == 0.9
     ramp = (0.8 - 0.5 * 0.5) / 0.5                                # ramp at 0.5/s until |c − v| = ρτ, then the lag
     assert valve_position_lane(0.2, 1.0, 0.5, 0.5, ramp) == pytest.approx(0.2 + 0.5 * ramp, abs=1e-15)
     assert valve_position_lane(0.2, 1.0, 0.5, 0.5, ramp + 0.3) == pytest.approx(1.0 - 0.25 * math.exp(-0.6), abs=1e-15)
@@ -359,7 +360,7 @@ def test_a_bumpless_start_gives_u0_the_steady_input_of_each_plant():
     single = run_experiment(experiment)
     assert abs(single.u[0] - steady_input(50.0, experiment.reactor)) <= 1e-12
     thesis = experiment_from_dict(dict(base, protocol="thesis", controller=dict(base["controller"],
-                                                                                 initial_output="steady")))
+                                                                                initial_output="steady")))
     kp, alpha = experiment.gains.kp, experiment.gains.alpha
     assert run_experiment(thesis).u[0] == pytest.approx(steady_input(50.0, experiment.reactor) - kp * alpha * 50.0,
                                                         abs=1e-12)
@@ -422,7 +423,8 @@ def test_the_holdable_share_is_its_closed_form():
     u0 = montecarlo.steady_input_rows(50.0, plants.plant, plants.profile_finals["disturbance.final"])
     sampled = np.mean((u0 >= 0.0) & (u0 <= 1.0))
     assert 0.5 < share < 0.9 and abs(sampled - share) <= 3.0 * math.sqrt(share * (1.0 - share) / 40000)
-    assert montecarlo.uniform_sum_cdf(0.0, [1.0, 1.0], 1.0) == 0.5 and montecarlo.uniform_sum_cdf(0.0, [-2.0], -1.0) == 0.5
+    assert montecarlo.uniform_sum_cdf(0.0, [1.0, 1.0], 1.0) == 0.5
+    assert montecarlo.uniform_sum_cdf(0.0, [-2.0], -1.0) == 0.5
 
 
 def test_gap_path_by_hand():

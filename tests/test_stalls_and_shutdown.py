@@ -269,7 +269,8 @@ def test_setpoint_node_in_real_time_answers_every_clock_tick():
 
 
 @pytest.mark.ros
-@pytest.mark.xfail(strict=False, reason="an empty bag once (1 of 3 runs, with two other suites on the same domain; 3 of 3 alone): kept non-blocking until shown stable under load")
+@pytest.mark.xfail(strict=False, reason="an empty bag once (1 of 3 runs, with two other suites on the same domain; "
+                                        "3 of 3 alone): kept non-blocking until shown stable under load")
 def test_a_stopping_node_delivers_its_queued_samples_to_a_lagging_recorder(tmp_path):
     """Issue 20, item 8: `reactor-sim record` started by hand lagged behind a lockstep run on a loaded machine;
     the runner stopped the nodes and the samples still queued in their writers were lost (the bag ended at
@@ -295,7 +296,8 @@ def test_a_stopping_node_delivers_its_queued_samples_to_a_lagging_recorder(tmp_p
         clock = node.create_publisher(Clock, "clock", CLOCK_QOS)
         topic = f"/{namespace}/disturbance"
         assert wait_until(lambda: "recording" in recorder.output() and clock.get_subscription_count() >= 1
-                          and node.count_subscribers(topic) >= 1 and node.count_publishers(topic) >= 1, 60), recorder.output()
+                          and node.count_subscribers(topic) >= 1 and node.count_publishers(topic) >= 1, 60), \
+            recorder.output()
         time.sleep(1.0)                                # the recorder's reader matched by the node's writer too
         os.kill(recorder.pid, signal.SIGSTOP)
         for k in ticks:
@@ -312,7 +314,8 @@ def test_a_stopping_node_delivers_its_queued_samples_to_a_lagging_recorder(tmp_p
         assert recorder.wait(30) == 0, recorder.output()
         node.destroy_node()
     samples, _ = read_topics(bag, lambda topic, msgtype: topic.endswith("/disturbance"))
-    stamps = {m.header.stamp.sec * 10**9 + m.header.stamp.nanosec for m in samples[f"/{namespace}/disturbance"].messages}
+    stamps = {m.header.stamp.sec * 10**9 + m.header.stamp.nanosec
+              for m in samples[f"/{namespace}/disturbance"].messages}
     assert stamps == {round(k * 0.05 * 1e9) for k in range(2050)}, f"{len(stamps)} of 2050 samples in the bag"
 
 

@@ -55,8 +55,8 @@ def test_params_file_loads_into_the_controller_node(controller):
 
 
 def test_tune_apply_sets_the_gains_on_the_running_node(controller):
-    command = [sys.executable, "-m", "reactor_sim.tools.cli", "tune", "--swarm", "4", "--iterations", "2", "--seed", "5",
-               "--tune-sigma", "--quiet", "--json", "--apply", NODE]
+    command = [sys.executable, "-m", "reactor_sim.tools.cli", "tune", "--swarm", "4", "--iterations", "2",
+               "--seed", "5", "--tune-sigma", "--quiet", "--json", "--apply", NODE]
     done = subprocess.run(command, env=ros_env(DOMAIN_ID), cwd=ROOT, capture_output=True, text=True, timeout=120)
     assert done.returncode == 0, done.stderr
     report = json.loads(done.stdout)

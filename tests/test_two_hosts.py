@@ -182,8 +182,8 @@ def test_realtime_partition_gives_failsafe_then_resumes_and_the_plant_record_is_
     assert any(re.search(r"fail-safe u [12] time\(s\)", fault) for fault in report["faults"]), report["faults"]
 
     samples, _ = read_topics(bag, lambda topic, msgtype: topic in ("/two_hosts/true_temperature",
-                                                                      "/two_hosts/control_input",
-                                                                      "/diagnostics"))
+                                                                   "/two_hosts/control_input",
+                                                                   "/diagnostics"))
     h_ns = round(experiment.h * 1e9)
     plant_k = sorted({round(stamp_ns(m) / h_ns) for m in samples["/two_hosts/true_temperature"].messages})
     assert plant_k == list(range(experiment.steps + 1))            # no sample of the plant's record lost

@@ -44,6 +44,7 @@ def run_cascade(experiment, sample: int | None = None) -> SimulationResult:
         valve[k] = plant.valve
         plant.step(float(out.u), float(d[k]))
     realism = experiment.realism
-    return SimulationResult(t=t, x=xs, ys=ys, d=d, u=us, u_raw=u_raws, u0=float(steady_input(ys[-1], experiment.reactor)),
-                            diverged=np.array(False), y_measured=readings if realism.has_sensor else None,
+    return SimulationResult(t=t, x=xs, ys=ys, d=d, u=us, u_raw=u_raws,
+                            u0=float(steady_input(ys[-1], experiment.reactor)), diverged=np.array(False),
+                            y_measured=readings if realism.has_sensor else None,
                             valve=valve if realism.has_actuator else None)

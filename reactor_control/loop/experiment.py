@@ -214,7 +214,7 @@ def experiment_from_dict(data, source: str = "<experiment>") -> Experiment:
     if errors:
         raise ExperimentError(f"{source}: controller.gains: {'; '.join(errors)}")
     derivative_filter = where.choice(control, "controller.derivative_filter", parameter("controller",
-                                                                                         "derivative_filter"))
+                                                                                        "derivative_filter"))
     anti_windup = where.choice(control, "controller.anti_windup", parameter("controller", "anti_windup"))
 
     try:
@@ -264,7 +264,8 @@ def experiment_from_dict(data, source: str = "<experiment>") -> Experiment:
     if "controller_timeout" in graph:
         timeout = where.number(graph, "controller_timeout", positive=True, prefix="graph.")
         if entries["controller_timeout"].problem(float(timeout)):
-            where.fail("graph.controller_timeout", f"a finite number of seconds >= {entries['controller_timeout'].low:g}",
+            where.fail("graph.controller_timeout",
+                       f"a finite number of seconds >= {entries['controller_timeout'].low:g}",
                        graph["controller_timeout"])
     if "safety_limit" in graph:
         where.number(graph, "safety_limit", positive=True, prefix="graph.", allow_inf=True)
@@ -283,7 +284,7 @@ def experiment_from_dict(data, source: str = "<experiment>") -> Experiment:
     cascade = _cascade(data.get("cascade"), h, where)
     try:
         steps = {f"{which}.final": profile.final for which, profile in (("setpoint", setpoint),
-                                                                          ("disturbance", disturbance))
+                                                                        ("disturbance", disturbance))
                  if isinstance(profile, Step)}
         realism = realism_from_spec(data.get("realism", {}), reactor, state, steps)
     except RealismError as error:

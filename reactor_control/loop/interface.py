@@ -115,7 +115,8 @@ class Parameter:
         if not self.numeric:
             return TYPE_WORDS[self.type]
         bounded = self.low is not None and self.high is not None
-        kind = "an integer" if self.type == "integer" else "a finite number" if self.finite and not bounded else "a number"
+        kind = ("an integer" if self.type == "integer"
+                else "a finite number" if self.finite and not bounded else "a number")
         if bounded:
             return f"{kind} in [{_bound(self.low)}, {_bound(self.high)}]"
         if self.low is not None:

@@ -278,7 +278,7 @@ def percentile_summary(values) -> dict:
     summary = {f"p{q}": float(np.percentile(ranked, q, method="inverted_cdf")) for q in PERCENTILES}
     summary["worst"] = float(np.max(ranked))
     resamples = np.random.default_rng([BOOTSTRAP_SEED, len(ranked)]).integers(0, len(ranked),
-                                                                            (BOOTSTRAP_RESAMPLES, len(ranked)))
+                                                                              (BOOTSTRAP_RESAMPLES, len(ranked)))
     for q in (50, 95):
         spread = np.percentile(ranked[resamples], q, axis=1, method="inverted_cdf")
         summary[f"p{q}_se"] = float(np.std(spread)) if np.all(np.isfinite(spread)) else math.inf

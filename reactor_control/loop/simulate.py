@@ -182,8 +182,9 @@ def run_lanes(plant, law, x0, start, ys, d, h: float, divergence_limit: float = 
     Returns (x (L, K, 3), u (L, K), u_raw (L, K), diverged (L,)), and with ``instruments`` also (y (L, K),
     v (L, K), frozen (L,): the sample whose step diverged, −1 if none); L is the largest lane count given.
     ``start``: start rows (protocol.start_rows), or a number / one per lane: the thesis' integral preset
-    (protocol.thesis_start_rows). ``noise`` defaults to zeros (no draws). ``outputs`` (lane_outputs(L, K)) are written into and returned
-    instead of new arrays: a caller that runs batch after batch (the tuner) reuses them rather than have ~9 MB
+    (protocol.thesis_start_rows). ``noise`` defaults to zeros (no draws). ``outputs`` (lane_outputs(L, K)) are written
+    into and returned instead of new arrays: a caller that runs batch after batch (the tuner) reuses them rather than
+    have ~9 MB
     per 40 lanes allocated and page-faulted each time. One lane runs the serial compilation of the kernel, more
     lanes the parallel one, its lanes handed to the threads one at a time (jit.lanes_one_at_a_time).
     """

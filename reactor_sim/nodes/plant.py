@@ -459,10 +459,10 @@ class PlantNode(TableNode):
             self.exit_code = EXIT_CONTROLLER_SILENT
             return
         if waited > timeout and self.diagnostics.level == Diagnostics.OK:
+            matched = (f" for {waited:.3g} s: its publisher is matched (a slow node, not a gone one)" if self.stepped
+                       else "")
             self.diagnostics.report(Diagnostics.WARN, f"waiting for {' and '.join(missing)} of sample t = "
-                                                      f"{self.k * self.h:g} s" + (
-                f" for {waited:.3g} s: its publisher is matched (a slow node, not a gone one)" if self.stepped
-                else ""))
+                                                      f"{self.k * self.h:g} s" + matched)
         if now - self.published_at > self.settings["retry_interval"]:
             self.diagnostics.count("republished_samples")
             self.publish_sample()

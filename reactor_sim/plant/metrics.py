@@ -51,24 +51,28 @@ def _trapezoid_rows(values, reference, t, out):
             if count < 8:
                 total = -0.0
                 for k in range(start, start + count):
-                    total += 0.5 * (t[k + 1] - t[k]) * (_integrand(values, reference, row, k + 1) + _integrand(values, reference, row, k))
+                    total += 0.5 * (t[k + 1] - t[k]) * (_integrand(values, reference, row, k + 1)
+                                                        + _integrand(values, reference, row, k))
                 sums[filled] = total
                 filled += 1
                 top -= 1
             elif count <= 128:
                 for j in range(8):
                     k = start + j
-                    partial[j] = 0.5 * (t[k + 1] - t[k]) * (_integrand(values, reference, row, k + 1) + _integrand(values, reference, row, k))
+                    partial[j] = 0.5 * (t[k + 1] - t[k]) * (_integrand(values, reference, row, k + 1)
+                                                            + _integrand(values, reference, row, k))
                 i = 8
                 while i < count - count % 8:
                     for j in range(8):
                         k = start + i + j
-                        partial[j] += 0.5 * (t[k + 1] - t[k]) * (_integrand(values, reference, row, k + 1) + _integrand(values, reference, row, k))
+                        partial[j] += 0.5 * (t[k + 1] - t[k]) * (_integrand(values, reference, row, k + 1)
+                                                                 + _integrand(values, reference, row, k))
                     i += 8
                 total = ((partial[0] + partial[1]) + (partial[2] + partial[3])) \
                     + ((partial[4] + partial[5]) + (partial[6] + partial[7]))
                 for k in range(start + i, start + count):
-                    total += 0.5 * (t[k + 1] - t[k]) * (_integrand(values, reference, row, k + 1) + _integrand(values, reference, row, k))
+                    total += 0.5 * (t[k + 1] - t[k]) * (_integrand(values, reference, row, k + 1)
+                                                        + _integrand(values, reference, row, k))
                 sums[filled] = total
                 filled += 1
                 top -= 1

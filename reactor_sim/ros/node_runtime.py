@@ -94,8 +94,9 @@ def run_node(node_class, args=None) -> int:
     KeyboardInterrupt is ever raised, so none can hit rclpy's teardown (a second one there aborts the
     process), and the node exits 0. A NodeStartError (bad
     start parameter) prints one line and returns 2; so do a broken params file, a start value of the
-    wrong type or out of range (refused from the interface table before it is declared: reactor_sim.ros.parameters.declare)
-    and a params-file key the node does not have (reactor_sim.ros.start_checks: the line names the file, the
+    wrong type or out of range (refused from the interface table before it is declared:
+    reactor_sim.ros.parameters.declare) and a params-file key the node does not have (reactor_sim.ros.start_checks: the
+    line names the file, the
     key and the expectation).
     """
     arguments = sys.argv if args is None else args

@@ -43,7 +43,8 @@ class ProfileNode(TableNode):
     def __init__(self):
         super().__init__(self.NODE_NAME)
         self.exit_code = None
-        self.users = {name: sorted(k for k, cls in self.KINDS.items() if name in {f.name for f in dataclass_fields(cls)})
+        self.users = {name: sorted(k for k, cls in self.KINDS.items()
+                                   if name in {f.name for f in dataclass_fields(cls)})
                       for name in self.FIELDS}
         declare(self, interface.NODES[self.NODE_NAME])
         use_sim_time_by_default(self, clock_in_hand=True)

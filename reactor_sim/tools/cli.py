@@ -14,10 +14,11 @@ from reactor_sim.errors import UserError, one_line
 
 SUBCOMMANDS = {
     "simulate": ("reactor_sim.tools.commands.simulate", "simulate an experiment file offline"),
-    "reproduce": ("reactor_sim.tools.commands.reproduce", "run the thesis experiments, print Tables 5.4/5.5, write Figures 5.7/5.8"),
+    "reproduce": ("reactor_sim.tools.commands.reproduce",
+                  "run the thesis experiments, print Tables 5.4/5.5, write Figures 5.7/5.8"),
     "run": ("reactor_sim.tools.commands.run", "run an experiment through the ROS 2 node graph (lockstep or real time)"),
-    "fleet": ("reactor_sim.tools.commands.fleet", "run several experiments through the node graph at once, each loop in "
-              "its namespace (a discovery server when many)"),
+    "fleet": ("reactor_sim.tools.commands.fleet", "run several experiments through the node graph at once, "
+              "each loop in its namespace (a discovery server when many)"),
     "record": ("reactor_sim.tools.commands.record", "record the experiment's topics to a rosbag2 bag (MCAP)"),
     "replay": ("reactor_sim.tools.commands.replay", "publish a bag's topics with their recorded timing"),
     "analyze": ("reactor_sim.tools.commands.analyze", "metrics and comparison plot of recorded bags"),

@@ -328,7 +328,8 @@ def _security_of(connection: Connection):
         security.get_connection_args("client")
     except (OSError, ValueError, ssl.SSLError) as error:
         raise UserError(f"--tls-ca-file {connection.tls_ca_file} --tls-cert {connection.tls_cert} --tls-key "
-                        f"{connection.tls_key}: cannot load them as a CA, certificate and key: {_short(error)}") from None
+                        f"{connection.tls_key}: cannot load them as a CA, certificate and key: "
+                        f"{_short(error)}") from None
     return security
 
 

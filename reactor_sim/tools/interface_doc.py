@@ -40,7 +40,7 @@ def allowed(entry) -> str:
         return "finite" if entry.finite else ""
     left = "(-inf" if entry.low is None else f"{'(' if entry.above else '['}{cell(entry.low)}"
     right = f"{cell(entry.high)}]" if entry.high is not None else ("inf)" if entry.finite or entry.type == "integer"
-                                                                    else "inf]")
+                                                                   else "inf]")
     return f"{left}, {right}"
 
 

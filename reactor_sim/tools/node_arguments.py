@@ -106,7 +106,7 @@ def nmpc_parameters(experiment: Experiment, lockstep: bool) -> dict:
     """The nmpc node's parameters (it answers temperature and concentrations in the controller's place)."""
     reactor = experiment.reactor
     values = {name: getattr(experiment.nmpc, name) for name in ("period", "batch_end", "t_max", "rate_limit",
-                                                                 "max_iterations", "max_solve_time", "safe_u")}
+                                                                "max_iterations", "max_solve_time", "safe_u")}
     values.update({name: float(getattr(reactor, name)) for name in ReactorParameters.field_names()
                    if name != "arrhenius_unit"})
     return {**values, "arrhenius_unit": reactor.arrhenius_unit, "h": experiment.h, "lockstep": lockstep,

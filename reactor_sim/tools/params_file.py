@@ -11,8 +11,8 @@ from reactor_sim.bounded_yaml import BoundedYAMLError, load_file
 from reactor_sim.tools import arguments
 from reactor_sim.errors import UserError
 
-PARAMETER_ORDER = ("controller_type", "kp", "ki", "kd", "alpha", "beta", "n", "sigma", "tf", "gap", "gap_filter", "gap_kp",
-                   "gap_ki")
+PARAMETER_ORDER = ("controller_type", "kp", "ki", "kd", "alpha", "beta", "n", "sigma", "tf", "gap", "gap_filter",
+                   "gap_kp", "gap_ki")
 
 
 def params_document(controller_type: str, gains: dict) -> dict:

@@ -111,7 +111,8 @@ class Recorder(TableNode):
                                + (f" (waiting for {self._pending})" if self._pending else ""))
 
     def _subscribe_known(self) -> None:
-        graph_types = dict(self.get_topic_names_and_types()) if any(topic_type(t) is None for t in self._pending) else {}
+        unknown = any(topic_type(t) is None for t in self._pending)
+        graph_types = dict(self.get_topic_names_and_types()) if unknown else {}
         still_pending = []
         for topic in self._pending:
             msgtype = topic_type(topic) or next(iter(graph_types.get(topic, [])), None)
@@ -149,7 +150,8 @@ class Recorder(TableNode):
                 self.write(topic, self.sim_now if self.on_sample_axis else self.get_clock().now().nanoseconds, data)
 
         self._subscriptions_by_topic[topic] = self.create_subscription(
-            cls, topic, on_message, qos, raw=True, event_callbacks=SubscriptionEventCallbacks(use_default_callbacks=False))
+            cls, topic, on_message, qos, raw=True,
+            event_callbacks=SubscriptionEventCallbacks(use_default_callbacks=False))
 
     def write(self, topic: str, log_time_ns: int, data: bytes) -> None:
         """One message into the bag. The stamp rule: a sample's log time is its stamp; a stamp before the sim
@@ -212,7 +214,8 @@ class Recorder(TableNode):
         self._status = status
         (level, message), recorded_until, bad_stamps = status
         array = DiagnosticArray(status=[DiagnosticStatus(
-            level=level, name=self.get_fully_qualified_name(), message=message, hardware_id=hardware_id(self.get_namespace()),
+            level=level, name=self.get_fully_qualified_name(), message=message,
+            hardware_id=hardware_id(self.get_namespace()),
             values=[KeyValue(key="bag", value=str(self.bag.path)), KeyValue(key="messages", value=str(self.received)),
                     KeyValue(key="unmatched_topics", value=str(len(unmatched))),
                     KeyValue(key="recorded_until_ns", value=str(recorded_until)),
@@ -269,7 +272,7 @@ def record(node_options: dict) -> int:
     recorder.destroy_node()
     if recorder.write_error is not None:
         print(f"recorder: error: {recorder.write_error}" + ("" if closed else "; the bag could not be closed "
-                                                           "(no metadata.yaml)"), file=sys.stderr)
+                                                            "(no metadata.yaml)"), file=sys.stderr)
         return 1
     print(f"recorder: closed {recorder.bag.path} with {recorder.bag.message_count} messages", file=sys.stderr)
     return 0

@@ -88,6 +88,7 @@ def format_table(title: str, keys, rows) -> str:
             if ours is None:
                 notes.append(f"  * {CONTROLLER_LABELS[row['controller']]} {key}: {row['ours']['undefined'][key]}")
             delta = f"{100.0 * (ours - thesis) / thesis:+.1f}" if ours is not None and thesis else "n/a"
-            cells += f"{format_value(thesis):>14}{format_value(ours) if ours is not None else 'undefined*':>12}{delta:>8}"
+            ours_cell = format_value(ours) if ours is not None else 'undefined*'
+            cells += f"{format_value(thesis):>14}{ours_cell:>12}{delta:>8}"
         lines.append(cells)
     return "\n".join(lines + notes)

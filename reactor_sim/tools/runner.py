@@ -248,8 +248,8 @@ class Graph:
 
     def wait_until_complete(self, executor, progress=None) -> None:
         """Collect until the run is complete (the temperature samples in, on ``progress``); an alarm, a real-time
-        run past its end, or (lockstep) a topic whose publisher is gone end it with RunError. Lockstep waits for a slow node however long (sim time does not
-        depend on wall time), saying so when the loop stalls."""
+        run past its end, or (lockstep) a topic whose publisher is gone end it with RunError. Lockstep waits for a slow
+        node however long (sim time does not depend on wall time), saying so when the loop stalls."""
         wall_limit = None if self.mode == "lockstep" else \
             time.monotonic() + self.experiment.duration / self.experiment.real_time_factor + 30.0
         while not self.complete():

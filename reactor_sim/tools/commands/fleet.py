@@ -23,8 +23,8 @@ def add_arguments(parser) -> None:
     parser.add_argument("experiments", nargs="+", metavar="EXPERIMENT", help="experiment YAML files, one loop each")
     parser.add_argument("--copies", type=int, default=1, metavar="N",
                         help="run each experiment N times, in namespaces NS_1 .. NS_N (default 1: in its namespace)")
-    parser.add_argument("--mode", choices=interface.MODES, help="lockstep or realtime for every loop (default: "
-                                                                 "each file's graph.mode)")
+    parser.add_argument("--mode", choices=interface.MODES,
+                        help="lockstep or realtime for every loop (default: each file's graph.mode)")
     parser.add_argument("--domain-id", type=int, metavar="N", help="ROS_DOMAIN_ID of the fleet (default: the "
                                                                    "environment's)")
     parser.add_argument("--out", metavar="DIR", help="write each loop's metrics (NS.json) and samples (NS.csv) "

@@ -137,8 +137,8 @@ def main(args) -> int:
         print(f"PSO: IAE {report['iae']:.5g} degC·s")
     print("  " + "  ".join(f"{k} = {v:.5g}" for k, v in report["gains"].items()))
     step = report["step"]
-    settled = "not settled" if step["settling_time"] is None else f"settles (±{step['band']:.3g} degC) at " \
-                                                                   f"{step['settling_time']:g} s"
+    settled = ("not settled" if step["settling_time"] is None
+               else f"settles (±{step['band']:.3g} degC) at {step['settling_time']:g} s")
     plant = "the emulator" if model is None else "the fitted model"
     print(f"step of {args.experiment} on {plant}: overshoot {step['overshoot']:.3f} degC, {settled}, "
           f"IAE {step['iae']:.5g} degC·s")

@@ -161,7 +161,8 @@ def main(args) -> int:
         limits = ", ".join(f"{k} = {v:g}" for k, v in jacket.constraints.items() if v is not None) or "no path limits"
         print(f"  jacket (u in [0, 1], T(0) = {experiment.initial_state[2]:g} °C, {limits}): "
               f"C_B(t_f) = {jacket.c_b_final:.6g}, C_A = {jacket.c_a[-1]:.4f}, "
-              f"max T = {jacket.temperature.max():.2f} °C at the collocation points ({jacket.iterations} IPOPT iterations, {jacket.solve_time_s:.2f} s)")
+              f"max T = {jacket.temperature.max():.2f} °C at the collocation points "
+              f"({jacket.iterations} IPOPT iterations, {jacket.solve_time_s:.2f} s)")
         print(f"    its u through the plant's RK4 (h = {experiment.h:g} s): C_B(t_f) = {check[-1, 1]:.6g}, "
               f"max T = {check[:, 2].max():.6g} °C")
     if args.setpoint_out:

@@ -35,8 +35,9 @@ EXIT_INTERRUPTED = 130
 
 def add_arguments(parser) -> None:
     parser.add_argument("experiment", help="experiment YAML file (the same as for `reactor-sim simulate`)")
-    parser.add_argument("--mode", choices=interface.MODES, help="lockstep (deterministic, as fast as the graph allows) or "
-                                                      "realtime (1/h Hz of wall clock); default: the file's graph.mode")
+    parser.add_argument("--mode", choices=interface.MODES,
+                        help="lockstep (deterministic, as fast as the graph allows) or "
+                             "realtime (1/h Hz of wall clock); default: the file's graph.mode")
     parser.add_argument("--json", action="store_true", help="print machine-readable metrics")
     parser.add_argument("--bag", metavar="DIR", help="record the experiment's topics into a rosbag2 in DIR")
     parser.add_argument("--namespace", metavar="NS", help="ROS namespace of the graph (default: graph.namespace)")
@@ -167,5 +168,5 @@ def missing_samples(samples: Samples, full_record: bool, lab: bool = False) -> l
         if gaps.size:
             faults.append(f"{gaps.size} sample(s) of {topic} never arrived (t = {samples.t[gaps[0]]:g} s"
                           + (f" ... {samples.t[gaps[-1]]:g} s" if gaps.size > 1 else "") + "): the runner's "
-                          f"monitor missed them")
+                          "monitor missed them")
     return faults

@@ -42,7 +42,7 @@ from reactor_sim.tools.progress import Progress
 from reactor_sim.tools.study import initial_temperature_error, run_study, temperature_limit_of
 from reactor_sim.tools.report import format_value, plot_runs
 from reactor_sim.tools.thesis import (CONTROLLER_LABELS, CONTROLLERS, TESTS, config_dir, thesis_experiment_path,
-                                     thesis_experiment_paths)
+                                      thesis_experiment_paths)
 
 
 def realistic_experiment_paths(controller_type: str) -> list[Path]:
@@ -113,7 +113,8 @@ def add_arguments(parser) -> None:
     robust.add_argument("--gap-path", action="store_true",
                         help="tune the law's gap path too (derivative filter N, gap, gap filter, Kg, Kgi)")
     robust.add_argument("--reversal-limit", type=float, default=CHATTER_LIMIT, metavar="N",
-                        help=f"reversals of u per 200 s allowed at p50 in each test (default {CHATTER_LIMIT}; inf: none)")
+                        help=f"reversals of u per 200 s allowed at p50 in each test "
+                             f"(default {CHATTER_LIMIT}; inf: none)")
     robust.add_argument("--holdout-seed", type=int, metavar="S",
                         help="seed of the held-out plants the result is judged on (default: the files' realism.seed; "
                              "must differ from the tuning seed)")
@@ -171,7 +172,7 @@ def tune(args, log=None) -> dict:
         check_seeds(args)
         with dask_engine.engine(connection) as engine:
             report = _tune(args, log, mapper=lambda function, arguments: dask_engine.map_tasks(engine, function,
-                                                                                                arguments))
+                                                                                               arguments))
             if args.holdout_samples:
                 report["holdout"] = holdout_evaluation(engine, args, report)
             return report
@@ -222,7 +223,8 @@ def _tune(args, log, mapper=None) -> dict:
     lower, upper = _bounds(args)
     settings = PSOSettings(swarm_size=args.swarm, iterations=args.iterations)
     robust = mapper is not None
-    paths = [Path(p) for p in (args.experiments or (realistic_experiment_paths if robust else thesis_experiment_paths)(args.controller))]
+    default_paths = realistic_experiment_paths if robust else thesis_experiment_paths
+    paths = [Path(p) for p in (args.experiments or default_paths(args.controller))]
     experiments = [load_experiment(p) for p in paths]
     effort_weight = args.effort_weight if args.effort_weight is not None else (0.01 if robust else 0.0)
     if robust:
@@ -315,7 +317,7 @@ def format_report(report: dict) -> str:
         lines.append(f"  {'':<16}" + "".join(f"{k:>12}" for k in keys) + f"{'chatter':>10}")
         lines.append(f"  {'thesis':<16}" + "".join(f"{format_value(thesis.get(k)):>12}" for k in keys))
         lines.append(f"  {'tuned':<16}" + "".join(f"{format_value(ours[k]) if ours[k] is not None else 'undefined':>12}"
-                                                for k in keys) + f"{ours['chatter']:>10}")
+                                                  for k in keys) + f"{ours['chatter']:>10}")
         if "bang_bang_bound" in entry:
             bound = entry["bang_bang_bound"]
             lines.append(f"  {'bang-bang bound':<16}" + "".join(f"{format_value(bound[k]):>12}" for k in keys)
