@@ -1,5 +1,7 @@
-"""Cascade control of the product (thesis 6.2): an outer loop on C_B trims the temperature setpoint of the
-inner TDOF-NPID loop.
+"""
+Cascade control of the product (thesis 6.2).
+
+An outer loop on C_B trims the temperature setpoint of the inner TDOF-NPID loop.
 
 The analyser samples C_B every ``analyser_period`` s (t_j = j·P), its reading, with Gaussian noise
 (seeded: the reading of sample j depends on (seed, j) only), arrives ``analyser_delay`` s later. With the
@@ -74,7 +76,7 @@ def _finite(value) -> bool:
 
 
 def whole_samples(value: float, h: float, name: str) -> int:
-    """value / h as a whole number of samples (ValueError naming the field if it is not)."""
+    """Return value / h as a whole number of samples (ValueError naming the field if it is not)."""
     n = round(value / h)
     if abs(value / h - n) > SAMPLE_TOLERANCE * max(1.0, value / h):
         raise ValueError(f"{name}: expected a whole number of samples h = {h}, got {value}")
@@ -82,8 +84,12 @@ def whole_samples(value: float, h: float, name: str) -> int:
 
 
 class ProductTrim:
-    """The outer law above on the sample grid t_k = k·h; ``update(k, c_b)`` is called once per sample k with the
-    plant's C_B(t_k) and returns ΔT_k (°C). A repeated k returns the stored trim (nothing is sampled twice)."""
+    """
+    The outer law above on the sample grid t_k = k·h.
+
+    ``update(k, c_b)`` is called once per sample k with the plant's C_B(t_k) and returns ΔT_k (°C). A repeated k returns
+    the stored trim (nothing is sampled twice).
+    """
 
     def __init__(self, settings: CascadeSettings, h: float):
         self.settings = settings
@@ -98,14 +104,14 @@ class ProductTrim:
         self.last_reading: tuple[float, float] | None = None   # (t_j, reading)
 
     def reading(self, j: int, c_b: float) -> float:
-        """The analyser's reading of sample j: C_B plus seeded Gaussian noise."""
+        """Return the analyser's reading of sample j: C_B plus seeded Gaussian noise."""
         if self.settings.analyser_noise == 0.0:
             return c_b
         draw = np.random.default_rng([int(self.settings.seed) & 0xFFFFFFFF, j]).standard_normal()
         return c_b + self.settings.analyser_noise * float(draw)
 
     def configure(self, settings: CascadeSettings) -> None:
-        """New gain, limits or noise from the next reading on (the analyser's timing stays)."""
+        """Take a new gain, limits or noise from the next reading on (the analyser's timing stays)."""
         self.settings = settings
 
     def update(self, k: int, c_b: float) -> float:

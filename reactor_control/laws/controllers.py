@@ -1,4 +1,5 @@
-"""PID, NPID and TDOF-NPID temperature controllers (thesis chapter 4) as one family.
+"""
+PID, NPID and TDOF-NPID temperature controllers (thesis chapter 4) as one family.
 
 One control law serves every user: ``law_update`` below, compiled with numba, is what the controller
 node (through ``Controller``, the stateful object), the offline closed loop over lanes
@@ -176,7 +177,8 @@ def proportional_lane(law, ys, y, gap_y):
 
 @jit
 def law_update(law, integral, derivative, previous_ys, previous_y, previous_gap_y, ys, y):
-    """One sample of the law (module docstring) from the state (I, D, ys_{k−1}, y_{k−1}, y_g,k−1) at (ys_k, y_k).
+    """
+    One sample of the law (module docstring) from the state (I, D, ys_{k−1}, y_{k−1}, y_g,k−1) at (ys_k, y_k).
 
     Returns (e, P, I, D, u_raw, u, y_f, ys, y_g); the new state is (I, D, ys, y_f, y_g), y_f the filtered reading
     (y itself without the measurement filter), y_g the gap path's. A ys or y beyond SIGNAL_LIMIT (or NaN) leaves the
@@ -243,7 +245,7 @@ def law_reset(state, ys, y, integral):
 
 @jit
 def law_start_integral(law, u, ys, y):
-    """The integral that makes the raw output at (ys, y) equal u with D = 0: u − P(ys, y) (a bumpless start)."""
+    """Return the integral that makes the raw output at (ys, y) equal u with D = 0: u − P(ys, y) (a bumpless start)."""
     return u - proportional_lane(law, ys, y, y)
 
 
@@ -306,7 +308,8 @@ class ControllerOutput(NamedTuple):
 
 
 class Controller:
-    """One loop of the law above with its state: the object the nodes and the tests use (compiled step inside).
+    """
+    One loop of the law above with its state: the object the nodes and the tests use (compiled step inside).
 
     Many loops at once (gain sets, plants) run through the closed loop over lanes, reactor_control.loop.simulate.
     """
@@ -342,7 +345,8 @@ class Controller:
         return law_rows(controller_type, gains, self.h, self.derivative_filter, self.anti_windup)[0]
 
     def reset(self, ys, y, integral=0.0):
-        """Start (or restart) at setpoint ys and measurement y with the integral action preset.
+        """
+        Start (or restart) at setpoint ys and measurement y with the integral action preset.
 
         The integral is preset to ``integral`` (the thesis starts from u = 0 for the setpoint test and
         from u0(50 °C) for the disturbance test); the derivative starts from the current error, so the
@@ -367,7 +371,8 @@ class Controller:
         return self.last
 
     def configure(self, controller_type: str | None = None, gains: Gains | None = None):
-        """Change type and/or gains without a bump: the next output continues from the last one.
+        """
+        Change type and/or gains without a bump: the next output continues from the last one.
 
         The derivative state is rescaled to the new Kd, the previous derivative error is re-weighted with
         the new β implicitly (it is rebuilt from the stored ys, y) and the integral absorbs the change in

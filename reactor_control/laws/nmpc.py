@@ -1,4 +1,5 @@
-"""Economic NMPC of the batch (the literature baseline): maximise C_B(t_f) over the rest of the batch.
+"""
+Economic NMPC of the batch (the literature baseline): maximise C_B(t_f) over the rest of the batch.
 
 Every ``period`` s the controller measures x = [C_A, C_B, T], solves the yield problem of
 reactor_sim.plant.optimal_control from x to the end of the batch (shrinking horizon: one control move per
@@ -177,7 +178,7 @@ class YieldNMPC:
         return np.clip(self.settings.batch_end - starts, 0.0, self.settings.period)
 
     def initial_guess(self, x) -> dict:
-        """The previous primal-dual solution shifted by one move (warm start), else u = 0.5 and x held."""
+        """Return the previous primal-dual solution shifted by one move (warm start), else u = 0.5 and x held."""
         if self.w_guess is None:
             block = np.concatenate([[0.5], np.tile(np.asarray(x, dtype=float), COLLOCATION_DEGREE + 1)])
             return {"x0": np.tile(block, self.moves)}
@@ -185,8 +186,11 @@ class YieldNMPC:
         return {"x0": _shift(w, self.block), "lam_x0": _shift(lam_x, self.block), "lam_g0": _shift(lam_g, self.g_block)}
 
     def move(self, t: float, x, u_now: float) -> float:
-        """The u to apply from t (one period), solving from the measured x; never raises on a solver failure.
-        At or after the batch end nothing is left to decide: u_now is held, no solve."""
+        """
+        Return the u to apply from t (one period), solving from the measured x; never raises on a solver failure.
+
+        At or after the batch end nothing is left to decide: u_now is held, no solve.
+        """
         if t >= self.settings.batch_end - 1e-9 * self.settings.period:
             return float(u_now)
         x = np.asarray(x, dtype=float)
@@ -214,7 +218,7 @@ class YieldNMPC:
         return u
 
     def fallback_u(self, t: float) -> float:
-        """The last good plan's move for t, else safe_u."""
+        """Return the last good plan's move for t, else safe_u."""
         if self.plan is None:
             return self.settings.safe_u
         start, moves = self.plan

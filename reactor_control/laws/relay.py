@@ -62,7 +62,7 @@ class Relay:
 
 
 def upward_switches(u) -> np.ndarray:
-    """Indices k where the relay output rose (u_k > u_(k−1))."""
+    """Return the indices k where the relay output rose (u_k > u_(k−1))."""
     return np.flatnonzero(np.diff(np.asarray(u, dtype=float)) > 0) + 1
 
 
@@ -95,7 +95,7 @@ def tyreus_luyben(ku: float, pu: float, rule: str = "thesis") -> dict:
 
 
 def rule_description(rule: str) -> str:
-    """The rule's formulae in words, e.g. 'Kp = Ku/3.2, Ti = 2.2·Pu, Td = Pu/6.3'."""
+    """Return the rule's formulae in words, e.g. 'Kp = Ku/3.2, Ti = 2.2·Pu, Td = Pu/6.3'."""
     gain_factor, ti_factor, td_divisor = TYREUS_LUYBEN_RULES[rule]
     text = f"Kp = Ku/{gain_factor}, Ti = {ti_factor}·Pu"
     return text + (f", Td = Pu/{td_divisor}" if td_divisor else ", no derivative")

@@ -75,7 +75,7 @@ class LagModel:
 
 
 def fit_lag_model(t, u, y) -> tuple[LagModel, float]:
-    """The LagModel that best reproduces a recorded run (least squares on T1), and its RMS residual (°C)."""
+    """Return the LagModel that best reproduces a recorded run (least squares on T1), and its RMS residual (°C)."""
     t, u, y = (np.asarray(v, dtype=float) for v in (t, u, y))
     h = float(t[1] - t[0])
     if len(t) < 10 or not np.allclose(np.diff(t), h) or not np.all(np.isfinite(u) & np.isfinite(y)):
@@ -120,8 +120,11 @@ class ModelLab:
 
 def closed_loop(experiment, lab_settings: LabSettings, gains: Gains | None = None,
                 controller_type: str | None = None, model: LagModel | None = None) -> LabRun:
-    """The experiment's loop on the lockstep emulator (module docstring), or on a fitted model, with the
-    experiment's gains unless given."""
+    """
+    Run the experiment's loop on the lockstep emulator (module docstring), or on a fitted model.
+
+    The experiment's gains are used unless given.
+    """
     controller = Controller(controller_type or experiment.controller_type, gains or experiment.gains,
                             experiment.h, derivative_filter=experiment.derivative_filter,
                             anti_windup=experiment.anti_windup)
@@ -146,8 +149,11 @@ def closed_loop(experiment, lab_settings: LabSettings, gains: Gains | None = Non
 
 def relay_test(lab_settings: LabSettings, setpoint: float, amplitude: float, hysteresis: float, bias: float,
                h: float = 1.0, duration: float = 3600.0) -> RelayResult:
-    """The relay test on the lockstep emulator from the lab at rest: heater 1 = bias ± amplitude around
-    the setpoint (°C) until the limit cycle is measured (Ku, Pu)."""
+    """
+    Run the relay test on the lockstep emulator from the lab at rest.
+
+    Heater 1 = bias ± amplitude around the setpoint (°C) until the limit cycle is measured (Ku, Pu).
+    """
     relay = Relay(amplitude, hysteresis, bias)
     t = sample_times(h, duration)
     y, u = np.empty(len(t)), np.empty(len(t))
@@ -170,8 +176,12 @@ def relay_test(lab_settings: LabSettings, setpoint: float, amplitude: float, hys
 
 def pso_tune(experiment, lab_settings: LabSettings, lower, upper, settings: PSOSettings = PSOSettings(),
              seed: int = 0, progress=None, model: LagModel | None = None) -> tuple[Gains, float]:
-    """PID gains [kp, ki, kd] in the box [lower, upper] minimising the IAE of the experiment on the emulator or
-    on a fitted model (the experiment's other gains, alpha, beta, n, sigma, kept); the gains and their IAE."""
+    """
+    Tune PID gains [kp, ki, kd] in the box [lower, upper] for the least IAE; return the gains and their IAE.
+
+    The IAE is the experiment's on the emulator or on a fitted model (the experiment's other gains, alpha, beta, n,
+    sigma, kept).
+    """
     base = experiment.gains.as_dict()
 
     def gains_at(position) -> Gains:

@@ -1,4 +1,5 @@
-"""The tuning objective: IAEU (eq. 4.18) over one or several experiments, with optional penalties.
+"""
+The tuning objective: IAEU (eq. 4.18) over one or several experiments, with optional penalties.
 
 For a batch of candidate gain sets θ (one row per particle) and experiments e = 1..m (e.g. the thesis'
 setpoint and disturbance tests at once, all simulated with the same gains, one batch per experiment):
@@ -69,7 +70,7 @@ class Penalties:
 
 
 def tuning_experiments(experiments) -> list:
-    """The experiments as a list, each a setpoint or disturbance test (what the objectives measure)."""
+    """Return the experiments as a list, each a setpoint or disturbance test (what the objectives measure)."""
     for experiment in experiments:
         if experiment.metric_kind not in ("setpoint", "disturbance"):
             raise ValueError(f"{experiment.source}: tuning needs a setpoint or disturbance test, "
@@ -78,7 +79,8 @@ def tuning_experiments(experiments) -> list:
 
 
 class Objective:
-    """J(θ) of the module docstring for a controller type over a list of experiments.
+    """
+    J(θ) of the module docstring for a controller type over a list of experiments.
 
     The tuned vector is TUNED_PARAMETERS[controller_type], followed by σ when ``tune_sigma``. Fields not
     tuned come from ``fixed`` (default: the first experiment's gains, with σ = ``sigma``).
@@ -120,7 +122,7 @@ class Objective:
         return default_bounds(self.controller_type, self.tune_sigma, sigma_bounds)
 
     def gains(self, positions) -> Gains:
-        """The gain sets of the rows of ``positions`` (shape (n, dimensions)) as one batched Gains."""
+        """Return the gain sets of the rows of ``positions`` (shape (n, dimensions)) as one batched Gains."""
         positions = np.atleast_2d(np.asarray(positions, dtype=float))
         batch = positions.shape[0]
         values = {name: np.full(batch, float(value)) for name, value in self.fixed.items()}
@@ -166,7 +168,7 @@ class Objective:
 
 
 def assess(experiment, gains: Gains, controller_type: str) -> dict:
-    """The experiment's metrics (as `reactor-sim simulate` prints them) for one gain set, plus chatter and TV."""
+    """Return the experiment's metrics (as `reactor-sim simulate` prints them) for one gain set, plus chatter and TV."""
     result = run_experiment(experiment, gains=gains, controller_type=controller_type)
     figures = evaluate(experiment, result.t, result.ys, result.y, result.u)
     figures["chatter"] = int(chatter_count(result.u))
@@ -176,7 +178,8 @@ def assess(experiment, gains: Gains, controller_type: str) -> dict:
 
 
 def bang_bang_bound(experiment, secant_iterations: int = 6) -> dict:
-    """The least IAE any controller with u in [0, 1] reaches on a setpoint step (the bang-bang bound).
+    """
+    Return the least IAE any controller with u in [0, 1] reaches on a setpoint step (the bang-bang bound).
 
     Time-optimal on the sample grid: at each sample the input that brings y_k+1 as close to ys_k+1 as
     the saturation allows (u = 1 while the setpoint is more than a step away, then the input that lands

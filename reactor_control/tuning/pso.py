@@ -1,4 +1,5 @@
-"""Particle swarm optimisation (thesis section 4.4.1, eq. 4.11-4.12), seeded and reproducible.
+"""
+Particle swarm optimisation (thesis section 4.4.1, eq. 4.11-4.12), seeded and reproducible.
 
 The whole swarm is handed to the cost function at once, as an array of shape (swarm_size, dimensions),
 so that a cost built on the batched simulator evaluates one iteration in one simulation.
@@ -58,7 +59,8 @@ class PSOResult:
 
 def minimize(cost: Callable[[np.ndarray], np.ndarray], lower, upper, settings: PSOSettings = PSOSettings(),
              seed: int = 0, progress: Callable[[int, float, np.ndarray], None] | None = None) -> PSOResult:
-    """Minimise ``cost`` over the box [lower, upper] by PSO (eq. 4.11-4.12).
+    """
+    Minimise ``cost`` over the box [lower, upper] by PSO (eq. 4.11-4.12).
 
     ``cost(positions)`` receives shape (swarm_size, dimensions) and returns shape (swarm_size,); a cost
     that is NaN counts as +inf (e.g. a diverged simulation). ``progress(iteration, best_cost,

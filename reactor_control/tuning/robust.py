@@ -1,4 +1,5 @@
-"""Robust tuning objective: a risk measure of J over N sampled plants with noise (the experiments' realism).
+"""
+Robust tuning objective: a risk measure of J over N sampled plants with noise (the experiments' realism).
 
 For candidate gains θ (one row per particle), sampled plants s = 0..N−1 (realism.py: the plant and its
 noise depend on (seed, s) only) and experiments e:
@@ -46,7 +47,7 @@ PEAK = {"setpoint": "Mp", "disturbance": "M_peak"}
 
 
 def risk(values, measure: str) -> np.ndarray:
-    """The risk measure over the last axis (plants) of J values; +inf stays +inf."""
+    """Return the risk measure over the last axis (plants) of J values; +inf stays +inf."""
     values = np.where(np.isnan(values), np.inf, np.asarray(values, dtype=float))
     if measure == "mean":
         return np.mean(values, axis=-1)

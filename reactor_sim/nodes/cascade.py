@@ -63,7 +63,11 @@ class CascadeNode(ProfileNode):
         self.msg.temperature = value
 
     def on_clock(self, msg) -> None:
-        """The setpoint answers concentrations, not /clock (the tick has set the node's clock)."""
+        """
+        Take a /clock tick to the node's clock: the setpoint answers concentrations, not /clock.
+
+        The tick has set the node's clock.
+        """
 
     def on_timer(self) -> None:
         """Real time too publishes one setpoint per concentrations sample."""

@@ -1,4 +1,5 @@
-"""relay_autotuner node: relay autotuning of the running loop, then PID control without a bump.
+"""
+relay_autotuner node: relay autotuning of the running loop, then PID control without a bump.
 
 Started in the controller's place (same topics: subscribes `temperature` and `setpoint`, publishes the
 saturated u on `control_input`, samples paired by sample_pairing.SamplePairing as in the controller node),
@@ -61,7 +62,7 @@ class RelayAutotunerNode(SamplePairing, TableNode):
         self.create_subscription(Temperature, "setpoint", self.on_setpoint, SAMPLE_QOS)
 
     def compute_u(self, ys: float, y: float) -> float:
-        """The relay's u until the handover (tried after every relay sample), the tuned PID's after it."""
+        """Return the relay's u until the handover (tried after every relay sample), the tuned PID's after it."""
         if self.controller is not None:
             return float(self.controller.update(ys, y).u)
         u = self.relay_sample(ys, y)

@@ -1,4 +1,5 @@
-"""Pairing of temperature and setpoint samples for the nodes that answer `temperature` with `control_input`.
+"""
+Pairing of temperature and setpoint samples for the nodes that answer `temperature` with `control_input`.
 
 Lockstep (docs/architecture.md, step 3): sample t_k is computed once both temperature and setpoint stamped
 t_k are here, exactly once; a repeated temperature sample is answered with the stored u_k. Real time: each
@@ -20,7 +21,8 @@ from reactor_sim.ros.stamps import in_lookahead_window, stamp_ns
 
 
 class SamplePairing(ABC):
-    """Mixin for an rclpy Node with a `diagnostics` (reactor_sim.ros.diagnostics.Diagnostics).
+    """
+    Mixin for an rclpy Node with a `diagnostics` (reactor_sim.ros.diagnostics.Diagnostics).
 
     The node calls init_pairing, subscribes on_temperature and on_setpoint, and supplies compute_u (the
     control law for one paired sample) and publish (send the stored u stamped with a sample's stamp);
@@ -39,7 +41,7 @@ class SamplePairing(ABC):
 
     @abstractmethod
     def compute_u(self, ys: float, y: float) -> float:
-        """u for the held sample (stamp self.y_stamp) from setpoint ys and temperature y."""
+        """Return u for the held sample (stamp self.y_stamp) from setpoint ys and temperature y."""
 
     @abstractmethod
     def publish(self, stamp: int) -> None:

@@ -1,4 +1,5 @@
-"""Set tuned gains on a running controller node through rcl_interfaces parameter services.
+"""
+Set tuned gains on a running controller node through rcl_interfaces parameter services.
 
 All parameters go in one SetParametersAtomically request (the atomic form of SetParameters, served by
 every rclpy node): the node validates the change as a whole and applies all of it, bumpless through

@@ -16,7 +16,7 @@ PARAMETER_ORDER = ("controller_type", "kp", "ki", "kd", "alpha", "beta", "n", "s
 
 
 def params_document(controller_type: str, gains: dict) -> dict:
-    """The controller node's ROS params file content: /**: {ros__parameters: {...}}."""
+    """Return the controller node's ROS params file content: /**: {ros__parameters: {...}}."""
     values = {"controller_type": controller_type} | {k: float(gains[k]) for k in PARAMETER_ORDER[1:]}
     return {"/**": {"ros__parameters": values}}
 
@@ -69,8 +69,11 @@ def load_controller_params(path) -> tuple[str, Gains]:
 
 
 def tuning_seed(path) -> int | None:
-    """The seed of the plants a params file's gains were tuned on (``--scenario-seed S`` in its regenerate header),
-    or None for gains not tuned on sampled plants."""
+    """
+    Return the seed of the plants a params file's gains were tuned on, or None.
+
+    The seed is ``--scenario-seed S`` in its regenerate header; None for gains not tuned on sampled plants.
+    """
     for line in Path(path).read_text().splitlines():
         if not line.startswith("#"):
             break
