@@ -1,4 +1,5 @@
-"""The one way an experiment file or a bag's stored experiment is read: bounded YAML.
+"""
+The one way an experiment file or a bag's stored experiment is read: bounded YAML.
 
 The rule (issue 11): input we did not write is read with bounded work and memory, and every way it can be
 wrong is one line naming the source.
@@ -99,10 +100,12 @@ def loads(text: str, source: str, max_bytes: int = MAX_BYTES):
 
 
 def read_text(path, what: str = "experiment file", max_bytes: int = MAX_BYTES) -> str:
-    """The UTF-8 text of a regular file of at most MAX_BYTES; BoundedYAMLError naming the file otherwise.
+    """
+    Return the UTF-8 text of a regular file of at most MAX_BYTES; BoundedYAMLError naming the file otherwise.
 
     The file is opened non-blocking and checked after opening (fstat), so a FIFO put in its place between
-    the check and the read cannot block the reader."""
+    the check and the read cannot block the reader.
+    """
     path = os.fspath(path)
     try:
         descriptor = os.open(path, os.O_RDONLY | os.O_NONBLOCK | getattr(os, "O_CLOEXEC", 0))

@@ -7,5 +7,5 @@ class UserError(Exception):
 
 
 def one_line(error) -> str:
-    """An error message on one line (a YAML parser's message spans several, with caret marks)."""
+    """Return an error message on one line (a YAML parser's message spans several, with caret marks)."""
     return " ".join(line.strip() for line in str(error).splitlines() if line.strip(" ^"))

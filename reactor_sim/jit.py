@@ -1,4 +1,5 @@
-"""numba for the compiled core (model, control law, closed loop over lanes), its cache where the user can write.
+"""
+numba for the compiled core (model, control law, closed loop over lanes), its cache where the user can write.
 
 Every compiled function is ``jit`` (nopython, ``cache=True``) or, for a ``prange`` over lanes,
 ``lane_kernels``: one source compiled twice, with ``parallel=True`` (batches, all threads) and without (one
@@ -38,7 +39,7 @@ def _writable(directory: Path) -> bool:
 
 
 def cache_directory() -> str:
-    """The numba cache directory (module docstring), created if missing."""
+    """Return the numba cache directory (module docstring), created if missing."""
     chosen = os.environ.get("NUMBA_CACHE_DIR")
     if chosen:
         return chosen
@@ -63,7 +64,8 @@ prange = numba.prange
 
 
 def lane_kernels(function):
-    """(parallel, serial): ``function`` compiled with parallel=True and, as ``<name>_serial``, without.
+    """
+    (parallel, serial): ``function`` compiled with parallel=True and, as ``<name>_serial``, without.
 
     The serial compilation is of a copy under its own name, so the two have their own cache files.
     """
@@ -75,7 +77,8 @@ def lane_kernels(function):
 
 
 def lanes_one_at_a_time():
-    """A context in which a prange hands its iterations to the threads one at a time, first come first served.
+    """
+    Return a context in which a prange hands its iterations to the threads one at a time, first come first served.
 
     numba's default splits a prange into equal blocks fixed up front; lanes differ in cost (a lane whose run
     diverges is frozen and skips its RK4 steps), so equal blocks leave a core idle at the end of a batch. The

@@ -16,9 +16,12 @@ from reactor_control.loop.simulate import SimulationResult, sample_times
 
 
 def run_cascade(experiment, sample: int | None = None) -> SimulationResult:
-    """Simulate an Experiment with a ``cascade`` section on its plant, or on plant ``sample`` of its realism
-    (sampled_plant.py: sensor, valve, sampled constants); ``ys`` holds the trimmed setpoint T_sp, ``y`` the
-    true temperature, ``y_measured`` the reading the controller saw."""
+    """
+    Simulate an Experiment with a ``cascade`` section on its plant, or on plant ``sample`` of its realism.
+
+    The sample's plant is sampled_plant.py's (sensor, valve, sampled constants); ``ys`` holds the trimmed setpoint T_sp,
+    ``y`` the true temperature, ``y_measured`` the reading the controller saw.
+    """
     if experiment.cascade is None:
         raise ValueError(f"{experiment.source}: no cascade section: nothing to run the outer loop with")
     h = experiment.h

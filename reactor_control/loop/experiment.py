@@ -1,4 +1,5 @@
-"""Experiment files: one YAML file drives the offline simulator and the ROS graph alike.
+"""
+Experiment files: one YAML file drives the offline simulator and the ROS graph alike.
 
 ```yaml
 name: pid_setpoint                 # required, a short identifier
@@ -124,12 +125,12 @@ class Experiment:
 
     @property
     def setpoint_before(self) -> float:
-        """ys at the sample before the test (protocol.before_test): where a bumpless start holds the loop."""
+        """Return ys at the sample before the test (protocol.before_test): where a bumpless start holds the loop."""
         return before_test(self.setpoint, self.h)
 
     @property
     def plant_node(self) -> str:
-        """The node in the plant's place: the Temperature Control Lab (tclab) or the reactor (plant)."""
+        """Return the node in the plant's place: the Temperature Control Lab (tclab) or the reactor (plant)."""
         return "plant" if self.tclab is None else "tclab"
 
     @property
@@ -138,8 +139,11 @@ class Experiment:
 
     @property
     def controller_name(self) -> str:
-        """What controls the temperature: 'nmpc', 'cascade/<type>' (the outer loop over the controller) or the
-        controller's type."""
+        """
+        Return what controls the temperature.
+
+        'nmpc', 'cascade/<type>' (the outer loop over the controller) or the controller's type.
+        """
         if self.nmpc is not None:
             return "nmpc"
         return f"cascade/{self.controller_type}" if self.cascade is not None else self.controller_type
@@ -165,7 +169,7 @@ def read_experiment_text(path) -> tuple[str, object]:
 
 
 def experiment_from_text(text: str, source: str) -> Experiment:
-    """An experiment from YAML text stored elsewhere (a bag's custom_data), read under the same bounds."""
+    """Return an experiment from YAML text stored elsewhere (a bag's custom_data), read under the same bounds."""
     try:
         data = bounded_yaml.loads(text, source)
     except bounded_yaml.BoundedYAMLError as error:
@@ -313,7 +317,8 @@ def experiment_from_dict(data, source: str = "<experiment>") -> Experiment:
 
 
 def evaluate(experiment: Experiment, t, ys, y, u, concentrations=None) -> dict:
-    """The experiment's metrics (its metrics.kind) of one run's samples; the same for simulate, run, analyze.
+    """
+    Return the experiment's metrics (its metrics.kind) of one run's samples; the same for simulate, run, analyze.
 
     Settling and recovery bands are at least the sensor's noise floor (realism.band_floor; 0 without noise).
 
@@ -340,7 +345,7 @@ def evaluate(experiment: Experiment, t, ys, y, u, concentrations=None) -> dict:
 
 
 def _cascade(spec, h: float, where) -> CascadeSettings | None:
-    """The optional cascade section as CascadeSettings; errors name cascade.<key>."""
+    """Return the optional cascade section as CascadeSettings; errors name cascade.<key>."""
     if spec is None:
         return None
     where.mapping(spec, "cascade", set(CascadeSettings.field_names()))
@@ -360,7 +365,7 @@ def _cascade(spec, h: float, where) -> CascadeSettings | None:
 
 
 def _nmpc(spec, h: float, duration: float, initial_temperature: float, where) -> NMPCSettings | None:
-    """The optional nmpc section as NMPCSettings (batch_end = the duration); errors name nmpc.<key>."""
+    """Return the optional nmpc section as NMPCSettings (batch_end = the duration); errors name nmpc.<key>."""
     if spec is None:
         return None
     where.mapping(spec, "nmpc", set(NMPCSettings.__dataclass_fields__) - {"batch_end"})
@@ -377,8 +382,12 @@ def _nmpc(spec, h: float, duration: float, initial_temperature: float, where) ->
 
 
 def _node_values(where, node: str, section: str, values: dict) -> None:
-    """Values the runner passes to a node ({key: (parameter, value)}) checked against the node's entries of the
-    interface table, so that `run` refuses before any node starts what the node would refuse at its start."""
+    """
+    Check the values the runner passes to a node against the node's entries of the interface table.
+
+    The values are {key: (parameter, value)}; so `run` refuses before any node starts what the node would refuse at its
+    start.
+    """
     for key, (name, value) in values.items():
         entry = parameter(node, name)
         given = _as_float(value) if entry.type == "double" else value
@@ -387,7 +396,7 @@ def _node_values(where, node: str, section: str, values: dict) -> None:
 
 
 def _tclab(spec, yield_loop: bool, mode: str, where) -> LabSettings | None:
-    """The optional tclab section as LabSettings, each key checked by the tclab node's table entry."""
+    """Return the optional tclab section as LabSettings, each key checked by the tclab node's table entry."""
     if spec is None:
         return None
     names = set(LabSettings.__dataclass_fields__)
@@ -408,7 +417,7 @@ def _tclab(spec, yield_loop: bool, mode: str, where) -> LabSettings | None:
 
 
 def _as_float(value) -> float:
-    """A YAML number as a float; NaN for anything else, or for an integer beyond the float range."""
+    """Return a YAML number as a float; NaN for anything else, or for an integer beyond the float range."""
     if not isinstance(value, (int, float)) or isinstance(value, bool):
         return math.nan
     try:
@@ -451,7 +460,7 @@ class _Where:
                 self.fail(name, "a value (required key missing)", None)
 
     def choice(self, data, key: str, entry, default=None):
-        """data's value of the last part of ``key`` (default: the entry's), one of the table entry's choices."""
+        """Return data's value of the last part of ``key`` (default: the entry's), one of the table entry's choices."""
         value = data.get(key.rsplit(".", 1)[-1], entry.default if default is None else default)
         if value not in entry.choices:
             self.fail(key, entry.expectation(), value)

@@ -1,4 +1,5 @@
-"""The graph's interface as data: every node's parameters, topics and services, each written once.
+"""
+The graph's interface as data: every node's parameters, topics and services, each written once.
 
 Pure data (no ROS), in the spirit of control_toolbox's ``*_parameters.yaml``. What follows from it: the
 nodes declare their parameters from it (reactor_sim.ros.parameters.declare: a ParameterDescriptor per
@@ -60,7 +61,7 @@ MAX_SENSOR_DELAY = 100_000
 
 
 def value_type(value) -> str | None:
-    """The parameter type of a Python value, as rclpy infers it (None: no parameter type)."""
+    """Return the parameter type of a Python value, as rclpy infers it (None: no parameter type)."""
     scalar = {bool: "bool", int: "integer", float: "double", str: "string"}
     if type(value) in scalar:
         return scalar[type(value)]
@@ -99,8 +100,12 @@ class Parameter:
 
     @property
     def descriptor_range(self) -> tuple[float, float] | None:
-        """The closed range the ParameterDescriptor carries (None: none): an open end is ±inf, or the largest
-        double where infinities are refused, so that `ros2 param describe` shows the range enforced."""
+        """
+        Return the closed range the ParameterDescriptor carries (None: none).
+
+        An open end is ±inf, or the largest double where infinities are refused, so that `ros2 param describe` shows the
+        range enforced.
+        """
         if self.type == "double" and (self.low is not None or self.high is not None):
             end = LARGEST_DOUBLE if self.finite else math.inf
             return (-end if self.low is None else float(self.low), end if self.high is None else float(self.high))
@@ -109,7 +114,7 @@ class Parameter:
         return None
 
     def expectation(self) -> str:
-        """What the parameter accepts, in words: 'a finite number > 0', "one of ['pid', ...]", ..."""
+        """Return what the parameter accepts, in words: 'a finite number > 0', "one of ['pid', ...]", ..."""
         if self.choices:
             return f"one of {list(self.choices)}"
         if not self.numeric:
@@ -127,7 +132,7 @@ class Parameter:
 
     @property
     def constraints(self) -> str:
-        """The descriptor's additional_constraints: what its type and range do not say ('' if nothing)."""
+        """Return the descriptor's additional_constraints: what its type and range do not say ('' if nothing)."""
         open_end = self.low is None or self.high is None
         if self.choices or self.above or (self.finite and open_end) or (
                 self.numeric and self.descriptor_range is None and (self.low, self.high) != (None, None)):
@@ -135,7 +140,7 @@ class Parameter:
         return ""
 
     def type_problem(self, value) -> str | None:
-        """'expected a double, got 'fast'' for a value of another type (None: the type is right)."""
+        """Return 'expected a double, got 'fast'' for a value of another type (None: the type is right)."""
         if value_type(value) == self.type:
             return None
         return f"expected {TYPE_WORDS[self.type]}, got {value!r}"
@@ -185,8 +190,12 @@ class Parameter:
 
 @dataclass(frozen=True)
 class Topic:
-    """One topic of the graph: relative name (or absolute: /clock, remapped into a loop's namespace;
-    /diagnostics, shared by every loop), message type, QoS profile name, who talks on it."""
+    """
+    One topic of the graph.
+
+    Relative name (or absolute: /clock, remapped into a loop's namespace; /diagnostics, shared by every loop), message
+    type, QoS profile name, who talks on it.
+    """
 
     name: str
     type: str
@@ -518,7 +527,7 @@ GRAPH = (
 
 
 def parameter(node: str, name: str) -> Parameter:
-    """The table's entry of one parameter of a node (KeyError naming the node's parameters if it has none)."""
+    """Return the table's entry of one parameter of a node (KeyError naming the node's parameters if it has none)."""
     for entry in NODES[node]:
         if entry.name == name:
             return entry

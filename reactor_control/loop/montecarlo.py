@@ -1,4 +1,5 @@
-"""Monte Carlo studies: an experiment over N sampled plants (realism.py), metrics of every run, percentiles.
+"""
+Monte Carlo studies: an experiment over N sampled plants (realism.py), metrics of every run, percentiles.
 
 A study is cut into chunks of sample indices; ``run_chunk`` simulates one chunk as one batch of lanes and
 returns every run's metrics (on the TRUE temperature; the controller reads the sensor) and its trajectory on
@@ -46,7 +47,8 @@ BOOTSTRAP_SEED = 18
 
 def simulate_scenarios(experiment, gains: Gains, controller_type: str, indices, outputs=None,
                        samples=None) -> SimulationResult:
-    """The closed loop of ``experiment`` on the sampled plants ``indices``, one lane each, with their noise.
+    """
+    Run the closed loop of ``experiment`` on the sampled plants ``indices``, one lane each, with their noise.
 
     ``gains`` may be one gain set or arrays of shape (len(indices),) (a lane each: robust tuning). Each plant
     starts as the experiment's protocol says on that plant (protocol.start_rows: bumpless at its own steady
@@ -72,8 +74,11 @@ def simulate_scenarios(experiment, gains: Gains, controller_type: str, indices, 
 
 
 def scenario_profiles(experiment, plants, samples) -> tuple:
-    """(ys, d) samples, (L|1, K) each, and their values before the test (n,) of the plants: the experiment's
-    profiles, a step's final value replaced by the plant's draw where the realism draws it."""
+    """
+    (ys, d) samples, (L|1, K) each, and their values before the test (n,) of the plants.
+
+    The experiment's profiles, a step's final value replaced by the plant's draw where the realism draws it.
+    """
     n = len(plants.indices)
     profiles = []
     for key, profile, sampled in (("setpoint.final", experiment.setpoint, samples.ys),
@@ -95,7 +100,7 @@ def envelope_stride(samples: int) -> int:
 
 
 def run_metrics(experiment, t, ys, y, u, diverged, temperature_limit: float) -> dict:
-    """The per-run figures of the module docstring for lanes y (n, samples), u (n, samples)."""
+    """Return the per-run figures of the module docstring for lanes y (n, samples), u (n, samples)."""
     ys = np.broadcast_to(np.asarray(ys, dtype=float), y.shape)
     floor = experiment.realism.band_floor
     figures = {}
@@ -137,9 +142,13 @@ class ChunkResult:
 
 def run_chunk(experiment, gains: Gains, controller_type: str, indices,
               temperature_limit: float = DIVERGENCE_LIMIT) -> ChunkResult:
-    """Simulate and measure the plants ``indices`` (the unit of work of a study), LANES_PER_BATCH at a time in
-    the same trajectory arrays: a chunk's trajectories at once (~220 MB for 1000 plants) were page-faulted in
-    fresh for every chunk and streamed through memory twice, which kept two workers on two cores at 1.2x one."""
+    """
+    Simulate and measure the plants ``indices`` (the unit of work of a study), LANES_PER_BATCH at a time.
+
+    The batches share the same trajectory arrays: a chunk's trajectories at once (~220 MB for 1000 plants) were
+    page-faulted in fresh for every chunk and streamed through memory twice, which kept two workers on two cores at 1.2x
+    one.
+    """
     indices = np.asarray(indices, dtype=np.int64)
     s = experiment_samples(experiment)
     stride = envelope_stride(len(s.t))
@@ -164,15 +173,18 @@ def run_chunk(experiment, gains: Gains, controller_type: str, indices,
 
 
 def lane_gains(gains: Gains, lanes: slice) -> Gains:
-    """The gains of a slice of the lanes (a field that is one value is shared by all)."""
+    """Return the gains of a slice of the lanes (a field that is one value is shared by all)."""
     return Gains(**{name: value[lanes] if np.ndim(value) else value for name, value in gains.as_dict().items()})
 
 
 def physical_bound(experiment, plants, u_hold, ys, d) -> dict:
-    """M_peak_bound, IAE_bound of the plants whose u_hold is outside [0, 1] (module docstring): the plant's own
-    RK4 loop with the valve held at the limit it violates from t = 0, an exact sensor and valve; NaN elsewhere
-    and for every plant when it starts with reactant (the comparison does not hold with reactions). ``ys``, ``d``:
-    the plants' profile samples, (n|1, K) (scenario_profiles)."""
+    """
+    M_peak_bound, IAE_bound of the plants whose u_hold is outside [0, 1] (module docstring).
+
+    The plant's own RK4 loop with the valve held at the limit it violates from t = 0, an exact sensor and valve; NaN
+    elsewhere and for every plant when it starts with reactant (the comparison does not hold with reactions). ``ys``,
+    ``d``: the plants' profile samples, (n|1, K) (scenario_profiles).
+    """
     bound = {"M_peak_bound": np.full(len(u_hold), np.nan), "IAE_bound": np.full(len(u_hold), np.nan)}
     lost = np.flatnonzero((u_hold < 0.0) | (u_hold > 1.0))
     if len(lost) == 0 or np.any(plants.initial_state[:, :2] != 0.0):
@@ -188,9 +200,12 @@ def physical_bound(experiment, plants, u_hold, ys, d) -> dict:
 
 
 def uniform_sum_cdf(offset: float, widths, x: float, strict: bool = False) -> float:
-    """P(offset + Σ_j w_j·U_j <= x) (< x with ``strict``) for independent U_j uniform on [0, 1], any signs of
-    w_j, exactly: Σ_S (−1)^|S| (x − offset' − Σ_S |w_j|)_+^n / (n!·Π|w_j|), the CDF of a sum of uniforms of
-    widths |w_j| (offset' = offset + Σ of the negative w_j)."""
+    """
+    Return P(offset + Σ_j w_j·U_j <= x) (< x with ``strict``) for independent U_j uniform on [0, 1], exactly.
+
+    Any signs of w_j: Σ_S (−1)^|S| (x − offset' − Σ_S |w_j|)_+^n / (n!·Π|w_j|), the CDF of a sum of uniforms of widths
+    |w_j| (offset' = offset + Σ of the negative w_j).
+    """
     widths = np.asarray([w for w in widths if w != 0.0], dtype=float)
     offset = float(offset + np.sum(widths[widths < 0.0]))
     widths = np.abs(widths)
@@ -209,14 +224,18 @@ def uniform_sum_cdf(offset: float, widths, x: float, strict: bool = False) -> fl
 
 
 def holdable_share(experiment) -> float | None:
-    """The share of the experiment's sampled plants on which u in [0, 1] can hold the final setpoint against the
-    final disturbance (0 <= u0 <= 1, no reaction), in closed form, or None where no closed form is given here.
+    """
+    Return the share of the experiment's sampled plants on which u in [0, 1] can hold the final setpoint.
+
+    Held against the final disturbance (0 <= u0 <= 1, no reaction), in closed form, or None where no closed form is
+    given here.
 
     With L = α1 + α2·ys + d and B = β1 + β2·ys > 0: u0 = −L/B, so holdable ⟺ L <= 0 and L + B >= 0, and as
     {L + B < 0} lies inside {L <= 0}, P(holdable) = P(L <= 0) − P(L + B < 0). L and L + B are affine in the
     draws; for independent uniform draws (constants, groups' factors, the disturbance's magnitude) each is a sum
     of uniforms (uniform_sum_cdf). Not given (None): normal draws, correlated groups, a drawn setpoint, reactant at
-    the start (the reaction terms are not affine)."""
+    the start (the reaction terms are not affine).
+    """
     realism, reactor = experiment.realism, experiment.reactor
     if any(dist.kind != "uniform" for dist in realism.uncertainty.values()) or \
             any(dist.kind != "uniform" for _, dist in realism.groups.values()) or \
@@ -258,7 +277,7 @@ def chunks_of(samples: int, chunk_size: int) -> list[np.ndarray]:
 
 
 def merge(chunks: list[ChunkResult]) -> ChunkResult:
-    """The chunks of a study as one, in sample order."""
+    """Return the chunks of a study as one, in sample order."""
     chunks = sorted(chunks, key=lambda c: int(c.indices[0]))
     return ChunkResult(indices=np.concatenate([c.indices for c in chunks]),
                        figures={key: np.concatenate([c.figures[key] for c in chunks]) for key in chunks[0].figures},
@@ -267,10 +286,14 @@ def merge(chunks: list[ChunkResult]) -> ChunkResult:
 
 
 def percentile_summary(values) -> dict:
-    """p5, p50, p95 and the worst (largest) of one metric over the runs, and the bootstrap standard errors of p50
-    and p95 (p50_se, p95_se: the std of the percentile over BOOTSTRAP_RESAMPLES resamples of the runs, seeded by
-    the run count, so a study's figures are reproducible); an undefined run (NaN: never settles) counts as worse
-    than any number, so p95 is undefined (None) when more than 5 % never settle (its SE too, when a resample's is)."""
+    """
+    Return p5, p50, p95 and the worst of one metric over the runs, with bootstrap standard errors.
+
+    The worst is the largest; the standard errors are those of p50 and p95 (p50_se, p95_se: the std of the percentile
+    over BOOTSTRAP_RESAMPLES resamples of the runs, seeded by the run count, so a study's figures are reproducible); an
+    undefined run (NaN: never settles) counts as worse than any number, so p95 is undefined (None) when more than 5 %
+    never settle (its SE too, when a resample's is).
+    """
     values = np.asarray(values, dtype=float)
     if values.size == 0:
         return dict.fromkeys([f"p{q}" for q in PERCENTILES] + ["worst", "p50_se", "p95_se"])
@@ -286,13 +309,17 @@ def percentile_summary(values) -> dict:
 
 
 def summarize(experiment, study: ChunkResult) -> dict:
-    """Percentiles of every metric (over all runs, and over the holdable plants alone), the shares of unsafe,
-    unsettled and unholdable runs (and of holdable runs that never settle), the band floor, and on the
-    unholdable plants how far M_peak and IAE are above their physical bound (0 = what physics forces).
+    """
+    Summarise a study: percentiles of every metric, the shares of failed runs, the band floor, the bounds.
+
+    Percentiles of every metric (over all runs, and over the holdable plants alone), the shares of unsafe, unsettled and
+    unholdable runs (and of holdable runs that never settle), the band floor, and on the unholdable plants how far
+    M_peak and IAE are above their physical bound (0 = what physics forces).
 
     A run that diverged (simulate: frozen at a non-finite state or beyond the divergence limit) has no
     figures: its frozen trajectory is not a response. It counts in ``diverged_share`` (and as unsafe) and
-    nowhere else; the percentiles are of the other runs (``runs_measured``), undefined when none is left."""
+    nowhere else; the percentiles are of the other runs (``runs_measured``), undefined when none is left.
+    """
     diverged = study.figures["diverged"]
     figures = {key: values[~diverged] for key, values in study.figures.items()}
     keys = THESIS_METRICS[experiment.metric_kind] + EFFORT_METRICS
@@ -321,5 +348,5 @@ def envelope(study: ChunkResult) -> dict:
 
 
 def nominal_run(experiment, gains: Gains, controller_type: str) -> SimulationResult:
-    """The nominal plant with no noise and an ideal valve: what the envelope is drawn beside."""
+    """Return the nominal plant with no noise and an ideal valve: what the envelope is drawn beside."""
     return run_experiment(experiment.with_changes(realism=Realism()), gains=gains, controller_type=controller_type)

@@ -15,9 +15,12 @@ from reactor_control.loop.simulate import SimulationResult, sample_times
 
 def run_nmpc(experiment, controller: YieldNMPC | None = None,
              sample: int | None = None) -> tuple[SimulationResult, YieldNMPC]:
-    """Simulate an Experiment with an ``nmpc`` section on its plant, or on plant ``sample`` of its realism
-    (sampled_plant.py); the NMPC keeps the experiment's nominal model and measures [C_A, C_B] and the sensor's
-    T reading, as the node does. Returns the run and the controller (its diagnostics)."""
+    """
+    Simulate an Experiment with an ``nmpc`` section on its plant, or on plant ``sample`` of its realism.
+
+    The sample's plant is sampled_plant.py's; the NMPC keeps the experiment's nominal model and measures [C_A, C_B] and
+    the sensor's T reading, as the node does. Returns the run and the controller (its diagnostics).
+    """
     if experiment.nmpc is None:
         raise ValueError(f"{experiment.source}: no nmpc section: nothing to run the NMPC with")
     h = experiment.h

@@ -1,7 +1,9 @@
-"""The values the nodes start with when given no parameters: together they form the thesis PID setpoint
-experiment (config/pid_setpoint.yaml, Table 5.4: PID-TL, 25 → 50 °C at t = 0, 200 s), so that
-`ros2 run reactor_sim plant`, `controller`, `setpoint` and `disturbance` started alone, in any order, give
-the trajectory of `reactor-sim simulate config/pid_setpoint.yaml` (tests/test_standalone_graph.py;
+"""
+The values the nodes start with when given no parameters.
+
+Together they form the thesis PID setpoint experiment (config/pid_setpoint.yaml, Table 5.4: PID-TL, 25 → 50 °C at t = 0,
+200 s), so that `ros2 run reactor_sim plant`, `controller`, `setpoint` and `disturbance` started alone, in any order,
+give the trajectory of `reactor-sim simulate config/pid_setpoint.yaml` (tests/test_standalone_graph.py;
 tests/test_node_defaults.py checks these values against the file).
 
 Every field of every profile has a value (``profile_field_defaults``), so that `ros2 param get` and
@@ -24,11 +26,14 @@ DISTURBANCE = {"profile": "constant", "value": 0.0}
 
 
 def profile_field_defaults(kinds: dict, spec: dict) -> dict:
-    """Every field of every profile in ``kinds`` -> its start value: the one in ``spec`` (the profile the
-    node starts with), else the default of the first profile of ``kinds`` that has the field (an integer
-    stays an integer); the [time, value] pair fields (a schedule's ``steps``, a table's ``points``) flattened
-    to [t0, v0, ...], by default one pair (``time``, ``final``): a ROS parameter cannot be an empty array
-    of doubles in a params file."""
+    """
+    Every field of every profile in ``kinds`` -> its start value.
+
+    The one in ``spec`` (the profile the node starts with), else the default of the first profile of ``kinds`` that has
+    the field (an integer stays an integer); the [time, value] pair fields (a schedule's ``steps``, a table's
+    ``points``) flattened to [t0, v0, ...], by default one pair (``time``, ``final``): a ROS parameter cannot be an
+    empty array of doubles in a params file.
+    """
     integers, values = set(), {}
     for cls in kinds.values():
         for f in fields(cls):

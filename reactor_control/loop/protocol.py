@@ -1,4 +1,5 @@
-"""The evaluation protocol: how a test starts (the experiment file's top-level `protocol`).
+"""
+The evaluation protocol: how a test starts (the experiment file's top-level `protocol`).
 
 ``bumpless`` (the default): the loop has been running before the test, on the setpoint and disturbance of the
 sample before it (t = −h), and the controller holds the plant's steady input there. Its state is set as a
@@ -34,7 +35,7 @@ START_COLUMNS = 3
 
 
 def before_test(profile, h: float) -> float:
-    """A profile's value at the sample before the test, t = −h: what the loop held until then."""
+    """Return a profile's value at the sample before the test, t = −h: what the loop held until then."""
     return float(profile(-h))
 
 
@@ -44,7 +45,8 @@ def steady_start_output(plant_rows, setpoint, disturbance) -> np.ndarray:
 
 
 def start_rows(experiment, plant_rows, setpoint_before=None, disturbance_before=None) -> np.ndarray:
-    """The start rows (n, START_COLUMNS) of ``experiment`` on plants ``plant_rows`` (n, PLANT_COLUMNS).
+    """
+    Return the start rows (n, START_COLUMNS) of ``experiment`` on plants ``plant_rows`` (n, PLANT_COLUMNS).
 
     ``setpoint_before``/``disturbance_before`` (n,) override the profiles' values at t = −h (drawn profiles).
     """

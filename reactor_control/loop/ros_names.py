@@ -1,4 +1,5 @@
-"""The one check of the names we put into the ROS graph: experiment names and namespaces (issue 11).
+"""
+The one check of the names we put into the ROS graph: experiment names and namespaces (issue 11).
 
 A namespace is what rcl accepts for ``__ns`` (rmw_validate_namespace) and leaves room for our longest topic
 and service names under it: tokens of ASCII letters, digits and ``_``, none starting with a digit, separated
@@ -14,13 +15,16 @@ _TOKEN = re.compile(r"[A-Za-z_][A-Za-z0-9_]*\Z")
 
 
 def hardware_id(namespace: str) -> str:
-    """The diagnostics hardware_id of every node of the loop in ``namespace``: the simulated reactor they serve."""
+    """Return the diagnostics hardware_id of every node of the loop in ``namespace``: the reactor they serve."""
     return f"reactor_sim:{namespace}"
 
 
 def status_node(name: str, namespace: str) -> str | None:
-    """The node a diagnostics status named ``name`` (a fully qualified node name) is from, if it is a node of
-    the loop in ``namespace`` ('' or '/': the root), else None."""
+    """
+    Return the node of the loop in ``namespace`` a diagnostics status named ``name`` is from, else None.
+
+    ``name`` is a fully qualified node name; ``namespace`` '' or '/' is the root.
+    """
     prefix = "/" + namespace.strip("/") + "/" if namespace.strip("/") else "/"
     node = name[len(prefix):] if name.startswith(prefix) else ""
     return node if node and "/" not in node else None

@@ -48,7 +48,7 @@ class SampledPlant:
 
     @property
     def reactor(self) -> ReactorParameters:
-        """The plant's constants (the sampled ones for a sample)."""
+        """Return the plant's constants (the sampled ones for a sample)."""
         names = [n for n in ReactorParameters.field_names() if n != "arrhenius_unit"]
         unit = "kelvin" if self.row[-1] != 0.0 else "celsius"
         return ReactorParameters(**{n: float(v) for n, v in zip(names, self.row)}, arrhenius_unit=unit)
@@ -64,7 +64,7 @@ class SampledPlant:
         return value
 
     def step(self, u: float, d: float) -> np.ndarray:
-        """The positioner's target for command u, then the plant's step with the valve path and d; the new state."""
+        """Step with command u: the positioner's target, then the plant's step with valve path and d; the new state."""
         self.target = float(positioner_lane(self.target, float(u), self.deadband))
         c_a, c_b, temperature, self.valve = plant_step_lane(self.row, float(self.x[0]), float(self.x[1]),
                                                             float(self.x[2]), self.valve, self.target, self.lag,

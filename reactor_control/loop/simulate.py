@@ -1,4 +1,5 @@
-"""Offline closed loop: plant + controller + profiles over lanes, compiled (numba, a prange over lanes).
+"""
+Offline closed loop: plant + controller + profiles over lanes, compiled (numba, a prange over lanes).
 
 Sample convention (appendix B): at t_k = k·h the controller reads y_k = T(t_k) and ys_k = ys(t_k) and
 computes u_k; the plant integrates one RK4 step with u_k and d_k = d(t_k) held over [t_k, t_k+1].
@@ -38,7 +39,8 @@ DIVERGENCE_LIMIT = 1e7
 
 def closed_loop_lanes(plant, law, x0, start, ys, d, sensor, noise, valve, h, divergence_limit, x_out, u_out,
                       u_raw_out, frozen_out, y_out, v_out):
-    """Simulate L lanes of K samples each, in parallel over lanes (numba prange; inner loop scalar).
+    """
+    Simulate L lanes of K samples each, in parallel over lanes (numba prange; inner loop scalar).
 
     Inputs (float64, C-contiguous). Every per-lane array has L rows, or 1 row shared by all lanes:
 
@@ -155,7 +157,8 @@ def sample_times(h: float, duration: float) -> np.ndarray:
 
 
 def _rows(value, columns=None) -> np.ndarray:
-    """A per-lane input as a C-contiguous float64 array with a leading lane axis (1 = shared).
+    """
+    Return a per-lane input as a C-contiguous float64 array with a leading lane axis (1 = shared).
 
     Writable, too (a read-only input is copied): numba compiles a read-only array as another type, and the
     kernel compiled (or cached) by load_compiled must be the one every call uses.
@@ -177,7 +180,8 @@ def lane_outputs(lanes: int, samples: int) -> tuple:
 
 def run_lanes(plant, law, x0, start, ys, d, h: float, divergence_limit: float = DIVERGENCE_LIMIT,
               sensor=NO_SENSOR, noise=None, valve=NO_VALVE, instruments: bool = False, outputs=None):
-    """closed_loop_lanes on arrays shaped as its docstring says (a 1-D plant/law/x0/ys/d row = shared).
+    """
+    closed_loop_lanes on arrays shaped as its docstring says (a 1-D plant/law/x0/ys/d row = shared).
 
     Returns (x (L, K, 3), u (L, K), u_raw (L, K), diverged (L,)), and with ``instruments`` also (y (L, K),
     v (L, K), frozen (L,): the sample whose step diverged, −1 if none); L is the largest lane count given.
@@ -296,7 +300,7 @@ def divergence(experiment, result: SimulationResult) -> dict | None:
 
 
 def stage_temperatures(x, u, d, h: float, params: ReactorParameters) -> list[float]:
-    """The temperatures at which one RK4 step (model.rk4_lane) evaluates the model: x's and its three stages'."""
+    """Return the temperatures at which one RK4 step (model.rk4_lane) evaluates the model: x's and its three stages'."""
     x = np.asarray(x, dtype=float)
     with np.errstate(all="ignore"):
         slope = derivatives(x, u, d, params)
@@ -309,8 +313,12 @@ def stage_temperatures(x, u, d, h: float, params: ReactorParameters) -> list[flo
 
 
 def step_warnings(experiment) -> list[str]:
-    """Numerical warnings about an experiment: h beyond RK4's stability limit for the model linearised at the
-    initial state and at the setpoint's extremes, with the valve shut and fully open (model.rk4_stable_step)."""
+    """
+    Numerical warnings about an experiment.
+
+    H beyond RK4's stability limit for the model linearised at the initial state and at the setpoint's extremes, with
+    the valve shut and fully open (model.rk4_stable_step).
+    """
     s = experiment_samples(experiment)
     c_a, c_b, _ = s.x0
     states = [s.x0] + [np.array([c_a, c_b, t]) for t in (float(np.min(s.ys)), float(np.max(s.ys)))]

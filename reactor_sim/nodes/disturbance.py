@@ -1,4 +1,5 @@
-"""disturbance node: d(t) added to dT/dt (°C/s) on `disturbance` (sensor_msgs/JointState, name [d]).
+"""
+disturbance node: d(t) added to dT/dt (°C/s) on `disturbance` (sensor_msgs/JointState, name [d]).
 
 Profiles: constant, step, schedule, pulse, ramp, sine, seeded noise from reactor_sim.plant.profiles; every
 field is a ROS parameter changeable at run time (see reactor_sim.ros.profile_node.ProfileNode).

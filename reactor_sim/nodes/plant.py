@@ -129,8 +129,12 @@ class PlantNode(TableNode):
             self.start()
 
     def restart_state(self) -> None:
-        """The state at t = 0: initial_state, the sensor's noise stream and delay line and the valve as at
-        start, no input yet, no alarm, nothing published."""
+        """
+        Reset to the state at t = 0.
+
+        initial_state, the sensor's noise stream and delay line and the valve as at start, no input yet, no alarm,
+        nothing published.
+        """
         value = self._value
         self.x = self.initial_state
         self.noise = np.random.default_rng([value("noise_seed"), NOISE_STREAM, value("noise_stream")])
@@ -198,8 +202,11 @@ class PlantNode(TableNode):
         return self.get_parameter(name).value
 
     def on_set_parameters(self, parameters) -> SetParametersResult:
-        """A change of a live setting, checked by its table entry (and a sensor/actuator one by the realism
-        rule), applied from the next sample on."""
+        """
+        Check a change of a live setting by its table entry and apply it from the next sample on.
+
+        A sensor/actuator setting is also checked by the realism rule.
+        """
         changes = {}
         for parameter in parameters:
             if parameter.name in RCLPY_PARAMETERS:
@@ -238,8 +245,12 @@ class PlantNode(TableNode):
         return math.inf if math.isinf(end) else int(round(end / self.h))
 
     def start(self) -> None:
-        """Begin (or resume) integrating. Lockstep: publish sample 0, or step if the current sample was
-        answered while paused (the watchdog re-publishes it otherwise); real time: start the step timer."""
+        """
+        Begin (or resume) integrating.
+
+        Lockstep: publish sample 0, or step if the current sample was answered while paused (the watchdog re-publishes
+        it otherwise); real time: start the step timer.
+        """
         self.last_u_wall = self.sample_since = time.monotonic()
         if self.lockstep:
             if self.published_at:
@@ -251,9 +262,12 @@ class PlantNode(TableNode):
             self.step_timer = wall_timer(self, self.h / self.settings["real_time_factor"], self.on_tick)
 
     def publish_sample(self) -> None:
-        """temperature stamped t_k (what the controller waits for), /clock = t_k (lockstep: every clock_interval-th
-        sample, a re-published one and the last) with the true temperatures up to it, concentrations (protocol
-        step 1)."""
+        """
+        Publish temperature stamped t_k (what the controller waits for), /clock = t_k and concentrations.
+
+        /clock = t_k in lockstep is sent every clock_interval-th sample, a re-published one and the last, with the true
+        temperatures up to it; concentrations as in protocol step 1.
+        """
         stamp = sample_stamp_ns(self.k, self.h)
         republished = stamp == self.stamp
         if not republished:
@@ -277,10 +291,13 @@ class PlantNode(TableNode):
         self.published_at = time.monotonic()
 
     def publish_true_temperatures(self) -> None:
-        """The true temperatures held since the last /clock tick, each stamped with its sample. true_temperature
-        is an observer's topic (the runner's monitor, a bag): sent with the tick (in real time: every sample),
-        its reader wakes once per tick rather than once per sample of the CPU-bound lockstep loop; the watchdog
-        sends what a paused or stopped loop holds."""
+        """
+        Publish the true temperatures held since the last /clock tick, each stamped with its sample.
+
+        true_temperature is an observer's topic (the runner's monitor, a bag): sent with the tick (in real time: every
+        sample), its reader wakes once per tick rather than once per sample of the CPU-bound lockstep loop; the watchdog
+        sends what a paused or stopped loop holds.
+        """
         msg = self.true_temperature_msg
         for stamp, temperature in self.true_temperatures:
             set_stamp(msg.header.stamp, stamp)
@@ -289,7 +306,7 @@ class PlantNode(TableNode):
         self.true_temperatures.clear()
 
     def misnamed(self, msg: JointState, name: str, topic: str) -> bool:
-        """A JointState named other than [name] (an unnamed one is taken as it is) is refused and counted."""
+        """Refuse and count a JointState named other than [name] (an unnamed one is taken as it is)."""
         if not msg.name or list(msg.name) == [name]:
             return False
         self.diagnostics.count(f"rejected_{topic}_misnamed")
@@ -356,13 +373,17 @@ class PlantNode(TableNode):
             self.advance(self.u, d)
 
     def sensor_reading(self) -> float:
-        """The sensor's reading of the current true temperature (draws the sample's noise: once per sample)."""
+        """Return the sensor's reading of the current true temperature (draws the sample's noise: once per sample)."""
         z = float(self.noise.standard_normal(1)[0])
         return reading_lane(float(self.x[2]), z, self.settings["noise_std"], self.settings["quantization"])
 
     def advance(self, u: float, d: float) -> None:
-        """The positioner's target for u, the plant's step with the exact valve path and d held (thesis appendix
-        B's RK4), the safety check, the sensor stage, then the next sample."""
+        """
+        Step to the next sample: the positioner, the plant's step, the safety check and the sensor stage.
+
+        The positioner's target for u, the plant's step with the exact valve path and d held (thesis appendix B's RK4),
+        the safety check, the sensor stage, then the next sample.
+        """
         settings = self.settings
         target = positioner_lane(self.target, float(u), settings["deadband"])
         c_a, c_b, temperature, valve = plant_step_lane(self.params.row, self.x[0], self.x[1], self.x[2], self.valve,
@@ -389,7 +410,7 @@ class PlantNode(TableNode):
             self.report_finished()
 
     def report_finished(self) -> None:
-        """The last sample (end_time) is out: say so once (the plant stays up; `~/reset` runs it again)."""
+        """Say once that the last sample (end_time) is out (the plant stays up; `~/reset` runs it again)."""
         if not self.finished:
             self.finished = True
             message = f"end_time {self.settings['end_time']:g} s reached: integration finished"
@@ -414,10 +435,13 @@ class PlantNode(TableNode):
         self.advance(u, self.d)
 
     def check_single_plant(self) -> None:
-        """Two plants in one namespace (a second one started by mistake) would both answer the controller:
-        the first that sees another publisher on its temperature topic stops integrating and raises an ERROR.
-        Another publisher on the clock alone is another loop, once it is seen on two checks in a row (a second
-        plant's clock may be discovered a moment before its temperature)."""
+        """
+        Two plants in one namespace (a second one started by mistake) would both answer the controller.
+
+        The first that sees another publisher on its temperature topic stops integrating and raises an ERROR. Another
+        publisher on the clock alone is another loop, once it is seen on two checks in a row (a second plant's clock may
+        be discovered a moment before its temperature).
+        """
         clock_clash = self.count_publishers(self.clock_pub.topic_name) > 1
         confirmed_clock_clash, self.clock_clash_seen = clock_clash and self.clock_clash_seen, clock_clash
         for publisher, other, clash in (
@@ -433,12 +457,14 @@ class PlantNode(TableNode):
                 self.diagnostics.report(Diagnostics.ERROR, reason)
 
     def on_watchdog(self) -> None:
-        """Lockstep: re-publish an unanswered sample; stop with an error only when an input's node is gone.
+        """
+        Lockstep: re-publish an unanswered sample; stop with an error only when an input's node is gone.
 
         A sample unanswered for controller_timeout is a stall; it ends the experiment only when the missing
         input has had no matched publisher for controller_timeout (its node exited, or left the graph when its
         DDS lease ran out). A publisher still matched is a slow node (a loaded machine, a stopped process): the
-        plant reports WARN and waits, since sim time does not depend on wall time."""
+        plant reports WARN and waits, since sim time does not depend on wall time.
+        """
         self.publish_true_temperatures()
         if not self.lockstep or not self.settings["running"] or self.stopped or self.exit_code is not None:
             return
@@ -468,7 +494,7 @@ class PlantNode(TableNode):
             self.publish_sample()
 
     def gone_inputs(self, missing: list[str], now: float) -> list[str]:
-        """The missing inputs whose subscription has had no matched publisher for controller_timeout."""
+        """Return the missing inputs whose subscription has had no matched publisher for controller_timeout."""
         gone = []
         for name in missing:
             if self.inputs[name].get_publisher_count():

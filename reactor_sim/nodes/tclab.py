@@ -1,4 +1,5 @@
-"""tclab node: the Temperature Control Lab (hardware or its emulator) in the plant's place.
+"""
+tclab node: the Temperature Control Lab (hardware or its emulator) in the plant's place.
 
 A thin wrapper of reactor_sim.plant.tclab_plant.Lab with the plant's topics: publishes T1 on `temperature`
 (and on `true_temperature`: the lab has no other truth than its reading) and `/clock` (lab time); takes
@@ -91,7 +92,7 @@ class TCLabNode(TableNode):
         return math.inf if math.isinf(end) else int(round(end / self.h))
 
     def on_set_parameters(self, parameters):
-        """A change of a live setting (its table entry checked it); running := false turns the heaters off."""
+        """Apply a change of a live setting (its table entry checked it); running := false turns the heaters off."""
         changes = {}
         for parameter in parameters:
             if parameter.name in RCLPY_PARAMETERS:
@@ -111,8 +112,7 @@ class TCLabNode(TableNode):
         return ACCEPTED
 
     def start(self) -> None:
-        """Lockstep: publish the current sample (or step if it was answered while paused); real time: the
-        sampling timer."""
+        """Lockstep: publish the current sample (or step if it was answered while paused); real time: the timer."""
         self.last_u_wall = self.sample_since = time.monotonic()
         if self.lockstep:
             if self.published_at:
@@ -124,8 +124,11 @@ class TCLabNode(TableNode):
             self.on_tick()
 
     def publish_sample(self) -> None:
-        """T1 of sample k on temperature and true_temperature, stamped t_k; /clock = t_k (lockstep: every
-        clock_interval-th sample, a re-published one and the last)."""
+        """
+        T1 of sample k on temperature and true_temperature, stamped t_k.
+
+        /clock = t_k (lockstep: every clock_interval-th sample, a re-published one and the last).
+        """
         stamp = sample_stamp_ns(self.k, self.h)
         republished = stamp == self.stamp
         if not republished:
@@ -142,7 +145,7 @@ class TCLabNode(TableNode):
         self.published_at = time.monotonic()
 
     def joint_value(self, msg: JointState, name: str, topic: str) -> float | None:
-        """The one finite value of a JointState named [name] (or unnamed); None (counted, warned) otherwise."""
+        """Return the one finite value of a JointState named [name] (or unnamed); None (counted, warned) otherwise."""
         if msg.name and list(msg.name) != [name]:
             self.diagnostics.count(f"rejected_{topic}_misnamed")
             self.get_logger().warn(f"{topic} named {list(msg.name)}, expected [{name!r}]: ignored",

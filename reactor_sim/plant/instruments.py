@@ -1,4 +1,5 @@
-"""The sensor and the valve between the reactor and the controller (realism.py holds their settings).
+"""
+The sensor and the valve between the reactor and the controller (realism.py holds their settings).
 
 Sensor, at sample k (true temperature T_k, standard normal draw z_k of the plant's noise stream):
 
@@ -41,7 +42,7 @@ VALVE_COLUMNS = 4
 
 @jit
 def reading_lane(temperature, z, noise_std, quantization):
-    """r = Q(T + σ·z): the sensor's reading of the true temperature (σ = 0 and q = 0: T itself)."""
+    """Return r = Q(T + σ·z): the sensor's reading of the true temperature (σ = 0 and q = 0: T itself)."""
     value = temperature + noise_std * z if noise_std > 0.0 else temperature
     if quantization > 0.0:
         value = quantization * np.rint(value / quantization)
@@ -72,8 +73,12 @@ def ramp_time_lane(position, target, lag, rate_limit):
 
 @jit
 def valve_position_lane(position, target, lag, rate_limit, t):
-    """v(t) after t seconds at a constant target c from v(0) = position: dv/dt = clip((c − v)/τ, −ρ, ρ)
-    (v(0) is the position itself unless the valve is instantaneous, τ = 0 and ρ = inf: then the target)."""
+    """
+    v(t) after t seconds at a constant target c from v(0) = position.
+
+    Dv/dt = clip((c − v)/τ, −ρ, ρ) (v(0) is the position itself unless the valve is instantaneous, τ = 0 and ρ = inf:
+    then the target).
+    """
     if t == 0.0 and (lag > 0.0 or rate_limit < math.inf):
         return position
     gap = target - position
@@ -100,7 +105,8 @@ def valve_rk4_lane(plant, c_a, c_b, temperature, position, target, lag, rate_lim
 
 @jit
 def plant_step_lane(plant, c_a, c_b, temperature, position, target, lag, rate_limit, d, h):
-    """The plant with its valve over one sample: RK4 with the exact valve path, split where the ramp ends.
+    """
+    Step the plant with its valve over one sample: RK4 with the exact valve path, split where the ramp ends.
 
     ``target`` is c_k (positioner_lane of the command); returns (C_A, C_B, T, v) at t_k+1.
     """
@@ -115,7 +121,7 @@ def plant_step_lane(plant, c_a, c_b, temperature, position, target, lag, rate_li
 
 
 def sensor_row(realism) -> np.ndarray:
-    """A Realism's sensor as a sensor row."""
+    """Return a Realism's sensor as a sensor row."""
     row = np.empty(SENSOR_COLUMNS)
     row[SENSOR_NOISE_STD], row[SENSOR_QUANTIZATION] = realism.noise_std, realism.quantization
     row[SENSOR_DELAY] = realism.delay
@@ -123,7 +129,7 @@ def sensor_row(realism) -> np.ndarray:
 
 
 def valve_rows(realism, initial) -> np.ndarray:
-    """A Realism's valve as valve rows, one per initial position (shape (n, VALVE_COLUMNS))."""
+    """Return a Realism's valve as valve rows, one per initial position (shape (n, VALVE_COLUMNS))."""
     initial = np.clip(np.atleast_1d(np.asarray(initial, dtype=float)), 0.0, 1.0)
     rows = np.empty((len(initial), VALVE_COLUMNS))
     rows[:, VALVE_LAG] = realism.lag

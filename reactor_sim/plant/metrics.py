@@ -1,4 +1,5 @@
-"""Performance metrics as the thesis defines them (section 4.4.2, 5.6; appendix B).
+"""
+Performance metrics as the thesis defines them (section 4.4.2, 5.6; appendix B).
 
 Setpoint tests: overshoot Mp (%), settling time ts (2 % band), IAE. Disturbance tests: peak deviation
 M_peak, recovery time t_rcy, IAE. IAE and IAEU (eq. 4.18) use the trapezoid rule of the appendix B code.
@@ -32,10 +33,13 @@ def _integrand(values, reference, row, k):
 
 @jit
 def _trapezoid_rows(values, reference, t, out):
-    """out[r] = Σ_k 0.5·(t_k+1 − t_k)·(v_r,k+1 + v_r,k), v = _integrand, in numpy's np.sum order (pairwise
-    summation: blocks of <= 128 terms added by 8 accumulators, a longer range split in two at a multiple of 8
-    below its middle). numpy recurses; this walks the same tree with an explicit stack (numba's cache cannot
-    load a recursive function), all in one function (one compile)."""
+    """
+    Compute out[r] = Σ_k 0.5·(t_k+1 − t_k)·(v_r,k+1 + v_r,k), v = _integrand, in numpy's np.sum order.
+
+    numpy's order is pairwise summation: blocks of <= 128 terms added by 8 accumulators, a longer range split in two at
+    a multiple of 8 below its middle. numpy recurses; this walks the same tree with an explicit stack (numba's cache
+    cannot load a recursive function), all in one function (one compile).
+    """
     frame_start = np.empty(64, dtype=np.int64)
     frame_count = np.empty(64, dtype=np.int64)
     frame_stage = np.empty(64, dtype=np.int64)
@@ -91,7 +95,8 @@ def _trapezoid_rows(values, reference, t, out):
 
 
 def trapezoid(values, t) -> np.ndarray:
-    """∫ values dt by the trapezoid rule along the last axis: Σ 0.5·Δt_k·(v_k+1 + v_k) (appendix B).
+    """
+    ∫ values dt by the trapezoid rule along the last axis: Σ 0.5·Δt_k·(v_k+1 + v_k) (appendix B).
 
     Compiled; the terms and their summation order are numpy's ``np.sum(0.5 * np.diff(t) * (v[..., 1:] +
     v[..., :-1]), axis=-1)`` (pairwise summation), so the result is that expression's to the bit, without
@@ -101,8 +106,12 @@ def trapezoid(values, t) -> np.ndarray:
 
 
 def absolute_error_integral(t, reference, values) -> np.ndarray:
-    """∫ |reference − values| dt, the trapezoid rule of ``trapezoid`` on the absolute error, which is formed term
-    by term (no temporary array); ``reference`` is one row shared by every row of ``values`` or one row each."""
+    """
+    Return ∫ |reference − values| dt, the trapezoid rule of ``trapezoid`` on the absolute error.
+
+    The error is formed term by term (no temporary array); ``reference`` is one row shared by every row of ``values`` or
+    one row each.
+    """
     values = np.asarray(values, dtype=float)
     reference = np.asarray(reference, dtype=float)
     if reference.ndim == 2 and reference.strides[0] == 0:     # one row broadcast to every row: that row
@@ -117,7 +126,7 @@ NO_REFERENCE = np.empty((0, 0))
 
 
 def _writable(array) -> np.ndarray:
-    """The array itself when numba can take it as it is (writable: read-only arrays compile as another type)."""
+    """Return the array itself when numba can take it as it is (writable: read-only arrays compile as another type)."""
     return np.require(array, dtype=np.float64, requirements="W")
 
 
@@ -146,7 +155,8 @@ def iaeu(t, ys, y, u, u0, w: float) -> np.ndarray:
 
 
 def overshoot(y, y_initial, y_final) -> np.ndarray:
-    """Mp = 100·(peak beyond the final value)/(step size), in %, 0 when the response never passes it.
+    """
+    Mp = 100·(peak beyond the final value)/(step size), in %, 0 when the response never passes it.
 
     NaN when there is no step (y_initial = y_final).
     """
@@ -158,7 +168,8 @@ def overshoot(y, y_initial, y_final) -> np.ndarray:
 
 
 def last_exit_time(t, deviation, band):
-    """The time after which |deviation| stays within ``band`` (the start of the last in-band stretch).
+    """
+    Return the time after which |deviation| stays within ``band`` (the start of the last in-band stretch).
 
     NaN where the last sample is outside the band (never settles).
     """
@@ -173,7 +184,8 @@ def last_exit_time(t, deviation, band):
 
 def settling_time(t, y, y_initial, y_final, band: float = 0.02, base: str = SETTLING_BASE_FINAL,
                   floor: float = 0.0):
-    """ts: time after which y stays within band·base of the final value, measured from the step at t[0].
+    """
+    ts: time after which y stays within band·base of the final value, measured from the step at t[0].
 
     base "final_value": band·|y_final| (2 % of 50 °C = 1 °C, as the thesis'
     figures imply); base "step": band·|y_final − y_initial|. The width is at least ``floor`` (°C).
@@ -190,8 +202,11 @@ def peak_deviation(y, ys) -> np.ndarray:
 
 
 def recovery_time(t, y, ys, band: float = 0.02, floor: float = 0.0):
-    """t_rcy: time after which |y − ys| stays within band·M_peak, the 2 % band of the peak deviation (at least
-    ``floor`` °C wide)."""
+    """
+    Return t_rcy: the time after which |y − ys| stays within band·M_peak.
+
+    The band is 2 % of the peak deviation (at least ``floor`` °C wide).
+    """
     deviation = np.asarray(y, dtype=float) - np.asarray(ys, dtype=float)
     width = band * np.max(np.abs(deviation), axis=-1, keepdims=True)
     return last_exit_time(t, deviation, np.maximum(width, floor)) - t[0]
@@ -207,17 +222,23 @@ MAX_SETPOINT_STEPS = 100
 
 
 def setpoint_steps(ys, y) -> list[int]:
-    """The sample indices where a step starts: 0 when y(0) differs from ys(0) (the thesis' 25 → 50 °C at
-    t = 0), and every sample where ys changes."""
+    """
+    Return the sample indices where a step starts.
+
+    0 when y(0) differs from ys(0) (the thesis' 25 → 50 °C at t = 0), and every sample where ys changes.
+    """
     ys = np.asarray(ys, dtype=float)
     starts = [0] if float(y[0]) != float(ys[0]) else []
     return starts + [int(k) for k in np.flatnonzero(np.diff(ys) != 0) + 1]
 
 
 def step_response(t, ys, y, k0: int, k1: int, band: float, base: str, floor: float = 0.0) -> dict:
-    """Mp and ts of the step starting at sample k0 and lasting until k1 (the next step or the end): from
-    y(t_k0) to ys(t_k0), either direction; Mp in % of the step (0 when y never passes the new setpoint), ts
-    from the step's time."""
+    """
+    Mp and ts of the step starting at sample k0 and lasting until k1 (the next step or the end).
+
+    From y(t_k0) to ys(t_k0), either direction; Mp in % of the step (0 when y never passes the new setpoint), ts from
+    the step's time.
+    """
     t, y = np.asarray(t[k0:k1], dtype=float), np.asarray(y[k0:k1], dtype=float)
     y_initial, y_final = float(y[0]), float(ys[k0])
     return {"t": float(t[0]), "from": y_initial, "to": y_final, "Mp": _value(overshoot(y, y_initial, y_final)),
@@ -225,11 +246,13 @@ def step_response(t, ys, y, k0: int, k1: int, band: float, base: str, floor: flo
 
 
 def setpoint_metrics(t, ys, y, u=None, u0=0.0, w=0.0, band=0.02, base=SETTLING_BASE_FINAL, floor=0.0) -> dict:
-    """Mp (%), ts (s), IAE and IAEU of a setpoint-step response (scalar run), per step.
+    """
+    Mp (%), ts (s), IAE and IAEU of a setpoint-step response (scalar run), per step.
 
     Each step (setpoint_steps) is measured on its own stretch, up or down (step_response); Mp and ts are the
     worst of the steps (the largest Mp, the longest ts), which for the thesis' single step at t = 0 are
-    its Mp and ts. With more than one step, ``steps`` lists each one's t, from, to, Mp and ts."""
+    its Mp and ts. With more than one step, ``steps`` lists each one's t, from, to, Mp and ts.
+    """
     ys = np.broadcast_to(np.asarray(ys, dtype=float), np.shape(y))
     starts = setpoint_steps(ys, y) or [0]
     result = {"Mp": None, "ts": None, "IAE": float(iae(t, ys, y))}

@@ -1,4 +1,5 @@
-"""The jacketed batch reactor, thesis eq. 3.25 with the constants of the appendix A code.
+"""
+The jacketed batch reactor, thesis eq. 3.25 with the constants of the appendix A code.
 
 States x = [C_A, C_B, T] (T in °C), input u in [0, 1] (already saturated), disturbance d added to
 dT/dt. The model is written once, as compiled scalar functions of a *plant row* (the constants as a
@@ -37,7 +38,8 @@ PLANT_COLUMNS = 12
 
 @dataclass(frozen=True)
 class ReactorParameters:
-    """Model constants (thesis Table 5.1 and appendix A ``BatchReactor``).
+    """
+    Model constants (thesis Table 5.1 and appendix A ``BatchReactor``).
 
     ``gamma2`` is 83.6 as in the appendix code (Table 5.1 prints 86.6). ``arrhenius_unit`` selects the
     temperature inside exp(-E/(R·T)): "celsius" as the thesis code does (reactions practically frozen),
@@ -70,7 +72,7 @@ class ReactorParameters:
 
     @cached_property
     def row(self) -> np.ndarray:
-        """The constants as a plant row (columns PLANT_*), what the compiled model reads."""
+        """Return the constants as the plant's row of columns PLANT_*, what the compiled model reads."""
         constants = [getattr(self, name) for name in self.field_names() if name != "arrhenius_unit"]
         return np.array(constants + [1.0 if self.arrhenius_unit == KELVIN else 0.0], dtype=np.float64)
 
@@ -142,9 +144,12 @@ def load_compiled() -> None:
 
 
 def arrhenius_singular_band(params: ReactorParameters) -> tuple[float, float]:
-    """The temperatures (°C, lower, upper] where exp(-E/(R·T_abs)) of eq. 3.3/3.4 overflows or divides by zero:
-    T_abs in (-max(E1, E2)/(R·709.78), 0], T_abs = T for "celsius" (-7.08…0 °C with the thesis' constants),
-    T + 273.15 for "kelvin". A state there makes the rates infinite and the step non-finite."""
+    """
+    Return the temperatures (°C, lower, upper] where exp(-E/(R·T_abs)) of eq. 3.3/3.4 overflows or divides by zero.
+
+    T_abs in (-max(E1, E2)/(R·709.78), 0], T_abs = T for "celsius" (-7.08…0 °C with the thesis' constants), T + 273.15
+    for "kelvin". A state there makes the rates infinite and the step non-finite.
+    """
     offset = ZERO_CELSIUS_IN_KELVIN if params.arrhenius_unit == KELVIN else 0.0
     return -max(params.e1, params.e2) / (params.r * EXP_OVERFLOW) - offset, 0.0 - offset
 
@@ -178,10 +183,14 @@ def jacobian(x, u, d, params: ReactorParameters) -> np.ndarray:
 
 
 def rk4_stable_step(params: ReactorParameters, states, inputs=(U_MIN, U_MAX)) -> tuple[float, dict]:
-    """The largest h (from 2.785/|λ| down in 1 % steps) for which RK4 amplifies no mode of the model
-    linearised at each state in ``states`` and each u in ``inputs`` (|R(h·λ)| <= 1 for every eigenvalue λ),
-    and where it binds ({"lambda", "T", "u"}). Modes with λ >= 0 (growing in the model itself) and states
-    where the model is not finite (arrhenius_singular_band) do not limit h."""
+    """
+    Return the largest h for which RK4 amplifies no mode of the linearised model, and where it binds.
+
+    The largest h (from 2.785/|λ| down in 1 % steps) for which RK4 amplifies no mode of the model linearised at each
+    state in ``states`` and each u in ``inputs`` (|R(h·λ)| <= 1 for every eigenvalue λ), and where it binds ({"lambda",
+    "T", "u"}). Modes with λ >= 0 (growing in the model itself) and states where the model is not finite
+    (arrhenius_singular_band) do not limit h.
+    """
     best, where = math.inf, {}
     for x in states:
         for u in inputs:

@@ -1,4 +1,5 @@
-"""Yield-optimal batch operation by direct collocation (CasADi + IPOPT).
+"""
+Yield-optimal batch operation by direct collocation (CasADi + IPOPT).
 
 The batch A → B → C (eq. 3.25) exists to make B: maximise C_B(t_f) over one batch. Two problems:
 
@@ -39,7 +40,8 @@ class OptimisationError(RuntimeError):
 
 @dataclass
 class OptimalOperation:
-    """An optimal batch on the grid t_0 = 0 < t_1 < ... < t_N = duration (interval boundaries).
+    """
+    An optimal batch on the grid t_0 = 0 < t_1 < ... < t_N = duration (interval boundaries).
 
     ``temperature`` (°C), ``c_a``, ``c_b`` at the boundaries (N + 1); ``control`` on the intervals (N):
     u for the jacket problem, T (°C) for the free-temperature problem.
@@ -157,9 +159,12 @@ def _collocate(nlp: _Transcription, dynamics, x_start, control, dt, size, guess,
 
 
 def objective_scaling(product_guess: float) -> dict:
-    """IPOPT's scaling of −C_B(t_f) to order one at the initial guess. Unscaled, a product of 1e-11 (the celsius
-    Arrhenius law's: its rates are tiny) has gradients below IPOPT's tolerance, and the guess came back as the
-    optimum."""
+    """
+    Return IPOPT's scaling of −C_B(t_f) to order one at the initial guess.
+
+    Unscaled, a product of 1e-11 (the celsius Arrhenius law's: its rates are tiny) has gradients below IPOPT's
+    tolerance, and the guess came back as the optimum.
+    """
     return {"ipopt.obj_scaling_factor": 1.0 / product_guess} if math.isfinite(product_guess) and product_guess > 0 \
         else {}
 
@@ -196,7 +201,7 @@ def _state_guess(params, x0, u, duration, intervals):
 def optimal_temperature(params: ReactorParameters, duration: float, c_a0: float = 1.0, c_b0: float = 0.0,
                         t_min: float = 24.85, t_max: float = 124.85, intervals: int = 100,
                         options: dict | None = None) -> OptimalOperation:
-    """max C_B(t_f) with T(t) ∈ [t_min, t_max] (°C) the control, piecewise constant on ``intervals``."""
+    """Maximise C_B(t_f) with T(t) ∈ [t_min, t_max] (°C) the control, piecewise constant on ``intervals``."""
     import casadi as ca
 
     if not t_min < t_max:
@@ -232,9 +237,12 @@ def optimal_temperature(params: ReactorParameters, duration: float, c_a0: float 
 def optimal_jacket(params: ReactorParameters, duration: float, initial_state, intervals: int = 120,
                    t_max: float | None = None, rate_limit: float | None = None,
                    options: dict | None = None) -> OptimalOperation:
-    """max C_B(t_f) on the full model with u ∈ [0, 1] piecewise constant on ``intervals``, x(0) = initial_state;
-    optional path limits T ≤ t_max (°C, at every collocation point) and |du/dt| ≤ rate_limit (1/s, between
-    consecutive intervals: |u_k+1 − u_k| ≤ rate_limit·Δt)."""
+    """
+    Maximise C_B(t_f) on the full model with u ∈ [0, 1] piecewise constant on ``intervals``, x(0) = initial_state.
+
+    Optional path limits T ≤ t_max (°C, at every collocation point) and |du/dt| ≤ rate_limit (1/s, between consecutive
+    intervals: |u_k+1 − u_k| ≤ rate_limit·Δt).
+    """
     import casadi as ca
 
     initial_state = np.asarray(initial_state, dtype=float)
@@ -279,7 +287,7 @@ def optimal_jacket(params: ReactorParameters, duration: float, initial_state, in
 
 
 def simulate_input(params: ReactorParameters, initial_state, t_grid, u_intervals, h: float) -> np.ndarray:
-    """The plant's RK4 (step h) under a piecewise-constant u: the states at every sample k·h (check of an optimum)."""
+    """Return the plant's RK4 (step h) under a piecewise-constant u: the states at every k·h (check of an optimum)."""
     n = int(round(t_grid[-1] / h))
     x = np.asarray(initial_state, dtype=float)
     states = np.empty((n + 1, 3))

@@ -1,4 +1,5 @@
-"""Setpoint and disturbance profiles: pure functions of time (scalar t or an array of t).
+"""
+Setpoint and disturbance profiles: pure functions of time (scalar t or an array of t).
 
 Each profile is a frozen dataclass built from a spec dict ``{"profile": NAME, field: value, ...}``, the
 form used in experiment files and, flattened, as the setpoint/disturbance nodes' ROS parameters.
@@ -70,8 +71,11 @@ class Exponential:
 
 @dataclass(frozen=True)
 class Table:
-    """Piecewise linear through [time, value] ``points`` (times strictly increasing), held constant before the
-    first and after the last point: e.g. the optimal temperature of ``reactor-sim optimize``."""
+    """
+    Piecewise linear through [time, value] ``points``, held constant before the first and after the last.
+
+    The times are strictly increasing; e.g. the optimal temperature of ``reactor-sim optimize``.
+    """
 
     points: tuple = ((0.0, 0.0),)
 
@@ -202,7 +206,7 @@ def profile_from_spec(spec: dict, kinds: dict, what: str = "profile"):
 
 
 def _float(value) -> float:
-    """A number as a float; NaN for an integer beyond the float range (refused as not finite)."""
+    """Return a number as a float; NaN for an integer beyond the float range (refused as not finite)."""
     try:
         return float(value)
     except OverflowError:
@@ -237,7 +241,7 @@ def _is_number(value) -> bool:
 
 
 def spec_of(profile) -> dict:
-    """The spec dict a profile was built from (inverse of profile_from_spec)."""
+    """Return the spec dict a profile was built from (inverse of profile_from_spec)."""
     kinds = {cls: name for name, cls in {**SETPOINT_PROFILES, **DISTURBANCE_PROFILES}.items()}
     spec = {"profile": kinds[type(profile)]}
     for f in fields(profile):

@@ -1,4 +1,5 @@
-"""Realism of an experiment: sensor noise, quantisation and delay; valve lag and rate limit; model uncertainty.
+"""
+Realism of an experiment: sensor noise, quantisation and delay; valve lag and rate limit; model uncertainty.
 
 The `realism` section of an experiment file (every key optional; absent: the exact, noise-free model with an
 instantaneous valve, as the thesis):
@@ -85,7 +86,7 @@ class Distribution:
         return self.spread if self.kind == "uniform" else self.spread * self.truncation
 
     def deviation(self, unit_uniform):
-        """The deviation for a uniform draw in [0, 1) (inverse transform: the same draw, any distribution)."""
+        """Return the deviation for a uniform draw in [0, 1) (inverse transform: the same draw, any distribution)."""
         unit_uniform = np.asarray(unit_uniform, dtype=float)
         if self.kind == "uniform":
             return self.spread * (2.0 * unit_uniform - 1.0)
@@ -113,7 +114,7 @@ class Realism:
 
     @property
     def group_names(self) -> tuple:
-        """The groups in the order of their draws (sorted by name)."""
+        """Return the groups in the order of their draws (sorted by name)."""
         return tuple(sorted(self.groups))
 
     @property
@@ -126,12 +127,16 @@ class Realism:
 
     @property
     def band_floor(self) -> float:
-        """The narrowest settling/recovery band (°C) the sensor can verify: 2σ of its reading error, the noise
-        σ and the quantisation's q/√12 (metrics module docstring); 0 for an exact sensor (the thesis' band)."""
+        """
+        Return the narrowest settling/recovery band (°C) the sensor can verify.
+
+        2σ of its reading error, the noise σ and the quantisation's q/√12 (metrics module docstring); 0 for an exact
+        sensor (the thesis' band).
+        """
         return 2.0 * math.hypot(self.noise_std, self.quantization / math.sqrt(12.0))
 
     def spec(self) -> dict:
-        """The settings as an experiment file's `realism` mapping."""
+        """Return the settings as an experiment file's `realism` mapping."""
         uncertainty = {}
         for key, dist in self.uncertainty.items():
             entry = {"distribution": dist.kind, "half_width" if dist.kind == "uniform" else "std": dist.spread}
@@ -161,7 +166,7 @@ def _number(value, key, *, nonnegative=True, allow_inf=False) -> float:
 
 
 def _quantization(value, key) -> float:
-    """A sensor resolution: 0 (none) or at least MIN_QUANTIZATION."""
+    """Return a sensor resolution: 0 (none) or at least MIN_QUANTIZATION."""
     value = _number(value, key)
     if 0.0 < value < MIN_QUANTIZATION:
         raise RealismError(f"{key}: expected 0 (none) or a resolution of at least {MIN_QUANTIZATION:g} °C, "
@@ -232,7 +237,7 @@ def _distribution_of(spec, key: str) -> tuple[str, float, float]:
 
 
 def _groups(spec, uncertainty: dict) -> dict:
-    """The `groups` mapping: name -> (constants, Distribution of δ); every constant in one place only."""
+    """Return the `groups` mapping: name -> (constants, Distribution of δ); every constant in one place only."""
     spec = _mapping(spec, "realism.groups", spec or ())
     groups, owner = {}, {}
     for name, entry in spec.items():
@@ -259,7 +264,7 @@ def _groups(spec, uncertainty: dict) -> dict:
 
 
 def _correlation(spec, groups: dict) -> tuple:
-    """The correlation matrix of the groups (sorted by name) from [[group, group, ρ], ...]; positive definite."""
+    """Return the correlation matrix of the groups (sorted by name) from [[group, group, ρ], ...]; positive definite."""
     names = sorted(groups)
     matrix = np.eye(len(names))
     if spec is None:
@@ -283,10 +288,12 @@ def _correlation(spec, groups: dict) -> tuple:
 
 
 def realism_from_spec(spec, reactor: ReactorParameters, initial_state, profile_values=None) -> Realism:
-    """Validate an experiment's `realism` mapping; a RealismError names the bad key (prefix "realism.").
+    """
+    Validate an experiment's `realism` mapping; a RealismError names the bad key (prefix "realism.").
 
     ``profile_values``: the nominal final value of each PROFILE_KEYS entry whose profile is a step (the others
-    cannot be drawn)."""
+    cannot be drawn).
+    """
     spec = _mapping(spec, "realism", REALISM_KEYS)
     seed = spec.get("seed", 0)
     if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
@@ -363,8 +370,12 @@ def _unit_draws(seed: int, index: int) -> np.ndarray:
 
 
 def scenario_draws(realism: Realism, reactor: ReactorParameters, initial_state, indices) -> ScenarioBatch:
-    """The plants of samples ``indices``: each draws from (seed, index) alone, every key whether uncertain or
-    not, so a plant does not change when the study is split differently or another constant becomes uncertain."""
+    """
+    Return the plants of samples ``indices``.
+
+    Each draws from (seed, index) alone, every key whether uncertain or not, so a plant does not change when the study
+    is split differently or another constant becomes uncertain.
+    """
     indices = np.asarray(indices, dtype=np.int64)
     units = np.array([_unit_draws(realism.seed, i) for i in indices]).reshape(len(indices), len(UNCERTAIN_KEYS))
     plant = np.tile(reactor.row, (len(indices), 1))
@@ -390,8 +401,12 @@ def scenario_draws(realism: Realism, reactor: ReactorParameters, initial_state, 
 
 
 def group_deviations(realism: Realism, indices) -> np.ndarray:
-    """δ of every group (columns in sorted-name order) for the plants ``indices``: correlated standard normals
-    from the generator of (seed, 2, index), Φ to uniforms, each group's inverse CDF (a Gaussian copula)."""
+    """
+    δ of every group (columns in sorted-name order) for the plants ``indices``.
+
+    Correlated standard normals from the generator of (seed, 2, index), Φ to uniforms, each group's inverse CDF (a
+    Gaussian copula).
+    """
     from scipy.special import ndtr   # here: only grouped draws need it (0.3 s CPU of every start-up)
 
     names = realism.group_names
@@ -403,7 +418,8 @@ def group_deviations(realism: Realism, indices) -> np.ndarray:
 
 
 def noise_stream(seed: int, index: int, samples: int) -> np.ndarray:
-    """The first ``samples`` standard normal draws of plant ``index``'s sensor noise (stream (seed, 1, index)).
+    """
+    Return the first ``samples`` standard normal draws of plant ``index``'s sensor noise (stream (seed, 1, index)).
 
     A numpy Generator draws the same sequence however the calls are split, so a node drawing sample by
     sample gets the numbers an offline run draws at once.

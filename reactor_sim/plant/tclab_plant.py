@@ -1,4 +1,5 @@
-"""The BYU Temperature Control Lab as a plant: the hardware or its emulator, through the `tclab` package (1.0).
+"""
+The BYU Temperature Control Lab as a plant: the hardware or its emulator, through the `tclab` package (1.0).
 
 The lab has two heaters and two thermistors on one board. Our loop measures T1 and drives heater 1 with
 Q1 = 100·u (% of its power, u ∈ [0, 1] as the controller's output); heater 2, Q2 = 100·d, is the disturbance
@@ -37,8 +38,12 @@ class LabError(ValueError):
 
 @dataclass(frozen=True)
 class LabSettings:
-    """How to reach the lab: the hardware on ``port`` ('' = the first board found) or the emulator (``speedup``:
-    lab seconds per wall second in real time; ``ambient``: °C; ``seed``: of the emulator's sensor noise)."""
+    """
+    How to reach the lab.
+
+    The hardware on ``port`` ('' = the first board found) or the emulator (``speedup``: lab seconds per wall second in
+    real time; ``ambient``: °C; ``seed``: of the emulator's sensor noise).
+    """
 
     hardware: bool = False
     port: str = ""

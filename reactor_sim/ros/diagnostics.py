@@ -18,7 +18,8 @@ WARN_THROTTLE_S = 5.0
 
 
 class Diagnostics:
-    """The node's counters and state on `/diagnostics` (diagnostic_msgs/DiagnosticArray).
+    """
+    The node's counters and state on `/diagnostics` (diagnostic_msgs/DiagnosticArray).
 
     Besides the counters, each status carries ``subscribers <topic>``: how many readers each watched
     publisher has matched (writer side), published again whenever that changes; the runner starts

@@ -1,4 +1,5 @@
-"""DDS discovery stays on this machine unless the user chose otherwise (issue 11, case 12).
+"""
+DDS discovery stays on this machine unless the user chose otherwise (issue 11, case 12).
 
 Every process of ours that starts rclpy (the nodes, the runner's monitor, recorder, replay, --apply) calls
 localhost_by_default() before rclpy.init: with none of ROS_AUTOMATIC_DISCOVERY_RANGE, ROS_STATIC_PEERS or
@@ -15,9 +16,12 @@ USER_CHOICES = ("ROS_AUTOMATIC_DISCOVERY_RANGE", "ROS_STATIC_PEERS", "ROS_LOCALH
 
 
 def localhost_by_default(environ=None) -> str:
-    """Set ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST in ``environ`` (default os.environ) unless the user chose a
-    discovery setting; returns the range in effect ('' when the user's ROS_STATIC_PEERS/ROS_LOCALHOST_ONLY
-    decide)."""
+    """
+    Set ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST unless the user chose a discovery setting.
+
+    The variable is set in ``environ`` (default os.environ); returns the range in effect ('' when the user's
+    ROS_STATIC_PEERS/ROS_LOCALHOST_ONLY decide).
+    """
     environ = os.environ if environ is None else environ
     if not any(environ.get(name) for name in USER_CHOICES):
         environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"

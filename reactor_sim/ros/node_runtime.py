@@ -20,7 +20,8 @@ EXIT_USER_ERROR = 2
 
 
 class NodeStartError(Exception):
-    """A parameter value given at start that the node cannot run with (reported in one line, exit 2).
+    """
+    A parameter value given at start that the node cannot run with (reported in one line, exit 2).
 
     ``parameter`` names it, so that the line names the params file that gave it; without, the message's
     leading name (a node's own '<name>=<value>: why') does.
@@ -46,14 +47,18 @@ def ignore_stop_signals() -> None:
 
 
 def remap_rules(args) -> list[str]:
-    """The `-r`/`--remap` rules of the ROS arguments in a command line ('[node:]from:=to')."""
+    """Return the `-r`/`--remap` rules of the ROS arguments in a command line ('[node:]from:=to')."""
     return start_checks.ros_option_values(args, ("-r", "--remap"))
 
 
 def namespaced_clock(args) -> list[str]:
-    """The command line, with `-r /clock:=<ns>/clock` added for a node started in a namespace (`-r __ns:=`)
-    whose /clock is not remapped already: loops started by hand in /r1 and /r2 then keep their sim times
-    apart, as `reactor-sim run` does; a loop in the root namespace serves /clock to every use_sim_time node."""
+    """
+    Return the command line, with `-r /clock:=<ns>/clock` added for a node started in a namespace.
+
+    Added when the node is started in a namespace (`-r __ns:=`) whose /clock is not remapped already: loops started by
+    hand in /r1 and /r2 then keep their sim times apart, as `reactor-sim run` does; a loop in the root namespace serves
+    /clock to every use_sim_time node.
+    """
     args = list(args or [])
     rules = [rule.split(":=", 1) for rule in remap_rules(args) if ":=" in rule]
     namespaces = [to for source, to in rules if source.rsplit(":", 1)[-1] == "__ns"]
@@ -64,9 +69,13 @@ def namespaced_clock(args) -> list[str]:
 
 
 def deliver_pending(node) -> None:
-    """Before a stopping node's writers go: let their matched reliable readers acknowledge what was published,
-    DELIVER_S at most in all. A reader that lags (a recorder on a loaded machine, started by hand, issue 20
-    item 8) would lose every sample still queued in a writer destroyed under it."""
+    """
+    Before a stopping node's writers go.
+
+    Let their matched reliable readers acknowledge what was published, DELIVER_S at most in all. A reader that lags (a
+    recorder on a loaded machine, started by hand, issue 20 item 8) would lose every sample still queued in a writer
+    destroyed under it.
+    """
     from rclpy.duration import Duration
 
     deadline = time.monotonic() + DELIVER_S
@@ -81,7 +90,8 @@ def deliver_pending(node) -> None:
 
 
 def run_node(node_class, args=None) -> int:
-    """main() of every node: init, spin until shutdown, return the exit code.
+    """
+    Run a node as every node's main(): init, spin until shutdown, return the exit code.
 
     The executor is rclpy's EventsExecutor (C++ event queue, one thread like SingleThreadedExecutor):
     on this graph it needs about a third of the CPU time per sample of SingleThreadedExecutor, whose

@@ -1,4 +1,5 @@
-"""A node's parameters from the interface table: declarations with descriptors, start checks, run-time answers.
+"""
+A node's parameters from the interface table: declarations with descriptors, start checks, run-time answers.
 
 One rule per parameter (reactor_control.loop.interface.Parameter), in the same words at start and at run time:
 at start, a value given with ``-p`` or a params file is checked against its entry before it is declared
@@ -30,8 +31,11 @@ NON_FINITE_WORDS = {"inf": math.inf, "+inf": math.inf, "-inf": -math.inf, ".inf"
 
 
 def number_from_words(kind: str, text: str):
-    """The double (or list of doubles, ``kind`` 'double_array') a string of the ros2 CLI stands for, with inf and
-    nan as words; None when it stands for none."""
+    """
+    Return the double (or list of doubles) a string of the ros2 CLI stands for; None when it stands for none.
+
+    A list of doubles for ``kind`` 'double_array'; inf and nan are words.
+    """
     def number(value):
         if isinstance(value, str):
             return NON_FINITE_WORDS.get(value.strip().lower())
@@ -47,7 +51,7 @@ def number_from_words(kind: str, text: str):
 
 
 def descriptor(entry) -> ParameterDescriptor:
-    """The ParameterDescriptor of a table entry: description, read-only, its closed range, the rest in words."""
+    """Return the ParameterDescriptor of a table entry: description, read-only, its closed range, the rest in words."""
     result = ParameterDescriptor(description=entry.description, read_only=entry.read_only,
                                  additional_constraints=entry.constraints)
     bounds = entry.descriptor_range
@@ -59,8 +63,12 @@ def descriptor(entry) -> ParameterDescriptor:
 
 
 def declare(node, entries) -> None:
-    """Declare a node's parameters from its table entries; a start value an entry refuses raises NodeStartError
-    (naming the parameter, so that the line names the params file that gave it)."""
+    """
+    Declare a node's parameters from its table entries.
+
+    A start value an entry refuses raises NodeStartError (naming the parameter, so that the line names the params file
+    that gave it).
+    """
     node.parameter_entries = {entry.name: entry for entry in entries}
     overrides = node._parameter_overrides  # the -p and --params-file values rclpy applies at declaration
     for entry in entries:
@@ -74,7 +82,8 @@ def declare(node, entries) -> None:
 
 
 class TableNode(Node):
-    """An rclpy Node whose parameters are declared from the interface table (``declare``).
+    """
+    An rclpy Node whose parameters are declared from the interface table (``declare``).
 
     A run-time change is checked by its entry in rclpy's descriptor check (``Node._apply_descriptor``, which
     runs before any on-set callback): a value the entry refuses gets the entry's words (the ones it gets at
@@ -86,9 +95,12 @@ class TableNode(Node):
     parameter_entries: dict = {}
 
     def _call_pre_set_parameters_callback(self, parameter_list):
-        """After the pre-set callbacks (rclpy concatenates their lists: one more callback would double the
-        request), a double given as the string 'inf' (what `ros2 param load` makes of the node's own dump) as the
-        number."""
+        """
+        Take a double given as the string 'inf' as the number, after the pre-set callbacks.
+
+        rclpy concatenates the pre-set callbacks' lists: one more callback would double the request; the string 'inf' is
+        what `ros2 param load` makes of the node's own dump.
+        """
         modified = super()._call_pre_set_parameters_callback(parameter_list)
         return self._numbers_from_words(parameter_list if modified is None else modified)
 
@@ -104,7 +116,7 @@ class TableNode(Node):
         return result
 
     def _check_undeclared_parameters(self, parameter_list):
-        """rclpy's check, naming the unknown names (rclpy's own message lists none: '... parameter(s): []')."""
+        """Check as rclpy does, naming the unknown names (rclpy's own message lists none: '... parameter(s): []')."""
         unknown = [parameter.name for parameter in parameter_list if parameter.name not in self._parameters]
         if unknown:
             raise ParameterNotDeclaredException(f"{unknown} (no parameter of node {self.get_name()}; expected one of "
@@ -122,8 +134,11 @@ class TableNode(Node):
 
 
 def rejected(name: str, value, why: str) -> SetParametersResult:
-    """A node's own refusal of a value (beyond its table entry's rule): '<name>=<value>: <why>' (a long value cut
-    to its first characters and its length)."""
+    """
+    Return a node's own refusal of a value (beyond its table entry's rule).
+
+    '<name>=<value>: <why>' (a long value cut to its first characters and its length).
+    """
     text = repr(value)
     if len(text) > 80:
         text = f"{text[:60]}... ({len(value)} values)" if hasattr(value, "__len__") else f"{text[:60]}..."

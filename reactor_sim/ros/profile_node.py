@@ -76,11 +76,11 @@ class ProfileNode(TableNode):
         raise NotImplementedError
 
     def profile_values(self) -> dict:
-        """profile and every field parameter."""
+        """Return profile and every field parameter."""
         return {name: self.get_parameter(name).value for name in ("profile", *self.FIELDS)}
 
     def build(self, values: dict, name: str | None = None):
-        """The profile ``name`` (default: values["profile"]) with its fields from ``values``."""
+        """Return the profile ``name`` (default: values["profile"]) with its fields from ``values``."""
         name = values["profile"] if name is None else name
         spec = {"profile": name}
         cls = self.KINDS.get(name)
@@ -100,8 +100,11 @@ class ProfileNode(TableNode):
         return profile_from_spec(spec, self.KINDS, self.TOPIC)
 
     def on_set_parameters(self, parameters):
-        """A change is checked against every profile that uses a changed field (so a field set before the
-        switch to its profile is already valid there) and applied to the current profile at once."""
+        """
+        Check a change against every profile that uses a changed field, and apply it to the current profile.
+
+        A field set before the switch to its profile is thus already valid there; the change applies at once.
+        """
         changes = {p.name: p.value for p in parameters}
         for name in changes:
             if name != "profile" and name not in self.FIELDS and name not in RCLPY_PARAMETERS:
@@ -120,13 +123,16 @@ class ProfileNode(TableNode):
         return ACCEPTED
 
     def take_clock(self, msg) -> None:
-        """A /clock tick: to the node's clock (its time source does not read /clock itself), then on_clock."""
+        """Take a /clock tick to the node's clock (its time source does not read /clock itself), then on_clock."""
         feed_sim_time(self, msg)
         self.on_clock(msg)
 
     def on_clock(self, msg) -> None:
-        """Lockstep: on /clock t_k publish the samples up to t_{k+lookahead} not yet sent; when t_k repeats
-        (the plant re-publishes a sample whose inputs were lost) send the same values again."""
+        """
+        Lockstep: on /clock t_k publish the samples up to t_{k+lookahead} not yet sent.
+
+        When t_k repeats (the plant re-publishes a sample whose inputs were lost) send the same values again.
+        """
         self.clock_ns = stamp_ns(msg.clock)
         if not self.lockstep:
             self.clock_wall = time.monotonic()
@@ -151,15 +157,18 @@ class ProfileNode(TableNode):
                 del self.sent[j]
 
     def on_timer(self) -> None:
-        """Real time without /clock for 2 h (none yet, a paused plant, a real plant that sends none): the value
-        at the newest /clock time, or at the wall time since start."""
+        """
+        Real time without /clock for 2 h (none yet, a paused plant, a real plant that sends none).
+
+        The value at the newest /clock time, or at the wall time since start.
+        """
         if self.clock_ns is None:
             self.publish(time.monotonic_ns() - self.started)
         elif time.monotonic() - self.clock_wall > 2 * self.h:
             self.publish(self.clock_ns)
 
     def publish(self, ns: int, value: float | None = None) -> float:
-        """The profile's value at the sim time of stamp ns (or the given value), stamped ns; returns it."""
+        """Publish the profile's value at the sim time of stamp ns (or the given value), stamped ns; return it."""
         if value is None:
             value = float(self.profile(sample_time(ns, self.h)))
         self.set_value(value)

@@ -8,22 +8,29 @@ from reactor_sim.ros.stamps import NANOSECONDS
 
 
 def wall_timer(node, period: float, callback):
-    """A timer on the steady (wall) clock: it runs while sim time stands still (use_sim_time, a paused or
-    waiting lockstep loop), where a timer on the node's clock would not."""
+    """
+    Return a timer on the steady (wall) clock.
+
+    It runs while sim time stands still (use_sim_time, a paused or waiting lockstep loop), where a timer on the node's
+    clock would not.
+    """
     return node.create_timer(period, callback, clock=Clock(clock_type=ClockType.STEADY_TIME))
 
 
 def use_sim_time_by_default(node, clock_in_hand: bool = False) -> None:
-    """use_sim_time := true unless given at start: the plant is a simulator and publishes the sim time on
-    /clock in both modes, so every node's clock (stamps, diagnostics, `ros2 topic delay --use-sim-time`)
-    is the sim time of the samples. rclpy's TimeSource raises in its /clock callback on a tick with negative
-    seconds, which would end the node, and takes a nanosec field >= 1e9 into a time whose stamp no longer
-    fits a message; such ticks are dropped before they get there.
+    """
+    use_sim_time := true unless given at start.
+
+    The plant is a simulator and publishes the sim time on /clock in both modes, so every node's clock (stamps,
+    diagnostics, `ros2 topic delay --use-sim-time`) is the sim time of the samples. rclpy's TimeSource raises in its
+    /clock callback on a tick with negative seconds, which would end the node, and takes a nanosec field >= 1e9 into a
+    time whose stamp no longer fits a message; such ticks are dropped before they get there.
 
     ``clock_in_hand``: the node publishes /clock (the plant) or subscribes to it anyway (setpoint,
     disturbance) and hands every tick to ``feed_sim_time``, so its time source does not subscribe /clock a
     second time: in lockstep that is one delivery (a message taken, ~half a ping-pong round trip of CPU) less
-    per sample and node."""
+    per sample and node.
+    """
     source = node._time_source
     if clock_in_hand:
         source._subscribe_to_clock_topic = lambda: None
@@ -42,5 +49,9 @@ def use_sim_time_by_default(node, clock_in_hand: bool = False) -> None:
 
 
 def feed_sim_time(node, msg) -> None:
-    """A /clock tick the node published or took itself, to its clock (use_sim_time_by_default, clock_in_hand)."""
+    """
+    Give a /clock tick the node published or took itself to its clock.
+
+    As use_sim_time_by_default and clock_in_hand need.
+    """
     node._time_source.clock_callback(msg)

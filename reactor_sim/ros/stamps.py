@@ -1,4 +1,5 @@
-"""Sim-time stamps: builtin_interfaces/Time <-> integer nanoseconds, and the stamp t_k = k·h of sample k.
+"""
+Sim-time stamps: builtin_interfaces/Time <-> integer nanoseconds, and the stamp t_k = k·h of sample k.
 
 Every sample of the graph is stamped with its sim time t_k = k·h (docs/architecture.md); stamps are
 compared as integer nanoseconds so that a lockstep run pairs samples exactly.
@@ -21,7 +22,7 @@ def set_stamp(stamp, ns: int) -> None:
 
 
 def sample_stamp_ns(k: int, h: float) -> int:
-    """The stamp of sample k, t_k = k·h, in nanoseconds."""
+    """Return the stamp of sample k, t_k = k·h, in nanoseconds."""
     return round(k * h * NANOSECONDS)
 
 
@@ -32,10 +33,13 @@ def sample_time(ns: int, h: float) -> float:
 
 
 def in_lookahead_window(stamp: int, current: int, h: float) -> bool:
-    """The rule that bounds what a lockstep node holds for later samples (issue 11, case 3): a stamped input
-    is kept only when it is a sample stamp k·h (none in between) no earlier than ``current`` and at most
-    MAX_LOOKAHEAD + 1 samples after it, the farthest a setpoint or disturbance node publishes ahead. So a node
-    holds at most MAX_LOOKAHEAD + 2 future samples, whatever stamps arrive."""
+    """
+    Apply the rule that bounds what a lockstep node holds for later samples (issue 11, case 3).
+
+    A stamped input is kept only when it is a sample stamp k·h (none in between) no earlier than ``current`` and at most
+    MAX_LOOKAHEAD + 1 samples after it, the farthest a setpoint or disturbance node publishes ahead. So a node holds at
+    most MAX_LOOKAHEAD + 2 future samples, whatever stamps arrive.
+    """
     k = round(stamp / (h * NANOSECONDS))
     return (sample_stamp_ns(k, h) == stamp and current <= stamp
             <= max(current, 0) + sample_stamp_ns(MAX_LOOKAHEAD + 1, h))

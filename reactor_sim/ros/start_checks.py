@@ -1,4 +1,5 @@
-"""A node's start-up errors as one line naming the file, the key and what was expected (issue 5).
+"""
+A node's start-up errors as one line naming the file, the key and what was expected (issue 5).
 
 rclpy reports a broken params file (missing, not YAML) as an RCLError from rclpy.init and silently ignores a
 key no parameter is declared for; a value of the wrong type or out of range is refused from the interface
@@ -15,8 +16,12 @@ import yaml
 
 
 class ParamsFileLoader(yaml.SafeLoader):
-    """YAML as rcl's params-file parser reads it: safe, and a `!!python/tuple` sequence (what launch_ros's Node
-    writes for a list parameter given in a dict, e.g. initial_state) is a list."""
+    """
+    YAML as rcl's params-file parser reads it.
+
+    Safe, and a `!!python/tuple` sequence (what launch_ros's Node writes for a list parameter given in a dict, e.g.
+    initial_state) is a list.
+    """
 
 
 ParamsFileLoader.add_constructor("tag:yaml.org,2002:python/tuple", lambda loader, node: loader.construct_sequence(node))
@@ -27,7 +32,7 @@ def read_params_file(path: str):
 
 
 def params_files(args) -> list[str]:
-    """The files given with --params-file in a node's command line."""
+    """Return the files given with --params-file in a node's command line."""
     args = list(args or [])
     return [args[i + 1] for i, arg in enumerate(args[:-1]) if arg == "--params-file"]
 
@@ -43,8 +48,11 @@ def _yaml_error(path: str) -> str | None:
 
 
 def params_file_error(args) -> str | None:
-    """A params file that is missing or not valid YAML, checked before rclpy.init (which would also log
-    rcl's own multi-line error)."""
+    """
+    Return the error of a params file that is missing or not valid YAML, checked before rclpy.init.
+
+    rclpy.init would also log rcl's own multi-line error.
+    """
     for path in params_files(args):
         if not Path(path).is_file():
             return f"{path}: params file not found"
@@ -78,8 +86,11 @@ def _flatten(values: dict, prefix: str = "") -> dict:
 
 
 def file_parameters(args, node_name: str, fully_qualified: str | None = None) -> dict[str, tuple[str, object]]:
-    """name -> (params file, value) of every parameter the params files give this node (sections /**, the
-    node's name or its fully qualified name)."""
+    """
+    Return name -> (params file, value) of every parameter the params files give this node.
+
+    Sections /**, the node's name or its fully qualified name.
+    """
     names = {"/**", "**", node_name, f"/{node_name}", f"/**/{node_name}"}
     if fully_qualified:
         names |= {fully_qualified, fully_qualified.lstrip("/")}
@@ -99,8 +110,11 @@ def file_parameters(args, node_name: str, fully_qualified: str | None = None) ->
 
 
 def ros_option_values(args, options: tuple[str, ...]) -> list[str]:
-    """The values of the ROS arguments ``options`` (e.g. ("-p", "--param")) in a command line: what follows each
-    of them between `--ros-args` and `--` (or the end)."""
+    """
+    Return the values of the ROS arguments ``options`` (e.g. ("-p", "--param")) in a command line.
+
+    What follows each of them between `--ros-args` and `--` (or the end).
+    """
     args = list(args or [])
     values, ros = [], False
     for i, arg in enumerate(args):
@@ -124,8 +138,11 @@ def command_line_parameters(args, node_name: str) -> list[str]:
 
 
 def unknown_parameter_error(node, args) -> str | None:
-    """The first params-file key or `-p` name the node has no parameter for, as one line (None: all
-    known); rclpy would ignore it silently."""
+    """
+    Return the first params-file key or `-p` name the node has no parameter for, as one line (None: all known).
+
+    rclpy would ignore it silently.
+    """
     declared = sorted(node._parameters)
     for name, (path, _) in file_parameters(args, node.get_name(), node.get_fully_qualified_name()).items():
         if not node.has_parameter(name):
@@ -142,7 +159,10 @@ def _source(name: str, args, node_name: str) -> str:
 
 
 def start_error(message: str, parameter: str | None, args, node_name: str) -> str:
-    """A start error prefixed by the params file that set the parameter (named, else the message's leading
-    name, as in a node's own '<name>=<value>: why')."""
+    """
+    Return a start error prefixed by the params file that set the parameter.
+
+    The parameter is named, else the message's leading name, as in a node's own '<name>=<value>: why'.
+    """
     name = parameter or re.split(r"[=: ]", message, maxsplit=1)[0]
     return _source(name, args, node_name) + message

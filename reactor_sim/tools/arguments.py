@@ -1,4 +1,5 @@
-"""Checks of command-line values shared by the sub-commands, made before any work or node starts (issue 11).
+"""
+Checks of command-line values shared by the sub-commands, made before any work or node starts (issue 11).
 
 Each raises ValueError with one line naming the option, which `reactor-sim` prints as its error (exit 2):
 an output file that is a directory or whose directory is missing or not writable, a plot file whose suffix
@@ -22,7 +23,7 @@ PLOT_SUFFIXES = (".png", ".pdf", ".svg", ".jpg", ".jpeg", ".eps", ".ps", ".tif",
 
 
 def output_file(path, option: str, suffixes: tuple = ()) -> Path:
-    """A file the command will write: not a directory, in a directory that exists, with one of ``suffixes``."""
+    """Return a file the command will write: not a directory, in a directory that exists, with one of ``suffixes``."""
     path = Path(path)
     if path.is_dir():
         raise ValueError(f"{option} {path}: is a directory; give a file name"
@@ -36,7 +37,7 @@ def output_file(path, option: str, suffixes: tuple = ()) -> Path:
 
 
 def output_directory(path, option: str) -> Path:
-    """A directory the command will write files into: it exists and can be written."""
+    """Return a directory the command will write files into: it exists and can be written."""
     path = Path(path)
     if not path.is_dir():
         raise ValueError(f"{option} {path}: no such directory")
@@ -51,9 +52,13 @@ def _writable(directory: Path, what: str) -> None:
 
 @contextlib.contextmanager
 def written(path, option: str):
-    """Write ``path`` all or nothing: yields a temporary path beside it (same suffix, so matplotlib knows the
-    format), renamed over ``path`` once the body is done; an OSError (a full disk) removes it and becomes one
-    line naming the option. A path that exists and is not a regular file (/dev/null) is written in place."""
+    """
+    Write ``path`` all or nothing.
+
+    Yields a temporary path beside it (same suffix, so matplotlib knows the format), renamed over ``path`` once the body
+    is done; an OSError (a full disk) removes it and becomes one line naming the option. A path that exists and is not a
+    regular file (/dev/null) is written in place.
+    """
     path = Path(path)
     if path.exists() and not path.is_file():
         yield path

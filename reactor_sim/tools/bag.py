@@ -1,4 +1,5 @@
-"""rosbag2 bags (metadata.yaml + MCAP storage, CDR messages, message definitions embedded), with `rosbags`.
+"""
+rosbag2 bags (metadata.yaml + MCAP storage, CDR messages, message definitions embedded), with `rosbags`.
 
 The `rosbags` library writes and reads the format, so `ros2 bag info` / `ros2 bag play`, Foxglove and
 PlotJuggler open our bags, and we read bags `ros2 bag record` made (MCAP or sqlite3).
@@ -50,12 +51,12 @@ def base_name(topic: str) -> str:
 
 
 def topic_type(topic: str) -> str | None:
-    """The message type of one of our topics by its last name component (None for other topics)."""
+    """Return the message type of one of our topics by its last name component (None for other topics)."""
     return TOPIC_TYPES.get(base_name(topic))
 
 
 def rosbags_qos(profile) -> Qos:
-    """An rclpy QoSProfile as the rosbags Qos stored in metadata.yaml (offered_qos_profiles)."""
+    """Return an rclpy QoSProfile as the rosbags Qos stored in metadata.yaml (offered_qos_profiles)."""
     def duration(value) -> QosTime:
         nanoseconds = value.nanoseconds
         return QosTime(nanoseconds // 10**9, nanoseconds % 10**9)
@@ -69,7 +70,8 @@ def rosbags_qos(profile) -> Qos:
 
 
 class BagWriter:
-    """A new rosbag2 directory written as messages arrive: serialized CDR bytes, as published.
+    """
+    A new rosbag2 directory written as messages arrive: serialized CDR bytes, as published.
 
     The MCAP storage buffers the current chunk in memory only: ``flush()`` closes that chunk and hands it to
     the operating system, so memory stays flat over a long run and a killed recorder loses at most the
@@ -139,9 +141,12 @@ class BagRun:
 
 
 def check_bag_files(path: Path) -> None:
-    """BagError unless ``path`` is a bag directory whose metadata.yaml passes the bounded reader (regular file,
-    size, no aliases, depth, unique keys) and whose storage files are regular files: nothing that could block
-    (a FIFO) or expand without bound reaches the rosbags reader."""
+    """
+    Raise BagError unless ``path`` is a bag directory that is safe to read.
+
+    Its metadata.yaml passes the bounded reader (regular file, size, no aliases, depth, unique keys) and its storage
+    files are regular files: nothing that could block (a FIFO) or expand without bound reaches the rosbags reader.
+    """
     try:
         if not path.exists():
             raise BagError(f"{path}: no such bag")
@@ -169,7 +174,7 @@ def check_bag_files(path: Path) -> None:
 
 
 def open_reader(path) -> Reader:
-    """An open rosbags Reader of a bag directory, or BagError saying why the bag cannot be read."""
+    """Return an open rosbags Reader of a bag directory, or BagError saying why the bag cannot be read."""
     path = Path(path)
     check_bag_files(path)
     try:
@@ -208,7 +213,7 @@ def stamp_ns(message) -> int:
 
 
 def bag_experiment(path, custom: dict, experiment: Experiment | None) -> Experiment:
-    """The experiment given on the command line, else the one stored in the bag."""
+    """Return the experiment given on the command line, else the one stored in the bag."""
     if experiment is not None:
         return experiment
     text = custom.get(EXPERIMENT_KEY)
@@ -256,7 +261,8 @@ def _joint_value(topic: TopicSamples, joint: str):
 
 
 def read_run(path, experiment: Experiment | None = None, namespace: str | None = None) -> BagRun:
-    """The run's temperature y, setpoint ys and input u on the samples all three cover, by header stamp.
+    """
+    Return the run's temperature y, setpoint ys and input u on the samples all three cover, by header stamp.
 
     y is the plant's true_temperature where the bag has it (a run with sensor noise is measured on the truth,
     as the runner measures it), else the temperature the controller read (a bag of a real plant). Times are
@@ -298,8 +304,12 @@ def read_run(path, experiment: Experiment | None = None, namespace: str | None =
 
 
 def grid_gap(name: str, signal: dict, experiment: Experiment) -> str:
-    """What the samples of one signal ({stamp ns: value}) lack of the experiment's grid t_k = k·h, k = 0 ..
-    steps, in one line ('' if nothing): how many, and the first stretches of missing sample times."""
+    """
+    Return what the samples of one signal lack of the experiment's grid, in one line ('' if nothing).
+
+    The signal is {stamp ns: value}, the grid t_k = k·h, k = 0 .. steps; the line says how many, and the first stretches
+    of missing sample times.
+    """
     step_ns = experiment.h * 1e9
     present = np.zeros(experiment.steps + 1, dtype=bool)
     for stamp in signal:

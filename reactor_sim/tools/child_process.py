@@ -1,4 +1,5 @@
-"""Children that die with their runner (issue 11, case 11).
+"""
+Children that die with their runner (issue 11, case 11).
 
 A runner killed with SIGKILL cannot stop its node processes, and nodes left running would make the next run
 fail ("2 publishers"). So the runner starts each node through this module's launcher,

@@ -1,4 +1,5 @@
-"""`reactor-sim`: one command-line entry point for people without the ros2 CLI.
+"""
+`reactor-sim`: one command-line entry point for people without the ros2 CLI.
 
 Each subcommand lives in its own module, which provides ``add_arguments(parser)`` and ``main(args) -> int``;
 SUBCOMMANDS maps the subcommand name to that module. Errors the user can fix (a bad file, a missing
@@ -33,8 +34,8 @@ SUBCOMMANDS = {
 
 
 def build_parser(command: str | None = None) -> argparse.ArgumentParser:
-    """The parser; only the chosen subcommand's module is imported (the others may need ROS)."""
-    parser = argparse.ArgumentParser(prog="reactor-sim", description=__doc__.splitlines()[0])
+    """Return the parser; only the chosen subcommand's module is imported (the others may need ROS)."""
+    parser = argparse.ArgumentParser(prog="reactor-sim", description=__doc__.strip().splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     for name, (module_name, help_text) in SUBCOMMANDS.items():
         command_parser = sub.add_parser(name, help=help_text, description=help_text)

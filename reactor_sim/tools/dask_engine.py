@@ -1,4 +1,5 @@
-"""Where studies and robust tuning run: in this process, on an embedded Dask cluster, or on a cluster by address.
+"""
+Where studies and robust tuning run: in this process, on an embedded Dask cluster, or on a cluster by address.
 
 ``engine(connection, plants)`` gives an engine with ``map(function, arguments, progress, weights)``:
 
@@ -72,7 +73,7 @@ class Connection:
 
 
 def add_arguments(parser) -> None:
-    """The engine's options (montecarlo, tune --scenarios)."""
+    """Add the engine's options (montecarlo, tune --scenarios)."""
     parser.add_argument("--scheduler", metavar="tls://HOST:8786", help="run on this Dask cluster (default: this "
                         f"machine: in process up to {IN_PROCESS_PLANTS} plants or with --workers 1, else an "
                         "embedded TLS cluster)")
@@ -89,7 +90,7 @@ def add_arguments(parser) -> None:
 
 
 def connection_of(args) -> Connection:
-    """The engine options of ``args`` checked (UserError, one line, before any work)."""
+    """Return the engine options of ``args`` checked (UserError, one line, before any work)."""
     connection = Connection(args.scheduler, args.workers, args.tls_ca_file, args.tls_cert, args.tls_key,
                             args.allow_plain_tcp, args.scheduler_timeout)
     check(connection)
@@ -155,9 +156,12 @@ def is_loopback(host: str) -> bool:
 
 @contextlib.contextmanager
 def engine(connection: Connection | None = None, plants: int | None = None, in_process: bool | None = None):
-    """The engine of the module docstring for a study of ``plants`` (None: unknown, large); ``in_process``
-    overrides the choice (False: a cluster even for one worker, as a bench compares them); closes what it
-    started."""
+    """
+    Return the engine of the module docstring for a study of ``plants`` (None: unknown, large).
+
+    ``in_process`` overrides the choice (False: a cluster even for one worker, as a bench compares them); closes what it
+    started.
+    """
     connection = connection or Connection()
     check(connection)
     if in_process is None:
@@ -197,8 +201,11 @@ class Cluster:
 
     def map(self, function: Callable, arguments: Iterable[tuple], progress: Callable | None = None,
             weights: Iterable[int] | None = None) -> list:
-        """function(*args) for each args as a Dask task (its compiled kernels on one thread: ``on_one_thread``);
-        the results in the order of ``arguments``. ``progress(done_weight, total_weight)`` as tasks complete."""
+        """
+        function(*args) for each args as a Dask task (its compiled kernels on one thread: ``on_one_thread``).
+
+        The results in the order of ``arguments``. ``progress(done_weight, total_weight)`` as tasks complete.
+        """
         from distributed import as_completed
 
         arguments = list(arguments)
@@ -240,8 +247,11 @@ class Cluster:
 
 
 class _Watch:
-    """The faults a waiting study checks every POLL_S: the scheduler gone, no worker left (each allowed
-    ``timeout`` seconds to come back)."""
+    """
+    The faults a waiting study checks every POLL_S.
+
+    The scheduler gone, no worker left (each allowed ``timeout`` seconds to come back).
+    """
 
     def __init__(self, cluster: Cluster):
         self.cluster = cluster
@@ -316,8 +326,11 @@ def _cluster_client(connection: Connection):
 
 
 def _security_of(connection: Connection):
-    """The client's distributed Security for a tls:// scheduler (None for tcp://), its files loaded: UserError
-    naming them when they are no CA, certificate and key."""
+    """
+    Return the client's distributed Security for a tls:// scheduler (None for tcp://), its files loaded.
+
+    UserError naming them when they are no CA, certificate and key.
+    """
     if not connection.scheduler.startswith("tls://"):
         return None
     from distributed.security import Security
@@ -334,11 +347,14 @@ def _security_of(connection: Connection):
 
 
 def probe(address: str, security, timeout: float, greet: bool = True) -> dict:
-    """The scheduler's identity (its ``identity`` answer), asked within ``timeout`` s; EngineError naming the
-    fault otherwise. distributed's Client has no deadline of its own for a port that accepts and never
-    answers, and reads a length from the first bytes of any other service (an HTTP answer: 3 EiB); so the
-    first bytes are read here first (``greeting``; ``greet`` False once they were): a Dask server sends its
-    handshake as soon as it accepts."""
+    """
+    Return the scheduler's identity (its ``identity`` answer), asked within ``timeout`` s.
+
+    EngineError naming the fault otherwise. distributed's Client has no deadline of its own for a port that accepts and
+    never answers, and reads a length from the first bytes of any other service (an HTTP answer: 3 EiB); so the first
+    bytes are read here first (``greeting``; ``greet`` False once they were): a Dask server sends its handshake as soon
+    as it accepts.
+    """
     from distributed.comm import connect
 
     arguments = security.get_connection_args("client") if security else {}
@@ -365,9 +381,12 @@ def probe(address: str, security, timeout: float, greet: bool = True) -> dict:
 
 
 def greeting(address: str, ssl_context, timeout: float) -> None:
-    """The first 8 bytes the server at ``address`` sends on its own (after the TLS handshake for tls://):
-    a Dask server's handshake begins with its length, a few hundred bytes. EngineError within ``timeout`` s
-    when nothing comes, the bytes are no such length, or the connection or TLS handshake fails."""
+    """
+    Read the first 8 bytes the server at ``address`` sends on its own (after the TLS handshake for tls://).
+
+    A Dask server's handshake begins with its length, a few hundred bytes. EngineError within ``timeout`` s when nothing
+    comes, the bytes are no such length, or the connection or TLS handshake fails.
+    """
     _, host, port = parse_address(address)
     deadline = time.monotonic() + timeout
     received = b""
@@ -413,8 +432,11 @@ def _wait_for_a_worker(connection: Connection, security) -> None:
 
 @contextlib.contextmanager
 def _quiet_dask():
-    """distributed's loggers and their handlers silenced in this process while the engine runs (its faults
-    become one line). distributed gives its child loggers levels of their own, so each is set."""
+    """
+    Silence distributed's loggers and their handlers in this process while the engine runs.
+
+    Its faults become one line. distributed gives its child loggers levels of their own, so each is set.
+    """
     import distributed  # noqa: F401  (its logging configuration first)
 
     names = [name for name in list(logging.root.manager.loggerDict)

@@ -1,4 +1,5 @@
-"""How a run's participants discover each other (issue 19): simple discovery, or a Fast DDS discovery server.
+"""
+How a run's participants discover each other (issue 19): simple discovery, or a Fast DDS discovery server.
 
 Simple discovery on LOCALHOST (rmw_fastrtps, Jazzy) announces a participant to the first
 SIMPLE_LOCALHOST_SLOTS participant ids of this host only (UDP maxInitialPeersRange 32): two participants that
@@ -58,7 +59,7 @@ class ParticipantLimitError(DiscoveryError):
 
 
 def participant_id(port: int, domain_id: int) -> int | None:
-    """The participant id whose metatraffic unicast port is ``port`` in ``domain_id``, else None."""
+    """Return the participant id whose metatraffic unicast port is ``port`` in ``domain_id``, else None."""
     offset = port - PORT_BASE - DOMAIN_GAIN * domain_id - METATRAFFIC_UNICAST_OFFSET
     if 0 <= offset < PARTICIPANT_GAIN * MAX_PARTICIPANTS and offset % PARTICIPANT_GAIN == 0:
         return offset // PARTICIPANT_GAIN
@@ -82,7 +83,7 @@ def udp_sockets() -> dict[int, tuple[str, int]]:
 
 
 def socket_inodes(pid: int) -> set[int]:
-    """The socket inodes a process holds open (empty if it is gone)."""
+    """Return the socket inodes a process holds open (empty if it is gone)."""
     inodes = set()
     try:
         entries = list(Path(f"/proc/{pid}/fd").iterdir())
@@ -99,8 +100,11 @@ def socket_inodes(pid: int) -> set[int]:
 
 
 def participant_ids(domain_id: int, pids=None) -> list[int]:
-    """Participant ids in use on ``domain_id`` in this network namespace (of the processes ``pids`` only, if
-    given), from the bound metatraffic unicast ports."""
+    """
+    Return the participant ids in use on ``domain_id`` in this network namespace.
+
+    Of the processes ``pids`` only, if given; from the bound metatraffic unicast ports.
+    """
     sockets = udp_sockets()
     if pids is not None:
         inodes = set().union(*(socket_inodes(pid) for pid in pids)) if pids else set()
@@ -114,8 +118,12 @@ def port_bound(port: int) -> bool:
 
 
 def server_addresses(value: str) -> list[tuple[str, int]]:
-    """The (host, port) of each server in a ROS_DISCOVERY_SERVER value ("127.0.0.1:11811;;10.0.0.2", the
-    position being the server id; a missing port is 11811; an optional UDPv4:/UDPv6: prefix)."""
+    """
+    Return the (host, port) of each server in a ROS_DISCOVERY_SERVER value.
+
+    E.g. "127.0.0.1:11811;;10.0.0.2", the position being the server id; a missing port is 11811; an optional
+    UDPv4:/UDPv6: prefix.
+    """
     servers = []
     for entry in value.split(";"):
         entry = entry.strip()
@@ -133,18 +141,21 @@ def server_addresses(value: str) -> list[tuple[str, int]]:
 
 
 def free_udp_port() -> int:
-    """A UDP port of loopback that nothing is bound to now (the server binds it a moment later)."""
+    """Return a UDP port of loopback that nothing is bound to now (the server binds it a moment later)."""
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as probe:
         probe.bind(("127.0.0.1", 0))
         return probe.getsockname()[1]
 
 
 def server_command() -> list[str]:
-    """The discovery server of this installation: the `fast-discovery-server` that `fastdds discovery` runs (the
-    venv's, else the one beside `fastdds` on PATH), executed itself so that it dies with its runner (the tied
-    launcher's PR_SET_PDEATHSIG reaches the process it execs, not the grandchild of `fastdds`'s shell and Python).
-    It needs the library path of the ROS wheels, which their Python sets (LD_LIBRARY_PATH of this process):
-    start() passes this process's environment."""
+    """
+    Return the discovery server of this installation.
+
+    The `fast-discovery-server` that `fastdds discovery` runs (the venv's, else the one beside `fastdds` on PATH),
+    executed itself so that it dies with its runner (the tied launcher's PR_SET_PDEATHSIG reaches the process it execs,
+    not the grandchild of `fastdds`'s shell and Python). It needs the library path of the ROS wheels, which their Python
+    sets (LD_LIBRARY_PATH of this process): start() passes this process's environment.
+    """
     fastdds = Path(sys.prefix) / "bin" / "fastdds"
     found = str(fastdds) if fastdds.is_file() else shutil.which("fastdds")
     if found is None:
@@ -163,7 +174,7 @@ class DiscoveryServer:
 
     @property
     def address(self) -> str:
-        """The ROS_DISCOVERY_SERVER value that names this server."""
+        """Return the ROS_DISCOVERY_SERVER value that names this server."""
         return f"127.0.0.1:{self.port}"
 
     def start(self) -> "DiscoveryServer":
@@ -194,8 +205,12 @@ class DiscoveryServer:
 
 
 class LoopDiscovery:
-    """How one run's participants discover each other: through ``server`` (a ROS_DISCOVERY_SERVER value: the
-    user's, or with ``own`` the run's own), or by simple discovery (server None)."""
+    """
+    How one run's participants discover each other.
+
+    Through ``server`` (a ROS_DISCOVERY_SERVER value: the user's, or with ``own`` the run's own), or by simple discovery
+    (server None).
+    """
 
     def __init__(self, server: str | None = None, own: bool = False):
         self.server = server
@@ -213,9 +228,12 @@ class LoopDiscovery:
         return cls(environ.get("ROS_DISCOVERY_SERVER") or None)
 
     def apply(self, environ: dict, super_client: bool = False) -> None:
-        """Set the discovery variables of a process: the server; ROS_SUPER_CLIENT=TRUE for the runner's monitor
-        (a client learns only of the endpoints on its own topics; the monitor checks every loop publisher),
-        the user's ROS_SUPER_CLIENT (if any) for the nodes."""
+        """
+        Set the discovery variables of a process.
+
+        The server; ROS_SUPER_CLIENT=TRUE for the runner's monitor (a client learns only of the endpoints on its own
+        topics; the monitor checks every loop publisher), the user's ROS_SUPER_CLIENT (if any) for the nodes.
+        """
         if self.server is None:
             return
         environ["ROS_DISCOVERY_SERVER"] = self.server
@@ -227,10 +245,13 @@ class LoopDiscovery:
             environ["ROS_SUPER_CLIENT"] = self.user_super_client
 
     def connect_deadline(self, started_at: float, timeout: float) -> float:
-        """When a graph that has not connected has failed: ``timeout`` after every process of the loop has its
-        participant and after the monitor last discovered a node or topic more (on a loaded machine dozens of
-        processes starting at once take longer than any fixed time to import, start and be discovered: slow
-        is not gone), at most START_LIMIT_FACTOR timeouts after ``started_at``."""
+        """
+        When a graph that has not connected has failed.
+
+        ``timeout`` after every process of the loop has its participant and after the monitor last discovered a node or
+        topic more (on a loaded machine dozens of processes starting at once take longer than any fixed time to import,
+        start and be discovered: slow is not gone), at most START_LIMIT_FACTOR timeouts after ``started_at``.
+        """
         limit = started_at + START_LIMIT_FACTOR * timeout
         if self.all_present_at is None:
             return limit
@@ -242,11 +263,14 @@ class LoopDiscovery:
         return f"discovery server {self.server}" + (" (the run's own)" if self.own else "")
 
     def check(self, domain_id: int, pids: list[int], monitor_node) -> None:
-        """While the graph is connecting: raise DiscoveryError when it cannot, in one line (every
-        CHECK_INTERVAL_S). Simple discovery: two of the loop's participants (``pids``: the runner and its
-        children) with ids >= SIMPLE_LOCALHOST_SLOTS never meet. A server: none of the servers on loopback
-        listens, or the monitor has seen no other node through it for NO_PEER_S after every process of the loop
-        has its participant (a slow start is not a missing server)."""
+        """
+        While the graph is connecting: raise DiscoveryError when it cannot, in one line (every CHECK_INTERVAL_S).
+
+        Simple discovery: two of the loop's participants (``pids``: the runner and its children) with ids >=
+        SIMPLE_LOCALHOST_SLOTS never meet. A server: none of the servers on loopback listens, or the monitor has seen no
+        other node through it for NO_PEER_S after every process of the loop has its participant (a slow start is not a
+        missing server).
+        """
         now = time.monotonic()
         if now - self.checked_at < CHECK_INTERVAL_S:
             return
@@ -297,11 +321,14 @@ def discovery_variables_kept():
 
 
 def run_loop(make_graph, choice: str = "auto", domain_id: int | None = None, on_collected=None):
-    """Run the graph ``make_graph(discovery)`` builds with the discovery ``choice`` (CHOICES); auto: a loop that
-    would not fit in the participant ids simple discovery announces to (those in use on the domain counted) runs
-    through a discovery server of its own from the start, and one that hits the limit all the same (loops
-    starting at once) once more through one (nothing was lost: the plant had not started; a bag directory its
-    recorder had opened is removed). on_collected: Graph.run's. Returns (graph, samples); raises RunError."""
+    """
+    Run the graph ``make_graph(discovery)`` builds with the discovery ``choice`` (CHOICES).
+
+    Auto: a loop that would not fit in the participant ids simple discovery announces to (those in use on the domain
+    counted) runs through a discovery server of its own from the start, and one that hits the limit all the same (loops
+    starting at once) once more through one (nothing was lost: the plant had not started; a bag directory its recorder
+    had opened is removed). on_collected: Graph.run's. Returns (graph, samples); raises RunError.
+    """
     user = LoopDiscovery.from_environment()
     if choice == "auto" and user.server is None and localhost_by_default(dict(os.environ)) == "LOCALHOST":
         domain = domain_id if domain_id is not None else int(os.environ.get("ROS_DOMAIN_ID") or 0)

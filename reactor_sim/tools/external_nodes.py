@@ -1,4 +1,5 @@
-"""Nodes of a run that the runner does not start: another host runs them (issue 19, two hosts).
+"""
+Nodes of a run that the runner does not start: another host runs them (issue 19, two hosts).
 
 `reactor-sim run EXP --external plant` starts every node but the plant and waits for a plant started elsewhere
 (the monitor's readiness is the same: the plant's diagnostics report its matched readers); `reactor-sim run EXP

@@ -1,4 +1,5 @@
-"""A fleet: several loops through the node graph at once on one host and domain, each in its namespace (issue 19).
+"""
+A fleet: several loops through the node graph at once on one host and domain, each in its namespace (issue 19).
 
 Each loop is a `reactor-sim run` process of its own (the single-run engine: checks, readiness, collection, stop,
 exit codes), started together; the fleet chooses the discovery (discovery_server: its own server when the
@@ -55,8 +56,11 @@ class LoopResult:
 
 
 def plan(experiments: list[tuple[str, Experiment]], copies: int = 1) -> list[Loop]:
-    """The loops: each experiment ``copies`` times (namespaces NS_1 .. NS_N when copies > 1); two loops in one
-    namespace are refused (ValueError, one line)."""
+    """
+    Return the loops: each experiment ``copies`` times (namespaces NS_1 .. NS_N when copies > 1).
+
+    Two loops in one namespace are refused (ValueError, one line).
+    """
     loops = []
     for path, experiment in experiments:
         namespace = experiment.namespace or experiment.name
@@ -94,7 +98,7 @@ def loop_command(loop: Loop, mode: str | None, domain_id: int | None, out: str |
 
 
 def report_of(output: str) -> dict | None:
-    """The JSON report a `reactor-sim run --json` printed (its last line that is a JSON object)."""
+    """Return the JSON report a `reactor-sim run --json` printed (its last line that is a JSON object)."""
     for line in reversed(output.splitlines()):
         if line.startswith("{"):
             try:

@@ -1,4 +1,5 @@
-"""`python -m reactor_sim.tools.foxglove_layout [NAMESPACE]`: the Foxglove layout of a loop, as JSON.
+"""
+`python -m reactor_sim.tools.foxglove_layout [NAMESPACE]`: the Foxglove layout of a loop, as JSON.
 
 Five panels on the loop's topics (Foxglove's Layouts → Import from file): the temperatures (T, the sensor's y,
 the setpoint ys), the input u, the controller's terms (e, P, I, D and u_raw of controller_state), the
@@ -28,7 +29,7 @@ def plot(title: str, series) -> dict:
 
 
 def layout(namespace: str) -> dict:
-    """The layout of the loop in ``namespace`` ('' or '/': the root namespace)."""
+    """Return the layout of the loop in ``namespace`` ('' or '/': the root namespace)."""
     prefix = f"/{namespace.strip('/')}" if namespace.strip("/") else ""
 
     def state(column: str) -> str:

@@ -1,4 +1,5 @@
-"""`python -m reactor_sim.tools.interface_doc [--check]`: the README's interface tables from the interface table.
+"""
+`python -m reactor_sim.tools.interface_doc [--check]`: the README's interface tables from the interface table.
 
 Writes the topic, service and parameter tables of reactor_control.loop.interface between their markers in
 README.md (``<!-- interface:topics -->`` ... ``<!-- /interface:topics -->``, the same for ``services`` and
@@ -17,7 +18,7 @@ README = Path(__file__).resolve().parents[2] / "README.md"
 
 
 def cell(value) -> str:
-    """A default or bound as the README shows it."""
+    """Return a default or bound as the README shows it."""
     if value is None:
         return "required"
     if isinstance(value, bool):
@@ -30,8 +31,11 @@ def cell(value) -> str:
 
 
 def allowed(entry) -> str:
-    """What a parameter accepts, as an interval whose ends say open or closed ((0, inf]: > 0, inf allowed;
-    [0.001, inf): >= 0.001 and finite), or its choices."""
+    """
+    Return what a parameter accepts, as an interval whose ends say open or closed, or its choices.
+
+    (0, inf]: > 0, inf allowed; [0.001, inf): >= 0.001 and finite.
+    """
     if entry.choices:
         return " \\| ".join(entry.choices)
     if not entry.numeric:
@@ -81,7 +85,7 @@ TABLES = {"topics": topics_table, "services": services_table, "parameters": para
 
 
 def generated(text: str) -> str:
-    """The README text with each table between its markers replaced by the generated one."""
+    """Return the README text with each table between its markers replaced by the generated one."""
     for name, table in TABLES.items():
         begin, end = f"<!-- interface:{name} -->", f"<!-- /interface:{name} -->"
         head, found, rest = text.partition(begin)
@@ -93,7 +97,7 @@ def generated(text: str) -> str:
 
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(prog="python -m reactor_sim.tools.interface_doc",
-                                     description=__doc__.splitlines()[0])
+                                     description=__doc__.strip().splitlines()[0])
     parser.add_argument("--check", action="store_true", help="exit 1 if README.md differs, change nothing")
     args = parser.parse_args(argv)
     text = README.read_text()

@@ -1,4 +1,5 @@
-"""foxglove node: the loop live in Foxglove, through a foxglove-sdk WebSocket server (issue 21).
+"""
+foxglove node: the loop live in Foxglove, through a foxglove-sdk WebSocket server (issue 21).
 
 The node subscribes to every topic of the loop (the interface table's, resolved in its namespace; raw, the CDR
 bytes as published) and logs each message, unchanged, on a channel of the SDK's server named by its topic, with
@@ -53,7 +54,7 @@ VALUE_FIELDS = {ParameterType.PARAMETER_BOOL: "bool_value", ParameterType.PARAME
 
 
 def ros2msg_schema(msgtype: str):
-    """The foxglove Schema of a ROS 2 message type: its definition and dependencies (ros2msg)."""
+    """Return the foxglove Schema of a ROS 2 message type: its definition and dependencies (ros2msg)."""
     import foxglove
 
     text, _ = TYPESTORE.generate_msgdef(msgtype, ros_version=2)
@@ -61,8 +62,11 @@ def ros2msg_schema(msgtype: str):
 
 
 def ros_value(kind: int, value) -> ParameterValue:
-    """A client's value as the ParameterValue of the node's type (an int for a double becomes a double); for a
-    name the node does not have, of the value's own type (the node's refusal then says so)."""
+    """
+    Return a client's value as the ParameterValue of the node's type (an int for a double becomes a double).
+
+    For a name the node does not have, of the value's own type (the node's refusal then says so).
+    """
     if kind == ParameterType.PARAMETER_NOT_SET:
         return RclpyParameter("value", value=value).get_parameter_value() if value_type(value) else None
     if kind == ParameterType.PARAMETER_DOUBLE and isinstance(value, int) and not isinstance(value, bool):
@@ -145,7 +149,7 @@ class LiveViewNode(TableNode):
         return None
 
     def on_get_parameters(self, client, param_names, request_id=None):
-        """The nodes' parameters (all of them when no name is given), as /NS/NODE.NAME."""
+        """Return the nodes' parameters (all of them when no name is given), as /NS/NODE.NAME."""
         wanted = self.by_node(param_names)
         return [parameter for node in self.nodes if not param_names or node in wanted
                 for parameter in self.node_parameters(node, wanted.get(node))]
@@ -188,7 +192,7 @@ class LiveViewNode(TableNode):
         return wanted
 
     def call(self, node: str, kind, request):
-        """A parameter service of a node, waited for from the server's thread (the node's executor answers)."""
+        """Return a parameter service of a node, waited for from the server's thread (the node's executor answers)."""
         client = self.clients_of[node][kind]
         deadline = time.monotonic() + SERVICE_TIMEOUT_S
         while not client.service_is_ready():
@@ -208,7 +212,7 @@ class LiveViewNode(TableNode):
         return {} if result is None else {name: value.type for name, value in zip(names, result.values)}
 
     def node_parameters(self, node: str, names=None) -> list:
-        """A node's parameters (all when names is None) as foxglove Parameters (doubles typed as such)."""
+        """Return a node's parameters (all when names is None) as foxglove Parameters (doubles typed as such)."""
         if names is None:
             listed = self.call(node, ListParameters, ListParameters.Request())
             names = [] if listed is None else list(listed.result.names)

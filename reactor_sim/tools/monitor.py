@@ -1,5 +1,8 @@
-"""The runner's monitor node: the samples by stamp and the graph's diagnostics; from those, whether the graph
-is connected (readiness), whether the run is complete, and whether only the run's nodes publish into its loop.
+"""
+The runner's monitor node.
+
+The samples by stamp and the graph's diagnostics; from those, whether the graph is connected (readiness), whether the
+run is complete, and whether only the run's nodes publish into its loop.
 
 It collects true_temperature (the metrics are on the truth; the controller reads the sensor on `temperature`),
 setpoint and control_input (with --csv also concentrations, disturbance, controller_state), each only from a
@@ -90,7 +93,7 @@ class Monitor:
         self.live_view_until_ns = -1
 
     def create_node(self, context):
-        """The monitor's rclpy node (no parameter services, no rosout: nothing beyond what it reads)."""
+        """Return the monitor's rclpy node (no parameter services, no rosout: nothing beyond what it reads)."""
         import rclpy
         from diagnostic_msgs.msg import DiagnosticArray
         from sensor_msgs.msg import JointState, Temperature
@@ -113,7 +116,7 @@ class Monitor:
             return k if 0 <= k < size else -1
 
         def value_of(msg, key):
-            """The sample's value, or None for a message that is not one (counted)."""
+            """Return the sample's value, or None for a message that is not one (counted)."""
             if isinstance(msg, Temperature):
                 value = msg.temperature
             elif len(msg.position) == joint_counts[key]:
@@ -173,8 +176,11 @@ class Monitor:
         return node
 
     def on_diagnostics(self, msg) -> None:
-        """Matched readers of every writer, the recorder's progress, fail-safe episodes, the first ERROR, from
-        the statuses of this run's nodes (/diagnostics is shared by every loop)."""
+        """
+        Take the statuses of this run's nodes from /diagnostics (shared by every loop).
+
+        Matched readers of every writer, the recorder's progress, fail-safe episodes, the first ERROR.
+        """
         self.callbacks_run += 1
         for status in msg.status:
             node = status_node(status.name, self.namespace)
@@ -200,8 +206,11 @@ class Monitor:
                 self.alarm = f"{status.name}: {status.message}"
 
     def expected_readers(self) -> dict:
-        """(node, topic) -> readers its publisher must have matched before the plant starts: the monitor,
-        the recorder and the nodes of the loop, so that no reader misses a sample."""
+        """
+        (node, topic) -> readers its publisher must have matched before the plant starts.
+
+        The monitor, the recorder and the nodes of the loop, so that no reader misses a sample.
+        """
         recorder = 1 if self.bag else 0
         full = 1 if self.full_record else 0
         clock = f"/{self.namespace}/clock" if self.namespace else "/clock"
@@ -229,15 +238,22 @@ class Monitor:
         return all(self.readers.get(key, 0) >= count for key, count in self.expected_readers().items())
 
     def live_view_watched(self) -> bool:
-        """Without a live view, or in real time: at once; lockstep with one: once a client of the foxglove node
-        has subscribed to temperature (a lockstep run is over in seconds: it waits for its viewer)."""
+        """
+        Without a live view, or in real time.
+
+        At once; lockstep with one: once a client of the foxglove node has subscribed to temperature (a lockstep run is
+        over in seconds: it waits for its viewer).
+        """
         return (not self.live_view or self.mode != "lockstep"
                 or self.loop_topic("temperature") in self.live_view_channels)
 
     def missing(self, respawns: dict) -> dict[str, int]:
-        """Lockstep: topic -> how many of its samples have not arrived (a controller killed between its
-        control_input and its controller_state, or whose last control_input reached the plant only, takes one
-        of each along: not counted)."""
+        """
+        Lockstep: topic -> how many of its samples have not arrived.
+
+        A controller killed between its control_input and its controller_state, or whose last control_input reached the
+        plant only, takes one of each along: not counted.
+        """
         n = len(self.samples.t)
         lost = respawns.get("controller", 0)
         allowed = {"control_input": lost, "controller_state": lost}
@@ -245,9 +261,12 @@ class Monitor:
                 if count < n - allowed.get(topic, 0)}
 
     def complete(self, respawns: dict) -> bool:
-        """Lockstep: every sample of every collected topic is here (--csv: the auxiliary ones too; nothing is
-        given up on a clock: a slow publisher is waited for, a gone one ends the run, see unmatched).
-        Real time: the last sample and its answer are here."""
+        """
+        Lockstep: every sample of every collected topic is here; real time: the last sample and its answer are.
+
+        Lockstep counts the auxiliary topics too with --csv; nothing is given up on a clock: a slow publisher is waited
+        for, a gone one ends the run, see unmatched.
+        """
         if self.mode != "lockstep":
             return not math.isnan(self.samples.y[-1]) and not math.isnan(self.samples.u[-1])
         return not self.missing(respawns)
@@ -257,9 +276,12 @@ class Monitor:
         return [topic for topic in topics if not self.sample_subscriptions[topic].get_publisher_count()]
 
     def take_ready(self, executor, most_s: float = 0.05) -> None:
-        """Run the monitor's callbacks that are ready, for at most most_s (spin_once runs one callback and
-        returns at once when none is ready; another node event, e.g. a service answer, ends the batch early:
-        the rest is taken at the next call)."""
+        """
+        Run the monitor's callbacks that are ready, for at most most_s.
+
+        spin_once runs one callback and returns at once when none is ready; another node event, e.g. a service answer,
+        ends the batch early: the rest is taken at the next call.
+        """
         deadline = time.monotonic() + most_s
         while time.monotonic() < deadline:
             before = self.callbacks_run
@@ -280,18 +302,21 @@ class Monitor:
         return f"/{self.namespace}/{name}" if self.namespace else f"/{name}"
 
     def restarting(self, node: str) -> None:
-        """A node is being restarted: its dead predecessor may linger as a second publisher on its topics."""
+        """Note that a node is being restarted: its dead predecessor may linger as a second publisher on its topics."""
         for name in {"controller": ("control_input",), "setpoint": ("setpoint",),
                      "disturbance": ("disturbance",)}.get(node, ()):
             self.stale_publishers[self.loop_topic(name)] = (time.monotonic() + STALE_PUBLISHER_S, False)
 
     def check_loop_publishers(self) -> None:
-        """The rule of a lockstep loop (issue 11, case 6): it takes samples only from its own members, so each
-        loop topic has exactly one publisher, the run's node. A second one (another controller, a hand
-        publisher, a replay) stops a lockstep run (ForeignPublisherError, exit 4); in real time a value
-        published by hand is a legitimate override: reported, the run goes on. A restarted node's dead
-        predecessor may stay in the graph until its lease ends: one more publisher is allowed on its topics
-        until the count, having been two, drops back to one (at most STALE_PUBLISHER_S)."""
+        """
+        Check the rule of a lockstep loop (issue 11, case 6).
+
+        It takes samples only from its own members, so each loop topic has exactly one publisher, the run's node. A
+        second one (another controller, a hand publisher, a replay) stops a lockstep run (ForeignPublisherError, exit
+        4); in real time a value published by hand is a legitimate override: reported, the run goes on. A restarted
+        node's dead predecessor may stay in the graph until its lease ends: one more publisher is allowed on its topics
+        until the count, having been two, drops back to one (at most STALE_PUBLISHER_S).
+        """
         if self.node is None:
             return
         for name in LOOP_TOPICS:

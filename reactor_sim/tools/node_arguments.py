@@ -1,4 +1,5 @@
-"""Experiment → node parameters: each node's ROS parameters for a run, as a `--ros-args` command line.
+"""
+Experiment → node parameters: each node's ROS parameters for a run, as a `--ros-args` command line.
 
 The values come from the experiment; their names and types from the interface table
 (reactor_control.loop.interface), so a parameter no node declares is a KeyError here, not a silent no-op.
@@ -15,7 +16,7 @@ from reactor_sim.plant.profiles import PAIR_FIELDS, spec_of
 
 
 def format_parameter(value) -> str:
-    """A value as the YAML of `--ros-args -p name:=value` (floats keep every bit: repr round-trips)."""
+    """Return a value as the YAML of `--ros-args -p name:=value` (floats keep every bit: repr round-trips)."""
     if isinstance(value, bool):
         return "true" if value else "false"
     if isinstance(value, int):
@@ -33,7 +34,7 @@ def format_parameter(value) -> str:
 
 
 def typed(entry, value):
-    """A value as the type its interface-table entry declares (a YAML integer given for a double, say)."""
+    """Return a value as the type its interface-table entry declares (a YAML integer given for a double, say)."""
     if entry.type == "double":
         return float(value)
     if entry.type == "double_array":
@@ -42,7 +43,7 @@ def typed(entry, value):
 
 
 def profile_parameters(profile) -> dict:
-    """A profile as the setpoint/disturbance node's parameters (steps, points flattened to [t0, v0, ...])."""
+    """Return a profile as the setpoint/disturbance node's parameters (steps, points flattened to [t0, v0, ...])."""
     spec = spec_of(profile)
     for name in PAIR_FIELDS:
         if name in spec:
@@ -53,8 +54,11 @@ def profile_parameters(profile) -> dict:
 
 
 def node_parameters(experiment: Experiment, mode: str) -> dict[str, dict]:
-    """Each node's ROS parameters for the experiment (the plant starts with running = false); a mode other than
-    lockstep or realtime is a ValueError (`ros2 launch ... mode:=fast` ran real time)."""
+    """
+    Each node's ROS parameters for the experiment (the plant starts with running = false).
+
+    A mode other than lockstep or realtime is a ValueError (`ros2 launch ... mode:=fast` ran real time).
+    """
     mode_entry = next(entry for entry in interface.GRAPH if entry.name == "mode")
     if mode_entry.problem(mode):
         raise ValueError(f"mode {mode!r}: expected {mode_entry.expectation()}")
@@ -94,7 +98,7 @@ def node_parameters(experiment: Experiment, mode: str) -> dict[str, dict]:
 
 
 def tclab_parameters(experiment: Experiment, lockstep: bool) -> dict:
-    """The tclab node's parameters (the lab in the plant's place; it starts with running = false)."""
+    """Return the tclab node's parameters (the lab in the plant's place; it starts with running = false)."""
     values = {"h": experiment.h, "lockstep": lockstep, "end_time": experiment.duration, "running": False,
               **vars(experiment.tclab)}
     values.update({key: float(experiment.graph[key]) for key in ("safety_limit", "controller_timeout")
@@ -103,7 +107,7 @@ def tclab_parameters(experiment: Experiment, lockstep: bool) -> dict:
 
 
 def nmpc_parameters(experiment: Experiment, lockstep: bool) -> dict:
-    """The nmpc node's parameters (it answers temperature and concentrations in the controller's place)."""
+    """Return the nmpc node's parameters (it answers temperature and concentrations in the controller's place)."""
     reactor = experiment.reactor
     values = {name: getattr(experiment.nmpc, name) for name in ("period", "batch_end", "t_max", "rate_limit",
                                                                 "max_iterations", "max_solve_time", "safe_u")}
@@ -114,7 +118,7 @@ def nmpc_parameters(experiment: Experiment, lockstep: bool) -> dict:
 
 
 def cascade_parameters(experiment: Experiment) -> dict:
-    """The cascade node's outer-loop parameters (it publishes `setpoint` in the setpoint node's place)."""
+    """Return the cascade node's outer-loop parameters (it publishes `setpoint` in the setpoint node's place)."""
     settings = experiment.cascade
     return {"product_reference": [float(v) for pair in settings.product_reference for v in pair],
             "gain": settings.gain, "max_trim": settings.max_trim, "analyser_period": settings.analyser_period,
@@ -123,8 +127,11 @@ def cascade_parameters(experiment: Experiment) -> dict:
 
 
 def ros_arguments(node: str, parameters: dict, namespace: str) -> list[str]:
-    """`--ros-args` for one node of a run: its namespace (and /clock remapped into it), each parameter typed
-    by the node's table entry."""
+    """
+    `--ros-args` for one node of a run.
+
+    Its namespace (and /clock remapped into it), each parameter typed by the node's table entry.
+    """
     arguments = ["--ros-args"]
     if namespace:
         arguments += ["-r", f"__ns:=/{namespace}", "-r", f"/clock:=/{namespace}/clock"]

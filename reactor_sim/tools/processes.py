@@ -1,4 +1,5 @@
-"""Node processes: started in their own session (a process group), output kept, stopped by group.
+"""
+Node processes: started in their own session (a process group), output kept, stopped by group.
 
 The runner (reactor_sim.tools.supervision) and the tests (tests/rosgraph.py) start and stop nodes through
 NodeProcess: SIGINT to the group, SIGTERM and SIGKILL after grace periods, each with a SIGCONT so that a
@@ -25,24 +26,34 @@ KILL_GRACE_S = 2.0
 
 
 def search_prefixes() -> list[str]:
-    """AMENT_PREFIX_PATH's prefixes and this Python's (a venv of the ROS wheels holds an ament index too, so a
-    runner started without `. tools/env.sh` finds its nodes; ament_index_python raised OSError)."""
+    """
+    AMENT_PREFIX_PATH's prefixes and this Python's.
+
+    A venv of the ROS wheels holds an ament index too, so a runner started without `. tools/env.sh` finds its nodes;
+    ament_index_python raised OSError.
+    """
     prefixes = [p for p in os.environ.get("AMENT_PREFIX_PATH", "").split(os.pathsep) if p]
     return prefixes + ([sys.prefix] if sys.prefix not in prefixes else [])
 
 
 def package_prefixes() -> list[Path]:
-    """The ament prefixes (search_prefixes) whose resource index holds reactor_sim: a colcon install
-    (install/reactor_sim), an apt install (/opt/ros/jazzy), where ament_python puts the node executables
-    in <prefix>/lib/reactor_sim, or the venv."""
+    """
+    Return the ament prefixes (search_prefixes) whose resource index holds reactor_sim.
+
+    A colcon install (install/reactor_sim), an apt install (/opt/ros/jazzy), where ament_python puts the node
+    executables in <prefix>/lib/reactor_sim, or the venv.
+    """
     return [Path(prefix) for prefix in search_prefixes()
             if (Path(prefix) / "share" / "ament_index" / "resource_index" / "packages" / "reactor_sim").is_file()]
 
 
 def find_executable(name: str) -> str:
-    """A node executable of the installation this runner belongs to: <prefix>/lib/reactor_sim/<name> of the
-    ament prefix that holds this module, else the console script beside this Python (a venv), else the
-    first ament prefix that has it, else PATH."""
+    """
+    Return a node executable of the installation this runner belongs to.
+
+    <prefix>/lib/reactor_sim/<name> of the ament prefix that holds this module, else the console script beside this
+    Python (a venv), else the first ament prefix that has it, else PATH.
+    """
     here = Path(__file__).resolve()
     prefixes = package_prefixes()
     own = [prefix for prefix in prefixes if here.is_relative_to(prefix.resolve())]
@@ -61,7 +72,7 @@ def find_executable(name: str) -> str:
 
 
 def graph_environment(domain_id: int | None) -> dict:
-    """The children's environment: localhost discovery unless the user chose a range, the ament prefix."""
+    """Return the children's environment: localhost discovery unless the user chose a range, the ament prefix."""
     env = dict(os.environ)
     localhost_by_default(env)
     if domain_id is not None:
@@ -84,8 +95,11 @@ class NodeProcess:
     @classmethod
     def start(cls, command: list, env: dict, cwd=None, name: str | None = None,
               tied: bool = False) -> "NodeProcess":
-        """Start command (its first word an executable's name, found by find_executable, or a path); tied:
-        through the launcher that ends it when this process dies."""
+        """
+        Start command (its first word an executable's name, found by find_executable, or a path).
+
+        Tied: through the launcher that ends it when this process dies.
+        """
         command = list(command)
         if os.sep not in command[0]:
             command[0] = find_executable(command[0])
@@ -131,8 +145,11 @@ class NodeProcess:
 
 
 def stop_processes(processes: list[NodeProcess], grace_s: float = STOP_GRACE_S) -> list[str]:
-    """SIGINT to each one's group, then SIGTERM and SIGKILL after grace periods, and reap them. Returns the
-    names of those that did not stop on SIGINT."""
+    """
+    SIGINT to each one's group, then SIGTERM and SIGKILL after grace periods, and reap them.
+
+    Returns the names of those that did not stop on SIGINT.
+    """
     forced = []
     for sig, grace in ((signal.SIGINT, grace_s), (signal.SIGTERM, KILL_GRACE_S), (signal.SIGKILL, KILL_GRACE_S)):
         running = [p for p in processes if p.popen.poll() is None]

@@ -1,5 +1,7 @@
-"""Progress of a long command on stderr: done/total, rate and ETA, e.g.
-``run pid_setpoint  1840/4001 samples  412/s  ETA 5.2 s``.
+"""
+Progress of a long command on stderr.
+
+Done/total, rate and ETA, e.g. ``run pid_setpoint  1840/4001 samples  412/s  ETA 5.2 s``.
 
 On when stderr is a terminal (one line redrawn in place, at most every REDRAW_S), off otherwise unless asked:
 REACTOR_SIM_PROGRESS=1 turns it on anywhere (then a line at the start and one per tenth of the work),
@@ -38,8 +40,11 @@ def duration_text(seconds: float) -> str:
 
 
 class Progress:
-    """done/total of a unit of work with its rate and the ETA at that rate; update() with the count done so far,
-    finish() at the end (also on leaving a ``with`` block)."""
+    """
+    done/total of a unit of work with its rate and the ETA at that rate.
+
+    update() with the count done so far, finish() at the end (also on leaving a ``with`` block).
+    """
 
     def __init__(self, label: str, total: float, unit: str, stream=None, enabled: bool | None = None):
         self.label, self.total, self.unit = label, total, unit
@@ -83,8 +88,11 @@ class Progress:
             self.stream.flush()
 
     def finish(self) -> None:
-        """The last state (unless written already), and the line closed on a terminal (what follows starts on a
-        line of its own)."""
+        """
+        Write the last state (unless written already) and close the line on a terminal.
+
+        What follows starts on a line of its own.
+        """
         if self.enabled and (self.open or (not self.tty and self.written not in (None, self.done))):
             self.stream.write((CLEAR_LINE if self.tty else "") + self.line() + "\n")
             self.stream.flush()

@@ -1,4 +1,5 @@
-"""recorder node: writes the experiment's topics to a rosbag2 bag (reactor_sim.tools.bag), as published.
+"""
+recorder node: writes the experiment's topics to a rosbag2 bag (reactor_sim.tools.bag), as published.
 
 ROS parameters (reactor_control.loop.interface.RECORDER):
 - ``bag_dir`` (string, required): the new bag directory; an existing one is never overwritten;
@@ -64,9 +65,12 @@ def message_class(msgtype: str):
 
 
 def cdr_stamp_ns(data: bytes) -> int:
-    """The stamp of a serialized stamped message (header.stamp, or Clock.clock), in ns, without decoding it:
-    after the 4-byte CDR encapsulation header (byte 1: 1 little-endian, 0 big-endian) the first field of every
-    such type is builtin_interfaces/Time, int32 sec then uint32 nanosec."""
+    """
+    Return the stamp of a serialized stamped message (header.stamp, or Clock.clock), in ns, without decoding it.
+
+    After the 4-byte CDR encapsulation header (byte 1: 1 little-endian, 0 big-endian) the first field of every such type
+    is builtin_interfaces/Time, int32 sec then uint32 nanosec.
+    """
     sec, nanosec = STAMP_LE.unpack_from(data, 4) if data[1] & 1 else STAMP_BE.unpack_from(data, 4)
     return sec * 1_000_000_000 + nanosec
 
@@ -154,10 +158,13 @@ class Recorder(TableNode):
             event_callbacks=SubscriptionEventCallbacks(use_default_callbacks=False))
 
     def write(self, topic: str, log_time_ns: int, data: bytes) -> None:
-        """One message into the bag. The stamp rule: a sample's log time is its stamp; a stamp before the sim
-        time axis starts (negative, which an MCAP log time cannot be) is logged at the latest sample time seen
-        and counted (bad_stamps). A write that fails (disk full) stops the recording with an ERROR; the
-        recorder then exits 1 after closing what it can."""
+        """
+        One message into the bag.
+
+        The stamp rule: a sample's log time is its stamp; a stamp before the sim time axis starts (negative, which an
+        MCAP log time cannot be) is logged at the latest sample time seen and counted (bad_stamps). A write that fails
+        (disk full) stops the recording with an ERROR; the recorder then exits 1 after closing what it can.
+        """
         if self.write_error is not None:
             return
         try:
@@ -172,7 +179,7 @@ class Recorder(TableNode):
         self.received += 1
 
     def flush(self) -> None:
-        """The pending chunk to disk; a failure (disk full) stops the recording as a failed write does."""
+        """Write the pending chunk to disk; a failure (disk full) stops the recording as a failed write does."""
         if self.write_error is None:
             try:
                 self.bag.flush()
@@ -197,13 +204,16 @@ class Recorder(TableNode):
         return self._pending + [t for t, s in self._subscriptions_by_topic.items() if s.get_publisher_count() == 0]
 
     def recorded_until_ns(self) -> int:
-        """The latest sample time every sample topic that has sent anything has reached (-1 before any)."""
+        """Return the latest sample time every sample topic that has sent anything has reached (-1 before any)."""
         return min(self.latest_stamp.values(), default=-1)
 
     def publish_status(self, force: bool = False) -> None:
-        """On `/diagnostics`: OK once every topic has a matched publisher (the runner may start then), else WARN;
-        value recorded_until_ns says how far the bag has every sample topic (the runner may stop the graph once
-        it reaches the last sample)."""
+        """
+        On `/diagnostics`.
+
+        OK once every topic has a matched publisher (the runner may start then), else WARN; value recorded_until_ns says
+        how far the bag has every sample topic (the runner may stop the graph once it reaches the last sample).
+        """
         unmatched = self.unmatched()
         status = ((DiagnosticStatus.ERROR, self.write_error) if self.write_error else
                   (DiagnosticStatus.WARN, f"waiting for publishers on {', '.join(unmatched)}") if unmatched else
@@ -231,8 +241,11 @@ class Recorder(TableNode):
 
 
 def record(node_options: dict) -> int:
-    """Run a Recorder until SIGINT/SIGTERM, then write the messages still arriving (until 0.3 s pass without
-    one, at most 4 s) and close the bag."""
+    """
+    Run a Recorder until SIGINT/SIGTERM, then write the messages still arriving and close the bag.
+
+    Messages are written until 0.3 s pass without one, at most 4 s.
+    """
     stop = []
     previous = {sig: signal.signal(sig, lambda number, frame: stop.append(number))
                 for sig in (signal.SIGINT, signal.SIGTERM)}

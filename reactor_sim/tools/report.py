@@ -1,4 +1,5 @@
-"""What the commands print and write about a run: metrics (text, JSON), the thesis table, CSV, plots.
+"""
+What the commands print and write about a run: metrics (text, JSON), the thesis table, CSV, plots.
 
 `simulate`, `run`, `analyze` and `reproduce` print through these, so they print the same thing for the
 same experiment.
@@ -54,7 +55,7 @@ def write_csv(path, result) -> None:
 
 
 def plot_runs(path, runs, title: str) -> None:
-    """y and ys (top) and u (bottom) against t, one curve per (label, t, ys, y, u) run."""
+    """Plot y and ys (top) and u (bottom) against t, one curve per (label, t, ys, y, u) run."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -78,7 +79,7 @@ def plot_runs(path, runs, title: str) -> None:
 
 
 def format_table(title: str, keys, rows) -> str:
-    """The thesis' table with our figure and the difference beside each of its figures."""
+    """Return the thesis' table with our figure and the difference beside each of its figures."""
     header = f"{'Controller':<11}" + "".join(f"{k + ' thesis':>14}{k + ' ours':>12}{'Δ%':>8}" for k in keys)
     lines, notes = [title, header, "-" * len(header)], []
     for row in rows:

@@ -1,4 +1,5 @@
-"""The node graph of one experiment run, along the lockstep protocol (docs/architecture.md).
+"""
+The node graph of one experiment run, along the lockstep protocol (docs/architecture.md).
 
 Graph.run: start each node as a process in its own session, tied to the runner, with the experiment's
 parameters (node_arguments; the plant with running = false), wait until the monitor sees every writer
@@ -118,8 +119,12 @@ class Graph:
         self.supervisor.start(commands, env)
 
     def restart_command(self, name: str) -> tuple[list, str]:
-        """A respawned node's command; a controller starts from the last u on control_input (Controller.track at
-        the plant's current sample, so its first output continues from that u: bumpless)."""
+        """
+        Return a respawned node's command.
+
+        A controller starts from the last u on control_input (Controller.track at the plant's current sample, so its
+        first output continues from that u: bumpless).
+        """
         if name == "controller" and self.executor is not None:
             self.monitor.drain_control_input(self.executor)
         self.monitor.restarting(name)
@@ -139,9 +144,13 @@ class Graph:
         return self.monitor.complete(self.supervisor.respawns)
 
     def run(self, on_collected=None) -> Samples:
-        """Start, connect, run to the end, stop the children; raises RunError, or returns the samples.
-        on_collected(graph), if given, writes the results once the children are stopped and the bag checked,
-        before the runner's own node is torn down (which Fast DDS may never finish: see tear_down)."""
+        """
+        Start, connect, run to the end, stop the children.
+
+        Raises RunError, or returns the samples. on_collected(graph), if given, writes the results once the children are
+        stopped and the bag checked, before the runner's own node is torn down (which Fast DDS may never finish: see
+        tear_down).
+        """
         import rclpy
         from rclpy.experimental import EventsExecutor
         from rclpy.signals import SignalHandlerOptions
@@ -190,9 +199,12 @@ class Graph:
                 self.supervisor.release_reaper()
 
     def tear_down(self, executor, node, context) -> None:
-        """The runner's own executor, node and context, in a thread given TEARDOWN_S: node.destroy_node() can
-        block for ever in Fast DDS (eProsima/Fast-DDS issue 6502; seen at load 20-75). Past the deadline the
-        thread is abandoned (``teardown_abandoned``): the command ends its process without waiting for it."""
+        """
+        Tear down the runner's own executor, node and context, in a thread given TEARDOWN_S.
+
+        node.destroy_node() can block for ever in Fast DDS (eProsima/Fast-DDS issue 6502; seen at load 20-75). Past the
+        deadline the thread is abandoned (``teardown_abandoned``): the command ends its process without waiting for it.
+        """
         import rclpy
 
         def tear() -> None:
@@ -247,9 +259,13 @@ class Graph:
             raise RunError(f"the plant refused to start: {future.result().results[0].reason}")
 
     def wait_until_complete(self, executor, progress=None) -> None:
-        """Collect until the run is complete (the temperature samples in, on ``progress``); an alarm, a real-time
-        run past its end, or (lockstep) a topic whose publisher is gone end it with RunError. Lockstep waits for a slow
-        node however long (sim time does not depend on wall time), saying so when the loop stalls."""
+        """
+        Collect until the run is complete (the temperature samples in, on ``progress``).
+
+        An alarm, a real-time run past its end, or (lockstep) a topic whose publisher is gone end it with RunError.
+        Lockstep waits for a slow node however long (sim time does not depend on wall time), saying so when the loop
+        stalls.
+        """
         wall_limit = None if self.mode == "lockstep" else \
             time.monotonic() + self.experiment.duration / self.experiment.real_time_factor + 30.0
         while not self.complete():
@@ -266,14 +282,20 @@ class Graph:
                 self.report_a_stall(self.stalled_at(sum(self.monitor.received.values())))
 
     def gone_after_s(self) -> float:
-        """How long a collected topic may have no matched publisher before its node counts as gone: the plant's
-        controller_timeout (the same rule as the plant's for its inputs)."""
+        """
+        How long a collected topic may have no matched publisher before its node counts as gone.
+
+        The plant's controller_timeout (the same rule as the plant's for its inputs).
+        """
         return float(self.parameters.get(self.experiment.plant_node, {}).get(
             "controller_timeout", interface.parameter("plant", "controller_timeout").default))
 
     def check_publishers_present(self) -> None:
-        """Lockstep: a topic still missing samples whose publisher has been unmatched for gone_after_s (its node
-        left the graph; a dead process is the supervisor's) ends the run, naming it and where it stopped."""
+        """
+        Lockstep: end the run on a topic still missing samples whose publisher has been unmatched for gone_after_s.
+
+        Its node left the graph (a dead process is the supervisor's); the error names the topic and where it stopped.
+        """
         now = time.monotonic()
         unmatched = set(self.monitor.unmatched(self.monitor.missing(self.supervisor.respawns)))
         for topic in list(self.unmatched_since):
@@ -295,8 +317,11 @@ class Graph:
         return self.progress_since
 
     def report_a_stall(self, since: float | None, waiting_for: str = "the loop") -> None:
-        """Lockstep: say once per stall (no progress for STALL_REPORT_S) that the run waits, naming the stopped
-        node processes (SIGSTOP, a debugger); and when it moves again."""
+        """
+        Lockstep: say once per stall (no progress for STALL_REPORT_S) that the run waits, and when it moves again.
+
+        The line names the stopped node processes (SIGSTOP, a debugger).
+        """
         if since is None:
             if self.stall_reported is not None:
                 print(f"reactor-sim run: {waiting_for} advances again after "
@@ -311,8 +336,11 @@ class Graph:
                   + (f"; stopped process(es): {', '.join(stopped)}" if stopped else ""), file=sys.stderr, flush=True)
 
     def wait_for_recorder(self, executor) -> None:
-        """Let a recorder that lags behind the graph write every sample topic up to the last sample. Lockstep:
-        as long as the recorder lives (a stopped one is named); real time: at most RECORDER_CATCH_UP_S."""
+        """
+        Let a recorder that lags behind the graph write every sample topic up to the last sample.
+
+        Lockstep: as long as the recorder lives (a stopped one is named); real time: at most RECORDER_CATCH_UP_S.
+        """
         last_stamp = sample_stamp_ns(self.experiment.steps, self.experiment.h)
         deadline = time.monotonic() + RECORDER_CATCH_UP_S
         idle = None
@@ -335,8 +363,11 @@ class Graph:
                 return
 
     def recorder_idle_since(self, stalled_since, idle):
-        """(since when, CPU seconds then) the stalled recorder has been awake and idle (it used less than
-        IDLE_CPU_SHARE of a core), or None: a slow recorder uses CPU, a stopped one is waited for."""
+        """
+        (since when, CPU seconds then) the stalled recorder has been awake and idle, or None.
+
+        Idle: it used less than IDLE_CPU_SHARE of a core; a slow recorder uses CPU, a stopped one is waited for.
+        """
         cpu = self.supervisor.cpu_seconds("recorder")
         now = time.monotonic()
         if stalled_since is None or cpu is None or self.supervisor.stopped().count("recorder"):
@@ -358,7 +389,7 @@ class Graph:
                 return
 
     def check_the_bag(self) -> None:
-        """A recorder that failed, or a bag without metadata, is a fault of the run."""
+        """Count a recorder that failed, or a bag without metadata, as a fault of the run."""
         code = self.supervisor.returncode("recorder")
         if code != 0:
             self.faults.append(f"the recorder exited with code {code}: the bag is incomplete")
@@ -366,10 +397,14 @@ class Graph:
             self.faults.append(f"the bag {self.bag} has no metadata.yaml")
 
     def poll(self, executor) -> None:
-        """Run the monitor's callbacks, then the checks of the run. Lockstep: every LOCKSTEP_POLL_S, all the
-        callbacks ready by then in one go; waking for each message, and checking after each, doubled the
-        monitor's CPU per sample on a graph that is CPU-bound on 2 cores (the monitor only observes: nothing
-        waits for it). Real time: at each message, so that the arrival times it notes are the messages'."""
+        """
+        Run the monitor's callbacks, then the checks of the run.
+
+        Lockstep: every LOCKSTEP_POLL_S, all the callbacks ready by then in one go; waking for each message, and
+        checking after each, doubled the monitor's CPU per sample on a graph that is CPU-bound on 2 cores (the monitor
+        only observes: nothing waits for it). Real time: at each message, so that the arrival times it notes are the
+        messages'.
+        """
         if self.mode == "lockstep":
             time.sleep(LOCKSTEP_POLL_S)
             self.monitor.take_ready(executor)

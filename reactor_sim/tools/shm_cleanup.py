@@ -1,4 +1,5 @@
-"""Reclaim the Fast DDS shared-memory files of dead processes (issue 11, case 11).
+"""
+Reclaim the Fast DDS shared-memory files of dead processes (issue 11, case 11).
 
 With its shared-memory transport (used when discovery reaches beyond localhost, e.g.
 ROS_AUTOMATIC_DISCOVERY_RANGE=SUBNET) every Fast DDS participant creates files in /dev/shm: segments
@@ -83,13 +84,13 @@ def _reclaim_orphan_ports(directory: Path) -> list[str]:
 
 
 def start_reaper() -> subprocess.Popen:
-    """The reaper of this process's node processes (its stdin: the pipe to write their pids to)."""
+    """Return the reaper of this process's node processes (its stdin: the pipe to write their pids to)."""
     return subprocess.Popen([sys.executable, "-m", "reactor_sim.tools.shm_cleanup"], stdin=subprocess.PIPE,
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
 
 
 def alive(pid: int) -> bool:
-    """pid is a living process (a zombie, whose parent has not reaped it, is not)."""
+    """Whether pid is a living process (a zombie, whose parent has not reaped it, is not)."""
     try:
         state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
     except (OSError, IndexError):
@@ -98,8 +99,11 @@ def alive(pid: int) -> bool:
 
 
 def reap(pids: list[int], directory=SHM_DIR) -> list[str]:
-    """Wait for pids to end (at most REAP_GRACE_S, then SIGKILL to their groups), then reclaim the files of
-    the dead, orphan port queues included (once they are ORPHAN_AGE_S old)."""
+    """
+    Wait for pids to end, then reclaim the files of the dead, orphan port queues included.
+
+    Waits at most REAP_GRACE_S, then SIGKILL to their groups; orphan port queues once they are ORPHAN_AGE_S old.
+    """
     deadline = time.monotonic() + REAP_GRACE_S
     while any(alive(pid) for pid in pids) and time.monotonic() < deadline:
         time.sleep(0.1)
@@ -112,7 +116,7 @@ def reap(pids: list[int], directory=SHM_DIR) -> list[str]:
 
 
 def main() -> int:
-    """The reaper: pids from stdin, one a line, until EOF; then reap them."""
+    """Return the reaper: pids from stdin, one a line, until EOF; then reap them."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)   # a Ctrl-C meant for the runner
     pids = [int(line) for line in sys.stdin if line.strip().isdigit()]
     reap(pids)

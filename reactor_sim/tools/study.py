@@ -1,5 +1,8 @@
-"""A Monte Carlo study of one experiment on an engine (tools/dask_engine.py): chunks of sampled plants as tasks,
-merged in order; and the checks a study's inputs get before any work."""
+"""
+A Monte Carlo study of one experiment on an engine (tools/dask_engine.py).
+
+Chunks of sampled plants as tasks, merged in order; and the checks a study's inputs get before any work.
+"""
 from __future__ import annotations
 
 import math
@@ -17,7 +20,8 @@ MAX_SAMPLES = 100_000
 
 def run_study(engine, experiment, gains, controller_type: str, samples: int, chunk_size: int = DEFAULT_CHUNK,
               temperature_limit: float = DIVERGENCE_LIMIT, progress=None) -> montecarlo.ChunkResult:
-    """Plants 0..samples-1 of ``experiment`` (its realism) with ``gains``; every run's figures, in sample order.
+    """
+    Plants 0..samples-1 of ``experiment`` (its realism) with ``gains``; every run's figures, in sample order.
 
     The chunks are fixed by ``chunk_size`` alone, so the result does not depend on the engine or its workers.
     """
@@ -29,7 +33,7 @@ def run_study(engine, experiment, gains, controller_type: str, samples: int, chu
 
 
 def temperature_limit_of(experiment) -> float:
-    """The experiment's graph.safety_limit (the plant's alarm), 1e7 as the thesis code when not set."""
+    """Return the experiment's graph.safety_limit (the plant's alarm), 1e7 as the thesis code when not set."""
     limit = experiment.graph.get("safety_limit", DIVERGENCE_LIMIT)
     return float(limit) if math.isfinite(float(limit)) else DIVERGENCE_LIMIT
 
@@ -40,10 +44,13 @@ def check_temperature_limit(limit: float) -> None:
 
 
 def initial_temperature_error(experiment, temperature_limit: float = DIVERGENCE_LIMIT) -> str | None:
-    """Why the experiment's sampled plants cannot all start, or None: the range T(0) ± the largest deviation of
-    ``realism.uncertainty.initial_state.T`` must stay out of the Arrhenius law's singular band
-    (model.arrhenius_singular_band) and within ``temperature_limit`` (a plant starting beyond it is unsafe
-    before the controller acts)."""
+    """
+    Why the experiment's sampled plants cannot all start, or None.
+
+    The range T(0) ± the largest deviation of ``realism.uncertainty.initial_state.T`` must stay out of the Arrhenius
+    law's singular band (model.arrhenius_singular_band) and within ``temperature_limit`` (a plant starting beyond it is
+    unsafe before the controller acts).
+    """
     spread = experiment.realism.uncertainty.get("initial_state.T")
     if spread is None:
         return None

@@ -10,6 +10,7 @@ CONTROLLER_LABELS = {"tdof_npid": "TDOF-NPID", "npid": "NPID", "pid": "PID"}
 
 class ThesisTest(NamedTuple):
     """One of the thesis' two tests: its table, the metrics the table compares, and its figure."""
+
     table: str
     metrics: tuple[str, ...]
     figure: str
@@ -25,7 +26,7 @@ TESTS = {
 
 
 def config_dir() -> Path:
-    """The installed share/reactor_sim/config, or the source tree's config/ (editable installs)."""
+    """Return the installed share/reactor_sim/config, or the source tree's config/ (editable installs)."""
     source = Path(__file__).resolve().parents[2] / "config"
     if source.is_dir():
         return source
@@ -39,5 +40,5 @@ def thesis_experiment_path(controller_type: str, test: str) -> Path:
 
 
 def thesis_experiment_paths(controller_type: str) -> list[Path]:
-    """The controller's experiments of both tests, in the order of TESTS."""
+    """Return the controller's experiments of both tests, in the order of TESTS."""
     return [thesis_experiment_path(controller_type, test) for test in TESTS]

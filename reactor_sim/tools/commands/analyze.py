@@ -1,4 +1,5 @@
-"""`reactor-sim analyze DIR... [--json] [--plot FILE.png]`: the experiment's metrics from recorded bags.
+"""
+`reactor-sim analyze DIR... [--json] [--plot FILE.png]`: the experiment's metrics from recorded bags.
 
 Each bag's temperature y, setpoint ys and control_input u are matched by header stamp on the sim-time axis
 (reactor_sim.tools.bag.read_run) and evaluated with reactor_control.loop.experiment.evaluate, as `simulate` does, and

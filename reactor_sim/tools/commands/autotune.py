@@ -1,4 +1,5 @@
-"""`reactor-sim autotune`: offline relay test on the model → Ku, Pu → PID gains by a Tyreus-Luyben rule.
+"""
+`reactor-sim autotune`: offline relay test on the model → Ku, Pu → PID gains by a Tyreus-Luyben rule.
 
 Prints Ku, Pu, the rule with its factor and the gains, and the gains' metrics on the thesis' PID tests;
 ``--params-out`` writes a controller-node params file. The relay test runs on the model (offline);

@@ -1,5 +1,7 @@
-"""`reactor-sim fleet A.yaml B.yaml ...`: several experiments through the node graph at once, each loop in its
-namespace on one ROS domain (issue 19).
+"""
+`reactor-sim fleet A.yaml B.yaml ...`.
+
+Several experiments through the node graph at once, each loop in its namespace on one ROS domain (issue 19).
 
 Each loop is one `reactor-sim run` of its own (reactor_sim.tools.fleet starts them together and collects what each
 reports); so every loop is checked, started, stopped and reported as a single run is. Discovery: a fleet too large

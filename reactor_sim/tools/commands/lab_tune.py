@@ -1,4 +1,5 @@
-"""`reactor-sim lab-tune EXPERIMENT.yaml relay|pso`: tuning on the Temperature Control Lab's emulator.
+"""
+`reactor-sim lab-tune EXPERIMENT.yaml relay|pso`: tuning on the Temperature Control Lab's emulator.
 
 The experiment names the lab (its `tclab:` section) and the loop; `relay` runs the relay test on the lockstep
 emulator at the experiment's final setpoint (Ku, Pu) and gives PID gains by a Tyreus-Luyben rule; `pso`
@@ -62,8 +63,11 @@ def recorded_run(path: str):
 
 
 def step_figures(experiment, lab: LabSettings, gains: Gains, model=None) -> dict:
-    """Overshoot above the final setpoint (°C) and the settling time within ±band·|final| (s) on the emulator
-    (or the fitted model)."""
+    """
+    Overshoot above the final setpoint (°C) and the settling time within ±band·|final| (s).
+
+    On the emulator (or the fitted model).
+    """
     run = closed_loop(experiment, lab, gains, model=model)
     final = float(run.ys[-1])
     width = experiment.band * abs(final)

@@ -1,4 +1,5 @@
-"""`reactor-sim montecarlo E.yaml... --samples N --seed S`: the experiments over N sampled plants.
+"""
+`reactor-sim montecarlo E.yaml... --samples N --seed S`: the experiments over N sampled plants.
 
 Each experiment's `realism` section says what varies (model constants, initial state, sensor noise, valve);
 plant i draws from (seed, i) alone. Prints, per experiment, p5/p50/p95/worst of its thesis metrics (setpoint:
@@ -58,7 +59,7 @@ def add_arguments(parser) -> None:
 
 
 def _check(args) -> dask_engine.Connection:
-    """The options checked before any work (UserError, exit 2); the engine's connection."""
+    """Return the options checked before any work (UserError, exit 2); the engine's connection."""
     if not 1 <= args.samples <= MAX_SAMPLES:
         raise UserError(f"--samples must be in [1, {MAX_SAMPLES}] (every run's figures and coarse trajectory are "
                         f"kept, ~3.3 KB a plant), got {args.samples}")
@@ -82,7 +83,7 @@ def _check(args) -> dask_engine.Connection:
 
 
 def study_experiments(args):
-    """The experiments (seed overridden by --seed) with their controller (from --params or the file)."""
+    """Return the experiments (seed overridden by --seed) with their controller (from --params or the file)."""
     controller = load_controller_params(args.params) if args.params else None
     studied = []
     for path in args.experiments:
@@ -243,8 +244,11 @@ def plot(directory, report) -> list[str]:
 
 
 def strict_json(value, notes: dict, path: str = ""):
-    """``value`` with every non-finite number replaced by null (JSON has none: JSON.parse refuses NaN and
-    Infinity), each recorded in ``notes`` under its path ("gains.sigma": "inf")."""
+    """
+    Return ``value`` with every non-finite number replaced by null, each recorded in ``notes``.
+
+    JSON has none: JSON.parse refuses NaN and Infinity; ``notes`` holds each under its path ("gains.sigma": "inf").
+    """
     if isinstance(value, dict):
         return {key: strict_json(item, notes, f"{path}.{key}" if path else str(key)) for key, item in value.items()}
     if isinstance(value, (list, tuple)):

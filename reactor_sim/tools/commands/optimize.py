@@ -62,7 +62,7 @@ def summary(operation, check=None) -> dict:
 
 
 def limit_warnings(jacket, check, t_max) -> list[str]:
-    """The jacket's T limit holds at the collocation points only: the plant's RK4 between them may exceed it."""
+    """Warn that the jacket's T limit holds at the collocation points only: the plant's RK4 between may exceed it."""
     peak = float(check[:, 2].max())
     if t_max is None or peak <= t_max:
         return []

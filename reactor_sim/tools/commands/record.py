@@ -1,4 +1,5 @@
-"""`reactor-sim record DIR [--topics ...] [--namespace NS] [--experiment FILE]`: the recorder, standalone.
+"""
+`reactor-sim record DIR [--topics ...] [--namespace NS] [--experiment FILE]`: the recorder, standalone.
 
 Records until Ctrl-C or SIGTERM, then closes the bag (reactor_sim.tools.recorder).
 """

@@ -1,4 +1,5 @@
-"""`reactor-sim replay DIR [--rate R] [--clock] [--namespace NS]`: publish a bag's topics with their timing.
+"""
+`reactor-sim replay DIR [--rate R] [--clock] [--namespace NS]`: publish a bag's topics with their timing.
 
 Messages go out as recorded (the CDR bytes), at their log times scaled by 1/R of wall time; at the end the
 replay waits (at most 10 s) until reliable subscribers have acknowledged every message. With --clock
@@ -35,7 +36,7 @@ def add_arguments(parser) -> None:
 
 
 def recorded_namespace(reader) -> str:
-    """The experiment's namespace stored in the bag, else the namespace all recorded topics share."""
+    """Return the experiment's namespace stored in the bag, else the namespace all recorded topics share."""
     text = custom_data(reader).get(EXPERIMENT_KEY)
     if text:
         try:
@@ -48,8 +49,11 @@ def recorded_namespace(reader) -> str:
 
 
 def renamed(topic: str, old: str, new: str) -> str:
-    """topic of the recorded namespace old ('' for the root one) in namespace new; the graph-wide topics
-    (/diagnostics, shared by every loop, /rosout, /parameter_events) stay."""
+    """
+    Return topic of the recorded namespace old ('' for the root one) in namespace new.
+
+    The graph-wide topics (/diagnostics, shared by every loop, /rosout, /parameter_events) stay.
+    """
     if topic in GRAPH_WIDE_TOPICS:
         return topic
     if not old:
@@ -60,7 +64,7 @@ def renamed(topic: str, old: str, new: str) -> str:
 
 
 def replay_qos(connection):
-    """The recorded publisher's reliability and durability, else the graph's QoS of the topic, else reliable."""
+    """Return the recorded publisher's reliability and durability, else the graph's QoS of the topic, else reliable."""
     from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
     from reactor_sim.ros.qos import HISTORY_DEPTH, TOPIC_QOS
@@ -79,7 +83,7 @@ def replay_qos(connection):
 
 
 def clock_qos():
-    """The replay's own clock: reliable and deep, so a subscriber lagging behind misses no tick."""
+    """Return the replay's own clock: reliable and deep, so a subscriber lagging behind misses no tick."""
     from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 
     from reactor_sim.ros.qos import HISTORY_DEPTH
@@ -88,8 +92,11 @@ def clock_qos():
 
 
 def wait_for_subscribers(publishers, minimum: int, timeout: float) -> None:
-    """Until every publisher is matched with at least minimum subscribers and the matches have not changed for
-    SETTLE_S (the graph's subscribers are discovered), or timeout s of wall time."""
+    """
+    Wait until every publisher is matched with at least minimum subscribers, or timeout s of wall time.
+
+    The matches must also not have changed for SETTLE_S (the graph's subscribers are discovered).
+    """
     deadline = time.monotonic() + max(0.0, timeout)
     counts, since = None, time.monotonic()
     while time.monotonic() < deadline:

@@ -1,4 +1,5 @@
-"""`reactor-sim reproduce [--out DIR] [--json] [--graph]`: the thesis' comparison of the three controllers.
+"""
+`reactor-sim reproduce [--out DIR] [--json] [--graph]`: the thesis' comparison of the three controllers.
 
 Runs the six experiments of config/ (setpoint 25 → 50 °C and d = 1 at 50 °C, PID-TL / NPID / TDOF-NPID with
 the Table 5.3 gains), prints Tables 5.4 and 5.5 with the thesis' figures beside ours, and writes the

@@ -1,4 +1,5 @@
-"""`reactor-sim run EXPERIMENT.yaml`: the experiment through the ROS 2 node graph, one process per node.
+"""
+`reactor-sim run EXPERIMENT.yaml`: the experiment through the ROS 2 node graph, one process per node.
 
 The runner (no ROS launch needed) loads the experiment file that `reactor-sim simulate` reads, runs it in
 the graph (reactor_sim.tools.runner.Graph: the nodes in the experiment's namespace, connected, the plant
@@ -155,8 +156,11 @@ def main(args) -> int:
 
 
 def missing_samples(samples: Samples, full_record: bool, lab: bool = False) -> list[str]:
-    """A fault for each collected signal with samples that never arrived (NaN after the gap filling): the
-    metrics or the CSV would hold them as NaN (the lab, ``lab``, has no concentrations)."""
+    """
+    Return a fault for each collected signal with samples that never arrived (NaN after the gap filling).
+
+    The metrics or the CSV would hold them as NaN (the lab, ``lab``, has no concentrations).
+    """
     columns = {"true_temperature": samples.y, "setpoint": samples.ys, "control_input": samples.u}
     if full_record:
         columns.update(disturbance=samples.d, controller_state=samples.u_raw)

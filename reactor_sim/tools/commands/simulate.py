@@ -1,4 +1,5 @@
-"""`reactor-sim simulate EXPERIMENT.yaml [--json] [--csv FILE] [--plot FILE.png]`: the offline closed loop.
+"""
+`reactor-sim simulate EXPERIMENT.yaml [--json] [--csv FILE] [--plot FILE.png]`: the offline closed loop.
 
 The loop the experiment describes: the controller over lanes (reactor_control.loop.simulate), the cascade's outer
 loop around it (cascade_simulation.py) or the NMPC in its place (nmpc_simulation.py), as `run` runs the graph. A
@@ -29,7 +30,7 @@ EXIT_INCOMPLETE = 5
 
 
 def offline_run(experiment):
-    """(result, faults) of the experiment's loop: plain, cascade or NMPC; faults name NMPC fallbacks."""
+    """Return (result, faults) of the experiment's loop: plain, cascade or NMPC; faults name NMPC fallbacks."""
     if experiment.cascade is not None:
         return run_cascade(experiment), []
     if experiment.nmpc is not None:

@@ -1,4 +1,5 @@
-"""`reactor-sim tune`: PSO tuning of NPID / TDOF-NPID on the model (thesis 4.4, Table 5.2).
+"""
+`reactor-sim tune`: PSO tuning of NPID / TDOF-NPID on the model (thesis 4.4, Table 5.2).
 
 The swarm is simulated as one batch per iteration and experiment with the core's Controller. Progress:
 one line per iteration on stderr. Result: the gains, their metrics on both thesis experiments beside the
@@ -182,8 +183,11 @@ def tune(args, log=None) -> dict:
 
 
 def check_seeds(args) -> None:
-    """Resolve the tuning and held-out seeds (defaults: the files' realism.seed + 1 and realism.seed) and refuse
-    them equal, before any work."""
+    """
+    Resolve the tuning and held-out seeds and refuse them equal, before any work.
+
+    Defaults: the files' realism.seed + 1 and realism.seed.
+    """
     for option, value in (("--scenario-seed", args.scenario_seed), ("--holdout-seed", args.holdout_seed)):
         if value is not None and value < 0:
             raise UserError(f"{option} must be >= 0, got {value}")
@@ -272,7 +276,7 @@ def _tune(args, log, mapper=None) -> dict:
 
 
 def thesis_comparison(controller_type: str, gains: dict) -> dict:
-    """The gains' metrics on the thesis' two tests, the thesis' row and the bang-bang bound."""
+    """Return the gains' metrics on the thesis' two tests, the thesis' row and the bang-bang bound."""
     report = {}
     for path in thesis_experiment_paths(controller_type):
         experiment = load_experiment(path)
@@ -344,7 +348,7 @@ def _cell(values: dict, q: str) -> str:
 
 
 def command_line(args, report: dict) -> str:
-    """The `reactor-sim tune` command that reproduces this run (every option that shapes the result)."""
+    """Return the `reactor-sim tune` command that reproduces this run (every option that shapes the result)."""
     words = ["reactor-sim", "tune", "--controller", args.controller, *(["--table-5-2"] if args.table_5_2 else []),
              "--seed", str(args.seed), "--swarm",
              str(args.swarm), "--iterations", str(args.iterations), "--w", f"{args.w:g}"]
