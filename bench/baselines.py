@@ -1,4 +1,5 @@
-"""Baselines of the benchmarks, NOT the package's code: the loops the compiled closed loop is measured against.
+"""
+Baselines of the benchmarks, NOT the package's code: the loops the compiled closed loop is measured against.
 
 1. ``numpy_batch_run``: a faithful copy of the numpy-broadcast batch path the package had before the
    compiled core (main at commit 7c2e3ff: reactor_sim/plant/model.py rk4_step/derivatives,
@@ -93,7 +94,7 @@ class _NumpyBatchController:
 
 
 def numpy_batch_run(experiment, gains, controller_type):
-    """main's closed_loop over a gain batch: (y (n, K), u (n, K), diverged (n,))."""
+    """Run main's closed_loop over a gain batch: (y (n, K), u (n, K), diverged (n,))."""
     h = experiment.h
     t = sample_times(h, experiment.duration)
     ys = np.asarray(experiment.setpoint(t), dtype=float)
@@ -121,7 +122,8 @@ def numpy_batch_run(experiment, gains, controller_type):
 # --- 2. plain Python floats, and the same loop compiled: the compiled limit ---------------------------------
 
 def float_loop(ys, ds, c_a, c_b, temperature, integral, h, plant, law, y_out, u_out):
-    """The closed loop of one gain set, one sample at a time in scalars; y_k, u_k into y_out, u_out; diverged.
+    """
+    Run the closed loop of one gain set, one sample at a time in scalars; y_k, u_k into y_out, u_out; diverged.
 
     ``plant`` = (a10, a20, e1, e2, r, γ1, γ2, α1, α2, β1, β2, offset added to T inside exp), ``law`` = (Kp, Ki,
     Kd, α, β, Tf, σ, clamping 1.0/0.0). Run as it is on lists of floats (plain Python) or compiled by numba

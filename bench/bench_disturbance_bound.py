@@ -1,4 +1,5 @@
-"""The least M_peak any controller can reach in the disturbance test when it first acts t seconds after the step.
+"""
+The least M_peak any controller can reach in the disturbance test when it first acts t seconds after the step.
 
 `python bench/bench_disturbance_bound.py [--samples 2000]`: on the plants of config/realistic_tdof_npid_disturbance.yaml
 (UA shared ±10 %, valve lag 0.5 s, seed 0), the loop at rest at its steady input until t, then the valve commanded
@@ -38,7 +39,7 @@ def peak_after_shutting(plant, start_u: float, shut_at: float, d: float, lag: fl
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(description=__doc__.strip().splitlines()[0])
     parser.add_argument("--samples", type=int, default=2000)
     args = parser.parse_args()
     experiment = load_experiment(CONFIG)

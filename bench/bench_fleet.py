@@ -1,5 +1,7 @@
-"""Many loops at once on one host and one domain, beside CPU-burning processes (issue 19): every run must
-complete and equal its offline trajectory.
+"""
+Many loops at once on one host and one domain, beside CPU-burning processes (issue 19).
+
+Every run must complete and equal its offline trajectory.
 
     /work/bin/isolated python bench/bench_fleet.py --loops 16 --burners 2                # reactor-sim fleet --copies 16
     /work/bin/isolated python bench/bench_fleet.py --loops 10 --burners 2 --independent  # ten `reactor-sim run` at once
@@ -33,7 +35,7 @@ BURNER = "while True: pass"
 
 
 def main() -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(description=__doc__.strip().splitlines()[0])
     parser.add_argument("--experiment", default=str(ROOT / "config" / "pid_setpoint.yaml"))
     parser.add_argument("--loops", type=int, default=16)
     parser.add_argument("--burners", type=int, default=2)

@@ -1,4 +1,5 @@
-"""Benchmark of the node graph, measured in one run on this machine:
+"""
+Benchmark of the node graph, measured in one run on this machine.
 
 1. the ceiling: round trips per second of a bare rclpy ping-pong between two processes (JointState,
    the graph's sample QoS), once with SingleThreadedExecutor and, before each lockstep run, with EventsExecutor on
@@ -41,7 +42,7 @@ def executor_class(name: str):
 
 
 def endpoints(node, topic_out: str, topic_in: str, callback):
-    """A JointState publisher and subscription with the graph's sample QoS."""
+    """Return a JointState publisher and subscription with the graph's sample QoS."""
     from sensor_msgs.msg import JointState
 
     from reactor_sim.ros.qos import SAMPLE_QOS
@@ -52,8 +53,12 @@ def endpoints(node, topic_out: str, topic_in: str, callback):
 
 
 def pong(round_trips: int, executor_name: str) -> None:
-    """The echoing side of the ping-pong: answers every `ping` on `pong` with the same message, until it has
-    answered the last timed one (position round_trips − 1; warm-up pings carry −1, however many were sent)."""
+    """
+    Run the echoing side of the ping-pong.
+
+    Answers every `ping` on `pong` with the same message, until it has answered the last timed one (position round_trips
+    − 1; warm-up pings carry −1, however many were sent).
+    """
     import rclpy
     from sensor_msgs.msg import JointState
 
@@ -204,7 +209,7 @@ def graph_run(experiment, mode: str, namespace: str, domain_id: int):
 
 
 def main() -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(description=__doc__.strip().splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="shorter runs (ping-pong 2000, real time 5 s)")
     parser.add_argument("--domain-id", type=int, default=DEFAULT_DOMAIN_ID)
     parser.add_argument("--experiment", default=str(ROOT / "config" / "pid_setpoint.yaml"))

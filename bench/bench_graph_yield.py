@@ -1,5 +1,8 @@
-"""The yield experiments of issue 13 through the node graph in lockstep for their whole batch hour (72 001
-samples each), all three at once, each compared with its offline run sample by sample:
+"""
+The yield experiments of issue 13 through the node graph in lockstep, each compared with its offline run.
+
+All three at once, for their whole batch hour (72 001 samples each), each compared with its offline run sample by
+sample:
 
     python bench/bench_graph_yield.py [--domain-id N]
 
@@ -42,7 +45,7 @@ def read_csv(path: Path) -> dict:
 
 
 def main() -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(description=__doc__.strip().splitlines()[0])
     parser.add_argument("--domain-id", type=int, default=31)
     args = parser.parse_args()
     env = dict(os.environ, ROS_DOMAIN_ID=str(args.domain_id),

@@ -1,8 +1,10 @@
-"""Monte Carlo throughput (plant-steps/s) on the Dask engine with 1 and 2 workers, in one run, against the same
-chunks simulated in this process with no Dask at all (the strongest honest alternative: no scheduling, no
-pickling), and optionally the wall time of the README's 10 000-plant study; first, the wall and CPU time of
-the user's command `reactor-sim montecarlo` of 200 plants (in process, no Dask: issue 22's bar is 1 s), with
-the load average.
+"""
+Monte Carlo throughput (plant-steps/s) on the Dask engine with 1 and 2 workers, against no Dask at all.
+
+In one run, against the same chunks simulated in this process with no Dask at all (the strongest honest alternative: no
+scheduling, no pickling), and optionally the wall time of the README's 10 000-plant study; first, the wall and CPU time
+of the user's command `reactor-sim montecarlo` of 200 plants (in process, no Dask: issue 22's bar is 1 s), with the load
+average.
 
 The study is config/realistic_tdof_npid_setpoint.yaml (±10 % on eight constants, sensor noise 0.05 °C, valve
 lag 0.5 s; 4001 samples per plant). Every configuration runs the same plants in the same chunks, and the
@@ -35,8 +37,12 @@ COMMAND = [sys.executable, "-m", "reactor_sim.tools.cli", "montecarlo", str(EXPE
 
 
 def command_time(repeats: int = 3) -> tuple[float, float]:
-    """The best wall time of `reactor-sim montecarlo` of 200 plants over ``repeats`` runs (after one that warms
-    the numba cache), and the CPU time of that run (user + system of the child)."""
+    """
+    Return the best wall time of `reactor-sim montecarlo` of 200 plants, and that run's CPU time.
+
+    The best over ``repeats`` runs (after one that warms the numba cache); the CPU time of that run is user + system of
+    the child.
+    """
     subprocess.run(COMMAND, cwd=ROOT, check=True, capture_output=True)
     best = (float("inf"), float("inf"))
     for _ in range(repeats):
@@ -50,7 +56,7 @@ def command_time(repeats: int = 3) -> tuple[float, float]:
 
 
 def main() -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(description=__doc__.strip().splitlines()[0])
     parser.add_argument("--samples", type=int, default=2000)
     parser.add_argument("--chunk", type=int, default=500)
     parser.add_argument("--full-study", action="store_true", help="also time the 10 000-plant study on 2 workers "

@@ -1,4 +1,5 @@
-"""Solve time of the yield NMPC over one batch hour (config/nmpc_kelvin.yaml), against its sample deadline.
+"""
+Solve time of the yield NMPC over one batch hour (config/nmpc_kelvin.yaml), against its sample deadline.
 
     python bench/bench_nmpc.py [--period 60] [--experiment config/nmpc_kelvin.yaml]
 
@@ -45,7 +46,7 @@ def report(label, result, controller, period):
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(description=__doc__.strip().splitlines()[0])
     parser.add_argument("--experiment", default=str(CONFIG / "nmpc_kelvin.yaml"))
     parser.add_argument("--period", type=float, help="NMPC period, s (default: the file's)")
     args = parser.parse_args()

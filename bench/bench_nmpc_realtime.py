@@ -1,4 +1,5 @@
-"""The yield NMPC in the node graph in real time: does it meet its deadlines while the plant keeps stepping?
+"""
+The yield NMPC in the node graph in real time: does it meet its deadlines while the plant keeps stepping.
 
     python bench/bench_nmpc_realtime.py [--real-time-factor 30] [--h 0.5] [--duration 3600] [--domain-id 195]
 
@@ -35,7 +36,7 @@ DEFAULT_DOMAIN_ID = 195
 
 
 def measured_graph(experiment, namespace: str, domain_id: int):
-    """A real-time Graph whose monitor also records when each control_input and controller_state arrives."""
+    """Return a real-time Graph whose monitor also records when each control_input and controller_state arrives."""
     from sensor_msgs.msg import JointState
 
     from reactor_sim.ros.qos import SAMPLE_QOS
@@ -75,7 +76,7 @@ def measured_graph(experiment, namespace: str, domain_id: int):
 
 
 def main() -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(description=__doc__.strip().splitlines()[0])
     parser.add_argument("--experiment", default=str(ROOT / "config" / "nmpc_kelvin.yaml"))
     parser.add_argument("--real-time-factor", type=float, default=30.0)
     parser.add_argument("--h", type=float, default=0.5, help="plant sample time, s (default 0.5)")

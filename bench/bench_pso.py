@@ -1,4 +1,5 @@
-"""The thesis' PSO run end to end: compiled closed loop on one and two cores against three baselines, one run.
+"""
+The thesis' PSO run end to end: compiled closed loop on one and two cores against three baselines, one run.
 
 The thesis' setup (Table 5.2): TDOF-NPID, swarm 40, 30 swarm evaluations, Table 5.2 bounds, each cost one
 4000-step simulation of the setpoint test (its stated objective, IAE); the Objective also simulates the
@@ -60,7 +61,7 @@ REPEATED = ("compiled", "limit")   # under a second each: run --repeat times (th
 
 
 def baseline_cost(objective: Objective, experiment, run):
-    """The Objective's J for the thesis setup (IAE of one experiment over the file's IAE), from a baseline loop."""
+    """Return the Objective's J of the thesis setup (IAE of one experiment over the file's IAE) from a baseline loop."""
     t = objective.samples[0].t
     ys = objective.samples[0].ys
     u0 = float(steady_input(ys[-1], experiment.reactor))
@@ -90,7 +91,7 @@ def timed_pso(experiment, settings, seed, run: str):
 
 
 def kernel_share(experiment, settings, seed) -> float:
-    """The share of a 1-thread compiled PSO's CPU time spent inside the parallel kernel (the rest is serial)."""
+    """Return the share of a 1-thread compiled PSO's CPU time spent inside the parallel kernel (the rest is serial)."""
     kernel, inside = simulate.closed_loop_lanes, [0.0]
 
     def timed_kernel(*arrays):
@@ -108,7 +109,7 @@ def kernel_share(experiment, settings, seed) -> float:
 
 
 def main() -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(description=__doc__.strip().splitlines()[0])
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--repeat", type=int, default=7,
                         help="whole PSO runs of each compiled variant, interleaved; the median is reported")

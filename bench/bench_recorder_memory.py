@@ -1,7 +1,10 @@
-"""Recorder memory over a long run: `reactor-sim run` of the one-hour exponential trajectory (lockstep,
-72001 samples) with --bag; the recorder's RSS is sampled every 0.2 s with the bag's size on disk, and the
-peak RSS is printed at 10 %, 50 % and 100 % of the run (progress = bag size / final bag size: the recorder
-flushes every second, so the file grows with the samples), with the message counts of the bag.
+"""
+Recorder memory over a long run.
+
+`reactor-sim run` of the one-hour exponential trajectory (lockstep, 72001 samples) with --bag; the recorder's RSS is
+sampled every 0.2 s with the bag's size on disk, and the peak RSS is printed at 10 %, 50 % and 100 % of the run
+(progress = bag size / final bag size: the recorder flushes every second, so the file grows with the samples), with the
+message counts of the bag.
 
     python bench/bench_recorder_memory.py [--experiment FILE] [--domain-id 40] [--keep DIR]
 """
@@ -44,7 +47,7 @@ def find_recorder(runner: psutil.Process):
 
 
 def main() -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(description=__doc__.strip().splitlines()[0])
     parser.add_argument("--experiment", default=str(ROOT / "config" / "exponential_trajectory_kelvin.yaml"))
     parser.add_argument("--domain-id", type=int, default=40)
     parser.add_argument("--keep", metavar="DIR", help="write the bag here (default: a temporary directory)")

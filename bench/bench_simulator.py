@@ -1,4 +1,5 @@
-"""Plant steps per second of the offline closed loop, compiled on 1 and 2 threads against two baselines, one run.
+"""
+Plant steps per second of the offline closed loop, compiled on 1 and 2 threads against two baselines, one run.
 
     python bench/bench_simulator.py [--batch 40] [--steps 4000] [--repeat 5]
 
@@ -38,7 +39,7 @@ def best_time(function, repeat: int):
 
 
 def main() -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(description=__doc__.strip().splitlines()[0])
     parser.add_argument("--batch", type=int, default=40)
     parser.add_argument("--steps", type=int, default=4000)
     parser.add_argument("--repeat", type=int, default=5)

@@ -1,4 +1,5 @@
-"""Start-up times, cold (empty numba cache) and warm (cache filled by the cold run), measured in one run:
+"""
+Start-up times, cold (empty numba cache) and warm (cache filled by the cold run), measured in one run.
 
 1. `reactor-sim simulate config/pid_setpoint.yaml`: wall time of the whole command (a new process);
 2. the plant node: from process start to its first `temperature` sample received by a subscriber;
@@ -102,7 +103,7 @@ def node_time(env: dict, node: str, source: Path) -> float:
 
 
 def main() -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(description=__doc__.strip().splitlines()[0])
     parser.add_argument("--repeat", type=int, default=3, help="warm runs of each (median printed)")
     parser.add_argument("--domain-id", type=int, default=110)
     parser.add_argument("--source", type=Path, default=ROOT, help="checkout to run (PYTHONPATH)")

@@ -1,5 +1,8 @@
-"""The yield comparison of issue 13, one batch hour each, offline (the graph gives the same trajectories,
-tests/test_graph_yield.py), on the nominal plant and over the uncertain, noisy plants of issue 12:
+"""
+The yield comparison of issue 13, one batch hour each, offline, on the nominal and on uncertain plants.
+
+Offline (the graph gives the same trajectories, tests/test_graph_yield.py), on the nominal plant and over the uncertain,
+noisy plants of issue 12:
 
     python bench/bench_yield_comparison.py [--plot out/yield_comparison.png]
     python bench/bench_yield_comparison.py --plants 20 [--workers 2] [--plot out/yield_comparison_uncertain.png]
@@ -68,8 +71,11 @@ def law_time_per_sample(experiment, result, cascade: bool) -> float:
 
 
 def experiment_of(name: str, uncertain: bool):
-    """The strategy's experiment file ("FILE+robust": with config/robust_tdof_npid.params.yaml's controller),
-    with issue 12's realism when ``uncertain``."""
+    """
+    Return the strategy's experiment file, with issue 12's realism when ``uncertain``.
+
+    "FILE+robust": with config/robust_tdof_npid.params.yaml's controller.
+    """
     file, _, gains = name.partition("+")
     experiment = load_experiment(CONFIG / f"{file}.yaml")
     if gains:
@@ -232,7 +238,7 @@ def plot_uncertain(path, by_strategy, plants: int) -> None:
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(description=__doc__.strip().splitlines()[0])
     parser.add_argument("--plot", metavar="FILE.png")
     parser.add_argument("--plants", type=int, default=0, help="sampled plants of issue 12's realism (0: nominal)")
     parser.add_argument("--workers", type=int, help="worker processes of the embedded Dask cluster (default: cores)")

@@ -1,5 +1,7 @@
-"""ROS launch of one experiment file, for users who have ROS launch (the runner `reactor-sim run` stays the tool
-when it is absent, and the one that collects the metrics and records bags):
+"""
+ROS launch of one experiment file, for users who have ROS launch.
+
+The runner `reactor-sim run` stays the tool when it is absent, and the one that collects the metrics and records bags:
 
     ros2 launch reactor_sim experiment.launch.py                                   # the thesis PID setpoint test
     share=$(ros2 pkg prefix --share reactor_sim)

@@ -1,4 +1,5 @@
-"""The suite, one pytest process per test file, and its totals in two closing lines (plain, then as pytest).
+"""
+The suite, one pytest process per test file, and its totals in two closing lines (plain, then as pytest).
 
 Each file gets a process of its own so that what one file leaves in its process (rclpy contexts, Fast DDS
 participants, a teardown thread that never returns, environment variables) cannot reach the next one.
@@ -26,7 +27,7 @@ def chosen_files(arguments: list[str]) -> tuple[list[str], list[str]]:
 
 
 def counts_of(closing_line: str) -> dict:
-    """pytest's closing line ('3 passed, 1 skipped in 2.0s') as {count name: number}."""
+    """Return pytest's closing line ('3 passed, 1 skipped in 2.0s') as {count name: number}."""
     found = {name: 0 for name in COUNTS}
     for number, name in re.findall(r"(\d+) (passed|failed|errors?|skipped|deselected)", closing_line):
         found["errors" if name.startswith("error") else name] += int(number)
@@ -34,7 +35,7 @@ def counts_of(closing_line: str) -> dict:
 
 
 def pytest_closing_line(passed: int, failed: int, skipped: int, seconds: float) -> str:
-    """The totals in the form of pytest's own last line, which CI reads to count the tests that ran."""
+    """Return the totals in the form of pytest's own last line, which CI reads to count the tests that ran."""
     parts = [f"{failed} failed"] if failed else []
     parts.append(f"{passed} passed")
     if skipped:
