@@ -1,6 +1,10 @@
-"""A real Dask cluster for the tests, as the README's recipe starts one: a CA and a certificate made with openssl,
-`dask scheduler` and `dask worker` over TLS on 127.0.0.1, no dashboard; and a client without the certificate,
-run in a process of its own (a refused Client can hang the next one in the same process)."""
+"""
+A real Dask cluster for the tests, as the README's recipe starts one.
+
+A CA and a certificate made with openssl, `dask scheduler` and `dask worker` over TLS on 127.0.0.1, no dashboard; and a
+client without the certificate, run in a process of its own (a refused Client can hang the next one in the same
+process).
+"""
 import os
 import signal
 import socket
@@ -81,7 +85,7 @@ def wait_for_workers(address: str, count: int, timeout: float = 120.0) -> None:
 
 
 def listening(processes) -> list:
-    """The addresses the processes (and their children) listen on."""
+    """Return the addresses the processes (and their children) listen on."""
     import psutil
 
     found = []
@@ -122,8 +126,11 @@ INTRUDER = textwrap.dedent("""
 
 
 def intrude(address: str, marker: Path, mode: str) -> str:
-    """What a client without the cluster's certificate gets (``mode``: "tcp" plain, "tls-no-certificate",
-    "own-certificate": another self-signed one), run in its own process; "REFUSED …", "CONNECTED" or "HUNG"."""
+    """
+    Return what a client without the cluster's certificate gets: "REFUSED …", "CONNECTED" or "HUNG".
+
+    ``mode``: "tcp" plain, "tls-no-certificate", "own-certificate": another self-signed one; run in its own process.
+    """
     host_port = address.split("://", 1)[1]
     target = {"tcp": f"tcp://{host_port}", "tls-no-certificate": f"tls://{host_port}",
               "own-certificate": f"tls://{host_port}"}[mode]

@@ -1,4 +1,5 @@
-"""Random and malformed values for the fault tests (tests/test_faults_*.py), and the behaviour they must meet.
+"""
+Random and malformed values for the fault tests (tests/test_faults_*.py), and the behaviour they must meet.
 
 Every generator is seeded, so a failing fuzz run is reproduced by its seed. The expected-behaviour helpers
 state issue 5's rules in the plainest form (they are the tests' oracle, not a copy of the nodes' code):
@@ -23,8 +24,12 @@ class FuzzValue:
 
 
 def control_inputs(rng: np.random.Generator, n: int) -> list[FuzzValue]:
-    """n control_input positions: valid u in [0, 1] (edges included), NaN/±inf, |u| up to 1e300 outside
-    [0, 1], and malformed arrays (empty, two values, a thousand values)."""
+    """
+    Return n control_input positions.
+
+    Valid u in [0, 1] (edges included), NaN/±inf, |u| up to 1e300 outside [0, 1], and malformed arrays (empty, two
+    values, a thousand values).
+    """
     values = []
     for choice in rng.integers(0, 10, n):
         if choice <= 3:
@@ -42,7 +47,7 @@ def control_inputs(rng: np.random.Generator, n: int) -> list[FuzzValue]:
 
 
 def disturbances(rng: np.random.Generator, n: int) -> list[FuzzValue]:
-    """n disturbance positions: finite d in [-5, 5] °C/s, NaN/±inf, and malformed arrays."""
+    """Return n disturbance positions: finite d in [-5, 5] °C/s, NaN/±inf, and malformed arrays."""
     values = []
     for choice in rng.integers(0, 10, n):
         if choice <= 4:
@@ -56,7 +61,7 @@ def disturbances(rng: np.random.Generator, n: int) -> list[FuzzValue]:
 
 
 def temperatures(rng: np.random.Generator, n: int, low: float, high: float) -> list[float]:
-    """n scalar temperatures (or setpoints): finite values in [low, high] and NaN/±inf; the first is finite."""
+    """Return n scalar temperatures or setpoints: finite values in [low, high] and NaN/±inf; the first is finite."""
     values = [float(rng.uniform(low, high))]
     for choice in rng.integers(0, 10, n - 1):
         values.append(NONFINITE[int(rng.integers(3))] if choice <= 3 else float(rng.uniform(low, high)))
@@ -64,8 +69,11 @@ def temperatures(rng: np.random.Generator, n: int, low: float, high: float) -> l
 
 
 def applied_control_inputs(values: list[FuzzValue], failsafe_u: float = 0.0) -> list[float]:
-    """The u the plant must integrate for each received value: clamp to [0, 1]; hold the last valid u for
-    a non-finite or malformed one (failsafe_u before any valid one)."""
+    """
+    Return the u the plant must integrate for each received value.
+
+    Clamp to [0, 1]; hold the last valid u for a non-finite or malformed one (failsafe_u before any valid one).
+    """
     applied, held = [], failsafe_u
     for value in values:
         if value.kind in ("valid", "out_of_range"):
@@ -75,7 +83,7 @@ def applied_control_inputs(values: list[FuzzValue], failsafe_u: float = 0.0) -> 
 
 
 def applied_disturbances(values: list[FuzzValue]) -> list[float]:
-    """The d the plant must integrate: the value, or the last valid d (0 before any) for a rejected one."""
+    """Return the d the plant must integrate: the value, or the last valid d (0 before any) for a rejected one."""
     applied, held = [], 0.0
     for value in values:
         if value.kind == "valid":
@@ -102,8 +110,11 @@ def kind_counts(values: list[FuzzValue]) -> dict[str, int]:
 
 
 def parameter_values(rng: np.random.Generator, n: int) -> list:
-    """n values of every ROS parameter type, many of them bad: NaN, ±inf, negatives, huge, wrong types,
-    empty and odd-length arrays, unknown strings."""
+    """
+    Return n values of every ROS parameter type, many of them bad.
+
+    NaN, ±inf, negatives, huge, wrong types, empty and odd-length arrays, unknown strings.
+    """
     pool = [math.nan, math.inf, -math.inf, -1.0, 0.0, 1e-9, 0.5, 1.0, 2.0, 50.0, 1e300, -1e300, 0, 1, -3, 10**6,
             True, False, "", "pid", "npid", "tdof_npid", "bogus", "kelvin", "step", "constant", "sine",
             "exponential", "schedule", "noise", "pulse", "ramp", "\u00e9\u00e8\u0000x",

@@ -1,4 +1,5 @@
-"""What the ros2 command line does, with rclpy clients (the CLI itself is not installed in the tests):
+"""
+What the ros2 command line does, with rclpy clients (the CLI itself is not installed in the tests).
 
     cli = Cli(context)
     cli.param_set("/plant", running=False)       # ros2 param set: SetParameters, one result per parameter
@@ -67,12 +68,16 @@ class Cli:
         return {name: parameter_value_to_python(value) for name, value in zip(names, values)}
 
     def param_dump(self, node: str) -> str:
-        """The YAML `ros2 param dump NODE` prints."""
+        """Return the YAML `ros2 param dump NODE` prints."""
         return yaml.dump({node: {"ros__parameters": self.param_values(node)}}, default_flow_style=False)
 
     def param_load(self, node: str, text: str) -> list:
-        """`ros2 param load NODE FILE` of a dump's text: ros2param sends each value as it reads str(value) back as
-        YAML (so a dumped .inf arrives as the string 'inf'), one SetParameters call with every parameter."""
+        """
+        `ros2 param load NODE FILE` of a dump's text.
+
+        ros2param sends each value as it reads str(value) back as YAML (so a dumped .inf arrives as the string 'inf'),
+        one SetParameters call with every parameter.
+        """
         from rcl_interfaces.msg import ParameterType, ParameterValue
         from rcl_interfaces.srv import SetParameters
         from rclpy.parameter import Parameter
@@ -108,7 +113,7 @@ class Cli:
         return self.wait(client.call_async(request or service_type.Request()))
 
     def topic_publisher(self, msg_type, topic: str):
-        """A publisher with `ros2 topic pub`'s default QoS (reliable, volatile, keep last 10)."""
+        """Return a publisher with `ros2 topic pub`'s default QoS (reliable, volatile, keep last 10)."""
         return self.node.create_publisher(msg_type, topic, 10)
 
     def close(self) -> None:

@@ -1,6 +1,9 @@
-"""Test helpers for real ROS 2 processes: each test starts node executables (or the runner) as processes
-in their own session, on their own ROS_DOMAIN_ID, with localhost-only discovery, and stops the whole
-process group afterwards (NodeProcess is the runner's own, reactor_sim.tools.processes).
+"""
+Test helpers for real ROS 2 processes.
+
+Each test starts node executables (or the runner) as processes in their own session, on their own ROS_DOMAIN_ID, with
+localhost-only discovery, and stops the whole process group afterwards (NodeProcess is the runner's own,
+reactor_sim.tools.processes).
 
     env = ros_env(domain_id=12)
     with NodeProcess.start(["plant", "--ros-args", "-p", "running:=false"], env) as plant:
@@ -33,7 +36,7 @@ OWN_NETWORK = ["unshare", "--user", "--map-root-user", "--net", "sh", "-c", 'ip 
 
 
 def ros_env(domain_id: int, **extra) -> dict:
-    """The environment of a ROS process of the tests: own domain, localhost discovery, the venv's ament prefix."""
+    """Return the environment of a ROS process of the tests: own domain, localhost discovery, the venv's prefix."""
     env = dict(os.environ)
     prefixes = [p for p in env.get("AMENT_PREFIX_PATH", "").split(os.pathsep) if p]
     if str(VENV) not in prefixes:
@@ -46,8 +49,12 @@ def ros_env(domain_id: int, **extra) -> dict:
 
 
 def spin_for(executor):
-    """spin(seconds) for wait_until: every callback that is ready within the seconds, not just the first
-    (spin_once takes one message, so a backlog of thousands would outlast any timeout)."""
+    """
+    spin(seconds) for wait_until.
+
+    Every callback that is ready within the seconds, not just the first (spin_once takes one message, so a backlog of
+    thousands would outlast any timeout).
+    """
     def spin(seconds: float) -> None:
         deadline = time.monotonic() + seconds
         while (left := deadline - time.monotonic()) > 0:
@@ -70,7 +77,7 @@ def wait_until(predicate, timeout: float, interval: float = 0.05, spin=None) -> 
 
 @contextlib.contextmanager
 def ros_context(domain_id: int):
-    """An initialised rclpy Context on domain_id in this process (localhost discovery), shut down on exit."""
+    """Return an initialised rclpy Context on domain_id in this process (localhost discovery), shut down on exit."""
     import rclpy
 
     os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
@@ -83,7 +90,7 @@ def ros_context(domain_id: int):
 
 
 def processes_with(text: str) -> list[int]:
-    """PIDs of live (non-zombie) processes whose command line contains text (e.g. '__ns:=/my_ns')."""
+    """Return the PIDs of live (non-zombie) processes whose command line contains text (e.g. '__ns:=/my_ns')."""
     found = []
     for entry in Path("/proc").iterdir():
         if not entry.name.isdigit() or int(entry.name) == os.getpid():
@@ -99,15 +106,18 @@ def processes_with(text: str) -> list[int]:
 
 
 def read_csv(path) -> dict:
-    """A `reactor-sim run --csv` file as {column: array}."""
+    """Return a `reactor-sim run --csv` file as {column: array}."""
     with open(path) as handle:
         rows = list(csv.DictReader(handle))
     return {key: np.array([float(row[key]) for row in rows]) for key in rows[0]}
 
 
 def run_experiments_through_the_graph(paths, out: Path, env: dict, timeout: float) -> dict:
-    """`reactor-sim run --mode lockstep --json --csv` of each experiment file at once, each in namespace
-    ns_<stem>: {stem: (exit code, output)}; the trajectories are in out/<stem>.csv (read_csv)."""
+    """
+    `reactor-sim run --mode lockstep --json --csv` of each experiment file at once, each in namespace ns_<stem>.
+
+    {stem: (exit code, output)}; the trajectories are in out/<stem>.csv (read_csv).
+    """
     runs = {}
     for path in paths:
         command = [sys.executable, "-m", "reactor_sim.tools.cli", "run", str(path), "--mode", "lockstep", "--json",

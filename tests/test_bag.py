@@ -1,5 +1,9 @@
-"""rosbag2 bags without a ROS graph: the writer read back by the independent `mcap` reader, analyze against
-simulate, and the errors for missing, empty, unfinished and truncated bags (reactor_sim.tools.bag)."""
+"""
+rosbag2 bags without a ROS graph.
+
+The writer read back by the independent `mcap` reader, analyze against simulate, and the errors for missing, empty,
+unfinished and truncated bags (reactor_sim.tools.bag).
+"""
 import json
 import shutil
 from pathlib import Path
@@ -40,9 +44,12 @@ def _stamped(msgtype, ns, **fields):
 
 def write_simulated_bag(path, experiment_path=EXPERIMENT, store_experiment=True, flush_every=None, truth=False,
                         namespace=NAMESPACE, kept=lambda topic, k: True):
-    """A bag of the offline simulation of an experiment, as the graph would publish it (stamps t_k = k·h):
-    temperature is what the controller read (the sensor's reading), with ``truth`` also true_temperature;
-    sample k of a topic only where kept(topic name, k)."""
+    """
+    Return a bag of the offline simulation of an experiment, as the graph would publish it (stamps t_k = k·h).
+
+    Temperature is what the controller read (the sensor's reading), with ``truth`` also true_temperature; sample k of a
+    topic only where kept(topic name, k).
+    """
     experiment = load_experiment(experiment_path)
     result = run_experiment(experiment)
     measured = result.y if result.y_measured is None else result.y_measured
@@ -204,9 +211,13 @@ def test_replay_namespace_renaming():
 
 
 def test_analyze_of_a_bag_lacking_samples_names_them_and_exits_5(tmp_path, capsys):
-    """Issue 20, item 8: a recorder started by hand missed the setpoint of 0-10 s and stopped recording at
-    195.6 s; analyze printed Mp 94.72 % (the true 70.96 %) with a note and exit 0. Now: the metrics, then one
-    line naming what the bag lacks, exit 5; --json says complete: false with the same faults."""
+    """
+    Issue 20, item 8.
+
+    A recorder started by hand missed the setpoint of 0-10 s and stopped recording at 195.6 s; analyze printed Mp 94.72
+    % (the true 70.96 %) with a note and exit 0. Now: the metrics, then one line naming what the bag lacks, exit 5;
+    --json says complete: false with the same faults.
+    """
     bag = tmp_path / "partial"
     write_simulated_bag(bag, namespace="", kept=lambda name, k: k * 0.05 < 195.6 and (name != "setpoint" or k >= 200))
     code, out, err = run_cli(["analyze", str(bag)], capsys)

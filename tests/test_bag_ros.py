@@ -1,5 +1,9 @@
-"""Recording and replaying over real DDS: the recorder node, `reactor-sim replay`, and a lockstep run of
-`reactor-sim run --bag`, read back with the independent `mcap` reader (reactor_sim.tools.bag, nodes/recorder.py)."""
+"""
+Recording and replaying over real DDS.
+
+The recorder node, `reactor-sim replay`, and a lockstep run of `reactor-sim run --bag`, read back with the independent
+`mcap` reader (reactor_sim.tools.bag, nodes/recorder.py).
+"""
 import signal
 import subprocess
 import time
@@ -39,8 +43,11 @@ def raw_messages(bag_dir):
 
 
 def streamed_messages(storage):
-    """{topic: [(log_time, CDR bytes)]} of an MCAP file without summary (a killed recorder's), read record by
-    record until the file ends mid-record."""
+    """
+    Read {topic: [(log_time, CDR bytes)]} of an MCAP file without summary (a killed recorder's).
+
+    Record by record until the file ends mid-record.
+    """
     channels, topics = {}, {}
     with open(storage, "rb") as handle:
         with pytest.raises(EndOfFile):
@@ -70,9 +77,12 @@ def simulated_bag(tmp_path_factory):
 
 
 def test_replay_reproduces_the_temperature_topic_and_the_recorder_records_it_all(simulated_bag, tmp_path, capsys):
-    """Replay with --clock (the replay's own clock, one tick per sample time) into a probe and a recorder: the
-    probe gets every temperature sample, the recorder a byte-identical copy of every topic, clock included, and
-    reports on diagnostics that it has recorded up to the last sample (t = 200 s)."""
+    """
+    Replay with --clock (the replay's own clock, one tick per sample time) into a probe and a recorder.
+
+    The probe gets every temperature sample, the recorder a byte-identical copy of every topic, clock included, and
+    reports on diagnostics that it has recorded up to the last sample (t = 200 s).
+    """
     import rclpy
     from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
     from diagnostic_msgs.msg import DiagnosticArray
@@ -184,8 +194,11 @@ def test_record_command_refuses_an_existing_bag_directory(tmp_path):
 
 
 def test_lockstep_run_bag_holds_every_sample_and_analyze_matches_simulate(tmp_path, capsys):
-    """Every sample of every sample topic, and /clock at every CLOCK_INTERVAL-th and the last: the runner stops
-    the graph only once the recorder has written every topic up to the last sample."""
+    """
+    Every sample of every sample topic, and /clock at every CLOCK_INTERVAL-th and the last.
+
+    The runner stops the graph only once the recorder has written every topic up to the last sample.
+    """
     bag = tmp_path / "run"
     run = subprocess.run(["reactor-sim", "run", str(CONFIG / "pid_setpoint.yaml"), "--bag", str(bag),
                           "--domain-id", "37"], env=ros_env(37), capture_output=True, text=True, timeout=180)

@@ -1,6 +1,9 @@
-"""Issue 14, the parameters as `ros2 param` shows them (real node processes, rclpy clients doing what the CLI
-does): every parameter of every node has a value; `ros2 param dump` -> `--params-file` restores a node
-exactly, run-time changes included; a `-p` name the node does not have is refused at start."""
+"""
+Issue 14, the parameters as `ros2 param` shows them (real node processes, rclpy clients doing what the CLI does).
+
+Every parameter of every node has a value; `ros2 param dump` -> `--params-file` restores a node exactly, run-time
+changes included; a `-p` name the node does not have is refused at start.
+"""
 from __future__ import annotations
 
 import os
@@ -67,8 +70,12 @@ def test_unknown_command_line_parameter_is_refused_in_one_line():
 
 
 def test_params_file_as_launch_ros_writes_it_is_read(tmp_path):
-    """launch_ros's Node(parameters=[dict]) writes the dict with yaml.dump, a list as `!!python/tuple` (rcl reads it
-    as a sequence): the plant takes initial_state from it (issue 14, case 14: the launch file's plant exited 2)."""
+    """
+    The plant takes initial_state from launch_ros's Node(parameters=[dict]), a list dumped as `!!python/tuple`.
+
+    launch_ros writes the dict with yaml.dump, a list as `!!python/tuple` (rcl reads it as a sequence); issue 14, case
+    14: the launch file's plant exited 2.
+    """
     namespace = f"launch_params_{os.getpid()}"
     path = tmp_path / "launch_params_plant"
     path.write_text(yaml.dump({"/**": {"ros__parameters": {"initial_state": (0.0, 0.0, 30.0), "running": False}}},

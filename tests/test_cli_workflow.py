@@ -1,5 +1,7 @@
-"""Issue 14, the standalone `ros2 run` workflow with real node processes over Fast DDS, driven as the ros2 CLI
-would (tests/ros_cli.py: SetParameters, Trigger service calls, default-QoS publishers):
+"""
+Issue 14, the standalone `ros2 run` workflow with real node processes over Fast DDS.
+
+Driven as the ros2 CLI would (tests/ros_cli.py: SetParameters, Trigger service calls, default-QoS publishers):
 
 - a profile and a controller switched field by field (fields first, the switch last) publish no value the
   parameters did not ask for: the whole run equals an offline run that makes the same changes at the same sample;
@@ -37,8 +39,11 @@ H = EXPERIMENT.h
 
 
 class Watch:
-    """Samples of one namespace by index k (temperature, control_input, setpoint, controller_state), and
-    its diagnostics statuses, through the Cli's node."""
+    """
+    Samples of one namespace by index k, and its diagnostics statuses, through the Cli's node.
+
+    The samples are temperature, control_input, setpoint and controller_state.
+    """
 
     def __init__(self, cli: Cli, namespace: str):
         from diagnostic_msgs.msg import DiagnosticArray
@@ -84,9 +89,12 @@ class Watch:
                 self.cli.spin(0.05)
 
     def every_sample(self, last: int) -> None:
-        """Spin until y, u and ys hold every sample 0..last. A sample that a reliable reader got late (its
-        shared-memory delivery dropped while the machine was busy) is repaired at the writer's next heartbeat,
-        seconds later: quiet() alone can end before it."""
+        """
+        Spin until y, u and ys hold every sample 0..last.
+
+        A sample that a reliable reader got late (its shared-memory delivery dropped while the machine was busy) is
+        repaired at the writer's next heartbeat, seconds later: quiet() alone can end before it.
+        """
         def whole() -> bool:
             return all(k in self.y and k in self.u and k in self.ys for k in range(last + 1))
         assert wait_until(whole, 30, spin=self.cli.spin), [k for k in range(last + 1) if k not in self.y]
@@ -112,7 +120,7 @@ def start_when_watched(cli: Cli, namespace: str) -> None:
 
 @pytest.fixture
 def started():
-    """The node processes a test starts (start_loop, start), stopped however the test ends."""
+    """Return the node processes a test starts (start_loop, start), stopped however the test ends."""
     processes = []
     yield processes
     for process in processes:
@@ -147,8 +155,11 @@ def run_until(cli: Cli, watch: Watch, plant: str, k: int) -> int:
 
 
 def offline_loop(steps: int, changes: dict, setpoint_of) -> tuple[np.ndarray, np.ndarray]:
-    """The PID setpoint loop of config/pid_setpoint.yaml offline, Controller.configure(**changes[k]) before
-    sample k is computed; setpoint_of(k) gives ys_k."""
+    """
+    Run the PID setpoint loop of config/pid_setpoint.yaml offline, with changes before given samples.
+
+    Controller.configure(**changes[k]) runs before sample k is computed; setpoint_of(k) gives ys_k.
+    """
     params = ReactorParameters()
     law = Controller("pid", EXPERIMENT.gains, H)
     x = np.array([0.0, 0.0, 25.0])
@@ -297,7 +308,7 @@ def test_realtime_nan_and_misnamed_control_input_keep_the_failsafe_and_cli_distu
                               60, spin=cli.spin), plant.output()
 
             def send(seconds, message):
-                """message every 50 ms (as `ros2 topic pub -r 20`) for seconds, reading what comes in between."""
+                """Send message every 50 ms (as `ros2 topic pub -r 20`) for seconds, reading what comes in between."""
                 deadline = time.monotonic() + seconds
                 while time.monotonic() < deadline:
                     u_pub.publish(message)

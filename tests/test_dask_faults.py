@@ -1,9 +1,11 @@
-"""Every fault of a Dask scheduler ends `reactor-sim montecarlo --scheduler …` in one line within its deadline
-(--scheduler-timeout), exit 1; a scheduler address that cannot be right, or plain tcp:// to another host, is
-refused before any work (exit 2). Faults: a port that accepts and never answers, an HTTP service, a refused
-port, a scheduler without workers, every worker killed mid-study, the scheduler killed mid-study, a worker
-stalled (SIGSTOP, as one the OOM killer is taking) while its finished result is gathered. Each run is a process
-of its own."""
+"""
+Every fault of a Dask scheduler ends `reactor-sim montecarlo --scheduler …` in one line within its deadline.
+
+The deadline is --scheduler-timeout, exit 1; a scheduler address that cannot be right, or plain tcp:// to another host,
+is refused before any work (exit 2). Faults: a port that accepts and never answers, an HTTP service, a refused port, a
+scheduler without workers, every worker killed mid-study, the scheduler killed mid-study, a worker stalled (SIGSTOP, as
+one the OOM killer is taking) while its finished result is gathered. Each run is a process of its own.
+"""
 import http.server
 import os
 import signal
@@ -37,7 +39,7 @@ def study_file(tmp_path, duration=60.0):
 
 
 def montecarlo(tmp_path, *options, samples=4, chunk=2):
-    """The command's run and the monotonic time it ended."""
+    """Return the command's run and the monotonic time it ended."""
     run = subprocess.run([sys.executable, "-m", "reactor_sim.tools.cli", "montecarlo", str(study_file(tmp_path)),
                           "--samples", str(samples), "--chunk", str(chunk), "--scheduler-timeout", str(DEADLINE),
                           *options], cwd=ROOT, env=ENV, capture_output=True, text=True, timeout=300)
@@ -55,7 +57,7 @@ def assert_one_line(run, code, *words):
 
 @pytest.fixture
 def silent_port():
-    """A port that accepts connections and never answers."""
+    """Return a port that accepts connections and never answers."""
     server = socket.socket()
     server.bind(("127.0.0.1", 0))
     server.listen(16)

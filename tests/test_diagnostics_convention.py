@@ -1,7 +1,10 @@
-"""Issue 14, case 12: diagnostics in the ROS convention. Every node of every loop publishes on the absolute
-`/diagnostics` (where diagnostic_aggregator and rqt_robot_monitor listen), its status named by its fully
-qualified name, hardware_id the loop's reactor; a reader of one loop takes the statuses named in its
-namespace. Real node processes of two hand-started loops."""
+"""
+Issue 14, case 12: diagnostics in the ROS convention.
+
+Every node of every loop publishes on the absolute `/diagnostics` (where diagnostic_aggregator and rqt_robot_monitor
+listen), its status named by its fully qualified name, hardware_id the loop's reactor; a reader of one loop takes the
+statuses named in its namespace. Real node processes of two hand-started loops.
+"""
 from __future__ import annotations
 
 import os

@@ -1,7 +1,10 @@
-"""Issue 11, case 9: offline runs that leave the model's domain. The Celsius Arrhenius law's overflow band
-(−7.08…0 °C) made the step NaN and the run was reported as "|T| exceeded 1e7" with metrics of a frozen
-trajectory; T(0) = −5 °C ran 200 s frozen with exit 0; h = 50 s gave T = −4064 °C with no warning;
-`simulate --json` of a diverged run printed a warning line before the JSON and had no field saying so."""
+"""
+Issue 11, case 9: offline runs that leave the model's domain.
+
+The Celsius Arrhenius law's overflow band (−7.08…0 °C) made the step NaN and the run was reported as "|T| exceeded 1e7"
+with metrics of a frozen trajectory; T(0) = −5 °C ran 200 s frozen with exit 0; h = 50 s gave T = −4064 °C with no
+warning; `simulate --json` of a diverged run printed a warning line before the JSON and had no field saying so.
+"""
 from __future__ import annotations
 
 import json

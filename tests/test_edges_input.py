@@ -1,6 +1,8 @@
-"""Issue 11, bad input without a ROS graph: the inputs of the adversarial probe that hung, grew without bound or
-ended in a traceback, each fed as the issue gives it. Every one is one line on stderr, exit 2, nothing started
-(subprocess.Popen spied), or a finite, defined result.
+"""
+Issue 11, bad input without a ROS graph.
+
+The inputs of the adversarial probe that hung, grew without bound or ended in a traceback, each fed as the issue gives
+it. Every one is one line on stderr, exit 2, nothing started (subprocess.Popen spied), or a finite, defined result.
 """
 from __future__ import annotations
 
@@ -235,8 +237,11 @@ def test_bag_directory_of_mode_000_is_one_line(tmp_path):
 
 # --- 10: metrics of downward steps and schedules ------------------------------------------------------------
 def test_downward_step_overshoot_below_the_new_setpoint_is_its_mp():
-    """50 → 40 °C at t = 5: y dips to 39 (1 °C below, 10 % of the 10 °C step), then settles at t = 8: ts is
-    3 s, from the step."""
+    """
+    50 → 40 °C at t = 5.
+
+    Y dips to 39 (1 °C below, 10 % of the 10 °C step), then settles at t = 8: ts is 3 s, from the step.
+    """
     t = np.arange(0, 20.01, 0.5)
     ys = np.where(t >= 5, 40.0, 50.0)
     y = np.where(t <= 5, 50.0, np.where(t < 8, 39.0, 40.0))
@@ -246,8 +251,12 @@ def test_downward_step_overshoot_below_the_new_setpoint_is_its_mp():
 
 
 def test_schedule_is_measured_step_by_step(tmp_path):
-    """25 → 50 at t = 0 and 50 → 40 at t = 100 (the PID loop): each step on its own stretch, as a single step
-    experiment gives it; Mp and ts are the worst step's (not 112.9 % against the final setpoint from t = 0)."""
+    """
+    25 → 50 at t = 0 and 50 → 40 at t = 100 (the PID loop).
+
+    Each step on its own stretch, as a single step experiment gives it; Mp and ts are the worst step's (not 112.9 %
+    against the final setpoint from t = 0).
+    """
     schedule = write(tmp_path, "schedule.yaml", BASE.replace(
         "setpoint: {profile: step, initial: 25.0, final: 50.0, time: 0.0}",
         "setpoint: {profile: schedule, initial: 25.0, steps: [[0.0, 50.0], [100.0, 40.0]]}"))

@@ -1,6 +1,9 @@
-"""Issue 11 against real nodes over Fast DDS: a recorder that never dies on a stamp (case 4) or a full disk,
-lockstep nodes whose memory stays bounded under unique future stamps (case 3), localhost discovery by default
-(case 12)."""
+"""
+Issue 11 against real nodes over Fast DDS.
+
+A recorder that never dies on a stamp (case 4) or a full disk, lockstep nodes whose memory stays bounded under unique
+future stamps (case 3), localhost discovery by default (case 12).
+"""
 from __future__ import annotations
 
 import os
@@ -34,9 +37,12 @@ def wait_matched(publisher, node_count=1, timeout=20.0):
 
 
 def test_recorder_survives_negative_and_huge_stamps_and_closes_the_bag(tmp_path):
-    """One /clock and one temperature with a negative stamp, one of each with the largest stamp (int32 s): the
-    recorder keeps running, logs the negative ones at the latest sample time (counted bad_stamps), and SIGINT
-    closes a bag with its metadata.yaml and every message."""
+    """
+    One /clock and one temperature with a negative stamp, one of each with the largest stamp (int32 s).
+
+    The recorder keeps running, logs the negative ones at the latest sample time (counted bad_stamps), and SIGINT closes
+    a bag with its metadata.yaml and every message.
+    """
     import rclpy
     import rclpy.executors
     from rosbags.rosbag2 import Reader
@@ -98,8 +104,11 @@ def test_recorder_survives_negative_and_huge_stamps_and_closes_the_bag(tmp_path)
 
 @pytest.mark.skipif(shutil.which("unshare") is None, reason="needs unshare(1) and mount for a small tmpfs")
 def test_full_disk_during_recording_is_one_line_and_exit_1(tmp_path):
-    """`reactor-sim record` into a 256 KiB tmpfs (own mount namespace) fed 8 KB messages until the disk is full:
-    the recorder stops with one error line naming the bag and ENOSPC, exit 1, no traceback."""
+    """
+    `reactor-sim record` into a 256 KiB tmpfs (own mount namespace) fed 8 KB messages until the disk is full.
+
+    The recorder stops with one error line naming the bag and ENOSPC, exit 1, no traceback.
+    """
     import rclpy
     from sensor_msgs.msg import JointState
 
@@ -142,9 +151,13 @@ def test_full_disk_during_recording_is_one_line_and_exit_1(tmp_path):
 
 
 def test_unique_future_stamps_keep_controller_and_plant_memory_bounded():
-    """300 000 setpoints to the controller and 150 000 disturbances to the plant, each with a unique future
-    stamp (as at 5 kHz): each node holds at most MAX_LOOKAHEAD + 2 of them and counts the rest ignored; the
-    samples of the lookahead window are still held and paired."""
+    """
+    Each node holds at most MAX_LOOKAHEAD + 2 future samples of 300 000 setpoints and 150 000 disturbances.
+
+    300 000 setpoints to the controller and 150 000 disturbances to the plant, each with a unique future stamp (as at 5
+    kHz): each node holds at most MAX_LOOKAHEAD + 2 of them and counts the rest ignored; the samples of the lookahead
+    window are still held and paired.
+    """
     import rclpy
     from sensor_msgs.msg import JointState, Temperature
 
@@ -183,7 +196,7 @@ def test_unique_future_stamps_keep_controller_and_plant_memory_bounded():
 
 
 def domain_ports(pid: int, domain: int) -> set[int]:
-    """The UDP ports of the domain (7400 + 250·domain + 0..249) bound in the network namespace of process pid."""
+    """Return the UDP ports of the domain (7400 + 250·domain + 0..249) bound in the network namespace of process pid."""
     base = 7400 + 250 * domain
     lines = (Path(f"/proc/{pid}/net/udp").read_text().splitlines()[1:]
              + Path(f"/proc/{pid}/net/udp6").read_text().splitlines()[1:])
@@ -193,9 +206,13 @@ def domain_ports(pid: int, domain: int) -> set[int]:
 
 @pytest.mark.parametrize("choice, multicast", [({}, False), ({"ROS_AUTOMATIC_DISCOVERY_RANGE": "SUBNET"}, True)])
 def test_node_started_alone_defaults_to_localhost_discovery(choice, multicast):
-    """A plant started as `ros2 run` would, with ROS_AUTOMATIC_DISCOVERY_RANGE unset, opens no socket on the
-    discovery multicast port 7400 + 250·domain (localhost discovery); a user's SUBNET is kept (the port is open).
-    The plant runs in a network namespace of its own with only loopback, so SUBNET multicast leaves nothing."""
+    """
+    A plant started as `ros2 run` would opens no socket on the discovery multicast port; SUBNET keeps it.
+
+    With ROS_AUTOMATIC_DISCOVERY_RANGE unset the plant opens no socket on the discovery multicast port 7400 + 250·domain
+    (localhost discovery); a user's SUBNET is kept (the port is open). The plant runs in a network namespace of its own
+    with only loopback, so SUBNET multicast leaves nothing.
+    """
     domain = 123 if multicast else 124
     env = {k: v for k, v in ros_env(domain).items()
            if k not in ("ROS_AUTOMATIC_DISCOVERY_RANGE", "ROS_STATIC_PEERS", "ROS_LOCALHOST_ONLY")}
@@ -215,9 +232,13 @@ def fastdds_files() -> set[str]:
 
 
 def test_shared_memory_files_of_sigkilled_nodes_are_reclaimed_and_a_living_nodes_kept():
-    """With the shared-memory transport (SUBNET discovery, as a user may choose) two nodes create Fast DDS files
-    in /dev/shm; after kill -9 of one, reclaim_dead_segments removes exactly the files no living process holds
-    locked: the living node's stay, and once it is killed too, every file goes."""
+    """
+    After kill -9 of a node, reclaim_dead_segments removes exactly the Fast DDS files no living process holds.
+
+    With the shared-memory transport (SUBNET discovery, as a user may choose) two nodes create Fast DDS files in
+    /dev/shm; after kill -9 of one, reclaim_dead_segments removes exactly the files no living process holds locked: the
+    living node's stay, and once it is killed too, every file goes.
+    """
     from reactor_sim.tools.shm_cleanup import reclaim_dead_segments
 
     if fastdds_files():
@@ -249,8 +270,12 @@ def test_shared_memory_files_of_sigkilled_nodes_are_reclaimed_and_a_living_nodes
 
 
 def test_a_node_started_through_the_launcher_dies_with_its_parent(tmp_path):
-    """The runner's launcher (reactor_sim.tools.child_process): a node whose parent is SIGKILLed gets SIGTERM and
-    stops (exit 0, a node's Ctrl-C); the same node under a parent that lives keeps running."""
+    """
+    The runner's launcher (reactor_sim.tools.child_process).
+
+    A node whose parent is SIGKILLed gets SIGTERM and stops (exit 0, a node's Ctrl-C); the same node under a parent that
+    lives keeps running.
+    """
     import sys
 
     from tests.rosgraph import processes_with

@@ -1,6 +1,10 @@
-"""Issue 11, case 7: the control law's arithmetic cannot overflow into NaN. |e| above ~1.3e154 squares to inf
-in the Gaussian gain k(e) = exp(−e²/2σ²); with σ = inf (PID, linear integral) inf/inf was NaN and u and the
-integral stayed NaN for the rest of the run."""
+"""
+Issue 11, case 7.
+
+The control law's arithmetic cannot overflow into NaN. |e| above ~1.3e154 squares to inf in the Gaussian gain k(e) =
+exp(−e²/2σ²); with σ = inf (PID, linear integral) inf/inf was NaN and u and the integral stayed NaN for the rest of the
+run.
+"""
 from __future__ import annotations
 
 import math

@@ -1,6 +1,10 @@
-"""Issue 11 against `reactor-sim run`: malformed messages never crash the monitor (case 5), a lockstep loop takes
-samples only from its own members (case 6), a run whose data are not the experiment's never ends 0 (case 8),
-children die with their runner and the shared memory of dead children is reclaimed (case 11)."""
+"""
+Issue 11 against `reactor-sim run`.
+
+Malformed messages never crash the monitor (case 5), a lockstep loop takes samples only from its own members (case 6), a
+run whose data are not the experiment's never ends 0 (case 8), children die with their runner and the shared memory of
+dead children is reclaimed (case 11).
+"""
 from __future__ import annotations
 
 import json
@@ -31,9 +35,12 @@ def wait_started(runner: NodeProcess) -> None:
 
 
 def test_malformed_messages_never_crash_the_monitor(tmp_path):
-    """Real time (a hand-published value is an override there): one JointState with an empty `position` on
-    control_input, disturbance, controller_state and concentrations each; the runner's monitor ignores them,
-    warns of the override, the run ends with its metrics and no traceback."""
+    """
+    Real time (a hand-published value is an override there).
+
+    One JointState with an empty `position` on control_input, disturbance, controller_state and concentrations each; the
+    runner's monitor ignores them, warns of the override, the run ends with its metrics and no traceback.
+    """
     import rclpy
     from sensor_msgs.msg import JointState
 
@@ -67,9 +74,13 @@ def test_malformed_messages_never_crash_the_monitor(tmp_path):
 
 @pytest.mark.parametrize("intruder", ["second_controller", "nan_control_input", "foreign_setpoint"])
 def test_foreign_publisher_in_a_lockstep_loop_stops_the_run_with_exit_4(tmp_path, intruder):
-    """A second controller started in the namespace of a lockstep run, NaN control_input at 1 kHz stamped with
-    the plant's current sample, foreign finite setpoints: the runner stops with exit 4 naming the topic and
-    the publishers, instead of ending 0 with an IAE of another experiment."""
+    """
+    A second controller in the namespace of a lockstep run stops the runner with exit 4, naming it.
+
+    A second controller started in the namespace of a lockstep run, NaN control_input at 1 kHz stamped with the plant's
+    current sample, foreign finite setpoints: the runner stops with exit 4 naming the topic and the publishers, instead
+    of ending 0 with an IAE of another experiment.
+    """
     import rclpy
     from sensor_msgs.msg import JointState, Temperature
 
@@ -108,9 +119,12 @@ def test_foreign_publisher_in_a_lockstep_loop_stops_the_run_with_exit_4(tmp_path
 
 
 def test_realtime_failsafe_episode_is_reported_with_exit_5(tmp_path):
-    """Real time, the controller stopped (SIGSTOP) longer than controller_timeout: the plant applies the
-    fail-safe u; the run prints its metrics but says so on stderr and in the JSON (complete: false) and ends
-    with exit 5 instead of 0."""
+    """
+    Real time, the controller stopped (SIGSTOP) longer than controller_timeout.
+
+    The plant applies the fail-safe u; the run prints its metrics but says so on stderr and in the JSON (complete:
+    false) and ends with exit 5 instead of 0.
+    """
     name = unique("failsafe")
     path = experiment_file(tmp_path, "pid_setpoint", name, 12.0, mode="realtime", controller_timeout=0.5)
     with start_runner(path, "--json") as runner:
@@ -131,8 +145,12 @@ def test_realtime_failsafe_episode_is_reported_with_exit_5(tmp_path):
 
 
 def test_children_die_with_a_sigkilled_runner(tmp_path):
-    """kill -9 of the runner: every node it started gets SIGTERM from the kernel (PR_SET_PDEATHSIG, set by the
-    launcher) and stops, so the next run in the namespace finds no leftover publishers."""
+    """
+    Kill -9 of the runner.
+
+    Every node it started gets SIGTERM from the kernel (PR_SET_PDEATHSIG, set by the launcher) and stops, so the next
+    run in the namespace finds no leftover publishers.
+    """
     name = unique("orphans")
     path = experiment_file(tmp_path, "pid_setpoint", name, 2000.0)
     runner = start_runner(path)
@@ -150,9 +168,13 @@ def test_children_die_with_a_sigkilled_runner(tmp_path):
 
 
 def test_shared_memory_of_a_killed_and_respawned_controller_is_reclaimed(tmp_path):
-    """With the shared-memory transport (SUBNET discovery, in a network namespace of its own with only
-    loopback) kill -9 of the controller leaves its Fast DDS files; the runner respawns it and reclaims the
-    files of the dead one, and after the run nothing is left in /dev/shm."""
+    """
+    After kill -9 of the controller, the runner respawns it and reclaims the dead one's Fast DDS files.
+
+    With the shared-memory transport (SUBNET discovery, in a network namespace of its own with only loopback) kill -9 of
+    the controller leaves its Fast DDS files; the runner respawns it and reclaims the files of the dead one, and after
+    the run nothing is left in /dev/shm.
+    """
     from tests.test_edges_nodes import fastdds_files
 
     before = fastdds_files()  # files of other processes (other tests) are not this run's

@@ -1,7 +1,9 @@
-"""Issue 20, "every command says the truth" (round 2), without a ROS graph: each input of the issue that gave a
-wrong figure with exit 0, a traceback after the work, a hang or an unbounded resource, fed as the issue gives it.
-A bad input is one line on stderr naming it and what is allowed, exit 2, before any work (no node started:
-subprocess.Popen spied; no solve: the optimiser spied).
+"""
+Issue 20, "every command says the truth" (round 2), without a ROS graph.
+
+Each input of the issue that gave a wrong figure with exit 0, a traceback after the work, a hang or an unbounded
+resource, fed as the issue gives it. A bad input is one line on stderr naming it and what is allowed, exit 2, before any
+work (no node started: subprocess.Popen spied; no solve: the optimiser spied).
 """
 from __future__ import annotations
 
@@ -37,7 +39,7 @@ def one_line_error(argv, capsys, monkeypatch) -> str:
 
 
 def experiment_file(tmp_path, data, **changes) -> str:
-    """The experiment ``data`` with sections changed: {"cascade": {"seed": 2**70}} merges into cascade."""
+    """Return the experiment ``data`` with sections changed: {"cascade": {"seed": 2**70}} merges into cascade."""
     data = yaml.safe_load(yaml.safe_dump(data))
     for section, values in changes.items():
         if isinstance(values, dict) and isinstance(data.get(section), dict):
@@ -278,8 +280,11 @@ def optimize_json(argv, capsys) -> tuple[int, dict, str]:
 
 
 def test_optimize_with_the_celsius_law_moves_from_its_guess_to_the_optimum(capsys):
-    """The celsius law's rates are tiny (C_B ~ 1e-11 at the guess T = 74.85 °C): unscaled, IPOPT returned the
-    guess. The optimum heats as far as allowed: T = t_max, u = 1."""
+    """
+    The celsius law's rates are tiny (C_B ~ 1e-11 at the guess T = 74.85 °C): unscaled, IPOPT returned the guess.
+
+    The optimum heats as far as allowed: T = t_max, u = 1.
+    """
     code, report, _ = optimize_json(["config/exponential_trajectory_celsius.yaml", "--intervals", "40"], capsys)
     free, jacket = report["results"]
     assert code == 0

@@ -1,7 +1,8 @@
-"""Issue 5, bad configuration: broken experiment files and params files, bad parameter values at start and at
-run time. Each gives one clear line naming the file, the key and what was expected (no traceback); a broken
-experiment file starts no node; a node refuses a bad start value (exit 2) and keeps its configuration when a
-run-time value is rejected.
+"""
+Issue 5, bad configuration: broken experiment files and params files, bad parameter values at start and at run time.
+
+Each gives one clear line naming the file, the key and what was expected (no traceback); a broken experiment file starts
+no node; a node refuses a bad start value (exit 2) and keeps its configuration when a run-time value is rejected.
 """
 from __future__ import annotations
 
@@ -93,8 +94,11 @@ PARAMS_CASES = {
 
 @pytest.mark.parametrize("case", sorted(PARAMS_CASES) + ["missing_file"])
 def test_broken_params_file_gives_one_line_and_the_node_does_not_start(tmp_path, case):
-    """`controller --ros-args --params-file FILE` (as `ros2 run reactor_sim controller` with a tuned file):
-    exit 2 before the node spins, one line naming the file, the key and the expectation."""
+    """
+    `controller --ros-args --params-file FILE` (as `ros2 run reactor_sim controller` with a tuned file).
+
+    Exit 2 before the node spins, one line naming the file, the key and the expectation.
+    """
     path = tmp_path / f"{case}.params.yaml"
     if case == "missing_file":
         expected = "params file not found"
@@ -137,8 +141,12 @@ def test_bad_start_parameter_of_the_plant_gives_one_line_and_exit_2(argument, ex
 
 
 def test_run_time_rejection_names_parameter_value_and_range_and_keeps_the_configuration():
-    """SetParameters on a running controller: out-of-range, NaN, unknown law, σ = 0 rejected with the name,
-    the value and what is allowed; an atomic change with one bad value changes nothing."""
+    """
+    A SetParameters call on a running controller.
+
+    Out-of-range, NaN, unknown law, σ = 0 rejected with the name, the value and what is allowed; an atomic change with
+    one bad value changes nothing.
+    """
     import rclpy
     from rcl_interfaces.srv import GetParameters, SetParameters, SetParametersAtomically
     from rclpy.executors import SingleThreadedExecutor

@@ -1,7 +1,9 @@
-"""Issue 5, bad input: 10 000 random and malformed values on the input topics of the plant and the controller
-(2 500 on each of control_input, disturbance, temperature, setpoint), 10 000 /clock ticks with any stamp to the
-setpoint and disturbance nodes, and 10 000 bad parameter values to the parameters of the four nodes, over real
-DDS to real node processes.
+"""
+Issue 5, bad input.
+
+10 000 random and malformed values on the input topics of the plant and the controller (2 500 on each of control_input,
+disturbance, temperature, setpoint), 10 000 /clock ticks with any stamp to the setpoint and disturbance nodes, and 10
+000 bad parameter values to the parameters of the four nodes, over real DDS to real node processes.
 
 The test process plays the other nodes: it answers the plant's samples (lockstep protocol,
 docs/architecture.md) with fuzzed control_input and disturbance, and feeds the controller fuzzed temperature
@@ -38,15 +40,18 @@ GAINS = Gains(kp=1.7684, ki=3.2153, kd=0.0702, n=10.0)
 
 
 def diagnostics_counts(msg, namespace: str) -> dict[str, int]:
-    """The counters of the statuses of the nodes in namespace (/diagnostics is every loop's)."""
+    """Return the counters of the statuses of the nodes in namespace (/diagnostics is every loop's)."""
     return {kv.key: int(kv.value) for status in msg.status if status_node(status.name, namespace)
             for kv in status.values if kv.value.isdigit()}
 
 
 @pytest.fixture(scope="module")
 def graph_nodes():
-    """A plant (namespace /fz<pid>_plant) and a PID controller (/fz<pid>_controller), lockstep, each alone;
-    setpoint and disturbance nodes and a real-time plant for the /clock and parameter fuzz."""
+    """
+    Return a plant (namespace /fz<pid>_plant) and a PID controller (/fz<pid>_controller), lockstep, each alone.
+
+    Setpoint and disturbance nodes and a real-time plant for the /clock and parameter fuzz.
+    """
     env = ros_env(DOMAIN_ID)
     plant = NodeProcess.start(["plant", "--ros-args", "-r", f"__ns:=/fz{SESSION}_plant",
                                "-r", f"/clock:=/fz{SESSION}_plant/clock",
@@ -185,8 +190,12 @@ def test_fuzzed_inputs_are_never_integrated_and_every_rejection_is_counted(graph
 
 
 def test_fuzzed_clock_never_stops_the_profile_nodes(graph_nodes):
-    """CLOCK_TICKS /clock ticks with any stamp (negative, beyond int32 seconds after the lookahead, backwards) to
-    the setpoint and disturbance nodes: they stay up and still answer a normal tick with the profile's value."""
+    """
+    The setpoint and disturbance nodes take /clock ticks with any stamp and still answer a normal tick.
+
+    CLOCK_TICKS /clock ticks with any stamp (negative, beyond int32 seconds after the lookahead, backwards) to the
+    setpoint and disturbance nodes: they stay up and still answer a normal tick with the profile's value.
+    """
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
     from rosgraph_msgs.msg import Clock
@@ -254,13 +263,16 @@ def parameter_value_equal(a, b) -> bool:
 
 @pytest.mark.parametrize("process", ["plant_realtime", "controller", "setpoint", "disturbance"])
 def test_fuzzed_parameters_are_rejected_with_a_reason_and_change_nothing(graph_nodes, process):
-    """2 500 random values (every type, NaN, ±inf, negative, huge, unknown names of profiles and laws) to
-    random parameters of each node (10 000 over the four), through the SetParameters service ("ros2 param set"):
-    every rejection comes back successful=false with a reason that names the parameter and is counted in the
-    node's diagnostics (rejected_parameter_changes equals the refusals the caller saw); afterwards each
-    parameter holds the last value accepted (the node kept its previous valid configuration), and the node is up.
-    The plant runs in real time here: in lockstep, alone, it would (rightly) stop once a fuzzed
-    controller_timeout passes without a controller."""
+    """
+    Fuzzed parameter values are each refused with a reason, counted, and change nothing.
+
+    2 500 random values (every type, NaN, ±inf, negative, huge, unknown names of profiles and laws) to random parameters
+    of each node (10 000 over the four), through the SetParameters service ("ros2 param set"): every rejection comes
+    back successful=false with a reason that names the parameter and is counted in the node's diagnostics
+    (rejected_parameter_changes equals the refusals the caller saw); afterwards each parameter holds the last value
+    accepted (the node kept its previous valid configuration), and the node is up. The plant runs in real time here: in
+    lockstep, alone, it would (rightly) stop once a fuzzed controller_timeout passes without a controller.
+    """
     name = process.split("_")[0]
     import rclpy
     from diagnostic_msgs.msg import DiagnosticArray

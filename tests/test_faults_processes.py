@@ -1,4 +1,5 @@
-"""Issue 5, faults of the running graph: real node processes over Fast DDS, killed, stopped and doubled.
+"""
+Issue 5, faults of the running graph: real node processes over Fast DDS, killed, stopped and doubled.
 
 - real time, controller silent: the plant applies the fail-safe u, reports it on `diagnostics`, resumes;
 - lockstep, controller stuck (SIGSTOP): waited for (a slow node), named; killed while stopped: exit 1 at once;
@@ -28,7 +29,7 @@ DOMAIN_ID = 65
 
 
 def unique(name: str) -> str:
-    """A namespace of this test session: two sessions at once on the domain do not see each other's graph."""
+    """Return a namespace of this test session: two sessions at once on the domain do not see each other's graph."""
     return f"{name}_{os.getpid()}"
 
 
@@ -97,9 +98,12 @@ class Probe:
 
 
 def run_and_fault(tmp_path, name: str, fault, duration: float = 2000.0, **graph):
-    """Start `reactor-sim run` on a PID setpoint experiment, apply fault(runner pid) once 20 samples went
-    through (of 40001: the run is still going however fast the graph is), and return (exit code, runner
-    output, seconds from the fault to the runner's exit)."""
+    """
+    Start `reactor-sim run`, apply fault(runner pid) once 20 samples went through, and return how it ended.
+
+    The run is a PID setpoint experiment (of 40001 samples: the run is still going however fast the graph is); returns
+    (exit code, runner output, seconds from the fault to the runner's exit).
+    """
     name = unique(name)
     path = experiment_file(tmp_path, "pid_setpoint", name, duration, **graph)
     with ros_context(DOMAIN_ID) as context:
@@ -140,9 +144,12 @@ def test_kill_9_of_the_plant_ends_the_run_naming_it(tmp_path):
 
 
 def test_lockstep_stuck_controller_is_waited_for_and_its_death_reported_at_once(tmp_path):
-    """SIGSTOP freezes the controller (alive, silent, its endpoints matched): lockstep waits for it past its
-    controller_timeout, the runner names it as stopped; SIGKILL of the stopped controller (a peer now gone) ends
-    the run at once with exit 1 naming it."""
+    """
+    SIGSTOP freezes the controller (alive, silent, its endpoints matched).
+
+    Lockstep waits for it past its controller_timeout, the runner names it as stopped; SIGKILL of the stopped controller
+    (a peer now gone) ends the run at once with exit 1 naming it.
+    """
     def fault(runner_pid):
         pid = child_pid(runner_pid, "controller")
         os.kill(pid, signal.SIGSTOP)
@@ -190,9 +197,13 @@ def test_temperature_beyond_safety_limit_raises_an_error_alarm_and_fails_the_run
 
 
 def test_realtime_silent_controller_gets_the_failsafe_u_and_the_plant_resumes():
-    """Plant alone in real time at 50 °C; the test is the controller: u = 1 (heating), then silence for
-    2 s (> controller_timeout 0.5 s), then u = 1 again. The plant reports the fail-safe (WARN, counted),
-    cools with failsafe_u = 0 while the controller is silent, reports OK and heats again when it is back."""
+    """
+    Plant alone in real time at 50 °C.
+
+    The test is the controller: u = 1 (heating), then silence for 2 s (> controller_timeout 0.5 s), then u = 1 again.
+    The plant reports the fail-safe (WARN, counted), cools with failsafe_u = 0 while the controller is silent, reports
+    OK and heats again when it is back.
+    """
     from diagnostic_msgs.msg import DiagnosticStatus
     from sensor_msgs.msg import JointState
 
@@ -250,10 +261,14 @@ def test_realtime_silent_controller_gets_the_failsafe_u_and_the_plant_resumes():
 
 
 def test_sigkill_of_the_recorder_keeps_the_messages_up_to_the_last_flush(tmp_path):
-    """The recorder alone records `temperature`; the test publishes 100 samples, waits past two flush periods,
-    publishes 50 more and kills the recorder with SIGKILL at once. The MCAP file (read by the independent
-    `mcap` stream reader) holds at least the first 100 samples, in order, with their values; reactor_sim.tools.bag
-    refuses the unfinished bag with a clear error saying where the messages are."""
+    """
+    The recorder alone records `temperature`.
+
+    The test publishes 100 samples, waits past two flush periods, publishes 50 more and kills the recorder with SIGKILL
+    at once. The MCAP file (read by the independent `mcap` stream reader) holds at least the first 100 samples, in
+    order, with their values; reactor_sim.tools.bag refuses the unfinished bag with a clear error saying where the
+    messages are.
+    """
     from mcap.stream_reader import StreamReader
     from mcap.records import Message
     from sensor_msgs.msg import Temperature
@@ -350,9 +365,12 @@ def test_respawned_controller_picks_up_without_a_bump(tmp_path):
 
 
 def test_second_plant_in_the_namespace_is_detected_and_stops_the_run(tmp_path):
-    """A second plant started by mistake in the namespace of a running experiment: the running plant sees two
-    publishers on its temperature topic, stops integrating and raises an ERROR (so does the second one if it
-    looks before the runner ends the graph); the runner exits 1 with the reason."""
+    """
+    A second plant started by mistake in the namespace of a running experiment.
+
+    The running plant sees two publishers on its temperature topic, stops integrating and raises an ERROR (so does the
+    second one if it looks before the runner ends the graph); the runner exits 1 with the reason.
+    """
     name = unique("two_plants")
     # 40001 samples: the run is still going when the second plant (a new process, ~1-2 s to start) appears;
     # the detection ends it long before its end
@@ -382,9 +400,12 @@ def test_second_plant_in_the_namespace_is_detected_and_stops_the_run(tmp_path):
 
 
 def test_realtime_killed_controller_failsafe_then_respawned_controller_takes_over(tmp_path):
-    """Real time (factor 4) at 50 °C with d = 1, --respawn: kill -9 of the controller; the plant reports the
-    fail-safe after controller_timeout, the runner restarts the controller, the plant reports that
-    control_input is back, and the run ends normally (exit 0, metrics printed)."""
+    """
+    Real time (factor 4) at 50 °C with d = 1, --respawn.
+
+    Kill -9 of the controller; the plant reports the fail-safe after controller_timeout, the runner restarts the
+    controller, the plant reports that control_input is back, and the run ends normally (exit 0, metrics printed).
+    """
     from diagnostic_msgs.msg import DiagnosticStatus
 
     name = unique("realtime_respawn")

@@ -1,4 +1,5 @@
-"""Fleets and discovery (issue 19), with real processes:
+"""
+Fleets and discovery (issue 19), with real processes.
 
 - simple discovery's participant limit on LOCALHOST (participant ids 0..31 held, so the loop's get 32 and more):
   `--discovery-server never` names it in one line within seconds (not a 60 s stall), `auto` runs the loop
@@ -47,8 +48,11 @@ def equals_offline(csv: Path, path: Path) -> bool:
 
 @contextlib.contextmanager
 def participant_ids_held(domain_id: int, count: int):
-    """UDP sockets on the metatraffic unicast ports of participant ids 0..count-1: Fast DDS gives the next
-    participants of the domain the ids above."""
+    """
+    UDP sockets on the metatraffic unicast ports of participant ids 0..count-1.
+
+    Fast DDS gives the next participants of the domain the ids above.
+    """
     sockets = []
     try:
         for i in range(count):
@@ -106,8 +110,11 @@ def test_fleet_through_its_discovery_server_equals_offline(tmp_path):
 
 
 def topics_seen(env_extra: dict, domain: int, wanted: str, timeout: float) -> bool:
-    """Whether an rclpy participant of this process with the discovery variables ``env_extra`` (and no endpoint
-    of its own on the topic) learns of ``wanted`` within timeout."""
+    """
+    Whether an rclpy participant with the discovery variables ``env_extra`` learns of ``wanted`` within timeout.
+
+    The participant is of this process, with no endpoint of its own on the topic.
+    """
     import rclpy
 
     saved = {key: os.environ.get(key) for key in env_extra}

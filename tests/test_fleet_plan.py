@@ -1,6 +1,9 @@
-"""Fleet planning and discovery arithmetic without ROS (issue 19): the RTPS port of a participant id, the
-ROS_DISCOVERY_SERVER forms, a fleet's namespaces, the participant limit's arithmetic, and every bad fleet input
-refused in one line before any process starts (exit 2)."""
+"""
+Fleet planning and discovery arithmetic without ROS (issue 19).
+
+The RTPS port of a participant id, the ROS_DISCOVERY_SERVER forms, a fleet's namespaces, the participant limit's
+arithmetic, and every bad fleet input refused in one line before any process starts (exit 2).
+"""
 from __future__ import annotations
 
 import os
@@ -56,8 +59,11 @@ def test_fleet_plan_namespaces():
 
 
 def test_a_fleet_of_seven_loops_passes_the_simple_discovery_limit():
-    """5 participants a loop (four nodes, the runner): six loops fit in ids 0..31, seven do not; participants
-    already on the domain count too."""
+    """
+    5 participants a loop (four nodes, the runner).
+
+    Six loops fit in ids 0..31, seven do not; participants already on the domain count too.
+    """
     loops = fleet.plan([(PID, load_experiment(PID))], copies=7)
     domain = 46
     assert discovery_server.LOOP_PARTICIPANTS == 5

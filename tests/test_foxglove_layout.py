@@ -1,5 +1,8 @@
-"""The shipped Foxglove layout (config/foxglove_layout.json) is the generated one, and its plots read topics and
-fields the loop has."""
+"""
+The shipped Foxglove layout (config/foxglove_layout.json) is the generated one.
+
+Its plots read topics and fields the loop has.
+"""
 from __future__ import annotations
 
 import json

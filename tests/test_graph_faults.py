@@ -1,6 +1,9 @@
-"""Node-level fault behaviour of the real graph (processes over Fast DDS): non-finite and out-of-range
-inputs never reach the model and are counted; in real time a silent controller is replaced by the
-fail-safe u and the plant resumes when control_input returns."""
+"""
+Node-level fault behaviour of the real graph (processes over Fast DDS).
+
+Non-finite and out-of-range inputs never reach the model and are counted; in real time a silent controller is replaced
+by the fail-safe u and the plant resumes when control_input returns.
+"""
 from __future__ import annotations
 
 import math

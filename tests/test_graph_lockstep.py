@@ -1,5 +1,7 @@
-"""The thesis experiments through the real node graph (separate processes over Fast DDS) in lockstep give
-the offline simulator's trajectory: max |ΔT| <= 1e-9 °C over all 4001 samples.
+"""
+The thesis experiments through the real node graph in lockstep give the offline simulator's trajectory.
+
+The graph is separate processes over Fast DDS; max |ΔT| <= 1e-9 °C over all 4001 samples.
 
 All six run at once, each in its own namespace on one domain: each matching its own offline run also
 shows that the graphs do not talk across namespaces.

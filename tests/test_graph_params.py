@@ -1,7 +1,9 @@
-"""Run-time parameters of the real node graph (processes over Fast DDS), as `ros2 param set` sets them
-(rcl_interfaces SetParameters): a gain change shows in the following samples, a bad value is refused
-with a reason and changes nothing, pid → tdof_npid mid-run keeps u continuous, a setpoint change
-shows in the setpoint samples and a bad profile value is refused.
+"""
+Run-time parameters of the real node graph (processes over Fast DDS), as `ros2 param set` sets them.
+
+Through rcl_interfaces SetParameters: a gain change shows in the following samples, a bad value is refused with a reason
+and changes nothing, pid → tdof_npid mid-run keeps u continuous, a setpoint change shows in the setpoint samples and a
+bad profile value is refused.
 
 The lockstep plant is paused (running := false) around each change so that the sample it lands on is
 known exactly.

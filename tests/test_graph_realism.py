@@ -1,6 +1,10 @@
-"""Realism in the node graph: with seeded sensor noise, quantisation, delay, valve lag and rate limit and the
-controller's measurement filter, a lockstep run equals the offline run bit for bit (true T, u); the plant's
-noise and lag change live through `ros2 param set` (SetParameters), a bad value is refused with its reason."""
+"""
+Realism in the node graph.
+
+With seeded sensor noise, quantisation, delay, valve lag and rate limit and the controller's measurement filter, a
+lockstep run equals the offline run bit for bit (true T, u); the plant's noise and lag change live through `ros2 param
+set` (SetParameters), a bad value is refused with its reason.
+"""
 from __future__ import annotations
 
 import math
@@ -50,9 +54,13 @@ def test_seeded_noise_in_lockstep_equals_the_offline_run_bit_for_bit(tmp_path):
 
 
 def test_a_bumpless_start_with_the_gap_path_and_a_deadband_valve_in_lockstep_equals_the_offline_run(tmp_path):
-    """protocol: bumpless (the controller node tracks u_s at the setpoint before the test, the plant's valve starts
-    there), the law's gap path, and a valve with lag, rate limit and positioner deadband: the graph's run is the
-    offline one bit for bit, and its first u is the plant's steady input."""
+    """
+    The protocol's bumpless start, the gap path and a valve with lag: the graph's run is the offline one.
+
+    protocol: bumpless (the controller node tracks u_s at the setpoint before the test, the plant's valve starts there),
+    the law's gap path, and a valve with lag, rate limit and positioner deadband: the graph's run is the offline one bit
+    for bit, and its first u is the plant's steady input.
+    """
     data = yaml.safe_load((CONFIG / "realistic_tdof_npid_disturbance.yaml").read_text())
     data.update(duration=20.0, realism={"seed": 3, "sensor": {"noise_std": 0.05},
                                         "actuator": {"lag": 0.5, "rate_limit": 0.5, "deadband": 0.01}})

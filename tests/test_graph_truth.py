@@ -1,6 +1,8 @@
-"""Issue 20, "every command says the truth" (round 2), through the real node graph (processes over Fast DDS,
-localhost discovery): a run that is not the experiment's controller alone exits nonzero and names why, and its
-JSON names the loop that ran.
+"""
+Issue 20, "every command says the truth" (round 2), through the real node graph.
+
+The graph is processes over Fast DDS, localhost discovery: a run that is not the experiment's controller alone exits
+nonzero and names why, and its JSON names the loop that ran.
 """
 from __future__ import annotations
 
@@ -67,10 +69,13 @@ def test_an_nmpc_node_with_a_period_of_h_refuses_to_start_in_one_line():
 
 
 def test_live_values_that_would_poison_a_run_are_refused_with_a_short_reason():
-    """Item 4: a 1 M-pair points table set live (the node sent 6 of 60 samples per 3 s, the run ended complete);
-    item 10/11: the plant's noise_std 1e308 (the controller's u was NaN for the rest of the run) and quantization
-    1e-320 (every reading inf). Each is refused with the reason, in a reason of bounded length; the node keeps its
-    value."""
+    """
+    Item 4 (a 1 M-pair points table) and items 10/11 (huge noise, tiny quantization) are refused live.
+
+    Item 4: a 1 M-pair points table set live (the node sent 6 of 60 samples per 3 s, the run ended complete); item
+    10/11: the plant's noise_std 1e308 (the controller's u was NaN for the rest of the run) and quantization 1e-320
+    (every reading inf). Each is refused with the reason, in a reason of bounded length; the node keeps its value.
+    """
     from tests.ros_cli import Cli
     from tests.rosgraph import NodeProcess, ros_context
 
@@ -92,8 +97,12 @@ def test_live_values_that_would_poison_a_run_are_refused_with_a_short_reason():
 
 
 def test_ros2_param_load_of_a_nodes_own_dump_is_accepted_and_an_unknown_name_is_named():
-    """Item 16: every .inf of the dump (sigma, end_time, rate_limit) was refused ('Wrong parameter type': ros2param
-    sends it as the string 'inf'); an unknown name was refused as 'undeclared parameter(s): []'."""
+    """
+    Item 16: every .inf of the dump is taken, and an unknown name is refused naming it.
+
+    Every .inf of the dump (sigma, end_time, rate_limit) was refused ('Wrong parameter type': ros2param sends it as the
+    string 'inf'); an unknown name was refused as 'undeclared parameter(s): []'.
+    """
     import math
 
     from tests.ros_cli import Cli
@@ -120,8 +129,12 @@ def test_ros2_param_load_of_a_nodes_own_dump_is_accepted_and_an_unknown_name_is_
 
 
 def test_run_without_the_ament_prefix_finds_the_venvs_nodes(tmp_path):
-    """Item 16: `reactor-sim run` without `. tools/env.sh` ended in OSError: Environment variable
-    'AMENT_PREFIX_PATH' is not set; the venv's prefix holds the index (and the nodes)."""
+    """
+    Item 16: `reactor-sim run` without `. tools/env.sh` finds the nodes in the venv's prefix.
+
+    It ended in OSError: Environment variable 'AMENT_PREFIX_PATH' is not set; the venv's prefix holds the index (and the
+    nodes).
+    """
     import os
     import sys
 
@@ -138,10 +151,14 @@ def test_run_without_the_ament_prefix_finds_the_venvs_nodes(tmp_path):
 
 
 def test_a_finished_lockstep_loop_goes_on_when_end_time_is_raised_and_refuses_a_second_plant():
-    """Item 9 on a hand-started loop that reached end_time: `~/start` answered "successful" and did nothing, so did
-    raising end_time; a second plant in the namespace made the first exit 3 on controller_timeout (its controller
-    answered the newcomer) and the new one ran with the old nodes. Now ~/start says why not, a raised end_time
-    resumes the integration, and both plants stop with the two-publisher error while the first stays up."""
+    """
+    Item 9 on a hand-started loop that reached end_time.
+
+    `~/start` answered "successful" and did nothing, so did raising end_time; a second plant in the namespace made the
+    first exit 3 on controller_timeout (its controller answered the newcomer) and the new one ran with the old nodes.
+    Now ~/start says why not, a raised end_time resumes the integration, and both plants stop with the two-publisher
+    error while the first stays up.
+    """
     from sensor_msgs.msg import Temperature
     from std_srvs.srv import Trigger
 

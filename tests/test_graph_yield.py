@@ -1,4 +1,5 @@
-"""The yield experiments (issue 13) through the real node graph in lockstep, equal to their offline runs:
+"""
+The yield experiments (issue 13) through the real node graph in lockstep, equal to their offline runs.
 
 - config/optimal_trajectory_kelvin.yaml: the TDOF-NPID tracking the jacket optimum of `reactor-sim optimize`;
 - config/cascade_kelvin.yaml: the cascade node's outer loop on C_B around the same TDOF-NPID;
@@ -36,7 +37,7 @@ RUN_TIMEOUT_S = 600
 
 
 def variant(path: Path, out: Path, name: str, duration: float, **cascade) -> Path:
-    """The experiment file with another name, duration (and cascade settings), written to out/<name>.yaml."""
+    """Return the experiment file with another name, duration (and cascade settings), written to out/<name>.yaml."""
     data = yaml.safe_load(path.read_text())
     data.update(name=name, duration=duration)
     if cascade:
@@ -75,9 +76,13 @@ def test_optimal_trajectory_tracked_by_the_tdof_npid_through_the_graph_equals_of
 
 
 def assert_same_product(graph, offline):
-    """C_B of the graph equals offline on every sample the runner's monitor received. (The monitor waits 3 s
-    for `concentrations` once T, ys and u are complete; on a heavily loaded machine its last samples may still
-    be in flight then and stay NaN. T and u equal offline on every sample, so the run is the offline one.)"""
+    """
+    C_B of the graph equals offline on every sample the runner's monitor received.
+
+    (The monitor waits 3 s for `concentrations` once T, ys and u are complete; on a heavily loaded machine its last
+    samples may still be in flight then and stay NaN. T and u equal offline on every sample, so the run is the offline
+    one.)
+    """
     received = np.isfinite(graph["C_B"])
     assert received.mean() >= 0.9
     assert np.max(np.abs(graph["C_B"][received] - offline.x[received, 1])) <= 1e-12

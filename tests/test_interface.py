@@ -75,9 +75,12 @@ def test_descriptor_ranges_are_closed_where_ros_can_say_it_and_the_rest_is_in_wo
 
 
 def test_every_descriptor_range_is_the_range_enforced():
-    """Issue 14, case 13: what `ros2 param describe` shows is enforced: each end of a double's descriptor range
-    is accepted (or refused in words, an open bound), an infinite end only where infinity is accepted, and
-    beyond each finite end is refused."""
+    """
+    Issue 14, case 13.
+
+    What `ros2 param describe` shows is enforced: each end of a double's descriptor range is accepted (or refused in
+    words, an open bound), an infinite end only where infinity is accepted, and beyond each finite end is refused.
+    """
     for node, entries in interface.NODES.items():
         for entry in entries:
             if entry.type != "double" or entry.descriptor_range is None:

@@ -1,6 +1,10 @@
-"""Every node of the interface table, started alone, declares exactly the table's parameters (names, types,
-defaults, descriptors, as `ros2 param list/describe/get` see them), refuses at run time every value the
-table's rule refuses, and has exactly the table's publishers, subscriptions and services."""
+"""
+Every node of the interface table, started alone, has exactly the table's parameters and endpoints.
+
+Each declares exactly the table's parameters (names, types, defaults, descriptors, as `ros2 param list/describe/get` see
+them), refuses at run time every value the table's rule refuses, and has exactly the table's publishers, subscriptions
+and services.
+"""
 from __future__ import annotations
 
 import math
@@ -28,8 +32,11 @@ SERVED = [name for name in interface.NODES if name != "recorder"]
 
 
 def resolved(topic: str) -> str:
-    """A table topic as a node in NAMESPACE resolves it (/clock is remapped into the namespace; /diagnostics is
-    every loop's)."""
+    """
+    Return a table topic as a node in NAMESPACE resolves it.
+
+    /clock is remapped into the namespace; /diagnostics is every loop's.
+    """
     return topic if topic == interface.DIAGNOSTICS_TOPIC else f"{NAMESPACE}/{topic.lstrip('/')}"
 
 
@@ -106,8 +113,11 @@ def test_declared_parameters_are_exactly_the_table(graph, name):
 
 
 def refused_values(entry) -> list:
-    """Values of the right type that the entry's rule refuses: beyond each bound, an open bound itself,
-    infinities where finite, NaN where ranged, a choice that is none."""
+    """
+    Values of the right type that the entry's rule refuses.
+
+    Beyond each bound, an open bound itself, infinities where finite, NaN where ranged, a choice that is none.
+    """
     if entry.choices:
         return ["no_such_choice"]
     if entry.type == "integer":

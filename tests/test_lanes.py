@@ -25,7 +25,7 @@ STEPS = 400
 
 
 def stepped(params, x0, controller, integral, ys, d, steps=STEPS):
-    """The loop one sample at a time through the Python-facing API."""
+    """Return the loop one sample at a time through the Python-facing API."""
     x = np.asarray(x0, dtype=float)
     controller.reset(ys[0], x[2], integral=integral)
     xs, us = [], []

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import pytest
 from ament_flake8.main import main_with_errors as flake8_main_with_errors
+from ament_pep257.main import main as pep257_main
 
 from conftest import ROOT
 
@@ -26,3 +27,10 @@ def test_flake8(monkeypatch, capsys):
     assert "files checked" in checked and "* reactor_sim/core/model.py" in checked, checked[-2000:]
     assert rc == 0 and not errors, f"{len(errors)} flake8 finding(s):\n" + "\n".join(errors)
 
+
+def test_pep257(monkeypatch, capsys):
+    monkeypatch.chdir(ROOT)
+    rc = pep257_main(argv=PATHS)
+    captured = capsys.readouterr()
+    assert "checking reactor_sim/core/model.py" in captured.out, captured.out[-2000:]
+    assert rc == 0, f"pep257 findings:\n{captured.err}"

@@ -1,10 +1,12 @@
-"""The live view (issue 21): `reactor-sim run --foxglove` against the real Foxglove client library.
+"""
+The live view (issue 21): `reactor-sim run --foxglove` against the real Foxglove client library.
 
 tests/live_client/client.mjs is @foxglove/ws-protocol's FoxgloveClient (installed from tests/live_client's
 package-lock.json by tools/install.sh) decoding each message with the advertised ros2msg schema, as the app
 does. Shown: every temperature sample of a lockstep run arrives, equal to the run's CSV; a gain set from the
 client is the controller node's parameter and its law's (the run equals the offline loop with that gain); a bad
-gain is refused in the node's own words and changes nothing; the client's default subprotocol is refused."""
+gain is refused in the node's own words and changes nothing; the client's default subprotocol is refused.
+"""
 from __future__ import annotations
 
 import json
@@ -55,8 +57,11 @@ def client(port: int, subprotocol: str, samples: int, timeout: float = 300.0) ->
 
 @pytest.fixture(scope="module")
 def live_run(tmp_path_factory):
-    """`reactor-sim run --foxglove` of the thesis PID setpoint test with the client attached: (client report,
-    the run's JSON, its CSV)."""
+    """
+    `reactor-sim run --foxglove` of the thesis PID setpoint test with the client attached.
+
+    (client report, the run's JSON, its CSV).
+    """
     out = tmp_path_factory.mktemp("live")
     port = free_port()
     run = NodeProcess.start([sys.executable, "-m", "reactor_sim.tools.cli", "run", str(EXPERIMENT), "--json",

@@ -1,7 +1,11 @@
-"""Monte Carlo on Dask: a real `dask scheduler` with two `dask worker` processes over TLS (the README's recipe, on
-127.0.0.1) gives exactly the embedded cluster's numbers, and the in-process engine's, also when one worker is
-killed with SIGKILL mid-study (its tasks rerun elsewhere); neither cluster lets a client without its certificate
-in (each intruder in its own process), and the embedded one listens on loopback only, with no HTTP route."""
+"""
+Monte Carlo on Dask.
+
+A real `dask scheduler` with two `dask worker` processes over TLS (the README's recipe, on 127.0.0.1) gives exactly the
+embedded cluster's numbers, and the in-process engine's, also when one worker is killed with SIGKILL mid-study (its
+tasks rerun elsewhere); neither cluster lets a client without its certificate in (each intruder in its own process), and
+the embedded one listens on loopback only, with no HTTP route.
+"""
 import os
 import signal
 
@@ -33,7 +37,7 @@ def study_experiment():
 
 @pytest.fixture(scope="module")
 def embedded():
-    """The study on an embedded cluster of 2 workers, and that cluster, kept running for the module."""
+    """Return the study on an embedded cluster of 2 workers, and that cluster, kept running for the module."""
     experiment = study_experiment()
     with engine(Connection(workers=2)) as cluster:
         assert isinstance(cluster, Cluster)

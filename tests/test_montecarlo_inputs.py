@@ -1,6 +1,9 @@
-"""Issues 20 and 22 on `reactor-sim montecarlo` and `tune --scenarios`: every bad input is one line, exit 2, before
-any work; diverged runs are counted apart, never as good figures; --json is strict JSON; a small study runs in
-this process with no Dask; a cluster's workers compile on a cold numba cache."""
+"""
+Issues 20 and 22 on `reactor-sim montecarlo` and `tune --scenarios`.
+
+Every bad input is one line, exit 2, before any work; diverged runs are counted apart, never as good figures; --json is
+strict JSON; a small study runs in this process with no Dask; a cluster's workers compile on a cold numba cache.
+"""
 from __future__ import annotations
 
 import json
@@ -91,8 +94,11 @@ def test_scenario_seed_minus_one_names_the_option_before_any_work(capsys):
 
 
 def test_diverged_runs_have_no_figures_and_are_counted_apart():
-    """Half the runs of a real study flagged diverged with flawless figures (Mp 0, IAE 0): the summary is that of
-    the other half exactly, and says how many diverged."""
+    """
+    Half the runs of a real study flagged diverged with flawless figures (Mp 0, IAE 0).
+
+    The summary is that of the other half exactly, and says how many diverged.
+    """
     experiment = experiment_from_dict(study_data(uncertainty={k: {"distribution": "uniform", "fraction": 0.1}
                                                               for k in EIGHT}), source="study.yaml")
     study = montecarlo.run_chunk(experiment, experiment.gains, "tdof_npid", np.arange(8))

@@ -1,6 +1,10 @@
-"""Issue 14, case 14: every node stopped by one, two or three SIGINTs, or SIGTERM, in quick succession exits 0
-with no traceback (as Ctrl-C pressed twice, or `ros2 launch` forwarding SIGINT to a process group whose members
-already got one). Real node processes; the signals arrive while the node spins and while it shuts down."""
+"""
+Issue 14, case 14.
+
+Every node stopped by one, two or three SIGINTs, or SIGTERM, in quick succession exits 0 with no traceback (as Ctrl-C
+pressed twice, or `ros2 launch` forwarding SIGINT to a process group whose members already got one). Real node
+processes; the signals arrive while the node spins and while it shuts down.
+"""
 from __future__ import annotations
 
 import os

@@ -57,9 +57,13 @@ def test_config_installed_and_found_through_the_ament_index(install, tmp_path):
 
 
 def test_runner_from_the_colcon_install_starts_the_install_trees_nodes(install, tmp_path):
-    """`ros2 run reactor_sim reactor-sim run $(ros2 pkg prefix --share reactor_sim)/config/pid_setpoint.yaml` of a
-    colcon workspace: the runner finds the nodes through the ament index in <prefix>/lib/reactor_sim (issue 14,
-    case 1) and the lockstep run gives the offline metrics."""
+    """
+    `ros2 run reactor_sim reactor-sim run` of a colcon workspace finds the nodes and gives the offline metrics.
+
+    `ros2 run reactor_sim reactor-sim run $(ros2 pkg prefix --share reactor_sim)/config/pid_setpoint.yaml` of a colcon
+    workspace: the runner finds the nodes through the ament index in <prefix>/lib/reactor_sim (issue 14, case 1) and the
+    lockstep run gives the offline metrics.
+    """
     from tests.rosgraph import NodeProcess, processes_with, ros_env, wait_until
 
     site = next(install.glob("lib/python3*/site-packages"))

@@ -1,5 +1,9 @@
-"""Progress on stderr (issue 21): rate and ETA, off unless stderr is a terminal or REACTOR_SIM_PROGRESS=1 asks,
-never on stdout (a --json command's stdout stays pure JSON)."""
+"""
+Progress on stderr (issue 21).
+
+Rate and ETA, off unless stderr is a terminal or REACTOR_SIM_PROGRESS=1 asks, never on stdout (a --json command's stdout
+stays pure JSON).
+"""
 from __future__ import annotations
 
 import io

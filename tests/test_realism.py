@@ -1,5 +1,9 @@
-"""Realism: the experiment file's section (every bad setting one clear line), per-sample draws, the sensor and
-valve stages and the measurement filter against hand-computed steps, Monte Carlo chunks independent of the split."""
+"""
+Realism: the experiment file's section, per-sample draws, the sensor and valve stages, the filter, chunks.
+
+The experiment file's section (every bad setting one clear line), per-sample draws, the sensor and valve stages and the
+measurement filter against hand-computed steps, Monte Carlo chunks independent of the split.
+"""
 import math
 import subprocess
 import sys
@@ -154,7 +158,7 @@ def test_sensor_and_valve_stages_by_hand():
 
 
 def continuous_valve_step(plant, x, v, target, lag, rate_limit, d, h, substeps):
-    """The reference: RK4 of [C_A, C_B, T, v] with dv/dt = clip((c − v)/τ, −ρ, ρ), h/substeps at a time."""
+    """Return the reference: RK4 of [C_A, C_B, T, v] with dv/dt = clip((c − v)/τ, −ρ, ρ), h/substeps at a time."""
     def f(s):
         slope = (target - s[3]) / lag if lag > 0 else 0.0
         return np.array([*derivatives_lane(plant, s[0], s[1], s[2], s[3], d), min(max(slope, -rate_limit), rate_limit)])
@@ -169,9 +173,13 @@ def continuous_valve_step(plant, x, v, target, lag, rate_limit, d, h, substeps):
 
 @pytest.mark.parametrize("lag,rate_limit,deadband", [(0.5, math.inf, 0.0), (0.5, 0.5, 0.0), (0.2, 2.0, 0.02)])
 def test_the_valve_step_is_the_continuous_valve_within_1e_6(lag, rate_limit, deadband):
-    """plant_step_lane (exact valve path, RK4 read at its stage times, split at the end of a ramp) against the plant
-    with the valve as a fourth state sub-stepped 100 times finer: within 1e-6 °C over 200 steps of h = 0.05 s with
-    commands that jump every sample; the old stage (the step's end position held over the whole step) is 1e-3 off."""
+    """
+    plant_step_lane is within 1e-6 °C of the plant with the valve as a finely sub-stepped fourth state.
+
+    plant_step_lane (exact valve path, RK4 read at its stage times, split at the end of a ramp) against the plant with
+    the valve as a fourth state sub-stepped 100 times finer: within 1e-6 °C over 200 steps of h = 0.05 s with commands
+    that jump every sample; the old stage (the step's end position held over the whole step) is 1e-3 off.
+    """
     plant, h = ReactorParameters().row, 0.05
     rng = np.random.default_rng(18)
     x, v, target = np.array([0.0, 0.0, 50.0]), 0.29, 0.29
@@ -309,9 +317,13 @@ def test_bands_under_noise_are_at_least_the_sensor_noise_floor():
 
 
 def test_an_unholdable_plant_is_lost_to_physics_whatever_the_controller():
-    """On the plants of the independent stress set whose valve range cannot hold 50 °C against d = 1 (u0 < 0), every
-    controller's M_peak and IAE are at least those of the plant with the valve held at u = 0 (the comparison
-    bound of montecarlo.physical_bound), and the thesis' and the robust gains both come within 1e-8 °C of it at p50."""
+    """
+    On plants that cannot hold 50 °C, every controller is at least the physical bound; the tuned gains reach it.
+
+    On the plants of the independent stress set whose valve range cannot hold 50 °C against d = 1 (u0 < 0), every
+    controller's M_peak and IAE are at least those of the plant with the valve held at u = 0 (the comparison bound of
+    montecarlo.physical_bound), and the thesis' and the robust gains both come within 1e-8 °C of it at p50.
+    """
     from reactor_sim.tools.params_file import load_controller_params
     experiment = load_experiment(CONFIG / "stress_independent_tdof_npid_disturbance.yaml")
     robust = load_controller_params(CONFIG / "robust_tdof_npid.params.yaml")
@@ -344,9 +356,12 @@ def test_the_cascade_loop_on_a_sampled_plant_is_the_monte_carlo_lane_bit_for_bit
 
 
 def test_a_bumpless_start_gives_u0_the_steady_input_of_each_plant():
-    """protocol: bumpless (the default): at t = 0 every plant's u is its own steady input at the setpoint and
-    disturbance before the test, whatever the gains (no free feedforward); the thesis' start presets the integral
-    instead, so its u(0) carries −Kp·α·ys."""
+    """
+    protocol: bumpless (the default) starts every plant's u at its own steady input, whatever the gains.
+
+    At t = 0 every plant's u is its own steady input at the setpoint and disturbance before the test, whatever the gains
+    (no free feedforward); the thesis' start presets the integral instead, so its u(0) carries −Kp·α·ys.
+    """
     base = yaml.safe_load((CONFIG / "realistic_tdof_npid_disturbance.yaml").read_text())
     base["realism"].pop("sensor")
     experiment = experiment_from_dict(base, source="e.yaml")
@@ -367,9 +382,12 @@ def test_a_bumpless_start_gives_u0_the_steady_input_of_each_plant():
 
 
 def test_a_bumpless_setpoint_step_meets_the_full_setpoint_response():
-    """Before the setpoint step the loop held 25 °C at its steady input, clipped onto the valve (25 °C needs
-    u0 < 0: u = 0); the controller's state is that loop's, so the step at t = 0 gives P = Kp·(1 − α)·25 + the
-    derivative kick of the step, and the preset is refused under this protocol."""
+    """
+    Before the setpoint step the loop held 25 °C at its steady input, clipped onto the valve.
+
+    25 °C needs u0 < 0: u = 0; the controller's state is that loop's, so the step at t = 0 gives P = Kp·(1 − α)·25 + the
+    derivative kick of the step, and the preset is refused under this protocol.
+    """
     base = yaml.safe_load((CONFIG / "realistic_tdof_npid_setpoint.yaml").read_text())
     experiment = experiment_from_dict(dict(base, realism={}), source="e.yaml")
     assert experiment.setpoint_before == 25.0 and experiment.initial_output == 0.0
@@ -383,8 +401,12 @@ def test_a_bumpless_setpoint_step_meets_the_full_setpoint_response():
 
 
 def test_shared_factor_draws_keep_the_coolant_temperature_fixed():
-    """A group scales its constants by one factor: −α1/α2 (the jacket's coolant temperature) is the nominal one on
-    every plant, while the independent form spreads it over 32–48 °C; correlated groups follow their ρ."""
+    """
+    A group scales its constants by one factor.
+
+    −α1/α2 (the jacket's coolant temperature) is the nominal one on every plant, while the independent form spreads it
+    over 32–48 °C; correlated groups follow their ρ.
+    """
     nominal = ReactorParameters()
     grouped = realism_from_spec({"groups": {"heat_transfer": {"constants": ["alpha1", "alpha2"],
                                                               "distribution": "uniform", "fraction": 0.1},
@@ -406,9 +428,12 @@ def test_shared_factor_draws_keep_the_coolant_temperature_fixed():
 
 
 def test_the_holdable_share_is_its_closed_form():
-    """P(0 <= u0 <= 1) from the sum-of-uniforms CDF: 66.22 % for the independent ±10 % set against d = 1 (33.78 %
-    cannot hold 50 °C), 100 % with UA shared; and against 40 000 sampled plants of mixed groups, constants and a
-    drawn disturbance magnitude, within 3 standard errors."""
+    """
+    P(0 <= u0 <= 1) from the sum-of-uniforms CDF.
+
+    66.22 % for the independent ±10 % set against d = 1 (33.78 % cannot hold 50 °C), 100 % with UA shared; and against
+    40 000 sampled plants of mixed groups, constants and a drawn disturbance magnitude, within 3 standard errors.
+    """
     base = yaml.safe_load((CONFIG / "realistic_tdof_npid_disturbance.yaml").read_text())
     stress = load_experiment(CONFIG / "stress_independent_tdof_npid_disturbance.yaml")
     assert montecarlo.holdable_share(stress) == pytest.approx(0.662184, abs=1e-6)
@@ -428,8 +453,12 @@ def test_the_holdable_share_is_its_closed_form():
 
 
 def test_gap_path_by_hand():
-    """Inside ±gap the gap path adds nothing (the main path's P = Kp·((1 − α)·ys − y) alone); beyond it P gains
-    Kg·e_g and the integral Kgi·h·e_g, e_g the error beyond the gap of the gap path's own filtered reading."""
+    """
+    Inside ±gap the gap path adds nothing (the main path's P = Kp·((1 − α)·ys − y) alone).
+
+    Beyond it P gains Kg·e_g and the integral Kgi·h·e_g, e_g the error beyond the gap of the gap path's own filtered
+    reading.
+    """
     gains = Gains(kp=0.5, ki=0.1, tf=4.0, gap=0.1, gap_filter=0.1, gap_kp=2.0, gap_ki=3.0)
     controller = Controller("pid", gains, 0.05)
     controller.reset(50.0, 50.0)

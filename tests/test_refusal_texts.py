@@ -1,6 +1,10 @@
-"""Issue 14, case 13: the same mistake gets the same words at start (`-p name:=value`, exit 2) and at run time
-(`ros2 param set`, the SetParameters reason), whether rclpy's descriptor check or the table's rule refuses it;
-and `ros2 param describe` shows the range enforced (no Max inf where inf is refused). Real node processes."""
+"""
+Issue 14, case 13.
+
+The same mistake gets the same words at start (`-p name:=value`, exit 2) and at run time (`ros2 param set`, the
+SetParameters reason), whether rclpy's descriptor check or the table's rule refuses it; and `ros2 param describe` shows
+the range enforced (no Max inf where inf is refused). Real node processes.
+"""
 from __future__ import annotations
 
 import math

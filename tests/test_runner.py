@@ -1,6 +1,10 @@
-"""`reactor-sim run` as a user meets it: a bad file stops it before any node starts; Ctrl-C or SIGTERM
-stops every child within seconds; a killed node, a silent controller in lockstep or a safety alarm ends
-the run with exit 1 and the reason (real processes over Fast DDS, own domain ids)."""
+"""
+`reactor-sim run` as a user meets it.
+
+A bad file stops it before any node starts; Ctrl-C or SIGTERM stops every child within seconds; a killed node, a silent
+controller in lockstep or a safety alarm ends the run with exit 1 and the reason (real processes over Fast DDS, own
+domain ids).
+"""
 from __future__ import annotations
 
 import os
@@ -113,8 +117,12 @@ def test_killed_node_fails_the_run_naming_it():
 
 
 def test_lockstep_waits_for_a_stuck_controller_and_ctrl_c_stops_every_node(tmp_path):
-    """A stopped (SIGSTOP) controller is a slow node in lockstep, not a gone one: past three times its
-    controller_timeout the run still waits and names it; SIGTERM then stops every node (the frozen one too)."""
+    """
+    A stopped (SIGSTOP) controller is a slow node in lockstep, not a gone one.
+
+    Past three times its controller_timeout the run still waits and names it; SIGTERM then stops every node (the frozen
+    one too).
+    """
     namespace = "stuck_controller"
     path = experiment_file(tmp_path, controller_timeout=1.0)
     data = yaml.safe_load(path.read_text())

@@ -1,6 +1,9 @@
-"""Sim time in the nodes that hold /clock themselves (the plant publishes it, setpoint and disturbance take it):
-their clocks follow /clock through that one endpoint, and rclpy's time source does not read /clock a second time
-(one delivery less per lockstep sample each, bench/bench_graph.py)."""
+"""
+Sim time in the nodes that hold /clock themselves (the plant publishes it, setpoint and disturbance take it).
+
+Their clocks follow /clock through that one endpoint, and rclpy's time source does not read /clock a second time (one
+delivery less per lockstep sample each, bench/bench_graph.py).
+"""
 from __future__ import annotations
 
 import os

@@ -1,5 +1,7 @@
-"""Issue 19 (lockstep is load-proof; shutdown is bounded and loses nothing) and issue 20 (items 2, 19, 20) against
-real node processes over Fast DDS:
+"""
+Issue 19 (lockstep is load-proof; shutdown is bounded and loses nothing) and issue 20 (items 2, 19, 20).
+
+Against real node processes over Fast DDS:
 
 - lockstep waits for a node that is merely slow (SIGSTOP longer than controller_timeout, then SIGCONT: the run
   completes and equals the offline run), names a stopped process, and still stops once a node is gone;
@@ -82,9 +84,13 @@ def test_lockstep_waits_for_a_stopped_controller_and_completes_as_the_offline_ru
 
 @pytest.mark.ros
 def test_lockstep_plant_waits_for_a_stopped_controller_and_stops_once_it_is_gone():
-    """A lockstep loop started by hand (controller_timeout 1 s): the controller stopped for 4 s is waited for
-    (WARN naming the slow node), the loop then goes on; the controller ended (its endpoints leave the graph):
-    the plant stops the experiment within a few seconds, exit 3, naming the input and that its node is gone."""
+    """
+    A lockstep loop started by hand (controller_timeout 1 s).
+
+    The controller stopped for 4 s is waited for (WARN naming the slow node), the loop then goes on; the controller
+    ended (its endpoints leave the graph): the plant stops the experiment within a few seconds, exit 3, naming the input
+    and that its node is gone.
+    """
     namespace = unique("gone")
     env = ros_env(NODES_DOMAIN_ID)
     common = ["--ros-args", "-r", f"__ns:=/{namespace}"]
@@ -120,10 +126,14 @@ def test_lockstep_plant_waits_for_a_stopped_controller_and_stops_once_it_is_gone
 
 @pytest.mark.ros
 def test_lockstep_run_with_the_recorder_stopped_for_6_s_keeps_every_sample_or_names_the_recorder(tmp_path, capsys):
-    """Issue 20, item 19: the recorder of a lockstep `run --bag` stopped (SIGSTOP) 6 s: the loop stalled to a
-    controller_timeout exit 1 and the recorder was not named. Now the loop is never stopped for it; the run
-    ends with every sample in the bag (analyze = simulate, exit 0), or, if the recorder's input was lost in
-    delivery, with exit 5 and one fault naming the recorder."""
+    """
+    Issue 20, item 19.
+
+    The recorder of a lockstep `run --bag` stopped (SIGSTOP) 6 s: the loop stalled to a controller_timeout exit 1 and
+    the recorder was not named. Now the loop is never stopped for it; the run ends with every sample in the bag (analyze
+    = simulate, exit 0), or, if the recorder's input was lost in delivery, with exit 5 and one fault naming the
+    recorder.
+    """
     from reactor_sim.tools import cli
 
     path = experiment_file(tmp_path, "pid_setpoint", unique("slow_recorder"), 300.0, controller_timeout=2.0)
@@ -149,10 +159,14 @@ def test_lockstep_run_with_the_recorder_stopped_for_6_s_keeps_every_sample_or_na
 
 @pytest.mark.ros
 def test_a_runner_whose_own_teardown_blocks_ends_within_its_deadline_with_its_results(tmp_path):
-    """Fast DDS can block for ever in node.destroy_node() (issue 6502; `reactor-sim run` sat at 0 % CPU with its
-    samples collected and no CSV). The runner's monitor node here blocks in destroy_node for ever (a test
-    subclass, run as `reactor-sim run` in its own process): the CSV and the JSON are written before the
-    teardown, the runner says what it left behind and exits 0 within TEARDOWN_S of the end."""
+    """
+    A runner whose monitor node blocks in destroy_node for ever writes its CSV and JSON and exits 0.
+
+    Fast DDS can block for ever in node.destroy_node() (issue 6502; `reactor-sim run` sat at 0 % CPU with its samples
+    collected and no CSV). The runner's monitor node here blocks in destroy_node for ever (a test subclass, run as
+    `reactor-sim run` in its own process): the CSV and the JSON are written before the teardown, the runner says what it
+    left behind and exits 0 within TEARDOWN_S of the end.
+    """
     from reactor_sim.tools.runner import TEARDOWN_S
 
     path = experiment_file(tmp_path, "pid_setpoint", unique("blocked_teardown"), 100.0)
@@ -186,8 +200,12 @@ def test_a_runner_whose_own_teardown_blocks_ends_within_its_deadline_with_its_re
 
 
 def dead_files(directory: Path, before: set) -> list[str]:
-    """Fast DDS files in directory, new since ``before``, that no living process holds: a segment or port whose
-    lock file nobody holds, or a port queue without any lock file (reactor_sim.tools.shm_cleanup's rule)."""
+    """
+    Fast DDS files in directory, new since ``before``, that no living process holds.
+
+    A segment or port whose lock file nobody holds, or a port queue without any lock file
+    (reactor_sim.tools.shm_cleanup's rule).
+    """
     dead = []
     for path in sorted(directory.glob("fastrtps_*")):
         if path.name in before or path.name.endswith("_el"):
@@ -207,10 +225,14 @@ def dead_files(directory: Path, before: set) -> list[str]:
 
 @pytest.mark.ros
 def test_kill_9_of_a_running_runner_leaves_no_shared_memory_of_the_dead(tmp_path):
-    """Issue 20, item 20: kill -9 of `reactor-sim run` left 24 /dev/shm/fastrtps_* files (the runner's own
-    segment, its port and the port queues its dying writers re-created) until the next run. The runner's
-    reaper (reactor_sim.tools.shm_cleanup, own session, fed the node pids through a pipe) waits for the nodes to
-    stop after the runner's death and reclaims them: within seconds no file of a dead process is left."""
+    """
+    Issue 20, item 20.
+
+    Kill -9 of `reactor-sim run` left 24 /dev/shm/fastrtps_* files (the runner's own segment, its port and the port
+    queues its dying writers re-created) until the next run. The runner's reaper (reactor_sim.tools.shm_cleanup, own
+    session, fed the node pids through a pipe) waits for the nodes to stop after the runner's death and reclaims them:
+    within seconds no file of a dead process is left.
+    """
     shm = Path("/dev/shm")
     before = {path.name for path in shm.glob("fastrtps_*")}
     path = experiment_file(tmp_path, "pid_setpoint", unique("kill_runner_shm"), 2000.0)
@@ -230,11 +252,14 @@ def test_kill_9_of_a_running_runner_leaves_no_shared_memory_of_the_dead(tmp_path
 
 @pytest.mark.ros
 def test_setpoint_node_in_real_time_answers_every_clock_tick():
-    """Issue 20, item 2: real-time runs printed IAE NaN with complete: true; the setpoint node published on a
-    timer of its own at the newest /clock time, so a sample whose tick fell between two timer events had no
-    setpoint (sample 0 among them, and the gap filler fills forward only). Now each /clock tick is answered
-    with its sample: 200 ticks at 400 Hz (eight times 1/h) give 200 setpoints, stamped alike, with the
-    profile's values."""
+    """
+    Issue 20, item 2.
+
+    Real-time runs printed IAE NaN with complete: true; the setpoint node published on a timer of its own at the newest
+    /clock time, so a sample whose tick fell between two timer events had no setpoint (sample 0 among them, and the gap
+    filler fills forward only). Now each /clock tick is answered with its sample: 200 ticks at 400 Hz (eight times 1/h)
+    give 200 setpoints, stamped alike, with the profile's values.
+    """
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
     from rosgraph_msgs.msg import Clock
@@ -272,11 +297,15 @@ def test_setpoint_node_in_real_time_answers_every_clock_tick():
 @pytest.mark.xfail(strict=False, reason="an empty bag once (1 of 3 runs, with two other suites on the same domain; "
                                         "3 of 3 alone): kept non-blocking until shown stable under load")
 def test_a_stopping_node_delivers_its_queued_samples_to_a_lagging_recorder(tmp_path):
-    """Issue 20, item 8: `reactor-sim record` started by hand lagged behind a lockstep run on a loaded machine;
-    the runner stopped the nodes and the samples still queued in their writers were lost (the bag ended at
-    195.6 s of 200 s). A stopping node now lets its readers acknowledge what it published (at most 3 s,
-    node_runtime.deliver_pending): 2 050 disturbance samples sent while the recorder was stopped (SIGSTOP) all
-    reach the bag although the node got SIGINT before the recorder went on."""
+    """
+    Issue 20, item 8.
+
+    `reactor-sim record` started by hand lagged behind a lockstep run on a loaded machine; the runner stopped the nodes
+    and the samples still queued in their writers were lost (the bag ended at 195.6 s of 200 s). A stopping node now
+    lets its readers acknowledge what it published (at most 3 s, node_runtime.deliver_pending): 2 050 disturbance
+    samples sent while the recorder was stopped (SIGSTOP) all reach the bag although the node got SIGINT before the
+    recorder went on.
+    """
     import rclpy
     from rosgraph_msgs.msg import Clock
 
@@ -321,9 +350,13 @@ def test_a_stopping_node_delivers_its_queued_samples_to_a_lagging_recorder(tmp_p
 
 @pytest.mark.core
 def test_a_collected_signal_with_a_missing_sample_is_a_fault_never_nan_with_exit_0():
-    """What `run` checks after the gap filling (real time fills forward only, so a missing sample 0 stays NaN;
-    lockstep --csv took the concentrations of the last 3 s of waiting as NaN): each signal with samples that
-    never arrived is one fault line with how many and where, so the run exits 5 with complete: false."""
+    """
+    Each signal with samples that never arrived is one fault line with how many and where; the run exits 5.
+
+    What `run` checks after the gap filling (real time fills forward only, so a missing sample 0 stays NaN; lockstep
+    --csv took the concentrations of the last 3 s of waiting as NaN): each signal with samples that never arrived is one
+    fault line with how many and where, so the run exits 5 with complete: false.
+    """
     from reactor_sim.tools.commands.run import filled, missing_samples
     from reactor_sim.tools.monitor import Samples
 

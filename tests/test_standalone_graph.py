@@ -1,8 +1,10 @@
-"""Issue 14: the nodes started alone, as `ros2 run reactor_sim <node>` in four terminals (no parameters, no
-namespace, any order, any delay between them), form the thesis PID setpoint experiment: the lockstep
-trajectory equals `reactor-sim simulate config/pid_setpoint.yaml` to 1e-9 °C. A plant without a controller
-waits (its controller_timeout counts only once the loop has run). Real processes over Fast DDS, observed by a
-probe subscribing as `ros2 topic echo` would (default QoS: reliable, volatile).
+"""
+Issue 14: the nodes started alone, as `ros2 run reactor_sim <node>`, form the thesis PID setpoint experiment.
+
+Started in four terminals (no parameters, no namespace, any order, any delay between them), the lockstep trajectory
+equals `reactor-sim simulate config/pid_setpoint.yaml` to 1e-9 °C. A plant without a controller waits (its
+controller_timeout counts only once the loop has run). Real processes over Fast DDS, observed by a probe subscribing as
+`ros2 topic echo` would (default QoS: reliable, volatile).
 """
 from __future__ import annotations
 

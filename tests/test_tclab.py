@@ -1,6 +1,9 @@
-"""The Temperature Control Lab as the plant (issue 21): the tclab package's emulator under the project's
-controller with relay-tuned gains meets the step bars, relay autotuning and PSO run on it, the graph gives the
-offline loop's samples bit for bit, and bad lab settings are refused in one line."""
+"""
+The Temperature Control Lab as the plant (issue 21).
+
+The tclab package's emulator under the project's controller with relay-tuned gains meets the step bars, relay autotuning
+and PSO run on it, the graph gives the offline loop's samples bit for bit, and bad lab settings are refused in one line.
+"""
 from __future__ import annotations
 
 import json
@@ -162,8 +165,12 @@ def test_the_hardware_experiment_is_real_time_and_simulate_refuses_a_lab_experim
 
 @pytest.mark.ros
 def test_the_relay_autotuner_node_on_the_tclab_node_measures_what_the_offline_relay_test_measures():
-    """The hardware's relay command (README "A real plant") on the lockstep emulator: the relay_autotuner node in
-    the controller's place finds the Ku, Pu of the offline relay test cut at its handover, to the bit."""
+    """
+    The hardware's relay command (README "A real plant") on the lockstep emulator.
+
+    The relay_autotuner node in the controller's place finds the Ku, Pu of the offline relay test cut at its handover,
+    to the bit.
+    """
     import re
     import time
 
@@ -228,8 +235,12 @@ def test_t1_above_the_safety_limit_turns_the_heaters_off_and_ends_the_run_with_t
 
 @pytest.mark.core
 def test_a_model_fitted_to_a_recorded_run_finds_the_emulators_lags_and_pso_on_it_tunes_the_emulator(tmp_path):
-    """The hardware's PSO path: fit the two-lag model to a run (here the emulator's, as `run --csv` writes it),
-    tune on the model, check the gains on the emulator."""
+    """
+    The hardware's PSO path.
+
+    Fit the two-lag model to a run (here the emulator's, as `run --csv` writes it), tune on the model, check the gains
+    on the emulator.
+    """
     experiment = load_experiment(EXPERIMENT)
     recorded = closed_loop(experiment, experiment.tclab)
     model, rms = fit_lag_model(recorded.t, recorded.u, recorded.y)

@@ -1,5 +1,9 @@
-"""PSO tuning: the shipped tuned TDOF-NPID beats the thesis row on both tests without chattering, within 3 %
-of the bang-bang bound; a seeded PSO run reproduces itself; the objective and chatter measure behave."""
+"""
+PSO tuning: the shipped tuned TDOF-NPID beats the thesis row on both tests without chattering.
+
+It comes within 3 % of the bang-bang bound; a seeded PSO run reproduces itself; the objective and chatter measure
+behave.
+"""
 import numpy as np
 import pytest
 import yaml

@@ -1,5 +1,9 @@
-"""Tuned gains reach a real controller node: its params file loads, and `reactor-sim tune --apply NODE`
-sets the gains through SetParametersAtomically over Fast DDS (localhost, own domain id); rejections are reported."""
+"""
+Tuned gains reach a real controller node.
+
+Its params file loads, and `reactor-sim tune --apply NODE` sets the gains through SetParametersAtomically over Fast DDS
+(localhost, own domain id); rejections are reported.
+"""
 import json
 import subprocess
 import sys

@@ -43,9 +43,12 @@ def test_tune_writes_a_params_file_and_reports_both_thesis_tests(tmp_path, capsy
 
 
 def test_tune_defaults_are_the_recipe_that_beats_the_thesis_and_table_5_2_is_one_flag(tmp_path, capsys):
-    """Issue 11: `reactor-sim tune` with no option runs the recipe of the shipped tuned gains (σ tuned, Ki <= 20,
-    seed 1; J = 0.739 against the thesis gains' 2), `--table-5-2` the thesis' setup (Table 5.2 bounds, linear
-    integral): the regenerate lines of two one-iteration runs say so."""
+    """
+    Issue 11: `reactor-sim tune` with no option runs the shipped gains' recipe, `--table-5-2` the thesis' setup.
+
+    The recipe of the shipped tuned gains is σ tuned, Ki <= 20, seed 1 (J = 0.739 against the thesis gains' 2); the
+    thesis' setup is Table 5.2 bounds, linear integral: the regenerate lines of two one-iteration runs say so.
+    """
     default, thesis = tmp_path / "default.yaml", tmp_path / "thesis.yaml"
     assert main(["tune", "--swarm", "2", "--iterations", "1", "--quiet", "--params-out", str(default)]) == 0
     assert main(["tune", "--table-5-2", "--swarm", "2", "--iterations", "1", "--quiet", "--params-out",

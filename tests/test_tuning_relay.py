@@ -1,5 +1,9 @@
-"""Relay autotuning on the model: Ku = 4d/(πa), Pu from the limit cycle, the sampling limit of the ideal
-relay, the hysteresis dependence, and the Tyreus-Luyben rules with their factors."""
+"""
+Relay autotuning on the model.
+
+Ku = 4d/(πa), Pu from the limit cycle, the sampling limit of the ideal relay, the hysteresis dependence, and the
+Tyreus-Luyben rules with their factors.
+"""
 import numpy as np
 import pytest
 

@@ -1,6 +1,9 @@
-"""The relay_autotuner node on the real graph (plant, setpoint, disturbance processes, lockstep over Fast DDS):
-it drives the loop with the relay exactly as the offline relay test does, measures the same Ku and Pu,
-and hands the loop to Tyreus-Luyben PID without a bump."""
+"""
+The relay_autotuner node on the real graph (plant, setpoint, disturbance processes, lockstep over Fast DDS).
+
+It drives the loop with the relay exactly as the offline relay test does, measures the same Ku and Pu, and hands the
+loop to Tyreus-Luyben PID without a bump.
+"""
 import re
 import time
 
@@ -32,7 +35,7 @@ def ros_arguments(parameters: dict) -> list:
 
 
 def start_plant(node, executor) -> None:
-    """running := true on the plant (it starts paused, as under the runner, so that no sample is missed)."""
+    """Set running := true on the plant (it starts paused, as under the runner, so that no sample is missed)."""
     from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
     from rcl_interfaces.srv import SetParameters
 

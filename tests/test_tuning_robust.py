@@ -1,5 +1,9 @@
-"""Robust tuning objective: risk measures, and J of the file's own controller is exactly m (one per test) on
-every sampled plant, whatever the noise and the plant, so the tuner compares candidates plant by plant."""
+"""
+Robust tuning objective.
+
+Risk measures, and J of the file's own controller is exactly m (one per test) on every sampled plant, whatever the noise
+and the plant, so the tuner compares candidates plant by plant.
+"""
 import numpy as np
 import pytest
 import yaml
@@ -86,8 +90,11 @@ def test_tune_scenarios_writes_the_filter_and_the_robust_options_to_the_params_f
 
 @pytest.mark.parametrize("seeds", [["--scenario-seed", "4", "--holdout-seed", "4"], ["--scenario-seed", "0"]])
 def test_tune_refuses_to_judge_on_the_plants_it_tuned_on(capsys, seeds):
-    """The held-out seed must differ from the tuning seed (the files' realism.seed 0 is the default held-out seed):
-    exit 2 with one line, before any simulation."""
+    """
+    The held-out seed must differ from the tuning seed (the files' realism.seed 0 is the default held-out seed).
+
+    Exit 2 with one line, before any simulation.
+    """
     from reactor_sim.tools.cli import main
 
     assert main(["tune", "--scenarios", "2", "--swarm", "2", "--iterations", "1", "--workers", "1", *seeds]) == 2
@@ -99,8 +106,11 @@ def test_tune_refuses_to_judge_on_the_plants_it_tuned_on(capsys, seeds):
 
 
 def test_the_chatter_constraint_prices_reversals_above_the_limit():
-    """R(θ) adds CHATTER_PENALTY per reversal (per 200 s, p50 over the plants) above the limit in each test: the
-    noisy thesis loop (thousands) pays for them, a limit of inf prices none."""
+    """
+    R(θ) adds CHATTER_PENALTY per reversal (per 200 s, p50 over the plants) above the limit in each test.
+
+    The noisy thesis loop (thousands) pays for them, a limit of inf prices none.
+    """
     experiments = [short("disturbance")]
     thesis = experiments[0].gains
     position = [[thesis.kp, thesis.ki, thesis.kd, thesis.alpha, thesis.beta, 0.0]]

@@ -1,8 +1,11 @@
-"""Two hosts (issue 19): the plant (and a recorder beside it) on one, the runner with controller, setpoint and
-disturbance on another, over UDP only: two network namespaces of the test's own joined by a veth pair, with the
-private /30 below on the veth and nothing else (no traffic leaves them). /dev/shm is shared between namespaces,
-so FASTDDS_BUILTIN_TRANSPORTS=UDPv4 keeps Fast DDS off shared memory (with ROS_AUTOMATIC_DISCOVERY_RANGE=SUBNET:
-rmw_fastrtps' LOCALHOST range adds its own shared-memory transport), and ROS_STATIC_PEERS names the other host.
+"""
+Two hosts (issue 19).
+
+The plant (and a recorder beside it) on one, the runner with controller, setpoint and disturbance on another, over UDP
+only: two network namespaces of the test's own joined by a veth pair, with the private /30 below on the veth and nothing
+else (no traffic leaves them). /dev/shm is shared between namespaces, so FASTDDS_BUILTIN_TRANSPORTS=UDPv4 keeps Fast DDS
+off shared memory (with ROS_AUTOMATIC_DISCOVERY_RANGE=SUBNET: rmw_fastrtps' LOCALHOST range adds its own shared-memory
+transport), and ROS_STATIC_PEERS names the other host.
 
 - lockstep across the hosts equals the offline run (and the samples crossed the veth);
 - real time with the link taken down for 5 s: the plant applies its fail-safe within controller_timeout, the
@@ -106,8 +109,11 @@ def received_bytes(host: str, link: str) -> int:
 
 
 def start_plant(experiment_path: Path, mode: str, bag: Path | None = None) -> list[NodeProcess]:
-    """The plant (with the runner's parameters, as --node-command prints them) and, with ``bag``, a recorder
-    beside it, on the plant's host."""
+    """
+    Start the plant on the plant's host, and with ``bag`` a recorder beside it.
+
+    The plant runs with the runner's parameters, as --node-command prints them.
+    """
     experiment = load_experiment(experiment_path)
     namespace = experiment.namespace or experiment.name
     command = node_command(experiment, mode, namespace, "plant")[3:]

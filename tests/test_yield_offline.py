@@ -1,5 +1,9 @@
-"""The product of the yield experiments over their whole batch hour, offline (issue 13's bars; the graph gives
-the same trajectories: tests/test_graph_yield.py for the first 300 s, bench/bench_graph_yield.py for the hour)."""
+"""
+The product of the yield experiments over their whole batch hour, offline (issue 13's bars).
+
+The graph gives the same trajectories: tests/test_graph_yield.py for the first 300 s, bench/bench_graph_yield.py for the
+hour.
+"""
 from __future__ import annotations
 
 import pytest
