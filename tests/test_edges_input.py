@@ -240,7 +240,7 @@ def test_downward_step_overshoot_below_the_new_setpoint_is_its_mp():
     """
     50 → 40 °C at t = 5.
 
-    Y dips to 39 (1 °C below, 10 % of the 10 °C step), then settles at t = 8: ts is 3 s, from the step.
+    y dips to 39 (1 °C below, 10 % of the 10 °C step), then settles at t = 8: ts is 3 s, from the step.
     """
     t = np.arange(0, 20.01, 0.5)
     ys = np.where(t >= 5, 40.0, 50.0)

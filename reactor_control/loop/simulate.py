@@ -316,7 +316,7 @@ def step_warnings(experiment) -> list[str]:
     """
     Numerical warnings about an experiment.
 
-    H beyond RK4's stability limit for the model linearised at the initial state and at the setpoint's extremes, with
+    h beyond RK4's stability limit for the model linearised at the initial state and at the setpoint's extremes, with
     the valve shut and fully open (model.rk4_stable_step).
     """
     s = experiment_samples(experiment)
