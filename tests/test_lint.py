@@ -2,9 +2,10 @@
 The tree passes ament_flake8 and ament_pep257, as a ROS package's test_flake8.py / test_pep257.py run them.
 
 ament_flake8 runs with setup.cfg's [flake8] section: ament_flake8's own configuration with the project's line
-length (120); the plugins it runs are the flake8 plugins installed (pycodestyle, pyflakes and mccabe from the
-requirements). ament_pep257 runs its default convention, 'ament' (pydocstyle's checks less D100-D107, D203, D212
-and D404).
+length (120); the checks that run are those of the flake8 plugins installed: pycodestyle and pyflakes (mccabe is
+installed but off without a max-complexity; the import-order and quotes plugins a ROS install adds are not in the
+requirements, their options in the configuration are unused). ament_pep257 runs its default convention, 'ament'
+(pydocstyle's checks less D100-D107, D203, D212 and D404).
 """
 from __future__ import annotations
 
