@@ -1,6 +1,9 @@
-"""The outer loop of the cascade (reactor_control.laws.cascade): analyser timing, delay, noise, the law, its
-validation and the experiment file's cascade section; the cascade node alone over Fast DDS: its setpoint
-answers concentrations with the law's value, live parameters are validated with a reason."""
+"""
+The outer loop of the cascade (reactor_control.laws.cascade).
+
+Analyser timing, delay, noise, the law, its validation and the experiment file's cascade section; the cascade node alone
+over Fast DDS: its setpoint answers concentrations with the law's value, live parameters are validated with a reason.
+"""
 from __future__ import annotations
 
 import dataclasses

@@ -315,8 +315,12 @@ def test_optimize_prints_the_plants_max_temperature_and_warns_when_it_exceeds_th
 @pytest.mark.parametrize("bad", [[(50.0, float("inf"))], [(50.0, float("nan"))], [(50.0, 1e308), (50.0, -1e308)],
                                  [(float("inf"), 30.0)], [(1e308, 30.0), (-1e308, 30.0)], [(50.0, 1.0000001e7)]])
 def test_bad_samples_leave_the_law_as_if_they_never_came(name, bad):
-    """One update(50, inf) left u NaN for ever, a ±1e308 pair stuck u at 1; now each such sample answers the
-    previous u and the state stays, so the following samples equal a run without them, bit for bit."""
+    """
+    One update(50, inf) left u NaN for ever, a ±1e308 pair stuck u at 1.
+
+    Now each such sample answers the previous u and the state stays, so the following samples equal a run without them,
+    bit for bit.
+    """
     from reactor_control.laws.controllers import Controller
     from reactor_control.loop.experiment import load_experiment
 

@@ -1,4 +1,5 @@
-"""The floors of the two packages, read from the import graph (every import, also those inside functions).
+"""
+The floors of the two packages, read from the import graph (every import, also those inside functions).
 
 Each folder stands on one floor (FLOORS, ground first); a module imports modules of its own floor or of the
 floors below, never one of a higher floor, and no two folders import each other, directly or around a circle.

@@ -1,6 +1,10 @@
-"""The yield NMPC (reactor_control.laws.nmpc): settings checks, closed loop near the jacket optimum on a short
-batch, a forced solver failure falls back to a safe u and is counted (core and node), never a crash; the nmpc
-node alone over Fast DDS answers temperature + concentrations with the core's move."""
+"""
+The yield NMPC (reactor_control.laws.nmpc).
+
+Settings checks, closed loop near the jacket optimum on a short batch, a forced solver failure falls back to a safe u
+and is counted (core and node), never a crash; the nmpc node alone over Fast DDS answers temperature + concentrations
+with the core's move.
+"""
 from __future__ import annotations
 
 import dataclasses

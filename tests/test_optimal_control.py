@@ -1,5 +1,8 @@
-"""The yield-optimal batch (reactor_sim.plant.optimal_control, `reactor-sim optimize`): the published benchmark,
-the thesis' constants (free temperature and the jacket as it is), path limits, the setpoint it writes.
+"""
+The yield-optimal batch (reactor_sim.plant.optimal_control, `reactor-sim optimize`).
+
+The published benchmark, the thesis' constants (free temperature and the jacket as it is), path limits, the setpoint it
+writes.
 
 Coarse grids here (the command's default is 360 intervals); each solve takes well under a second.
 """

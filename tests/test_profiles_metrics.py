@@ -6,7 +6,7 @@ import pytest
 
 from reactor_sim.plant import metrics
 from reactor_sim.plant.profiles import (DISTURBANCE_PROFILES, SETPOINT_PROFILES, Exponential, Noise, ProfileError,
-                                  profile_from_spec, spec_of)
+                                        profile_from_spec, spec_of)
 
 pytestmark = pytest.mark.core
 

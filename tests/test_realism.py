@@ -18,7 +18,7 @@ from reactor_control.laws.controllers import Controller, Gains
 from reactor_control.loop import montecarlo
 from reactor_control.loop.experiment import ExperimentError, experiment_from_dict, load_experiment
 from reactor_sim.plant.instruments import (DelayLine, plant_step_lane, positioner_lane, reading_lane,
-                                          valve_position_lane)
+                                           valve_position_lane)
 from reactor_sim.plant.model import ReactorParameters, derivatives_lane, rk4_step, steady_input
 from reactor_sim.plant.realism import (UNCERTAIN_KEYS, Realism, noise_stream, realism_from_spec, scenario_draws,
                                       setting_error)
@@ -290,8 +290,12 @@ def test_percentiles_count_an_unsettled_run_as_the_worst():
 
 
 def test_bands_under_noise_are_at_least_the_sensor_noise_floor():
-    """Without noise the thesis' band (2 % of M_peak) is unchanged; with σ the band is at least 2σ of the
-    reading error, on the true temperature, in evaluate (simulate, run) and in the Monte Carlo figures alike."""
+    """
+    Without noise the thesis' band (2 % of M_peak) is unchanged.
+
+    With σ the band is at least 2σ of the reading error, on the true temperature, in evaluate (simulate, run) and in the
+    Monte Carlo figures alike.
+    """
     from reactor_sim.plant import metrics
     from reactor_control.loop.experiment import evaluate
     assert Realism().band_floor == 0.0

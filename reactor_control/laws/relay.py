@@ -1,4 +1,5 @@
-"""The relay with hysteresis (Åström-Hägglund), Ku and Pu from its limit cycle, the Tyreus-Luyben rules (thesis 5.2).
+"""
+The relay with hysteresis (Åström-Hägglund), Ku and Pu from its limit cycle, the Tyreus-Luyben rules (thesis 5.2).
 
 The relay test replaces the controller by a relay with hysteresis around a bias input u_b (default the
 steady input u0(ys), eq. 3.27), sampled like the controller (u_k from y_k, held over the RK4 step):

@@ -159,8 +159,11 @@ def load_experiment(path) -> Experiment:
 
 
 def read_experiment_text(path) -> tuple[str, object]:
-    """(text, parsed YAML) of an experiment file, read by reactor_sim.bounded_yaml (size, file type,
-    UTF-8, aliases, depth, duplicate keys); ExperimentError naming the file otherwise."""
+    """
+    Return (text, parsed YAML) of an experiment file, or raise ExperimentError naming the file.
+
+    The file is read by reactor_sim.bounded_yaml (size, file type, UTF-8, aliases, depth, duplicate keys).
+    """
     try:
         text = bounded_yaml.read_text(path)
         return text, bounded_yaml.loads(text, str(path))

@@ -233,7 +233,7 @@ PAIRED_LOCKSTEP = "answer each sample once both temperature and setpoint of its 
 
 
 def model_constants(text: str) -> tuple[Parameter, ...]:
-    """The model's constants (reactor_sim.plant.model.ReactorParameters, thesis Table 5.1), read-only."""
+    """Return the model's constants (reactor_sim.plant.model.ReactorParameters, thesis Table 5.1), read-only."""
     defaults = ReactorParameters()
     return (Parameter("arrhenius_unit", "string", defaults.arrhenius_unit, "temperature unit inside the Arrhenius "
                       "terms", choices=ARRHENIUS_UNITS, read_only=True),

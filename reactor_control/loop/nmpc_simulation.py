@@ -1,6 +1,9 @@
-"""Offline NMPC loop: reactor_control.laws.nmpc.YieldNMPC on the plant's RK4, sample by sample as the
-graph runs it: at t_k = k·h with k a multiple of the NMPC period the controller measures x_k (T through the
-sensor) and solves, between solves u is held; the plant (its valve, sampled_plant.py) steps with u_k and d_k.
+"""
+Offline NMPC loop.
+
+reactor_control.laws.nmpc.YieldNMPC on the plant's RK4, sample by sample as the graph runs it: at t_k = k·h with k a
+multiple of the NMPC period the controller measures x_k (T through the sensor) and solves, between solves u is held; the
+plant (its valve, sampled_plant.py) steps with u_k and d_k.
 """
 from __future__ import annotations
 

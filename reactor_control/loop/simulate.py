@@ -24,9 +24,9 @@ import numpy as np
 
 from reactor_control.laws.controllers import Gains, law_rows, law_start_integral, law_update
 from reactor_sim.plant.instruments import (SENSOR_COLUMNS, SENSOR_DELAY, SENSOR_NOISE_STD, SENSOR_QUANTIZATION,
-                                          VALVE_COLUMNS, VALVE_DEADBAND, VALVE_INITIAL, VALVE_LAG, VALVE_RATE_LIMIT,
-                                          plant_step_lane, positioner_lane, reading_lane, sensor_row,
-                                          valve_position_lane, valve_rows)
+                                           VALVE_COLUMNS, VALVE_DEADBAND, VALVE_INITIAL, VALVE_LAG, VALVE_RATE_LIMIT,
+                                           plant_step_lane, positioner_lane, reading_lane, sensor_row,
+                                           valve_position_lane, valve_rows)
 from reactor_sim.jit import lane_kernels, lanes_one_at_a_time, prange
 from reactor_sim.plant.model import (ReactorParameters, arrhenius_singular_band, derivatives, rk4_stable_step,
                                     rk4_step, steady_input)

@@ -1,4 +1,5 @@
-"""Tuning on the Temperature Control Lab (reactor_sim.plant.tclab_plant): its closed loop, the relay test, PSO.
+"""
+Tuning on the Temperature Control Lab (reactor_sim.plant.tclab_plant): its closed loop, the relay test, PSO.
 
 The loop is the graph's, sample by sample, with the project's one law (Controller): at t_k = k·h the lab reads
 y_k = T1, the controller answers u_k from (ys_k, y_k) (its first sample starts it with the integral preset to

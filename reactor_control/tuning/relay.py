@@ -1,5 +1,8 @@
-"""The relay test on the reactor model (thesis 5.2): the relay of reactor_control.laws.relay in the controller's
-place, u_k from y_k held over the RK4 step, and Ku, Pu measured from the limit cycle (that module's docstring).
+"""
+The relay test on the reactor model (thesis 5.2).
+
+The relay of reactor_control.laws.relay in the controller's place, u_k from y_k held over the RK4 step, and Ku, Pu
+measured from the limit cycle (that module's docstring).
 """
 from __future__ import annotations
 

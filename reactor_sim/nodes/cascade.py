@@ -1,4 +1,5 @@
-"""cascade node: the outer loop on the product (reactor_control.laws.cascade) in the setpoint node's place.
+"""
+cascade node: the outer loop on the product (reactor_control.laws.cascade) in the setpoint node's place.
 
 Subscribes `concentrations` (from the plant, [C_A, C_B]); the analyser takes C_B every `analyser_period` s,
 its reading (with `analyser_noise`, seeded) arrives `analyser_delay` s later; publishes on `setpoint` the

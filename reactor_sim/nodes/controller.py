@@ -1,4 +1,5 @@
-"""controller node: ROS parameters around one reactor_control.laws.controllers.Controller (thesis ch. 4).
+"""
+controller node: ROS parameters around one reactor_control.laws.controllers.Controller (thesis ch. 4).
 
 Subscribes `temperature` and `setpoint`; publishes the saturated u on `control_input` and
 [e, p, i, d, u_raw, u] on `controller_state`, both stamped with the temperature sample they answer.

@@ -1,4 +1,5 @@
-"""nmpc node: the yield NMPC (reactor_control.laws.nmpc.YieldNMPC) in the controller's place.
+"""
+nmpc node: the yield NMPC (reactor_control.laws.nmpc.YieldNMPC) in the controller's place.
 
 Subscribes `temperature` and `concentrations` (the full state [C_A, C_B, T] of the plant); for each sample
 stamp with both, publishes u on `control_input` and [solve_time, iterations, fallbacks, u] on

@@ -1,4 +1,5 @@
-"""plant node: the reactor model (thesis eq. 3.25) integrated by the compiled reactor_sim.plant.model.rk4_lane.
+"""
+plant node: the reactor model (thesis eq. 3.25) integrated by the compiled reactor_sim.plant.model.rk4_lane.
 
 Publishes `temperature`, `concentrations` and `/clock` (sim time); subscribes `control_input` and
 `disturbance`. Lockstep (docs/architecture.md): sample k is published, and the plant takes the RK4 step

@@ -1,4 +1,5 @@
-"""setpoint node: the setpoint ys(t) on `setpoint` (sensor_msgs/Temperature, °C), from reactor_sim.plant.profiles.
+"""
+setpoint node: the setpoint ys(t) on `setpoint` (sensor_msgs/Temperature, °C), from reactor_sim.plant.profiles.
 
 Profiles: constant, step, schedule of steps, the exponential trajectory of eq. 3.20; every field is a
 ROS parameter changeable at run time (see reactor_sim.ros.profile_node.ProfileNode).

@@ -104,8 +104,12 @@ def derivatives_lane(plant, c_a, c_b, temperature, u, d):
 
 @jit
 def rk4_inputs_lane(plant, c_a, c_b, temperature, u_start, u_middle, u_end, d, h):
-    """One classical Runge-Kutta step of length h with the input given at the stage times t, t + h/2, t + h
-    (a valve moving over the step, reactor_sim.plant.instruments) and d held; equal inputs: ``rk4_lane``."""
+    """
+    One classical Runge-Kutta step of length h with the input given at the stage times and d held.
+
+    The stage times are t, t + h/2, t + h (a valve moving over the step, reactor_sim.plant.instruments); equal inputs:
+    ``rk4_lane``.
+    """
     half = 0.5 * h
     a1, b1, t1 = derivatives_lane(plant, c_a, c_b, temperature, u_start, d)
     a2, b2, t2 = derivatives_lane(plant, c_a + half * a1, c_b + half * b1, temperature + half * t1, u_middle, d)

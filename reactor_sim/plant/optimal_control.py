@@ -22,7 +22,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from reactor_sim.plant.model import (KELVIN, ZERO_CELSIUS_IN_KELVIN, ReactorParameters, arrhenius_singular_band,
-                                    rate_constants, rk4_step)
+                                     rate_constants, rk4_step)
 
 COLLOCATION_DEGREE = 3
 #: the most collocation intervals of one NLP (optimize --intervals, the NMPC's moves up to the batch end): one
@@ -63,7 +63,7 @@ class OptimalOperation:
         return float(self.c_b[-1])
 
     def setpoint_spec(self) -> dict:
-        """The optimal temperature as a setpoint profile (piecewise-linear table, reactor_sim.plant.profiles)."""
+        """Return the optimal temperature as a setpoint profile (piecewise-linear table, reactor_sim.plant.profiles)."""
         return {"profile": "table", "points": [[float(t), float(v)] for t, v in zip(self.t, self.temperature)]}
 
 

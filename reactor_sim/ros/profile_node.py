@@ -18,7 +18,8 @@ from reactor_sim.ros.stamps import NANOSECONDS, sample_stamp_ns, sample_time, se
 
 
 class ProfileNode(TableNode):
-    """Base of the setpoint and disturbance nodes: a reactor_sim.plant.profiles profile as ROS parameters.
+    """
+    Base of the setpoint and disturbance nodes: a reactor_sim.plant.profiles profile as ROS parameters.
 
     Parameters (reactor_control.loop.interface.NODES[NODE_NAME]): ``profile`` (its name) and every field of every
     profile in ``KINDS``, each with a value

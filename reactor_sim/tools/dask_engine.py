@@ -465,12 +465,15 @@ def map_tasks(engine, function: Callable, arguments: Iterable[tuple], progress: 
 
 
 def on_one_thread(function: Callable, *args):
-    """function(*args) with the compiled kernels on the calling thread alone (numba's thread count is per
-    thread). Dask runs one task per worker thread, so a study's parallelism is its tasks'. The count is set
-    here, not by NUMBA_NUM_THREADS in the workers' environment: a spawned worker re-imports the parent's
-    __main__ first, and where that imports numba (a script, a bench) numba has read its thread count before
-    the worker's environment is set; a kernel compiled later (a cold cache) then re-read the variable and
-    failed ("Cannot set NUMBA_NUM_THREADS to a different value once the threads have been launched")."""
+    """
+    function(*args) with the compiled kernels on the calling thread alone (numba's thread count is per thread).
+
+    Dask runs one task per worker thread, so a study's parallelism is its tasks'. The count is set here, not by
+    NUMBA_NUM_THREADS in the workers' environment: a spawned worker re-imports the parent's __main__ first, and where
+    that imports numba (a script, a bench) numba has read its thread count before the worker's environment is set; a
+    kernel compiled later (a cold cache) then re-read the variable and failed ("Cannot set NUMBA_NUM_THREADS to a
+    different value once the threads have been launched").
+    """
     from reactor_sim.jit import set_threads
 
     set_threads(1)

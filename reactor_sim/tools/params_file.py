@@ -43,9 +43,12 @@ def write_params(path, controller_type: str, gains: dict, header: str) -> None:
 
 
 def load_controller_params(path) -> tuple[str, Gains]:
-    """(controller_type, Gains) of a params file; gains it does not name keep their defaults. Read as an
-    experiment file is (reactor_sim.bounded_yaml: a regular file of at most 1 MiB, no aliases, bounded
-    depth, unique keys)."""
+    """
+    (controller_type, Gains) of a params file; gains it does not name keep their defaults.
+
+    Read as an experiment file is (reactor_sim.bounded_yaml: a regular file of at most 1 MiB, no aliases, bounded depth,
+    unique keys).
+    """
     path = Path(path)
     try:
         document = load_file(path, "params file")

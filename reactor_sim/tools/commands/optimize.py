@@ -1,4 +1,5 @@
-"""`reactor-sim optimize EXPERIMENT.yaml`: the yield-optimal batch (CasADi + IPOPT, reactor_sim.plant.optimal_control).
+"""
+`reactor-sim optimize EXPERIMENT.yaml`: the yield-optimal batch (CasADi + IPOPT, reactor_sim.plant.optimal_control).
 
 Takes the reactor, the initial state and the duration from the experiment file and prints two optima of
 C_B(t_f): the free-temperature problem (T the control, --t-min..--t-max) and the jacket as it is (u ∈ [0, 1],
@@ -18,7 +19,7 @@ import yaml
 
 from reactor_control.loop.experiment import load_experiment, read_experiment_text
 from reactor_sim.plant.optimal_control import (MAX_INTERVALS, OptimisationError, optimal_jacket, optimal_temperature,
-                                              simulate_input)
+                                               simulate_input)
 from reactor_sim.tools import arguments
 from reactor_sim.tools.progress import Progress
 
@@ -72,8 +73,11 @@ def limit_warnings(jacket, check, t_max) -> list[str]:
 
 
 def write_experiment(path, source, operation, intervals, cascade: bool = False) -> None:
-    """The source experiment file with its setpoint replaced by the optimal temperature; with ``cascade`` also a
-    cascade section whose planned product is the optimal C_B(t) (reactor_control.laws.cascade)."""
+    """
+    Write the source experiment file with its setpoint replaced by the optimal temperature.
+
+    With ``cascade`` also a cascade section whose planned product is the optimal C_B(t) (reactor_control.laws.cascade).
+    """
     data = read_experiment_text(source)[1]
     name = f"{data['name']}_{'cascade' if cascade else 'optimal'}"
     data["name"] = name
