@@ -25,7 +25,7 @@ def test_flake8(monkeypatch, capsys):
     monkeypatch.chdir(ROOT)  # ament_flake8 skips the folders under the working directory that start with . or _
     rc, errors = flake8_main_with_errors(argv=["--config", str(ROOT / "setup.cfg"), *PATHS])
     checked = capsys.readouterr().out
-    assert "files checked" in checked and "* reactor_sim/core/model.py" in checked, checked[-2000:]
+    assert "files checked" in checked and "* tests/test_lint.py" in checked and "* setup.py" in checked, checked[-2000:]
     assert rc == 0 and not errors, f"{len(errors)} flake8 finding(s):\n" + "\n".join(errors)
 
 
@@ -33,5 +33,5 @@ def test_pep257(monkeypatch, capsys):
     monkeypatch.chdir(ROOT)
     rc = pep257_main(argv=PATHS)
     captured = capsys.readouterr()
-    assert "checking reactor_sim/core/model.py" in captured.out, captured.out[-2000:]
+    assert "checking tests/test_lint.py" in captured.out and "checking setup.py" in captured.out, captured.out[-2000:]
     assert rc == 0, f"pep257 findings:\n{captured.err}"
