@@ -150,8 +150,12 @@ def deliveries(node, namespace: str) -> dict:
 
 
 def print_deliveries(found: dict, cpu: dict, steps: int, message_cpu_s: float) -> None:
-    """The step's deliveries and, per process, messages out/in per step against its CPU per step (/clock
-    ticks every CLOCK_INTERVAL samples: that share of a message per step)."""
+    """
+    Print the step's deliveries and each process's messages out/in and CPU per step.
+
+    Per process, messages out/in per step against its CPU per step (/clock ticks every CLOCK_INTERVAL samples: that
+    share of a message per step).
+    """
     from reactor_control.loop.interface import CLOCK_INTERVAL
 
     print("deliveries per lockstep step (topic: publisher -> readers):")

@@ -166,11 +166,15 @@ def test_lockstep_stuck_controller_is_waited_for_and_its_death_reported_at_once(
 
 
 def test_temperature_beyond_safety_limit_raises_an_error_alarm_and_fails_the_run(tmp_path):
-    """PID 25 -> 50 °C overshoots to about 67.7 °C (Mp 70.96 %): a 60 °C safety_limit trips at the first sample
-    beyond it (the one the offline run puts there), with that temperature in the alarm. The runner's monitor
-    is the diagnostics reader that sees it: it reports an alarm only for a DiagnosticStatus of level ERROR, as
-    "alarm from <status.name>: <status.message>" (a probe of the test's own may not have discovered the
-    plant's diagnostics publisher yet when an unloaded lockstep run trips, some 30 ms after the start)."""
+    """
+    PID 25 -> 50 °C overshoots to about 67.7 °C (Mp 70.96 %).
+
+    A 60 °C safety_limit trips at the first sample beyond it (the one the offline run puts there), with that temperature
+    in the alarm. The runner's monitor is the diagnostics reader that sees it: it reports an alarm only for a
+    DiagnosticStatus of level ERROR, as "alarm from <status.name>: <status.message>" (a probe of the test's own may not
+    have discovered the plant's diagnostics publisher yet when an unloaded lockstep run trips, some 30 ms after the
+    start).
+    """
     from reactor_control.loop.experiment import load_experiment
     from reactor_control.loop.simulate import run_experiment
 
@@ -318,11 +322,15 @@ def test_sigkill_of_the_recorder_keeps_the_messages_up_to_the_last_flush(tmp_pat
 
 
 def test_respawned_controller_picks_up_without_a_bump(tmp_path):
-    """PID holding 50 °C against d = 1 (lockstep), kill -9 of the controller with --respawn once the loop has
-    settled: the runner restarts it, the run completes (exit 0) with every sample. Up to the kill the
-    trajectory is the offline one; at the first sample of the new controller u moves from the last applied u
-    by at most one integral step Ki·h·|e| (no proportional or derivative kick from the plant's current state),
-    and the temperature stays within 0.01 °C of the uninterrupted offline run."""
+    """
+    A controller killed with --respawn is restarted, the run completes, and u has no kick at the restart.
+
+    PID holding 50 °C against d = 1 (lockstep), kill -9 of the controller with --respawn once the loop has settled: the
+    runner restarts it, the run completes (exit 0) with every sample. Up to the kill the trajectory is the offline one;
+    at the first sample of the new controller u moves from the last applied u by at most one integral step Ki·h·|e| (no
+    proportional or derivative kick from the plant's current state), and the temperature stays within 0.01 °C of the
+    uninterrupted offline run.
+    """
     from reactor_control.loop.experiment import load_experiment
     from reactor_control.loop.simulate import run_experiment
     from tests.rosgraph import read_csv

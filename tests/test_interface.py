@@ -1,5 +1,8 @@
-"""The interface table (reactor_control.loop.interface) and what follows from it, without ROS: the README's
-tables, the rule and wording of each refusal, the experiment file's graph section, the topic lists."""
+"""
+The interface table (reactor_control.loop.interface) and what follows from it, without ROS.
+
+The README's tables, the rule and wording of each refusal, the experiment file's graph section, the topic lists.
+"""
 from __future__ import annotations
 
 import math

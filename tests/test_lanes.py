@@ -1,4 +1,5 @@
-"""The compiled closed loop over lanes (reactor_control.loop.simulate.closed_loop_lanes) against the one-loop API.
+"""
+The compiled closed loop over lanes (reactor_control.loop.simulate.closed_loop_lanes) against the one-loop API.
 
 Lanes that differ in gains, law options, model constants, initial state, integral preset and profile
 samples each give, to the bit, what the Controller object and rk4_step give stepped one sample at a

@@ -155,8 +155,11 @@ def test_an_upward_import_and_a_circle_of_folders_are_caught():
 
 
 def test_the_controller_side_is_one_band_of_floors():
-    """reactor_control's floors (laws, loop, tuning) follow each other with no floor of reactor_sim between them,
-    so each package is drawn as one block: the plant side's ground and plant below, its ROS floors above."""
+    """
+    reactor_control's floors (laws, loop, tuning) follow each other with no floor of reactor_sim between them.
+
+    So each package is drawn as one block: the plant side's ground and plant below, its ROS floors above.
+    """
     control = sorted(LAYERS[folder] for folder in LAYERS if folder.startswith("reactor_control."))
     between = [folder for folder in LAYERS if folder.split(".")[0] == "reactor_sim"
                and control[0] <= LAYERS[folder] <= control[-1]]

@@ -21,7 +21,7 @@ from reactor_sim.plant.instruments import (DelayLine, plant_step_lane, positione
                                            valve_position_lane)
 from reactor_sim.plant.model import ReactorParameters, derivatives_lane, rk4_step, steady_input
 from reactor_sim.plant.realism import (UNCERTAIN_KEYS, Realism, noise_stream, realism_from_spec, scenario_draws,
-                                      setting_error)
+                                       setting_error)
 from reactor_control.loop.simulate import run_experiment
 
 pytestmark = pytest.mark.core
@@ -342,8 +342,11 @@ def test_an_unholdable_plant_is_lost_to_physics_whatever_the_controller():
 
 
 def test_the_cascade_loop_on_a_sampled_plant_is_the_monte_carlo_lane_bit_for_bit():
-    """run_cascade(sample=i) steps plant i of the realism (constants, noise stream, valve) as lane i of
-    montecarlo.simulate_scenarios does: with the outer gain 0 the two loops are the same, bit for bit in T and u."""
+    """
+    run_cascade(sample=i) steps plant i of the realism as lane i of montecarlo.simulate_scenarios does.
+
+    Constants, noise stream, valve: with the outer gain 0 the two loops are the same, bit for bit in T and u.
+    """
     from reactor_control.loop.cascade_simulation import run_cascade
     spec = yaml.safe_load((CONFIG / "cascade_kelvin.yaml").read_text())
     spec["cascade"]["gain"] = 0.0

@@ -52,10 +52,13 @@ def stop_for(pid: int, seconds: float) -> None:
 
 @pytest.mark.ros
 def test_lockstep_waits_for_a_stopped_controller_and_completes_as_the_offline_run(tmp_path):
-    """The controller stopped (SIGSTOP) for 6 s, three times controller_timeout (2 s), then continued: the
-    plant waits (its control_input publisher stays matched: a slow node, not a gone one), the runner names the
-    stopped process, and the run completes, exit 0, its trajectory the offline one bit for bit (issue 19: the
-    NMPC run at load 29, the cascade at load 11 stopped on controller_timeout)."""
+    """
+    The controller stopped (SIGSTOP) for 6 s, three times controller_timeout (2 s), then continued.
+
+    The plant waits (its control_input publisher stays matched: a slow node, not a gone one), the runner names the
+    stopped process, and the run completes, exit 0, its trajectory the offline one bit for bit (issue 19: the NMPC run
+    at load 29, the cascade at load 11 stopped on controller_timeout).
+    """
     from reactor_control.loop.experiment import load_experiment
     from reactor_control.loop.simulate import run_experiment
 

@@ -1,7 +1,10 @@
-"""Offline cascade loop: the outer product law (reactor_control.laws.cascade) around the inner loop of
-reactor_control.loop.simulate, with the same Controller and the plant's RK4, sample by sample as the graph
-runs it: at t_k the analyser sees C_B(t_k), the outer law gives T_sp(t_k) = T*(t_k) + ΔT_k, the controller
-reads (T_sp(t_k), y_k) and answers u_k, the plant (its sensor and valve, sampled_plant.py) steps with u_k and d_k.
+"""
+Offline cascade loop.
+
+The outer product law (reactor_control.laws.cascade) around the inner loop of reactor_control.loop.simulate, with the
+same Controller and the plant's RK4, sample by sample as the graph runs it: at t_k the analyser sees C_B(t_k), the outer
+law gives T_sp(t_k) = T*(t_k) + ΔT_k, the controller reads (T_sp(t_k), y_k) and answers u_k, the plant (its sensor and
+valve, sampled_plant.py) steps with u_k and d_k.
 """
 from __future__ import annotations
 

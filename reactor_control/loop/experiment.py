@@ -60,7 +60,7 @@ from reactor_control.loop.interface import GRAPH, MIN_SAMPLE_TIME_S, parameter
 from reactor_sim.plant.model import ReactorParameters, singular_start, steady_input
 from reactor_sim.plant.profiles import DISTURBANCE_PROFILES, SETPOINT_PROFILES, ProfileError, Step, profile_from_spec
 from reactor_control.loop.protocol import (PROTOCOL_BUMPLESS, PROTOCOL_THESIS, PROTOCOLS, before_test,
-                                          steady_start_output)
+                                           steady_start_output)
 from reactor_sim.plant.realism import Realism, RealismError, realism_from_spec
 from reactor_control.loop.ros_names import namespace_error
 from reactor_sim.plant.tclab_plant import LabSettings

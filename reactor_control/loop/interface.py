@@ -4,8 +4,8 @@ The graph's interface as data: every node's parameters, topics and services, eac
 Pure data (no ROS), in the spirit of control_toolbox's ``*_parameters.yaml``. What follows from it: the
 nodes declare their parameters from it (reactor_sim.ros.parameters.declare: a ParameterDescriptor per
 entry, each start value checked against the entry before it is declared; a run-time change is checked by
-its entry before the node's callback, TableNode); the experiment file's ``graph`` section and the choices of its plant and
-controller are checked against it (reactor_control.loop.experiment); the runner types its node arguments by it;
+its entry before the node's callback, TableNode); the experiment file's ``graph`` section and the choices of its plant
+and controller are checked against it (reactor_control.loop.experiment); the runner types its node arguments by it;
 the recorder's, replay's, bag's and runner's topic lists and QoS follow from TOPICS; the README's interface
 tables are generated from it (``python -m reactor_sim.tools.interface_doc``). Adding a parameter is one entry.
 
@@ -369,8 +369,12 @@ RELAY_AUTOTUNER = (
 
 
 def profile_parameters(topic: str, kinds: dict, values: dict, start_profile: str) -> tuple[Parameter, ...]:
-    """The setpoint or disturbance node's parameters: ``profile`` and every field of its profiles, each with
-    its start value (``values``: reactor_control.loop.node_defaults; steps and points flattened to [t0, v0, ...])."""
+    """
+    Return the setpoint or disturbance node's parameters.
+
+    ``profile`` and every field of its profiles, each with its start value (``values``:
+    reactor_control.loop.node_defaults; steps and points flattened to [t0, v0, ...]).
+    """
     users = {name: sorted(kind for kind, cls in kinds.items() if name in {f.name for f in fields(cls)})
              for name in values}
     return (

@@ -1,6 +1,8 @@
-"""One plant of an experiment's realism stepped sample by sample, as the plant node steps it: the scalar
-counterpart of the closed loop over lanes (reactor_control.loop.simulate) for the loops that are not a law row
-(the cascade's outer law, the NMPC).
+"""
+One plant of an experiment's realism stepped sample by sample, as the plant node steps it.
+
+The scalar counterpart of the closed loop over lanes (reactor_control.loop.simulate) for the loops that are not a law
+row (the cascade's outer law, the NMPC).
 
 ``sample=None`` is the experiment's own plant (nominal constants, noise stream 0: what `simulate`, `run` and
 the graph's plant use); ``sample=i`` is plant i of a Monte Carlo study (its constants and initial state from

@@ -29,9 +29,9 @@ from reactor_sim.plant.instruments import (SENSOR_COLUMNS, SENSOR_DELAY, SENSOR_
                                            valve_position_lane, valve_rows)
 from reactor_sim.jit import lane_kernels, lanes_one_at_a_time, prange
 from reactor_sim.plant.model import (ReactorParameters, arrhenius_singular_band, derivatives, rk4_stable_step,
-                                    rk4_step, steady_input)
+                                     rk4_step, steady_input)
 from reactor_control.loop.protocol import (START_BUMPLESS, START_COLUMNS, START_OUTPUT, START_SETPOINT, start_rows,
-                                       thesis_start_rows)
+                                           thesis_start_rows)
 from reactor_sim.plant.realism import noise_stream
 
 DIVERGENCE_LIMIT = 1e7
@@ -250,7 +250,8 @@ def experiment_samples(experiment) -> ExperimentSamples:
 
 def run_experiment(experiment, gains: Gains | None = None, controller_type: str | None = None,
                    samples: ExperimentSamples | None = None, outputs=None) -> SimulationResult:
-    """Simulate an Experiment (reactor_control.loop.experiment), optionally with other gains or type.
+    """
+    Simulate an Experiment (reactor_control.loop.experiment), optionally with other gains or type.
 
     Gains whose fields are arrays of shape (n,) run n lanes at once; the result then has a leading axis n.
     ``samples`` (experiment_samples of the same experiment) skips sampling the profiles again; ``outputs``

@@ -30,7 +30,7 @@ import numpy as np
 
 from reactor_control.laws.controllers import Gains
 from reactor_control.tuning.objective import (CHATTER_LIMIT, DEFAULT_SIGMA_BOUNDS, TUNED_PARAMETERS,
-                                                   default_bounds, tuning_experiments)
+                                              default_bounds, tuning_experiments)
 from reactor_control.loop.montecarlo import run_chunk
 from reactor_control.loop.simulate import DIVERGENCE_LIMIT
 

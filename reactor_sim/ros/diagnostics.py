@@ -1,8 +1,11 @@
-"""A node's counters and state on `/diagnostics` (diagnostic_msgs/DiagnosticArray), in the ROS diagnostics
-convention: every node of every loop publishes on the one absolute topic the ROS tools listen on
-(diagnostic_aggregator, rqt_robot_monitor), each status named by the node's fully qualified name
-(``/pid_setpoint/plant``) with the loop as its hardware_id (``reactor_sim:/pid_setpoint``); a reader of one
-loop takes the statuses named in its namespace (reactor_control.loop.ros_names.status_node)."""
+"""
+A node's counters and state on `/diagnostics` (diagnostic_msgs/DiagnosticArray), in the ROS diagnostics convention.
+
+Every node of every loop publishes on the one absolute topic the ROS tools listen on (diagnostic_aggregator,
+rqt_robot_monitor), each status named by the node's fully qualified name (``/pid_setpoint/plant``) with the loop as its
+hardware_id (``reactor_sim:/pid_setpoint``); a reader of one loop takes the statuses named in its namespace
+(reactor_control.loop.ros_names.status_node).
+"""
 from __future__ import annotations
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue

@@ -24,9 +24,9 @@ class ProfileNode(TableNode):
     Parameters (reactor_control.loop.interface.NODES[NODE_NAME]): ``profile`` (its name) and every field of every
     profile in ``KINDS``, each with a value
     (``FIELDS``, reactor_control.loop.node_defaults: the thesis experiment's, else the profile's default; a
-    schedule's ``steps``, a table's ``points`` flattened to [t0, v0, t1, v1, ...]). The profile is built with profile_from_spec
-    from ``profile`` and the values of its fields, so a value it rejects is rejected here with the same
-    reason. A field may be set whatever the current profile: one the profile does not use is kept for a
+    schedule's ``steps``, a table's ``points`` flattened to [t0, v0, t1, v1, ...]). The profile is built with
+    profile_from_spec from ``profile`` and the values of its fields, so a value it rejects is rejected here with the
+    same reason. A field may be set whatever the current profile: one the profile does not use is kept for a
     later switch, so a new profile is set up field by field first and switched to last, and what is
     published is always what the parameters show. Lockstep: on each /clock tick t_k the values up to
     t_(k+lookahead), each stamped with its sample time (docs/architecture.md, lockstep protocol step 2);

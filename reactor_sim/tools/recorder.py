@@ -10,8 +10,8 @@ ROS parameters (reactor_control.loop.interface.RECORDER):
 - ``flush_period`` (double, s of wall time, default 1.0): how often the pending chunk goes to disk.
 
 Subscriptions are raw (the CDR bytes as published) and KEEP_ALL, with the reliability and durability the
-publishers offer (those already in the graph, else the graph's own QoS of our topics, reactor_sim.ros.qos.TOPIC_QOS), so no sample
-is dropped and a latched value published before the recorder joined is kept. Types of our topics are known
+publishers offer (those already in the graph, else the graph's own QoS of our topics, reactor_sim.ros.qos.TOPIC_QOS), so
+no sample is dropped and a latched value published before the recorder joined is kept. Types of our topics are known
 (reactor_control.loop.interface.TOPIC_TYPES); other topics are subscribed once a publisher shows their type in the
 graph.
 No parameter services and no QoS event handlers: each adds to the wait set every message costs.

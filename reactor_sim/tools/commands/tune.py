@@ -34,7 +34,7 @@ from reactor_control.tuning.objective import (CHATTER_LIMIT, DEFAULT_SIGMA_BOUND
 from reactor_control.tuning.pso import PSOSettings, minimize
 from reactor_sim.tools.params_file import PARAMETER_ORDER, check_params_path, write_params
 from reactor_control.tuning.robust import (DEFAULT_FILTER_BOUNDS, DEFAULT_GAP_BOUNDS as GAP_BOUNDS, RISKS,
-                                               ScenarioObjective)
+                                           ScenarioObjective)
 from reactor_control.loop.experiment import load_experiment
 from reactor_control.loop.simulate import run_experiment
 from reactor_sim.tools import arguments, dask_engine
@@ -205,8 +205,11 @@ def check_seeds(args) -> None:
 
 
 def holdout_evaluation(engine, args, report: dict) -> dict:
-    """The tuned gains and each file's own on ``--holdout-samples`` plants of ``--holdout-seed``: per test, every
-    metric's percentile summary (p50, p95 and their bootstrap SE)."""
+    """
+    Return the tuned gains and each file's own on ``--holdout-samples`` plants of ``--holdout-seed``.
+
+    Per test, every metric's percentile summary (p50, p95 and their bootstrap SE).
+    """
     from reactor_control.loop.montecarlo import summarize
 
     evaluation = {}
