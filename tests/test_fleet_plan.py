@@ -14,7 +14,7 @@ import pytest
 
 from reactor_control.loop.experiment import load_experiment
 from reactor_sim.tools import cli, discovery_server, fleet
-from reactor_sim.tools.external_nodes import node_command
+from reactor_sim.tools.node_arguments import node_command
 
 pytestmark = pytest.mark.core
 

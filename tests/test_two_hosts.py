@@ -34,7 +34,7 @@ from reactor_control.loop import interface
 from reactor_control.loop.experiment import load_experiment
 from reactor_control.loop.simulate import run_experiment
 from reactor_sim.tools.bag import read_topics, stamp_ns
-from reactor_sim.tools.external_nodes import node_command
+from reactor_sim.tools.node_arguments import node_command
 from reactor_sim.tools.node_arguments import ros_arguments
 from tests.rosgraph import NodeProcess, executable, read_csv, ros_env, wait_until
 

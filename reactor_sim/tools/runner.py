@@ -72,7 +72,7 @@ class Graph:
         self.respawn = respawn
         #: simple discovery or a discovery server (discovery_server.run_loop chooses)
         self.discovery = discovery or LoopDiscovery.from_environment()
-        #: nodes another host runs (external_nodes): not started, not watched, expected in the graph all the same
+        #: nodes another host runs (node_arguments.EXTERNAL_NODES): not started or watched, expected in the graph
         self.external = tuple(external)
         self.supervisor = Supervisor(respawn, self.restart_command)
         self.monitor = self.MONITOR(experiment, mode, self.namespace, bool(bag), full_record)

@@ -9,7 +9,7 @@ node's name and reason; a foreign publisher in a lockstep loop with exit 4; a ru
 experiment's alone (fail-safe episodes, lost samples, an incomplete bag) prints its metrics and its faults
 and exits 5. Discovery: simple, or a Fast DDS discovery server (reactor_sim.tools.discovery_server.run_loop);
 `--external NODE` leaves a node to another host, `--node-command NODE` prints its command line there
-(reactor_sim.tools.external_nodes).
+(reactor_sim.tools.node_arguments).
 """
 from __future__ import annotations
 
@@ -23,7 +23,7 @@ import numpy as np
 
 from reactor_control.loop import interface
 from reactor_control.loop.experiment import evaluate, load_experiment
-from reactor_sim.tools import arguments, discovery_server, external_nodes
+from reactor_sim.tools import arguments, discovery_server, node_arguments
 from reactor_sim.tools.monitor import Samples
 from reactor_sim.tools.runner import Graph
 from reactor_sim.tools.supervision import RunError
@@ -59,10 +59,10 @@ def add_arguments(parser) -> None:
                              "hits the limit all the same runs once more through one; always: a discovery server of "
                              "the run's own (fastdds discovery on 127.0.0.1); never: the participant limit is an "
                              "error (default: auto)")
-    parser.add_argument("--external", action="append", default=[], choices=external_nodes.EXTERNAL_NODES,
+    parser.add_argument("--external", action="append", default=[], choices=node_arguments.EXTERNAL_NODES,
                         metavar="NODE", help="a node another host runs (started there with the command "
                                              "--node-command NODE prints): not started here, waited for (repeatable)")
-    parser.add_argument("--node-command", choices=external_nodes.EXTERNAL_NODES, metavar="NODE",
+    parser.add_argument("--node-command", choices=node_arguments.EXTERNAL_NODES, metavar="NODE",
                         help="print the command line that starts NODE elsewhere with this run's parameters, and exit")
 
 
@@ -86,9 +86,9 @@ def main(args) -> int:
     experiment = load_experiment(args.experiment)
     mode = args.mode or experiment.mode
     namespace = args.namespace if args.namespace is not None else (experiment.namespace or experiment.name)
-    external_nodes.checked_nodes(experiment, mode, args.external, "--external")
+    node_arguments.checked_nodes(experiment, mode, args.external, "--external")
     if args.node_command:
-        print(external_nodes.command_text(external_nodes.node_command(experiment, mode, namespace, args.node_command)))
+        print(node_arguments.command_text(node_arguments.node_command(experiment, mode, namespace, args.node_command)))
         return 0
     from reactor_sim.tools.report import metrics_json, metrics_report, write_csv
 
