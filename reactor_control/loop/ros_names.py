@@ -47,11 +47,3 @@ def namespace_error(namespace: str) -> str | None:
                 return f"token {token!r} starts with a digit"
             return f"token {token!r} has a character other than ASCII letters, digits and _"
     return None
-
-
-def checked_namespace(namespace: str, option: str) -> str:
-    """``namespace`` if usable, else ValueError('<option>: <namespace>: <why>') for a one-line error."""
-    why = namespace_error(namespace)
-    if why:
-        raise ValueError(f"{option}: {namespace!r} is not a ROS namespace: {why}")
-    return namespace

@@ -14,7 +14,7 @@ import os
 import tempfile
 from pathlib import Path
 
-from reactor_control.loop.ros_names import checked_namespace
+from reactor_control.loop.ros_names import namespace_error
 
 #: ROS 2 domain ids: 0..232 (Fast DDS derives its ports from the id; beyond 232 they leave the port range).
 MAX_DOMAIN_ID = 232
@@ -97,4 +97,10 @@ def host_port(value, option: str) -> tuple[str, int]:
 
 
 def namespace(value, option: str = "--namespace") -> str | None:
-    return None if value is None else checked_namespace(value, option)
+    """``value`` if None or usable as a graph namespace (ros_names.namespace_error), else one line naming the option."""
+    if value is None:
+        return None
+    why = namespace_error(value)
+    if why:
+        raise ValueError(f"{option}: {value!r} is not a ROS namespace: {why}")
+    return value
