@@ -100,7 +100,7 @@ class Experiment:
     disturbance_spec: dict
     derivative_filter: str = "coefficient"
     anti_windup: str = "none"
-    initial_output: float = 0.0         # thesis: the integral preset; bumpless: u_s of the nominal plant
+    preset: float = 0.0                 # thesis: the integral preset (initial_output: steady: u0(ys(0)))
     metric_kind: str = "setpoint"
     band: float = 0.02
     settling_base: str = metrics.SETTLING_BASE_FINAL
@@ -127,6 +127,15 @@ class Experiment:
     def setpoint_before(self) -> float:
         """Return ys at the sample before the test (protocol.before_test): where a bumpless start holds the loop."""
         return before_test(self.setpoint, self.h)
+
+    @property
+    def initial_output(self) -> float:
+        """u at the start of the nominal plant's loop: bumpless, its steady input before the test
+        (protocol.steady_start_output, computed where a loop starts); thesis, the preset."""
+        if not self.bumpless:
+            return self.preset
+        return float(steady_start_output(self.reactor.row, self.setpoint_before,
+                                         before_test(self.disturbance, self.h))[0])
 
     @property
     def plant_node(self) -> str:
@@ -243,8 +252,7 @@ def experiment_from_dict(data, source: str = "<experiment>") -> Experiment:
         if "initial_output" in control and initial_output != "steady":
             where.fail("controller.initial_output", "no preset with protocol: bumpless (the start is the plant's "
                        "steady input; a preset is the thesis' start, protocol: thesis)", initial_output)
-        initial_output = float(steady_start_output(reactor.row, before_test(setpoint, h),
-                                                   before_test(disturbance, h))[0])
+        initial_output = 0.0        # no preset: Experiment.initial_output is the plant's steady input
     elif initial_output == "steady":
         initial_output = float(steady_input(setpoint(0.0), reactor))
     elif not _is_finite_number(initial_output):
@@ -310,7 +318,7 @@ def experiment_from_dict(data, source: str = "<experiment>") -> Experiment:
                       controller_type=controller_type, gains=gains, setpoint=setpoint, disturbance=disturbance,
                       setpoint_spec=setpoint_spec, disturbance_spec=disturbance_spec,
                       derivative_filter=derivative_filter, anti_windup=anti_windup,
-                      initial_output=float(initial_output), metric_kind=kind, band=band, settling_base=base, w=w,
+                      preset=float(initial_output), metric_kind=kind, band=band, settling_base=base, w=w,
                       mode=mode, real_time_factor=real_time_factor, namespace=namespace.strip("/"),
                       graph=dict(graph), reference=dict(reference), description=str(description), source=source,
                       cascade=cascade, realism=realism, nmpc=nmpc,
