@@ -16,8 +16,8 @@ import pytest
 from conftest import CONFIG
 from reactor_control.loop.experiment import ExperimentError, experiment_from_text
 from reactor_sim.plant.model import (RK4_REAL_STABILITY_LIMIT, ReactorParameters, arrhenius_singular_band,
-                                     rate_constants, rk4_amplification, rk4_stable_step, rk4_step,
-                                     singular_start)
+                                    rate_constants, rk4_amplification, rk4_stable_step, rk4_step,
+                                    singular_start_error)
 from reactor_control.loop.simulate import run_experiment
 from reactor_sim.tools import cli
 
@@ -49,9 +49,9 @@ def test_the_singular_band_is_where_exp_overflows():
         inside = rk4_step([1.0, 0.5, 0.5 * low], 0.5, 0.0, 0.05, ReactorParameters())
     assert not np.all(np.isfinite(inside)) and not np.all(np.isfinite(rate_constants(0.99 * low, ReactorParameters())))
     assert np.all(np.isfinite(rate_constants(1.01 * low, ReactorParameters())))  # finite (if absurd) below the band
-    assert singular_start(-5.0, ReactorParameters()) and singular_start(0.0, ReactorParameters())
-    assert singular_start(0.01, ReactorParameters()) is None
-    assert singular_start(-5.0, ReactorParameters(arrhenius_unit="kelvin")) is None
+    assert singular_start_error(-5.0, ReactorParameters()) and singular_start_error(0.0, ReactorParameters())
+    assert singular_start_error(0.01, ReactorParameters()) is None
+    assert singular_start_error(-5.0, ReactorParameters(arrhenius_unit="kelvin")) is None
 
 
 def test_an_initial_temperature_in_the_band_is_refused_in_one_line(tmp_path, capsys):

@@ -57,7 +57,7 @@ from reactor_control.laws.controllers import Gains, gain_errors
 from reactor_sim import bounded_yaml
 from reactor_sim.plant import metrics
 from reactor_control.loop.interface import GRAPH, MIN_SAMPLE_TIME_S, parameter
-from reactor_sim.plant.model import ReactorParameters, singular_start, steady_input
+from reactor_sim.plant.model import ReactorParameters, singular_start_error, steady_input
 from reactor_sim.plant.profiles import DISTURBANCE_PROFILES, SETPOINT_PROFILES, ProfileError, Step, profile_from_spec
 from reactor_control.loop.protocol import (PROTOCOL_BUMPLESS, PROTOCOL_THESIS, PROTOCOLS, before_test,
                                            steady_start_output)
@@ -214,7 +214,7 @@ def experiment_from_dict(data, source: str = "<experiment>") -> Experiment:
     state = plant.get("initial_state", [0.0, 0.0, 25.0])
     if not (isinstance(state, list) and len(state) == 3 and all(_is_finite_number(v) for v in state)):
         where.fail("plant.initial_state", "a list of three finite numbers [C_A, C_B, T]", state)
-    if (problem := singular_start(float(state[2]), reactor)) is not None:
+    if (problem := singular_start_error(float(state[2]), reactor)) is not None:
         raise ExperimentError(f"{where.source}: plant.initial_state: {problem}")
 
     control = data.get("controller", {}) or {}

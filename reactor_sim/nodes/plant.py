@@ -49,7 +49,7 @@ from reactor_sim.plant import instruments
 
 from reactor_control.loop import interface
 from reactor_sim.plant.instruments import DelayLine, plant_step_lane, positioner_lane, reading_lane
-from reactor_sim.plant.model import U_MAX, U_MIN, ReactorParameters, load_compiled, singular_start
+from reactor_sim.plant.model import U_MAX, U_MIN, ReactorParameters, load_compiled, singular_start_error
 from reactor_sim.plant.realism import NOISE_STREAM, setting_error
 from reactor_sim.ros.diagnostics import WARN_THROTTLE_S, Diagnostics
 from reactor_sim.ros.node_runtime import NodeStartError, run_node
@@ -85,7 +85,7 @@ class PlantNode(TableNode):
         state = [float(v) for v in value("initial_state")]
         if len(state) != 3 or not all(math.isfinite(v) for v in state):
             raise NodeStartError(f"initial_state={state!r}: expected three finite numbers [C_A, C_B, T]")
-        if (problem := singular_start(state[2], self.params)) is not None:
+        if (problem := singular_start_error(state[2], self.params)) is not None:
             raise NodeStartError(f"initial_state={state!r}: {problem}")
         self.initial_state = tuple(state)
         load_compiled()          # compiled (or loaded from the cache) now, not at the first sample

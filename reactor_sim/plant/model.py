@@ -158,7 +158,7 @@ def arrhenius_singular_band(params: ReactorParameters) -> tuple[float, float]:
     return -max(params.e1, params.e2) / (params.r * EXP_OVERFLOW) - offset, 0.0 - offset
 
 
-def singular_start(temperature: float, params: ReactorParameters) -> str | None:
+def singular_start_error(temperature: float, params: ReactorParameters) -> str | None:
     """Why a run cannot start at this T(0) (°C), or None: inside arrhenius_singular_band the first step is NaN."""
     low, high = arrhenius_singular_band(params)
     if low < temperature <= high:
