@@ -24,7 +24,7 @@ from pathlib import Path
 
 from reactor_sim.ros.discovery import localhost_by_default
 from reactor_sim.tools.processes import NodeProcess, stop_processes
-from reactor_sim.tools.supervision import RunError
+from reactor_sim.errors import RunError
 
 #: participant ids that rmw_fastrtps' LOCALHOST discovery announces to (its UDP transport's maxInitialPeersRange)
 SIMPLE_LOCALHOST_SLOTS = 32

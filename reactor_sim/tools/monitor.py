@@ -20,7 +20,7 @@ import numpy as np
 from reactor_control.loop.experiment import Experiment
 from reactor_control.loop.interface import DIAGNOSTICS_TOPIC
 from reactor_control.loop.ros_names import status_node
-from reactor_sim.tools.supervision import ForeignPublisherError
+from reactor_sim.errors import ForeignPublisherError
 
 SIGNAL_TOPICS = ("temperature", "setpoint", "control_input")
 AUXILIARY_TOPICS = ("concentrations", "disturbance", "controller_state")

@@ -1,7 +1,7 @@
 """
 Node processes: started in their own session (a process group), output kept, stopped by group.
 
-The runner (reactor_sim.tools.supervision) and the tests (tests/rosgraph.py) start and stop nodes through
+The runner (reactor_sim.tools.runner) and the tests (tests/rosgraph.py) start and stop nodes through
 NodeProcess: SIGINT to the group, SIGTERM and SIGKILL after grace periods, each with a SIGCONT so that a
 stopped (SIGSTOP) node handles it; a signal to a parent alone would not reach what it started. A runner's
 child is started through reactor_sim.tools.child_process.launcher, so that it dies with the runner.

@@ -32,7 +32,7 @@ def run_offline(experiment):
 def run_graph(experiment):
     from reactor_sim.errors import UserError
     from reactor_sim.tools.runner import run_in_graph
-    from reactor_sim.tools.supervision import RunError
+    from reactor_sim.errors import RunError
     try:
         return run_in_graph(experiment)
     except RunError as error:

@@ -26,7 +26,7 @@ from reactor_control.loop.experiment import evaluate, load_experiment
 from reactor_sim.tools import arguments, discovery_server, node_arguments
 from reactor_sim.tools.monitor import Samples
 from reactor_sim.tools.runner import Graph
-from reactor_sim.tools.supervision import RunError
+from reactor_sim.errors import RunError
 
 #: the run ended but its data are not the experiment's alone: fail-safe episodes, samples missing, an incomplete
 #: bag (issue 11, case 8); the metrics are printed, with the faults
