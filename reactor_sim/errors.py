@@ -1,5 +1,9 @@
-"""The errors a command ends with in one line on stderr: the user can fix (a bad file, a missing bag: exit status
-2), a run of the graph failed (exit status 1; a foreign publisher in a lockstep loop: 4)."""
+"""
+The errors a command ends with in one line on stderr.
+
+The user can fix (a bad file, a missing bag: exit status 2), a run of the graph failed (exit status 1; a foreign
+publisher in a lockstep loop: 4).
+"""
 from __future__ import annotations
 
 

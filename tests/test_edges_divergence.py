@@ -16,8 +16,8 @@ import pytest
 from conftest import CONFIG
 from reactor_control.loop.experiment import ExperimentError, experiment_from_text
 from reactor_sim.plant.model import (RK4_REAL_STABILITY_LIMIT, ReactorParameters, arrhenius_singular_band,
-                                    rate_constants, rk4_amplification, rk4_stable_step, rk4_step,
-                                    singular_start_error)
+                                     rate_constants, rk4_amplification, rk4_stable_step, rk4_step,
+                                     singular_start_error)
 from reactor_control.loop.simulate import run_experiment
 from reactor_sim.tools import cli
 

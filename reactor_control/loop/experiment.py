@@ -130,8 +130,12 @@ class Experiment:
 
     @property
     def initial_output(self) -> float:
-        """u at the start of the nominal plant's loop: bumpless, its steady input before the test
-        (protocol.steady_start_output, computed where a loop starts); thesis, the preset."""
+        """
+        Return u at the start of the nominal plant's loop.
+
+        Bumpless: its steady input before the test (protocol.steady_start_output, computed where a loop starts);
+        thesis: the preset.
+        """
         if not self.bumpless:
             return self.preset
         return float(steady_start_output(self.reactor.row, self.setpoint_before,

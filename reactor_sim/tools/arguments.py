@@ -97,7 +97,7 @@ def host_port(value, option: str) -> tuple[str, int]:
 
 
 def namespace(value, option: str = "--namespace") -> str | None:
-    """``value`` if None or usable as a graph namespace (ros_names.namespace_error), else one line naming the option."""
+    """Return the value if None or a usable graph namespace, by ros_names.namespace_error; else raise ValueError."""
     if value is None:
         return None
     why = namespace_error(value)

@@ -62,7 +62,7 @@ CLOCK_TICKS = os.sysconf("SC_CLK_TCK")
 
 
 def process_stat(pid: int) -> list[str]:
-    """The fields of /proc/PID/stat after the command name (state first), [] if there is none."""
+    """Return the fields of /proc/PID/stat after the command name (state first), [] if there is none."""
     try:
         return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
     except (OSError, IndexError):
@@ -70,8 +70,11 @@ def process_stat(pid: int) -> list[str]:
 
 
 class Supervisor:
-    """The node processes of a run by name; ``restart_command(name)`` gives a respawned node's command and a
-    note for the warning."""
+    """
+    The node processes of a run by name.
+
+    ``restart_command(name)`` gives a respawned node's command and a note for the warning.
+    """
 
     def __init__(self, respawn: bool, restart_command):
         self.env: dict = {}
@@ -98,8 +101,11 @@ class Supervisor:
         return child
 
     def check(self) -> None:
-        """Respawn a child that exited (if allowed), else raise RunError naming it with its last output; a dead
-        child's Fast DDS shared-memory files are reclaimed."""
+        """
+        Respawn a child that exited (if allowed), else raise RunError naming it with its last output.
+
+        A dead child's Fast DDS shared-memory files are reclaimed.
+        """
         for index, child in enumerate(self.children):
             code = child.popen.poll()
             if code is None:
@@ -119,13 +125,13 @@ class Supervisor:
                                + (f":\n{tail}" if tail else ""))
 
     def release_reaper(self) -> None:
-        """The run ended and cleaned up itself: the reaper may reap (the stopped children) and exit."""
+        """Tell the reaper that the run ended and cleaned up itself: it may reap (the stopped children) and exit."""
         if self.reaper is not None:
             with contextlib.suppress(OSError):
                 self.reaper.stdin.close()
 
     def stopped(self) -> list[str]:
-        """The children that are stopped (SIGSTOP, a debugger): state T or t in /proc/PID/stat (Linux)."""
+        """List the children in state T or t in /proc/PID/stat (Linux): stopped by SIGSTOP or a debugger."""
         return [child.name for child in self.children if process_stat(child.pid)[:1] in (["T"], ["t"])]
 
     def cpu_seconds(self, name: str) -> float | None:
@@ -138,9 +144,12 @@ class Supervisor:
         return next((child.popen.returncode for child in self.children if child.name == name), None)
 
     def stop(self) -> list[str]:
-        """Stop every child; the names of those forced past SIGINT. The recorder goes first, while the
-        publishers are still alive to deliver what it has not yet received (it writes until its input is
-        quiet, then closes the bag)."""
+        """
+        Stop every child; the names of those forced past SIGINT.
+
+        The recorder goes first, while the publishers are still alive to deliver what it has not yet received (it writes
+        until its input is quiet, then closes the bag).
+        """
         recorder = [c for c in self.children if c.name == "recorder"]
         others = [c for c in self.children if c.name != "recorder"]
         forced = stop_processes(recorder, STOP_GRACE_S + RECORDER_DRAIN_S) + stop_processes(others, STOP_GRACE_S)
