@@ -1,25 +1,32 @@
 """
-Monte Carlo throughput (plant-steps/s) on the Dask engine with 1 and 2 workers, against no Dask at all.
+Monte Carlo against its bars (issue 22), every ratio measured in one run, with the load average.
 
-In one run, against the same chunks simulated in this process with no Dask at all (the strongest honest alternative: no
-scheduling, no pickling), and optionally the wall time of the README's 10 000-plant study; first, the wall and CPU time
-of the user's command `reactor-sim montecarlo` of 200 plants (in process, no Dask: issue 22's bar is 1 s), with the load
-average.
+1. `reactor-sim montecarlo config/realistic_tdof_npid_setpoint.yaml --samples 200`: the user's command as a new
+   process, best wall time of 3 with a warm cache (after one that warms it), against the bar of 1 s;
+2. the two-test study: `reactor-sim montecarlo config/realistic_tdof_npid_setpoint.yaml
+   config/realistic_tdof_npid_disturbance.yaml --samples 10000 --seed 0` as a new process (in process on numba's
+   threads: no --workers), its CPU time (user + system, start-up and summary included) against the CPU time of
+   the compiled kernel alone inside that same process (simulate.closed_loop_lanes timed by a wrapper the process
+   installs before it runs the command: both figures at the same moment of the machine's load), bar 1.5x; with
+   --check the study is also run in this process and its percentiles must equal the command's;
+3. with --dask, the old comparison: the same chunks in process and on an embedded Dask cluster of 1 and 2
+   workers, plant-steps per second, identical figures checked.
 
-The study is config/realistic_tdof_npid_setpoint.yaml (±10 % on eight constants, sensor noise 0.05 °C, valve
-lag 0.5 s; 4001 samples per plant). Every configuration runs the same plants in the same chunks, and the
-numbers must be identical (checked). On a machine shared with other work the ratios are what to read.
+The experiments have ±10 % on eight constants, sensor noise 0.05 °C and a valve lag of 0.5 s (4001 samples per
+plant). On a machine shared with other work the ratios are what to read.
 
-    python bench/bench_montecarlo.py [--samples 2000] [--chunk 500] [--full-study] [--command-only]
+    python bench/bench_montecarlo.py [--samples 10000] [--check] [--command-only] [--dask [--dask-samples 2000]]
 """
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import resource
 import subprocess
 import sys
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -29,80 +36,124 @@ sys.path.insert(0, str(ROOT))
 
 from reactor_control.loop import montecarlo  # noqa: E402
 from reactor_control.loop.experiment import load_experiment  # noqa: E402
-from reactor_sim.tools.dask_engine import Connection, ProgressBar, engine  # noqa: E402
-from reactor_sim.tools.study import run_study  # noqa: E402
+from reactor_sim.tools.commands.montecarlo import strict_json  # noqa: E402
+from reactor_sim.tools.dask_engine import Connection, InProcess, ProgressBar, engine  # noqa: E402
+from reactor_sim.tools.study import DEFAULT_CHUNK, run_study  # noqa: E402
 
-EXPERIMENT = ROOT / "config" / "realistic_tdof_npid_setpoint.yaml"
-COMMAND = [sys.executable, "-m", "reactor_sim.tools.cli", "montecarlo", str(EXPERIMENT), "--samples", "200", "--quiet"]
+SETPOINT = ROOT / "config" / "realistic_tdof_npid_setpoint.yaml"
+DISTURBANCE = ROOT / "config" / "realistic_tdof_npid_disturbance.yaml"
+CLI = [sys.executable, "-m", "reactor_sim.tools.cli", "montecarlo"]
+COMMAND_BAR_S = 1.0
+STUDY_BAR = 1.5
+SEED = 0
+#: the command in a new process, its kernel calls timed (CPU) and the total printed last on stderr
+TIMED_KERNEL = """
+import sys, time
+from reactor_control.loop import simulate
+kernel, inside = simulate.closed_loop_lanes, [0.0]
+def timed_kernel(*arrays):
+    started = time.process_time()
+    kernel(*arrays)
+    inside[0] += time.process_time() - started
+simulate.closed_loop_lanes = timed_kernel
+from reactor_sim.tools.cli import main
+code = main(sys.argv[1:])
+print(f"kernel CPU {inside[0]!r}", file=sys.stderr)
+sys.exit(code)
+"""
+
+
+def child_cpu() -> float:
+    usage = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return usage.ru_utime + usage.ru_stime
+
+
+def timed_command(command: list[str]) -> tuple[float, float, str, str]:
+    """(wall s, CPU s, stdout, stderr) of a command run as a new process."""
+    cpu, started = child_cpu(), time.perf_counter()
+    run = subprocess.run(command, cwd=ROOT, check=True, capture_output=True, text=True)
+    return time.perf_counter() - started, child_cpu() - cpu, run.stdout, run.stderr
 
 
 def command_time(repeats: int = 3) -> tuple[float, float]:
+    """The best (wall, CPU) of `reactor-sim montecarlo` of 200 plants over ``repeats`` warm runs."""
+    command = CLI + [str(SETPOINT), "--samples", "200", "--quiet"]
+    timed_command(command)
+    return min(timed_command(command)[:2] for _ in range(repeats))
+
+
+def study_ratio(samples: int, check: bool) -> bool:
     """
-    Return the best wall time of `reactor-sim montecarlo` of 200 plants, and that run's CPU time.
+    Print the two-test study's CPU against its kernel's.
 
-    The best over ``repeats`` runs (after one that warms the numba cache); the CPU time of that run is user + system of
-    the child.
+    With ``check``, also return whether its percentiles are those of the study run here.
     """
-    subprocess.run(COMMAND, cwd=ROOT, check=True, capture_output=True)
-    best = (float("inf"), float("inf"))
-    for _ in range(repeats):
-        before = resource.getrusage(resource.RUSAGE_CHILDREN)
-        started = time.perf_counter()
-        subprocess.run(COMMAND, cwd=ROOT, check=True, capture_output=True)
-        wall = time.perf_counter() - started
-        after = resource.getrusage(resource.RUSAGE_CHILDREN)
-        best = min(best, (wall, after.ru_utime - before.ru_utime + after.ru_stime - before.ru_stime))
-    return best
+    arguments = [str(SETPOINT), str(DISTURBANCE), "--samples", str(samples), "--seed", str(SEED), "--quiet", "--json"]
+    wall, cpu, stdout, stderr = timed_command([sys.executable, "-c", TIMED_KERNEL, "montecarlo", *arguments])
+    kernel_cpu = float(stderr.strip().splitlines()[-1].split()[-1])
+    steps = 2 * samples * (load_experiment(SETPOINT).steps + 1)
+    print(f"two-test study, {samples} plants each ({steps:.3g} plant-steps), as a new process: {wall:.1f} s wall, "
+          f"{cpu:.1f} s CPU, of which the kernel {kernel_cpu:.1f} s CPU ({kernel_cpu / steps * 1e9:.0f} ns per "
+          f"plant-step)")
+    print(f"  command CPU / kernel CPU: {cpu / kernel_cpu:.2f} (bar {STUDY_BAR})")
+    if not check:
+        return True
+    experiments = [experiment.with_changes(realism=replace(experiment.realism, seed=SEED))
+                   for experiment in map(load_experiment, (SETPOINT, DISTURBANCE))]
+    summaries = [montecarlo.summarize(e, run_study(InProcess(), e, e.gains, e.controller_type, samples,
+                                                   DEFAULT_CHUNK)) for e in experiments]
+    same = all(report["metrics"] == strict_json(summary["metrics"], {})
+               for report, summary in zip(json.loads(stdout), summaries))
+    print(f"  the same percentiles as the study run in this process: {same}")
+    return same
 
 
-def main() -> int:
-    parser = argparse.ArgumentParser(description=__doc__.strip().splitlines()[0])
-    parser.add_argument("--samples", type=int, default=2000)
-    parser.add_argument("--chunk", type=int, default=500)
-    parser.add_argument("--full-study", action="store_true", help="also time the 10 000-plant study on 2 workers "
-                        "(setpoint and disturbance tests, the thesis gains)")
-    parser.add_argument("--command-only", action="store_true", help="only the 200-plant command")
-    args = parser.parse_args()
-    load = os.getloadavg()
-    wall, cpu = command_time()
-    print(f"reactor-sim montecarlo {EXPERIMENT.name} --samples 200: {wall:.2f} s wall, {cpu:.2f} s CPU (best of 3, "
-          f"warm cache; bar 1 s), load average {load[0]:.1f} → {os.getloadavg()[0]:.1f}")
-    if args.command_only:
-        return 0
-    experiment = load_experiment(EXPERIMENT)
-    steps = args.samples * (experiment.steps + 1)
+def dask_comparison(samples: int, chunk: int) -> bool:
+    """In process against an embedded cluster of 1 and 2 workers, the same chunks; whether the figures agree."""
+    experiment = load_experiment(SETPOINT)
+    steps = samples * (experiment.steps + 1)
     gains, kind = experiment.gains, experiment.controller_type
-
-    montecarlo.run_chunk(experiment, gains, kind, np.arange(4))      # imports and first-call costs out of the way
     started = time.perf_counter()
     serial = montecarlo.merge([montecarlo.run_chunk(experiment, gains, kind, c)
-                               for c in montecarlo.chunks_of(args.samples, args.chunk)])
+                               for c in montecarlo.chunks_of(samples, chunk)])
     rates = {"in-process, no Dask": steps / (time.perf_counter() - started)}
+    same = True
     for workers in (1, 2):
         with engine(Connection(workers=workers), in_process=False) as cluster:
             cluster.client.run(lambda: montecarlo.run_chunk(experiment, gains, kind, np.arange(4)) and None)
             started = time.perf_counter()
-            study = run_study(cluster, experiment, gains, kind, args.samples, args.chunk,
+            study = run_study(cluster, experiment, gains, kind, samples, chunk,
                               progress=ProgressBar(f"Dask, {workers} worker(s)", "plants"))
             rates[f"Dask, {workers} worker{'s' if workers > 1 else ''}"] = steps / (time.perf_counter() - started)
-        assert all(np.array_equal(study.figures[k], serial.figures[k], equal_nan=True) for k in serial.figures)
-    print(f"{args.samples} plants × {experiment.steps + 1} samples, chunks of {args.chunk} "
-          f"(identical figures in every configuration)")
+        same &= all(np.array_equal(study.figures[k], serial.figures[k], equal_nan=True) for k in serial.figures)
+    print(f"{samples} plants × {experiment.steps + 1} samples, chunks of {chunk} (identical figures in every "
+          f"configuration: {same})")
     base = rates["in-process, no Dask"]
     for name, rate in rates.items():
         print(f"  {name:<20} {rate / 1e6:8.3f} M plant-steps/s   ({rate / base:.2f} × in-process)")
-    print(f"  2 workers / 1 worker: {rates['Dask, 2 workers'] / rates['Dask, 1 worker']:.2f}")
-    if args.full_study:
-        disturbance = load_experiment(ROOT / "config" / "realistic_tdof_npid_disturbance.yaml")
-        with engine(Connection(workers=2), in_process=False) as cluster:
-            started = time.perf_counter()
-            for study_experiment in (experiment, disturbance):
-                run_study(cluster, study_experiment, study_experiment.gains, study_experiment.controller_type,
-                          10000, args.chunk)
-            wall = time.perf_counter() - started
-        print(f"10 000-plant study (setpoint + disturbance tests, 2 × 10 000 × 4001 plant-steps) on 2 workers: "
-              f"{wall:.1f} s wall, {2e4 * 4001 / wall / 1e6:.3f} M plant-steps/s")
-    return 0
+    return same
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.strip().splitlines()[0])
+    parser.add_argument("--samples", type=int, default=10000, help="plants per test of the two-test study")
+    parser.add_argument("--check", action="store_true", help="also run the study here and compare the percentiles")
+    parser.add_argument("--command-only", action="store_true", help="only the 200-plant command")
+    parser.add_argument("--dask", action="store_true", help="also in process against Dask clusters")
+    parser.add_argument("--dask-samples", type=int, default=2000)
+    parser.add_argument("--dask-chunk", type=int, default=500)
+    args = parser.parse_args()
+    print(f"{os.cpu_count()} cores, load average {os.getloadavg()[0]:.1f} at the start")
+    wall, cpu = command_time()
+    print(f"reactor-sim montecarlo {SETPOINT.name} --samples 200: {wall:.2f} s wall, {cpu:.2f} s CPU (best of 3, "
+          f"warm cache): {wall / COMMAND_BAR_S:.2f} × the bar of {COMMAND_BAR_S:g} s")
+    same = True
+    if not args.command_only:
+        same &= study_ratio(args.samples, args.check)
+    if args.dask:
+        same &= dask_comparison(args.dask_samples, args.dask_chunk)
+    print(f"load average {os.getloadavg()[0]:.1f} at the end")
+    return 0 if same else 1
 
 
 if __name__ == "__main__":

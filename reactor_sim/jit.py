@@ -20,6 +20,11 @@ directory is set to
 
 numba keys the cache files by the source file's path and modification time, so several checkouts or
 installs share the directory without mixing their code.
+
+The parallel kernels' OpenMP threads sleep when a kernel ends (OMP_WAIT_POLICY=PASSIVE, unless the user set
+it) instead of spinning for the next one: between two kernels the process runs Python and numpy on one thread
+(a study's metrics, a swarm's update), where a spinning thread burns the other core (6–19 % of a 2000-plant
+Monte Carlo study's CPU in two runs).
 """
 from __future__ import annotations
 
@@ -53,6 +58,7 @@ def cache_directory() -> str:
 
 CACHE_DIR = cache_directory()
 os.environ["NUMBA_CACHE_DIR"] = CACHE_DIR
+os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")     # read when numba's OpenMP layer is loaded (docstring)
 
 import numba  # noqa: E402  (after NUMBA_CACHE_DIR is set)
 

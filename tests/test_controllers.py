@@ -1,5 +1,6 @@
 """The PID / NPID / TDOF-NPID law against hand-computed steps; bumpless changes; validation (lanes: test_lanes.py)."""
 import math
+import re
 from dataclasses import replace
 
 import numpy as np
@@ -111,15 +112,15 @@ def test_clamping_anti_windup():
 
 
 @pytest.mark.parametrize("gains,message", [
-    (Gains(kp=-1.0), "kp must be >= 0"),
+    (Gains(kp=-1.0), "kp must be finite and >= 0"),
     (Gains(ki=float("nan")), "ki must be finite"),
     (Gains(n=0.0), "n must be finite and > 0"),
     (Gains(sigma=0.0), "sigma must be > 0"),
-    (Gains(alpha=1.5), "alpha must be <= 1"),
+    (Gains(alpha=1.5), "alpha must be in [0, 1]"),
 ])
 def test_bad_gains_rejected_with_reason(gains, message):
     assert any(message in e for e in gain_errors(gains))
-    with pytest.raises(ValueError, match=message):
+    with pytest.raises(ValueError, match=re.escape(message)):
         Controller("pid", gains, H)
 
 

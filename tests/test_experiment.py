@@ -26,7 +26,7 @@ def test_thesis_files_load():
     (GOOD.replace("duration: 200.0", "duration: 200.01"), "duration: expected a whole number of samples"),
     (GOOD + "colour: red\n", "colour: unknown key"),
     (GOOD.replace("type: pid", "type: pi"), "controller.type: expected one of"),
-    (GOOD.replace("kp: 1.7684", "kp: -1.7684"), "kp must be >= 0"),
+    (GOOD.replace("kp: 1.7684", "kp: -1.7684"), "kp must be finite and >= 0"),
     (GOOD.replace("kp: 1.7684", "kq: 1.7684"), "controller.gains.kq: unknown key"),
     (GOOD.replace("initial_state: [0.0, 0.0, 25.0]", "initial_state: [0.0, 25.0]"), "plant.initial_state"),
     (GOOD.replace("arrhenius_unit: celsius", "arrhenius_unit: rankine"), "plant.arrhenius_unit"),

@@ -75,7 +75,7 @@ def assert_same(study, reference):
 
 def test_in_process_gives_exactly_the_embedded_clusters_numbers(embedded):
     experiment = study_experiment()
-    with engine(Connection(), plants=SAMPLES) as here:
+    with engine(Connection()) as here:
         assert isinstance(here, InProcess)
         study = run_study(here, experiment, experiment.gains, "tdof_npid", SAMPLES, CHUNK)
     assert_same(study, embedded[1])

@@ -191,9 +191,11 @@ def test_robust_tuning_whose_every_candidate_diverges_reports_no_gains(tmp_path)
                           "every one diverged or never settled on some sampled plant; no gains are reported\n")
 
 
-def test_in_process_up_to_2000_plants_or_with_one_worker():
-    from reactor_sim.tools.dask_engine import Connection, InProcess, engine
+def test_in_process_on_this_machine_unless_workers_or_a_scheduler_are_asked_for():
+    from reactor_sim.tools.dask_engine import Connection, InProcess, engine, runs_in_process
 
-    for connection, plants in ((Connection(), 2000), (Connection(workers=1), None), (Connection(workers=1), 10 ** 5)):
-        with engine(connection, plants=plants) as where:
-            assert isinstance(where, InProcess), (connection, plants)
+    for connection in (Connection(), Connection(workers=1)):
+        with engine(connection) as where:
+            assert isinstance(where, InProcess), connection
+    assert not runs_in_process(Connection(workers=2))
+    assert not runs_in_process(Connection(scheduler="tls://127.0.0.1:8786"))

@@ -16,63 +16,17 @@ heats (more A → B while A is plentiful), more cools. Before the first reading 
 """
 from __future__ import annotations
 
-import math
-from dataclasses import dataclass, fields
-
 import numpy as np
+
+from reactor_control.laws.settings import CascadeSettings
 
 SAMPLE_TOLERANCE = 1e-9
 
 
-@dataclass(frozen=True)
-class CascadeSettings:
-    """The outer loop: the planned product C_B*(t) as [t, C_B] points, gain, limits and the analyser."""
-
-    product_reference: tuple
-    gain: float = 50.0
-    max_trim: float = 10.0
-    analyser_period: float = 60.0
-    analyser_delay: float = 0.0
-    analyser_noise: float = 0.0
-    seed: int = 0
-
-    def __post_init__(self):
-        errors = cascade_errors(self)
-        if errors:
-            raise ValueError("; ".join(errors))
-        object.__setattr__(self, "product_reference", tuple((float(t), float(c)) for t, c in self.product_reference))
-
-    @classmethod
-    def field_names(cls) -> tuple[str, ...]:
-        return tuple(f.name for f in fields(cls))
-
-    def planned_product(self, t) -> float:
-        times, values = zip(*self.product_reference)
-        return float(np.interp(t, times, values))
-
-
-def cascade_errors(settings: CascadeSettings) -> list[str]:
-    """Reasons the settings are unusable ('<field>: ...'), empty when valid."""
-    errors = []
-    points = settings.product_reference
-    if not (isinstance(points, (list, tuple)) and points and all(
-            isinstance(p, (list, tuple)) and len(p) == 2 and all(_finite(v) for v in p) for p in points)):
-        errors.append(f"product_reference: expected a non-empty list of finite [time, C_B] pairs, got {points!r}")
-    elif any(b[0] <= a[0] for a, b in zip(points, points[1:])):
-        errors.append("product_reference: times must increase strictly")
-    for name in ("gain", "max_trim", "analyser_delay", "analyser_noise"):
-        value = getattr(settings, name)
-        if not (_finite(value) and value >= 0):
-            errors.append(f"{name}: expected a finite number >= 0, got {value!r}")
-    if not (_finite(settings.analyser_period) and settings.analyser_period > 0):
-        errors.append(f"analyser_period: expected a finite number > 0, got {settings.analyser_period!r}")
-    if isinstance(settings.seed, bool) or not isinstance(settings.seed, int):
-        errors.append(f"seed: expected an integer, got {settings.seed!r}")
-    return errors
-
-
-def _finite(value) -> bool:
-    return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+def planned_product(settings: CascadeSettings, t) -> float:
+    """C_B*(t): the planned product, linear between the points of ``settings.product_reference``."""
+    times, values = zip(*settings.product_reference)
+    return float(np.interp(t, times, values))
 
 
 def whole_samples(value: float, h: float, name: str) -> int:
@@ -124,7 +78,7 @@ class ProductTrim:
             _, j, reading = self.pending.pop(0)
             t_j = j * self.period * self.h
             self.last_reading = (t_j, reading)
-            deficit = self.settings.planned_product(t_j) - reading
+            deficit = planned_product(self.settings, t_j) - reading
             self.trim = float(np.clip(self.settings.gain * deficit, -self.settings.max_trim, self.settings.max_trim))
         self.trims[k] = self.trim
         self.trims.pop(k - 2 * (self.delay + self.period), None)

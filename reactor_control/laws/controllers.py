@@ -41,21 +41,14 @@ as printed. With the thesis gains the second puts Tf below h and the NPID loop c
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, fields
 from typing import NamedTuple
 
 import numpy as np
 
+from reactor_control.laws.settings import (ANTI_WINDUP_CLAMPING, ANTI_WINDUP_MODES, ANTI_WINDUP_NONE, CONTROLLER_TYPES,
+                                           DERIVATIVE_FILTERS, FILTER_COEFFICIENT, GAIN_LIMITS, Gains)
 from reactor_sim.jit import jit
-from reactor_sim.plant.model import U_MAX, U_MIN
-
-CONTROLLER_TYPES = ("pid", "npid", "tdof_npid")
-FILTER_COEFFICIENT = "coefficient"
-FILTER_TIME_CONSTANT = "time_constant"
-DERIVATIVE_FILTERS = (FILTER_COEFFICIENT, FILTER_TIME_CONSTANT)
-ANTI_WINDUP_NONE = "none"
-ANTI_WINDUP_CLAMPING = "clamping"
-ANTI_WINDUP_MODES = (ANTI_WINDUP_NONE, ANTI_WINDUP_CLAMPING)
+from reactor_sim.plant.plant_constants import U_MAX, U_MIN
 
 #: Columns of a law row (float64, shape (LAW_COLUMNS,); one row per lane in the closed loop): the effective
 #: parameters of the chosen member of the family. α = β = 0 for pid and npid, σ = inf for pid;
@@ -77,57 +70,18 @@ OUTPUT_COLUMNS = 6
 SIGNAL_LIMIT = 1e7
 
 
-@dataclass(frozen=True)
-class Gains:
-    """Controller gains (thesis Table 5.3). Each field is a float or an array of shape (n,)."""
-
-    kp: float = 1.0
-    ki: float = 0.0
-    kd: float = 0.0
-    alpha: float = 0.0
-    beta: float = 0.0
-    n: float = 10.0
-    sigma: float = np.inf
-    tf: float = 0.0
-    gap: float = 0.0
-    gap_filter: float = 0.0
-    gap_kp: float = 0.0
-    gap_ki: float = 0.0
-
-    @classmethod
-    def field_names(cls) -> tuple[str, ...]:
-        return tuple(f.name for f in fields(cls))
-
-    def as_dict(self) -> dict:
-        return {name: getattr(self, name) for name in self.field_names()}
-
-
 def gain_errors(gains: Gains) -> list[str]:
-    """Reasons the gains are unusable, empty when they are valid (checked element-wise for arrays)."""
+    """Reasons the gains are unusable (settings.GAIN_LIMITS), empty when they are valid (element-wise for arrays)."""
     errors = []
-    for name in ("kp", "ki", "kd", "alpha", "beta"):
+    for name, limit in GAIN_LIMITS.items():
         value = np.asarray(getattr(gains, name), dtype=float)
-        if not np.all(np.isfinite(value)):
-            errors.append(f"{name} must be finite, got {value.tolist()}")
-        elif np.any(value < 0.0):
-            errors.append(f"{name} must be >= 0, got {value.tolist()}")
-    for name in ("alpha", "beta"):
-        value = np.asarray(getattr(gains, name), dtype=float)
-        if np.all(np.isfinite(value)) and np.any(value > 1.0):
-            errors.append(f"{name} must be <= 1 (a setpoint weight), got {value.tolist()}")
-    n = np.asarray(gains.n, dtype=float)
-    if not np.all(np.isfinite(n)) or np.any(n <= 0.0):
-        errors.append(f"n must be finite and > 0, got {n.tolist()}")
-    sigma = np.asarray(gains.sigma, dtype=float)
-    if np.any(np.isnan(sigma)) or np.any(sigma <= 0.0):
-        errors.append(f"sigma must be > 0 (inf: linear integral), got {sigma.tolist()}")
-    tf = np.asarray(gains.tf, dtype=float)
-    if not np.all(np.isfinite(tf)) or np.any(tf < 0.0):
-        errors.append(f"tf must be finite and >= 0 (0: no measurement filter), got {tf.tolist()}")
-    for name in ("gap", "gap_filter", "gap_kp", "gap_ki"):
-        value = np.asarray(getattr(gains, name), dtype=float)
-        if not np.all(np.isfinite(value)) or np.any(value < 0.0):
-            errors.append(f"{name} must be finite and >= 0, got {value.tolist()}")
+        refused = np.isnan(value) | ((value <= 0.0) if limit.above else (value < 0.0))
+        if limit.finite:
+            refused |= np.isinf(value)
+        if limit.high is not None:
+            refused |= value > limit.high
+        if np.any(refused):
+            errors.append(f"{name} must be {limit.expectation()}, got {value.tolist()}")
     return errors
 
 

@@ -20,62 +20,16 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from reactor_control.laws.settings import NMPCSettings
 from reactor_sim.plant.model import ReactorParameters
-from reactor_sim.plant.optimal_control import (COLLOCATION_DEGREE, MAX_INTERVALS, casadi_derivatives,
-                                               collocation_matrices)
+from reactor_sim.plant.optimal_control import COLLOCATION_DEGREE, casadi_derivatives, collocation_matrices
 
 #: IPOPT starts from the shifted previous primal-dual solution, close to the bounds it was at
 WARM_START_OPTIONS = {"ipopt.warm_start_init_point": "yes", "ipopt.warm_start_bound_push": 1e-9,
                       "ipopt.warm_start_bound_frac": 1e-9, "ipopt.warm_start_mult_bound_push": 1e-9,
                       "ipopt.mu_init": 1e-5}
-#: IPOPT counts its iterations in a C int
-IPOPT_MAX_ITERATIONS = 2 ** 31 - 1
 #: weight of Σ(Δu)² in the objective: makes the moves past t_f (no effect on C_B) and flat directions unique
 MOVE_REGULARISATION = 1e-8
-
-
-@dataclass(frozen=True)
-class NMPCSettings:
-    period: float = 60.0
-    batch_end: float = 3600.0
-    t_max: float = math.inf
-    rate_limit: float = math.inf
-    max_iterations: int = 100
-    max_solve_time: float = 10.0
-    safe_u: float = 0.0
-
-    def __post_init__(self):
-        errors = nmpc_errors(self)
-        if errors:
-            raise ValueError("; ".join(errors))
-
-
-def nmpc_errors(settings: NMPCSettings) -> list[str]:
-    """Reasons the settings are unusable ('<field>: ...'), empty when valid."""
-    errors = []
-    for name in ("period", "batch_end", "max_solve_time"):
-        value = getattr(settings, name)
-        if not (_number(value) and math.isfinite(value) and value > 0):
-            errors.append(f"{name}: expected a finite number > 0, got {value!r}")
-    if not errors and settings.batch_end / settings.period > MAX_INTERVALS:
-        shortest = settings.batch_end / MAX_INTERVALS
-        errors.append(f"period: expected at least batch_end / {MAX_INTERVALS} = {shortest:g} s (at most "
-                      f"{MAX_INTERVALS} moves up to the batch end), got {settings.period!r}")
-    for name in ("t_max", "rate_limit"):
-        value = getattr(settings, name)
-        if not (_number(value) and not math.isnan(value) and value > 0):
-            errors.append(f"{name}: expected a number > 0 (inf: no limit), got {value!r}")
-    if isinstance(settings.max_iterations, bool) or not isinstance(settings.max_iterations, int) \
-            or not 1 <= settings.max_iterations <= IPOPT_MAX_ITERATIONS:
-        errors.append(f"max_iterations: expected an integer in [1, {IPOPT_MAX_ITERATIONS}], "
-                      f"got {settings.max_iterations!r}")
-    if not (_number(settings.safe_u) and 0.0 <= settings.safe_u <= 1.0):
-        errors.append(f"safe_u: expected a number in [0, 1], got {settings.safe_u!r}")
-    return errors
-
-
-def _number(value) -> bool:
-    return isinstance(value, (int, float)) and not isinstance(value, bool)
 
 
 @dataclass

@@ -27,12 +27,8 @@ from __future__ import annotations
 
 import numpy as np
 
-TYREUS_LUYBEN_RULES = {
-    # rule: (Kp = Ku / factor, Ti = ti_factor·Pu, Td = Pu / td_divisor or no derivative)
-    "pi": (3.2, 2.2, None),
-    "pid": (2.2, 2.2, 6.3),
-    "thesis": (3.2, 2.2, 6.3),
-}
+from reactor_control.laws.settings import TYREUS_LUYBEN_RULES
+
 START_UP_SWITCHES = 4
 
 

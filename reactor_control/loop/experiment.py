@@ -51,9 +51,9 @@ import math
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
-from reactor_control.laws.cascade import CascadeSettings, whole_samples
-from reactor_control.laws.nmpc import NMPCSettings
-from reactor_control.laws.controllers import Gains, gain_errors
+from reactor_control.laws.cascade import whole_samples
+from reactor_control.laws.controllers import gain_errors
+from reactor_control.laws.settings import CascadeSettings, Gains, NMPCSettings
 from reactor_sim import bounded_yaml
 from reactor_sim.plant import metrics
 from reactor_control.loop.interface import GRAPH, MIN_SAMPLE_TIME_S, parameter

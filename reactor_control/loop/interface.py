@@ -14,6 +14,10 @@ says that ``low`` itself is refused, ``finite`` that an infinity is. A double's 
 range [low, high] (rclpy checks it); an integer's carries an IntegerRange only when both bounds exist (ROS
 has no open integer range); what the descriptor cannot say stands in its ``additional_constraints``, and the
 table's own check (start and run time) enforces it. Start values follow reactor_control.loop.node_defaults.
+
+The table is data and imports no numpy, numba or law: the laws' names, gains, gain ranges and settings come
+from reactor_control.laws.settings, the model's constants from reactor_sim.plant.plant_constants (both plain
+data), so a node or tool that reads the table pays for what it uses only (tests/test_startup.py).
 """
 from __future__ import annotations
 
@@ -21,13 +25,12 @@ import math
 import sys
 from dataclasses import dataclass, fields
 
-from reactor_control.laws.cascade import CascadeSettings
-from reactor_control.laws.controllers import ANTI_WINDUP_MODES, CONTROLLER_TYPES, DERIVATIVE_FILTERS, Gains
-from reactor_control.laws.nmpc import IPOPT_MAX_ITERATIONS, NMPCSettings
-from reactor_control.laws.relay import TYREUS_LUYBEN_RULES
+from reactor_control.laws.settings import (ANTI_WINDUP_MODES, CONTROLLER_TYPES, DERIVATIVE_FILTERS, GAIN_LIMITS,
+                                           IPOPT_MAX_ITERATIONS, TYREUS_LUYBEN_RULES, CascadeSettings, Gains,
+                                           NMPCSettings)
 from reactor_control.loop import node_defaults
-from reactor_sim.plant.model import ARRHENIUS_UNITS, U_MAX, U_MIN, ReactorParameters
 from reactor_control.loop.node_defaults import H
+from reactor_sim.plant.plant_constants import ARRHENIUS_UNITS, U_MAX, U_MIN, ReactorParameters
 from reactor_sim.plant.profiles import DISTURBANCE_PROFILES, PAIR_FIELDS, SETPOINT_PROFILES
 
 #: parameter types, named as rclpy's Parameter.Type members (lower case)
@@ -282,29 +285,28 @@ PLANT = (
               read_only=True),
 )
 
+#: the controller node's gains: what each is (its range is the law's, settings.GAIN_LIMITS)
 GAIN_DESCRIPTIONS = {
-    "kp": ("proportional gain Kp (eq. 4.10)", None),
-    "ki": ("integral gain Ki (eq. 4.4)", None),
-    "kd": ("derivative gain Kd (eq. 4.1b)", None),
-    "alpha": ("TDOF setpoint weight α of the proportional path (eq. 4.10)", 1.0),
-    "beta": ("TDOF setpoint weight β of the derivative path (eq. 4.10)", 1.0),
-    "n": ("derivative filter N", None),
-    "sigma": ("NPID width σ of k(e) = exp(-e²/(2σ²)) (eq. 4.6; inf: linear)", None),
-    "tf": ("time constant of the first-order measurement filter on y, s (0: off)", None),
-    "gap": ("gap g of the gap path, °C: it acts on the error beyond ±g only", None),
-    "gap_filter": ("time constant Tg of the gap path's own filter on y, s (0: the reading)", None),
-    "gap_kp": ("proportional gain Kg of the gap path (0 with gap_ki 0: no gap path)", None),
-    "gap_ki": ("integral gain Kgi of the gap path", None),
+    "kp": "proportional gain Kp (eq. 4.10)",
+    "ki": "integral gain Ki (eq. 4.4)",
+    "kd": "derivative gain Kd (eq. 4.1b)",
+    "alpha": "TDOF setpoint weight α of the proportional path (eq. 4.10)",
+    "beta": "TDOF setpoint weight β of the derivative path (eq. 4.10)",
+    "n": "derivative filter N",
+    "sigma": "NPID width σ of k(e) = exp(-e²/(2σ²)) (eq. 4.6; inf: linear)",
+    "tf": "time constant of the first-order measurement filter on y, s (0: off)",
+    "gap": "gap g of the gap path, °C: it acts on the error beyond ±g only",
+    "gap_filter": "time constant Tg of the gap path's own filter on y, s (0: the reading)",
+    "gap_kp": "proportional gain Kg of the gap path (0 with gap_ki 0: no gap path)",
+    "gap_ki": "integral gain Kgi of the gap path",
 }
-#: gains whose zero the law refuses (reactor_control.laws.controllers.gain_errors)
-POSITIVE_GAINS = ("n", "sigma")
 
 CONTROLLER = (
     Parameter("controller_type", "string", node_defaults.CONTROLLER["controller_type"],
               "control law (a change is bumpless)", choices=CONTROLLER_TYPES),
     *(Parameter(name, "double", float(node_defaults.CONTROLLER.get(name, getattr(Gains(), name))), text, low=0.0,
-                high=high, above=name in POSITIVE_GAINS, finite=name not in ("sigma",))
-      for name, (text, high) in GAIN_DESCRIPTIONS.items()),
+                high=GAIN_LIMITS[name].high, above=GAIN_LIMITS[name].above, finite=GAIN_LIMITS[name].finite)
+      for name, text in GAIN_DESCRIPTIONS.items()),
     sample_time(node_defaults.CONTROLLER["h"]),
     Parameter("derivative_filter", "string", DERIVATIVE_FILTERS[0],
               "filter time 1/N (coefficient) or Kd/(Kp·N) (time_constant)", choices=DERIVATIVE_FILTERS,

@@ -22,6 +22,7 @@ Settling and recovery bands are at least the sensor's noise floor (realism.band_
 """
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, replace
 
@@ -46,7 +47,7 @@ BOOTSTRAP_SEED = 18
 
 
 def simulate_scenarios(experiment, gains: Gains, controller_type: str, indices, outputs=None,
-                       samples=None) -> SimulationResult:
+                       samples=None, plants=None) -> SimulationResult:
     """
     Run the closed loop of ``experiment`` on the sampled plants ``indices``, one lane each, with their noise.
 
@@ -54,11 +55,13 @@ def simulate_scenarios(experiment, gains: Gains, controller_type: str, indices, 
     starts as the experiment's protocol says on that plant (protocol.start_rows: bumpless at its own steady
     input; the thesis' start at its own u0(ys(0)) with initial_output: steady), with its drawn setpoint step and
     disturbance magnitude where the realism draws them. ``outputs``: simulate.lane_outputs to write into
-    (run_lanes); ``samples``: experiment_samples of the experiment, when the caller has them.
+    (run_lanes); ``samples``: experiment_samples of the experiment, ``plants``: the scenario_draws of ``indices``,
+    when the caller has them.
     """
     indices = np.asarray(indices, dtype=np.int64)
     realism = experiment.realism
-    plants = scenario_draws(realism, experiment.reactor, experiment.initial_state, indices)
+    if plants is None:
+        plants = scenario_draws(realism, experiment.reactor, experiment.initial_state, indices)
     law = law_rows(controller_type, gains, experiment.h, experiment.derivative_filter, experiment.anti_windup)
     s = samples or experiment_samples(experiment)
     noise = noise_matrix(realism.seed, indices, len(s.t)) if realism.noise_std > 0.0 else None
@@ -107,16 +110,16 @@ def run_metrics(experiment, t, ys, y, u, diverged, temperature_limit: float) -> 
     if experiment.metric_kind == "setpoint":
         y_initial, y_final = y[:, 0], ys[:, -1]
         step = y_final - y_initial
+        deviation = y - y_final[:, None]
         with np.errstate(divide="ignore", invalid="ignore"):
-            figures["Mp"] = np.maximum(np.max((y - y_final[:, None]) * np.sign(step)[:, None], axis=-1), 0.0) \
-                / np.abs(step) * 100.0
+            figures["Mp"] = np.maximum(np.max(deviation * np.sign(step)[:, None], axis=-1), 0.0) / np.abs(step) * 100.0
         width = experiment.band * (np.abs(y_final) if experiment.settling_base == metrics.SETTLING_BASE_FINAL
                                    else np.abs(step))[:, None]
-        figures["ts"] = metrics.last_exit_time(t, y - y_final[:, None], np.maximum(width, floor)) - t[0]
+        figures["ts"] = metrics.last_exit_time(t, deviation, np.maximum(width, floor)) - t[0]
         settled = figures["ts"]
     elif experiment.metric_kind == "disturbance":
         figures["M_peak"] = metrics.peak_deviation(y, ys)
-        figures["t_rcy"] = metrics.recovery_time(t, y, ys, experiment.band, floor)
+        figures["t_rcy"] = metrics.recovery_time(t, y, ys, experiment.band, floor, peak=figures["M_peak"])
         settled = figures["t_rcy"]
     else:
         raise ValueError(f"{experiment.source}: a Monte Carlo study needs a setpoint or disturbance test, "
@@ -151,6 +154,7 @@ def run_chunk(experiment, gains: Gains, controller_type: str, indices,
     """
     indices = np.asarray(indices, dtype=np.int64)
     s = experiment_samples(experiment)
+    plants = scenario_draws(experiment.realism, experiment.reactor, experiment.initial_state, indices)
     stride = envelope_stride(len(s.t))
     outputs = lane_outputs(min(len(indices), LANES_PER_BATCH), len(s.t))
     parts, envelopes = [], []
@@ -158,12 +162,12 @@ def run_chunk(experiment, gains: Gains, controller_type: str, indices,
         batch = slice(start, start + LANES_PER_BATCH)
         lanes = len(indices[batch])
         result = simulate_scenarios(experiment, lane_gains(gains, batch), controller_type, indices[batch],
-                                    outputs if lanes == len(outputs[3]) else None, samples=s)
+                                    outputs if lanes == len(outputs[3]) else None, samples=s,
+                                    plants=plants.lanes(batch))
         parts.append(run_metrics(experiment, result.t, result.ys, result.y, result.u, result.diverged,
                                  temperature_limit))
         envelopes.append(result.y[:, ::stride].copy())
     figures = {key: np.concatenate([part[key] for part in parts]) for key in parts[0]}
-    plants = scenario_draws(experiment.realism, experiment.reactor, experiment.initial_state, indices)
     ys, d, _, _ = scenario_profiles(experiment, plants, s)
     u_hold = steady_input_rows(ys[:, -1], plants.plant, d[:, -1])
     figures["holdable"] = (u_hold >= 0.0) & (u_hold <= 1.0)
@@ -285,6 +289,18 @@ def merge(chunks: list[ChunkResult]) -> ChunkResult:
                        envelope_y=np.concatenate([c.envelope_y for c in chunks]))
 
 
+@functools.lru_cache(maxsize=4)
+def bootstrap_resamples(runs: int) -> np.ndarray:
+    """
+    Return the BOOTSTRAP_RESAMPLES resamples of ``runs`` runs (indices, seeded by the run count).
+
+    Drawn once for every metric of a study of that many runs.
+    """
+    resamples = np.random.default_rng([BOOTSTRAP_SEED, runs]).integers(0, runs, (BOOTSTRAP_RESAMPLES, runs))
+    resamples.flags.writeable = False
+    return resamples
+
+
 def percentile_summary(values) -> dict:
     """
     Return p5, p50, p95 and the worst of one metric over the runs, with bootstrap standard errors.
@@ -300,10 +316,8 @@ def percentile_summary(values) -> dict:
     ranked = np.where(np.isnan(values), np.inf, values)
     summary = {f"p{q}": float(np.percentile(ranked, q, method="inverted_cdf")) for q in PERCENTILES}
     summary["worst"] = float(np.max(ranked))
-    resamples = np.random.default_rng([BOOTSTRAP_SEED, len(ranked)]).integers(0, len(ranked),
-                                                                              (BOOTSTRAP_RESAMPLES, len(ranked)))
-    for q in (50, 95):
-        spread = np.percentile(ranked[resamples], q, axis=1, method="inverted_cdf")
+    spreads = np.percentile(ranked[bootstrap_resamples(len(ranked))], (50, 95), axis=1, method="inverted_cdf")
+    for q, spread in zip((50, 95), spreads):
         summary[f"p{q}_se"] = float(np.std(spread)) if np.all(np.isfinite(spread)) else math.inf
     return {key: (None if np.isinf(value) else value) for key, value in summary.items()}
 

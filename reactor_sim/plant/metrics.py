@@ -201,14 +201,16 @@ def peak_deviation(y, ys) -> np.ndarray:
     return np.max(np.abs(np.asarray(y, dtype=float) - np.asarray(ys, dtype=float)), axis=-1)
 
 
-def recovery_time(t, y, ys, band: float = 0.02, floor: float = 0.0):
+def recovery_time(t, y, ys, band: float = 0.02, floor: float = 0.0, peak=None):
     """
     Return t_rcy: the time after which |y − ys| stays within band·M_peak.
 
-    The band is 2 % of the peak deviation (at least ``floor`` °C wide).
+    The band is 2 % of the peak deviation (at least ``floor`` °C wide); ``peak``: peak_deviation(y, ys), when the
+    caller has it.
     """
     deviation = np.asarray(y, dtype=float) - np.asarray(ys, dtype=float)
-    width = band * np.max(np.abs(deviation), axis=-1, keepdims=True)
+    peak = np.max(np.abs(deviation), axis=-1) if peak is None else np.asarray(peak, dtype=float)
+    width = band * peak[..., None]
     return last_exit_time(t, deviation, np.maximum(width, floor)) - t[0]
 
 

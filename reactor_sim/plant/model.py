@@ -11,74 +11,23 @@ from __future__ import annotations
 
 import math
 import sys
-from dataclasses import asdict, dataclass, fields
-from functools import cached_property
 
 import numpy as np
 
 from reactor_sim.jit import jit
+from reactor_sim.plant.plant_constants import KELVIN, U_MAX, U_MIN, ReactorParameters
 
-CELSIUS = "celsius"
-KELVIN = "kelvin"
-ARRHENIUS_UNITS = (CELSIUS, KELVIN)
 ZERO_CELSIUS_IN_KELVIN = 273.15
 #: exp(x) overflows float64 above this x (709.78).
 EXP_OVERFLOW = math.log(sys.float_info.max)
 #: the real-axis limit of classical RK4's stability region: |R(z)| <= 1 for z in [-2.785, 0].
 RK4_REAL_STABILITY_LIMIT = 2.785
-#: the valve's range: u = 0 is full cooling, u = 1 full steam heating (the actuator saturates onto it).
-U_MIN, U_MAX = 0.0, 1.0
 
 #: Columns of a plant row (float64, shape (PLANT_COLUMNS,); one row per lane in the closed loop).
 #: PLANT_KELVIN is 1.0 for arrhenius_unit "kelvin" (T + 273.15 inside exp(-E/(R·T))), 0.0 for "celsius".
 (PLANT_A10, PLANT_A20, PLANT_E1, PLANT_E2, PLANT_R, PLANT_GAMMA1, PLANT_GAMMA2, PLANT_ALPHA1, PLANT_ALPHA2,
  PLANT_BETA1, PLANT_BETA2, PLANT_KELVIN) = range(12)
 PLANT_COLUMNS = 12
-
-
-@dataclass(frozen=True)
-class ReactorParameters:
-    """
-    Model constants (thesis Table 5.1 and appendix A ``BatchReactor``).
-
-    ``gamma2`` is 83.6 as in the appendix code (Table 5.1 prints 86.6). ``arrhenius_unit`` selects the
-    temperature inside exp(-E/(R·T)): "celsius" as the thesis code does (reactions practically frozen),
-    or "kelvin", the physically consistent form.
-    """
-
-    a10: float = 1.1
-    a20: float = 172.2
-    e1: float = 20900.0
-    e2: float = 41800.0
-    r: float = 8.3143
-    gamma1: float = 41.8
-    gamma2: float = 83.6
-    alpha1: float = 4.3145
-    alpha2: float = -0.1099
-    beta1: float = 1.4962
-    beta2: float = 0.0515
-    arrhenius_unit: str = CELSIUS
-
-    def __post_init__(self):
-        if self.arrhenius_unit not in ARRHENIUS_UNITS:
-            raise ValueError(f"arrhenius_unit must be one of {ARRHENIUS_UNITS}, got {self.arrhenius_unit!r}")
-        for f in fields(self):
-            value = getattr(self, f.name)
-            if f.name != "arrhenius_unit" and not np.isfinite(value):
-                raise ValueError(f"reactor parameter {f.name} must be finite, got {value!r}")
-
-    def as_dict(self) -> dict:
-        return asdict(self)
-
-    @cached_property
-    def row(self) -> np.ndarray:
-        """Return the constants as the plant's row of columns PLANT_*, what the compiled model reads."""
-        constants = [getattr(self, name) for name in self.field_names() if name != "arrhenius_unit"]
-        return np.array(constants + [1.0 if self.arrhenius_unit == KELVIN else 0.0], dtype=np.float64)
-
-    @classmethod
-    def field_names(cls) -> tuple[str, ...]:
-        return tuple(f.name for f in fields(cls))
 
 
 @jit

@@ -25,10 +25,6 @@ from reactor_sim.plant.model import (KELVIN, ZERO_CELSIUS_IN_KELVIN, ReactorPara
                                      rate_constants, rk4_step)
 
 COLLOCATION_DEGREE = 3
-#: the most collocation intervals of one NLP (optimize --intervals, the NMPC's moves up to the batch end): one
-#: of 1000 builds in about 10 s on a loaded 2-core machine and stays under 100 MB; 72 000 (an NMPC period of h)
-#: built for minutes, growing without bound
-MAX_INTERVALS = 1000
 #: show_eval_warnings off: CasADi prints an iterate's Inf on stdout (it broke --json); IPOPT retries a shorter step
 DEFAULT_IPOPT_OPTIONS = {"ipopt.print_level": 0, "ipopt.tol": 1e-10, "ipopt.max_iter": 3000, "print_time": False,
                          "ipopt.sb": "yes", "show_eval_warnings": False}

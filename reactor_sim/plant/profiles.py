@@ -2,14 +2,13 @@
 Setpoint and disturbance profiles: pure functions of time (scalar t or an array of t).
 
 Each profile is a frozen dataclass built from a spec dict ``{"profile": NAME, field: value, ...}``, the
-form used in experiment files and, flattened, as the setpoint/disturbance nodes' ROS parameters.
+form used in experiment files and, flattened, as the setpoint/disturbance nodes' ROS parameters. numpy is
+imported where a profile is built or evaluated, so the interface table reads the profiles' fields without it.
 """
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass, fields
-
-import numpy as np
 
 
 class ProfileError(ValueError):
@@ -21,6 +20,7 @@ class Constant:
     value: float = 0.0
 
     def __call__(self, t):
+        import numpy as np
         return np.full(np.shape(t), float(self.value)) if np.ndim(t) else float(self.value)
 
 
@@ -33,6 +33,7 @@ class Step:
     time: float = 0.0
 
     def __call__(self, t):
+        import numpy as np
         return _scalar_or_array(np.where(np.asarray(t) >= self.time, self.final, self.initial), t)
 
 
@@ -44,6 +45,7 @@ class Schedule:
     initial: float = 0.0
 
     def __post_init__(self):
+        import numpy as np
         steps = tuple((float(time), float(value)) for time, value in self.steps)
         if any(b[0] <= a[0] for a, b in zip(steps, steps[1:])):
             raise ProfileError("schedule times must increase strictly")
@@ -52,6 +54,7 @@ class Schedule:
                                              np.array([self.initial] + [s[1] for s in steps], dtype=float)))
 
     def __call__(self, t):
+        import numpy as np
         times, values = self._arrays
         return _scalar_or_array(values[np.searchsorted(times, np.asarray(t), side="right")], t)
 
@@ -65,6 +68,7 @@ class Exponential:
     rate: float = 25e-3
 
     def __call__(self, t):
+        import numpy as np
         return self.offset + self.amplitude * np.exp(-self.rate * np.asarray(t, dtype=float)) \
             if np.ndim(t) else self.offset + self.amplitude * math.exp(-self.rate * t)
 
@@ -80,6 +84,7 @@ class Table:
     points: tuple = ((0.0, 0.0),)
 
     def __post_init__(self):
+        import numpy as np
         points = tuple((float(time), float(value)) for time, value in self.points)
         if not points:
             raise ProfileError("table needs at least one [time, value] point")
@@ -89,6 +94,7 @@ class Table:
         object.__setattr__(self, "_arrays", np.array(points).T)   # built once, not at every sample
 
     def __call__(self, t):
+        import numpy as np
         times, values = self._arrays
         return _scalar_or_array(np.interp(np.asarray(t, dtype=float), times, values), t)
 
@@ -103,6 +109,7 @@ class Pulse:
     base: float = 0.0
 
     def __call__(self, t):
+        import numpy as np
         t = np.asarray(t)
         inside = (t >= self.start) & (t < self.start + self.width)
         return _scalar_or_array(np.where(inside, self.base + self.amplitude, self.base), t)
@@ -118,6 +125,7 @@ class Ramp:
     final: float = math.inf
 
     def __call__(self, t):
+        import numpy as np
         rise = self.slope * np.maximum(np.asarray(t, dtype=float) - self.start, 0.0)
         value = self.initial + rise
         bound = np.minimum if self.slope >= 0 else np.maximum
@@ -139,6 +147,7 @@ class Sine:
             raise ProfileError(f"sine period must be > 0, got {self.period}")
 
     def __call__(self, t):
+        import numpy as np
         t = np.asarray(t, dtype=float)
         wave = self.offset + self.amplitude * np.sin(2.0 * np.pi * (t - self.start) / self.period + self.phase)
         return _scalar_or_array(np.where(t >= self.start, wave, self.offset), t)
@@ -162,6 +171,7 @@ class Noise:
             raise ProfileError(f"noise seed must be in [0, 2**63 - 1] (a ROS integer parameter), got {self.seed}")
 
     def __call__(self, t):
+        import numpy as np
         index = np.floor(np.asarray(t, dtype=float) / self.interval + 1e-9).astype(np.int64)
         draws = np.array([np.random.default_rng([int(self.seed), int(k) & 0xFFFFFFFF]).standard_normal()
                           for k in np.ravel(index)]).reshape(np.shape(index))
@@ -180,6 +190,7 @@ MAX_PAIRS = 10_000
 
 
 def _scalar_or_array(values, t):
+    import numpy as np
     return values if np.ndim(t) else float(values)
 
 

@@ -363,6 +363,12 @@ class ScenarioBatch:
         """One model constant of every plant, shape (n,)."""
         return self.plant[:, MODEL_CONSTANTS.index(name)]
 
+    def lanes(self, lanes: slice) -> ScenarioBatch:
+        """The plants of a slice of the lanes."""
+        return ScenarioBatch(indices=self.indices[lanes], plant=self.plant[lanes],
+                             initial_state=self.initial_state[lanes],
+                             profile_finals={key: values[lanes] for key, values in self.profile_finals.items()})
+
 
 def _unit_draws(seed: int, index: int) -> np.ndarray:
     """One uniform per UNCERTAIN_KEYS entry for sample ``index``, from the generator of (seed, 0, index)."""
@@ -417,17 +423,21 @@ def group_deviations(realism: Realism, indices) -> np.ndarray:
                             for g, name in enumerate(names)]) if names else np.empty((len(indices), 0))
 
 
-def noise_stream(seed: int, index: int, samples: int) -> np.ndarray:
+def noise_stream(seed: int, index: int, samples: int, out=None) -> np.ndarray:
     """
     Return the first ``samples`` standard normal draws of plant ``index``'s sensor noise (stream (seed, 1, index)).
 
     A numpy Generator draws the same sequence however the calls are split, so a node drawing sample by
-    sample gets the numbers an offline run draws at once.
+    sample gets the numbers an offline run draws at once. ``out``: an array of ``samples`` to draw into.
     """
-    return np.random.default_rng([seed, NOISE_STREAM, int(index)]).standard_normal(samples)
+    generator = np.random.default_rng([seed, NOISE_STREAM, int(index)])
+    return generator.standard_normal(samples) if out is None else generator.standard_normal(out=out)
 
 
 def noise_matrix(seed: int, indices, samples: int) -> np.ndarray:
     """Noise streams of ``indices`` as an array (n, samples): a lane's row for the closed loop over lanes."""
     indices = np.asarray(indices)
-    return np.stack([noise_stream(seed, i, samples) for i in indices]) if len(indices) else np.empty((0, samples))
+    matrix = np.empty((len(indices), samples))
+    for row, index in zip(matrix, indices):
+        noise_stream(seed, index, samples, out=row)
+    return matrix

@@ -29,7 +29,7 @@ SUBCOMMANDS = {
                  "emulator (an experiment with a tclab section)"),
     "optimize": ("reactor_sim.tools.commands.optimize", "yield-optimal temperature and u of the batch (CasADi, IPOPT)"),
     "montecarlo": ("reactor_sim.tools.commands.montecarlo", "an experiment over N sampled plants (noise, valve, "
-                   "model uncertainty) on Dask: percentiles, every run, plots"),
+                   "model uncertainty) in process or on Dask: percentiles, every run, plots"),
 }
 
 

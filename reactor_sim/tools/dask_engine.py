@@ -1,14 +1,14 @@
 """
 Where studies and robust tuning run: in this process, on an embedded Dask cluster, or on a cluster by address.
 
-``engine(connection, plants)`` gives an engine with ``map(function, arguments, progress, weights)``:
+``engine(connection)`` gives an engine with ``map(function, arguments, progress, weights)``:
 
-- **in process** (``InProcess``) when no scheduler is given and the work is small (``plants`` <=
-  IN_PROCESS_PLANTS, unless ``--workers N`` asks for a cluster) or ``--workers 1``: the tasks run here one
-  after another, each on numba's threads (the
-  lanes of a batch are spread over them), with no Dask at all: nothing to spin up, nothing listening;
-- an **embedded cluster**: a LocalCluster of ``workers`` single-threaded worker processes (default: this
-  machine's cores) on 127.0.0.1, over TLS with a certificate made for this study alone
+- **in process** (``InProcess``) on this machine unless ``--workers N`` (N > 1) asks for a cluster: the tasks
+  run here one after another, each on numba's threads (the lanes of a batch are spread over them), with no
+  Dask at all: nothing to spin up, nothing listening, no pickling. On one machine the threads are as fast as
+  worker processes (bench/bench_montecarlo.py), so a cluster pays only on several machines;
+- an **embedded cluster** with ``--workers N``: a LocalCluster of N single-threaded worker processes on
+  127.0.0.1, over TLS with a certificate made for this study alone
   (``distributed.security.Security.temporary``: a self-signed CA, its key in memory only; both ends must
   present it), so another user of the machine cannot connect to it and run code as us; no dashboard and
   no HTTP route (distributed's scheduler always opens an HTTP server: here on a free loopback port,
@@ -25,19 +25,16 @@ while its result is gathered). Dask's own log lines and tracebacks for these are
 
 A worker that dies mid-study loses nothing: the scheduler reruns the tasks it held on the other workers (up to
 ALLOWED_FAILURES deaths per task). Each task's result depends only on its arguments (per-sample seeds), so the
-outcome is the same in process, on any cluster, any number of workers, any order of completion.
+outcome is the same in process, on any cluster, any number of workers, any order of completion. What only a
+cluster needs (distributed, asyncio, ssl, sockets) is imported by the cluster's functions, so a study in process
+pays nothing for it.
 """
 from __future__ import annotations
 
-import asyncio
 import contextlib
 import ipaddress
-import logging
 import math
 import os
-import socket
-import ssl
-import struct
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -49,7 +46,6 @@ from reactor_sim.tools.progress import Progress
 
 ALLOWED_FAILURES = 5
 DEFAULT_TIMEOUT = 30.0
-IN_PROCESS_PLANTS = 2000
 MAX_HANDSHAKE = 1 << 20
 POLL_S = 0.5
 SCHEMES = ("tls", "tcp")
@@ -75,10 +71,9 @@ class Connection:
 def add_arguments(parser) -> None:
     """Add the engine's options (montecarlo, tune --scenarios)."""
     parser.add_argument("--scheduler", metavar="tls://HOST:8786", help="run on this Dask cluster (default: this "
-                        f"machine: in process up to {IN_PROCESS_PLANTS} plants or with --workers 1, else an "
-                        "embedded TLS cluster)")
-    parser.add_argument("--workers", type=int, help="worker processes of the embedded cluster (default: cores; "
-                        "1: in process)")
+                        "process, on numba's threads)")
+    parser.add_argument("--workers", type=int, help="worker processes of an embedded TLS Dask cluster on this "
+                        "machine (default and 1: none, in process)")
     parser.add_argument("--tls-ca-file", metavar="CA.pem", help="CA certificate of the cluster (with tls://)")
     parser.add_argument("--tls-cert", metavar="CERT.pem", help="this client's certificate (with tls://)")
     parser.add_argument("--tls-key", metavar="KEY.pem", help="its private key (with tls://; default: in CERT.pem)")
@@ -155,18 +150,16 @@ def is_loopback(host: str) -> bool:
 
 
 @contextlib.contextmanager
-def engine(connection: Connection | None = None, plants: int | None = None, in_process: bool | None = None):
+def engine(connection: Connection | None = None, in_process: bool | None = None):
     """
-    Return the engine of the module docstring for a study of ``plants`` (None: unknown, large).
+    Give the engine of the module docstring, and close what it started.
 
-    ``in_process`` overrides the choice (False: a cluster even for one worker, as a bench compares them); closes what it
-    started.
+    ``in_process`` overrides the choice (False: a cluster even for one worker, as a bench compares them).
     """
     connection = connection or Connection()
     check(connection)
     if in_process is None:
-        in_process = connection.scheduler is None and (connection.workers == 1 or (
-            connection.workers is None and plants is not None and plants <= IN_PROCESS_PLANTS))
+        in_process = runs_in_process(connection)
     if in_process:
         yield InProcess()
         return
@@ -174,8 +167,15 @@ def engine(connection: Connection | None = None, plants: int | None = None, in_p
         yield Cluster(client, address, connection.timeout)
 
 
+def runs_in_process(connection: Connection) -> bool:
+    """
+    Whether a study on ``connection`` runs in this process: no scheduler and no more than one worker asked for.
+    """
+    return connection.scheduler is None and (connection.workers or 1) == 1
+
+
 class InProcess:
-    """Tasks run here, in order, each on all of numba's threads: no Dask (small studies, ``--workers 1``)."""
+    """Tasks run here, in order, each on all of numba's threads: no Dask (this machine, unless ``--workers N``)."""
 
     where = "in process"
 
@@ -290,6 +290,8 @@ def _has_workers(client, timeout: float) -> bool:
 @contextlib.contextmanager
 def _cluster_client(connection: Connection):
     """(client, address): an embedded TLS cluster, or the scheduler of ``connection`` after a bounded probe."""
+    import logging
+
     import dask
     from distributed import Client, LocalCluster
 
@@ -333,6 +335,8 @@ def _security_of(connection: Connection):
     """
     if not connection.scheduler.startswith("tls://"):
         return None
+    import ssl
+
     from distributed.security import Security
 
     try:
@@ -355,6 +359,8 @@ def probe(address: str, security, timeout: float, greet: bool = True) -> dict:
     bytes are read here first (``greeting``; ``greet`` False once they were): a Dask server sends its handshake as soon
     as it accepts.
     """
+    import asyncio
+
     from distributed.comm import connect
 
     arguments = security.get_connection_args("client") if security else {}
@@ -387,6 +393,10 @@ def greeting(address: str, ssl_context, timeout: float) -> None:
     A Dask server's handshake begins with its length, a few hundred bytes. EngineError within ``timeout`` s when nothing
     comes, the bytes are no such length, or the connection or TLS handshake fails.
     """
+    import socket
+    import ssl
+    import struct
+
     _, host, port = parse_address(address)
     deadline = time.monotonic() + timeout
     received = b""
@@ -437,6 +447,8 @@ def _quiet_dask():
 
     Its faults become one line. distributed gives its child loggers levels of their own, so each is set.
     """
+    import logging
+
     import distributed  # noqa: F401  (its logging configuration first)
 
     names = [name for name in list(logging.root.manager.loggerDict)

@@ -9,9 +9,9 @@ cannot hold the setpoint at all, the same over the others and the excess of the 
 bound (reactor_control.loop.montecarlo). Bands are at least the sensor's noise floor. ``--runs`` writes
 every run (CSV or JSON), ``--plot-dir`` histograms and the p5–p95 envelope of T beside the nominal run.
 A run that diverged has no figures: it is counted apart (loop.montecarlo.summarize). ``--json`` is strict
-JSON: a non-finite number is null, named under ``non_finite``. Small studies run in process, larger ones on
-an embedded TLS Dask cluster or a cluster by address (tools/dask_engine.py); a fault of the cluster is one
-line, exit 1.
+JSON: a non-finite number is null, named under ``non_finite``. A study runs in process on numba's threads, on
+an embedded TLS Dask cluster with ``--workers N`` or on a cluster by address (tools/dask_engine.py); a fault of
+the cluster is one line, exit 1.
 """
 from __future__ import annotations
 
@@ -112,7 +112,7 @@ def run(args, log=None) -> list[dict]:
         if error:
             raise UserError(error)
     reports = []
-    with dask_engine.engine(connection, plants=args.samples) as engine:
+    with dask_engine.engine(connection) as engine:
         for (experiment, controller_type, gains), limit in zip(studied, limits):
             bar = None if args.quiet else ProgressBar(experiment.name, "plants")
             started = time.perf_counter()

@@ -18,8 +18,8 @@ import sys
 import yaml
 
 from reactor_control.loop.experiment import load_experiment, read_experiment_text
-from reactor_sim.plant.optimal_control import (MAX_INTERVALS, OptimisationError, optimal_jacket, optimal_temperature,
-                                               simulate_input)
+from reactor_sim.plant.optimal_control import OptimisationError, optimal_jacket, optimal_temperature, simulate_input
+from reactor_sim.plant.plant_constants import MAX_INTERVALS
 from reactor_sim.tools import arguments
 from reactor_sim.tools.progress import Progress
 

@@ -10,9 +10,7 @@ from __future__ import annotations
 import json
 import sys
 
-from reactor_control.loop.cascade_simulation import run_cascade
 from reactor_control.loop.experiment import evaluate, load_experiment
-from reactor_control.loop.nmpc_simulation import run_nmpc
 from reactor_control.loop.simulate import divergence, run_experiment, step_warnings
 from reactor_sim.tools import arguments
 from reactor_sim.tools.report import metrics_json, metrics_report, plot_runs, write_csv
@@ -31,9 +29,13 @@ EXIT_INCOMPLETE = 5
 
 def offline_run(experiment):
     """Return (result, faults) of the experiment's loop: plain, cascade or NMPC; faults name NMPC fallbacks."""
-    if experiment.cascade is not None:
+    if experiment.cascade is not None:      # the cascade's and the NMPC's loops: imported by their experiments only
+        from reactor_control.loop.cascade_simulation import run_cascade
+
         return run_cascade(experiment), []
     if experiment.nmpc is not None:
+        from reactor_control.loop.nmpc_simulation import run_nmpc
+
         result, controller = run_nmpc(experiment)
         failures = controller.diagnostics.failures
         return result, [f"the NMPC fell back {failures} time(s) (a solve failed: the last plan's move or safe_u "

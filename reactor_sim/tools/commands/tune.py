@@ -11,12 +11,12 @@ Robust tuning (``--scenarios N``): the cost is a risk measure (``--risk`` mean |
 plants with the experiments' realism (noise, valve, model uncertainty; default experiments
 config/realistic_tdof_npid_{setpoint,disturbance}.yaml), with the valve travel in J and the measurement filter
 tf tuned with the gains (and with ``--gap-path`` the law's gap path), reversals held to ``--reversal-limit`` per
-200 s at p50 (reactor_control.tuning.robust); the swarm's simulations run as tasks on a Dask engine (embedded
-by default, ``--scheduler`` for a cluster). The swarm tunes on the plants of ``--scenario-seed`` (default: the
-files' realism.seed + 1) and the result is judged on ``--holdout-samples`` plants of ``--holdout-seed`` (default:
-the files' realism.seed, what `reactor-sim montecarlo` studies): p50 and p95 with their bootstrap standard errors,
-the tuned gains beside the files' own. The two seeds must differ (exit 2): figures on the plants a swarm was tuned
-on say how well it fitted them, not how it does on a plant.
+200 s at p50 (reactor_control.tuning.robust); the swarm's simulations run as tasks on an engine (in process
+by default, ``--workers N`` or ``--scheduler`` for a Dask cluster). The swarm tunes on the plants of
+``--scenario-seed`` (default: the files' realism.seed + 1) and the result is judged on ``--holdout-samples``
+plants of ``--holdout-seed`` (default: the files' realism.seed, what `reactor-sim montecarlo` studies): p50 and
+p95 with their bootstrap standard errors, the tuned gains beside the files' own. The two seeds must differ (exit
+2): figures on the plants a swarm was tuned on say how well it fitted them, not how it does on a plant.
 """
 from __future__ import annotations
 
