@@ -76,7 +76,7 @@ def timed_command(command: list[str]) -> tuple[float, float, str, str]:
 
 
 def command_time(repeats: int = 3) -> tuple[float, float]:
-    """The best (wall, CPU) of `reactor-sim montecarlo` of 200 plants over ``repeats`` warm runs."""
+    """Return the best (wall, CPU) of `reactor-sim montecarlo` of 200 plants over ``repeats`` warm runs."""
     command = CLI + [str(SETPOINT), "--samples", "200", "--quiet"]
     timed_command(command)
     return min(timed_command(command)[:2] for _ in range(repeats))

@@ -1,4 +1,5 @@
-"""The thesis' PSO run end to end: compiled closed loop on one and two cores against three baselines, one run.
+"""
+The thesis' PSO run end to end: compiled closed loop on one and two cores against three baselines, one run.
 
 The thesis' setup (Table 5.2): TDOF-NPID, swarm 40, 30 swarm evaluations, Table 5.2 bounds, each cost one
 4000-step simulation of the setpoint test (its stated objective, IAE); the Objective also simulates the
@@ -14,8 +15,9 @@ itself); the figure is wall time per particle-step (one controller update and on
 4. plain Python floats: float_loop itself, for one particle at a time in Python floats.
 
 The compiled variants (under a second each) run the whole PSO ``--repeat`` times, interleaved, and print
-the median and the range; the baselines run once. Each line also prints the process CPU time of the run: on a machine shared with other work, wall time above
-CPU time (or, for 2 threads, CPU time below twice the wall time) is time the run waited for a core. Last, 1-thread
+the median and the range; the baselines run once. Each line also prints the process CPU time of the run: on a machine
+shared with other work, wall time above CPU time (or, for 2 threads, CPU time below twice the wall time) is time the run
+waited for a core. Last, 1-thread
 runs time the kernel calls apart (CPU time, the median of ``--repeat`` runs): their share bounds the two-core
 speed-up (Amdahl) whatever the load.
 
@@ -71,7 +73,7 @@ COMMAND_BAR = 1.5
 
 
 def baseline_cost(objective: Objective, run):
-    """The Objective's J without penalties (Σ over its experiments of IAEU over the file's IAEU), from a baseline."""
+    """Return the Objective's J without penalties (Σ over its experiments of IAEU / the file's) from a baseline."""
     terms = [(experiment, samples.t, samples.ys, float(steady_input(samples.ys[-1], experiment.reactor)), scale)
              for experiment, samples, scale in zip(objective.experiments, objective.samples, objective.reference_iaeu)]
 
@@ -102,7 +104,7 @@ def timed_pso(experiment, settings, seed, run: str):
 
 
 def kernel_share(experiment, settings, seed) -> float:
-    """The share of a 1-thread compiled PSO's CPU time spent inside the parallel kernel (the rest is serial)."""
+    """Return the share of a 1-thread compiled PSO's CPU time spent inside the parallel kernel (the rest is serial)."""
     kernel, inside = simulate.closed_loop_lanes, [0.0]
 
     def timed_kernel(*arrays):

@@ -1,4 +1,5 @@
-"""Start-up times, cold (empty numba cache) and warm (cache filled by the cold run), measured in one run:
+"""
+Start-up times, cold (empty numba cache) and warm (cache filled by the cold run), measured in one run.
 
 0. issue 22's bars: `python -X importtime -c "import reactor_control.loop.interface"` (and reactor_sim.ros.stamps),
    the cumulative import time of the module (wall) and the CPU time of the import, medians of --repeat, against
@@ -75,7 +76,7 @@ def simulate_time(env: dict, source: Path) -> float:
 
 
 def import_cpu_ms(module: str, source: Path) -> float:
-    """The CPU time of importing ``module`` in a new process, ms (what the load does not inflate)."""
+    """Return the CPU time of importing ``module`` in a new process, ms (what the load does not inflate)."""
     code = f"import time; started = time.process_time(); import {module}; print(time.process_time() - started)"
     run = subprocess.run([sys.executable, "-c", code], cwd=source, check=True, capture_output=True, text=True,
                          env={**os.environ, "PYTHONPATH": str(source)})
@@ -83,7 +84,7 @@ def import_cpu_ms(module: str, source: Path) -> float:
 
 
 def import_ms(module: str, source: Path) -> float:
-    """The cumulative import time of ``module`` in a new process (python -X importtime), ms."""
+    """Return the cumulative import time of ``module`` in a new process (python -X importtime), ms."""
     run = subprocess.run([sys.executable, "-X", "importtime", "-c", f"import {module}"], cwd=source, check=True,
                          capture_output=True, text=True, env={**os.environ, "PYTHONPATH": str(source)})
     line = next(line for line in reversed(run.stderr.splitlines()) if line.rstrip().endswith(f"| {module}"))

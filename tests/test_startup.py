@@ -24,8 +24,8 @@ pytestmark = pytest.mark.core
 NUMERICS = ("numpy", "numba", "llvmlite", "scipy", "casadi", "dask", "distributed", "matplotlib")
 #: what a command loads only when it uses it
 FEATURES = ("casadi", "dask", "distributed", "matplotlib", "scipy.special", "scipy.stats", "scipy.optimize",
-            "reactor_control.loop.cascade_simulation", "reactor_control.loop.nmpc_simulation", "reactor_control.laws.nmpc",
-            "reactor_sim.plant.optimal_control")
+            "reactor_control.loop.cascade_simulation", "reactor_control.loop.nmpc_simulation",
+            "reactor_control.laws.nmpc", "reactor_sim.plant.optimal_control")
 
 LOADED = textwrap.dedent("""
     import contextlib, io, json, sys
@@ -36,7 +36,7 @@ LOADED = textwrap.dedent("""
 
 
 def loaded(action: str, names) -> list[str]:
-    """The modules of ``names`` in sys.modules after ``action`` ran in a new Python process."""
+    """Return the modules of ``names`` in sys.modules after ``action`` ran in a new Python process."""
     run = subprocess.run([sys.executable, "-c", LOADED.format(action=action), json.dumps(list(names))], cwd=ROOT,
                          capture_output=True, text=True, timeout=600)
     assert run.returncode == 0, run.stderr[-3000:]

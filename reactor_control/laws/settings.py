@@ -60,7 +60,7 @@ class GainLimit(NamedTuple):
     finite: bool = True
 
     def expectation(self) -> str:
-        """The range in words: 'finite and >= 0', 'in [0, 1]', '> 0' ..."""
+        """Return the range in words: 'finite and >= 0', 'in [0, 1]', '> 0' ..."""
         if self.high is not None:
             return f"in [0, {self.high:g}]"
         return ("finite and " if self.finite else "") + ("> 0" if self.above else ">= 0")

@@ -58,9 +58,7 @@ class ReactorParameters:
 
     @cached_property
     def row(self):
-        """
-        The constants as a plant row (columns PLANT_* of reactor_sim.plant.model), what the compiled model reads.
-        """
+        """Return the constants as the plant's row, columns PLANT_* of reactor_sim.plant.model (the compiled model)."""
         import numpy as np
 
         constants = [getattr(self, name) for name in self.field_names() if name != "arrhenius_unit"]

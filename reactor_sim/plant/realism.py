@@ -364,7 +364,7 @@ class ScenarioBatch:
         return self.plant[:, MODEL_CONSTANTS.index(name)]
 
     def lanes(self, lanes: slice) -> ScenarioBatch:
-        """The plants of a slice of the lanes."""
+        """Return the plants of a slice of the lanes."""
         return ScenarioBatch(indices=self.indices[lanes], plant=self.plant[lanes],
                              initial_state=self.initial_state[lanes],
                              profile_finals={key: values[lanes] for key, values in self.profile_finals.items()})

@@ -168,9 +168,7 @@ def engine(connection: Connection | None = None, in_process: bool | None = None)
 
 
 def runs_in_process(connection: Connection) -> bool:
-    """
-    Whether a study on ``connection`` runs in this process: no scheduler and no more than one worker asked for.
-    """
+    """Return whether a study on ``connection`` runs in this process: no scheduler, at most one worker asked for."""
     return connection.scheduler is None and (connection.workers or 1) == 1
 
 
