@@ -20,7 +20,8 @@ import math
 import numpy as np
 
 from reactor_sim.jit import jit
-from reactor_control.loop.simulate import DIVERGENCE_LIMIT, sample_times
+from reactor_control.loop.simulate import DIVERGENCE_LIMIT
+from reactor_sim.sample_grid import sample_times
 
 ZERO_CELSIUS_IN_KELVIN = 273.15
 

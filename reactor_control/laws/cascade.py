@@ -19,22 +19,13 @@ from __future__ import annotations
 import numpy as np
 
 from reactor_control.laws.settings import CascadeSettings
-
-SAMPLE_TOLERANCE = 1e-9
+from reactor_sim.sample_grid import whole_samples
 
 
 def planned_product(settings: CascadeSettings, t) -> float:
     """C_B*(t): the planned product, linear between the points of ``settings.product_reference``."""
     times, values = zip(*settings.product_reference)
     return float(np.interp(t, times, values))
-
-
-def whole_samples(value: float, h: float, name: str) -> int:
-    """Return value / h as a whole number of samples (ValueError naming the field if it is not)."""
-    n = round(value / h)
-    if abs(value / h - n) > SAMPLE_TOLERANCE * max(1.0, value / h):
-        raise ValueError(f"{name}: expected a whole number of samples h = {h}, got {value}")
-    return n
 
 
 class ProductTrim:

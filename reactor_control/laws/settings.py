@@ -12,6 +12,7 @@ import math
 from dataclasses import dataclass, fields
 from typing import NamedTuple
 
+from reactor_sim.checks import SettingError, fail, integer, is_finite, number
 from reactor_sim.plant.plant_constants import MAX_INTERVALS
 
 CONTROLLER_TYPES = ("pid", "npid", "tdof_npid")
@@ -95,9 +96,7 @@ class CascadeSettings:
     seed: int = 0
 
     def __post_init__(self):
-        errors = cascade_errors(self)
-        if errors:
-            raise ValueError("; ".join(errors))
+        check_cascade_settings(self)
         object.__setattr__(self, "product_reference", tuple((float(t), float(c)) for t, c in self.product_reference))
 
     @classmethod
@@ -105,28 +104,18 @@ class CascadeSettings:
         return tuple(f.name for f in fields(cls))
 
 
-def cascade_errors(settings: CascadeSettings) -> list[str]:
-    """Reasons the settings are unusable ('<field>: ...'), empty when valid."""
-    errors = []
+def check_cascade_settings(settings: CascadeSettings) -> None:
+    """Refuse unusable settings: a SettingError naming the field (reactor_sim.checks)."""
     points = settings.product_reference
     if not (isinstance(points, (list, tuple)) and points and all(
-            isinstance(p, (list, tuple)) and len(p) == 2 and all(_finite(v) for v in p) for p in points)):
-        errors.append(f"product_reference: expected a non-empty list of finite [time, C_B] pairs, got {points!r}")
-    elif any(b[0] <= a[0] for a, b in zip(points, points[1:])):
-        errors.append("product_reference: times must increase strictly")
+            isinstance(p, (list, tuple)) and len(p) == 2 and all(is_finite(v) for v in p) for p in points)):
+        fail("product_reference", "a non-empty list of finite [time, C_B] pairs", points)
+    if any(b[0] <= a[0] for a, b in zip(points, points[1:])):
+        raise SettingError("product_reference: times must increase strictly")
     for name in ("gain", "max_trim", "analyser_delay", "analyser_noise"):
-        value = getattr(settings, name)
-        if not (_finite(value) and value >= 0):
-            errors.append(f"{name}: expected a finite number >= 0, got {value!r}")
-    if not (_finite(settings.analyser_period) and settings.analyser_period > 0):
-        errors.append(f"analyser_period: expected a finite number > 0, got {settings.analyser_period!r}")
-    if isinstance(settings.seed, bool) or not isinstance(settings.seed, int):
-        errors.append(f"seed: expected an integer, got {settings.seed!r}")
-    return errors
-
-
-def _finite(value) -> bool:
-    return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+        number(getattr(settings, name), name, "a finite number >= 0", low=0.0)
+    number(settings.analyser_period, "analyser_period", "a finite number > 0", low=0.0, above=True)
+    integer(settings.seed, "seed", "an integer")
 
 
 #: IPOPT counts its iterations in a C int
@@ -146,34 +135,21 @@ class NMPCSettings:
     safe_u: float = 0.0
 
     def __post_init__(self):
-        errors = nmpc_errors(self)
-        if errors:
-            raise ValueError("; ".join(errors))
+        check_nmpc_settings(self)
 
 
-def nmpc_errors(settings: NMPCSettings) -> list[str]:
-    """Reasons the settings are unusable ('<field>: ...'), empty when valid."""
-    errors = []
+def check_nmpc_settings(settings: NMPCSettings) -> None:
+    """Refuse unusable settings: a SettingError naming the field (reactor_sim.checks)."""
     for name in ("period", "batch_end", "max_solve_time"):
-        value = getattr(settings, name)
-        if not (_number(value) and math.isfinite(value) and value > 0):
-            errors.append(f"{name}: expected a finite number > 0, got {value!r}")
-    if not errors and settings.batch_end / settings.period > MAX_INTERVALS:
+        number(getattr(settings, name), name, "a finite number > 0", low=0.0, above=True)
+    if settings.batch_end / settings.period > MAX_INTERVALS:
         shortest = settings.batch_end / MAX_INTERVALS
-        errors.append(f"period: expected at least batch_end / {MAX_INTERVALS} = {shortest:g} s (at most "
-                      f"{MAX_INTERVALS} moves up to the batch end), got {settings.period!r}")
+        fail("period", f"at least batch_end / {MAX_INTERVALS} = {shortest:g} s (at most {MAX_INTERVALS} moves up to "
+             "the batch end)", settings.period)
     for name in ("t_max", "rate_limit"):
-        value = getattr(settings, name)
-        if not (_number(value) and not math.isnan(value) and value > 0):
-            errors.append(f"{name}: expected a number > 0 (inf: no limit), got {value!r}")
-    if isinstance(settings.max_iterations, bool) or not isinstance(settings.max_iterations, int) \
-            or not 1 <= settings.max_iterations <= IPOPT_MAX_ITERATIONS:
-        errors.append(f"max_iterations: expected an integer in [1, {IPOPT_MAX_ITERATIONS}], "
-                      f"got {settings.max_iterations!r}")
-    if not (_number(settings.safe_u) and 0.0 <= settings.safe_u <= 1.0):
-        errors.append(f"safe_u: expected a number in [0, 1], got {settings.safe_u!r}")
-    return errors
-
-
-def _number(value) -> bool:
-    return isinstance(value, (int, float)) and not isinstance(value, bool)
+        number(getattr(settings, name), name, "a number > 0 (inf: no limit)", low=0.0, above=True, allow_inf=True)
+    integer(settings.max_iterations, "max_iterations", f"an integer in [1, {IPOPT_MAX_ITERATIONS}]", low=1,
+            high=IPOPT_MAX_ITERATIONS)
+    number(settings.safe_u, "safe_u", "a number in [0, 1]", low=0.0)
+    if settings.safe_u > 1.0:
+        fail("safe_u", "a number in [0, 1]", settings.safe_u)

@@ -15,7 +15,8 @@ from reactor_control.laws.controllers import Controller
 from reactor_sim.plant.model import steady_input
 from reactor_control.loop.protocol import START_SETPOINT
 from reactor_control.loop.sampled_plant import SampledPlant
-from reactor_control.loop.simulate import SimulationResult, sample_times
+from reactor_control.loop.simulate import SimulationResult
+from reactor_sim.sample_grid import sample_times
 
 
 def run_cascade(experiment, sample: int | None = None) -> SimulationResult:

@@ -51,19 +51,20 @@ import math
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
-from reactor_control.laws.cascade import whole_samples
 from reactor_control.laws.controllers import gain_errors
 from reactor_control.laws.settings import CascadeSettings, Gains, NMPCSettings
 from reactor_sim import bounded_yaml
+from reactor_sim.checks import SettingError, as_float, fail, is_finite, mapping, number
 from reactor_sim.plant import metrics
 from reactor_control.loop.interface import GRAPH, MIN_SAMPLE_TIME_S, parameter
 from reactor_sim.plant.model import ReactorParameters, singular_start_error, steady_input
 from reactor_sim.plant.profiles import DISTURBANCE_PROFILES, SETPOINT_PROFILES, ProfileError, Step, profile_from_spec
 from reactor_control.loop.protocol import (PROTOCOL_BUMPLESS, PROTOCOL_THESIS, PROTOCOLS, before_test,
                                            steady_start_output)
-from reactor_sim.plant.realism import Realism, RealismError, realism_from_spec
+from reactor_sim.plant.realism import Realism, realism_from_spec
 from reactor_control.loop.ros_names import namespace_error
 from reactor_sim.plant.tclab_plant import LabSettings
+from reactor_sim.sample_grid import is_whole_samples, sample_count, whole_samples
 
 METRIC_KINDS = ("setpoint", "disturbance", "tracking")
 TOP_KEYS = {"name", "description", "h", "duration", "plant", "controller", "setpoint", "disturbance", "metrics",
@@ -79,8 +80,8 @@ GRAPH_KEYS = {entry.name for entry in GRAPH}
 MAX_SAMPLES = 2_000_000
 
 
-class ExperimentError(ValueError):
-    """An experiment file that cannot be used; the message names the file and the key."""
+class ExperimentError(SettingError):
+    """An experiment file that cannot be used; the message is the file, then the SettingError naming the key."""
 
 
 @dataclass(frozen=True)
@@ -148,7 +149,7 @@ class Experiment:
 
     @property
     def steps(self) -> int:
-        return int(round(self.duration / self.h))
+        return sample_count(self.duration, self.h)
 
     @property
     def controller_name(self) -> str:
@@ -195,47 +196,54 @@ def experiment_from_text(text: str, source: str) -> Experiment:
 
 def experiment_from_dict(data, source: str = "<experiment>") -> Experiment:
     """Validate a parsed experiment mapping (see load_experiment)."""
-    where = _Where(source)
-    where.mapping(data, "", TOP_KEYS, required={"name", "h", "duration"})
-    name = where.string(data, "name")
-    h = where.number(data, "h", positive=True)
+    try:
+        return _experiment(data, source)
+    except SettingError as error:
+        raise ExperimentError(f"{source}: {error}") from None
+
+
+def _experiment(data, source: str) -> Experiment:
+    """Build the Experiment of a parsed mapping; a SettingError names the first bad key (reactor_sim.checks)."""
+    mapping(data, "", TOP_KEYS, required={"name", "h", "duration"})
+    name = _string(data, "name")
+    h = _number(data, "h", positive=True)
     if h < MIN_SAMPLE_TIME_S:
-        where.fail("h", f"a sample time of at least {MIN_SAMPLE_TIME_S:g} s", data["h"])
-    duration = where.number(data, "duration", positive=True)
+        fail("h", f"a sample time of at least {MIN_SAMPLE_TIME_S:g} s", data["h"])
+    duration = _number(data, "duration", positive=True)
     if duration / h > MAX_SAMPLES:
-        where.fail("duration", f"at most {MAX_SAMPLES} samples of h = {h} ({MAX_SAMPLES * h:g} s)", data["duration"])
-    if abs(duration / h - round(duration / h)) > 1e-9 * max(1.0, duration / h):
-        where.fail("duration", f"a whole number of samples h = {h}", duration)
+        fail("duration", f"at most {MAX_SAMPLES} samples of h = {h} ({MAX_SAMPLES * h:g} s)", data["duration"])
+    if not is_whole_samples(duration, h):
+        fail("duration", f"a whole number of samples h = {h}", duration)
 
     plant = data.get("plant", {}) or {}
-    where.mapping(plant, "plant", PLANT_KEYS)
+    mapping(plant, "plant", PLANT_KEYS)
     overrides = plant.get("parameters", {}) or {}
-    where.mapping(overrides, "plant.parameters", set(ReactorParameters.field_names()) - {"arrhenius_unit"})
+    mapping(overrides, "plant.parameters", set(ReactorParameters.field_names()) - {"arrhenius_unit"})
     for key in overrides:
-        where.number(overrides, key, prefix="plant.parameters.")
-    unit = where.choice(plant, "plant.arrhenius_unit", parameter("plant", "arrhenius_unit"))
+        _number(overrides, key, prefix="plant.parameters.")
+    unit = _choice(plant, "plant.arrhenius_unit", parameter("plant", "arrhenius_unit"))
     reactor = ReactorParameters(**{k: float(v) for k, v in overrides.items()}, arrhenius_unit=unit)
     state = plant.get("initial_state", [0.0, 0.0, 25.0])
-    if not (isinstance(state, list) and len(state) == 3 and all(_is_finite_number(v) for v in state)):
-        where.fail("plant.initial_state", "a list of three finite numbers [C_A, C_B, T]", state)
+    if not (isinstance(state, list) and len(state) == 3 and all(is_finite(v) for v in state)):
+        fail("plant.initial_state", "a list of three finite numbers [C_A, C_B, T]", state)
     if (problem := singular_start_error(float(state[2]), reactor)) is not None:
-        raise ExperimentError(f"{where.source}: plant.initial_state: {problem}")
+        raise SettingError(f"plant.initial_state: {problem}")
 
     control = data.get("controller", {}) or {}
-    where.mapping(control, "controller", CONTROLLER_KEYS)
-    controller_type = where.choice(control, "controller.type", parameter("controller", "controller_type"),
-                                   default="pid")
+    mapping(control, "controller", CONTROLLER_KEYS)
+    controller_type = _choice(control, "controller.type", parameter("controller", "controller_type"),
+                              default="pid")
     gains_data = control.get("gains", {}) or {}
-    where.mapping(gains_data, "controller.gains", set(Gains.field_names()))
+    mapping(gains_data, "controller.gains", set(Gains.field_names()))
     for key in gains_data:
-        where.number(gains_data, key, prefix="controller.gains.", allow_inf=key == "sigma")
+        _number(gains_data, key, prefix="controller.gains.", allow_inf=key == "sigma")
     gains = Gains(**{k: float(v) for k, v in gains_data.items()})
     errors = gain_errors(gains)
     if errors:
-        raise ExperimentError(f"{source}: controller.gains: {'; '.join(errors)}")
-    derivative_filter = where.choice(control, "controller.derivative_filter", parameter("controller",
-                                                                                        "derivative_filter"))
-    anti_windup = where.choice(control, "controller.anti_windup", parameter("controller", "anti_windup"))
+        raise SettingError(f"controller.gains: {'; '.join(errors)}")
+    derivative_filter = _choice(control, "controller.derivative_filter", parameter("controller",
+                                                                                   "derivative_filter"))
+    anti_windup = _choice(control, "controller.anti_windup", parameter("controller", "anti_windup"))
 
     try:
         setpoint_spec = dict(data.get("setpoint", {"profile": "constant", "value": float(state[2])}) or {})
@@ -243,80 +251,76 @@ def experiment_from_dict(data, source: str = "<experiment>") -> Experiment:
         disturbance_spec = dict(data.get("disturbance", {"profile": "constant", "value": 0.0}) or {})
         disturbance = profile_from_spec(disturbance_spec, DISTURBANCE_PROFILES, "disturbance")
     except ProfileError as error:
-        raise ExperimentError(f"{source}: {error}") from None
+        raise SettingError(str(error)) from None
 
     protocol = data.get("protocol", PROTOCOL_BUMPLESS)
     if protocol not in PROTOCOLS:
-        where.fail("protocol", f"one of {list(PROTOCOLS)}", protocol)
+        fail("protocol", f"one of {list(PROTOCOLS)}", protocol)
     if "tclab" in data and protocol != PROTOCOL_THESIS:
-        where.fail("protocol", "thesis with a tclab section (a bumpless start holds the reactor model's steady input; "
-                   "the lab starts from rest, the integral preset to controller.initial_output)", protocol)
+        fail("protocol", "thesis with a tclab section (a bumpless start holds the reactor model's steady input; "
+             "the lab starts from rest, the integral preset to controller.initial_output)", protocol)
     initial_output = control.get("initial_output", 0.0)
     if protocol == PROTOCOL_BUMPLESS:
         if "initial_output" in control and initial_output != "steady":
-            where.fail("controller.initial_output", "no preset with protocol: bumpless (the start is the plant's "
-                       "steady input; a preset is the thesis' start, protocol: thesis)", initial_output)
+            fail("controller.initial_output", "no preset with protocol: bumpless (the start is the plant's "
+                 "steady input; a preset is the thesis' start, protocol: thesis)", initial_output)
         initial_output = 0.0        # no preset: Experiment.initial_output is the plant's steady input
     elif initial_output == "steady":
         initial_output = float(steady_input(setpoint(0.0), reactor))
-    elif not _is_finite_number(initial_output):
-        where.fail("controller.initial_output", "a finite number or 'steady'", initial_output)
+    elif not is_finite(initial_output):
+        fail("controller.initial_output", "a finite number or 'steady'", initial_output)
 
     metric = data.get("metrics", {}) or {}
-    where.mapping(metric, "metrics", METRICS_KEYS)
+    mapping(metric, "metrics", METRICS_KEYS)
     kind = metric.get("kind", "setpoint")
     if kind not in METRIC_KINDS:
-        where.fail("metrics.kind", f"one of {list(METRIC_KINDS)}", kind)
+        fail("metrics.kind", f"one of {list(METRIC_KINDS)}", kind)
     base = metric.get("settling_base", metrics.SETTLING_BASE_FINAL)
     if base not in metrics.SETTLING_BASES:
-        where.fail("metrics.settling_base", f"one of {list(metrics.SETTLING_BASES)}", base)
-    band = where.number(metric, "band", positive=True, default=0.02, prefix="metrics.")
-    w = where.number(metric, "w", default=0.0, prefix="metrics.", nonnegative=True)
+        fail("metrics.settling_base", f"one of {list(metrics.SETTLING_BASES)}", base)
+    band = _number(metric, "band", positive=True, default=0.02, prefix="metrics.")
+    w = _number(metric, "w", default=0.0, prefix="metrics.", nonnegative=True)
 
     graph = data.get("graph", {}) or {}
-    where.mapping(graph, "graph", GRAPH_KEYS)
+    mapping(graph, "graph", GRAPH_KEYS)
     entries = {entry.name: entry for entry in GRAPH}
-    mode = where.choice(graph, "graph.mode", entries["mode"])
-    real_time_factor = where.number(graph, "real_time_factor", positive=True, default=1.0, prefix="graph.")
+    mode = _choice(graph, "graph.mode", entries["mode"])
+    real_time_factor = _number(graph, "real_time_factor", positive=True, default=1.0, prefix="graph.")
     if entries["real_time_factor"].problem(float(real_time_factor)):
-        where.fail("graph.real_time_factor", entries["real_time_factor"].expectation(), graph["real_time_factor"])
+        fail("graph.real_time_factor", entries["real_time_factor"].expectation(), graph["real_time_factor"])
     if "controller_timeout" in graph:
-        timeout = where.number(graph, "controller_timeout", positive=True, prefix="graph.")
+        timeout = _number(graph, "controller_timeout", positive=True, prefix="graph.")
         if entries["controller_timeout"].problem(float(timeout)):
-            where.fail("graph.controller_timeout",
-                       f"a finite number of seconds >= {entries['controller_timeout'].low:g}",
-                       graph["controller_timeout"])
+            fail("graph.controller_timeout", f"a finite number of seconds >= {entries['controller_timeout'].low:g}",
+                 graph["controller_timeout"])
     if "safety_limit" in graph:
-        where.number(graph, "safety_limit", positive=True, prefix="graph.", allow_inf=True)
+        _number(graph, "safety_limit", positive=True, prefix="graph.", allow_inf=True)
     if not isinstance(graph.get("respawn", False), bool):
-        where.fail("graph.respawn", "true or false", graph["respawn"])
+        fail("graph.respawn", "true or false", graph["respawn"])
     namespace = graph.get("namespace", name)
     if not isinstance(namespace, str):
-        where.fail("graph.namespace", "a ROS namespace", namespace)
+        fail("graph.namespace", "a ROS namespace", namespace)
     for key, value in (("name", name), ("graph.namespace", namespace)):
         why = namespace_error(value)
         if why:
-            where.fail(key, f"a ROS name (ASCII letters, digits, _ and /; {why})", value)
+            fail(key, f"a ROS name (ASCII letters, digits, _ and /; {why})", value)
     reference = data.get("reference", {}) or {}
-    where.mapping(reference, "reference", None)
+    mapping(reference, "reference", None)
     description = data.get("description", "")
-    cascade = _cascade(data.get("cascade"), h, where)
-    try:
-        steps = {f"{which}.final": profile.final for which, profile in (("setpoint", setpoint),
-                                                                        ("disturbance", disturbance))
-                 if isinstance(profile, Step)}
-        realism = realism_from_spec(data.get("realism", {}), reactor, state, steps)
-    except RealismError as error:
-        raise ExperimentError(f"{source}: {error}") from None
-    _node_values(where, "plant", "realism", {"sensor.noise_std": ("noise_std", realism.noise_std),
-                                             "sensor.quantization": ("quantization", realism.quantization),
-                                             "sensor.delay": ("delay", realism.delay),
-                                             "seed": ("noise_seed", realism.seed), "actuator.lag": ("lag", realism.lag),
-                                             "actuator.rate_limit": ("rate_limit", realism.rate_limit)})
-    nmpc = _nmpc(data.get("nmpc"), h, duration, float(state[2]), where)
+    cascade = _cascade(data.get("cascade"), h)
+    steps = {f"{which}.final": profile.final for which, profile in (("setpoint", setpoint),
+                                                                    ("disturbance", disturbance))
+             if isinstance(profile, Step)}
+    realism = realism_from_spec(data.get("realism", {}), reactor, state, steps)
+    _node_values("plant", "realism", {"sensor.noise_std": ("noise_std", realism.noise_std),
+                                      "sensor.quantization": ("quantization", realism.quantization),
+                                      "sensor.delay": ("delay", realism.delay),
+                                      "seed": ("noise_seed", realism.seed), "actuator.lag": ("lag", realism.lag),
+                                      "actuator.rate_limit": ("rate_limit", realism.rate_limit)})
+    nmpc = _nmpc(data.get("nmpc"), h, duration, float(state[2]))
     if cascade is not None and nmpc is not None:
-        where.fail("nmpc", "no cascade section beside it (the NMPC replaces the controller, the cascade its setpoint)",
-                   data.get("nmpc"))
+        fail("nmpc", "no cascade section beside it (the NMPC replaces the controller, the cascade its setpoint)",
+             data.get("nmpc"))
 
     return Experiment(name=name, h=h, duration=duration, reactor=reactor, initial_state=tuple(float(v) for v in state),
                       controller_type=controller_type, gains=gains, setpoint=setpoint, disturbance=disturbance,
@@ -328,7 +332,7 @@ def experiment_from_dict(data, source: str = "<experiment>") -> Experiment:
                       cascade=cascade, realism=realism, nmpc=nmpc,
                       steady_start=protocol == PROTOCOL_THESIS and control.get("initial_output") == "steady",
                       protocol=protocol,
-                      tclab=_tclab(data.get("tclab"), cascade is not None or nmpc is not None, mode, where))
+                      tclab=_tclab(data.get("tclab"), cascade is not None or nmpc is not None, mode))
 
 
 def evaluate(experiment: Experiment, t, ys, y, u, concentrations=None) -> dict:
@@ -359,44 +363,44 @@ def evaluate(experiment: Experiment, t, ys, y, u, concentrations=None) -> dict:
     return result
 
 
-def _cascade(spec, h: float, where) -> CascadeSettings | None:
+def _cascade(spec, h: float) -> CascadeSettings | None:
     """Return the optional cascade section as CascadeSettings; errors name cascade.<key>."""
     if spec is None:
         return None
-    where.mapping(spec, "cascade", set(CascadeSettings.field_names()))
+    mapping(spec, "cascade", set(CascadeSettings.field_names()))
     if "product_reference" not in spec:
-        where.fail("cascade.product_reference", "a list of [time, C_B] pairs (required key missing)", None)
+        fail("cascade.product_reference", "a list of [time, C_B] pairs (required key missing)", None)
     try:
         settings = CascadeSettings(**spec)
         for name in ("analyser_period", "analyser_delay"):
             whole_samples(getattr(settings, name), h, name)
     except ValueError as error:
-        raise ExperimentError(f"{where.source}: cascade.{error}") from None
+        raise SettingError(f"cascade.{error}") from None
     if whole_samples(settings.analyser_period, h, "analyser_period") < 1:
-        where.fail("cascade.analyser_period", f"at least one sample h = {h}", spec["analyser_period"])
-    _node_values(where, "cascade", "cascade", {name: (name, getattr(settings, name)) for name in spec
-                                               if name != "product_reference"})
+        fail("cascade.analyser_period", f"at least one sample h = {h}", spec["analyser_period"])
+    _node_values("cascade", "cascade", {name: (name, getattr(settings, name)) for name in spec
+                                        if name != "product_reference"})
     return settings
 
 
-def _nmpc(spec, h: float, duration: float, initial_temperature: float, where) -> NMPCSettings | None:
+def _nmpc(spec, h: float, duration: float, initial_temperature: float) -> NMPCSettings | None:
     """Return the optional nmpc section as NMPCSettings (batch_end = the duration); errors name nmpc.<key>."""
     if spec is None:
         return None
-    where.mapping(spec, "nmpc", set(NMPCSettings.__dataclass_fields__) - {"batch_end"})
+    mapping(spec, "nmpc", set(NMPCSettings.__dataclass_fields__) - {"batch_end"})
     try:
         settings = NMPCSettings(**spec, batch_end=duration)
         whole_samples(settings.period, h, "period")
     except (TypeError, ValueError) as error:
-        raise ExperimentError(f"{where.source}: nmpc.{error}") from None
+        raise SettingError(f"nmpc.{error}") from None
     if not settings.t_max > initial_temperature:
-        where.fail("nmpc.t_max", f"a limit above the initial temperature T(0) = {initial_temperature:g} °C (below it "
-                   f"every solve is infeasible)", spec["t_max"])
-    _node_values(where, "nmpc", "nmpc", {name: (name, getattr(settings, name)) for name in spec})
+        fail("nmpc.t_max", f"a limit above the initial temperature T(0) = {initial_temperature:g} °C (below it "
+             f"every solve is infeasible)", spec["t_max"])
+    _node_values("nmpc", "nmpc", {name: (name, getattr(settings, name)) for name in spec})
     return settings
 
 
-def _node_values(where, node: str, section: str, values: dict) -> None:
+def _node_values(node: str, section: str, values: dict) -> None:
     """
     Check the values the runner passes to a node against the node's entries of the interface table.
 
@@ -405,93 +409,50 @@ def _node_values(where, node: str, section: str, values: dict) -> None:
     """
     for key, (name, value) in values.items():
         entry = parameter(node, name)
-        given = _as_float(value) if entry.type == "double" else value
+        given = as_float(value) if entry.type == "double" else value
         if entry.problem(given):
-            where.fail(f"{section}.{key}", entry.expectation(), value)
+            fail(f"{section}.{key}", entry.expectation(), value)
 
 
-def _tclab(spec, yield_loop: bool, mode: str, where) -> LabSettings | None:
+def _tclab(spec, yield_loop: bool, mode: str) -> LabSettings | None:
     """Return the optional tclab section as LabSettings, each key checked by the tclab node's table entry."""
     if spec is None:
         return None
     names = set(LabSettings.__dataclass_fields__)
-    where.mapping(spec, "tclab", names)
+    mapping(spec, "tclab", names)
     spec = {name: float(value) if parameter("tclab", name).type == "double" and type(value) is int else value
             for name, value in spec.items()}
     for name in sorted(spec):
         problem = parameter("tclab", name).problem(spec[name])
         if problem:
-            raise ExperimentError(f"{where.source}: tclab.{problem}")
+            raise SettingError(f"tclab.{problem}")
     if yield_loop:
-        where.fail("tclab", "no cascade or nmpc section beside it (the lab has no concentrations)", spec)
+        fail("tclab", "no cascade or nmpc section beside it (the lab has no concentrations)", spec)
     settings = LabSettings(**spec)
     problem = settings.problem(mode == "lockstep")
     if problem:
-        raise ExperimentError(f"{where.source}: tclab.{problem} (graph.mode: {mode})")
+        raise SettingError(f"tclab.{problem} (graph.mode: {mode})")
     return settings
 
 
-def _as_float(value) -> float:
-    """Return a YAML number as a float; NaN for anything else, or for an integer beyond the float range."""
-    if not isinstance(value, (int, float)) or isinstance(value, bool):
-        return math.nan
-    try:
-        return float(value)
-    except OverflowError:
-        return math.nan
+def _number(data, key, positive=False, nonnegative=False, default=None, prefix="", allow_inf=False) -> float:
+    """Return data[key] (or ``default``) as a float: a number, finite unless allow_inf, > 0 or >= 0 if asked."""
+    what = "a positive number" if positive else "a non-negative number" if nonnegative else "a finite number"
+    return number(data.get(key, default), prefix + key, what, low=0.0 if positive or nonnegative else -math.inf,
+                  above=positive, allow_inf=allow_inf)
 
 
-def _is_finite_number(value) -> bool:
-    return math.isfinite(_as_float(value))
+def _choice(data, key: str, entry, default=None):
+    """Return data's value of the last part of ``key`` (default: the entry's), one of the table entry's choices."""
+    value = data.get(key.rsplit(".", 1)[-1], entry.default if default is None else default)
+    if value not in entry.choices:
+        fail(key, entry.expectation(), value)
+    return value
 
 
-class _Where:
-    """Validation helpers that raise ExperimentError naming file and key."""
-
-    def __init__(self, source: str):
-        self.source = source
-
-    def fail(self, key: str, expected: str, got):
-        text = repr(got)
-        text = text if len(text) <= 80 else f"{text[:60]}... ({len(text)} characters)"
-        raise ExperimentError(f"{self.source}: {key}: expected {expected}, got {text}")
-
-    def mapping(self, value, key: str, allowed, required=()):
-        if not isinstance(value, dict):
-            self.fail(key or "<top level>", "a mapping", value)
-        for name in value:
-            if not isinstance(name, str):
-                prefix = f"{key}." if key else ""
-                raise ExperimentError(f"{self.source}: {prefix}{name!r}: expected a key that is a string, "
-                                      f"got {type(name).__name__} {name!r}")
-        if allowed is not None:
-            unknown = sorted(set(value) - set(allowed))
-            if unknown:
-                prefix = f"{key}." if key else ""
-                raise ExperimentError(f"{self.source}: {prefix}{unknown[0]}: unknown key; expected one of "
-                                      f"{sorted(allowed)}")
-        for name in sorted(required):
-            if name not in value:
-                self.fail(name, "a value (required key missing)", None)
-
-    def choice(self, data, key: str, entry, default=None):
-        """Return data's value of the last part of ``key`` (default: the entry's), one of the table entry's choices."""
-        value = data.get(key.rsplit(".", 1)[-1], entry.default if default is None else default)
-        if value not in entry.choices:
-            self.fail(key, entry.expectation(), value)
-        return value
-
-    def string(self, data, key):
-        value = data.get(key)
-        if not isinstance(value, str) or not value:
-            self.fail(key, "a non-empty string", value)
-        return value
-
-    def number(self, data, key, positive=False, nonnegative=False, default=None, prefix="", allow_inf=False):
-        given = data.get(key, default)
-        value = _as_float(given)
-        ok = not math.isnan(value) and (allow_inf or math.isfinite(value))
-        if not ok or (positive and value <= 0) or (nonnegative and value < 0):
-            what = "a positive number" if positive else "a non-negative number" if nonnegative else "a finite number"
-            self.fail(prefix + key, what, given)
-        return value
+def _string(data, key):
+    """Return data[key], a non-empty string."""
+    value = data.get(key)
+    if not isinstance(value, str) or not value:
+        fail(key, "a non-empty string", value)
+    return value

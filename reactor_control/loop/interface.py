@@ -422,7 +422,7 @@ CASCADE = (
 
 NMPC_DEFAULTS = NMPCSettings()
 #: the nmpc node: the yield NMPC (reactor_control.laws.nmpc) in the controller's place; the limits of
-#: NMPCSettings (nmpc_errors), the model's constants as the plant's
+#: NMPCSettings (check_nmpc_settings), the model's constants as the plant's
 NMPC = (
     Parameter("period", "double", NMPC_DEFAULTS.period, "s of sim time between solves (a whole number of samples "
               "h)", low=0.0, above=True, finite=True, read_only=True),

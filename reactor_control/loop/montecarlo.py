@@ -35,7 +35,8 @@ from reactor_sim.plant.model import steady_input, steady_input_rows
 from reactor_control.loop.protocol import START_OUTPUT, before_test, start_rows
 from reactor_sim.plant.realism import Realism, noise_matrix, scenario_draws
 from reactor_control.loop.simulate import (DIVERGENCE_LIMIT, SimulationResult, experiment_samples, lane_outputs,
-                                           run_experiment, run_lanes, sample_times)
+                                           run_experiment, run_lanes)
+from reactor_sim.sample_grid import sample_times
 
 THESIS_METRICS = {"setpoint": ("Mp", "ts", "IAE"), "disturbance": ("M_peak", "t_rcy", "IAE")}
 EFFORT_METRICS = ("travel", "reversals")

@@ -9,11 +9,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from reactor_control.laws.cascade import whole_samples
 from reactor_control.laws.nmpc import YieldNMPC
 from reactor_sim.plant.model import steady_input
 from reactor_control.loop.sampled_plant import SampledPlant
-from reactor_control.loop.simulate import SimulationResult, sample_times
+from reactor_control.loop.simulate import SimulationResult
+from reactor_sim.sample_grid import sample_times, whole_samples
 
 
 def run_nmpc(experiment, controller: YieldNMPC | None = None,

@@ -8,16 +8,16 @@ row (the cascade's outer law, the NMPC).
 the graph's plant use); ``sample=i`` is plant i of a Monte Carlo study (its constants and initial state from
 realism.scenario_draws, its noise stream i, its start by the protocol: protocol.start_rows), the same plant a
 lane of montecarlo.simulate_scenarios runs. ``start`` is its start row (the controller starts from it).
-At sample k: ``reading()`` (its k-th call) is y_k = r_max(k−D, 0) with r_j = Q(T_j + σ·z_j) (instruments.py),
-``step(u, d)`` sets the positioner's target for the command u_k and takes the plant's step with the exact valve
-path (instruments.plant_step_lane) and d_k held. Without realism the reading is T_k and the valve position is
-u_k, bit for bit.
+At sample k, the plant's sequence of instruments.py: ``reading()`` (its k-th call) is y_k = r_max(k−D, 0) with
+r_j = Q(T_j + σ·z_j) (instruments.measure_lane), ``step(u, d)`` sets the positioner's target for the command
+u_k and takes the plant's step with the exact valve path and d_k held (instruments.actuate_lane). Without
+realism the reading is T_k and the valve position is u_k, bit for bit.
 """
 from __future__ import annotations
 
 import numpy as np
 
-from reactor_sim.plant.instruments import DelayLine, plant_step_lane, positioner_lane, reading_lane
+from reactor_sim.plant.instruments import DelayLine, actuate_lane, reading_lane
 from reactor_sim.plant.model import ReactorParameters
 from reactor_control.loop.protocol import START_OUTPUT, start_rows
 from reactor_sim.plant.realism import noise_stream, scenario_draws
@@ -46,7 +46,8 @@ class SampledPlant:
         self.valve = float(np.clip(self.initial_output, 0.0, 1.0))
         self.target = self.valve
         self.k = 0
-        self.delay_line = DelayLine(self.delay, self.sensor_reading())
+        self.delay_line = DelayLine(self.delay, reading_lane(float(self.x[2]), float(self.z[0]), self.noise_std,
+                                                             self.quantization))
 
     @property
     def reactor(self) -> ReactorParameters:
@@ -55,21 +56,16 @@ class SampledPlant:
         unit = "kelvin" if self.row[-1] != 0.0 else "celsius"
         return ReactorParameters(**{n: float(v) for n, v in zip(names, self.row)}, arrhenius_unit=unit)
 
-    def sensor_reading(self) -> float:
-        """r_k = Q(T_k + σ·z_k) of the current true state and sample k."""
-        return float(reading_lane(float(self.x[2]), float(self.z[self.k]), self.noise_std, self.quantization))
-
     def reading(self) -> float:
         """y_k of the current sample k (the k-th call): the sensor reading the controller sees (its delay line)."""
-        value = self.delay_line.push(self.sensor_reading())
+        value = self.delay_line.measure(float(self.x[2]), float(self.z[self.k]), self.noise_std, self.quantization)
         self.k += 1
         return value
 
     def step(self, u: float, d: float) -> np.ndarray:
         """Step with command u: the positioner's target, then the plant's step with valve path and d; the new state."""
-        self.target = float(positioner_lane(self.target, float(u), self.deadband))
-        c_a, c_b, temperature, self.valve = plant_step_lane(self.row, float(self.x[0]), float(self.x[1]),
-                                                            float(self.x[2]), self.valve, self.target, self.lag,
-                                                            self.rate_limit, float(d), self.h)
+        c_a, c_b, temperature, self.valve, self.target = actuate_lane(
+            self.row, float(self.x[0]), float(self.x[1]), float(self.x[2]), self.valve, self.target, float(u),
+            float(d), self.deadband, self.lag, self.rate_limit, self.h)
         self.x = np.array([c_a, c_b, temperature])
         return self.x

@@ -25,14 +25,15 @@ import numpy as np
 from reactor_control.laws.controllers import Gains, law_rows, law_start_integral, law_update
 from reactor_sim.plant.instruments import (SENSOR_COLUMNS, SENSOR_DELAY, SENSOR_NOISE_STD, SENSOR_QUANTIZATION,
                                            VALVE_COLUMNS, VALVE_DEADBAND, VALVE_INITIAL, VALVE_LAG, VALVE_RATE_LIMIT,
-                                           plant_step_lane, positioner_lane, reading_lane, sensor_row,
-                                           valve_position_lane, valve_rows)
+                                           actuate_lane, measure_lane, reading_lane, sensor_row, valve_position_lane,
+                                           valve_rows)
 from reactor_sim.jit import lane_kernels, lanes_one_at_a_time, prange
 from reactor_sim.plant.model import (ReactorParameters, arrhenius_singular_band, derivatives, rk4_stable_step,
                                      rk4_step, steady_input)
 from reactor_control.loop.protocol import (START_BUMPLESS, START_COLUMNS, START_OUTPUT, START_SETPOINT, start_rows,
                                            thesis_start_rows)
 from reactor_sim.plant.realism import noise_stream
+from reactor_sim.sample_grid import sample_times
 
 DIVERGENCE_LIMIT = 1e7
 
@@ -66,9 +67,10 @@ def closed_loop_lanes(plant, law, x0, start, ys, d, sensor, noise, valve, h, div
 
     Start: bumpless, the law's state at (ys before, y_0) with the integral that gives u before the test
     (law_start_integral, as Controller.track); the thesis', the integral preset to it at (ys_0, y_0).
-    Sample k: y_k = reading_lane(T_j, z_j) with j = max(k − D, 0); u_k from the law at (ys_k, y_k); the
-    positioner's target c_k = positioner_lane(c_k−1, u_k); plant_step_lane moves the valve exactly and takes the
-    RK4 step with d_k (instruments.py). With σ = q = D = 0 and an ideal valve, y_k = T_k and v = u_k exactly.
+    Sample k, the plant's sequence of instruments.py: y_k = r_max(k−D, 0) from measure_lane (r_j = Q(T_j + σ·z_j)
+    in a ring of D + 1 readings); u_k from the law at (ys_k, y_k); actuate_lane sets the positioner's target c_k
+    for u_k, moves the valve exactly and takes the RK4 step with d_k. With σ = q = D = 0 and an ideal valve,
+    y_k = T_k and v = u_k exactly.
 
     To extend the loop (sensor, actuator, filter models): a new per-lane parameter is a column of a new
     (L|1, C) row array with its column constants beside the model's or the law's; a new per-sample signal
@@ -94,6 +96,8 @@ def closed_loop_lanes(plant, law, x0, start, ys, d, sensor, noise, valve, h, div
         c_a, c_b, temperature = initial[0], initial[1], initial[2]
         begin = start[lane if start.shape[0] > 1 else 0]
         previous_y = reading_lane(temperature, z[0], noise_std, quantization)
+        readings = np.full(delay + 1, previous_y)
+        slot = 0
         if begin[START_BUMPLESS] != 0.0:
             previous_ys = begin[START_SETPOINT]
             integral = law_start_integral(c, begin[START_OUTPUT], previous_ys, previous_y)
@@ -106,8 +110,7 @@ def closed_loop_lanes(plant, law, x0, start, ys, d, sensor, noise, valve, h, div
             x_out[lane, k, 0] = c_a
             x_out[lane, k, 1] = c_b
             x_out[lane, k, 2] = temperature
-            taken = k - delay if k > delay else 0
-            y = reading_lane(x_out[lane, taken, 2], z[taken], noise_std, quantization)
+            y, slot = measure_lane(readings, slot, temperature, z[k], noise_std, quantization)
             y_out[lane, k] = y
             setpoint = ys_row[k]
             _, _, integral, derivative, u_raw, u, filtered, previous_ys, gap_y = law_update(
@@ -115,11 +118,12 @@ def closed_loop_lanes(plant, law, x0, start, ys, d, sensor, noise, valve, h, div
             previous_y, previous_gap_y = filtered, gap_y
             u_out[lane, k] = u
             u_raw_out[lane, k] = u_raw
-            target = positioner_lane(target, u, deadband)
+            stepping = k + 1 < samples and frozen < 0     # the last sample, a frozen lane: the valve's target only
+            next_a, next_b, next_t, next_v, target = actuate_lane(p, c_a, c_b, temperature, position, target, u,
+                                                                  d_row[k], deadband, lag, rate_limit,
+                                                                  h if stepping else 0.0)
             v_out[lane, k] = valve_position_lane(position, target, lag, rate_limit, 0.0)
-            if k + 1 < samples and frozen < 0:
-                next_a, next_b, next_t, next_v = plant_step_lane(p, c_a, c_b, temperature, position, target, lag,
-                                                                 rate_limit, d_row[k], h)
+            if stepping:
                 if abs(next_t) <= divergence_limit and math.isfinite(next_a) and math.isfinite(next_b):
                     c_a, c_b, temperature, position = next_a, next_b, next_t, next_v
                 else:
@@ -149,11 +153,6 @@ class SimulationResult:
     @property
     def y(self) -> np.ndarray:
         return self.x[..., 2]
-
-
-def sample_times(h: float, duration: float) -> np.ndarray:
-    """t_k = k·h for k = 0..round(duration/h)."""
-    return np.arange(int(round(duration / h)) + 1) * h
 
 
 def _rows(value, columns=None) -> np.ndarray:

@@ -33,8 +33,8 @@ from reactor_control.tuning.pso import PSOSettings, minimize
 from reactor_control.laws.relay import Relay, RelayError, measure_limit_cycle
 from reactor_control.tuning.relay import RelayResult
 from reactor_sim.plant import metrics
-from reactor_control.loop.simulate import sample_times
 from reactor_sim.plant.tclab_plant import Lab, LabSettings
+from reactor_sim.sample_grid import sample_times
 
 
 @dataclass

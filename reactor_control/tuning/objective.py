@@ -187,7 +187,7 @@ def bang_bang_bound(experiment, secant_iterations: int = 6) -> dict:
     affine in u up to the reaction terms). 25 → 50 °C on the thesis model: IAE 81.56, no overshoot.
     """
     from reactor_sim.plant.model import rk4_step
-    from reactor_control.loop.simulate import sample_times
+    from reactor_sim.sample_grid import sample_times
 
     t = sample_times(experiment.h, experiment.duration)
     ys = np.asarray(experiment.setpoint(t), dtype=float)

@@ -12,7 +12,7 @@ import numpy as np
 
 from reactor_control.laws.relay import Relay, RelayError, measure_limit_cycle
 from reactor_sim.plant.model import ReactorParameters, rk4_step, steady_input
-from reactor_control.loop.simulate import sample_times
+from reactor_sim.sample_grid import sample_times
 
 
 @dataclass(frozen=True)

@@ -9,7 +9,7 @@ TDOF-NPID controller node is the inner loop, unchanged. Lockstep and real time a
 concentrations sample (a repeated sample gets the value already sent).
 
 Parameters: the profile's (live, as on the setpoint node), `gain`, `max_trim`, `analyser_noise` (live,
-validated by the core's cascade_errors; a refusal names the reason), `product_reference` (flattened [t0, C_B0,
+validated by the core's check_cascade_settings; a refusal names the reason), `product_reference` (flattened [t0, C_B0,
 ...]), `analyser_period`, `analyser_delay`, `seed` (read-only).
 """
 from __future__ import annotations
@@ -23,12 +23,13 @@ from reactor_control.laws.cascade import CascadeSettings, ProductTrim
 from reactor_control.loop import interface
 from reactor_control.loop.node_defaults import SETPOINT_FIELDS
 from reactor_sim.plant.profiles import SETPOINT_PROFILES
+from reactor_sim.sample_grid import sample_of_stamp
 from reactor_sim.ros.diagnostics import WARN_THROTTLE_S
 from reactor_sim.ros.node_runtime import NodeStartError, run_node
 from reactor_sim.ros.parameters import ACCEPTED, rejected
 from reactor_sim.ros.profile_node import ProfileNode
 from reactor_sim.ros.qos import SAMPLE_QOS
-from reactor_sim.ros.stamps import NANOSECONDS, sample_stamp_ns, sample_time, stamp_ns
+from reactor_sim.ros.stamps import NANOSECONDS, sample_time, stamp_ns
 
 #: the outer loop's settings as parameters (besides product_reference); LIVE: those changeable at run time
 OWN = tuple(entry.name for entry in interface.CASCADE
@@ -75,8 +76,8 @@ class CascadeNode(ProfileNode):
 
     def on_concentrations(self, msg) -> None:
         ns = stamp_ns(msg.header.stamp)
-        k = round(ns / (self.h * NANOSECONDS))
-        if sample_stamp_ns(k, self.h) != ns or k < 0:
+        k = sample_of_stamp(ns, self.h)
+        if k is None or k < 0:
             self.diagnostics.count("rejected_off_grid_concentrations")
             return
         if k in self.sent:

@@ -19,15 +19,15 @@ import math
 
 from sensor_msgs.msg import JointState, Temperature
 
-from reactor_control.laws.cascade import whole_samples
 from reactor_control.laws.nmpc import NMPCSettings, YieldNMPC
 from reactor_control.loop import interface
 from reactor_sim.plant.model import ReactorParameters
+from reactor_sim.sample_grid import sample_of_stamp, whole_samples
 from reactor_sim.ros.diagnostics import WARN_THROTTLE_S, Diagnostics
 from reactor_sim.ros.node_runtime import NodeStartError, run_node
 from reactor_sim.ros.parameters import ACCEPTED, TableNode, declare, rejected
 from reactor_sim.ros.qos import SAMPLE_QOS
-from reactor_sim.ros.stamps import NANOSECONDS, sample_stamp_ns, set_stamp, stamp_ns
+from reactor_sim.ros.stamps import sample_stamp_ns, set_stamp, stamp_ns
 
 STATE_NAMES = ["solve_time", "iterations", "fallbacks", "u"]
 #: the NMPCSettings fields that are node parameters (batch_end included)
@@ -71,8 +71,8 @@ class NMPCNode(TableNode):
 
     def sample(self, stamp) -> int | None:
         ns = stamp_ns(stamp)
-        k = round(ns / (self.h * NANOSECONDS))
-        if k < 0 or sample_stamp_ns(k, self.h) != ns:
+        k = sample_of_stamp(ns, self.h)
+        if k is None or k < 0:
             self.diagnostics.count("rejected_off_grid_samples")
             return None
         return k

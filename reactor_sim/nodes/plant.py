@@ -48,7 +48,7 @@ from std_srvs.srv import Trigger
 from reactor_sim.plant import instruments
 
 from reactor_control.loop import interface
-from reactor_sim.plant.instruments import DelayLine, plant_step_lane, positioner_lane, reading_lane
+from reactor_sim.plant.instruments import DelayLine, actuate_lane, reading_lane
 from reactor_sim.plant.model import U_MAX, U_MIN, ReactorParameters, load_compiled, singular_start_error
 from reactor_sim.plant.realism import NOISE_STREAM, setting_error
 from reactor_sim.ros.diagnostics import WARN_THROTTLE_S, Diagnostics
@@ -386,10 +386,10 @@ class PlantNode(TableNode):
         the safety check, the sensor stage, then the next sample.
         """
         settings = self.settings
-        target = positioner_lane(self.target, float(u), settings["deadband"])
-        c_a, c_b, temperature, valve = plant_step_lane(self.params.row, self.x[0], self.x[1], self.x[2], self.valve,
-                                                       target, settings["lag"], settings["rate_limit"], float(d),
-                                                       self.h)
+        c_a, c_b, temperature, valve, target = actuate_lane(self.params.row, self.x[0], self.x[1], self.x[2],
+                                                            self.valve, self.target, float(u), float(d),
+                                                            settings["deadband"], settings["lag"],
+                                                            settings["rate_limit"], self.h)
         x = (c_a, c_b, temperature)
         if not abs(temperature) <= self.settings["safety_limit"]:
             self.stopped = True

@@ -26,6 +26,7 @@ from sensor_msgs.msg import JointState, Temperature
 from reactor_control.loop import interface
 from reactor_sim.plant.model import U_MAX, U_MIN
 from reactor_sim.plant.tclab_plant import Lab, LabError, LabSettings
+from reactor_sim.sample_grid import sample_count
 from reactor_sim.ros.diagnostics import WARN_THROTTLE_S, Diagnostics
 from reactor_sim.ros.node_runtime import NodeStartError, run_node
 from reactor_sim.ros.parameters import ACCEPTED, RCLPY_PARAMETERS, TableNode, declare, rejected
@@ -89,7 +90,7 @@ class TCLabNode(TableNode):
     @property
     def last_k(self) -> float:
         end = self.settings["end_time"]
-        return math.inf if math.isinf(end) else int(round(end / self.h))
+        return math.inf if math.isinf(end) else sample_count(end, self.h)
 
     def on_set_parameters(self, parameters):
         """Apply a change of a live setting (its table entry checked it); running := false turns the heaters off."""

@@ -20,8 +20,10 @@ with its valve, for the closed loop over lanes, the sampled plant and the plant 
 b = 0 the step is rk4_lane with u_k, bit for bit the exact model; against a finely sub-stepped continuous valve
 (v a fourth state) the step is within 1e-9 °C at h = 0.05 s (tests/test_realism.py).
 
-``reading_lane``, ``positioner_lane`` and ``plant_step_lane`` are compiled scalar functions: the closed loop
-over lanes (reactor_control.loop.simulate) and the plant node call the same code.
+The sample's sequence, read → delay → (the controller) → valve → RK4, is two compiled functions, one each side
+of the controller: ``measure_lane`` (r_k into the delay ring, y_k out) and ``actuate_lane`` (c_k for the
+command u_k, then ``plant_step_lane``). The closed loop over lanes (reactor_control.loop.simulate), the sampled
+plant (reactor_control.loop.sampled_plant) and the plant node call these two and nothing else of the stages.
 """
 from __future__ import annotations
 
@@ -120,6 +122,45 @@ def plant_step_lane(plant, c_a, c_b, temperature, position, target, lag, rate_li
     return next_a, next_b, next_t, valve_position_lane(position, target, lag, rate_limit, h)
 
 
+@jit
+def delay_lane(readings, slot, reading):
+    """
+    Delay the reading of sample k: r_k into the ring ``readings`` at ``slot``; (y_k = r_max(k−D, 0), next slot).
+
+    The ring has D + 1 slots, every one r_0 before sample 0 (``delay_ring``); D = 0: y_k = r_k.
+    """
+    readings[slot] = reading
+    slot = slot + 1 if slot + 1 < readings.shape[0] else 0
+    return readings[slot], slot
+
+
+@jit
+def measure_lane(readings, slot, temperature, z, noise_std, quantization):
+    """Read → delay of sample k: r_k = reading_lane(T_k, z_k) through delay_lane; returns (y_k, next slot)."""
+    return delay_lane(readings, slot, reading_lane(temperature, z, noise_std, quantization))
+
+
+@jit
+def actuate_lane(plant, c_a, c_b, temperature, position, target, command, d, deadband, lag, rate_limit, h):
+    """
+    Valve → RK4 of sample k: c_k = positioner_lane(c_k−1, u_k), then plant_step_lane with d_k held.
+
+    Returns (C_A, C_B, T, v) at t_k+1 and c_k; h = 0 (the closed loop's last sample, a frozen lane): c_k and
+    the state as it is, no RK4 step.
+    """
+    target = positioner_lane(target, command, deadband)
+    if h == 0.0:
+        return c_a, c_b, temperature, position, target
+    next_a, next_b, next_t, next_v = plant_step_lane(plant, c_a, c_b, temperature, position, target, lag,
+                                                     rate_limit, d, h)
+    return next_a, next_b, next_t, next_v, target
+
+
+def delay_ring(delay: int, first_reading: float) -> np.ndarray:
+    """Return the ring of delay_lane before sample 0: D + 1 slots of r_0."""
+    return np.full(int(delay) + 1, float(first_reading))
+
+
 def sensor_row(realism) -> np.ndarray:
     """Return a Realism's sensor as a sensor row."""
     row = np.empty(SENSOR_COLUMNS)
@@ -140,24 +181,31 @@ def valve_rows(realism, initial) -> np.ndarray:
 
 
 class DelayLine:
-    """y_k = r_max(k−D, 0) for one sensor (the plant node): holds the last D + 1 readings."""
+    """
+    Hold y_k = r_max(k−D, 0) for one plant stepped sample by sample (the plant node, the sampled plant).
+
+    It is the ring of delay_lane and its slot.
+    """
 
     def __init__(self, delay: int, first_reading: float):
-        self.delay = int(delay)
-        self.buffer = [float(first_reading)] * (self.delay + 1)
-        self.count = 0
+        self.readings = delay_ring(delay, first_reading)
+        self.slot = 0
 
     def push(self, value: float) -> float:
         """Store the reading of the current sample and return the one the controller sees now."""
-        if self.delay == 0:
-            return value
-        self.buffer[self.count % (self.delay + 1)] = value
-        self.count += 1
-        return self.buffer[self.count % (self.delay + 1)]
+        seen, self.slot = delay_lane(self.readings, self.slot, float(value))
+        return float(seen)
+
+    def measure(self, temperature: float, z: float, noise_std: float, quantization: float) -> float:
+        """Read → delay the current sample (measure_lane): return the reading the controller sees now."""
+        seen, self.slot = measure_lane(self.readings, self.slot, float(temperature), float(z), float(noise_std),
+                                       float(quantization))
+        return float(seen)
 
 
 def load_compiled() -> None:
     """Compile the stages now, or load them from the cache (the plant node calls this at start)."""
     reading_lane(50.0, 0.1, 0.05, 0.01)
-    positioner_lane(0.0, 1.0, 0.01)
-    plant_step_lane(ReactorParameters().row, 0.0, 0.0, 50.0, 0.0, 1.0, 0.5, 1.0, 0.0, 0.05)
+    DelayLine(1, 50.0).push(50.0)
+    DelayLine(1, 50.0).measure(50.0, 0.1, 0.05, 0.01)
+    actuate_lane(ReactorParameters().row, 0.0, 0.0, 50.0, 0.0, 1.0, 0.5, 0.0, 0.01, 0.5, 1.0, 0.05)

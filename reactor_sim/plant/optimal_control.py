@@ -23,6 +23,7 @@ import numpy as np
 
 from reactor_sim.plant.model import (KELVIN, ZERO_CELSIUS_IN_KELVIN, ReactorParameters, arrhenius_singular_band,
                                      rate_constants, rk4_step)
+from reactor_sim.sample_grid import sample_count
 
 COLLOCATION_DEGREE = 3
 #: show_eval_warnings off: CasADi prints an iterate's Inf on stdout (it broke --json); IPOPT retries a shorter step
@@ -284,7 +285,7 @@ def optimal_jacket(params: ReactorParameters, duration: float, initial_state, in
 
 def simulate_input(params: ReactorParameters, initial_state, t_grid, u_intervals, h: float) -> np.ndarray:
     """Return the plant's RK4 (step h) under a piecewise-constant u: the states at every k·h (check of an optimum)."""
-    n = int(round(t_grid[-1] / h))
+    n = sample_count(t_grid[-1], h)
     x = np.asarray(initial_state, dtype=float)
     states = np.empty((n + 1, 3))
     states[0] = x

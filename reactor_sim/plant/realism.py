@@ -48,6 +48,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from reactor_sim.checks import SettingError, fail, integer, mapping, number
 from reactor_sim.plant.model import ReactorParameters
 
 REALISM_KEYS = {"seed", "sensor", "actuator", "uncertainty", "groups", "correlations"}
@@ -66,10 +67,8 @@ GROUP_KEYS = {"constants", "distribution", "fraction", "truncation"}
 PLANT_STREAM, NOISE_STREAM, GROUP_STREAM = 0, 1, 2
 #: the finest resolution, °C, of a quantising sensor (q·round(y/q) overflows for a subnormal q: every reading inf)
 MIN_QUANTIZATION = 1e-9
-
-
-class RealismError(ValueError):
-    """A realism setting that cannot be used; the message names the key (experiment.py adds the file)."""
+DELAY_EXPECTED = "a whole number of samples >= 0"
+DEADBAND_EXPECTED = "a fraction of the valve's range below 1"
 
 
 @dataclass(frozen=True)
@@ -156,65 +155,56 @@ class Realism:
 
 
 def _number(value, key, *, nonnegative=True, allow_inf=False) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or math.isnan(value) or (
-            math.isinf(value) and not allow_inf):
-        raise RealismError(f"{key}: expected a {'non-negative ' if nonnegative else ''}"
-                           f"{'number' if allow_inf else 'finite number'}, got {value!r}")
-    if nonnegative and value < 0:
-        raise RealismError(f"{key}: expected a non-negative number, got {value!r}")
-    return float(value)
+    """Return a number (finite unless allow_inf), >= 0 when nonnegative, as a float."""
+    kind = "number" if allow_inf else "finite number"
+    given = number(value, key, f"a {'non-negative ' if nonnegative else ''}{kind}", allow_inf=allow_inf)
+    if nonnegative and given < 0:
+        fail(key, "a non-negative number", value)
+    return given
 
 
 def _quantization(value, key) -> float:
     """Return a sensor resolution: 0 (none) or at least MIN_QUANTIZATION."""
     value = _number(value, key)
     if 0.0 < value < MIN_QUANTIZATION:
-        raise RealismError(f"{key}: expected 0 (none) or a resolution of at least {MIN_QUANTIZATION:g} °C, "
-                           f"got {value!r}")
+        fail(key, f"0 (none) or a resolution of at least {MIN_QUANTIZATION:g} °C", value)
     return value
 
 
 def _mapping(value, key, allowed) -> dict:
-    if value is None:
-        return {}
-    if not isinstance(value, dict):
-        raise RealismError(f"{key}: expected a mapping, got {value!r}")
-    unknown = sorted(set(value) - set(allowed), key=str)
-    if unknown:
-        raise RealismError(f"{key}.{unknown[0]}: unknown key; expected one of {sorted(allowed)}")
-    return value
+    """Return an optional mapping (None: empty) of the ``allowed`` keys."""
+    return {} if value is None else mapping(value, key, allowed)
 
 
 def _distribution(spec, name: str, nominal: float) -> Distribution:
     key = f"realism.uncertainty.{name}"
     if not isinstance(spec, dict) or "distribution" not in spec:
-        raise RealismError(f"{key}: expected a mapping with 'distribution' (one of {list(DISTRIBUTIONS)}), "
-                           f"got {spec!r}")
+        fail(key, f"a mapping with 'distribution' (one of {list(DISTRIBUTIONS)})", spec)
     kind = spec["distribution"]
     if kind not in DISTRIBUTIONS:
-        raise RealismError(f"{key}.distribution: expected one of {list(DISTRIBUTIONS)}, got {kind!r}")
+        fail(f"{key}.distribution", f"one of {list(DISTRIBUTIONS)}", kind)
     _mapping(spec, key, DISTRIBUTION_KEYS[kind])
     absolute = "half_width" if kind == "uniform" else "std"
     given = [name for name in ("fraction", absolute) if name in spec]
     if len(given) != 1:
-        raise RealismError(f"{key}: expected exactly one of 'fraction' (relative) or '{absolute}' (absolute), "
-                           f"got {sorted(k for k in spec if k != 'distribution')}")
+        fail(key, f"exactly one of 'fraction' (relative) or '{absolute}' (absolute)",
+             sorted(k for k in spec if k != "distribution"))
     amount = _number(spec[given[0]], f"{key}.{given[0]}")
     spread = amount * abs(nominal) if given[0] == "fraction" else amount
     truncation = 3.0
     if kind == "normal":
         truncation = _number(spec.get("truncation", 3.0), f"{key}.truncation", allow_inf=True)
         if not (math.isfinite(truncation) and truncation > 0):
-            raise RealismError(f"{key}.truncation: expected a finite number of σ > 0 (an untruncated normal can "
-                               f"draw any value, a non-physical one among them), got {truncation!r}")
+            fail(f"{key}.truncation", "a finite number of σ > 0 (an untruncated normal can draw any value, a "
+                 "non-physical one among them)", truncation)
     dist = Distribution(kind, spread, truncation)
     low, high = nominal - dist.bound, nominal + dist.bound
     if name in STATE_KEYS[:2]:
         if low < 0:
-            raise RealismError(f"{key}: can draw {low:g}, a negative concentration (nominal {nominal:g}, "
+            raise SettingError(f"{key}: can draw {low:g}, a negative concentration (nominal {nominal:g}, "
                                f"largest deviation {dist.bound:g})")
     elif name in MODEL_CONSTANTS and dist.bound >= abs(nominal):
-        raise RealismError(f"{key}: can draw {low if nominal > 0 else high:g}, zero or the other sign of the "
+        raise SettingError(f"{key}: can draw {low if nominal > 0 else high:g}, zero or the other sign of the "
                            f"nominal {nominal:g} (non-physical): the largest deviation {dist.bound:g} must stay "
                            f"below {abs(nominal):g}")
     return dist
@@ -224,15 +214,15 @@ def _distribution_of(spec, key: str) -> tuple[str, float, float]:
     """kind, fraction and truncation of a group's factor (relative only)."""
     kind = spec.get("distribution")
     if kind not in DISTRIBUTIONS:
-        raise RealismError(f"{key}.distribution: expected one of {list(DISTRIBUTIONS)}, got {kind!r}")
+        fail(f"{key}.distribution", f"one of {list(DISTRIBUTIONS)}", kind)
     if "fraction" not in spec:
-        raise RealismError(f"{key}.fraction: expected the relative spread of the shared factor (required)")
+        raise SettingError(f"{key}.fraction: expected the relative spread of the shared factor (required)")
     fraction = _number(spec["fraction"], f"{key}.fraction")
     truncation = _number(spec.get("truncation", 3.0), f"{key}.truncation", allow_inf=True)
     if kind == "uniform" and "truncation" in spec:
-        raise RealismError(f"{key}.truncation: only a normal factor is truncated")
+        raise SettingError(f"{key}.truncation: only a normal factor is truncated")
     if not (math.isfinite(truncation) and truncation > 0):
-        raise RealismError(f"{key}.truncation: expected a finite number of σ > 0, got {truncation!r}")
+        fail(f"{key}.truncation", "a finite number of σ > 0", truncation)
     return kind, fraction, truncation
 
 
@@ -245,19 +235,19 @@ def _groups(spec, uncertainty: dict) -> dict:
         entry = _mapping(entry, key, GROUP_KEYS)
         constants = entry.get("constants")
         if not (isinstance(constants, list) and constants and all(isinstance(c, str) for c in constants)):
-            raise RealismError(f"{key}.constants: expected a list of model constants, got {constants!r}")
+            fail(f"{key}.constants", "a list of model constants", constants)
         for constant in constants:
             if constant not in MODEL_CONSTANTS:
-                raise RealismError(f"{key}.constants: {constant!r} is not a model constant; expected some of "
+                raise SettingError(f"{key}.constants: {constant!r} is not a model constant; expected some of "
                                    f"{list(MODEL_CONSTANTS)}")
             if constant in uncertainty or constant in owner:
                 where = "realism.uncertainty" if constant in uncertainty else f"realism.groups.{owner[constant]}"
-                raise RealismError(f"{key}.constants: {constant} is uncertain in {where} already")
+                raise SettingError(f"{key}.constants: {constant} is uncertain in {where} already")
             owner[constant] = name
         kind, fraction, truncation = _distribution_of(entry, key)
         dist = Distribution(kind, fraction, truncation)
         if dist.bound >= 1.0:
-            raise RealismError(f"{key}: the factor 1 + δ can reach {1.0 - dist.bound:g}, zero or the other sign "
+            raise SettingError(f"{key}: the factor 1 + δ can reach {1.0 - dist.bound:g}, zero or the other sign "
                                f"(non-physical): the largest |δ| {dist.bound:g} must stay below 1")
         groups[name] = (tuple(constants), dist)
     return groups
@@ -270,54 +260,48 @@ def _correlation(spec, groups: dict) -> tuple:
     if spec is None:
         return tuple(map(tuple, matrix))
     if not isinstance(spec, list):
-        raise RealismError(f"realism.correlations: expected a list of [group, group, rho], got {spec!r}")
+        fail("realism.correlations", "a list of [group, group, rho]", spec)
     for entry in spec:
         if not (isinstance(entry, list) and len(entry) == 3 and entry[0] in groups and entry[1] in groups
                 and entry[0] != entry[1]):
-            raise RealismError(f"realism.correlations: expected [group, group, rho] of two groups of "
-                               f"{names}, got {entry!r}")
+            fail("realism.correlations", f"[group, group, rho] of two groups of {names}", entry)
         rho = _number(entry[2], "realism.correlations", nonnegative=False)
         if not abs(rho) < 1.0:
-            raise RealismError(f"realism.correlations: expected |rho| < 1, got {entry!r}")
+            fail("realism.correlations", "|rho| < 1", entry)
         i, j = names.index(entry[0]), names.index(entry[1])
         matrix[i, j] = matrix[j, i] = rho
     if len(names) and np.min(np.linalg.eigvalsh(matrix)) <= 0.0:
-        raise RealismError(f"realism.correlations: the groups' correlation matrix {matrix.tolist()} is not "
+        raise SettingError(f"realism.correlations: the groups' correlation matrix {matrix.tolist()} is not "
                            "positive definite")
     return tuple(map(tuple, matrix))
 
 
 def realism_from_spec(spec, reactor: ReactorParameters, initial_state, profile_values=None) -> Realism:
     """
-    Validate an experiment's `realism` mapping; a RealismError names the bad key (prefix "realism.").
+    Validate an experiment's `realism` mapping; a SettingError names the bad key (prefix "realism.").
 
     ``profile_values``: the nominal final value of each PROFILE_KEYS entry whose profile is a step (the others
     cannot be drawn).
     """
     spec = _mapping(spec, "realism", REALISM_KEYS)
-    seed = spec.get("seed", 0)
-    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
-        raise RealismError(f"realism.seed: expected an integer >= 0, got {seed!r}")
+    seed = integer(spec.get("seed", 0), "realism.seed", "an integer >= 0", low=0)
     sensor = _mapping(spec.get("sensor"), "realism.sensor", SENSOR_KEYS)
     noise_std = _number(sensor.get("noise_std", 0.0), "realism.sensor.noise_std")
     quantization = _quantization(sensor.get("quantization", 0.0), "realism.sensor.quantization")
-    delay = sensor.get("delay", 0)
-    if isinstance(delay, bool) or not isinstance(delay, int) or delay < 0:
-        raise RealismError(f"realism.sensor.delay: expected a whole number of samples >= 0, got {delay!r}")
+    delay = integer(sensor.get("delay", 0), "realism.sensor.delay", DELAY_EXPECTED, low=0)
     actuator = _mapping(spec.get("actuator"), "realism.actuator", ACTUATOR_KEYS)
     lag = _number(actuator.get("lag", 0.0), "realism.actuator.lag")
     rate_limit = _number(actuator.get("rate_limit", math.inf), "realism.actuator.rate_limit", allow_inf=True)
     if not rate_limit > 0:
-        raise RealismError(f"realism.actuator.rate_limit: expected a number > 0 (.inf: none), got {rate_limit!r}")
+        fail("realism.actuator.rate_limit", "a number > 0 (.inf: none)", rate_limit)
     deadband = _number(actuator.get("deadband", 0.0), "realism.actuator.deadband")
     if not deadband < 1.0:
-        raise RealismError(f"realism.actuator.deadband: expected a fraction of the valve's range below 1, "
-                           f"got {deadband!r}")
+        fail("realism.actuator.deadband", DEADBAND_EXPECTED, deadband)
     uncertainty_spec = _mapping(spec.get("uncertainty"), "realism.uncertainty", UNCERTAIN_KEYS)
     nominal = reactor.as_dict() | dict(zip(STATE_KEYS, initial_state)) | dict(profile_values or {})
     for key in PROFILE_KEYS:
         if key in uncertainty_spec and key not in nominal:
-            raise RealismError(f"realism.uncertainty.{key}: needs a step {key.split('.')[0]} profile (its final "
+            raise SettingError(f"realism.uncertainty.{key}: needs a step {key.split('.')[0]} profile (its final "
                                "value is what is drawn)")
     uncertainty = {key: _distribution(uncertainty_spec[key], key, float(nominal[key]))
                    for key in UNCERTAIN_KEYS if key in uncertainty_spec}
@@ -334,7 +318,7 @@ def setting_error(name: str, value) -> str:
     try:
         if name == "delay":
             if isinstance(value, bool) or not isinstance(value, int) or value < 0:
-                return "expected a whole number of samples >= 0"
+                return f"expected {DELAY_EXPECTED}"
         elif name == "rate_limit":
             if not _number(value, name, allow_inf=True) > 0:
                 return "expected a number > 0 (inf: none)"
@@ -342,10 +326,10 @@ def setting_error(name: str, value) -> str:
             _quantization(value, name)
         elif name == "deadband":
             if not _number(value, name) < 1.0:
-                return "expected a fraction of the valve's range below 1"
+                return f"expected {DEADBAND_EXPECTED}"
         else:
             _number(value, name)
-    except RealismError as error:
+    except SettingError as error:
         return str(error).split(": ", 1)[1]
     return ""
 

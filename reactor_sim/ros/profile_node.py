@@ -9,12 +9,13 @@ from rosgraph_msgs.msg import Clock
 
 from reactor_control.loop import interface
 from reactor_sim.plant.profiles import MAX_PAIRS, PAIR_FIELDS, ProfileError, profile_from_spec
+from reactor_sim.sample_grid import sample_of_stamp
 from reactor_sim.ros.diagnostics import Diagnostics
 from reactor_sim.ros.node_runtime import NodeStartError
 from reactor_sim.ros.parameters import ACCEPTED, RCLPY_PARAMETERS, TableNode, declare, rejected
 from reactor_sim.ros.qos import CLOCK_QOS, SAMPLE_QOS
 from reactor_sim.ros.sim_time import feed_sim_time, use_sim_time_by_default, wall_timer
-from reactor_sim.ros.stamps import NANOSECONDS, sample_stamp_ns, sample_time, set_stamp, stamp_ns
+from reactor_sim.ros.stamps import sample_stamp_ns, sample_time, set_stamp, stamp_ns
 
 
 class ProfileNode(TableNode):
@@ -140,8 +141,8 @@ class ProfileNode(TableNode):
             if self.clock_ns != self.published_ns:
                 self.publish(self.clock_ns)
             return
-        k = round(self.clock_ns / (self.h * NANOSECONDS))
-        if sample_stamp_ns(k, self.h) != self.clock_ns:
+        k = sample_of_stamp(self.clock_ns, self.h)
+        if k is None:
             self.publish(self.clock_ns)
             return
         if k < self.clock_k:            # sim time went back: the plant was reset

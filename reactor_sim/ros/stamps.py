@@ -2,13 +2,13 @@
 Sim-time stamps: builtin_interfaces/Time <-> integer nanoseconds, and the stamp t_k = k·h of sample k.
 
 Every sample of the graph is stamped with its sim time t_k = k·h (docs/architecture.md); stamps are
-compared as integer nanoseconds so that a lockstep run pairs samples exactly.
+compared as integer nanoseconds so that a lockstep run pairs samples exactly. The grid's rule (which stamp is
+sample k's) is reactor_sim.sample_grid's.
 """
 from __future__ import annotations
 
 from reactor_control.loop.interface import MAX_LOOKAHEAD
-
-NANOSECONDS = 1_000_000_000
+from reactor_sim.sample_grid import NANOSECONDS, sample_of_stamp, sample_stamp_ns
 
 
 def stamp_ns(stamp) -> int:
@@ -21,15 +21,10 @@ def set_stamp(stamp, ns: int) -> None:
     stamp.sec, stamp.nanosec = divmod(ns, NANOSECONDS)
 
 
-def sample_stamp_ns(k: int, h: float) -> int:
-    """Return the stamp of sample k, t_k = k·h, in nanoseconds."""
-    return round(k * h * NANOSECONDS)
-
-
 def sample_time(ns: int, h: float) -> float:
     """Sim time of a stamp: exactly k·h (the offline grid) when the stamp is sample k's, else ns·1e-9."""
-    k = round(ns / (h * NANOSECONDS))
-    return k * h if sample_stamp_ns(k, h) == ns else ns / NANOSECONDS
+    k = sample_of_stamp(ns, h)
+    return ns / NANOSECONDS if k is None else k * h
 
 
 def in_lookahead_window(stamp: int, current: int, h: float) -> bool:
@@ -40,6 +35,5 @@ def in_lookahead_window(stamp: int, current: int, h: float) -> bool:
     MAX_LOOKAHEAD + 1 samples after it, the farthest a setpoint or disturbance node publishes ahead. So a node holds at
     most MAX_LOOKAHEAD + 2 future samples, whatever stamps arrive.
     """
-    k = round(stamp / (h * NANOSECONDS))
-    return (sample_stamp_ns(k, h) == stamp and current <= stamp
+    return (sample_of_stamp(stamp, h) is not None and current <= stamp
             <= max(current, 0) + sample_stamp_ns(MAX_LOOKAHEAD + 1, h))
