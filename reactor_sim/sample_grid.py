@@ -9,8 +9,6 @@ samples by it).
 """
 from __future__ import annotations
 
-import numpy as np
-
 NANOSECONDS = 1_000_000_000
 #: relative tolerance of "a whole number of samples" (module docstring)
 SAMPLE_TOLERANCE = 1e-9
@@ -33,8 +31,10 @@ def whole_samples(value: float, h: float, name: str) -> int:
     return sample_count(value, h)
 
 
-def sample_times(h: float, duration: float) -> np.ndarray:
-    """Return t_k = k·h for k = 0..round(duration/h)."""
+def sample_times(h: float, duration: float):
+    """Return t_k = k·h for k = 0..round(duration/h), a numpy array (numpy imported here: the stamps need none)."""
+    import numpy as np
+
     return np.arange(sample_count(duration, h) + 1) * h
 
 
