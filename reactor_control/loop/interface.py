@@ -346,8 +346,9 @@ TCLAB = (
               "after an alarm"),
     Parameter("safety_limit", "double", 80.0, "T1 above this (°C) turns both heaters off and raises an alarm",
               low=0.0, above=True, finite=True),
-    Parameter("controller_timeout", "double", 2.0, "s without control_input before fail-safe (real time) or stop "
-              "(lockstep)", low=1e-3, finite=True),
+    Parameter("controller_timeout", "double", 2.0, "s without control_input before fail-safe (real time); "
+              "lockstep: s an input may lack a matched publisher before stop (a slow node is waited for)",
+              low=1e-3, finite=True),
     Parameter("failsafe_u", "double", 0.0, "heater 1 (u) while the controller is silent (0: off)", low=U_MIN,
               high=U_MAX),
     Parameter("retry_interval", "double", 0.2, "lockstep: re-publish the sample after this many s without an "

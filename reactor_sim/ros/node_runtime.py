@@ -8,14 +8,12 @@ import time
 import rclpy
 from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException
-from rclpy.experimental import EventsExecutor
-from rclpy.impl.implementation_singleton import rclpy_implementation
 from rclpy.signals import SignalHandlerOptions
 
 from reactor_sim.ros import start_checks
 from reactor_sim.ros.discovery import localhost_by_default
+from reactor_sim.ros.rclpy_adapter import EventsExecutor, RCLError
 
-RCLError = rclpy_implementation.RCLError
 EXIT_USER_ERROR = 2
 
 

@@ -15,10 +15,10 @@ import math
 import yaml
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult
 from rclpy.exceptions import ParameterNotDeclaredException
-from rclpy.node import Node
 from rclpy.parameter import Parameter
 
 from reactor_sim.ros.node_runtime import NodeStartError
+from reactor_sim.ros.rclpy_adapter import NodeWithParameterHooks, declared_parameter_names, parameter_overrides
 
 ACCEPTED = SetParametersResult(successful=True)
 
@@ -70,7 +70,7 @@ def declare(node, entries) -> None:
     that gave it).
     """
     node.parameter_entries = {entry.name: entry for entry in entries}
-    overrides = node._parameter_overrides  # the -p and --params-file values rclpy applies at declaration
+    overrides = parameter_overrides(node)
     for entry in entries:
         if entry.name in overrides:
             problem = entry.problem(overrides[entry.name].value)
@@ -81,30 +81,21 @@ def declare(node, entries) -> None:
         node.declare_parameter(entry.name, initial, descriptor(entry))
 
 
-class TableNode(Node):
+class TableNode(NodeWithParameterHooks):
     """
     An rclpy Node whose parameters are declared from the interface table (``declare``).
 
-    A run-time change is checked by its entry in rclpy's descriptor check (``Node._apply_descriptor``, which
-    runs before any on-set callback): a value the entry refuses gets the entry's words (the ones it gets at
-    start) instead of rclpy's ('Wrong parameter type ...', 'Parameter kp out of range ...'), and the entry's
-    rule beyond the descriptor (choices, open bounds, finiteness) refuses it there too. Declarations and
-    read-only parameters keep rclpy's check as it is.
+    A run-time change is checked by its entry where rclpy checks the descriptor (before any on-set callback):
+    a value the entry refuses gets the entry's words (the ones it gets at start) instead of rclpy's ('Wrong
+    parameter type ...', 'Parameter kp out of range ...'), and the entry's rule beyond the descriptor
+    (choices, open bounds, finiteness) refuses it there too. Declarations and read-only parameters keep
+    rclpy's check as it is. The hooks are rclpy_adapter.NodeWithParameterHooks'.
     """
 
     parameter_entries: dict = {}
 
-    def _call_pre_set_parameters_callback(self, parameter_list):
-        """
-        Take a double given as the string 'inf' as the number, after the pre-set callbacks.
-
-        rclpy concatenates the pre-set callbacks' lists: one more callback would double the request; the string 'inf' is
-        what `ros2 param load` makes of the node's own dump.
-        """
-        modified = super()._call_pre_set_parameters_callback(parameter_list)
-        return self._numbers_from_words(parameter_list if modified is None else modified)
-
-    def _numbers_from_words(self, parameters: list) -> list:
+    def requested_parameters(self, parameters: list) -> list:
+        """A double given as the string 'inf' (what `ros2 param load` makes of the node's own dump) as the number."""
         result = []
         for parameter in parameters:
             entry = self.parameter_entries.get(parameter.name)
@@ -115,22 +106,39 @@ class TableNode(Node):
             result.append(parameter)
         return result
 
-    def _check_undeclared_parameters(self, parameter_list):
-        """Check as rclpy does, naming the unknown names (rclpy's own message lists none: '... parameter(s): []')."""
-        unknown = [parameter.name for parameter in parameter_list if parameter.name not in self._parameters]
-        if unknown:
-            raise ParameterNotDeclaredException(f"{unknown} (no parameter of node {self.get_name()}; expected one of "
-                                                f"{sorted(self._parameters)})")
-        super()._check_undeclared_parameters(parameter_list)
+    def undeclared_parameters(self, names: list[str]) -> None:
+        """rclpy's refusal, naming the unknown names (rclpy's own message lists none: '... parameter(s): []')."""
+        declared = declared_parameter_names(self)
+        raise ParameterNotDeclaredException(f"{names} (no parameter of node {self.get_name()}; expected one of "
+                                            f"{declared})")
 
-    def _apply_descriptor(self, parameter, descriptor=None, check_read_only=True):
-        result = super()._apply_descriptor(parameter, descriptor, check_read_only)
+    def set_problem(self, parameter) -> str:
+        """The entry's refusal of a set value ('' when it takes it, or the parameter is read-only)."""
         entry = self.parameter_entries.get(parameter.name)
-        if not check_read_only or entry is None or entry.read_only:
-            return result
+        if entry is None or entry.read_only:
+            return ""
         value = list(parameter.value) if parameter.type_.name.endswith("_ARRAY") else parameter.value
-        problem = entry.problem(value)
-        return SetParametersResult(successful=False, reason=problem) if problem else result
+        return entry.problem(value) or ""
+
+
+def live_changes(parameters, live: dict, problem=None) -> tuple[dict, SetParametersResult | None]:
+    """
+    The changes a set request makes to a node's live settings ``live`` (rclpy's own parameters passed over).
+
+    Returns (changes, None), or ({}, the refusal) for a parameter that is not live or that ``problem(name,
+    value)`` refuses (its words, '' taking it).
+    """
+    changes = {}
+    for parameter in parameters:
+        if parameter.name in RCLPY_PARAMETERS:
+            continue
+        if parameter.name not in live:
+            return {}, rejected(parameter.name, parameter.value, "cannot be changed while the node runs")
+        why = problem(parameter.name, parameter.value) if problem else ""
+        if why:
+            return {}, rejected(parameter.name, parameter.value, why)
+        changes[parameter.name] = parameter.value
+    return changes, None
 
 
 def rejected(name: str, value, why: str) -> SetParametersResult:

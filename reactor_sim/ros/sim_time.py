@@ -4,6 +4,7 @@ from __future__ import annotations
 from rclpy.clock import Clock, ClockType
 from rclpy.parameter import Parameter
 
+from reactor_sim.ros.rclpy_adapter import feed_time_source, guard_time_source, parameter_overrides
 from reactor_sim.ros.stamps import NANOSECONDS
 
 
@@ -31,20 +32,9 @@ def use_sim_time_by_default(node, clock_in_hand: bool = False) -> None:
     second time: in lockstep that is one delivery (a message taken, ~half a ping-pong round trip of CPU) less
     per sample and node.
     """
-    source = node._time_source
-    if clock_in_hand:
-        source._subscribe_to_clock_topic = lambda: None
-    take = source.clock_callback
-
-    def clock_callback(msg) -> None:
-        if msg.clock.sec >= 0 and msg.clock.nanosec < NANOSECONDS:
-            take(msg)
-
-    source.clock_callback = clock_callback
-    if source.ros_time_is_active:          # subscribed at start (use_sim_time given): again, guarded
-        source.ros_time_is_active = False
-        source.ros_time_is_active = True
-    if "use_sim_time" not in node._parameter_overrides:
+    guard_time_source(node, lambda msg: msg.clock.sec >= 0 and msg.clock.nanosec < NANOSECONDS,
+                      subscribe=not clock_in_hand)
+    if "use_sim_time" not in parameter_overrides(node):
         node.set_parameters([Parameter("use_sim_time", value=True)])
 
 
@@ -54,4 +44,4 @@ def feed_sim_time(node, msg) -> None:
 
     As use_sim_time_by_default and clock_in_hand need.
     """
-    node._time_source.clock_callback(msg)
+    feed_time_source(node, msg)

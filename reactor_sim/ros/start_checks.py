@@ -14,6 +14,8 @@ from pathlib import Path
 
 import yaml
 
+from reactor_sim.ros.rclpy_adapter import declared_parameter_names
+
 
 class ParamsFileLoader(yaml.SafeLoader):
     """
@@ -143,7 +145,7 @@ def unknown_parameter_error(node, args) -> str | None:
 
     rclpy would ignore it silently.
     """
-    declared = sorted(node._parameters)
+    declared = declared_parameter_names(node)
     for name, (path, _) in file_parameters(args, node.get_name(), node.get_fully_qualified_name()).items():
         if not node.has_parameter(name):
             return f"{path}: {name}: unknown parameter of node {node.get_name()}; expected one of {declared}"
