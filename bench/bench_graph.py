@@ -36,7 +36,8 @@ DEFAULT_DOMAIN_ID = 29
 
 def executor_class(name: str):
     from rclpy.executors import SingleThreadedExecutor
-    from rclpy.experimental import EventsExecutor
+
+    from reactor_sim.ros.rclpy_adapter import EventsExecutor
 
     return {"single_threaded": SingleThreadedExecutor, "events": EventsExecutor}[name]
 

@@ -255,8 +255,9 @@ class Graph:
         tear_down).
         """
         import rclpy
-        from rclpy.experimental import EventsExecutor
         from rclpy.signals import SignalHandlerOptions
+
+        from reactor_sim.ros.rclpy_adapter import EventsExecutor
 
         localhost_by_default()
         self.discovery.apply(os.environ, super_client=True)
