@@ -8,8 +8,8 @@ one fails there, by name, rather than deep inside a node. What each use relies o
 
 - ``RCLError``: ``rclpy.impl.implementation_singleton.rclpy_implementation.RCLError``, the exception rclpy.init
   raises for a broken params file (and a publisher for a failed wait); rclpy exports it nowhere public.
-- ``EventsExecutor``: ``rclpy.experimental.EventsExecutor`` (experimental API), an executor with ``add_node``,
-  ``spin_once(timeout_sec=...)`` and ``shutdown``.
+- ``EventsExecutor``: ``rclpy.experimental.EventsExecutor(*, context=None)`` (experimental API), a factory of
+  the C++ events executor, an rclpy Executor (``add_node``, ``spin_once(timeout_sec=...)``, ``shutdown``).
 - ``parameter_overrides``: ``Node._parameter_overrides``, the dict name -> Parameter of the ``-p`` and
   ``--params-file`` values rclpy applies at declaration, filled in Node.__init__ before any declaration.
 - ``declared_parameter_names``: ``Node._parameters``, the dict name -> Parameter of the declared parameters.
