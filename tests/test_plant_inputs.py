@@ -1,6 +1,4 @@
-"""
-The check of a plant's one-value inputs (reactor_sim.plant.inputs), as the plant and tclab nodes take it.
-"""
+"""The check of a plant's one-value inputs (reactor_sim.plant.inputs), as the plant and tclab nodes take it."""
 from __future__ import annotations
 
 import math

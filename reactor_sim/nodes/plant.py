@@ -76,8 +76,10 @@ def instrument_setting_error(name: str, value) -> str:
 
 class PlantNode(TableNode):
     """
-    The plant: its start checks, model and instruments; its parts are ros.lockstep (the samples and the
-    lockstep protocol), ros.failsafe (real time), ros.safety (alarm, single plant) and plant.inputs.
+    The plant: its start checks, model and instruments, and its services.
+
+    Its parts are ros.lockstep (the samples and the lockstep protocol), ros.failsafe (real time), ros.safety
+    (alarm, single plant) and plant.inputs.
     """
 
     NODE_NAME = "plant"
@@ -148,8 +150,10 @@ class PlantNode(TableNode):
 
     def restart_state(self) -> None:
         """
-        The state at t = 0: initial_state, the sensor's noise stream and delay line and the valve as at start,
-        no input yet, no alarm, nothing published.
+        The state at t = 0.
+
+        initial_state, the sensor's noise stream and delay line and the valve as at start, no input yet, no
+        alarm, nothing published.
         """
         value = self._value
         self.x = self.initial_state
@@ -205,8 +209,9 @@ class PlantNode(TableNode):
 
     def on_set_parameters(self, parameters) -> SetParametersResult:
         """
-        A change of a live setting, checked by its table entry (and a sensor/actuator one by the realism rule),
-        applied from the next sample on.
+        A change of a live setting, applied from the next sample on.
+
+        Its table entry checked it, and the realism rule checks a sensor or valve setting.
         """
         changes, refusal = live_changes(parameters, self.settings, instrument_setting_error)
         if refusal:
@@ -249,8 +254,10 @@ class PlantNode(TableNode):
 
     def publish_sample(self) -> None:
         """
-        Protocol step 1: temperature stamped t_k (what the controller waits for), /clock = t_k when the sample
-        carries a tick, with the true temperatures up to it, concentrations.
+        Protocol step 1: sample k published.
+
+        temperature stamped t_k (what the controller waits for), /clock = t_k when the sample carries a tick,
+        with the true temperatures up to it, concentrations.
         """
         stamp, tick = self.samples.begin_sample()
         header = self.temperature_msg.header
@@ -289,8 +296,10 @@ class PlantNode(TableNode):
 
     def on_control_input(self, msg: JointState) -> None:
         """
-        A control_input checked (plant.inputs): a misnamed one is ignored, a non-finite one holds u (and
-        is no sign of life in real time), one outside [U_MIN, U_MAX] is clamped.
+        A control_input checked (plant.inputs), then taken.
+
+        A misnamed one is ignored, a non-finite one holds u (and is no sign of life in real time), one outside
+        [U_MIN, U_MAX] is clamped.
         """
         verdict = check_input("control_input", "u", msg.name, msg.position, (U_MIN, U_MAX))
         u = verdict.value

@@ -97,8 +97,12 @@ class TCLabNode(TableNode):
         return ACCEPTED
 
     def start(self) -> None:
-        """Lockstep: publish the current sample (or step if it was answered while paused); real time: the
-        sampling timer."""
+        """
+        Begin (or resume) sampling.
+
+        Lockstep: publish the current sample (or step if it was answered while paused); real time: the
+        sampling timer.
+        """
         self.failsafe.start()
         if self.samples.enabled:
             self.samples.start()
@@ -116,8 +120,11 @@ class TCLabNode(TableNode):
         self.samples.publish_clock(stamp, tick)
 
     def joint_value(self, msg: JointState, name: str, topic: str) -> float | None:
-        """The one finite value of a JointState named [name] (or unnamed), clamped into [0, 1]; None (counted,
-        warned) otherwise."""
+        """
+        The one finite value of a JointState named [name] (or unnamed), clamped into [0, 1].
+
+        None (counted, warned) for a refused one.
+        """
         verdict = check_input(topic, name, msg.name, msg.position, (U_MIN, U_MAX))
         if verdict.kind:
             self.diagnostics.count(verdict.counter(topic))

@@ -43,8 +43,11 @@ class RealTimeFailSafe:
             self.diagnostics.report(Diagnostics.OK, "control_input is back")
 
     def u(self, latest: float | None) -> float:
-        """The u of this tick: the latest control_input, or failsafe_u while the controller is silent (or has
-        not spoken yet)."""
+        """
+        The u of this tick.
+
+        The latest control_input, or failsafe_u while the controller is silent (or has not spoken yet).
+        """
         timeout = self.settings["controller_timeout"]
         if time.monotonic() - self.heard_at > timeout and not self.engaged:
             self.engaged = True

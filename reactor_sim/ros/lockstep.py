@@ -82,8 +82,12 @@ class Lockstep:
         return math.inf if math.isinf(end) else sample_count(end, self.h)
 
     def start(self) -> None:
-        """Lockstep: publish sample 0, or step if the current sample was answered while paused (the watchdog
-        re-publishes it otherwise)."""
+        """
+        Lockstep: begin or resume.
+
+        Publish sample 0, or step if the current sample was answered while paused (the watchdog re-publishes
+        it otherwise).
+        """
         self.sample_since = time.monotonic()
         if self.published_at:
             self.try_step()
@@ -115,8 +119,11 @@ class Lockstep:
         return first
 
     def take_u(self, u: float, stamp: int) -> None:
-        """A control_input taken (checked by the node), stamped ``stamp``; lockstep: step if it completes the
-        sample."""
+        """
+        A control_input taken (checked by the node), stamped ``stamp``.
+
+        Lockstep: step if it completes the sample.
+        """
         self.u = u
         self.u_stamp = stamp
         if self.k >= self.last_k and stamp == self.stamp:
@@ -125,8 +132,12 @@ class Lockstep:
             self.try_step()
 
     def take_d(self, d: float, stamp: int) -> None:
-        """A disturbance taken (checked by the node), stamped ``stamp``; lockstep: held for its sample when in
-        the look-ahead window (counted as ignored when after it), step if it completes the sample."""
+        """
+        A disturbance taken (checked by the node), stamped ``stamp``.
+
+        Lockstep: held for its sample when in the look-ahead window (counted as ignored when after it), step
+        if it completes the sample.
+        """
         self.d = d
         if not self.enabled:
             return
@@ -138,8 +149,11 @@ class Lockstep:
             self.try_step()
 
     def try_step(self) -> None:
-        """Protocol step 4: step once both inputs of the current sample are here (running, no alarm, before
-        end_time)."""
+        """
+        Protocol step 4: step once both inputs of the current sample are here.
+
+        Only while running, with no alarm, before end_time.
+        """
         if (self.u_stamp == self.stamp and self.stamp in self.disturbances and self.settings["running"]
                 and not self.alarm.raised and self.k < self.last_k):
             self.u_stamp = -1

@@ -107,7 +107,7 @@ class TableNode(NodeWithParameterHooks):
         return result
 
     def undeclared_parameters(self, names: list[str]) -> None:
-        """rclpy's refusal, naming the unknown names (rclpy's own message lists none: '... parameter(s): []')."""
+        """Refuse as rclpy does, naming the unknown names (rclpy's own message lists none: '... parameter(s): []')."""
         declared = declared_parameter_names(self)
         raise ParameterNotDeclaredException(f"{names} (no parameter of node {self.get_name()}; expected one of "
                                             f"{declared})")

@@ -62,14 +62,14 @@ class NodeWithParameterHooks(Node):
     """
 
     def requested_parameters(self, parameters: list[Parameter]) -> list[Parameter]:
-        """The parameters of a set request, after the pre-set callbacks."""
+        """Hook: the parameters of a set request, after the pre-set callbacks (as they are by default)."""
         return parameters
 
     def undeclared_parameters(self, names: list[str]) -> None:
-        """Names of a set request no parameter is declared for (called only when there are some)."""
+        """Hook: the names of a set request no parameter is declared for (only when there are some); may raise."""
 
     def set_problem(self, parameter: Parameter) -> str:
-        """Why a set of ``parameter`` is refused ('': rclpy's descriptor check answers)."""
+        """Hook: why a set of ``parameter`` is refused ('': rclpy's descriptor check answers)."""
         return ""
 
     def _call_pre_set_parameters_callback(self, parameter_list):
@@ -92,7 +92,7 @@ class NodeWithParameterHooks(Node):
 
 def guard_time_source(node: Node, accept: Callable[[object], bool], subscribe: bool) -> None:
     """
-    Ticks of /clock reach ``node``'s clocks only when ``accept(msg)``.
+    Let a /clock tick reach ``node``'s clocks only when ``accept(msg)``.
 
     ``subscribe`` False: the time source never subscribes /clock itself (the node hands it every tick with
     ``feed_time_source``). A time source that subscribed at start (use_sim_time given) subscribes again,
