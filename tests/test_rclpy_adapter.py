@@ -18,7 +18,7 @@ DOMAIN_ID = 90
 
 @contextlib.contextmanager
 def node_in_context(*args: str, name: str = "adapter_probe", node_class=None):
-    """A node of ``node_class`` (default rclpy's Node) in a context of its own, started with ``args``."""
+    """Make a node of ``node_class`` (default rclpy's Node) in a context of its own, started with ``args``."""
     import rclpy
     from rclpy.node import Node
 
@@ -87,7 +87,7 @@ def test_declared_parameter_names_are_rclpys_own_and_the_declared_ones_sorted():
 
 
 def hooked_probe_class():
-    """A NodeWithParameterHooks that doubles every requested double, refuses negatives and names unknowns."""
+    """Return a NodeWithParameterHooks class: it doubles every requested double, refuses negatives, names unknowns."""
     from rclpy.parameter import Parameter
 
     from reactor_sim.ros.rclpy_adapter import NodeWithParameterHooks

@@ -70,7 +70,7 @@ INSTRUMENT_SETTINGS = ("noise_std", "quantization", "lag", "rate_limit", "deadba
 
 
 def instrument_setting_error(name: str, value) -> str:
-    """The realism rule's refusal of a sensor or valve setting ('' for any other setting)."""
+    """Return the realism rule's refusal of a sensor or valve setting ('' for any other setting)."""
     return setting_error(name, value) if name in INSTRUMENT_SETTINGS else ""
 
 
@@ -145,12 +145,12 @@ class PlantNode(TableNode):
 
     @property
     def disturbances(self) -> dict[int, float]:
-        """The lockstep disturbances held by stamp."""
+        """Return the lockstep disturbances held by stamp."""
         return self.samples.disturbances
 
     def restart_state(self) -> None:
         """
-        The state at t = 0.
+        Go back to the state at t = 0.
 
         initial_state, the sensor's noise stream and delay line and the valve as at start, no input yet, no
         alarm, nothing published.
@@ -209,7 +209,7 @@ class PlantNode(TableNode):
 
     def on_set_parameters(self, parameters) -> SetParametersResult:
         """
-        A change of a live setting, applied from the next sample on.
+        Apply a change of a live setting from the next sample on.
 
         Its table entry checked it, and the realism rule checks a sensor or valve setting.
         """
@@ -276,7 +276,7 @@ class PlantNode(TableNode):
 
     def publish_true_temperatures(self) -> None:
         """
-        The true temperatures held since the last /clock tick, each stamped with its sample.
+        Send the true temperatures held since the last /clock tick, each stamped with its sample.
 
         true_temperature is an observer's topic (the runner's monitor, a bag): sent with the tick (in real
         time: every sample), its reader wakes once per tick rather than once per sample of the CPU-bound
@@ -290,13 +290,13 @@ class PlantNode(TableNode):
         self.true_temperatures.clear()
 
     def warn(self, verdict, topic: str, text: str) -> None:
-        """A refused or clamped input: counted on diagnostics and warned about (throttled)."""
+        """Count a refused or clamped input on diagnostics and warn about it (throttled)."""
         self.diagnostics.count(verdict.counter(topic))
         self.get_logger().warn(text, throttle_duration_sec=WARN_THROTTLE_S)
 
     def on_control_input(self, msg: JointState) -> None:
         """
-        A control_input checked (plant.inputs), then taken.
+        Check a control_input (plant.inputs), then take it.
 
         A misnamed one is ignored, a non-finite one holds u (and is no sign of life in real time), one outside
         [U_MIN, U_MAX] is clamped.
@@ -316,7 +316,7 @@ class PlantNode(TableNode):
         self.samples.take_u(u, stamp_ns(msg.header.stamp))
 
     def on_disturbance(self, msg: JointState) -> None:
-        """A disturbance checked (plant.inputs): a misnamed one is ignored, a non-finite one holds d."""
+        """Check a disturbance (plant.inputs), then take it: a misnamed one is ignored, a non-finite one holds d."""
         verdict = check_input("disturbance", "d", msg.name, msg.position)
         d = verdict.value
         if verdict.kind == NON_FINITE:
@@ -328,7 +328,7 @@ class PlantNode(TableNode):
         self.samples.take_d(d, stamp_ns(msg.header.stamp))
 
     def sensor_reading(self) -> float:
-        """The sensor's reading of the current true temperature (draws the sample's noise: once per sample)."""
+        """Read the current true temperature as the sensor does (draws the sample's noise: once per sample)."""
         z = float(self.noise.standard_normal(1)[0])
         return reading_lane(float(self.x[2]), z, self.settings["noise_std"], self.settings["quantization"])
 
@@ -360,7 +360,7 @@ class PlantNode(TableNode):
             self.report_finished()
 
     def report_finished(self) -> None:
-        """The last sample (end_time) is out: say so once (the plant stays up; `~/reset` runs it again)."""
+        """Say once that the last sample (end_time) is out (the plant stays up; `~/reset` runs it again)."""
         if not self.finished:
             self.finished = True
             message = f"end_time {self.settings['end_time']:g} s reached: integration finished"
@@ -377,7 +377,7 @@ class PlantNode(TableNode):
         self.advance(self.failsafe.u(samples.u), samples.d)
 
     def on_watchdog(self) -> None:
-        """What a paused or stopped loop holds of true_temperature, then the lockstep watchdog."""
+        """Send what a paused or stopped loop holds of true_temperature, then run the lockstep watchdog."""
         self.publish_true_temperatures()
         self.samples.watch()
 

@@ -83,7 +83,7 @@ class TCLabNode(TableNode):
             self.start()
 
     def on_set_parameters(self, parameters):
-        """A change of a live setting (its table entry checked it); running := false turns the heaters off."""
+        """Apply a change of a live setting (its table entry checked it); running := false turns the heaters off."""
         changes, refusal = live_changes(parameters, self.settings)
         if refusal:
             return refusal
@@ -121,7 +121,7 @@ class TCLabNode(TableNode):
 
     def joint_value(self, msg: JointState, name: str, topic: str) -> float | None:
         """
-        The one finite value of a JointState named [name] (or unnamed), clamped into [0, 1].
+        Return the one finite value of a JointState named [name] (or unnamed), clamped into [0, 1].
 
         None (counted, warned) for a refused one.
         """

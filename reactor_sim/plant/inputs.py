@@ -28,7 +28,7 @@ class InputVerdict:
     problem: str = ""
 
     def counter(self, topic: str) -> str:
-        """The diagnostics counter of a refused or clamped input of ``topic`` ('' for one taken as sent)."""
+        """Return the diagnostics counter of a refused or clamped input of ``topic`` ('' for one taken as sent)."""
         if self.kind == CLAMPED:
             return f"clamped_{topic}"
         return f"rejected_{topic}_{self.kind}" if self.kind else ""
@@ -37,7 +37,7 @@ class InputVerdict:
 def check_input(topic: str, name: str, names: Sequence[str], positions: Sequence[float],
                 bounds: tuple[float, float] | None = None) -> InputVerdict:
     """
-    The verdict on one input of ``topic`` meant to be named [``name``].
+    Return the verdict on one input of ``topic`` meant to be named [``name``].
 
     Refused: a JointState named otherwise (an unnamed one is taken as it is), or one whose positions are not
     one finite value. Outside ``bounds`` (low, high): clamped into them.

@@ -31,11 +31,11 @@ class RealTimeFailSafe:
         self.start()
 
     def start(self) -> None:
-        """The controller's silence counts from now (the loop starts or resumes)."""
+        """Count the controller's silence from now (the loop starts or resumes)."""
         self.heard_at = time.monotonic()
 
     def heard(self) -> None:
-        """A control_input was taken: the controller lives; an engaged fail-safe ends."""
+        """Take a control_input as the controller's sign of life: an engaged fail-safe ends."""
         self.heard_at = time.monotonic()
         if self.engaged:
             self.engaged = False
@@ -44,7 +44,7 @@ class RealTimeFailSafe:
 
     def u(self, latest: float | None) -> float:
         """
-        The u of this tick.
+        Return the u of this tick.
 
         The latest control_input, or failsafe_u while the controller is silent (or has not spoken yet).
         """

@@ -77,7 +77,7 @@ class Lockstep:
 
     @property
     def last_k(self) -> float:
-        """The index of the sample at end_time (inf: none)."""
+        """Return the index of the sample at end_time (inf: none)."""
         end = self.settings["end_time"]
         return math.inf if math.isinf(end) else sample_count(end, self.h)
 
@@ -95,7 +95,7 @@ class Lockstep:
             self.publish_sample()
 
     def begin_sample(self) -> tuple[int, bool]:
-        """The stamp t_k of the sample about to be published, and whether it carries a /clock tick."""
+        """Return the stamp t_k of the sample about to be published, and whether it carries a /clock tick."""
         stamp = sample_stamp_ns(self.k, self.h)
         republished = stamp == self.stamp
         if not republished:
@@ -113,14 +113,14 @@ class Lockstep:
         self.published_at = time.monotonic()
 
     def next_sample(self) -> bool:
-        """The node stepped to sample k+1; True for its first step."""
+        """Count the node's step to sample k+1; True for its first step."""
         self.k += 1
         first, self.stepped = not self.stepped, True
         return first
 
     def take_u(self, u: float, stamp: int) -> None:
         """
-        A control_input taken (checked by the node), stamped ``stamp``.
+        Take a control_input (checked by the node), stamped ``stamp``.
 
         Lockstep: step if it completes the sample.
         """
@@ -133,7 +133,7 @@ class Lockstep:
 
     def take_d(self, d: float, stamp: int) -> None:
         """
-        A disturbance taken (checked by the node), stamped ``stamp``.
+        Take a disturbance (checked by the node), stamped ``stamp``.
 
         Lockstep: held for its sample when in the look-ahead window (counted as ignored when after it), step
         if it completes the sample.
@@ -165,7 +165,7 @@ class Lockstep:
 
     def watch(self) -> None:
         """
-        The watchdog: re-publish an unanswered sample; stop with an error only when an input's node is gone.
+        Watch the current sample: re-publish it unanswered; stop with an error only when an input's node is gone.
 
         A sample unanswered for controller_timeout is a stall; it ends the experiment only when the missing
         input has had no matched publisher for controller_timeout (its node exited, or left the graph when its
@@ -192,16 +192,16 @@ class Lockstep:
             self.node.exit_code = EXIT_INPUT_GONE
             return
         if waited > timeout and self.diagnostics.level == Diagnostics.OK:
-            self.diagnostics.report(Diagnostics.WARN, f"waiting for {' and '.join(missing)} of sample t = "
-                                                      f"{self.k * self.h:g} s" + (
-                f" for {waited:.3g} s: its publisher is matched (a slow node, not a gone one)" if self.stepped
-                else ""))
+            slow = (f" for {waited:.3g} s: its publisher is matched (a slow node, not a gone one)" if self.stepped
+                    else "")
+            self.diagnostics.report(Diagnostics.WARN,
+                                    f"waiting for {' and '.join(missing)} of sample t = {self.k * self.h:g} s{slow}")
         if now - self.published_at > self.settings["retry_interval"]:
             self.diagnostics.count("republished_samples")
             self.publish_sample()
 
     def gone_inputs(self, missing: list[str], now: float) -> list[str]:
-        """The missing inputs whose subscription has had no matched publisher for controller_timeout."""
+        """Return the missing inputs whose subscription has had no matched publisher for controller_timeout."""
         gone = []
         for name in missing:
             if self.inputs[name].get_publisher_count():

@@ -95,7 +95,7 @@ class TableNode(NodeWithParameterHooks):
     parameter_entries: dict = {}
 
     def requested_parameters(self, parameters: list) -> list:
-        """A double given as the string 'inf' (what `ros2 param load` makes of the node's own dump) as the number."""
+        """Read a double given as the string 'inf' (what `ros2 param load` makes of a dump) as the number."""
         result = []
         for parameter in parameters:
             entry = self.parameter_entries.get(parameter.name)
@@ -113,7 +113,7 @@ class TableNode(NodeWithParameterHooks):
                                             f"{declared})")
 
     def set_problem(self, parameter) -> str:
-        """The entry's refusal of a set value ('' when it takes it, or the parameter is read-only)."""
+        """Return the entry's refusal of a set value ('' when it takes it, or the parameter is read-only)."""
         entry = self.parameter_entries.get(parameter.name)
         if entry is None or entry.read_only:
             return ""
@@ -123,7 +123,7 @@ class TableNode(NodeWithParameterHooks):
 
 def live_changes(parameters, live: dict, problem=None) -> tuple[dict, SetParametersResult | None]:
     """
-    The changes a set request makes to a node's live settings ``live`` (rclpy's own parameters passed over).
+    Return the changes a set request makes to a node's live settings ``live`` (rclpy's own parameters passed over).
 
     Returns (changes, None), or ({}, the refusal) for a parameter that is not live or that ``problem(name,
     value)`` refuses (its words, '' taking it).

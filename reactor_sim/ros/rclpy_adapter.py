@@ -41,12 +41,12 @@ RCLError = rclpy_implementation.RCLError
 
 
 def parameter_overrides(node: Node) -> dict[str, Parameter]:
-    """The ``-p`` and ``--params-file`` values rclpy applies to ``node``'s parameters at declaration."""
+    """Return the ``-p`` and ``--params-file`` values rclpy applies to ``node``'s parameters at declaration."""
     return node._parameter_overrides
 
 
 def declared_parameter_names(node: Node) -> list[str]:
-    """The names of ``node``'s declared parameters, sorted."""
+    """Return the names of ``node``'s declared parameters, sorted."""
     return sorted(node._parameters)
 
 
@@ -62,14 +62,14 @@ class NodeWithParameterHooks(Node):
     """
 
     def requested_parameters(self, parameters: list[Parameter]) -> list[Parameter]:
-        """Hook: the parameters of a set request, after the pre-set callbacks (as they are by default)."""
+        """Rewrite the parameters of a set request, after the pre-set callbacks (kept as they are by default)."""
         return parameters
 
     def undeclared_parameters(self, names: list[str]) -> None:
-        """Hook: the names of a set request no parameter is declared for (only when there are some); may raise."""
+        """Refuse names of a set request no parameter is declared for by raising (called only when there are some)."""
 
     def set_problem(self, parameter: Parameter) -> str:
-        """Hook: why a set of ``parameter`` is refused ('': rclpy's descriptor check answers)."""
+        """Return why a set of ``parameter`` is refused ('': rclpy's descriptor check answers)."""
         return ""
 
     def _call_pre_set_parameters_callback(self, parameter_list):
@@ -114,5 +114,5 @@ def guard_time_source(node: Node, accept: Callable[[object], bool], subscribe: b
 
 
 def feed_time_source(node: Node, msg) -> None:
-    """A /clock tick to ``node``'s clocks (through the guard of ``guard_time_source``)."""
+    """Hand a /clock tick to ``node``'s clocks (through the guard of ``guard_time_source``)."""
     node._time_source.clock_callback(msg)
