@@ -132,7 +132,7 @@ class PlantNode(TableNode):
         self.add_on_set_parameters_callback(self.on_set_parameters)
         self.step_timer = None
         self.watchdog = wall_timer(self, min(0.05, self.settings["retry_interval"]), self.on_watchdog)
-        SinglePlantCheck(self, self.alarm, self.temperature_pub, self.samples.clock_pub)
+        self.single_plant = SinglePlantCheck(self, self.alarm, self.temperature_pub, self.samples.clock_pub)
         self.create_service(Trigger, "~/start", self.on_start)
         self.create_service(Trigger, "~/stop", self.on_stop)
         self.create_service(Trigger, "~/reset", self.on_reset)
