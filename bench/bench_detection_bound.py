@@ -26,10 +26,10 @@ The figures per d and F:
 Assumptions, all in the controller's favour: the onset is unknown but the baseline (50 °C) and σ known; false
 alarms come at a steady rate (median count ≈ mean); F = 5 is the whole budget (the response itself needs one
 reversal, shut then reopen, so the bar leaves at most 4.5); a move down below 0.001 per sample before the alarm
-(≤ 0.006 in 6 samples) is neglected; the delay does not depend on the plant (μ_k of the plants differ by < 0.4 % up to k = 8);
-a false alarm is undone with a significant move (one that creeps back below 0.001 per sample costs no reversal, but
-keeps the valve shut for ≥ u_s/0.001 samples: the dip's IAE is printed, against the thesis' whole-run IAE); the peak
-is measured until T is back at 50 °C.
+(≤ 0.006 in 6 samples) is neglected; the delay does not depend on the plant (the plants' μ_k differ by < 0.4 % up
+to k = 8); a false alarm is undone with a significant move (one that creeps back below 0.001 per sample costs no
+reversal, but keeps the valve shut for ≥ u_s/0.001 samples: the dip's IAE is printed, against the thesis'
+whole-run IAE); the peak is measured until T is back at 50 °C.
 """
 from __future__ import annotations
 
