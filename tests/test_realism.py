@@ -17,6 +17,7 @@ from conftest import CONFIG, ROOT
 from reactor_control.laws.controllers import Controller, Gains
 from reactor_control.loop import montecarlo
 from reactor_control.loop.experiment import ExperimentError, experiment_from_dict, load_experiment
+from reactor_control.loop.protocol import START_OUTPUT, start_rows
 from reactor_sim.plant.instruments import (DelayLine, plant_step_lane, positioner_lane, reading_lane,
                                            valve_position_lane)
 from reactor_sim.plant.model import ReactorParameters, derivatives_lane, rk4_step, steady_input
@@ -483,3 +484,51 @@ def test_gap_path_by_hand():
     off = Controller("pid", Gains(kp=0.5, gap=0.1), 0.05)                # no gap gains: the path is off
     off.reset(50.0, 50.0)
     assert off.update(50.0, 50.6).proportional == 0.5 * (50.0 - 50.6)
+
+
+def test_trip_by_hand():
+    """
+    The trip shuts the valve from the first sample its filtered reading is more than b above ys until the first it is
+    less than c above, the integral lowered by Kt·h a sample meanwhile; otherwise the law's own output.
+    """
+    gains = Gains(kp=0.5, ki=0.1, trip=0.1, trip_filter=0.1, trip_ki=2.0, trip_exit=0.02)
+    controller, plain = Controller("pid", gains, 0.05), Controller("pid", Gains(kp=0.5, ki=0.1), 0.05)
+    controller.track(0.4, 50.0, 50.0)
+    plain.track(0.4, 50.0, 50.0)
+    trip_y, held, lowered = 50.0, False, 0.0
+    for y, tripped in ((50.05, False), (50.6, True), (50.1, True), (49.9, True), (49.9, True), (49.9, False)):
+        trip_y = (0.1 * trip_y + 0.05 * y) / 0.15
+        held = trip_y - 50.0 > 0.1 if not held else trip_y - 50.0 >= 0.02
+        assert held == tripped                                          # the rule, by hand, on these readings
+        out, law = controller.update(50.0, y), plain.update(50.0, y)
+        lowered += 2.0 * 0.05 if tripped else 0.0
+        assert out.integral == pytest.approx(law.integral - lowered, rel=1e-12)
+        assert out.u == (0.0 if tripped else pytest.approx(min(max(law.u_raw - lowered, 0.0), 1.0), rel=1e-12))
+
+
+@pytest.mark.parametrize("off", [Gains(trip=0.0, trip_filter=0.3, trip_ki=0.5, trip_exit=0.05), Gains(trip=1e6)])
+def test_a_trip_that_is_off_or_never_fires_leaves_the_law_bit_for_bit(off):
+    """The shipped robust gains on noisy plants (disturbance test): the trip off (b = 0, its other settings whatever)
+    or never reached gives the trajectories of the law without it, bit for bit."""
+    experiment = load_experiment(CONFIG / "realistic_tdof_npid_disturbance.yaml")
+    base = Gains(kp=0.18, ki=0.0086, kd=1.3, alpha=0.82, beta=0.001, n=0.49, sigma=8.95, tf=7.96, gap=0.05,
+                 gap_filter=0.3, gap_ki=0.027)
+    without = montecarlo.simulate_scenarios(experiment, base, "tdof_npid", np.arange(4))
+    changed = {name: getattr(off, name) for name in ("trip", "trip_filter", "trip_ki", "trip_exit")}
+    with_trip = montecarlo.simulate_scenarios(experiment, replace(base, **changed), "tdof_npid", np.arange(4))
+    assert np.array_equal(without.u, with_trip.u) and np.array_equal(without.x, with_trip.x)
+
+
+def test_a_tripping_loop_offline_is_the_controller_object_bit_for_bit():
+    """The closed loop over lanes and the Controller (what the node runs) step the trip alike: u, and the valve shut
+    while it holds (it trips at the disturbance step)."""
+    experiment = load_experiment(CONFIG / "realistic_tdof_npid_disturbance.yaml")
+    gains = Gains(kp=0.18, ki=0.0086, kd=0.8, alpha=0.82, n=0.49, sigma=8.95, tf=9.0, trip=0.09, trip_filter=0.06,
+                  trip_ki=0.05, trip_exit=0.05)
+    lane = montecarlo.simulate_scenarios(experiment, gains, "tdof_npid", np.arange(1))
+    plants = scenario_draws(experiment.realism, experiment.reactor, experiment.initial_state, [0])
+    controller = Controller("tdof_npid", gains, experiment.h)
+    controller.track(float(start_rows(experiment, plants.plant)[0, START_OUTPUT]), 50.0, lane.y_measured[0, 0])
+    replayed = np.array([controller.update(50.0, y).u for y in lane.y_measured[0]])
+    assert np.array_equal(replayed, lane.u[0])
+    assert np.count_nonzero(lane.u[0, :40] == 0.0) >= 5                  # tripped at the step: shut for samples

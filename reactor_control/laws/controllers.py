@@ -31,6 +31,17 @@ error beyond the gap meets its gains at once (the heavily filtered main path alo
 gap integral gathered stays when the error is back inside. The PSO tunes g, Tg, Kg, Kgi with the gains
 (reactor_control.tuning.robust): the measurement filter and the gap path are how a noisy sensor is met.
 
+An optional trip (a high-temperature override; off while ``trip`` = 0) watches the reading through a light filter
+of its own (time constant Tt = ``trip_filter``, y_t,k = (Tt·y_t,k−1 + h·y_k)/(Tt + h)) and shuts the valve:
+
+    tripped from the first sample with y_t − ys > b (b = ``trip``) until the first with y_t − ys < c (``trip_exit``)
+    while tripped: u_k = U_MIN and I_k −= Kt·h (Kt = ``trip_ki``)
+
+so a disturbance that heats the reactor meets the valve shut within samples (bench/bench_detection_bound.py: the
+peak is set by how soon the valve is shut, and a level through a light filter detects the step about as soon as the
+ramp's likelihood ratio does), one closing and one reopening instead of noise passed through a gain; the integral
+learns the disturbance while the trip holds.
+
 PID is the law with k(e) = 1 and α = β = 0; NPID adds the Gaussian integral gain; TDOF-NPID adds the
 setpoint weights α (proportional) and β (derivative). σ = inf makes k(e) = 1.
 
@@ -55,13 +66,17 @@ from reactor_sim.plant.plant_constants import U_MAX, U_MIN
 #: LAW_FILTER_TIME is Tf (1/N, or Kd/(Kp·N) with the time_constant form, 0 when Kp = 0);
 #: LAW_CLAMPING is 1.0 for clamping anti-windup, 0.0 for none; LAW_H the sample time h; LAW_MEASUREMENT_FILTER
 #: the measurement filter's time constant Tm (Gains.tf; 0: no filter); LAW_GAP, LAW_GAP_FILTER, LAW_GAP_KP,
-#: LAW_GAP_KI the gap path's g, Tg, Kg, Kgi (Gains.gap, gap_filter, gap_kp, gap_ki).
+#: LAW_GAP_KI the gap path's g, Tg, Kg, Kgi (Gains.gap, gap_filter, gap_kp, gap_ki); LAW_TRIP, LAW_TRIP_FILTER,
+#: LAW_TRIP_KI, LAW_TRIP_EXIT the trip's b, Tt, Kt, c (Gains.trip, trip_filter, trip_ki, trip_exit).
 (LAW_KP, LAW_KI, LAW_KD, LAW_ALPHA, LAW_BETA, LAW_FILTER_TIME, LAW_SIGMA, LAW_CLAMPING, LAW_H,
- LAW_MEASUREMENT_FILTER, LAW_GAP, LAW_GAP_FILTER, LAW_GAP_KP, LAW_GAP_KI) = range(14)
-LAW_COLUMNS = 14
-#: Columns of a state row: integral and derivative actions, the previous sample's ys, y (y_f) and y_g.
-(STATE_INTEGRAL, STATE_DERIVATIVE, STATE_PREVIOUS_YS, STATE_PREVIOUS_Y, STATE_PREVIOUS_GAP_Y) = range(5)
-STATE_COLUMNS = 5
+ LAW_MEASUREMENT_FILTER, LAW_GAP, LAW_GAP_FILTER, LAW_GAP_KP, LAW_GAP_KI, LAW_TRIP, LAW_TRIP_FILTER, LAW_TRIP_KI,
+ LAW_TRIP_EXIT) = range(18)
+LAW_COLUMNS = 18
+#: Columns of a state row: integral and derivative actions, the previous sample's ys, y (y_f), y_g and y_t, and
+#: 1.0 while the trip holds (0.0 otherwise).
+(STATE_INTEGRAL, STATE_DERIVATIVE, STATE_PREVIOUS_YS, STATE_PREVIOUS_Y, STATE_PREVIOUS_GAP_Y, STATE_PREVIOUS_TRIP_Y,
+ STATE_TRIPPED) = range(7)
+STATE_COLUMNS = 7
 #: Columns of an output row, in ControllerOutput's order (error, P, I, D, u_raw, u).
 OUTPUT_COLUMNS = 6
 #: °C: a setpoint or reading beyond it, or not finite, is no temperature (the offline loop's divergence limit,
@@ -121,6 +136,24 @@ def gap_reading_lane(law, previous_gap_y, y):
 
 
 @jit
+def trip_lane(law, previous_trip_y, tripped, ys, y):
+    """
+    (y_t, tripped) at this sample: the trip's filtered reading and whether it holds (module docstring).
+
+    Off (b = 0): y_t is the reading itself and the trip never holds.
+    """
+    if law[LAW_TRIP] <= 0.0:
+        return y, 0.0
+    trip_filter = law[LAW_TRIP_FILTER]
+    trip_y = (trip_filter * previous_trip_y + law[LAW_H] * y) / (trip_filter + law[LAW_H]) if trip_filter > 0.0 else y
+    if tripped == 0.0 and trip_y - ys > law[LAW_TRIP]:
+        return trip_y, 1.0
+    if tripped != 0.0 and trip_y - ys < law[LAW_TRIP_EXIT]:
+        return trip_y, 0.0
+    return trip_y, tripped
+
+
+@jit
 def proportional_lane(law, ys, y, gap_y):
     """P = Kp·((1 − α)·ys − y), eq. 4.10, with the gap path's Kg·e_g when it is on."""
     proportional = law[LAW_KP] * ((1.0 - law[LAW_ALPHA]) * ys - y)
@@ -130,20 +163,23 @@ def proportional_lane(law, ys, y, gap_y):
 
 
 @jit
-def law_update(law, integral, derivative, previous_ys, previous_y, previous_gap_y, ys, y):
+def law_update(law, integral, derivative, previous_ys, previous_y, previous_gap_y, previous_trip_y, tripped, ys, y):
     """
-    One sample of the law (module docstring) from the state (I, D, ys_{k−1}, y_{k−1}, y_g,k−1) at (ys_k, y_k).
+    One sample of the law (module docstring) from the state (I, D, ys_{k−1}, y_{k−1}, y_g,k−1, y_t,k−1, tripped).
 
-    Returns (e, P, I, D, u_raw, u, y_f, ys, y_g); the new state is (I, D, ys, y_f, y_g), y_f the filtered reading
-    (y itself without the measurement filter), y_g the gap path's. A ys or y beyond SIGNAL_LIMIT (or NaN) leaves the
-    state as it was: the previous sample's output again, and its (ys, y_f, y_g) returned as the state's.
+    Returns (e, P, I, D, u_raw, u, y_f, ys, y_g, y_t, tripped) at (ys_k, y_k); the new state is (I, D, ys, y_f, y_g,
+    y_t, tripped), y_f the filtered reading (y itself without the measurement filter), y_g the gap path's, y_t the
+    trip's. u_raw is P + I + D, u the valve's command (U_MIN while the trip holds). A ys or y beyond SIGNAL_LIMIT
+    (or NaN) leaves the state as it was: the previous sample's output again, and its state returned.
     """
     if not (abs(ys) <= SIGNAL_LIMIT and abs(y) <= SIGNAL_LIMIT):
         held = proportional_lane(law, previous_ys, previous_y, previous_gap_y)
         u_raw = held + integral + derivative
-        u = min(max(u_raw, U_MIN), U_MAX)
-        return previous_ys - previous_y, held, integral, derivative, u_raw, u, previous_y, previous_ys, previous_gap_y
+        u = U_MIN if tripped != 0.0 else min(max(u_raw, U_MIN), U_MAX)
+        return (previous_ys - previous_y, held, integral, derivative, u_raw, u, previous_y, previous_ys, previous_gap_y,
+                previous_trip_y, tripped)
     h = law[LAW_H]
+    trip_y, tripped = trip_lane(law, previous_trip_y, tripped, ys, y)
     gap_on = law[LAW_GAP_KP] > 0.0 or law[LAW_GAP_KI] > 0.0
     gap_y = gap_reading_lane(law, previous_gap_y, y) if gap_on else y
     measurement_filter = law[LAW_MEASUREMENT_FILTER]
@@ -163,25 +199,30 @@ def law_update(law, integral, derivative, previous_ys, previous_y, previous_gap_
     if law[LAW_CLAMPING] != 0.0 and ((u_raw > U_MAX and error > 0.0) or (u_raw < U_MIN and error < 0.0)):
         new_integral = integral
         u_raw = proportional + new_integral + derivative
+    if tripped != 0.0:
+        new_integral -= law[LAW_TRIP_KI] * h
+        u_raw = proportional + new_integral + derivative
     u = u_raw
-    if u < U_MIN:
+    if u < U_MIN or tripped != 0.0:
         u = U_MIN
     elif u > U_MAX:
         u = U_MAX
-    return error, proportional, new_integral, derivative, u_raw, u, y, ys, gap_y
+    return error, proportional, new_integral, derivative, u_raw, u, y, ys, gap_y, trip_y, tripped
 
 
 @jit
 def law_step(law, state, ys, y, output):
     """law_update on a state row, in place; the six outputs into ``output``; returns u."""
-    error, proportional, integral, derivative, u_raw, u, filtered, kept_ys, gap_y = law_update(
+    error, proportional, integral, derivative, u_raw, u, filtered, kept_ys, gap_y, trip_y, tripped = law_update(
         law, state[STATE_INTEGRAL], state[STATE_DERIVATIVE], state[STATE_PREVIOUS_YS], state[STATE_PREVIOUS_Y],
-        state[STATE_PREVIOUS_GAP_Y], ys, y)
+        state[STATE_PREVIOUS_GAP_Y], state[STATE_PREVIOUS_TRIP_Y], state[STATE_TRIPPED], ys, y)
     state[STATE_INTEGRAL] = integral
     state[STATE_DERIVATIVE] = derivative
     state[STATE_PREVIOUS_YS] = kept_ys
     state[STATE_PREVIOUS_Y] = filtered
     state[STATE_PREVIOUS_GAP_Y] = gap_y
+    state[STATE_PREVIOUS_TRIP_Y] = trip_y
+    state[STATE_TRIPPED] = tripped
     output[0], output[1], output[2], output[3], output[4], output[5] = (error, proportional, integral, derivative,
                                                                         u_raw, u)
     return u
@@ -189,12 +230,14 @@ def law_step(law, state, ys, y, output):
 
 @jit
 def law_reset(state, ys, y, integral):
-    """Start at (ys, y) with the integral preset and the derivative at 0 (no kick at the first sample)."""
+    """Start at (ys, y) with the integral preset, the derivative at 0 (no kick at the first sample), the trip off."""
     state[STATE_INTEGRAL] = integral
     state[STATE_DERIVATIVE] = 0.0
     state[STATE_PREVIOUS_YS] = ys
     state[STATE_PREVIOUS_Y] = y
     state[STATE_PREVIOUS_GAP_Y] = y
+    state[STATE_PREVIOUS_TRIP_Y] = y
+    state[STATE_TRIPPED] = 0.0
 
 
 @jit
@@ -247,6 +290,8 @@ def law_rows(controller_type: str, gains: Gains, h: float, derivative_filter: st
     rows[:, LAW_MEASUREMENT_FILTER] = column(gains.tf)
     rows[:, LAW_GAP], rows[:, LAW_GAP_FILTER] = column(gains.gap), column(gains.gap_filter)
     rows[:, LAW_GAP_KP], rows[:, LAW_GAP_KI] = column(gains.gap_kp), column(gains.gap_ki)
+    rows[:, LAW_TRIP], rows[:, LAW_TRIP_FILTER] = column(gains.trip), column(gains.trip_filter)
+    rows[:, LAW_TRIP_KI], rows[:, LAW_TRIP_EXIT] = column(gains.trip_ki), column(gains.trip_exit)
     return rows
 
 
@@ -344,8 +389,8 @@ class Controller:
 
 def load_compiled() -> None:
     """Compile the law now, or load it from the cache (a node calls this at start, not at its first sample)."""
-    controller = Controller("tdof_npid", Gains(kd=1.0, sigma=1.0, gap=0.1, gap_filter=0.1, gap_kp=1.0, gap_ki=1.0),
-                            0.05)
+    controller = Controller("tdof_npid", Gains(kd=1.0, sigma=1.0, gap=0.1, gap_filter=0.1, gap_kp=1.0, gap_ki=1.0,
+                                               trip=0.1, trip_filter=0.05, trip_ki=0.1), 0.05)
     controller.track(0.5, 50.0, 49.0)
     controller.update(50.0, 49.0)
     controller.configure(gains=Gains(kd=2.0))

@@ -40,6 +40,10 @@ class Gains:
     gap_filter: float = 0.0
     gap_kp: float = 0.0
     gap_ki: float = 0.0
+    trip: float = 0.0
+    trip_filter: float = 0.0
+    trip_ki: float = 0.0
+    trip_exit: float = 0.0
 
     @classmethod
     def field_names(cls) -> tuple[str, ...]:
@@ -71,7 +75,8 @@ class GainLimit(NamedTuple):
 GAIN_LIMITS = {"kp": GainLimit(), "ki": GainLimit(), "kd": GainLimit(), "alpha": GainLimit(high=1.0),
                "beta": GainLimit(high=1.0), "n": GainLimit(above=True), "sigma": GainLimit(above=True, finite=False),
                "tf": GainLimit(), "gap": GainLimit(), "gap_filter": GainLimit(), "gap_kp": GainLimit(),
-               "gap_ki": GainLimit()}
+               "gap_ki": GainLimit(), "trip": GainLimit(), "trip_filter": GainLimit(), "trip_ki": GainLimit(),
+               "trip_exit": GainLimit()}
 
 
 #: Tyreus-Luyben rules of the relay autotuner (reactor_control.laws.relay.tyreus_luyben)

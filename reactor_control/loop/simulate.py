@@ -105,6 +105,7 @@ def closed_loop_lanes(plant, law, x0, start, ys, d, sensor, noise, valve, h, div
             previous_ys, integral = ys_row[0], begin[START_OUTPUT]
         derivative = 0.0
         previous_gap_y = previous_y
+        previous_trip_y, tripped = previous_y, 0.0
         frozen = -1
         for k in range(samples):
             x_out[lane, k, 0] = c_a
@@ -113,8 +114,8 @@ def closed_loop_lanes(plant, law, x0, start, ys, d, sensor, noise, valve, h, div
             y, slot = measure_lane(readings, slot, temperature, z[k], noise_std, quantization)
             y_out[lane, k] = y
             setpoint = ys_row[k]
-            _, _, integral, derivative, u_raw, u, filtered, previous_ys, gap_y = law_update(
-                c, integral, derivative, previous_ys, previous_y, previous_gap_y, setpoint, y)
+            _, _, integral, derivative, u_raw, u, filtered, previous_ys, gap_y, previous_trip_y, tripped = law_update(
+                c, integral, derivative, previous_ys, previous_y, previous_gap_y, previous_trip_y, tripped, setpoint, y)
             previous_y, previous_gap_y = filtered, gap_y
             u_out[lane, k] = u
             u_raw_out[lane, k] = u_raw

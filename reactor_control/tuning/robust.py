@@ -13,7 +13,9 @@ reversals are the README's measure (metrics.chatter_count: sign reversals of the
 limit_e = reversal_limit (default 10, "no chattering") per 200 s of the test; a candidate over it pays more than
 any gain in J is worth, so the swarm keeps to quiet valves. Besides the measurement filter tf the swarm may tune
 the gap path (``tune_gap``: the derivative filter N, the gap g, its filter Tg and its gains Kg, Kgi;
-reactor_control.laws.controllers): what a control engineer gives a loop on a noisy sensor.
+reactor_control.laws.controllers): what a control engineer gives a loop on a noisy sensor; and the trip
+(``tune_trip``: its level b, filter Tt, integral rate Kt and exit level c), the valve shut while the lightly
+filtered reading is above the setpoint by more than b.
 
 IAE on the true temperature; IAE_e,s(θ_e) is the experiment file's own controller (for the thesis files: the
 thesis' gains) on the same plant with the same noise, so J_s = m + effort means "as good as the thesis on this
@@ -40,6 +42,9 @@ DEFAULT_FILTER_BOUNDS = (0.0, 5.0)
 #: the gap path's search box: derivative filter N, gap g (°C), its filter Tg (s), Kg, Kgi
 GAP_PARAMETERS = ("n", "gap", "gap_filter", "gap_kp", "gap_ki")
 DEFAULT_GAP_BOUNDS = ((0.1, 0.05, 0.0, 0.0, 0.0), (2.0, 0.25, 0.3, 10.0, 3.0))
+#: the trip's search box: level b (°C), filter Tt (s), integral rate Kt (1/s), exit level c (°C)
+TRIP_PARAMETERS = ("trip", "trip_filter", "trip_ki", "trip_exit")
+DEFAULT_TRIP_BOUNDS = ((0.06, 0.02, 0.0, 0.0), (0.2, 0.2, 0.15, 0.12))
 CHATTER_PENALTY = 1.0
 REVERSALS_PER = 200.0
 LANES_PER_TASK = 256
@@ -71,7 +76,7 @@ class ScenarioObjective:
                  risk_measure: str = "cvar", effort_weight: float = 0.01, tune_sigma: bool = False,
                  sigma: float = np.inf, tune_filter: bool = True, mapper=serial_mapper,
                  temperature_limit: float = DIVERGENCE_LIMIT, peak_weight: float = 0.0, tune_gap: bool = False,
-                 reversal_limit: float = CHATTER_LIMIT):
+                 reversal_limit: float = CHATTER_LIMIT, tune_trip: bool = False):
         if controller_type not in TUNED_PARAMETERS:
             raise ValueError(f"PSO tunes one of {sorted(TUNED_PARAMETERS)}, got {controller_type!r}")
         if risk_measure not in RISKS:
@@ -84,7 +89,7 @@ class ScenarioObjective:
         if not reversal_limit >= 0.0:
             raise ValueError(f"reversal limit must be >= 0 (inf: none), got {reversal_limit!r}")
         self.peak_weight = float(peak_weight)
-        self.tune_gap = tune_gap
+        self.tune_gap, self.tune_trip = tune_gap, tune_trip
         self.reversal_limit = float(reversal_limit)
         self.experiments = tuning_experiments(experiments)
         self.controller_type = controller_type
@@ -95,7 +100,8 @@ class ScenarioObjective:
         self.mapper = mapper
         self.temperature_limit = temperature_limit
         self.names = TUNED_PARAMETERS[controller_type] + (("sigma",) if tune_sigma else ()) \
-            + (("tf",) if tune_filter else ()) + (GAP_PARAMETERS if tune_gap else ())
+            + (("tf",) if tune_filter else ()) + (GAP_PARAMETERS if tune_gap else ()) \
+            + (TRIP_PARAMETERS if tune_trip else ())
         self.fixed = self.experiments[0].gains.as_dict() | {"sigma": float(sigma)}
         if controller_type == "npid":
             self.fixed |= {"alpha": 0.0, "beta": 0.0}
@@ -122,6 +128,8 @@ class ScenarioObjective:
             lower, upper = np.append(lower, filter_bounds[0]), np.append(upper, filter_bounds[1])
         if self.tune_gap:
             lower, upper = np.append(lower, DEFAULT_GAP_BOUNDS[0]), np.append(upper, DEFAULT_GAP_BOUNDS[1])
+        if self.tune_trip:
+            lower, upper = np.append(lower, DEFAULT_TRIP_BOUNDS[0]), np.append(upper, DEFAULT_TRIP_BOUNDS[1])
         return lower, upper
 
     def gains(self, positions) -> Gains:

@@ -12,7 +12,7 @@ from reactor_sim.tools import arguments
 from reactor_sim.errors import UserError
 
 PARAMETER_ORDER = ("controller_type", "kp", "ki", "kd", "alpha", "beta", "n", "sigma", "tf", "gap", "gap_filter",
-                   "gap_kp", "gap_ki")
+                   "gap_kp", "gap_ki", "trip", "trip_filter", "trip_ki", "trip_exit")
 
 
 def params_document(controller_type: str, gains: dict) -> dict:

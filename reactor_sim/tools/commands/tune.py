@@ -10,9 +10,9 @@ SetParametersAtomically: all of them or none).
 Robust tuning (``--scenarios N``): the cost is a risk measure (``--risk`` mean | p95 | cvar) of J over N sampled
 plants with the experiments' realism (noise, valve, model uncertainty; default experiments
 config/realistic_tdof_npid_{setpoint,disturbance}.yaml), with the valve travel in J and the measurement filter
-tf tuned with the gains (and with ``--gap-path`` the law's gap path), reversals held to ``--reversal-limit`` per
-200 s at p50 (reactor_control.tuning.robust); the swarm's simulations run as tasks on an engine (in process
-by default, ``--workers N`` or ``--scheduler`` for a Dask cluster). The swarm tunes on the plants of
+tf tuned with the gains (and with ``--gap-path`` the law's gap path, with ``--trip`` its trip), reversals held to
+``--reversal-limit`` per 200 s at p50 (reactor_control.tuning.robust); the swarm's simulations run as tasks on an
+engine (in process by default, ``--workers N`` or ``--scheduler`` for a Dask cluster). The swarm tunes on the plants of
 ``--scenario-seed`` (default: the files' realism.seed + 1) and the result is judged on ``--holdout-samples``
 plants of ``--holdout-seed`` (default: the files' realism.seed, what `reactor-sim montecarlo` studies): p50 and
 p95 with their bootstrap standard errors, the tuned gains beside the files' own. The two seeds must differ (exit
@@ -33,8 +33,8 @@ from reactor_control.tuning.objective import (CHATTER_LIMIT, DEFAULT_SIGMA_BOUND
                                               Penalties, assess, bang_bang_bound, default_bounds)
 from reactor_control.tuning.pso import PSOSettings, minimize
 from reactor_sim.tools.params_file import PARAMETER_ORDER, check_params_path, write_params
-from reactor_control.tuning.robust import (DEFAULT_FILTER_BOUNDS, DEFAULT_GAP_BOUNDS as GAP_BOUNDS, RISKS,
-                                           ScenarioObjective)
+from reactor_control.tuning.robust import (DEFAULT_FILTER_BOUNDS, DEFAULT_GAP_BOUNDS as GAP_BOUNDS,
+                                           DEFAULT_TRIP_BOUNDS as TRIP_BOUNDS, RISKS, ScenarioObjective)
 from reactor_control.loop.experiment import load_experiment
 from reactor_control.loop.simulate import run_experiment
 from reactor_sim.tools import arguments, dask_engine
@@ -113,6 +113,9 @@ def add_arguments(parser) -> None:
                         default=DEFAULT_FILTER_BOUNDS, help=f"search range of tf, s (default {DEFAULT_FILTER_BOUNDS})")
     robust.add_argument("--gap-path", action="store_true",
                         help="tune the law's gap path too (derivative filter N, gap, gap filter, Kg, Kgi)")
+    robust.add_argument("--trip", action="store_true",
+                        help="tune the law's trip too (level, filter, integral rate, exit level): the valve "
+                             "shut while the lightly filtered reading is above the setpoint by more than the level")
     robust.add_argument("--reversal-limit", type=float, default=CHATTER_LIMIT, metavar="N",
                         help=f"reversals of u per 200 s allowed at p50 in each test "
                              f"(default {CHATTER_LIMIT}; inf: none)")
@@ -240,13 +243,16 @@ def _tune(args, log, mapper=None) -> dict:
         objective = ScenarioObjective(experiments, args.controller, scenarios=args.scenarios, risk_measure=args.risk,
                                       effort_weight=effort_weight, tune_sigma=args.tune_sigma, sigma=args.sigma,
                                       tune_filter=not args.no_filter, mapper=mapper, peak_weight=args.peak_weight,
-                                      tune_gap=args.gap_path, reversal_limit=args.reversal_limit)
+                                      tune_gap=args.gap_path, reversal_limit=args.reversal_limit,
+                                      tune_trip=args.trip)
         if not args.no_filter:
             lower, upper = np.append(lower, args.filter_bounds[0]), np.append(upper, args.filter_bounds[1])
             if not (0.0 <= lower[-1] < upper[-1] and np.isfinite(upper[-1])):
                 raise UserError(f"--filter-bounds must be finite with 0 <= LOW < HIGH, got {args.filter_bounds}")
         if args.gap_path:
             lower, upper = np.append(lower, GAP_BOUNDS[0]), np.append(upper, GAP_BOUNDS[1])
+        if args.trip:
+            lower, upper = np.append(lower, TRIP_BOUNDS[0]), np.append(upper, TRIP_BOUNDS[1])
     else:
         penalties = Penalties(overshoot_limit=args.overshoot_limit, overshoot_weight=args.overshoot_weight,
                               effort_weight=effort_weight, chatter_weight=args.chatter_weight)
@@ -373,8 +379,8 @@ def command_line(args, report: dict) -> str:
         words += ["--scenarios", str(args.scenarios), "--risk", args.risk, "--scenario-seed",
                   str(report["scenario_seed"]), "--peak-weight", f"{args.peak_weight:g}"]
         words += ["--no-filter"] if args.no_filter else ["--filter-bounds", *(f"{v:g}" for v in args.filter_bounds)]
-        words += (["--gap-path"] if args.gap_path else []) + ["--reversal-limit", f"{args.reversal_limit:g}",
-                                                              "--holdout-seed", str(args.holdout_seed)]
+        words += (["--gap-path"] if args.gap_path else []) + (["--trip"] if args.trip else []) \
+            + ["--reversal-limit", f"{args.reversal_limit:g}", "--holdout-seed", str(args.holdout_seed)]
         if args.effort_weight is None:
             words += ["--effort-weight", f"{report['effort_weight']:g}"]
     return " ".join(words + ["--params-out", str(args.params_out)])
