@@ -299,6 +299,10 @@ GAIN_DESCRIPTIONS = {
     "gap_filter": "time constant Tg of the gap path's own filter on y, s (0: the reading)",
     "gap_kp": "proportional gain Kg of the gap path (0 with gap_ki 0: no gap path)",
     "gap_ki": "integral gain Kgi of the gap path",
+    "trip": "level b of the trip, °C: the valve shut once y_t − ys > b (0: no trip)",
+    "trip_filter": "time constant Tt of the trip's own filter on y, s (0: the reading)",
+    "trip_ki": "rate Kt the integral is lowered at while the trip holds, 1/s",
+    "trip_exit": "exit level c of the trip, °C: it holds until y_t − ys < c",
 }
 
 CONTROLLER = (
