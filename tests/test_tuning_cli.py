@@ -26,7 +26,7 @@ def test_tune_writes_a_params_file_and_reports_both_thesis_tests(tmp_path, capsy
     document = yaml.safe_load(params.read_text())
     values = document["/**"]["ros__parameters"]
     assert list(values) == ["controller_type", "kp", "ki", "kd", "alpha", "beta", "n", "sigma", "tf", "gap",
-                            "gap_filter", "gap_kp", "gap_ki"]
+                            "gap_filter", "gap_kp", "gap_ki", "trip", "trip_filter", "trip_ki", "trip_exit"]
     assert values["controller_type"] == "tdof_npid"
     assert {k: values[k] for k in report["gains"]} == report["gains"]
     assert params.read_text().startswith("# controller node parameters from PSO tuning")

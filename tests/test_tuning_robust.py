@@ -71,14 +71,16 @@ def test_tune_scenarios_writes_the_filter_and_the_robust_options_to_the_params_f
     params = tmp_path / "robust.yaml"
     assert main(["tune", "--scenarios", "2", "--swarm", "2", "--iterations", "1", "--workers", "1", "--quiet",
                  "--json", "--experiments", *map(str, paths), "--params-out", str(params), "--gap-path",
-                 "--holdout-samples", "3"]) == 0
+                 "--trip", "--holdout-samples", "3"]) == 0
     report = __import__("json").loads(capsys.readouterr().out)
     assert report["scenarios"] == 2 and report["risk"] == "cvar" and report["effort_weight"] == 0.01
     assert report["tuned"] == ["kp", "ki", "kd", "alpha", "beta", "sigma", "tf", "n", "gap", "gap_filter", "gap_kp",
-                               "gap_ki"] and 0.0 <= report["gains"]["tf"] <= 5.0
+                               "gap_ki", "trip", "trip_filter", "trip_ki", "trip_exit"] \
+        and 0.0 <= report["gains"]["tf"] <= 5.0 and 0.06 <= report["gains"]["trip"] <= 0.2
     values = yaml.safe_load(params.read_text())["/**"]["ros__parameters"]
     assert values["tf"] == report["gains"]["tf"] and values["gap_ki"] == report["gains"]["gap_ki"]
-    assert ("--scenarios 2 --risk cvar --scenario-seed 1 --peak-weight 0 --filter-bounds 0 5 --gap-path "
+    assert values["trip_exit"] == report["gains"]["trip_exit"]
+    assert ("--scenarios 2 --risk cvar --scenario-seed 1 --peak-weight 0 --filter-bounds 0 5 --gap-path --trip "
             "--reversal-limit 10 --holdout-seed 0 --effort-weight 0.01") in params.read_text()
     # tuned on seed 1 (the files' realism.seed + 1), judged on 3 plants of seed 0 with p50/p95 and their SE
     holdout = report["holdout"]
