@@ -46,13 +46,13 @@ from scipy.special import ndtr, ndtri
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from reactor_sim.core import montecarlo  # noqa: E402
-from reactor_sim.core.experiment import load_experiment  # noqa: E402
-from reactor_sim.core.instruments import plant_step_lane  # noqa: E402
-from reactor_sim.core.jit import jit  # noqa: E402
-from reactor_sim.core.metrics import CHATTER_THRESHOLD  # noqa: E402
-from reactor_sim.core.protocol import steady_start_output  # noqa: E402
-from reactor_sim.core.realism import noise_matrix, scenario_draws  # noqa: E402
+from reactor_control.loop import montecarlo  # noqa: E402
+from reactor_control.loop.experiment import load_experiment  # noqa: E402
+from reactor_control.loop.protocol import steady_start_output  # noqa: E402
+from reactor_sim.jit import jit  # noqa: E402
+from reactor_sim.plant.instruments import plant_step_lane  # noqa: E402
+from reactor_sim.plant.metrics import CHATTER_THRESHOLD  # noqa: E402
+from reactor_sim.plant.realism import noise_matrix, scenario_draws  # noqa: E402
 
 CONFIGS = {0.5: ROOT / "config" / "realistic_tdof_npid_disturbance_half.yaml",
            1.0: ROOT / "config" / "realistic_tdof_npid_disturbance.yaml"}
