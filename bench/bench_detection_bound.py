@@ -138,7 +138,7 @@ def false_alarm_count(kind, parameter, z, noise_std, threshold, h):
 @jit
 def detect_and_shut(kind, parameter, threshold, plant, start_u, lag, d, h, setpoint, z, noise_std):
     """
-    The loop at rest at start_u, a detector on the plant's noisy reading, the valve commanded shut at its alarm.
+    Run the loop at rest at start_u, a detector on its noisy reading, the valve commanded shut at the alarm.
 
     Returns (alarm sample, peak of T − ys until T is back); alarm −1 when none came within PEAK_HORIZON.
     """
@@ -216,7 +216,7 @@ def bootstrap(statistic, rows: int, resamples: int) -> tuple[float, float]:
 
 
 def alarm_threshold(kind, parameter, z, noise_std, h, per_run: float) -> float:
-    """The threshold giving a detector ``per_run`` false alarms per run of z (bisection on the noise-only count)."""
+    """Find the threshold giving a detector ``per_run`` false alarms per run of z (bisection on noise alone)."""
     low, high = 0.0, 40.0
     for _ in range(22):
         middle = 0.5 * (low + high)
@@ -270,7 +270,7 @@ def main() -> None:
             value, error = bootstrap(lambda index: mixture_p95(peaks[index], bound), args.samples, args.resamples)
             print(f"  F = {false_alarms:g} false alarms per run ({false_alarms * REVERSALS_PER_FALSE_ALARM:g} of the "
                   f"{REVERSAL_LIMIT} reversals), ARL {1.0 / rate:.0f} samples:")
-            print(f"    bound: P(shut by sample n) ≤ " + ", ".join(f"{b:.3f}" for b in bound[1:8])
+            print("    bound: P(shut by sample n) ≤ " + ", ".join(f"{b:.3f}" for b in bound[1:8])
                   + f" (n = 1…7); p95 delay ≥ {int(np.argmax(bound >= 0.95))} samples, p5 ≥ {first}; Lorden "
                   f"delay log(ARL)/KL {lorden} samples; M_peak p95 ≥ {value:.3f} ± {error:.4f} °C")
             for name, kind, parameters in (("GLR, slope known", GLR_KNOWN, (means[1],)),

@@ -488,8 +488,10 @@ def test_gap_path_by_hand():
 
 def test_trip_by_hand():
     """
-    The trip shuts the valve from the first sample its filtered reading is more than b above ys until the first it is
-    less than c above, the integral lowered by Kt·h a sample meanwhile; otherwise the law's own output.
+    Shut the valve while the trip holds, the integral lowered meanwhile.
+
+    The trip holds from the first sample its filtered reading is more than b above ys until the first it is less than
+    c above, the integral lowered by Kt·h a sample meanwhile; otherwise the output is the law's own.
     """
     gains = Gains(kp=0.5, ki=0.1, trip=0.1, trip_filter=0.1, trip_ki=2.0, trip_exit=0.02)
     controller, plain = Controller("pid", gains, 0.05), Controller("pid", Gains(kp=0.5, ki=0.1), 0.05)
@@ -508,8 +510,12 @@ def test_trip_by_hand():
 
 @pytest.mark.parametrize("off", [Gains(trip=0.0, trip_filter=0.3, trip_ki=0.5, trip_exit=0.05), Gains(trip=1e6)])
 def test_a_trip_that_is_off_or_never_fires_leaves_the_law_bit_for_bit(off):
-    """The shipped robust gains on noisy plants (disturbance test): the trip off (b = 0, its other settings whatever)
-    or never reached gives the trajectories of the law without it, bit for bit."""
+    """
+    Leave the law as it was, bit for bit, with the trip off or never reached.
+
+    The shipped robust gains on noisy plants (disturbance test): the trip off (b = 0, its other settings whatever) or
+    never reached gives the trajectories of the law without it, bit for bit.
+    """
     experiment = load_experiment(CONFIG / "realistic_tdof_npid_disturbance.yaml")
     base = Gains(kp=0.18, ki=0.0086, kd=1.3, alpha=0.82, beta=0.001, n=0.49, sigma=8.95, tf=7.96, gap=0.05,
                  gap_filter=0.3, gap_ki=0.027)
@@ -520,8 +526,12 @@ def test_a_trip_that_is_off_or_never_fires_leaves_the_law_bit_for_bit(off):
 
 
 def test_a_tripping_loop_offline_is_the_controller_object_bit_for_bit():
-    """The closed loop over lanes and the Controller (what the node runs) step the trip alike: u, and the valve shut
-    while it holds (it trips at the disturbance step)."""
+    """
+    Step the trip alike in the closed loop over lanes and in the Controller.
+
+    The Controller is what the node runs: u alike, and the valve shut while the trip holds (it trips at the
+    disturbance step).
+    """
     experiment = load_experiment(CONFIG / "realistic_tdof_npid_disturbance.yaml")
     gains = Gains(kp=0.18, ki=0.0086, kd=0.8, alpha=0.82, n=0.49, sigma=8.95, tf=9.0, trip=0.09, trip_filter=0.06,
                   trip_ki=0.05, trip_exit=0.05)
