@@ -417,7 +417,9 @@ def test_realtime_killed_controller_failsafe_then_respawned_controller_takes_ove
     from diagnostic_msgs.msg import DiagnosticStatus
 
     name = unique("realtime_respawn")
-    path = experiment_file(tmp_path, "pid_disturbance", name, 30.0, mode="realtime",
+    # 120 s at factor 4: 30 s of wall time, so a controller restarted on a loaded machine (seconds to load its
+    # machine code and be discovered) still answers the last sample (a 30 s run ended first in a fresh-clone suite)
+    path = experiment_file(tmp_path, "pid_disturbance", name, 120.0, mode="realtime",
                            real_time_factor=4.0, controller_timeout=1.0)
     with ros_context(DOMAIN_ID) as context:
         probe = Probe(context, f"/{name}")
@@ -425,7 +427,7 @@ def test_realtime_killed_controller_failsafe_then_respawned_controller_takes_ove
         try:
             assert probe.wait(lambda: len(probe.temperatures) >= 40 or not runner.alive(), 60.0), runner.output()
             os.kill(child_pid(runner.pid, "controller"), signal.SIGKILL)
-            assert probe.wait(lambda: not runner.alive(), 60.0)
+            assert probe.wait(lambda: not runner.alive(), 90.0)
             code = runner.wait(timeout=1.0)
         finally:
             runner.kill_group()
