@@ -289,10 +289,14 @@ class PlantNode(TableNode):
             self.true_temperature_pub.publish(msg)
         self.true_temperatures.clear()
 
-    def warn(self, verdict, topic: str, text: str) -> None:
-        """Count a refused or clamped input on diagnostics and warn about it (throttled)."""
+    def count(self, verdict, topic: str) -> None:
+        """
+        Count a refused or clamped input on diagnostics.
+
+        Its warning is logged where it is decided: rclpy throttles a log call per call site, so each kind of input
+        fault keeps a throttle of its own (one shared site let a disturbance warning silence the control_input ones).
+        """
         self.diagnostics.count(verdict.counter(topic))
-        self.get_logger().warn(text, throttle_duration_sec=WARN_THROTTLE_S)
 
     def on_control_input(self, msg: JointState) -> None:
         """
@@ -304,12 +308,15 @@ class PlantNode(TableNode):
         verdict = check_input("control_input", "u", msg.name, msg.position, (U_MIN, U_MAX))
         u = verdict.value
         if verdict.kind == NON_FINITE:
-            self.warn(verdict, "control_input", f"{verdict.problem}: holding u = {self.samples.u}")
+            self.count(verdict, "control_input")
+            self.get_logger().warn(f"{verdict.problem}: holding u = {self.samples.u}",
+                                   throttle_duration_sec=WARN_THROTTLE_S)
             if not self.lockstep:          # no sign of life: the fail-safe timer keeps running
                 return
             u = self.settings["failsafe_u"] if self.samples.u is None else self.samples.u
         elif verdict.kind:
-            self.warn(verdict, "control_input", verdict.problem)
+            self.count(verdict, "control_input")
+            self.get_logger().warn(verdict.problem, throttle_duration_sec=WARN_THROTTLE_S)
             if u is None:
                 return
         self.failsafe.heard()
@@ -320,10 +327,13 @@ class PlantNode(TableNode):
         verdict = check_input("disturbance", "d", msg.name, msg.position)
         d = verdict.value
         if verdict.kind == NON_FINITE:
-            self.warn(verdict, "disturbance", f"{verdict.problem}: holding d = {self.samples.d}")
+            self.count(verdict, "disturbance")
+            self.get_logger().warn(f"{verdict.problem}: holding d = {self.samples.d}",
+                                   throttle_duration_sec=WARN_THROTTLE_S)
             d = self.samples.d
         elif verdict.kind:
-            self.warn(verdict, "disturbance", verdict.problem)
+            self.count(verdict, "disturbance")
+            self.get_logger().warn(verdict.problem, throttle_duration_sec=WARN_THROTTLE_S)
             return
         self.samples.take_d(d, stamp_ns(msg.header.stamp))
 
