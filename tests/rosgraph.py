@@ -16,6 +16,7 @@ from __future__ import annotations
 import contextlib
 import csv
 import os
+import signal
 import sys
 import time
 from pathlib import Path
@@ -60,6 +61,23 @@ def spin_for(executor):
         while (left := deadline - time.monotonic()) > 0:
             executor.spin_once(timeout_sec=left)
     return spin
+
+
+STALL_LINE = "has not advanced for 5 s (lockstep waits for a slow node; a gone one ends the run)"
+
+
+def stop_until_reported(pid: int, runner: NodeProcess, line: str, then=signal.SIGCONT, timeout: float = 60.0) -> bool:
+    """
+    Stop ``pid`` (SIGSTOP) until the runner prints ``line``, then send it ``then``; whether the line came.
+
+    A fixed stop races the runner's monitor: samples queued before the stop can keep its count moving for a second or
+    more on a busy machine, so a 6 s stop was once seen as a stall of less than 5 s (a CI run).
+    """
+    os.kill(pid, signal.SIGSTOP)
+    try:
+        return wait_until(lambda: line in runner.output() or not runner.alive(), timeout) and line in runner.output()
+    finally:
+        os.kill(pid, then)
 
 
 def wait_until(predicate, timeout: float, interval: float = 0.05, spin=None) -> bool:

@@ -20,7 +20,7 @@ import numpy as np
 import pytest
 import yaml
 
-from tests.rosgraph import NodeProcess, ros_context, ros_env, wait_until
+from tests.rosgraph import STALL_LINE, NodeProcess, ros_context, ros_env, stop_until_reported, wait_until
 
 pytestmark = pytest.mark.ros
 
@@ -99,7 +99,7 @@ class Probe:
 
 def run_and_fault(tmp_path, name: str, fault, duration: float = 2000.0, **graph):
     """
-    Start `reactor-sim run`, apply fault(runner pid) once 20 samples went through, and return how it ended.
+    Start `reactor-sim run`, apply fault(runner) once 20 samples went through, and return how it ended.
 
     The run is a PID setpoint experiment (of 40001 samples: the run is still going however fast the graph is); returns
     (exit code, runner output, seconds from the fault to the runner's exit).
@@ -112,7 +112,7 @@ def run_and_fault(tmp_path, name: str, fault, duration: float = 2000.0, **graph)
         try:
             assert probe.wait(lambda: len(probe.temperatures) >= 20 or not runner.alive(), 60.0), runner.output()
             assert runner.alive(), runner.output()
-            fault(runner.pid)
+            fault(runner)
             faulted = time.monotonic()
             code = runner.wait(timeout=30.0)
             return code, runner.output(), time.monotonic() - faulted
@@ -122,8 +122,8 @@ def run_and_fault(tmp_path, name: str, fault, duration: float = 2000.0, **graph)
 
 
 def kill_child(executable: str, sig=signal.SIGKILL):
-    def fault(runner_pid):
-        pid = child_pid(runner_pid, executable)
+    def fault(runner):
+        pid = child_pid(runner.pid, executable)
         assert pid is not None, f"no {executable} child"
         os.kill(pid, sig)
     return fault
@@ -150,16 +150,14 @@ def test_lockstep_stuck_controller_is_waited_for_and_its_death_reported_at_once(
     Lockstep waits for it past its controller_timeout, the runner names it as stopped; SIGKILL of the stopped controller
     (a peer now gone) ends the run at once with exit 1 naming it.
     """
-    def fault(runner_pid):
-        pid = child_pid(runner_pid, "controller")
-        os.kill(pid, signal.SIGSTOP)
-        time.sleep(8.0)                  # > 5 s of stall report, > controller_timeout 3 s
-        os.kill(pid, signal.SIGKILL)
+    def fault(runner):
+        pid = child_pid(runner.pid, "controller")
+        # stopped past the stall report (> 5 s, > controller_timeout 3 s), then killed
+        assert stop_until_reported(pid, runner, STALL_LINE + "; stopped process(es): controller", signal.SIGKILL), \
+            runner.output()
 
     code, output, seconds = run_and_fault(tmp_path, "stuck_controller", fault, controller_timeout=3.0)
     assert code == 1, output
-    assert "has not advanced for 5 s (lockstep waits for a slow node; a gone one ends the run); stopped " \
-           "process(es): controller" in output
     assert "reactor-sim run: error: node 'controller' exited with code -9 during the experiment" in output
     assert "alarm from" not in output
     assert seconds < 15.0         # from the kill

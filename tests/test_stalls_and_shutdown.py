@@ -27,7 +27,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from tests.rosgraph import NodeProcess, read_csv, ros_context, ros_env, wait_until
+from tests.rosgraph import STALL_LINE, NodeProcess, read_csv, ros_context, ros_env, stop_until_reported, wait_until
 from tests.test_faults_processes import child_pid, experiment_file, unique
 
 RUNNER_DOMAIN_ID = 53
@@ -70,12 +70,11 @@ def test_lockstep_waits_for_a_stopped_controller_and_completes_as_the_offline_ru
         wait_started(runner)
         controller = child_pid(runner.pid, "controller")
         assert controller is not None
-        stop_for(controller, 6.0)
+        stalled = stop_until_reported(controller, runner, STALL_LINE + "; stopped process(es): controller")
         code = runner.wait(300)
         output = runner.output()
+    assert stalled, output
     assert code == 0, output
-    assert "has not advanced for 5 s (lockstep waits for a slow node; a gone one ends the run); stopped " \
-           "process(es): controller" in output
     assert "advances again after" in output
     report = json.loads(next(line for line in output.splitlines() if line.startswith("{")))
     assert report["complete"] is True and report["faults"] == []
