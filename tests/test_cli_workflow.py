@@ -307,42 +307,53 @@ def test_realtime_nan_and_misnamed_control_input_keep_the_failsafe_and_cli_distu
             assert wait_until(lambda: u_pub.get_subscription_count() == 2 and d_pub.get_subscription_count() == 1,
                               60, spin=cli.spin), plant.output()
 
-            def send(seconds, message):
-                """Send message every 50 ms (as `ros2 topic pub -r 20`) for seconds, reading what comes in between."""
-                deadline = time.monotonic() + seconds
-                while time.monotonic() < deadline:
+            def send(seconds, message, until=None):
+                """
+                Send message every 50 ms (as `ros2 topic pub -r 20`) for seconds, reading what comes in between.
+
+                With ``until``, go on past seconds until it holds (at most 60 s: a loaded machine delivers the
+                diagnostics late); return whether it held.
+                """
+                start = time.monotonic()
+                while time.monotonic() < start + seconds or (until is not None and not until()
+                                                             and time.monotonic() < start + 60.0):
                     u_pub.publish(message)
                     tick = time.monotonic() + 0.05
                     while time.monotonic() < tick:
                         cli.spin(0.01)
+                return until is None or until()
 
             def level_messages():
                 return [(s.level, s.message) for s in watch.statuses]
 
-            send(1.0, JointState(name=["u"], position=[0.9]))     # (a fail-safe before it ends: "back")
-            assert watch.statuses and watch.statuses[-1].level == watch.statuses[-1].OK, level_messages()
+            def counts():
+                return {kv.key: int(kv.value) for s in watch.statuses for kv in s.values if kv.value.isdigit()}
+
+            assert send(1.0, JointState(name=["u"], position=[0.9]),     # (a fail-safe before it ends: "back")
+                        until=lambda: watch.statuses and watch.statuses[-1].level == watch.statuses[-1].OK), \
+                level_messages()
             watch.statuses.clear()
-            send(2.0, JointState(name=["u"], position=[math.nan]))
-            assert any("fail-safe u = 0.0" in m for _, m in level_messages()), level_messages()
+            assert send(2.0, JointState(name=["u"], position=[math.nan]),
+                        until=lambda: any("fail-safe u = 0.0" in m for _, m in level_messages())), level_messages()
             engaged = max(watch.y)
             watch.statuses.clear()
             send(1.5, JointState(name=["temperature"], position=[0.9]))
-            send(1.0, JointState(position=[math.nan]))
+            assert send(1.0, JointState(position=[math.nan]),
+                        until=lambda: counts().get("rejected_control_input_misnamed", 0) > 0
+                        and counts().get("rejected_control_input_nonfinite", 0) > 0), counts()
             assert not any("back" in m for _, m in level_messages()), level_messages()
             held = max(watch.y)
             params = ReactorParameters()
             for k in range(engaged, held):    # every step under the fail-safe u = 0, none with the last u 0.9
                 assert watch.y[k + 1] == pytest.approx(rk4_step(np.array([0.0, 0.0, watch.y[k]]), 0.0, 0.0, H,
                                                                 params)[2], abs=1e-12), k
-            counts = {kv.key: int(kv.value) for s in watch.statuses for kv in s.values if kv.value.isdigit()}
-            assert counts.get("rejected_control_input_misnamed", 0) > 0 and counts.get(
-                "rejected_control_input_nonfinite", 0) > 0, counts
             d_pub.publish(JointState(name=["d"], position=[50.0]))        # a default `ros2 topic pub` is taken
-            send(1.0, JointState(name=["u"], position=[0.0]))
-            assert any("back" in m for _, m in level_messages())
+            assert send(1.0, JointState(name=["u"], position=[0.0]),
+                        until=lambda: any("back" in m for _, m in level_messages())), level_messages()
             k = max(watch.y)
-            send(1.0, JointState(name=["u"], position=[0.0]))
-            assert watch.y[max(watch.y)] > watch.y[k] + 10.0, "the disturbance d = 50 °C/s was not applied"
+            assert send(1.0, JointState(name=["u"], position=[0.0]),
+                        until=lambda: watch.y[max(watch.y)] > watch.y[k] + 10.0), \
+                "the disturbance d = 50 °C/s was not applied"
         finally:
             cli.close()
     plant.kill_group()

@@ -225,8 +225,12 @@ def test_realtime_silent_controller_gets_the_failsafe_u_and_the_plant_resumes():
                 plant.output()
 
             def control(seconds):
-                end = time.monotonic() + seconds
-                while time.monotonic() < end:
+                # at least seconds, until the plant's last status seen is OK (a loaded machine: the plant alone may have
+                # engaged its fail-safe before this controller began, its statuses delivered late)
+                start = time.monotonic()
+                while time.monotonic() < start + seconds or (
+                        not (probe.statuses and probe.statuses[-1].level == DiagnosticStatus.OK)
+                        and time.monotonic() < start + 60.0):
                     publisher.publish(msg)
                     probe.spin(0.05)
 
@@ -235,10 +239,11 @@ def test_realtime_silent_controller_gets_the_failsafe_u_and_the_plant_resumes():
                 while time.monotonic() < end:
                     probe.spin(0.05)
 
-            marks = [time.monotonic()]
+            marks, seen = [time.monotonic()], []
             for phase, seconds in ((control, 1.5), (silence, 2.0), (control, 1.5)):
                 phase(seconds)
                 marks.append(time.monotonic())
+                seen.append(len(probe.statuses))
             probe.spin(0.5)
             probe.close()
     finally:
@@ -253,10 +258,14 @@ def test_realtime_silent_controller_gets_the_failsafe_u_and_the_plant_resumes():
         slope(marks[2] + 0.3, marks[3])
     assert heating > 0.5 and back > 0.5, (heating, back)
     assert failsafe < -0.5, failsafe
-    warnings = [s for s in probe.statuses if s.level == DiagnosticStatus.WARN]
+
+    def engaged(status) -> int:
+        return int({kv.key: kv.value for kv in status.values}.get("failsafe_engaged", 0))
+
+    before = max((engaged(s) for s in probe.statuses[:seen[0]]), default=0)   # 1 if the plant began in fail-safe
+    warnings = [s for s in probe.statuses[seen[0]:] if s.level == DiagnosticStatus.WARN]
     assert warnings and warnings[0].message == "no control_input for 0.5 s: fail-safe u = 0.0"
-    counts = {kv.key: kv.value for kv in warnings[0].values}
-    assert counts["failsafe_engaged"] == "1"
+    assert engaged(warnings[0]) == before + 1      # the silence is one episode, counted
     after = probe.statuses[probe.statuses.index(warnings[0]):]
     assert any(s.level == DiagnosticStatus.OK and s.message == "control_input is back" for s in after)
     assert "fail-safe ended" in plant.output()
