@@ -195,6 +195,38 @@ def test_unique_future_stamps_keep_controller_and_plant_memory_bounded():
         rclpy.try_shutdown()
 
 
+def test_realtime_temperature_before_any_setpoint_is_answered_when_the_first_setpoint_comes():
+    """
+    Real time: sample 0's temperature before any setpoint is answered, stamped 0, once the first setpoint comes.
+
+    Beside two CPU burners the setpoint of sample 0 came second, the controller never answered sample 0 and the run
+    ended with exit 5 ("1 sample(s) of control_input never arrived (t = 0 s)"). Later samples are answered at once.
+    """
+    import rclpy
+    from sensor_msgs.msg import Temperature
+
+    from reactor_sim.nodes.controller import ControllerNode
+
+    rclpy.init(args=["--ros-args", "-r", f"__ns:={NAMESPACE}", "-p", "lockstep:=false"], domain_id=122)
+    try:
+        controller = ControllerNode()          # not spun: its callbacks are called directly
+        answered = []
+        controller.publish = answered.append
+        temperature = Temperature(temperature=25.0)
+        controller.on_temperature(temperature)
+        assert answered == []
+        controller.on_setpoint(Temperature(temperature=50.0))
+        assert answered == [0] and controller.u > 0.0
+        controller.on_setpoint(Temperature(temperature=50.0))
+        assert answered == [0]                 # answered once
+        temperature.header.stamp.nanosec = 50_000_000
+        controller.on_temperature(temperature)
+        assert answered == [0, 50_000_000]
+        controller.destroy_node()
+    finally:
+        rclpy.try_shutdown()
+
+
 def domain_ports(pid: int, domain: int) -> set[int]:
     """Return the UDP ports of the domain (7400 + 250·domain + 0..249) bound in the network namespace of process pid."""
     base = 7400 + 250 * domain

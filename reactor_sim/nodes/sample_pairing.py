@@ -3,11 +3,13 @@ Pairing of temperature and setpoint samples for the nodes that answer `temperatu
 
 Lockstep (docs/architecture.md, step 3): sample t_k is computed once both temperature and setpoint stamped
 t_k are here, exactly once; a repeated temperature sample is answered with the stored u_k. Real time: each
-temperature sample is answered with the latest setpoint. A non-finite temperature or setpoint is counted on
-`diagnostics` (rejected_temperature_nonfinite, rejected_setpoint_nonfinite) and warned about, and never
-reaches the control law: the last valid setpoint is held, and a non-finite temperature is answered with the
-last u (or not at all before the first u). A temperature stamped before the last one answered means sim
-time went back (the plant was reset): the node restarts (``restart``), as at its first sample.
+temperature sample is answered with the latest setpoint; one that came before any setpoint is answered when the
+first setpoint comes (sample 0 went unanswered whenever its setpoint came second: exit 5 beside two CPU burners).
+A non-finite temperature or setpoint is counted on `diagnostics` (rejected_temperature_nonfinite,
+rejected_setpoint_nonfinite) and warned about, and never reaches the control law: the last valid setpoint is
+held, and a non-finite temperature is answered with the last u (or not at all before the first u). A temperature
+stamped before the last one answered means sim time went back (the plant was reset): the node restarts
+(``restart``), as at its first sample.
 """
 from __future__ import annotations
 
@@ -73,6 +75,8 @@ class SamplePairing(ABC):
                 self.diagnostics.count("ignored_setpoint_stamp")
             if stamp == self.y_stamp:
                 self.answer()
+        else:
+            self.answer()       # a temperature that came before any setpoint (sample 0 on a loaded machine)
 
     def on_temperature(self, msg: Temperature) -> None:
         stamp = stamp_ns(msg.header.stamp)

@@ -232,25 +232,10 @@ class Monitor:
                 for (node, topic), count in readers.items()}
 
     def connected(self) -> bool:
-        """
-        Every writer has matched its readers, the monitor's readers their writers, and the recorder (--bag) is ready.
-
-        Both ends: a writer can match a reader before that reader has matched it, and a volatile reader drops what
-        comes before (sample 0 of control_input and controller_state lost at load 4 in a real-time run: exit 5).
-        """
+        """Every writer has matched its readers, and the recorder (with --bag) reports all topics matched."""
         if self.bag and not self.recorder_ready:
             return False
-        return self.readers_matched() and all(
-            self.readers.get(key, 0) >= count for key, count in self.expected_readers().items())
-
-    def readers_matched(self) -> bool:
-        """
-        Each of the monitor's readers has matched every publisher the graph shows on its topic, and at least one.
-
-        At least the graph's count, not one: a publisher by hand already there (a real-time override) matches first.
-        """
-        return all(reader.get_publisher_count() >= max(1, self.node.count_publishers(reader.topic_name))
-                   for reader in self.sample_subscriptions.values())
+        return all(self.readers.get(key, 0) >= count for key, count in self.expected_readers().items())
 
     def live_view_watched(self) -> bool:
         """
