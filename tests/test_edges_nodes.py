@@ -227,6 +227,42 @@ def test_realtime_temperature_before_any_setpoint_is_answered_when_the_first_set
         rclpy.try_shutdown()
 
 
+def test_held_controller_answers_nothing_until_released_then_the_held_sample_at_once():
+    """
+    hold_output := true (a restarted node, until the runner's readers have matched it): no sample is answered.
+
+    Released through the parameter service's path (set_parameters), the sample held meanwhile is answered at once,
+    stamped with its own stamp, and later ones as they come; a rejected type leaves the hold as it was.
+    """
+    import rclpy
+    from rclpy.parameter import Parameter
+    from sensor_msgs.msg import Temperature
+
+    from reactor_sim.nodes.controller import ControllerNode
+
+    rclpy.init(args=["--ros-args", "-r", f"__ns:={NAMESPACE}", "-p", "lockstep:=false", "-p", "hold_output:=true"],
+               domain_id=122)
+    try:
+        controller = ControllerNode()          # not spun: its callbacks are called directly
+        answered = []
+        controller.publish = answered.append
+        controller.on_setpoint(Temperature(temperature=50.0))
+        temperature = Temperature(temperature=25.0)
+        temperature.header.stamp.nanosec = 50_000_000
+        controller.on_temperature(temperature)
+        assert answered == []
+        result = controller.set_parameters([Parameter("hold_output", Parameter.Type.STRING, "no")])[0]
+        assert not result.successful and controller.hold_output is True and answered == []
+        assert controller.set_parameters([Parameter("hold_output", Parameter.Type.BOOL, False)])[0].successful
+        assert answered == [50_000_000] and controller.u > 0.0
+        temperature.header.stamp.nanosec = 100_000_000
+        controller.on_temperature(temperature)
+        assert answered == [50_000_000, 100_000_000]
+        controller.destroy_node()
+    finally:
+        rclpy.try_shutdown()
+
+
 def domain_ports(pid: int, domain: int) -> set[int]:
     """Return the UDP ports of the domain (7400 + 250·domain + 0..249) bound in the network namespace of process pid."""
     base = 7400 + 250 * domain

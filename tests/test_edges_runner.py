@@ -72,6 +72,69 @@ def test_malformed_messages_never_crash_the_monitor(tmp_path):
     assert report["metrics"]["IAE"] > 0
 
 
+def test_graph_connects_only_once_both_ends_of_every_link_have_matched():
+    """
+    The monitor's readiness (Monitor.connected) takes reader-side matches too, the nodes' and its own.
+
+    A writer can match a reader before the reader matches it, and a volatile reader drops what comes before (the
+    monitor lost setpoint samples 0 ... 0.55 s of a real-time run beside two CPU burners): with every writer reported
+    matched, the graph is not connected while a node reports a reader with no matched publisher or while the monitor's
+    own readers have not matched the graph's publishers; a best-effort publisher (which no reliable reader matches) is
+    not waited for.
+    """
+    import rclpy
+    from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+    from sensor_msgs.msg import JointState, Temperature
+
+    from reactor_control.loop.experiment import load_experiment
+    from reactor_sim.ros.qos import SAMPLE_QOS
+    from reactor_sim.tools.monitor import Monitor
+
+    namespace = unique("both_ends")
+    experiment = load_experiment(Path(__file__).resolve().parents[1] / "config" / "pid_setpoint.yaml")
+    monitor = Monitor(experiment, "realtime", namespace, False, False)
+    with ros_context(DOMAIN_ID) as context:
+        node = monitor.create_node(context)
+        executor = SingleThreadedExecutor(context=context)
+        executor.add_node(node)
+
+        def report(reader_counts: dict) -> None:
+            statuses = {}
+            for (name, topic), count in monitor.expected_readers().items():
+                statuses.setdefault(name, []).append(KeyValue(key=f"subscribers {topic}", value=str(count)))
+            for (name, topic), count in reader_counts.items():
+                statuses[name].append(KeyValue(key=f"publishers /{namespace}/{topic}", value=str(count)))
+            monitor.on_diagnostics(DiagnosticArray(status=[
+                DiagnosticStatus(name=f"/{namespace}/{name}", values=values) for name, values in statuses.items()]))
+
+        matched = {("controller", "temperature"): 1, ("controller", "setpoint"): 1,
+                   ("plant", "control_input"): 1, ("plant", "disturbance"): 1}
+        report(matched)
+        assert not monitor.connected()          # the monitor's own readers have matched nothing yet
+        writers = rclpy.create_node("writers", namespace=f"/{namespace}", context=context)
+        executor.add_node(writers)
+        keep = [writers.create_publisher(Temperature, topic, SAMPLE_QOS) for topic in ("true_temperature", "setpoint")]
+        keep.append(writers.create_publisher(JointState, "control_input", SAMPLE_QOS))
+        assert wait_until(lambda: executor.spin_once(timeout_sec=0.05) or monitor.connected(), 30)
+        report({**matched, ("controller", "setpoint"): 0})
+        assert not monitor.connected()          # a node's reader without its writer
+        report(matched)
+        assert monitor.connected()
+        keep.append(writers.create_publisher(Temperature, "setpoint", QoSProfile(
+            depth=10, reliability=ReliabilityPolicy.BEST_EFFORT)))
+        keep.append(writers.create_publisher(Temperature, "setpoint", SAMPLE_QOS))
+        assert wait_until(lambda: executor.spin_once(timeout_sec=0.05) or
+                          node.count_publishers(f"/{namespace}/setpoint") == 3, 30)
+        assert not monitor.connected()          # the second reliable setpoint publisher: 1 matched of 2 needed
+        report({**matched, ("controller", "setpoint"): 2})
+        assert wait_until(lambda: executor.spin_once(timeout_sec=0.05) or monitor.connected(), 30)
+        executor.shutdown()
+        writers.destroy_node()
+        node.destroy_node()
+
+
 @pytest.mark.parametrize("intruder", ["second_controller", "nan_control_input", "foreign_setpoint"])
 def test_foreign_publisher_in_a_lockstep_loop_stops_the_run_with_exit_4(tmp_path, intruder):
     """

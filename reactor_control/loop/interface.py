@@ -329,6 +329,9 @@ CONTROLLER = (
     Parameter("min_readers", "integer_array", [0, 0], "[control_input, controller_state]: answer no sample before "
               "the publishers have matched this many readers (a restarted node: so that the runner's monitor and "
               "the recorder miss none)", read_only=True),
+    Parameter("hold_output", "bool", False, "while true, answer no sample (the runner starts a restarted node held "
+              "and releases it once its own readers have matched the new publishers: a volatile reader drops what "
+              "comes before its match)"),
     lockstep(PAIRED_LOCKSTEP),
 )
 

@@ -56,7 +56,7 @@ class CascadeNode(ProfileNode):
             self.outer = ProductTrim(settings, self.h)
         except ValueError as error:
             raise NodeStartError(str(error)) from None
-        self.create_subscription(JointState, "concentrations", self.on_concentrations, SAMPLE_QOS)
+        self.diagnostics.create_subscription(JointState, "concentrations", self.on_concentrations, SAMPLE_QOS)
 
     def make_message(self):
         return Temperature()

@@ -8,9 +8,10 @@ through Controller.configure (bumpless), every check through gain_errors / confi
 
 Samples are paired as sample_pairing.SamplePairing does (lockstep: temperature and setpoint of one
 stamp; a non-finite input never reaches the controller); no sample is answered before the publishers have
-matched min_readers. `~/reset` (std_srvs/Trigger) forgets the controller's state: the next sample starts it
-afresh from initial_output, as the first sample after start does; so does a jump back of the sample stamps
-(the plant reset).
+matched min_readers, nor while hold_output is true (the runner holds a restarted node until its own readers
+have matched the new publishers). `~/reset` (std_srvs/Trigger) forgets the controller's state: the next
+sample starts it afresh from initial_output, as the first sample after start does; so does a jump back of
+the sample stamps (the plant reset).
 """
 from __future__ import annotations
 
@@ -56,6 +57,7 @@ class ControllerNode(SamplePairing, TableNode):
         gc.freeze()              # numba's many long-lived objects: out of every GC pass, and of the exit's
         self.initial_output = value("initial_output")
         self.init_pairing(value("lockstep"), value("h"))
+        self.hold_output = value("hold_output")
         self.min_readers = list(value("min_readers"))
         if len(self.min_readers) != 2:
             raise NodeStartError(f"min_readers={self.min_readers!r}: expected [control_input, controller_state]")
@@ -66,9 +68,10 @@ class ControllerNode(SamplePairing, TableNode):
         self.diagnostics = Diagnostics(self)
         self.control_pub = self.diagnostics.create_publisher(JointState, "control_input", SAMPLE_QOS)
         self.state_pub = self.diagnostics.create_publisher(JointState, "controller_state", SAMPLE_QOS)
-        self.create_subscription(Temperature, "temperature", self.on_temperature, SAMPLE_QOS)
-        self.create_subscription(Temperature, "setpoint", self.on_setpoint, SAMPLE_QOS)
+        self.diagnostics.create_subscription(Temperature, "temperature", self.on_temperature, SAMPLE_QOS)
+        self.diagnostics.create_subscription(Temperature, "setpoint", self.on_setpoint, SAMPLE_QOS)
         self.add_on_set_parameters_callback(self.on_set_parameters)
+        self.add_post_set_parameters_callback(self.on_parameters_set)
         self.create_service(Trigger, "~/reset", self.on_reset)
 
     def on_reset(self, request, response):
@@ -88,8 +91,12 @@ class ControllerNode(SamplePairing, TableNode):
     def on_set_parameters(self, parameters):
         """Validate a change as a whole; apply it through Controller.configure or keep the old config."""
         changes = {p.name: p.value for p in parameters}
+        if set(changes) == {"hold_output"}:
+            self.hold_output = changes["hold_output"]
+            return ACCEPTED
         for name, new in changes.items():
-            if name not in Gains.field_names() and name not in ("controller_type", "initial_output", *RCLPY_PARAMETERS):
+            if name not in Gains.field_names() and name not in ("controller_type", "initial_output", "hold_output",
+                                                                *RCLPY_PARAMETERS):
                 return rejected(name, new, "cannot be changed while the node runs")
         gains = self._gains(changes)
         for error in gain_errors(gains):
@@ -100,10 +107,18 @@ class ControllerNode(SamplePairing, TableNode):
         except ValueError as error:
             return rejected(", ".join(changes), list(changes.values()), str(error))
         self.initial_output = changes.get("initial_output", self.initial_output)
+        self.hold_output = changes.get("hold_output", self.hold_output)
         return ACCEPTED
 
+    def on_parameters_set(self, parameters) -> None:
+        """Answer the sample held meanwhile as soon as a hold is released."""
+        if any(p.name == "hold_output" for p in parameters) and not self.hold_output:
+            self.answer()
+
     def ready_to_answer(self) -> bool:
-        """Whether control_input and controller_state have matched min_readers (checked until they have)."""
+        """Whether the node is not held and control_input and controller_state have matched min_readers."""
+        if self.hold_output:
+            return False
         if self.min_readers and (self.control_pub.get_subscription_count() < self.min_readers[0]
                                  or self.state_pub.get_subscription_count() < self.min_readers[1]):
             return False

@@ -65,8 +65,8 @@ class NMPCNode(TableNode):
         self.diagnostics = Diagnostics(self)
         self.control_pub = self.diagnostics.create_publisher(JointState, "control_input", SAMPLE_QOS)
         self.state_pub = self.diagnostics.create_publisher(JointState, "controller_state", SAMPLE_QOS)
-        self.create_subscription(Temperature, "temperature", self.on_temperature, SAMPLE_QOS)
-        self.create_subscription(JointState, "concentrations", self.on_concentrations, SAMPLE_QOS)
+        self.diagnostics.create_subscription(Temperature, "temperature", self.on_temperature, SAMPLE_QOS)
+        self.diagnostics.create_subscription(JointState, "concentrations", self.on_concentrations, SAMPLE_QOS)
         self.add_on_set_parameters_callback(self.on_set_parameters)
 
     def sample(self, stamp) -> int | None:

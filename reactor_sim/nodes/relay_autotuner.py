@@ -58,8 +58,8 @@ class RelayAutotunerNode(SamplePairing, TableNode):
         self.control_pub = self.create_publisher(JointState, "control_input", SAMPLE_QOS)
         self.diagnostics = Diagnostics(self)
         self.diagnostics.report(Diagnostics.OK, "relay: waiting for the first sample")
-        self.create_subscription(Temperature, "temperature", self.on_temperature, SAMPLE_QOS)
-        self.create_subscription(Temperature, "setpoint", self.on_setpoint, SAMPLE_QOS)
+        self.diagnostics.create_subscription(Temperature, "temperature", self.on_temperature, SAMPLE_QOS)
+        self.diagnostics.create_subscription(Temperature, "setpoint", self.on_setpoint, SAMPLE_QOS)
 
     def compute_u(self, ys: float, y: float) -> float:
         """Return the relay's u until the handover (tried after every relay sample), the tuned PID's after it."""

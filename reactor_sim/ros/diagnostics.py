@@ -9,7 +9,7 @@ hardware_id (``reactor_sim:/pid_setpoint``); a reader of one loop takes the stat
 from __future__ import annotations
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from rclpy.event_handler import PublisherEventCallbacks
+from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
 
 from reactor_control.loop.interface import DIAGNOSTICS_TOPIC
 from reactor_control.loop.ros_names import hardware_id
@@ -25,8 +25,11 @@ class Diagnostics:
     The node's counters and state on `/diagnostics` (diagnostic_msgs/DiagnosticArray).
 
     Besides the counters, each status carries ``subscribers <topic>``: how many readers each watched
-    publisher has matched (writer side), published again whenever that changes; the runner starts
-    the plant only once every writer reaches every reader it must not miss a sample for.
+    publisher has matched (writer side), and ``publishers <topic>``: how many writers each watched
+    subscription has matched (reader side), published again whenever either changes. The runner starts
+    the plant only once both ends of every link have matched: a writer can match a reader before that reader
+    has matched it, and a volatile reader drops what comes before (12 setpoint samples lost at start-up beside
+    two CPU burners).
 
     ``rejected_parameter_changes`` counts every parameter change refused (rclpy's type, read-only and range
     checks and the node's own): changes requested (pre-set callback) minus changes applied (post-set).
@@ -49,6 +52,7 @@ class Diagnostics:
         node.add_pre_set_parameters_callback(self._on_parameter_request)
         node.add_post_set_parameters_callback(self._on_parameter_applied)
         self._watched = []
+        self._watched_readers = []
 
     def create_publisher(self, msg_type, topic: str, qos):
         """node.create_publisher, its matched reader count reported here (and published when it changes)."""
@@ -56,6 +60,14 @@ class Diagnostics:
             matched=lambda info: self.publish()))
         self._watched.append(publisher)
         return publisher
+
+    def create_subscription(self, msg_type, topic: str, callback, qos):
+        """node.create_subscription, its matched writer count reported here (and published when it changes)."""
+        subscription = self.node.create_subscription(msg_type, topic, callback, qos,
+                                                     event_callbacks=SubscriptionEventCallbacks(
+                                                         matched=lambda info: self.publish()))
+        self._watched_readers.append(subscription)
+        return subscription
 
     def _on_parameter_request(self, parameters):
         self._parameter_changes["requested"] += 1
@@ -82,6 +94,8 @@ class Diagnostics:
                                   values=[KeyValue(key=k, value=str(v)) for k, v in sorted(self.counts.items())])
         status.values.extend(KeyValue(key=f"subscribers {p.topic_name}", value=str(p.get_subscription_count()))
                              for p in self._watched)
+        status.values.extend(KeyValue(key=f"publishers {s.topic_name}", value=str(s.get_publisher_count()))
+                             for s in self._watched_readers)
         array = DiagnosticArray(status=[status])
         array.header.stamp = self.node.get_clock().now().to_msg()
         self._publisher.publish(array)

@@ -57,7 +57,8 @@ class Lockstep:
         self.step = step
         self.clock_msg = Clock()
         self.clock_pub = diagnostics.create_publisher(Clock, "/clock", CLOCK_QOS)
-        self.inputs = {name: node.create_subscription(JointState, name, inputs[name], SAMPLE_QOS) for name in INPUTS}
+        self.inputs = {name: diagnostics.create_subscription(JointState, name, inputs[name], SAMPLE_QOS)
+                       for name in INPUTS}
         #: since when (wall) each input has had no matched publisher
         self.unmatched_since: dict[str, float] = {}
         self.restart()

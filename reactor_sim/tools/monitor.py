@@ -75,6 +75,8 @@ class Monitor:
         self.received = dict.fromkeys(SIGNAL_TOPICS + (auxiliary if full_record else ()), 0)
         self.malformed: dict[str, int] = {}
         self.readers: dict[tuple, int] = {}
+        #: (node, topic) -> writers the node's subscription of topic has matched (reader side, from /diagnostics)
+        self.writers: dict[tuple, int] = {}
         self.recorder_ready = False
         self.recorded_until_ns = -1
         self.alarm = None
@@ -194,6 +196,8 @@ class Monitor:
             for value in status.values:
                 if value.key.startswith("subscribers "):
                     self.readers[(node, value.key.split(" ", 1)[1])] = int(value.value)
+                elif value.key.startswith("publishers "):
+                    self.writers[(node, value.key.split(" ", 1)[1])] = int(value.value)
                 elif value.key.startswith("client_subscribed ") and node == "foxglove":
                     self.live_view_channels.add(value.key.split(" ", 1)[1])
                 elif value.key == "forwarded_until_ns" and node == "foxglove":
@@ -232,10 +236,55 @@ class Monitor:
                 for (node, topic), count in readers.items()}
 
     def connected(self) -> bool:
-        """Every writer has matched its readers, and the recorder (with --bag) reports all topics matched."""
+        """
+        Both ends of every link have matched, and the recorder (with --bag) reports all topics matched.
+
+        Writer side: every writer has matched its readers (expected_readers). Reader side: every subscription a
+        node reports and each of the monitor's own has matched the publishers the graph shows (writers_matched).
+        A writer can match a reader before that reader has matched it, and a volatile reader drops what comes
+        before: beside two CPU burners the monitor lost setpoint samples 0 ... 0.55 s of a real-time run (exit 5).
+        """
         if self.bag and not self.recorder_ready:
             return False
-        return all(self.readers.get(key, 0) >= count for key, count in self.expected_readers().items())
+        return all(self.readers.get(key, 0) >= count for key, count in self.expected_readers().items()) and \
+            self.writers_matched()
+
+    def writers_matched(self) -> bool:
+        """
+        Every subscription the loop's nodes report, and each of the monitor's own, has matched its publishers.
+
+        Its publishers: at least one, and every reliable publisher the monitor's graph shows on the topic (a reliable
+        reader matches no best-effort writer), since a publisher by hand already there (a real-time override) may be
+        the one matched first.
+        """
+        matched = [(s.topic_name, s.get_publisher_count()) for s in self.sample_subscriptions.values()]
+        matched += [(topic, count) for (_, topic), count in self.writers.items()]
+        return all(count >= max(1, self.reliable_publishers(topic)) for topic, count in matched)
+
+    def reliable_publishers(self, topic: str) -> int:
+        from rclpy.qos import ReliabilityPolicy
+
+        return sum(info.qos_profile.reliability == ReliabilityPolicy.RELIABLE
+                   for info in self.node.get_publishers_info_by_topic(topic))
+
+    def controller_topics(self) -> list[str]:
+        """Return the controller's topics the monitor reads (control_input; controller_state with --csv)."""
+        return [self.loop_topic(name) for name in ("control_input", "controller_state")
+                if name in self.sample_subscriptions]
+
+    def publisher_ids(self, topics) -> set:
+        """Return the endpoint GIDs of the publishers the graph shows on topics."""
+        return {bytes(info.endpoint_gid) for topic in topics for info in self.node.get_publishers_info_by_topic(topic)}
+
+    def matched_new_publishers(self, topics, old_ids: set) -> bool:
+        """Each topic shows a publisher not in old_ids (a restarted node's), and the monitor has matched them all."""
+        readers = {s.topic_name: s for s in self.sample_subscriptions.values()}
+        for topic in topics:
+            if not self.publisher_ids([topic]) - old_ids:
+                return False
+            if readers[topic].get_publisher_count() < max(1, self.reliable_publishers(topic)):
+                return False
+        return True
 
     def live_view_watched(self) -> bool:
         """

@@ -57,6 +57,8 @@ RESPAWN_CONTROLLER_TIMEOUT_S = 20.0
 #: nodes the runner may restart (--respawn); a restarted plant would lose the reactor's state, so it never is.
 RESPAWNABLE = ("controller", "setpoint", "disturbance")
 MAX_RESPAWNS = 5
+#: a release of a held restarted controller not answered within this is sent again (it may have gone to the dead one)
+RELEASE_RETRY_S = 1.0
 RECORDER_DRAIN_S = 4.0
 CLOCK_TICKS = os.sysconf("SC_CLK_TCK")
 
@@ -158,6 +160,46 @@ class Supervisor:
         return forced
 
 
+class HeldController:
+    """
+    A restarted controller started with hold_output := true, released once the monitor's readers have matched it.
+
+    The monitor's readers are volatile: a sample its new publishers send before the reader has matched them is
+    dropped, although the publishers (min_readers, writer side) have matched the reader (2 controller_state samples
+    lost where one is allowed per restart, beside two CPU burners).
+    """
+
+    def __init__(self, monitor):
+        from rcl_interfaces.srv import SetParameters
+
+        self.topics = monitor.controller_topics()
+        self.old_ids = monitor.publisher_ids(self.topics)     # the dead predecessor's, while still in the graph
+        self.client = monitor.node.create_client(SetParameters, "controller/set_parameters")
+        self.future = None
+        self.sent_at = 0.0
+
+    def release(self, monitor) -> bool:
+        """Send hold_output := false once its publishers are matched (again each RELEASE_RETRY_S); True when done."""
+        from rcl_interfaces.msg import Parameter as ParameterMsg
+        from rcl_interfaces.msg import ParameterType, ParameterValue
+        from rcl_interfaces.srv import SetParameters
+
+        if self.future is not None and self.future.done():
+            result = self.future.result()
+            if result is not None and result.results[0].successful:
+                return True
+            raise RunError(f"the restarted controller refused hold_output := false: {result.results[0].reason}"
+                           if result is not None else "the restarted controller did not answer hold_output := false")
+        if self.future is not None and time.monotonic() - self.sent_at < RELEASE_RETRY_S:
+            return False
+        if not monitor.matched_new_publishers(self.topics, self.old_ids) or not self.client.service_is_ready():
+            return False
+        self.future = self.client.call_async(SetParameters.Request(parameters=[ParameterMsg(
+            name="hold_output", value=ParameterValue(type=ParameterType.PARAMETER_BOOL, bool_value=False))]))
+        self.sent_at = time.monotonic()
+        return False
+
+
 class Graph:
     """The node processes and the runner's monitor node of one experiment run (MONITOR: the monitor's class)."""
 
@@ -184,6 +226,8 @@ class Graph:
         self.samples: Samples = self.monitor.samples
         self.parameters: dict[str, dict] = {}
         self.executor = None
+        #: a restarted controller not yet released (restart_command)
+        self.held: HeldController | None = None
         self.stop_requested = None
         self.started_at = self.finished_at = None
         #: the runner's own ROS teardown passed TEARDOWN_S and was left behind (the process must end itself)
@@ -226,17 +270,22 @@ class Graph:
         Return a respawned node's command.
 
         A controller starts from the last u on control_input (Controller.track at the plant's current sample, so its
-        first output continues from that u: bumpless).
+        first output continues from that u: bumpless), held (hold_output) until the monitor's readers have matched its
+        publishers (HeldController).
         """
         if name == "controller" and self.executor is not None:
             self.monitor.drain_control_input(self.executor)
         self.monitor.restarting(name)
         if name != "controller":
             return self.supervisor.commands[name], ""
+        if self.held is not None:
+            self.monitor.node.destroy_client(self.held.client)
+        self.held = HeldController(self.monitor)
         answered = np.flatnonzero(~np.isnan(self.samples.u))
         u = float(self.samples.u[answered[-1]]) if answered.size else self.experiment.initial_output
         readers = self.monitor.expected_readers()
         values = dict(self.parameters["controller"], initial_output=u, track_output=True, initial_setpoint=math.nan,
+                      hold_output=True,
                       min_readers=[readers[("controller", self.monitor.loop_topic("control_input"))],
                                    readers[("controller", self.monitor.loop_topic("controller_state"))]])
         return [find_executable("controller"), *ros_arguments("controller", values, self.namespace)], \
@@ -517,6 +566,9 @@ class Graph:
         if self.stop_requested is not None:
             raise KeyboardInterrupt
         self.supervisor.check()
+        if self.held is not None and self.held.release(self.monitor):
+            self.monitor.node.destroy_client(self.held.client)
+            self.held = None
         if time.monotonic() - self.publishers_checked_at >= PUBLISHER_CHECK_S:
             self.publishers_checked_at = time.monotonic()
             self.monitor.check_loop_publishers()
