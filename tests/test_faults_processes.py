@@ -334,10 +334,12 @@ def test_respawned_controller_picks_up_without_a_bump(tmp_path):
 
     PID holding 50 °C against d = 1 (lockstep), kill -9 of the controller with --respawn once the loop has settled: the
     runner restarts it, the run completes (exit 0) with every sample. Up to the kill the trajectory is the offline one;
-    at the first sample of the new controller u differs from the uninterrupted offline run's u by at most one integral
-    step Ki·h·|e| (no proportional or derivative kick from the plant's current state), and the temperature stays within
-    0.01 °C of the offline run. The offline u, not the last applied u: beside two CPU burners the kill came at sample
-    111, where the loop's own motion (5.5e-9 per sample) is as large as the integral step (9.5e-9).
+    at the first sample of the new controller u moves by at most one integral step Ki·h·|e| from the u it was started
+    from, the last u the runner collected (no proportional or derivative kick from the plant's current state), and the
+    temperature stays within 0.01 °C of the offline run. That u is the previous sample's, or, when the dead
+    controller's answer to this very sample reached the runner but not the plant (which then asks again), that answer,
+    the offline u of this sample: beside two CPU burners both came (restart at sample 102: u = u_prev + Ki·h·e
+    exactly; at sample 111: u = u_offline + Ki·h·e exactly, 1.58 Ki·h·|e| from u_prev, the loop's own motion).
     """
     from reactor_control.loop.experiment import load_experiment
     from reactor_control.loop.simulate import run_experiment
@@ -371,10 +373,10 @@ def test_respawned_controller_picks_up_without_a_bump(tmp_path):
     assert restart >= 50  # the probe counted 100 temperature messages (re-published samples included)
     assert np.max(np.abs(graph["T"][:restart + 1] - offline.y[:restart + 1])) <= 1e-9
     error = graph["ys"][restart] - graph["T"][restart]
-    jump = abs(graph["u"][restart] - offline.u[restart])
+    jump = min(abs(graph["u"][restart] - graph["u"][restart - 1]), abs(graph["u"][restart] - offline.u[restart]))
     bound = experiment.gains.ki * experiment.h * abs(error)
     drift = np.max(np.abs(graph["T"] - offline.y))
-    print(f"respawn at sample {restart}: |u - u_offline| = {jump:.3g} <= Ki*h*|e| = {bound:.3g}; "
+    print(f"respawn at sample {restart}: |u - u_start| = {jump:.3g} <= Ki*h*|e| = {bound:.3g}; "
           f"max |T - T_offline| = {drift:.3g} degC")
     assert jump <= bound + 1e-12, (jump, error)
     assert drift <= 0.01
