@@ -19,7 +19,7 @@ import math
 
 import numpy as np
 
-from reactor_sim.jit import jit
+from reactor_sim.jit import compiled, jit, renamed
 from reactor_control.loop.simulate import DIVERGENCE_LIMIT
 from reactor_sim.sample_grid import sample_times
 
@@ -179,7 +179,7 @@ def float_loop(ys, ds, c_a, c_b, temperature, integral, h, plant, law, y_out, u_
     return diverged
 
 
-compiled_float_loop = jit(float_loop)
+compiled_float_loop = jit(renamed(float_loop, "_compiled"))
 
 
 def _float_loop_inputs(experiment, gains: dict, controller_type: str):
@@ -215,5 +215,5 @@ def compiled_float_run(experiment, gains: dict, controller_type: str):
     """One gain set through the compiled float_loop (the compiled limit): (y (K,), u (K,), diverged)."""
     ys, ds, *scalars = _float_loop_inputs(experiment, gains, controller_type)
     y, u = np.empty(len(ys)), np.empty(len(ys))
-    diverged = compiled_float_loop(ys, ds, *scalars, y, u)
+    diverged = compiled(compiled_float_loop)(ys, ds, *scalars, y, u)
     return y, u, diverged

@@ -49,7 +49,7 @@ sys.path.insert(0, str(ROOT))
 from reactor_control.loop import montecarlo  # noqa: E402
 from reactor_control.loop.experiment import load_experiment  # noqa: E402
 from reactor_control.loop.protocol import steady_start_output  # noqa: E402
-from reactor_sim.jit import jit  # noqa: E402
+from reactor_sim.jit import compile_all, jit  # noqa: E402
 from reactor_sim.plant.instruments import plant_step_lane  # noqa: E402
 from reactor_sim.plant.metrics import CHATTER_THRESHOLD  # noqa: E402
 from reactor_sim.plant.realism import noise_matrix, scenario_draws  # noqa: E402
@@ -237,6 +237,7 @@ def main() -> None:
     if args.samples < 20 or args.resamples < 2 or min(args.false_alarms) <= 0.0:
         parser.error("--samples ≥ 20, --resamples ≥ 2 and --false-alarms > 0, got "
                      f"{args.samples}, {args.resamples}, {args.false_alarms}")
+    compile_all()
     begun, load = time.monotonic(), os.getloadavg()[0]
     for d, config in CONFIGS.items():
         experiment = load_experiment(config)

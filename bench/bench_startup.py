@@ -3,9 +3,10 @@ Start-up times, cold (empty numba cache) and warm (cache filled by the cold run)
 
 0. issue 22's bars: `python -X importtime -c "import reactor_control.loop.interface"` (and reactor_sim.ros.stamps),
    the cumulative import time of the module (wall) and the CPU time of the import, medians of --repeat, against
-   50 ms; and, beside the warm `simulate` against its bar of 0.5 s, the floors it stands on: `python -c pass`
-   and numba's own start (import numba and the target context every first call of cached machine code
-   refreshes: numba.core.registry.cpu_target), each the median of --repeat new processes;
+   50 ms; and, beside the warm `simulate` against its bar of 0.5 s, `python -c pass` (its floor) and numba's own
+   start (import numba and the target context every first call of cached machine code refreshes:
+   numba.core.registry.cpu_target; what a single-lane run interpreted, reactor_sim.jit, does without), each the
+   median of --repeat new processes;
 1. `reactor-sim simulate config/pid_setpoint.yaml`: wall time of the whole command (a new process);
 2. the plant node: from process start to its first `temperature` sample received by a subscriber;
 3. the controller node: from process start to its first `control_input` answering a `temperature` sample.

@@ -80,9 +80,9 @@ def test_shared_rows_broadcast_over_lanes():
         run_lanes(ReactorParameters().row, np.zeros((2, 9)), np.zeros((3, 3)), 0.0, [50.0, 50.0], [0.0, 0.0], H)
 
 
-def test_one_lane_runs_the_serial_kernel_and_never_touches_the_parallel_one():
+def test_one_lane_compiled_runs_the_serial_kernel_and_never_touches_the_parallel_one():
     code = ("from reactor_control.loop import simulate; from reactor_control.loop.experiment import load_experiment; "
-            "simulate.run_experiment(load_experiment('config/pid_setpoint.yaml')); "
+            "simulate.INTERPRETED_STEPS = 0; simulate.run_experiment(load_experiment('config/pid_setpoint.yaml')); "
             "print(len(simulate.closed_loop_lanes_serial.signatures), len(simulate.closed_loop_lanes.signatures))")
     out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, check=True)
     assert out.stdout.split() == ["1", "0"]
@@ -113,8 +113,8 @@ def test_divergence_freezes_the_lane_and_flags_it():
 
 def test_numba_cache_goes_to_the_user_cache_directory(tmp_path):
     env = {k: v for k, v in os.environ.items() if k != "NUMBA_CACHE_DIR"}
-    code = ("import numba; from reactor_control.laws.controllers import nonlinear_gain; nonlinear_gain(1.0, 2.0); "
-            "print(numba.config.CACHE_DIR)")
+    code = ("import numba; from reactor_sim import jit; from reactor_control.laws.controllers import nonlinear_gain; "
+            "jit.compiled(nonlinear_gain)(1.0, 2.0); print(numba.config.CACHE_DIR)")
     out = subprocess.run([sys.executable, "-c", code], env={**env, "XDG_CACHE_HOME": str(tmp_path)}, cwd=ROOT,
                          capture_output=True, text=True, check=True).stdout.split()[-1]
     assert out == str(tmp_path / "reactor_sim" / "numba")

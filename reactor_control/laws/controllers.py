@@ -58,7 +58,7 @@ import numpy as np
 
 from reactor_control.laws.settings import (ANTI_WINDUP_CLAMPING, ANTI_WINDUP_MODES, ANTI_WINDUP_NONE, CONTROLLER_TYPES,
                                            DERIVATIVE_FILTERS, FILTER_COEFFICIENT, GAIN_LIMITS, Gains)
-from reactor_sim.jit import jit
+from reactor_sim.jit import compile_all, jit
 from reactor_sim.plant.plant_constants import U_MAX, U_MIN
 
 #: Columns of a law row (float64, shape (LAW_COLUMNS,); one row per lane in the closed loop): the effective
@@ -389,6 +389,7 @@ class Controller:
 
 def load_compiled() -> None:
     """Compile the law now, or load it from the cache (a node calls this at start, not at its first sample)."""
+    compile_all()
     controller = Controller("tdof_npid", Gains(kd=1.0, sigma=1.0, gap=0.1, gap_filter=0.1, gap_kp=1.0, gap_ki=1.0,
                                                trip=0.1, trip_filter=0.05, trip_ki=0.1), 0.05)
     controller.track(0.5, 50.0, 49.0)

@@ -17,6 +17,7 @@ from reactor_control.loop.protocol import START_SETPOINT
 from reactor_control.loop.sampled_plant import SampledPlant
 from reactor_control.loop.simulate import SimulationResult
 from reactor_sim.sample_grid import sample_times
+from reactor_sim.jit import compile_all
 
 
 def run_cascade(experiment, sample: int | None = None) -> SimulationResult:
@@ -26,6 +27,7 @@ def run_cascade(experiment, sample: int | None = None) -> SimulationResult:
     The sample's plant is sampled_plant.py's (sensor, valve, sampled constants); ``ys`` holds the trimmed setpoint T_sp,
     ``y`` the true temperature, ``y_measured`` the reading the controller saw.
     """
+    compile_all()                # a loop of Python calls, each compiled (reactor_sim.jit)
     if experiment.cascade is None:
         raise ValueError(f"{experiment.source}: no cascade section: nothing to run the outer loop with")
     h = experiment.h

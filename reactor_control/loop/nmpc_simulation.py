@@ -14,6 +14,7 @@ from reactor_sim.plant.model import steady_input
 from reactor_control.loop.sampled_plant import SampledPlant
 from reactor_control.loop.simulate import SimulationResult
 from reactor_sim.sample_grid import sample_times, whole_samples
+from reactor_sim.jit import compile_all
 
 
 def run_nmpc(experiment, controller: YieldNMPC | None = None,
@@ -24,6 +25,7 @@ def run_nmpc(experiment, controller: YieldNMPC | None = None,
     The sample's plant is sampled_plant.py's; the NMPC keeps the experiment's nominal model and measures [C_A, C_B] and
     the sensor's T reading, as the node does. Returns the run and the controller (its diagnostics).
     """
+    compile_all()                # a loop of Python calls, each compiled (reactor_sim.jit)
     if experiment.nmpc is None:
         raise ValueError(f"{experiment.source}: no nmpc section: nothing to run the NMPC with")
     h = experiment.h

@@ -27,7 +27,8 @@ from reactor_sim.plant.instruments import (SENSOR_COLUMNS, SENSOR_DELAY, SENSOR_
                                            VALVE_COLUMNS, VALVE_DEADBAND, VALVE_INITIAL, VALVE_LAG, VALVE_RATE_LIMIT,
                                            actuate_lane, measure_lane, reading_lane, sensor_row, valve_position_lane,
                                            valve_rows)
-from reactor_sim.jit import lane_kernels, lanes_one_at_a_time, prange
+from reactor_sim.jit import compile_all, compiled, interpreted_or_compiled, is_compiled, lane_kernels, \
+    lanes_one_at_a_time, prange
 from reactor_sim.plant.model import (ReactorParameters, arrhenius_singular_band, derivatives, rk4_stable_step,
                                      rk4_step, steady_input)
 from reactor_control.loop.protocol import (START_BUMPLESS, START_COLUMNS, START_OUTPUT, START_SETPOINT, start_rows,
@@ -36,6 +37,10 @@ from reactor_sim.plant.realism import noise_stream
 from reactor_sim.sample_grid import sample_times
 
 DIVERGENCE_LIMIT = 1e7
+#: single-lane samples a process runs interpreted before it compiles (reactor_sim.jit): ~0.7 s at ~17 µs a
+#: sample, about what numba's own start costs; a longer run, or the next, is compiled
+INTERPRETED_STEPS = 40_000
+_interpreted = {"steps": 0}
 
 
 def closed_loop_lanes(plant, law, x0, start, ys, d, sensor, noise, valve, h, divergence_limit, x_out, u_out,
@@ -189,8 +194,9 @@ def run_lanes(plant, law, x0, start, ys, d, h: float, divergence_limit: float = 
     (protocol.thesis_start_rows). ``noise`` defaults to zeros (no draws). ``outputs`` (lane_outputs(L, K)) are written
     into and returned instead of new arrays: a caller that runs batch after batch (the tuner) reuses them rather than
     have ~9 MB
-    per 40 lanes allocated and page-faulted each time. One lane runs the serial compilation of the kernel, more
-    lanes the parallel one, its lanes handed to the threads one at a time (jit.lanes_one_at_a_time).
+    per 40 lanes allocated and page-faulted each time. One lane runs the serial kernel, interpreted while the
+    process has run fewer than INTERPRETED_STEPS such samples and nothing is compiled yet (reactor_sim.jit), else
+    compiled; more lanes the parallel one, its lanes handed to the threads one at a time (jit.lanes_one_at_a_time).
     """
     plant, law, x0 = _rows(plant, True), _rows(law, True), _rows(x0, True)
     start = _rows(start if np.ndim(start) == 2 else thesis_start_rows(start), True)
@@ -218,10 +224,14 @@ def run_lanes(plant, law, x0, start, ys, d, h: float, divergence_limit: float = 
     arrays = (plant, law, x0, start, ys, d, sensor, noise, valve, float(h), float(divergence_limit),
               x, u, u_raw, frozen, y, v)
     if lanes > 1:
+        kernel = compiled(closed_loop_lanes)
         with lanes_one_at_a_time():
-            closed_loop_lanes(*arrays)
+            kernel(*arrays)
+    elif not is_compiled() and _interpreted["steps"] + samples <= INTERPRETED_STEPS:
+        _interpreted["steps"] += samples
+        interpreted_or_compiled(closed_loop_lanes_serial, *arrays)
     else:
-        closed_loop_lanes_serial(*arrays)
+        compiled(closed_loop_lanes_serial)(*arrays)
     diverged = frozen >= 0
     return (x, u, u_raw, diverged, y, v, frozen) if instruments else (x, u, u_raw, diverged)
 
@@ -334,6 +344,7 @@ def step_warnings(experiment) -> list[str]:
 
 def load_compiled() -> None:
     """Compile the closed loop now (serial: one lane, parallel: two), or load it from the cache."""
+    compile_all()
     for lanes in (1, 2):
         run_lanes(ReactorParameters().row, law_rows("pid", Gains(kp=np.ones(lanes)), 0.05), [0.0, 0.0, 25.0],
                   [[0.0, 25.0, 1.0]], [50.0, 50.0], [0.0, 0.0], 0.05, sensor=[0.05, 0.01, 1.0], noise=[0.1, -0.1],

@@ -35,6 +35,7 @@ from reactor_control.tuning.relay import RelayResult
 from reactor_sim.plant import metrics
 from reactor_sim.plant.tclab_plant import Lab, LabSettings
 from reactor_sim.sample_grid import sample_times
+from reactor_sim.jit import compile_all
 
 
 @dataclass
@@ -126,6 +127,7 @@ def closed_loop(experiment, lab_settings: LabSettings, gains: Gains | None = Non
 
     The experiment's gains are used unless given.
     """
+    compile_all()                # a loop of Python calls, each compiled (reactor_sim.jit)
     controller = Controller(controller_type or experiment.controller_type, gains or experiment.gains,
                             experiment.h, derivative_filter=experiment.derivative_filter,
                             anti_windup=experiment.anti_windup)
@@ -155,6 +157,7 @@ def relay_test(lab_settings: LabSettings, setpoint: float, amplitude: float, hys
 
     Heater 1 = bias ± amplitude around the setpoint (°C) until the limit cycle is measured (Ku, Pu).
     """
+    compile_all()                # a loop of Python calls, each compiled (reactor_sim.jit)
     relay = Relay(amplitude, hysteresis, bias)
     t = sample_times(h, duration)
     y, u = np.empty(len(t)), np.empty(len(t))
@@ -183,6 +186,7 @@ def pso_tune(experiment, lab_settings: LabSettings, lower, upper, settings: PSOS
     The IAE is the experiment's on the emulator or on a fitted model (the experiment's other gains, alpha, beta, n,
     sigma, kept).
     """
+    compile_all()                # a loop of Python calls, each compiled (reactor_sim.jit)
     base = experiment.gains.as_dict()
 
     def gains_at(position) -> Gains:

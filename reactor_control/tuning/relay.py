@@ -13,6 +13,7 @@ import numpy as np
 from reactor_control.laws.relay import Relay, RelayError, measure_limit_cycle
 from reactor_sim.plant.model import ReactorParameters, rk4_step, steady_input
 from reactor_sim.sample_grid import sample_times
+from reactor_sim.jit import compile_all
 
 
 @dataclass(frozen=True)
@@ -46,6 +47,7 @@ class RelayResult:
 def relay_test(params: ReactorParameters = ReactorParameters(), settings: RelaySettings = RelaySettings(),
                initial_state=None, disturbance: float = 0.0) -> RelayResult:
     """Run the relay test on the model and measure Ku and Pu from the limit cycle (module docstring)."""
+    compile_all()                # a loop of Python calls, each compiled (reactor_sim.jit)
     h = settings.h
     if not (np.isfinite(h) and h > 0):
         raise RelayError(f"sample time h must be > 0, got {h!r}")

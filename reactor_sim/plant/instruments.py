@@ -31,7 +31,7 @@ import math
 
 import numpy as np
 
-from reactor_sim.jit import jit
+from reactor_sim.jit import compile_all, jit
 from reactor_sim.plant.model import ReactorParameters, rk4_inputs_lane
 
 #: Columns of a sensor row: noise σ (°C), quantisation q (°C), delay D (samples, a whole number).
@@ -205,6 +205,7 @@ class DelayLine:
 
 def load_compiled() -> None:
     """Compile the stages now, or load them from the cache (the plant node calls this at start)."""
+    compile_all()
     reading_lane(50.0, 0.1, 0.05, 0.01)
     DelayLine(1, 50.0).push(50.0)
     DelayLine(1, 50.0).measure(50.0, 0.1, 0.05, 0.01)

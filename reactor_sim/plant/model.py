@@ -14,7 +14,7 @@ import sys
 
 import numpy as np
 
-from reactor_sim.jit import jit
+from reactor_sim.jit import compile_all, jit
 from reactor_sim.plant.plant_constants import KELVIN, U_MAX, U_MIN, ReactorParameters
 
 ZERO_CELSIUS_IN_KELVIN = 273.15
@@ -92,6 +92,7 @@ def rk4_step(x, u, d, h: float, params: ReactorParameters) -> np.ndarray:
 
 def load_compiled() -> None:
     """Compile the model now, or load it from the cache (a node calls this at start, not at its first sample)."""
+    compile_all()
     rk4_step((0.0, 0.0, 25.0), 0.0, 0.0, 0.05, ReactorParameters())
     rate_constants(25.0, ReactorParameters())
 
