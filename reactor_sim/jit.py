@@ -167,20 +167,24 @@ def compiled(function):
     return _COMPILED.get(function, function) if function in _REGISTERED else function
 
 
-def interpreted_or_compiled(function, *args):
+def interpreted_or_compiled(function, *args, mutable=()):
     """
     Call ``function`` interpreted (numpy's floating-point errors ignored, as error_model="numpy" does).
 
     Where the interpreted source raises what machine code turns into ±inf or NaN (OverflowError from math.exp,
-    ZeroDivisionError, a math domain ValueError), the call is made again compiled; so is every call once
-    compile_all has run. ``function`` must write its results only into its arguments (a kernel) or return them.
+    ZeroDivisionError, a math domain ValueError), the call is made again compiled, with the ``mutable`` arrays it
+    writes in place restored first; so is every call once compile_all has run. ``function`` must return its results
+    or write them into its arguments.
     """
     if _COMPILED:
         return compiled(function)(*args)
+    kept = [array.copy() for array in mutable]
     try:
         with np.errstate(all="ignore"):
             return function(*args)
     except (ArithmeticError, ValueError):
+        for array, copy in zip(mutable, kept):
+            array[...] = copy
         return compiled(function)(*args)
 
 

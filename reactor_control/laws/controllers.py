@@ -58,7 +58,7 @@ import numpy as np
 
 from reactor_control.laws.settings import (ANTI_WINDUP_CLAMPING, ANTI_WINDUP_MODES, ANTI_WINDUP_NONE, CONTROLLER_TYPES,
                                            DERIVATIVE_FILTERS, FILTER_COEFFICIENT, GAIN_LIMITS, Gains)
-from reactor_sim.jit import compile_all, jit
+from reactor_sim.jit import compile_all, interpreted_or_compiled, jit
 from reactor_sim.plant.plant_constants import U_MAX, U_MIN
 
 #: Columns of a law row (float64, shape (LAW_COLUMNS,); one row per lane in the closed loop): the effective
@@ -113,7 +113,7 @@ def nonlinear_gain_lane(error, sigma):
 
 def nonlinear_gain(error, sigma) -> float:
     """k(e) of one error (nonlinear_gain_lane)."""
-    return nonlinear_gain_lane(float(error), float(sigma))
+    return interpreted_or_compiled(nonlinear_gain_lane, float(error), float(sigma))
 
 
 @jit
@@ -351,13 +351,13 @@ class Controller:
         from u0(50 °C) for the disturbance test); the derivative starts from the current error, so the
         first sample has no derivative kick.
         """
-        law_reset(self.state, float(ys), float(y), float(integral))
+        interpreted_or_compiled(law_reset, self.state, float(ys), float(y), float(integral), mutable=(self.state,))
         self._started = True
         self.last = None
 
     def track(self, u, ys, y):
         """Bumpless transfer: restart so that the raw output at (ys, y) equals u (e.g. a restarted node)."""
-        law_track(self.law, self.state, float(u), float(ys), float(y))
+        interpreted_or_compiled(law_track, self.law, self.state, float(u), float(ys), float(y), mutable=(self.state,))
         self._started = True
         self.last = None
 
@@ -365,7 +365,8 @@ class Controller:
         """Advance one sample with setpoint ys and measurement y; return the output and its parts."""
         if not self._started:
             self.reset(ys, y)
-        law_step(self.law, self.state, float(ys), float(y), self._output)
+        interpreted_or_compiled(law_step, self.law, self.state, float(ys), float(y), self._output,
+                                mutable=(self.state, self._output))
         self.last = ControllerOutput(*self._output.tolist())
         return self.last
 
@@ -381,7 +382,7 @@ class Controller:
         gains = gains or self.gains
         law = self._law(controller_type, gains)
         if self.last is not None:
-            law_configure(self.law, law, self.state, self.last.u_raw)
+            interpreted_or_compiled(law_configure, self.law, law, self.state, self.last.u_raw, mutable=(self.state,))
         self.law = law
         self.controller_type = controller_type
         self.gains = gains

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from reactor_sim.jit import interpreted_or_compiled
 from reactor_sim.plant.instruments import DelayLine, actuate_lane, reading_lane
 from reactor_sim.plant.model import ReactorParameters
 from reactor_control.loop.protocol import START_OUTPUT, start_rows
@@ -46,8 +47,9 @@ class SampledPlant:
         self.valve = float(np.clip(self.initial_output, 0.0, 1.0))
         self.target = self.valve
         self.k = 0
-        self.delay_line = DelayLine(self.delay, reading_lane(float(self.x[2]), float(self.z[0]), self.noise_std,
-                                                             self.quantization))
+        first = interpreted_or_compiled(reading_lane, float(self.x[2]), float(self.z[0]), self.noise_std,
+                                        self.quantization)
+        self.delay_line = DelayLine(self.delay, first)
 
     @property
     def reactor(self) -> ReactorParameters:
@@ -64,8 +66,8 @@ class SampledPlant:
 
     def step(self, u: float, d: float) -> np.ndarray:
         """Step with command u: the positioner's target, then the plant's step with valve path and d; the new state."""
-        c_a, c_b, temperature, self.valve, self.target = actuate_lane(
-            self.row, float(self.x[0]), float(self.x[1]), float(self.x[2]), self.valve, self.target, float(u),
-            float(d), self.deadband, self.lag, self.rate_limit, self.h)
+        c_a, c_b, temperature, self.valve, self.target = interpreted_or_compiled(
+            actuate_lane, self.row, float(self.x[0]), float(self.x[1]), float(self.x[2]), self.valve, self.target,
+            float(u), float(d), self.deadband, self.lag, self.rate_limit, self.h)
         self.x = np.array([c_a, c_b, temperature])
         return self.x

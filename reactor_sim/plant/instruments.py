@@ -31,7 +31,7 @@ import math
 
 import numpy as np
 
-from reactor_sim.jit import compile_all, jit
+from reactor_sim.jit import compile_all, interpreted_or_compiled, jit
 from reactor_sim.plant.model import ReactorParameters, rk4_inputs_lane
 
 #: Columns of a sensor row: noise σ (°C), quantisation q (°C), delay D (samples, a whole number).
@@ -193,13 +193,14 @@ class DelayLine:
 
     def push(self, value: float) -> float:
         """Store the reading of the current sample and return the one the controller sees now."""
-        seen, self.slot = delay_lane(self.readings, self.slot, float(value))
+        seen, self.slot = interpreted_or_compiled(delay_lane, self.readings, self.slot, float(value),
+                                                  mutable=(self.readings,))
         return float(seen)
 
     def measure(self, temperature: float, z: float, noise_std: float, quantization: float) -> float:
         """Read → delay the current sample (measure_lane): return the reading the controller sees now."""
-        seen, self.slot = measure_lane(self.readings, self.slot, float(temperature), float(z), float(noise_std),
-                                       float(quantization))
+        seen, self.slot = interpreted_or_compiled(measure_lane, self.readings, self.slot, float(temperature), float(z),
+                                                  float(noise_std), float(quantization), mutable=(self.readings,))
         return float(seen)
 
 

@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from reactor_sim.jit import jit
+from reactor_sim.jit import interpreted_or_compiled, jit
 
 SETTLING_BASE_FINAL = "final_value"
 SETTLING_BASE_STEP = "step"
@@ -138,7 +138,7 @@ def _integrate(t, values, reference) -> np.ndarray:
     rows = _writable(values.reshape(-1, values.shape[-1]))
     out = np.zeros(rows.shape[0])
     if values.shape[-1] > 1:
-        _trapezoid_rows(rows, reference, t, out)
+        interpreted_or_compiled(_trapezoid_rows, rows, reference, t, out)
     return out.reshape(values.shape[:-1]) if values.ndim > 1 else out[0]
 
 
@@ -325,7 +325,7 @@ def chatter_count(u, threshold: float = CHATTER_THRESHOLD) -> np.ndarray:
     u = np.asarray(u, dtype=float)
     rows = _writable(u.reshape(-1, u.shape[-1]))
     out = np.zeros(rows.shape[0], dtype=np.int64)
-    _chatter_rows(rows, float(threshold), out)
+    interpreted_or_compiled(_chatter_rows, rows, float(threshold), out)
     return out.reshape(u.shape[:-1]) if u.ndim > 1 else out[0]
 
 

@@ -14,7 +14,7 @@ import sys
 
 import numpy as np
 
-from reactor_sim.jit import compile_all, jit
+from reactor_sim.jit import compile_all, interpreted_or_compiled, jit
 from reactor_sim.plant.plant_constants import KELVIN, U_MAX, U_MIN, ReactorParameters
 
 ZERO_CELSIUS_IN_KELVIN = 273.15
@@ -77,17 +77,19 @@ def rk4_lane(plant, c_a, c_b, temperature, u, d, h):
 
 def rate_constants(temperature, params: ReactorParameters):
     """k1(T), k2(T) (eq. 3.3, 3.4) at one temperature."""
-    return rate_constants_lane(params.row, float(temperature))
+    return interpreted_or_compiled(rate_constants_lane, params.row, float(temperature))
 
 
 def derivatives(x, u, d, params: ReactorParameters) -> np.ndarray:
     """dx/dt = f(x, u, d) (eq. 3.25) of one state x = [C_A, C_B, T]."""
-    return np.array(derivatives_lane(params.row, float(x[0]), float(x[1]), float(x[2]), float(u), float(d)))
+    return np.array(interpreted_or_compiled(derivatives_lane, params.row, float(x[0]), float(x[1]), float(x[2]),
+                                            float(u), float(d)))
 
 
 def rk4_step(x, u, d, h: float, params: ReactorParameters) -> np.ndarray:
     """One RK4 step (rk4_lane) of one state x = [C_A, C_B, T]."""
-    return np.array(rk4_lane(params.row, float(x[0]), float(x[1]), float(x[2]), float(u), float(d), float(h)))
+    return np.array(interpreted_or_compiled(rk4_lane, params.row, float(x[0]), float(x[1]), float(x[2]), float(u),
+                                            float(d), float(h)))
 
 
 def load_compiled() -> None:
