@@ -105,7 +105,8 @@ def graph_run():
             # discovery), so that the paused plant's first samples reach it
             wait_until(lambda: False, 2.0, spin=spin)
             start_plant(node, executor)
-            done = wait_until(lambda: not np.isnan(u[-1]), 180.0, spin=spin)
+            # the last u and the last temperature (two readers: either callback may run first)
+            done = wait_until(lambda: not np.isnan(u[-1]) and not np.isnan(y[-1]), 180.0, spin=spin)
             outputs = [p.output() for p in processes]
             assert done, f"graph did not finish: {np.sum(~np.isnan(u))} samples\n" + "\n".join(outputs)
             assert all(p.alive() for p in processes), "\n".join(outputs)
