@@ -6,6 +6,7 @@ future stamps (case 3), localhost discovery by default (case 12).
 """
 from __future__ import annotations
 
+import contextlib
 import os
 import shutil
 import signal
@@ -195,6 +196,27 @@ def test_unique_future_stamps_keep_controller_and_plant_memory_bounded():
         rclpy.try_shutdown()
 
 
+@contextlib.contextmanager
+def unspun_realtime_controller(*parameters: str):
+    """Yield a real-time ControllerNode (not spun: its callbacks are called directly) and the stamps it publishes."""
+    import rclpy
+
+    from reactor_sim.nodes.controller import ControllerNode
+
+    arguments = ["--ros-args", "-r", f"__ns:={NAMESPACE}", "-p", "lockstep:=false"]
+    for parameter in parameters:
+        arguments += ["-p", parameter]
+    rclpy.init(args=arguments, domain_id=122)
+    try:
+        controller = ControllerNode()
+        answered = []
+        controller.publish = answered.append
+        yield controller, answered
+        controller.destroy_node()
+    finally:
+        rclpy.try_shutdown()
+
+
 def test_realtime_temperature_before_any_setpoint_is_answered_when_the_first_setpoint_comes():
     """
     Real time: sample 0's temperature before any setpoint is answered, stamped 0, once the first setpoint comes.
@@ -202,16 +224,9 @@ def test_realtime_temperature_before_any_setpoint_is_answered_when_the_first_set
     Beside two CPU burners the setpoint of sample 0 came second, the controller never answered sample 0 and the run
     ended with exit 5 ("1 sample(s) of control_input never arrived (t = 0 s)"). Later samples are answered at once.
     """
-    import rclpy
     from sensor_msgs.msg import Temperature
 
-    from reactor_sim.nodes.controller import ControllerNode
-
-    rclpy.init(args=["--ros-args", "-r", f"__ns:={NAMESPACE}", "-p", "lockstep:=false"], domain_id=122)
-    try:
-        controller = ControllerNode()          # not spun: its callbacks are called directly
-        answered = []
-        controller.publish = answered.append
+    with unspun_realtime_controller() as (controller, answered):
         temperature = Temperature(temperature=25.0)
         controller.on_temperature(temperature)
         assert answered == []
@@ -222,9 +237,6 @@ def test_realtime_temperature_before_any_setpoint_is_answered_when_the_first_set
         temperature.header.stamp.nanosec = 50_000_000
         controller.on_temperature(temperature)
         assert answered == [0, 50_000_000]
-        controller.destroy_node()
-    finally:
-        rclpy.try_shutdown()
 
 
 def test_held_controller_answers_nothing_until_released_then_the_held_sample_at_once():
@@ -234,18 +246,10 @@ def test_held_controller_answers_nothing_until_released_then_the_held_sample_at_
     Released through the parameter service's path (set_parameters), the sample held meanwhile is answered at once,
     stamped with its own stamp, and later ones as they come; a rejected type leaves the hold as it was.
     """
-    import rclpy
     from rclpy.parameter import Parameter
     from sensor_msgs.msg import Temperature
 
-    from reactor_sim.nodes.controller import ControllerNode
-
-    rclpy.init(args=["--ros-args", "-r", f"__ns:={NAMESPACE}", "-p", "lockstep:=false", "-p", "hold_output:=true"],
-               domain_id=122)
-    try:
-        controller = ControllerNode()          # not spun: its callbacks are called directly
-        answered = []
-        controller.publish = answered.append
+    with unspun_realtime_controller("hold_output:=true") as (controller, answered):
         controller.on_setpoint(Temperature(temperature=50.0))
         temperature = Temperature(temperature=25.0)
         temperature.header.stamp.nanosec = 50_000_000
@@ -258,9 +262,6 @@ def test_held_controller_answers_nothing_until_released_then_the_held_sample_at_
         temperature.header.stamp.nanosec = 100_000_000
         controller.on_temperature(temperature)
         assert answered == [50_000_000, 100_000_000]
-        controller.destroy_node()
-    finally:
-        rclpy.try_shutdown()
 
 
 def domain_ports(pid: int, domain: int) -> set[int]:

@@ -160,6 +160,16 @@ class Supervisor:
         return forced
 
 
+def set_bool_request(name: str, value: bool):
+    """Return a SetParameters request setting one bool parameter."""
+    from rcl_interfaces.msg import Parameter as ParameterMsg
+    from rcl_interfaces.msg import ParameterType, ParameterValue
+    from rcl_interfaces.srv import SetParameters
+
+    return SetParameters.Request(parameters=[ParameterMsg(name=name, value=ParameterValue(
+        type=ParameterType.PARAMETER_BOOL, bool_value=value))])
+
+
 class HeldController:
     """
     A restarted controller started with hold_output := true, released once the monitor's readers have matched it.
@@ -180,10 +190,6 @@ class HeldController:
 
     def release(self, monitor) -> bool:
         """Send hold_output := false once its publishers are matched (again each RELEASE_RETRY_S); True when done."""
-        from rcl_interfaces.msg import Parameter as ParameterMsg
-        from rcl_interfaces.msg import ParameterType, ParameterValue
-        from rcl_interfaces.srv import SetParameters
-
         if self.future is not None and self.future.done():
             result = self.future.result()
             if result is not None and result.results[0].successful:
@@ -194,8 +200,7 @@ class HeldController:
             return False
         if not monitor.matched_new_publishers(self.topics, self.old_ids) or not self.client.service_is_ready():
             return False
-        self.future = self.client.call_async(SetParameters.Request(parameters=[ParameterMsg(
-            name="hold_output", value=ParameterValue(type=ParameterType.PARAMETER_BOOL, bool_value=False))]))
+        self.future = self.client.call_async(set_bool_request("hold_output", False))
         self.sent_at = time.monotonic()
         return False
 
@@ -376,9 +381,7 @@ class Graph:
                   file=sys.stderr, flush=True)
 
     def connect_and_start_the_plant(self, node, executor) -> None:
-        """Protocol step 0: once every writer has matched its readers, running := true on the plant."""
-        from rcl_interfaces.msg import Parameter as ParameterMsg
-        from rcl_interfaces.msg import ParameterType, ParameterValue
+        """Protocol step 0: once both ends of every link have matched, running := true on the plant."""
         from rcl_interfaces.srv import SetParameters
 
         started = time.monotonic()
@@ -400,10 +403,8 @@ class Graph:
             self.poll(executor)
             if time.monotonic() > deadline:
                 raise RunError("the plant's set_parameters service did not appear")
-        start = SetParameters.Request(parameters=[ParameterMsg(name="running", value=ParameterValue(
-            type=ParameterType.PARAMETER_BOOL, bool_value=True))])
         self.started_at = time.monotonic()
-        future = client.call_async(start)
+        future = client.call_async(set_bool_request("running", True))
         while not future.done():
             self.poll(executor)
             if self.monitor.received["temperature"] >= 2:
